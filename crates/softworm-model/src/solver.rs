@@ -1,0 +1,665 @@
+//! The reduced model and its solver.
+//!
+//! # Kinematics
+//! The middle of a long closed tube deforms uniformly: a material point at reference radius
+//! `R`, angle `Theta`, height `Z` moves to `r(R)`, `Theta + gamma Z`, `lambda Z`. The elastomer
+//! is incompressible, so the radial map is exact and closed-form,
+//! `r(R)^2 = b^2 - (B^2 - R^2) / lambda`, and the whole deformation has three unknowns: the
+//! outer radius `b`, the axial stretch `lambda` and the twist per reference length `gamma`.
+//! With `F = diag-ish[r', r/R, lambda] + r gamma e_theta (x) E_Z`,
+//! `I1 = r'^2 + (r/R)^2 + (r gamma)^2 + lambda^2`.
+//!
+//! # Energy and equilibrium
+//! Per unit reference length, the potential energy is
+//! `Pi = 2 pi int_A^B W(I1, I2) R dR + 2 pi B sum_f k_f (lambda_f - 1)^2 / 2 - p pi a^2 lambda`,
+//! where the last term is the work of the pressure on the cavity including the end caps
+//! (closed ends: end-cap force `p pi a^2`), and the ends are free and torque-free. The wall
+//! integral is evaluated with Gauss-Legendre quadrature on `wall_layers` sub-layers of three
+//! points each (the "reduced FE": exact kinematics, numerical integration through the wall).
+//! Equilibrium is a stationary point of `Pi`; it is stable when the Hessian is positive
+//! definite. The gradient and Hessian come from forward-mode dual numbers (num-dual), so the
+//! Newton tangent is exact for every strain-energy law.
+//!
+//! # Contact
+//! A surrounding tube of radius `R_t` is a unilateral constraint `b <= R_t`. In contact the
+//! unknowns are `lambda, gamma` with `b = R_t`, and the contact pressure is the multiplier
+//! `p_c = -dPi/db / (2 pi b lambda) >= 0`. Contact is frictionless for the deformation; the
+//! holding force uses a friction coefficient given by the caller.
+//!
+//! # Path following
+//! Pressure continuation with a tangent predictor (`dx/dp = H^-1 dV/dx`) and a Newton
+//! corrector. A step is accepted only if the corrector converges quickly, without damping,
+//! close to the predictor, at a positive-definite Hessian; otherwise the step is halved.
+//! When the step collapses the segment has reached a limit point; when `b/B` exceeds
+//! [`Numerics::max_radial_stretch`] the inflation has run away. Both come back as
+//! [`SolveError::Unstable`], never as numbers from another branch.
+
+use crate::material::StrainEnergy;
+use crate::params::{
+    ActuatorParams, MAX_FIBER_FAMILIES, MAX_WALL_LAYERS, Numerics, ParamError,
+};
+use nalgebra::{Matrix2, Matrix3, SVector, Vector2, Vector3};
+use num_dual::{Dual2SVec64, DualNum, hessian};
+use std::f64::consts::PI;
+
+const MAX_QP: usize = 3 * MAX_WALL_LAYERS;
+/// Largest Newton step on any scaled unknown before the step counts as damped.
+const MAX_NEWTON_STEP: f64 = 0.2;
+/// Largest predictor move on any scaled unknown per continuation step.
+const MAX_PREDICTOR_STEP: f64 = 0.08;
+/// Largest corrector move away from the predictor for a step to count as on-path.
+const MAX_CORRECTOR_JUMP: f64 = 0.05;
+/// Corrector iterations above which a continuation step is retried smaller.
+const ACCEPT_ITERATIONS: usize = 10;
+/// Continuation attempts per solve before giving up.
+const MAX_CONTINUATION_STEPS: usize = 400;
+/// Smallest continuation step, as a fraction of the shear modulus.
+const MIN_STEP_SCALED: f64 = 1e-9;
+
+/// A converged equilibrium in the solver's own scaled unknowns; pass it back to warm-start.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct State {
+    /// Pressure of this equilibrium (Pa).
+    pub pressure_pa: f64,
+    /// `[b/B, lambda, gamma*B]`.
+    x: [f64; 3],
+    /// Derivative of `x` with respect to pressure (1/Pa), for the predictor.
+    dxdp: [f64; 3],
+    /// Whether the outer surface is on the tube.
+    in_contact: bool,
+}
+
+impl State {
+    /// Whether the segment presses on the tube in this state.
+    pub fn in_contact(&self) -> bool {
+        self.in_contact
+    }
+}
+
+/// Derivatives of the outputs with respect to pressure (per Pa).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Sensitivity {
+    /// d(axial stretch)/dp.
+    pub axial_stretch: f64,
+    /// d(radial stretch b/B)/dp.
+    pub radial_stretch: f64,
+    /// d(twist per deformed length)/dp (rad/m/Pa).
+    pub twist_rad_per_m: f64,
+    /// d(end twist angle)/dp (rad/Pa).
+    pub twist_angle_rad: f64,
+    /// d(outer diameter)/dp (m/Pa).
+    pub outer_diameter_m: f64,
+    /// d(cavity volume)/dp (m^3/Pa): the segment's pneumatic compliance.
+    pub cavity_volume_m3: f64,
+    /// d(contact pressure)/dp (dimensionless).
+    pub contact_pressure_pa: f64,
+    /// d(contact normal force)/dp (N/Pa).
+    pub contact_normal_force_n: f64,
+}
+
+/// Everything the model predicts at one pressure.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Response {
+    /// Gauge pressure (Pa).
+    pub pressure_pa: f64,
+    /// `l / L`.
+    pub axial_stretch: f64,
+    /// `b / B` of the outer surface.
+    pub radial_stretch: f64,
+    /// Right-handed twist about +Z per unit deformed length (rad/m).
+    pub twist_rad_per_m: f64,
+    /// Rotation of the free end relative to the fixed end (rad).
+    pub twist_angle_rad: f64,
+    /// Deformed outer diameter (m).
+    pub outer_diameter_m: f64,
+    /// Deformed inner radius (m).
+    pub inner_radius_m: f64,
+    /// Deformed length (m).
+    pub length_m: f64,
+    /// Cavity volume of the uniformly deformed tube, `pi a^2 l` (m^3).
+    pub cavity_volume_m3: f64,
+    /// Number of valid entries in the fiber arrays.
+    pub fiber_count: usize,
+    /// Stretch of each fiber family.
+    pub fiber_stretch: [f64; MAX_FIBER_FAMILIES],
+    /// Tension in one strand of each family (N).
+    pub fiber_tension_n: [f64; MAX_FIBER_FAMILIES],
+    /// Pressure of the tube wall on the segment (Pa); 0 out of contact.
+    pub contact_pressure_pa: f64,
+    /// Length of segment in contact with the tube (m).
+    pub contact_length_m: f64,
+    /// Total normal force between segment and tube (N).
+    pub contact_normal_force_n: f64,
+    /// Derivatives with respect to pressure.
+    pub d_dp: Sensitivity,
+    /// Smallest eigenvalue of the scaled Hessian: a stability margin that tends to zero at
+    /// a limit point.
+    pub stability_margin: f64,
+    /// The converged state, for warm starts.
+    pub state: State,
+}
+
+impl Response {
+    /// Axial force the tube can resist by friction before the segment slips (N).
+    pub fn anchoring_force_n(&self, friction_coefficient: f64) -> f64 {
+        friction_coefficient * self.contact_normal_force_n
+    }
+}
+
+/// Kind of loss of stability.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Instability {
+    /// The pressure-deformation path has a maximum: above it there is no nearby equilibrium
+    /// and the segment would snap.
+    LimitPoint,
+    /// The radial stretch grows without bound (balloon-like run-away inflation).
+    RunAway,
+}
+
+impl std::fmt::Display for Instability {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::LimitPoint => "limit point",
+            Self::RunAway => "run-away inflation",
+        })
+    }
+}
+
+/// Why a forward solve gave no equilibrium.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum SolveError {
+    /// The pressure is negative or not a number.
+    #[error("pressure must be a finite gauge pressure >= 0 Pa, got {0}")]
+    InvalidPressure(f64),
+    /// The stable branch from rest ends below the requested pressure.
+    #[error(
+        "no stable equilibrium at {requested_pa:.0} Pa: {kind} above {last_stable_pressure_pa:.0} Pa"
+    )]
+    Unstable {
+        /// What kind of instability.
+        kind: Instability,
+        /// Highest pressure at which a stable equilibrium was found (Pa).
+        last_stable_pressure_pa: f64,
+        /// The pressure asked for (Pa).
+        requested_pa: f64,
+    },
+    /// The corrector failed for a reason other than instability (e.g. unloading past a
+    /// snap-back); should not happen on the loading branch.
+    #[error("solver did not converge at {pressure_pa:.0} Pa")]
+    NotConverged {
+        /// Pressure of the failed step (Pa).
+        pressure_pa: f64,
+    },
+}
+
+#[derive(Clone, Copy)]
+struct Corrected {
+    x: [f64; 3],
+    g: Vector3<f64>,
+    h: Matrix3<f64>,
+    iterations: usize,
+    damped: bool,
+}
+
+/// One fiber-reinforced segment, ready to solve. Construction precomputes the quadrature
+/// and scaled constants; solving never allocates.
+#[derive(Clone, Debug)]
+pub struct Actuator {
+    params: ActuatorParams,
+    numerics: Numerics,
+    mu_ref_pa: f64,
+    outer_radius_m: f64,
+    /// `1 - (A/B)^2`.
+    wall_c: f64,
+    nq: usize,
+    /// `(R/B)^2` at each quadrature point.
+    q_r2: [f64; MAX_QP],
+    /// `1 - (R/B)^2`.
+    q_c: [f64; MAX_QP],
+    /// `2 pi w (R/B) / mu_ref` folded weight.
+    q_w: [f64; MAX_QP],
+    nf: usize,
+    f_cos: [f64; MAX_FIBER_FAMILIES],
+    f_sin: [f64; MAX_FIBER_FAMILIES],
+    /// `2 pi k / (mu_ref B) / 2`.
+    f_kappa: [f64; MAX_FIBER_FAMILIES],
+    tube_rb: Option<f64>,
+    rest: State,
+}
+
+// 3-point Gauss-Legendre on [-1, 1].
+const GL3_X: [f64; 3] = [-0.774_596_669_241_483_4, 0.0, 0.774_596_669_241_483_4];
+const GL3_W: [f64; 3] = [5.0 / 9.0, 8.0 / 9.0, 5.0 / 9.0];
+
+impl Actuator {
+    /// Builds the model; fails with the first invalid parameter.
+    pub fn new(params: ActuatorParams, numerics: Numerics) -> Result<Self, ParamError> {
+        params.validate()?;
+        numerics.validate()?;
+        let mu = params.elastomer.initial_shear_modulus_pa();
+        let big_b = params.geometry.outer_radius_m();
+        let a0 = params.geometry.inner_radius_m / big_b;
+        let mut q_r2 = [0.0; MAX_QP];
+        let mut q_c = [0.0; MAX_QP];
+        let mut q_w = [0.0; MAX_QP];
+        let layers = numerics.wall_layers;
+        let h = (1.0 - a0) / layers as f64;
+        let mut nq = 0;
+        for l in 0..layers {
+            let lo = a0 + h * l as f64;
+            for k in 0..3 {
+                let r = lo + h * 0.5 * (GL3_X[k] + 1.0);
+                q_r2[nq] = r * r;
+                q_c[nq] = 1.0 - r * r;
+                q_w[nq] = 2.0 * PI * GL3_W[k] * h * 0.5 * r / mu;
+                nq += 1;
+            }
+        }
+        let mut f_cos = [0.0; MAX_FIBER_FAMILIES];
+        let mut f_sin = [0.0; MAX_FIBER_FAMILIES];
+        let mut f_kappa = [0.0; MAX_FIBER_FAMILIES];
+        for (i, f) in params.fibers.iter().enumerate() {
+            f_cos[i] = f.angle_rad.cos();
+            f_sin[i] = f.angle_rad.sin();
+            f_kappa[i] = PI * f.membrane_stiffness_n_per_m() / (mu * big_b);
+        }
+        let mut act = Self {
+            nf: params.fibers.len(),
+            tube_rb: params.tube.map(|t| t.inner_radius_m / big_b),
+            params,
+            numerics,
+            mu_ref_pa: mu,
+            outer_radius_m: big_b,
+            wall_c: 1.0 - a0 * a0,
+            nq,
+            q_r2,
+            q_c,
+            q_w,
+            f_cos,
+            f_sin,
+            f_kappa,
+            rest: State { pressure_pa: 0.0, x: [1.0, 1.0, 0.0], dxdp: [0.0; 3], in_contact: false },
+        };
+        let (_, _, h) = act.eval(&act.rest.x, 0.0);
+        let dx = h
+            .cholesky()
+            .map(|c| c.solve(&act.dvolume(&act.rest.x)))
+            .ok_or(ParamError::Invalid {
+                field: "params",
+                reason: "give an unloaded state that is not stable (check moduli)",
+            })?;
+        act.rest.dxdp = [dx[0] / mu, dx[1] / mu, dx[2] / mu];
+        // A tube that touches at rest: start in contact.
+        if let Some(rt) = act.tube_rb {
+            act.rest.in_contact = rt <= 1.0;
+        }
+        Ok(act)
+    }
+
+    /// The parameters this model was built from.
+    pub fn params(&self) -> &ActuatorParams {
+        &self.params
+    }
+
+    /// The numerical settings.
+    pub fn numerics(&self) -> &Numerics {
+        &self.numerics
+    }
+
+    /// The unloaded state (p = 0), the start of every path.
+    pub fn rest_state(&self) -> State {
+        self.rest
+    }
+
+    /// Scaled potential energy `Pi / (mu_ref B^2)` per unit reference length, generic over
+    /// the number type so duals give exact derivatives.
+    fn energy<D: DualNum<Primitive = f64> + Copy>(&self, x: [D; 3], p_scaled: f64) -> D {
+        let [b, lam, g] = x;
+        let inv_lam = lam.recip();
+        let inv_lam2 = inv_lam * inv_lam;
+        let lam2 = lam * lam;
+        let b2 = b * b;
+        let g2 = g * g;
+        let mat = &self.params.elastomer;
+        let uses_i2 = mat.uses_i2();
+        let mut u = D::zero();
+        for q in 0..self.nq {
+            let r2 = self.q_r2[q];
+            let s = b2 - inv_lam * self.q_c[q]; // (r/B)^2
+            let inv_s = s.recip();
+            let i1 = inv_s * inv_lam2 * r2 + s * (1.0 / r2) + s * g2 + lam2;
+            let i2 = if uses_i2 {
+                lam2 * s * (1.0 / r2) + inv_s * r2 + g2 * inv_lam2 * r2 + inv_lam2
+            } else {
+                D::from(3.0)
+            };
+            u += mat.energy_density(i1, i2) * self.q_w[q];
+        }
+        for f in 0..self.nf {
+            let hoop = b * (g * self.f_sin[f] + self.f_cos[f]);
+            let axial = lam * self.f_sin[f];
+            let lf = (hoop * hoop + axial * axial).sqrt();
+            let e = lf - 1.0;
+            u += e * e * self.f_kappa[f];
+        }
+        u - (b2 * lam - self.wall_c) * (PI * p_scaled)
+    }
+
+    /// Scaled energy, gradient and Hessian at `x`.
+    fn eval(&self, x: &[f64; 3], p_scaled: f64) -> (f64, Vector3<f64>, Matrix3<f64>) {
+        let v = SVector::<f64, 3>::from(*x);
+        hessian(
+            |y: SVector<Dual2SVec64<3>, 3>| self.energy([y[0], y[1], y[2]], p_scaled),
+            &v,
+        )
+    }
+
+    /// Gradient of the scaled cavity volume `V' = pi (b'^2 lambda - (1 - A'^2))`.
+    fn dvolume(&self, x: &[f64; 3]) -> Vector3<f64> {
+        Vector3::new(2.0 * PI * x[0] * x[1], PI * x[0] * x[0], 0.0)
+    }
+
+    fn admissible(&self, x: &[f64; 3]) -> bool {
+        let a2 = x[0] * x[0] - self.wall_c / x[1];
+        x.iter().all(|v| v.is_finite()) && x[1] > 1e-3 && x[0] > 0.0 && a2 > 1e-9
+    }
+
+    /// Newton corrector at fixed scaled pressure; `contact` pins `b/B`.
+    fn correct(&self, x0: [f64; 3], p_scaled: f64, contact: Option<f64>) -> Option<Corrected> {
+        let mut x = x0;
+        if let Some(rt) = contact {
+            x[0] = rt;
+        }
+        let mut damped = false;
+        for it in 0..self.numerics.max_newton_iterations {
+            if !self.admissible(&x) {
+                return None;
+            }
+            let (e, g, h) = self.eval(&x, p_scaled);
+            if !e.is_finite() || !g.iter().chain(h.iter()).all(|v| v.is_finite()) {
+                return None;
+            }
+            let dx = match contact {
+                None => solve_sym3(&h, &-g)?,
+                Some(_) => {
+                    let hr = Matrix2::new(h[(1, 1)], h[(1, 2)], h[(2, 1)], h[(2, 2)]);
+                    let r = hr.lu().solve(&Vector2::new(-g[1], -g[2]))?;
+                    Vector3::new(0.0, r[0], r[1])
+                }
+            };
+            let mut step = dx;
+            let n = step.amax();
+            if !n.is_finite() {
+                return None;
+            }
+            if n > MAX_NEWTON_STEP {
+                step *= MAX_NEWTON_STEP / n;
+                damped = true;
+            }
+            let mut t = 1.0;
+            let mut xt;
+            loop {
+                xt = [x[0] + t * step[0], x[1] + t * step[1], x[2] + t * step[2]];
+                if self.admissible(&xt) && self.energy(xt, p_scaled).is_finite() {
+                    break;
+                }
+                t *= 0.5;
+                damped = true;
+                if t < 1e-6 {
+                    return None;
+                }
+            }
+            x = xt;
+            if t * n <= self.numerics.step_tolerance {
+                // First-order update of the gradient to the final point (it feeds the
+                // contact multiplier).
+                let g1 = g + h * (step * t);
+                return Some(Corrected { x, g: g1, h, iterations: it + 1, damped });
+            }
+        }
+        None
+    }
+
+    /// Equilibrium at one pressure near `pred`, choosing free or contact.
+    fn equilibrium(&self, p_scaled: f64, pred: [f64; 3]) -> Option<(Corrected, bool, f64)> {
+        let contact_solve = |x0: [f64; 3], rt: f64| {
+            let c = self.correct(x0, p_scaled, Some(rt))?;
+            let pc = -c.g[0] / (2.0 * PI * c.x[0] * c.x[1]);
+            Some((c, pc))
+        };
+        match self.tube_rb {
+            Some(rt) if pred[0] >= rt => {
+                let (c, pc) = contact_solve(pred, rt)?;
+                if pc >= 0.0 {
+                    return Some((c, true, pc));
+                }
+                let f = self.correct(pred, p_scaled, None)?;
+                (f.x[0] <= rt).then_some((f, false, 0.0))
+            }
+            Some(rt) => {
+                let f = self.correct(pred, p_scaled, None)?;
+                if f.x[0] <= rt {
+                    return Some((f, false, 0.0));
+                }
+                let (c, pc) = contact_solve(f.x, rt)?;
+                (pc >= 0.0).then_some((c, true, pc))
+            }
+            None => self.correct(pred, p_scaled, None).map(|f| (f, false, 0.0)),
+        }
+    }
+
+    /// Solves at `pressure_pa` by continuation from `start` (any earlier state of this
+    /// actuator). Never allocates.
+    pub fn solve_from(&self, start: &State, pressure_pa: f64) -> Result<Response, SolveError> {
+        if !pressure_pa.is_finite() || pressure_pa < 0.0 {
+            return Err(SolveError::InvalidPressure(pressure_pa));
+        }
+        match self.continuation(start, pressure_pa) {
+            Err(SolveError::NotConverged { .. }) if start != &self.rest => {
+                // A foreign or stale warm start: fall back to the path from rest.
+                self.continuation(&self.rest, pressure_pa)
+            }
+            r => r,
+        }
+    }
+
+    /// Solves at `pressure_pa` along the loading path from rest.
+    pub fn solve(&self, pressure_pa: f64) -> Result<Response, SolveError> {
+        self.solve_from(&self.rest, pressure_pa)
+    }
+
+    fn continuation(&self, start: &State, pressure_pa: f64) -> Result<Response, SolveError> {
+        let mu = self.mu_ref_pa;
+        let target = pressure_pa / mu;
+        let mut cur_p = start.pressure_pa / mu;
+        let mut cur_x = start.x;
+        let mut cur_dx = start.dxdp.map(|v| v * mu);
+        let mut h = target - cur_p;
+        let unstable = |kind, last: f64| SolveError::Unstable {
+            kind,
+            last_stable_pressure_pa: last * mu,
+            requested_pa: pressure_pa,
+        };
+        for _ in 0..MAX_CONTINUATION_STEPS {
+            let remaining = target - cur_p;
+            let mut step = if remaining.abs() <= h.abs() { remaining } else { h };
+            // Keep the predictor on the path.
+            let move_max = cur_dx.iter().fold(0.0f64, |m, v| m.max(v.abs())) * step.abs();
+            if move_max > MAX_PREDICTOR_STEP {
+                step *= MAX_PREDICTOR_STEP / move_max;
+            }
+            let pt = cur_p + step;
+            let pred = [0, 1, 2].map(|i| cur_x[i] + cur_dx[i] * step);
+            let accepted = self.equilibrium(pt, pred).and_then(|(c, contact, pc)| {
+                let jump = (0..3).fold(0.0f64, |m, i| m.max((c.x[i] - pred[i]).abs()));
+                let ok = !c.damped && c.iterations <= ACCEPT_ITERATIONS && jump <= MAX_CORRECTOR_JUMP;
+                if !ok {
+                    return None;
+                }
+                self.response(pt * mu, &c, contact, pc)
+            });
+            match accepted {
+                Some(r) => {
+                    if r.radial_stretch > self.numerics.max_radial_stretch {
+                        return Err(unstable(Instability::RunAway, cur_p));
+                    }
+                    cur_p = pt;
+                    cur_x = r.state.x;
+                    cur_dx = r.state.dxdp.map(|v| v * mu);
+                    if pt == target {
+                        return Ok(r);
+                    }
+                    h = step * 2.0;
+                }
+                None => {
+                    h = step * 0.5;
+                    if h.abs() < MIN_STEP_SCALED {
+                        return if step > 0.0 {
+                            Err(unstable(Instability::LimitPoint, cur_p))
+                        } else {
+                            Err(SolveError::NotConverged { pressure_pa: pt * mu })
+                        };
+                    }
+                }
+            }
+        }
+        Err(SolveError::NotConverged { pressure_pa })
+    }
+
+    /// Outputs at a converged point; `None` if it is not stable.
+    fn response(&self, pressure_pa: f64, c: &Corrected, contact: bool, pc_scaled: f64) -> Option<Response> {
+        let mu = self.mu_ref_pa;
+        let big_b = self.outer_radius_m;
+        let len = self.params.geometry.length_m;
+        let [b, lam, g] = c.x;
+        let dv = self.dvolume(&c.x);
+        // Tangent dx/dp' and stability margin, free or with b pinned.
+        let (dx, margin, dpc) = if contact {
+            let hr = Matrix2::new(c.h[(1, 1)], c.h[(1, 2)], c.h[(2, 1)], c.h[(2, 2)]);
+            let eig = hr.symmetric_eigenvalues();
+            let margin = eig.min();
+            if margin <= 0.0 {
+                return None;
+            }
+            let r = hr.cholesky()?.solve(&Vector2::new(dv[1], dv[2]));
+            let dxr = Vector3::new(0.0, r[0], r[1]);
+            // p_c' = -g_b / (2 pi b lambda); differentiate along the path.
+            let dgb = (c.h.row(0) * dxr)[0] - dv[0];
+            let dpc = -(dgb / (2.0 * PI * b * lam) - c.g[0] / (2.0 * PI * b * lam * lam) * dxr[1]);
+            (dxr, margin, dpc)
+        } else {
+            let margin = c.h.symmetric_eigenvalues().min();
+            if margin <= 0.0 {
+                return None;
+            }
+            (c.h.cholesky()?.solve(&dv), margin, 0.0)
+        };
+        let dxdp = [dx[0] / mu, dx[1] / mu, dx[2] / mu];
+        let a2 = b * b - self.wall_c / lam;
+        let twist = g / (big_b * lam);
+        let mut fiber_stretch = [0.0; MAX_FIBER_FAMILIES];
+        let mut fiber_tension_n = [0.0; MAX_FIBER_FAMILIES];
+        for (i, f) in self.params.fibers.iter().enumerate() {
+            let hoop = b * (self.f_cos[i] + g * self.f_sin[i]);
+            let axial = lam * self.f_sin[i];
+            fiber_stretch[i] = (hoop * hoop + axial * axial).sqrt();
+            fiber_tension_n[i] = f.modulus_pa * f.strand_area_m2() * (fiber_stretch[i] - 1.0);
+        }
+        let frac = self.params.contact_length_fraction;
+        let (pc, lc) = if contact { (pc_scaled * mu, frac * lam * len) } else { (0.0, 0.0) };
+        let circ = 2.0 * PI * b * big_b;
+        let d_pc = dpc; // dp_c'/dp' == dp_c/dp
+        let d_lc = if contact { frac * len * dxdp[1] } else { 0.0 };
+        Some(Response {
+            pressure_pa,
+            axial_stretch: lam,
+            radial_stretch: b,
+            twist_rad_per_m: twist,
+            twist_angle_rad: g * len / big_b,
+            outer_diameter_m: 2.0 * b * big_b,
+            inner_radius_m: a2.sqrt() * big_b,
+            length_m: lam * len,
+            cavity_volume_m3: PI * a2 * lam * big_b * big_b * len,
+            fiber_count: self.nf,
+            fiber_stretch,
+            fiber_tension_n,
+            contact_pressure_pa: pc,
+            contact_length_m: lc,
+            contact_normal_force_n: pc * circ * lc,
+            d_dp: Sensitivity {
+                axial_stretch: dxdp[1],
+                radial_stretch: dxdp[0],
+                twist_rad_per_m: (dxdp[2] * lam - g * dxdp[1]) / (big_b * lam * lam),
+                twist_angle_rad: dxdp[2] * len / big_b,
+                outer_diameter_m: 2.0 * big_b * dxdp[0],
+                cavity_volume_m3: (dv[0] * dxdp[0] + dv[1] * dxdp[1]) * big_b * big_b * len,
+                contact_pressure_pa: d_pc,
+                contact_normal_force_n: circ * (d_pc * lc + pc * d_lc),
+            },
+            stability_margin: margin,
+            state: State { pressure_pa, x: c.x, dxdp, in_contact: contact },
+        })
+    }
+
+    /// Follows the loading path through `pressures_pa` (any order; ascending is fastest),
+    /// writing one result per pressure into `out` (which must be as long). Never allocates.
+    pub fn sweep_into(&self, pressures_pa: &[f64], out: &mut [Result<Response, SolveError>]) {
+        let mut cur = self.rest;
+        let mut limit: Option<SolveError> = None;
+        for (p, slot) in pressures_pa.iter().zip(out.iter_mut()) {
+            if let Some(SolveError::Unstable { kind, last_stable_pressure_pa, .. }) = limit {
+                if *p > last_stable_pressure_pa {
+                    *slot = Err(SolveError::Unstable { kind, last_stable_pressure_pa, requested_pa: *p });
+                    continue;
+                }
+            }
+            *slot = self.solve_from(&cur, *p);
+            match slot {
+                Ok(r) => cur = r.state,
+                Err(e @ SolveError::Unstable { .. }) => limit = Some(*e),
+                Err(_) => {}
+            }
+        }
+    }
+
+    /// [`Actuator::sweep_into`] returning a new vector.
+    pub fn sweep(&self, pressures_pa: &[f64]) -> Vec<Result<Response, SolveError>> {
+        let mut out = vec![Err(SolveError::NotConverged { pressure_pa: f64::NAN }); pressures_pa.len()];
+        self.sweep_into(pressures_pa, &mut out);
+        out
+    }
+
+    /// Gradient of the scaled energy at a state (for tests of the tangent).
+    #[doc(hidden)]
+    pub fn debug_gradient(&self, x: [f64; 3], pressure_pa: f64) -> [f64; 3] {
+        let (_, g, _) = self.eval(&x, pressure_pa / self.mu_ref_pa);
+        [g[0], g[1], g[2]]
+    }
+
+    /// Hessian of the scaled energy at a state (for tests of the tangent).
+    #[doc(hidden)]
+    pub fn debug_hessian(&self, x: [f64; 3], pressure_pa: f64) -> [[f64; 3]; 3] {
+        let (_, _, h) = self.eval(&x, pressure_pa / self.mu_ref_pa);
+        [0, 1, 2].map(|i| [0, 1, 2].map(|j| h[(i, j)]))
+    }
+
+    /// Scaled energy at a state (for tests of the tangent).
+    #[doc(hidden)]
+    pub fn debug_energy(&self, x: [f64; 3], pressure_pa: f64) -> f64 {
+        self.energy(x, pressure_pa / self.mu_ref_pa)
+    }
+
+    /// The scaled unknowns `[b/B, lambda, gamma B]` of a state.
+    pub fn unknowns(state: &State) -> [f64; 3] {
+        state.x
+    }
+}
+
+/// Solves a symmetric 3x3 system, preferring Cholesky and falling back to LU when the
+/// matrix is indefinite away from equilibrium.
+fn solve_sym3(h: &Matrix3<f64>, rhs: &Vector3<f64>) -> Option<Vector3<f64>> {
+    if let Some(c) = h.cholesky() {
+        return Some(c.solve(rhs));
+    }
+    h.lu().solve(rhs)
+}
