@@ -1,1 +1,286 @@
-//! tmp
+//! Design-space exploration over fiber angles: the search the paper does by hand with its
+//! Fig. 2a ("most twist with little change in radius", "similar twist, one extends and one
+//! contracts").
+//!
+//! Every design on a grid of one or two fiber angles is solved at one pressure; designs
+//! that break a bound or lose stability are dropped; the rest are ranked by the goal. Work is
+//! split over scoped threads (pure computation, no I/O); progress is reported through a
+//! callback so the caller can draw a bar.
+
+use crate::Numerics;
+use crate::params::{ActuatorParams, FiberFamily};
+use crate::solver::{Actuator, Response, SolveError};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// A scalar the search can rank or bound.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Quantity {
+    /// `l/L`.
+    AxialStretch,
+    /// `b/B`.
+    RadialStretch,
+    /// `|b/B - 1|`.
+    RadialChange,
+    /// `|l/L - 1|`.
+    AxialChange,
+    /// Signed twist (rad/m).
+    Twist,
+    /// `|twist|` (rad/m).
+    AbsTwist,
+}
+
+impl Quantity {
+    /// Value of the quantity in a response.
+    pub fn of(&self, r: &Response) -> f64 {
+        match self {
+            Self::AxialStretch => r.axial_stretch,
+            Self::RadialStretch => r.radial_stretch,
+            Self::RadialChange => (r.radial_stretch - 1.0).abs(),
+            Self::AxialChange => (r.axial_stretch - 1.0).abs(),
+            Self::Twist => r.twist_rad_per_m,
+            Self::AbsTwist => r.twist_rad_per_m.abs(),
+        }
+    }
+
+    /// Parses the command-line spelling (`axial-stretch`, `radial-change`, `abs-twist`, ...).
+    pub fn parse(s: &str) -> Option<Self> {
+        Some(match s {
+            "axial-stretch" => Self::AxialStretch,
+            "radial-stretch" => Self::RadialStretch,
+            "radial-change" => Self::RadialChange,
+            "axial-change" => Self::AxialChange,
+            "twist" => Self::Twist,
+            "abs-twist" => Self::AbsTwist,
+            _ => return None,
+        })
+    }
+
+    /// Every spelling [`Quantity::parse`] accepts.
+    pub const NAMES: &'static [&'static str] = &[
+        "axial-stretch",
+        "radial-stretch",
+        "radial-change",
+        "axial-change",
+        "twist",
+        "abs-twist",
+    ];
+}
+
+/// What to optimise.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Goal {
+    /// Largest value first.
+    Maximize(Quantity),
+    /// Smallest value first.
+    Minimize(Quantity),
+}
+
+impl Goal {
+    fn score(&self, r: &Response) -> f64 {
+        match self {
+            Self::Maximize(q) => q.of(r),
+            Self::Minimize(q) => -q.of(r),
+        }
+    }
+}
+
+/// `min <= quantity <= max`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bound {
+    /// Bounded quantity.
+    pub quantity: Quantity,
+    /// Lower bound (may be -inf).
+    pub min: f64,
+    /// Upper bound (may be +inf).
+    pub max: f64,
+}
+
+/// A design search.
+#[derive(Clone, Debug)]
+pub struct DesignQuery {
+    /// Geometry, elastomer and tube; the first fiber family gives the fiber properties
+    /// (modulus, diameter, density) every candidate family uses.
+    pub template: ActuatorParams,
+    /// 1 or 2 fiber families.
+    pub families: usize,
+    /// Grid spacing of the angles (degrees); angles run over [-90, 90].
+    pub angle_step_deg: f64,
+    /// Pressure at which designs are compared (Pa).
+    pub pressure_pa: f64,
+    /// Ranking.
+    pub goal: Goal,
+    /// Constraints every kept design satisfies.
+    pub bounds: Vec<Bound>,
+    /// How many designs to keep.
+    pub top: usize,
+    /// Solver settings.
+    pub numerics: Numerics,
+    /// Worker threads (0 = all cores).
+    pub threads: usize,
+}
+
+/// One evaluated design.
+#[derive(Clone, Debug)]
+pub struct Design {
+    /// Fiber angles (degrees).
+    pub angles_deg: Vec<f64>,
+    /// Model response at the query pressure.
+    pub response: Response,
+    /// Goal value (larger is better; minimised goals are negated).
+    pub score: f64,
+}
+
+/// Result of a search.
+#[derive(Clone, Debug)]
+pub struct DesignReport {
+    /// Best designs, best first.
+    pub best: Vec<Design>,
+    /// Designs evaluated.
+    pub evaluated: usize,
+    /// Designs that met every bound.
+    pub feasible: usize,
+    /// Designs with no stable equilibrium at the query pressure.
+    pub unstable: usize,
+}
+
+/// A search that cannot run.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum DesignError {
+    /// Bad query.
+    #[error("design query: {0}")]
+    Invalid(&'static str),
+    /// The template actuator is invalid.
+    #[error(transparent)]
+    Params(#[from] crate::ParamError),
+}
+
+impl DesignQuery {
+    /// All candidate angle sets: single angles, or unordered pairs (a1 <= a2).
+    pub fn candidates(&self) -> Result<Vec<Vec<f64>>, DesignError> {
+        let step = self.angle_step_deg;
+        if !(step.is_finite() && step > 0.0 && step <= 90.0) {
+            return Err(DesignError::Invalid(
+                "angle step must be in (0, 90] degrees",
+            ));
+        }
+        let n = (180.0 / step).floor() as usize;
+        let grid: Vec<f64> = (0..=n).map(|i| -90.0 + step * i as f64).collect();
+        Ok(match self.families {
+            1 => grid.iter().map(|&a| vec![a]).collect(),
+            2 => {
+                let mut v = Vec::with_capacity(grid.len() * (grid.len() + 1) / 2);
+                for (i, &a) in grid.iter().enumerate() {
+                    for &b in &grid[i..] {
+                        v.push(vec![a, b]);
+                    }
+                }
+                v
+            }
+            _ => return Err(DesignError::Invalid("families must be 1 or 2")),
+        })
+    }
+}
+
+/// Runs the search; `progress(done)` is called from worker threads as designs finish.
+pub fn search(
+    q: &DesignQuery,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<DesignReport, DesignError> {
+    q.template.validate()?;
+    if !(q.pressure_pa.is_finite() && q.pressure_pa >= 0.0) {
+        return Err(DesignError::Invalid("pressure must be finite and >= 0"));
+    }
+    if q.top == 0 {
+        return Err(DesignError::Invalid("top must be at least 1"));
+    }
+    let cands = q.candidates()?;
+    let fiber = q.template.fibers[0];
+    let threads = if q.threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        q.threads
+    };
+    let chunk = cands.len().div_ceil(threads).max(1);
+    let done = AtomicUsize::new(0);
+    let mut partials = Vec::new();
+    std::thread::scope(|s| {
+        let handles: Vec<_> = cands
+            .chunks(chunk)
+            .map(|part| {
+                let done = &done;
+                s.spawn(move || {
+                    let mut best: Vec<Design> = Vec::new();
+                    let (mut feasible, mut unstable) = (0usize, 0usize);
+                    let mut params = q.template.clone();
+                    for angles in part {
+                        params.fibers = angles
+                            .iter()
+                            .map(|a| FiberFamily {
+                                angle_rad: a.to_radians(),
+                                ..fiber
+                            })
+                            .collect();
+                        let r = Actuator::new(params.clone(), q.numerics)
+                            .map_err(|_| SolveError::NotConverged {
+                                pressure_pa: q.pressure_pa,
+                            })
+                            .and_then(|act| act.solve(q.pressure_pa));
+                        match r {
+                            Ok(r) => {
+                                let ok = q.bounds.iter().all(|b| {
+                                    let v = b.quantity.of(&r);
+                                    v >= b.min && v <= b.max
+                                });
+                                if ok {
+                                    feasible += 1;
+                                    insert_top(
+                                        &mut best,
+                                        Design {
+                                            angles_deg: angles.clone(),
+                                            response: r,
+                                            score: q.goal.score(&r),
+                                        },
+                                        q.top,
+                                    );
+                                }
+                            }
+                            Err(_) => unstable += 1,
+                        }
+                        let n = done.fetch_add(1, Ordering::Relaxed) + 1;
+                        if n.is_multiple_of(64) {
+                            progress(n);
+                        }
+                    }
+                    (best, feasible, unstable)
+                })
+            })
+            .collect();
+        for h in handles {
+            partials.push(h.join().expect("design worker panicked"));
+        }
+    });
+    progress(cands.len());
+    let mut best = Vec::new();
+    let (mut feasible, mut unstable) = (0, 0);
+    for (b, f, u) in partials {
+        feasible += f;
+        unstable += u;
+        for d in b {
+            insert_top(&mut best, d, q.top);
+        }
+    }
+    Ok(DesignReport {
+        best,
+        evaluated: cands.len(),
+        feasible,
+        unstable,
+    })
+}
+
+fn insert_top(best: &mut Vec<Design>, d: Design, top: usize) {
+    let pos = best.partition_point(|x| x.score >= d.score);
+    if pos < top {
+        best.insert(pos, d);
+        best.truncate(top);
+    }
+}

@@ -25,10 +25,10 @@ pub mod material;
 pub mod params;
 pub mod solver;
 
-
+pub use characteristic::{Characteristic, InverseError, Target};
 pub use material::{Elastomer, Gent, MooneyRivlin, NeoHookean, StrainEnergy};
 pub use params::{
-    ActuatorParams, FiberFamily, FitParameter, Geometry, MAX_FIBER_FAMILIES, Numerics,
-    ParamError, Tube,
+    ActuatorParams, FiberFamily, FitParameter, Geometry, MAX_FIBER_FAMILIES, Numerics, ParamError,
+    Tube,
 };
 pub use solver::{Actuator, Instability, Response, Sensitivity, SolveError, State};

@@ -27,7 +27,11 @@ impl Geometry {
 
     /// The paper's characterisation actuators: inner radius 6.35 mm, wall 2 mm, 165 mm long.
     pub fn paper_characterisation() -> Self {
-        Self { inner_radius_m: 6.35e-3, wall_m: 2.0e-3, length_m: 165e-3 }
+        Self {
+            inner_radius_m: 6.35e-3,
+            wall_m: 2.0e-3,
+            length_m: 165e-3,
+        }
     }
 }
 
@@ -121,12 +125,15 @@ impl ActuatorParams {
             return Err(ParamError::NoFibers);
         }
         if self.fibers.len() > MAX_FIBER_FAMILIES {
-            return Err(ParamError::TooManyFibers { count: self.fibers.len() });
+            return Err(ParamError::TooManyFibers {
+                count: self.fibers.len(),
+            });
         }
         for f in &self.fibers {
-            if !f.angle_rad.is_finite() || f.angle_rad.abs() > std::f64::consts::FRAC_PI_2 + 1e-12
-            {
-                return Err(ParamError::AngleOutOfRange { value_deg: f.angle_rad.to_degrees() });
+            if !f.angle_rad.is_finite() || f.angle_rad.abs() > std::f64::consts::FRAC_PI_2 + 1e-12 {
+                return Err(ParamError::AngleOutOfRange {
+                    value_deg: f.angle_rad.to_degrees(),
+                });
             }
             positive("fibers.modulus_pa", f.modulus_pa)?;
             positive("fibers.diameter_m", f.diameter_m)?;

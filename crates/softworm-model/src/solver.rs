@@ -35,9 +35,7 @@
 //! [`SolveError::Unstable`], never as numbers from another branch.
 
 use crate::material::StrainEnergy;
-use crate::params::{
-    ActuatorParams, MAX_FIBER_FAMILIES, MAX_WALL_LAYERS, Numerics, ParamError,
-};
+use crate::params::{ActuatorParams, MAX_FIBER_FAMILIES, MAX_WALL_LAYERS, Numerics, ParamError};
 use nalgebra::{Matrix2, Matrix3, SVector, Vector2, Vector3};
 use num_dual::{Dual2SVec64, DualNum, hessian};
 use std::f64::consts::PI;
@@ -278,7 +276,12 @@ impl Actuator {
             f_cos,
             f_sin,
             f_kappa,
-            rest: State { pressure_pa: 0.0, x: [1.0, 1.0, 0.0], dxdp: [0.0; 3], in_contact: false },
+            rest: State {
+                pressure_pa: 0.0,
+                x: [1.0, 1.0, 0.0],
+                dxdp: [0.0; 3],
+                in_contact: false,
+            },
         };
         let (_, _, h) = act.eval(&act.rest.x, 0.0);
         let dx = h
@@ -414,7 +417,13 @@ impl Actuator {
                 // First-order update of the gradient to the final point (it feeds the
                 // contact multiplier).
                 let g1 = g + h * (step * t);
-                return Some(Corrected { x, g: g1, h, iterations: it + 1, damped });
+                return Some(Corrected {
+                    x,
+                    g: g1,
+                    h,
+                    iterations: it + 1,
+                    damped,
+                });
             }
         }
         None
@@ -482,7 +491,11 @@ impl Actuator {
         };
         for _ in 0..MAX_CONTINUATION_STEPS {
             let remaining = target - cur_p;
-            let mut step = if remaining.abs() <= h.abs() { remaining } else { h };
+            let mut step = if remaining.abs() <= h.abs() {
+                remaining
+            } else {
+                h
+            };
             // Keep the predictor on the path.
             let move_max = cur_dx.iter().fold(0.0f64, |m, v| m.max(v.abs())) * step.abs();
             if move_max > MAX_PREDICTOR_STEP {
@@ -492,7 +505,8 @@ impl Actuator {
             let pred = [0, 1, 2].map(|i| cur_x[i] + cur_dx[i] * step);
             let accepted = self.equilibrium(pt, pred).and_then(|(c, contact, pc)| {
                 let jump = (0..3).fold(0.0f64, |m, i| m.max((c.x[i] - pred[i]).abs()));
-                let ok = !c.damped && c.iterations <= ACCEPT_ITERATIONS && jump <= MAX_CORRECTOR_JUMP;
+                let ok =
+                    !c.damped && c.iterations <= ACCEPT_ITERATIONS && jump <= MAX_CORRECTOR_JUMP;
                 if !ok {
                     return None;
                 }
@@ -517,7 +531,9 @@ impl Actuator {
                         return if step > 0.0 {
                             Err(unstable(Instability::LimitPoint, cur_p))
                         } else {
-                            Err(SolveError::NotConverged { pressure_pa: pt * mu })
+                            Err(SolveError::NotConverged {
+                                pressure_pa: pt * mu,
+                            })
                         };
                     }
                 }
@@ -527,7 +543,13 @@ impl Actuator {
     }
 
     /// Outputs at a converged point; `None` if it is not stable.
-    fn response(&self, pressure_pa: f64, c: &Corrected, contact: bool, pc_scaled: f64) -> Option<Response> {
+    fn response(
+        &self,
+        pressure_pa: f64,
+        c: &Corrected,
+        contact: bool,
+        pc_scaled: f64,
+    ) -> Option<Response> {
         let mu = self.mu_ref_pa;
         let big_b = self.outer_radius_m;
         let len = self.params.geometry.length_m;
@@ -566,7 +588,11 @@ impl Actuator {
             fiber_tension_n[i] = f.modulus_pa * f.strand_area_m2() * (fiber_stretch[i] - 1.0);
         }
         let frac = self.params.contact_length_fraction;
-        let (pc, lc) = if contact { (pc_scaled * mu, frac * lam * len) } else { (0.0, 0.0) };
+        let (pc, lc) = if contact {
+            (pc_scaled * mu, frac * lam * len)
+        } else {
+            (0.0, 0.0)
+        };
         let circ = 2.0 * PI * b * big_b;
         let d_pc = dpc; // dp_c'/dp' == dp_c/dp
         let d_lc = if contact { frac * len * dxdp[1] } else { 0.0 };
@@ -597,7 +623,12 @@ impl Actuator {
                 contact_normal_force_n: circ * (d_pc * lc + pc * d_lc),
             },
             stability_margin: margin,
-            state: State { pressure_pa, x: c.x, dxdp, in_contact: contact },
+            state: State {
+                pressure_pa,
+                x: c.x,
+                dxdp,
+                in_contact: contact,
+            },
         })
     }
 
@@ -607,11 +638,19 @@ impl Actuator {
         let mut cur = self.rest;
         let mut limit: Option<SolveError> = None;
         for (p, slot) in pressures_pa.iter().zip(out.iter_mut()) {
-            if let Some(SolveError::Unstable { kind, last_stable_pressure_pa, .. }) = limit {
-                if *p > last_stable_pressure_pa {
-                    *slot = Err(SolveError::Unstable { kind, last_stable_pressure_pa, requested_pa: *p });
-                    continue;
-                }
+            if let Some(SolveError::Unstable {
+                kind,
+                last_stable_pressure_pa,
+                ..
+            }) = limit
+                && *p > last_stable_pressure_pa
+            {
+                *slot = Err(SolveError::Unstable {
+                    kind,
+                    last_stable_pressure_pa,
+                    requested_pa: *p,
+                });
+                continue;
             }
             *slot = self.solve_from(&cur, *p);
             match slot {
@@ -624,7 +663,12 @@ impl Actuator {
 
     /// [`Actuator::sweep_into`] returning a new vector.
     pub fn sweep(&self, pressures_pa: &[f64]) -> Vec<Result<Response, SolveError>> {
-        let mut out = vec![Err(SolveError::NotConverged { pressure_pa: f64::NAN }); pressures_pa.len()];
+        let mut out = vec![
+            Err(SolveError::NotConverged {
+                pressure_pa: f64::NAN
+            });
+            pressures_pa.len()
+        ];
         self.sweep_into(pressures_pa, &mut out);
         out
     }

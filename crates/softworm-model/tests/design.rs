@@ -1,0 +1,79 @@
+//! The design search finds what the paper found by hand.
+
+use softworm_model::design::{Bound, DesignQuery, Goal, Quantity, search};
+use softworm_model::{ActuatorParams, Geometry, Numerics};
+
+fn query(families: usize, goal: Goal, bounds: Vec<Bound>) -> DesignQuery {
+    DesignQuery {
+        template: ActuatorParams::with_kevlar(Geometry::paper_characterisation(), &[0.0]),
+        families,
+        angle_step_deg: 1.0,
+        pressure_pa: 62e3,
+        goal,
+        bounds,
+        top: 5,
+        numerics: Numerics::default(),
+        threads: 2,
+    }
+}
+
+#[test]
+fn single_family_twist_peaks_between_20_and_40_degrees() {
+    let rep = search(
+        &query(1, Goal::Maximize(Quantity::AbsTwist), vec![]),
+        &|_| {},
+    )
+    .unwrap();
+    assert_eq!(rep.evaluated, 181);
+    let best = rep.best[0].angles_deg[0].abs();
+    assert!((20.0..=40.0).contains(&best), "{best}");
+    // Scores are sorted, best first.
+    assert!(rep.best.windows(2).all(|w| w[0].score >= w[1].score));
+}
+
+#[test]
+fn most_twist_with_small_radius_change_respects_the_bound() {
+    let bound = Bound {
+        quantity: Quantity::RadialChange,
+        min: 0.0,
+        max: 0.02,
+    };
+    let rep = search(
+        &query(2, Goal::Maximize(Quantity::AbsTwist), vec![bound]),
+        &|_| {},
+    )
+    .unwrap();
+    assert_eq!(rep.evaluated, 181 * 182 / 2);
+    assert!(rep.feasible > 0 && rep.feasible < rep.evaluated);
+    for d in &rep.best {
+        assert!((d.response.radial_stretch - 1.0).abs() <= 0.02);
+    }
+    // Beats every single-family design that meets the same bound.
+    let single = search(
+        &query(1, Goal::Maximize(Quantity::AbsTwist), vec![bound]),
+        &|_| {},
+    )
+    .unwrap();
+    assert!(rep.best[0].score >= single.best[0].score);
+    // And the paper's hand-picked 17/-67 is feasible but not better.
+    let paper = softworm_model::Actuator::new(
+        ActuatorParams::with_kevlar(Geometry::paper_characterisation(), &[17.0, -67.0]),
+        Numerics::default(),
+    )
+    .unwrap()
+    .solve(62e3)
+    .unwrap();
+    assert!(paper.twist_rad_per_m.abs() <= rep.best[0].score + 1e-9);
+}
+
+#[test]
+fn bad_queries_are_errors() {
+    let mut q = query(3, Goal::Minimize(Quantity::AxialStretch), vec![]);
+    assert!(search(&q, &|_| {}).is_err());
+    q.families = 1;
+    q.angle_step_deg = 0.0;
+    assert!(search(&q, &|_| {}).is_err());
+    q.angle_step_deg = 1.0;
+    q.pressure_pa = f64::NAN;
+    assert!(search(&q, &|_| {}).is_err());
+}
