@@ -81,6 +81,27 @@ impl Target {
     }
 }
 
+/// Outputs read off the tabulated path by cubic Hermite interpolation (no solve).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Interpolated {
+    /// Pressure (Pa).
+    pub pressure_pa: f64,
+    /// `l/L`.
+    pub axial_stretch: f64,
+    /// `b/B`.
+    pub radial_stretch: f64,
+    /// End twist angle (rad).
+    pub twist_angle_rad: f64,
+    /// Cavity volume (m^3).
+    pub cavity_volume_m3: f64,
+    /// `dV/dp` (m^3/Pa).
+    pub compliance_m3_per_pa: f64,
+    /// Normal force on the tube (N).
+    pub contact_normal_force_n: f64,
+    /// Inner radius (m).
+    pub inner_radius_m: f64,
+}
+
 /// Why no pressure was found.
 #[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
 pub enum InverseError {
@@ -120,6 +141,9 @@ pub struct Characteristic {
     n_valid: usize,
     spacing_pa: f64,
     limit: Option<(Instability, f64)>,
+    /// Where contact with the tube begins, seen from the free side and from the contact side:
+    /// the path has a kink there, so interpolation splits its interval at it.
+    onset: Option<(Response, Response)>,
 }
 
 impl Characteristic {
@@ -151,13 +175,45 @@ impl Characteristic {
                 Err(e) => return Err(e),
             }
         }
-        Ok(Self {
+        let mut c = Self {
             actuator,
             table,
             n_valid,
             spacing_pa,
             limit,
-        })
+            onset: None,
+        };
+        c.onset = c.find_onset()?;
+        Ok(c)
+    }
+
+    fn find_onset(&self) -> Result<Option<(Response, Response)>, SolveError> {
+        if self.actuator.params().tube.is_none() {
+            return Ok(None);
+        }
+        let t = self.table();
+        let Some(i) = t.iter().position(|r| r.state.in_contact()) else {
+            return Ok(None);
+        };
+        if i == 0 {
+            return Ok(None);
+        }
+        // Bisect on the contact state: tens of solves, once.
+        let (mut free, mut contact) = (t[i - 1], t[i]);
+        for _ in 0..60 {
+            if contact.pressure_pa - free.pressure_pa <= 1e-9 * contact.pressure_pa {
+                break;
+            }
+            let mid = self
+                .actuator
+                .solve_from(&free.state, 0.5 * (free.pressure_pa + contact.pressure_pa))?;
+            if mid.state.in_contact() {
+                contact = mid;
+            } else {
+                free = mid;
+            }
+        }
+        Ok((!free.state.in_contact()).then_some((free, contact)))
     }
 
     /// The underlying model.
@@ -173,6 +229,111 @@ impl Characteristic {
     /// The tabulated responses, from rest upward.
     pub fn table(&self) -> &[Response] {
         &self.table[..self.n_valid]
+    }
+
+    /// The path at `pressure_pa` by cubic Hermite interpolation between the tabulated
+    /// equilibria, using their exact pressure derivatives: tens of nanoseconds instead of
+    /// microseconds, for hot loops (the plant's integrator, the controller's position
+    /// estimates). Interpolation error on the default 64-interval table is below 1e-5 on the
+    /// stretches (tested). The path has a kink where contact with the tube begins; that
+    /// interval is split at the exact onset, found once at construction.
+    /// Pressures above the table are clamped to its last entry; `None` for NaN or negative.
+    pub fn interpolate(&self, pressure_pa: f64) -> Option<Interpolated> {
+        if pressure_pa.is_nan() || pressure_pa < 0.0 {
+            return None;
+        }
+        let last = self.n_valid - 1;
+        let p = pressure_pa.min(self.table[last].pressure_pa);
+        let i = ((p / self.spacing_pa).floor() as usize).min(last.saturating_sub(1));
+        let (mut a, mut b) = (&self.table[i], &self.table[(i + 1).min(last)]);
+        if let Some((free, contact)) = &self.onset
+            && a.pressure_pa < contact.pressure_pa
+            && contact.pressure_pa < b.pressure_pa
+        {
+            if p <= free.pressure_pa {
+                b = free;
+            } else {
+                a = contact;
+            }
+        }
+        let h = b.pressure_pa - a.pressure_pa;
+        if h <= 0.0 {
+            return Some(Interpolated {
+                pressure_pa: p,
+                axial_stretch: a.axial_stretch,
+                radial_stretch: a.radial_stretch,
+                twist_angle_rad: a.twist_angle_rad,
+                cavity_volume_m3: a.cavity_volume_m3,
+                compliance_m3_per_pa: a.d_dp.cavity_volume_m3,
+                contact_normal_force_n: a.contact_normal_force_n,
+                inner_radius_m: a.inner_radius_m,
+            });
+        }
+        let t = (p - a.pressure_pa) / h;
+        let (t2, t3) = (t * t, t * t * t);
+        let (h00, h10, h01, h11) = (
+            2.0 * t3 - 3.0 * t2 + 1.0,
+            t3 - 2.0 * t2 + t,
+            -2.0 * t3 + 3.0 * t2,
+            t3 - t2,
+        );
+        let herm =
+            |y0: f64, m0: f64, y1: f64, m1: f64| h00 * y0 + h10 * h * m0 + h01 * y1 + h11 * h * m1;
+        let dherm = |y0: f64, m0: f64, y1: f64, m1: f64| {
+            ((6.0 * t2 - 6.0 * t) * y0
+                + (3.0 * t2 - 4.0 * t + 1.0) * h * m0
+                + (-6.0 * t2 + 6.0 * t) * y1
+                + (3.0 * t2 - 2.0 * t) * h * m1)
+                / h
+        };
+        let contact = match (a.state.in_contact(), b.state.in_contact()) {
+            (true, true) | (false, false) => herm(
+                a.contact_normal_force_n,
+                a.d_dp.contact_normal_force_n,
+                b.contact_normal_force_n,
+                b.d_dp.contact_normal_force_n,
+            ),
+            _ => (b.contact_normal_force_n + b.d_dp.contact_normal_force_n * (p - b.pressure_pa))
+                .max(0.0),
+        };
+        Some(Interpolated {
+            pressure_pa: p,
+            axial_stretch: herm(
+                a.axial_stretch,
+                a.d_dp.axial_stretch,
+                b.axial_stretch,
+                b.d_dp.axial_stretch,
+            ),
+            radial_stretch: herm(
+                a.radial_stretch,
+                a.d_dp.radial_stretch,
+                b.radial_stretch,
+                b.d_dp.radial_stretch,
+            ),
+            twist_angle_rad: herm(
+                a.twist_angle_rad,
+                a.d_dp.twist_angle_rad,
+                b.twist_angle_rad,
+                b.d_dp.twist_angle_rad,
+            ),
+            cavity_volume_m3: herm(
+                a.cavity_volume_m3,
+                a.d_dp.cavity_volume_m3,
+                b.cavity_volume_m3,
+                b.d_dp.cavity_volume_m3,
+            ),
+            compliance_m3_per_pa: dherm(
+                a.cavity_volume_m3,
+                a.d_dp.cavity_volume_m3,
+                b.cavity_volume_m3,
+                b.d_dp.cavity_volume_m3,
+            )
+            .max(0.0),
+            contact_normal_force_n: contact.max(0.0),
+            // No pressure derivative of the inner radius is carried: linear is enough for
+            // the end-cap force it feeds.
+            inner_radius_m: a.inner_radius_m + t * (b.inner_radius_m - a.inner_radius_m),
+        })
     }
 
     /// Forward solve at `pressure_pa`, warm-started from `warm` if it is close, else from

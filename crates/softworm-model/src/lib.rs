@@ -25,7 +25,7 @@ pub mod material;
 pub mod params;
 pub mod solver;
 
-pub use characteristic::{Characteristic, InverseError, Target};
+pub use characteristic::{Characteristic, Interpolated, InverseError, Target};
 pub use material::{Elastomer, Gent, MooneyRivlin, NeoHookean, StrainEnergy};
 pub use params::{
     ActuatorParams, FiberFamily, FitParameter, Geometry, MAX_FIBER_FAMILIES, Numerics, ParamError,

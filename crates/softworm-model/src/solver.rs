@@ -521,6 +521,10 @@ impl Actuator {
                     cur_x = r.state.x;
                     cur_dx = r.state.dxdp.map(|v| v * mu);
                     if pt == target {
+                        // Report exactly the pressure asked for, not its scaled round trip.
+                        let mut r = r;
+                        r.pressure_pa = pressure_pa;
+                        r.state.pressure_pa = pressure_pa;
                         return Ok(r);
                     }
                     h = step * 2.0;

@@ -199,3 +199,34 @@ fn bad_inverse_requests_are_rejected() {
     assert!(c.solve(f64::NAN, None).is_err());
     assert!(c.solve(-5.0, None).is_err());
 }
+
+#[test]
+fn interpolation_matches_the_exact_solve() {
+    for (angles, tube) in [
+        (vec![10.0], None),
+        (vec![7.0, -7.0], None),
+        (vec![70.0, -70.0], Some(6.5e-3)),
+    ] {
+        let c = character(&angles, tube, 150e3);
+        let mut worst = [0.0f64; 4];
+        for i in 0..=600 {
+            let p = 150e3 * i as f64 / 600.0;
+            let (e, h) = (c.solve(p, None).unwrap(), c.interpolate(p).unwrap());
+            worst[0] = worst[0].max((e.axial_stretch - h.axial_stretch).abs());
+            worst[1] = worst[1].max((e.radial_stretch - h.radial_stretch).abs());
+            worst[2] =
+                worst[2].max((e.cavity_volume_m3 - h.cavity_volume_m3).abs() / e.cavity_volume_m3);
+            worst[3] = worst[3].max((e.contact_normal_force_n - h.contact_normal_force_n).abs());
+        }
+        assert!(
+            worst[0] < 1e-5 && worst[1] < 1e-5,
+            "{angles:?}: stretch error {worst:?}"
+        );
+        assert!(worst[2] < 1e-4, "{angles:?}: volume error {worst:?}");
+        // The contact force is exact away from onset; near onset the extrapolation errs by
+        // at most a few hundredths of a newton.
+        assert!(worst[3] < 0.05, "{angles:?}: contact force error {worst:?}");
+    }
+    let c = character(&[10.0], None, 62e3);
+    assert!(c.interpolate(f64::NAN).is_none() && c.interpolate(-1.0).is_none());
+}

@@ -1,0 +1,122 @@
+//! Cost of one controller step: the steady case, and the step where the prong tips meet the
+//! plate (the most model work any step does: one forward solve and one inverse).
+
+use criterion::{Criterion, criterion_main};
+use softworm_control::{Controller, GaitConfig, Request, Role, SegmentSpec, Stage};
+use softworm_hal::{MAX_CHANNELS, Sample};
+use softworm_model::{ActuatorParams, Geometry, Tube};
+use std::hint::black_box;
+
+fn segments() -> Vec<SegmentSpec> {
+    let g = |l: f64| Geometry {
+        inner_radius_m: 3e-3,
+        wall_m: 1e-3,
+        length_m: l,
+    };
+    let mk = |name: &str, role, ch, l, angles: &[f64], max_kpa: f64| {
+        let mut a = ActuatorParams::with_kevlar(g(l), angles);
+        a.tube = Some(Tube {
+            inner_radius_m: 6.5e-3,
+        });
+        SegmentSpec {
+            name: name.into(),
+            role,
+            channel: ch,
+            actuator: a,
+            max_pressure_pa: max_kpa * 1e3,
+            max_rate_pa_per_s: 200e3,
+        }
+    };
+    vec![
+        mk(
+            "rear anchor",
+            Role::RearAnchor,
+            0,
+            25e-3,
+            &[70.0, -70.0],
+            150.0,
+        ),
+        mk("extender", Role::Extender, 1, 40e-3, &[7.0, -7.0], 120.0),
+        mk(
+            "front anchor",
+            Role::FrontAnchor,
+            2,
+            25e-3,
+            &[70.0, -70.0],
+            150.0,
+        ),
+        mk("twister", Role::Twister, 3, 30e-3, &[10.0], 100.0),
+    ]
+}
+
+fn sample(t: f64, p: [f64; 4], contact: bool) -> Sample {
+    let mut pressure_pa = [None; MAX_CHANNELS];
+    for i in 0..4 {
+        pressure_pa[i] = Some(p[i]);
+    }
+    Sample {
+        time_s: t,
+        seq: (t * 1e3) as u32,
+        pressure_pa,
+        supply_pa: Some(200e3),
+        tip_contact: contact,
+    }
+}
+
+/// All controller benchmarks.
+fn benches(c: &mut Criterion) {
+    let mut ctl = Controller::new(&segments(), GaitConfig::default());
+    ctl.request(Request::Start, 0.0);
+    let mut t = 0.0;
+    c.bench_function("controller step (steady, 1 kHz)", |b| {
+        b.iter(|| {
+            t += 1e-3;
+            // Small alternating offsets so the sensor never looks frozen.
+            let j = if ((t * 1e3) as u64).is_multiple_of(2) {
+                10.0
+            } else {
+                -10.0
+            };
+            black_box(ctl.step(
+                t,
+                Some(&sample(t, [1e3 + j, 1e3 - j, 1e3 + j, 1e3 - j], false)),
+            ))
+        })
+    });
+    // Drive a controller to the extend phase, then time the step on which contact arrives.
+    let mut base = Controller::new(&segments(), GaitConfig::default());
+    base.request(Request::Start, 0.0);
+    let plan = *base.plan().unwrap();
+    let mut p = [0.0; 4];
+    let mut t = 0.0;
+    while base.stage() != Stage::Crawl(2) {
+        t += 1e-3;
+        for (i, r) in Role::ALL.iter().enumerate() {
+            p[i] = base.commanded_pa(*r)
+                + if ((t * 1e3) as u64).is_multiple_of(2) {
+                    20.0
+                } else {
+                    -20.0
+                };
+        }
+        base.step(t, Some(&sample(t, p, false)));
+    }
+    p[1] = plan.extend_pa * 0.5;
+    c.bench_function(
+        "controller step (tips touch the plate: plans the push)",
+        |b| {
+            b.iter_batched(
+                || base.clone(),
+                |mut ctl| black_box(ctl.step(t + 1e-3, Some(&sample(t + 1e-3, p, true)))),
+                criterion::BatchSize::SmallInput,
+            )
+        },
+    );
+}
+
+#[allow(missing_docs)]
+mod group {
+    criterion::criterion_group!(controller, super::benches);
+}
+use group::controller;
+criterion_main!(controller);

@@ -1,0 +1,799 @@
+//! The gait state machine: peristaltic crawl, then twist-and-insert at the end plate.
+//!
+//! Crawl cycle (the paper's Fig. 4b): rear anchor on, front anchor off, extend, front
+//! anchor on, rear anchor off, retract. Each phase changes one segment's target and ends when
+//! the measured pressure has settled there (within a band, for a dwell), not on a timer.
+//!
+//! At the end plate (the prong contact switch closes while extending) the worm backs off,
+//! twists to an angle sure to be misaligned and pushes once to learn where the plate is
+//! (from the model: the prong tip advance is a function of the extender and twister
+//! pressures). Then it tries twist angles around the estimate, pushing each time: if the
+//! tips stop where the plate is, they are misaligned; if they stop an insertion depth
+//! further (the twister's face on the plate), the prongs are in.
+
+use crate::config::{GaitConfig, Role, SegmentSpec};
+use crate::fault::Fault;
+use crate::plan::{Plan, PlanError, plan};
+use softworm_hal::{Command, MAX_CHANNELS, Sample};
+use softworm_model::{Characteristic, Target};
+use std::f64::consts::PI;
+
+/// Operator requests.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Request {
+    /// Start walking from the vented state.
+    Start,
+    /// Hold every set-point where it is and stop the phase clocks.
+    Pause,
+    /// Continue after a pause.
+    Resume,
+    /// Vent everything and stop.
+    Stop,
+}
+
+/// Top-level mode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// Not started; everything vented.
+    Idle,
+    /// Walking or inserting.
+    Running,
+    /// Holding still on request.
+    Paused,
+    /// The prongs are in; pressures held.
+    Done,
+    /// Stopped on request; everything vented.
+    Stopped,
+    /// A fault was detected; everything vented.
+    Faulted,
+}
+
+/// Where in the gait the controller is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    /// Crawl cycle step 0..6.
+    Crawl(u8),
+    /// At the plate: vent the extender to back the prongs off.
+    Backoff,
+    /// Twist to an angle sure to miss the holes.
+    CalibrationTwist,
+    /// Push once to find where the plate is.
+    CalibrationPush,
+    /// Back off after the calibration push.
+    CalibrationRetract,
+    /// Twist to candidate angle k.
+    Twist(u16),
+    /// Push at candidate k.
+    Push(u16),
+    /// Back off after a miss at candidate k.
+    Retract(u16),
+    /// Prongs in.
+    Inserted,
+}
+
+impl Stage {
+    /// Short name for telemetry and plots.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Stage::Crawl(0) => "rear anchor on",
+            Stage::Crawl(1) => "front anchor off",
+            Stage::Crawl(2) => "extend",
+            Stage::Crawl(3) => "front anchor on",
+            Stage::Crawl(4) => "rear anchor off",
+            Stage::Crawl(_) => "retract",
+            Stage::Backoff => "back off",
+            Stage::CalibrationTwist => "calibration twist",
+            Stage::CalibrationPush => "calibration push",
+            Stage::CalibrationRetract => "calibration retract",
+            Stage::Twist(_) => "twist",
+            Stage::Push(_) => "push",
+            Stage::Retract(_) => "retract (insert)",
+            Stage::Inserted => "inserted",
+        }
+    }
+
+    /// A small integer per stage kind, for plotting the phase against time.
+    pub fn code(&self) -> u8 {
+        match *self {
+            Stage::Crawl(i) => i,
+            Stage::Backoff => 6,
+            Stage::CalibrationTwist => 7,
+            Stage::CalibrationPush => 8,
+            Stage::CalibrationRetract => 9,
+            Stage::Twist(_) => 10,
+            Stage::Push(_) => 11,
+            Stage::Retract(_) => 12,
+            Stage::Inserted => 13,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Goal {
+    Vent,
+    Hold(f64),
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Action {
+    role: Role,
+    goal: Goal,
+    /// Completes early when the prong contact switch closes.
+    until_contact: bool,
+    started_s: f64,
+    start_meas_pa: f64,
+    settled_since_s: Option<f64>,
+}
+
+#[derive(Clone, Debug)]
+struct Channel {
+    name: String,
+    channel: usize,
+    max_pa: f64,
+    rate_pa_per_s: f64,
+    length_m: f64,
+    meas_pa: Option<f64>,
+    filt_pa: f64,
+    last_valid_s: f64,
+    last_time_s: Option<f64>,
+    identical: u32,
+    goal: Goal,
+    held: bool,
+    below_since_s: Option<f64>,
+    cmd_pa: f64,
+}
+
+/// Largest number of twist angles tried at the plate.
+pub const MAX_CANDIDATES: usize = 64;
+
+/// What the controller reports about itself.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Status {
+    /// Mode.
+    pub mode: Mode,
+    /// Stage.
+    pub stage: Stage,
+    /// Completed crawl cycles.
+    pub cycles: u32,
+    /// Distance crawled, estimated from the model at the measured extender pressures (m).
+    pub distance_estimate_m: f64,
+    /// The fault, if any.
+    pub fault: Option<Fault>,
+    /// The controller believes the prongs are in.
+    pub inserted: bool,
+    /// Twist angles tried at the plate.
+    pub attempts: u32,
+}
+
+/// The gait controller. Pure: call [`Controller::step`] every control period with the time
+/// and the newest sample; send the command it returns.
+#[derive(Clone, Debug)]
+pub struct Controller {
+    gait: GaitConfig,
+    plan: Option<Plan>,
+    chars: Vec<Characteristic>,
+    ch: Vec<Channel>,
+    mode: Mode,
+    stage: Stage,
+    action: Option<Action>,
+    last_now_s: Option<f64>,
+    paused_at_s: Option<f64>,
+    cycles: u32,
+    distance_m: f64,
+    fault: Option<Fault>,
+    tip_contact: bool,
+    supply_pa: Option<f64>,
+    touch_pa: f64,
+    push_pa: f64,
+    tip_ref_m: f64,
+    cal_twist_pa: f64,
+    candidates: [f64; MAX_CANDIDATES],
+    n_candidates: usize,
+    attempts: u32,
+}
+
+impl Controller {
+    /// Builds the controller and plans its pressures from the model. A plan that cannot be
+    /// made (e.g. the tube is too wide to anchor in) leaves the controller faulted with the
+    /// explanation: it then only ever vents.
+    pub fn new(segments: &[SegmentSpec], gait: GaitConfig) -> Self {
+        let mut ch: Vec<Channel> = Role::ALL
+            .iter()
+            .map(|r| {
+                let s = segments.iter().find(|s| s.role == *r);
+                Channel {
+                    name: s.map_or_else(|| r.name().to_string(), |s| s.name.clone()),
+                    channel: s.map_or(usize::MAX, |s| s.channel),
+                    max_pa: s.map_or(0.0, |s| s.max_pressure_pa),
+                    rate_pa_per_s: s.map_or(0.0, |s| s.max_rate_pa_per_s),
+                    length_m: s.map_or(0.0, |s| s.actuator.geometry.length_m),
+                    meas_pa: None,
+                    filt_pa: 0.0,
+                    last_valid_s: 0.0,
+                    last_time_s: None,
+                    identical: 0,
+                    goal: Goal::Vent,
+                    held: false,
+                    below_since_s: None,
+                    cmd_pa: 0.0,
+                }
+            })
+            .collect();
+        let (plan, chars, fault) = match plan(segments, &gait) {
+            Ok((p, c)) => (Some(p), c, None),
+            Err(e) => (None, Vec::new(), Some(Fault::Plan(e.to_string()))),
+        };
+        for c in &mut ch {
+            c.goal = Goal::Vent;
+        }
+        let mut ctl = Self {
+            mode: if fault.is_some() {
+                Mode::Faulted
+            } else {
+                Mode::Idle
+            },
+            gait,
+            plan,
+            chars,
+            ch,
+            stage: Stage::Crawl(0),
+            action: None,
+            last_now_s: None,
+            paused_at_s: None,
+            cycles: 0,
+            distance_m: 0.0,
+            fault,
+            tip_contact: false,
+            supply_pa: None,
+            touch_pa: 0.0,
+            push_pa: 0.0,
+            tip_ref_m: 0.0,
+            cal_twist_pa: 0.0,
+            candidates: [0.0; MAX_CANDIDATES],
+            n_candidates: 0,
+            attempts: 0,
+        };
+        if ctl.plan.is_some()
+            && let Err(e) = ctl.plan_twists()
+        {
+            ctl.fault = Some(Fault::Plan(e));
+            ctl.mode = Mode::Faulted;
+        }
+        ctl
+    }
+
+    /// The pressures planned from the model (None if planning failed).
+    pub fn plan(&self) -> Option<&Plan> {
+        self.plan.as_ref()
+    }
+
+    /// Why planning failed, if it did.
+    pub fn plan_error(segments: &[SegmentSpec], gait: &GaitConfig) -> Option<PlanError> {
+        plan(segments, gait).err()
+    }
+
+    /// Current status.
+    pub fn status(&self) -> Status {
+        Status {
+            mode: self.mode,
+            stage: self.stage,
+            cycles: self.cycles,
+            distance_estimate_m: self.distance_m,
+            fault: self.fault.clone(),
+            inserted: self.stage == Stage::Inserted,
+            attempts: self.attempts,
+        }
+    }
+
+    /// Current mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// Current stage.
+    pub fn stage(&self) -> Stage {
+        self.stage
+    }
+
+    /// The set-point currently commanded for a role (Pa; 0 when vented).
+    pub fn commanded_pa(&self, role: Role) -> f64 {
+        self.ch[role.index()].cmd_pa
+    }
+
+    /// Applies an operator request at time `now_s`.
+    pub fn request(&mut self, r: Request, now_s: f64) {
+        match (r, self.mode) {
+            (Request::Start, Mode::Idle) => {
+                self.mode = Mode::Running;
+                for c in &mut self.ch {
+                    c.last_valid_s = now_s;
+                }
+                self.stage = Stage::Crawl(0);
+                self.begin_stage(now_s);
+            }
+            (Request::Pause, Mode::Running) => {
+                self.mode = Mode::Paused;
+                self.paused_at_s = Some(now_s);
+            }
+            (Request::Resume, Mode::Paused) => {
+                // Phase clocks do not run while paused.
+                let paused = now_s - self.paused_at_s.take().unwrap_or(now_s);
+                if let Some(a) = &mut self.action {
+                    a.started_s += paused;
+                    a.settled_since_s = a.settled_since_s.map(|t| t + paused);
+                }
+                for c in &mut self.ch {
+                    c.last_valid_s = c.last_valid_s.max(now_s - self.gait.sample_timeout_s * 0.5);
+                    c.below_since_s = None;
+                }
+                self.mode = Mode::Running;
+            }
+            (Request::Stop, Mode::Running | Mode::Paused | Mode::Idle | Mode::Done) => {
+                self.mode = Mode::Stopped;
+                self.vent_all();
+            }
+            _ => {}
+        }
+    }
+
+    /// One control step: ingest the newest sample (if any) taken up to `now_s`, advance the
+    /// gait, and return the command to send. Never commands a segment above its limit or
+    /// faster than its rate.
+    pub fn step(&mut self, now_s: f64, sample: Option<&Sample>) -> Command {
+        let dt = self.last_now_s.map_or(0.0, |t| (now_s - t).clamp(0.0, 0.1));
+        self.last_now_s = Some(now_s);
+        if let Some(s) = sample {
+            self.ingest(s, now_s);
+        }
+        if matches!(self.mode, Mode::Running | Mode::Paused) {
+            if let Some(f) = self.monitor(now_s) {
+                self.enter_fault(f);
+            } else if self.mode == Mode::Running
+                && let Err(f) = self.advance(now_s)
+            {
+                self.enter_fault(f);
+            }
+        }
+        self.command(dt)
+    }
+
+    fn enter_fault(&mut self, f: Fault) {
+        self.fault = Some(f);
+        self.mode = Mode::Faulted;
+        self.vent_all();
+    }
+
+    fn vent_all(&mut self) {
+        self.action = None;
+        for c in &mut self.ch {
+            c.goal = Goal::Vent;
+            c.cmd_pa = 0.0;
+            c.held = false;
+        }
+    }
+
+    fn ingest(&mut self, s: &Sample, now_s: f64) {
+        self.tip_contact = s.tip_contact;
+        self.supply_pa = s.supply_pa;
+        let tau = self.gait.monitor_filter_s;
+        for c in &mut self.ch {
+            if c.channel >= MAX_CHANNELS {
+                continue;
+            }
+            let Some(v) = s.pressure_pa[c.channel].filter(|v| v.is_finite()) else {
+                continue;
+            };
+            // A real sensor is noisy: bit-identical repeats mean it has frozen. (An exact
+            // zero is a clamped gauge reading at atmosphere and says nothing.)
+            if c.meas_pa == Some(v) && v != 0.0 {
+                c.identical += 1;
+            } else {
+                c.identical = 0;
+            }
+            let dt = c.last_time_s.map_or(tau, |t| (s.time_s - t).max(0.0));
+            let a = (dt / tau).min(1.0);
+            c.filt_pa = if c.meas_pa.is_none() {
+                v
+            } else {
+                c.filt_pa + a * (v - c.filt_pa)
+            };
+            c.meas_pa = Some(v);
+            c.last_time_s = Some(s.time_s);
+            c.last_valid_s = now_s;
+        }
+    }
+
+    fn monitor(&mut self, now_s: f64) -> Option<Fault> {
+        let g = &self.gait;
+        for c in &self.ch {
+            let silent = now_s - c.last_valid_s;
+            if silent > g.sample_timeout_s {
+                return Some(Fault::SensorDropout {
+                    segment: c.name.clone(),
+                    silent_s: silent,
+                });
+            }
+            if c.identical + 1 >= g.frozen_after_samples {
+                return Some(Fault::SensorFrozen {
+                    segment: c.name.clone(),
+                    samples: c.identical + 1,
+                    value_kpa: c.meas_pa.unwrap_or(0.0) / 1e3,
+                });
+            }
+            if let Some(m) = c.meas_pa
+                && m > c.max_pa + g.over_pressure_margin_pa
+            {
+                return Some(Fault::OverPressure {
+                    segment: c.name.clone(),
+                    measured_kpa: m / 1e3,
+                    limit_kpa: c.max_pa / 1e3,
+                });
+            }
+        }
+        let inflating = self
+            .ch
+            .iter()
+            .any(|c| matches!(c.goal, Goal::Hold(t) if t > 0.0));
+        if let Some(sup) = self.supply_pa
+            && inflating
+            && sup < g.min_supply_pa
+        {
+            return Some(Fault::SupplyLost {
+                supply_kpa: sup / 1e3,
+                min_kpa: g.min_supply_pa / 1e3,
+            });
+        }
+        if self.mode != Mode::Running {
+            return None;
+        }
+        // Held segments must stay up: a sag below target is a leak.
+        let acting = self.action.map(|a| a.role.index());
+        for (i, c) in self.ch.iter_mut().enumerate() {
+            if Some(i) == acting || !c.held {
+                c.below_since_s = None;
+                continue;
+            }
+            if let Goal::Hold(t) = c.goal {
+                if c.filt_pa < t - g.leak_margin_pa {
+                    let since = *c.below_since_s.get_or_insert(now_s);
+                    if now_s - since > g.settle_dwell_s {
+                        return Some(Fault::Leak {
+                            segment: c.name.clone(),
+                            target_kpa: t / 1e3,
+                            measured_kpa: c.filt_pa / 1e3,
+                        });
+                    }
+                } else {
+                    c.below_since_s = None;
+                }
+            }
+        }
+        None
+    }
+
+    /// Starts the action of the current stage.
+    fn begin_stage(&mut self, now_s: f64) {
+        let Some(plan) = self.plan else { return };
+        let (role, goal, until_contact) = match self.stage {
+            Stage::Crawl(0) => (Role::RearAnchor, Goal::Hold(plan.rear_anchor_pa), false),
+            Stage::Crawl(1) => (Role::FrontAnchor, Goal::Vent, false),
+            Stage::Crawl(2) => (Role::Extender, Goal::Hold(plan.extend_pa), true),
+            Stage::Crawl(3) => (Role::FrontAnchor, Goal::Hold(plan.front_anchor_pa), false),
+            Stage::Crawl(4) => (Role::RearAnchor, Goal::Vent, false),
+            Stage::Crawl(_) => (Role::Extender, Goal::Vent, false),
+            Stage::Backoff | Stage::CalibrationRetract | Stage::Retract(_) => {
+                (Role::Extender, Goal::Vent, false)
+            }
+            Stage::CalibrationTwist => (Role::Twister, Goal::Hold(self.cal_twist_pa), false),
+            Stage::Twist(k) => (
+                Role::Twister,
+                Goal::Hold(self.candidates[k as usize]),
+                false,
+            ),
+            Stage::CalibrationPush | Stage::Push(_) => {
+                (Role::Extender, Goal::Hold(self.push_pa), true)
+            }
+            Stage::Inserted => {
+                self.action = None;
+                return;
+            }
+        };
+        let c = &mut self.ch[role.index()];
+        c.goal = goal;
+        c.held = false;
+        c.below_since_s = None;
+        self.action = Some(Action {
+            role,
+            goal,
+            until_contact,
+            started_s: now_s,
+            start_meas_pa: c.meas_pa.unwrap_or(0.0),
+            settled_since_s: None,
+        });
+    }
+
+    /// Checks the current action and moves to the next stage when it is done.
+    fn advance(&mut self, now_s: f64) -> Result<(), Fault> {
+        let Some(mut a) = self.action else {
+            return Ok(());
+        };
+        let g = self.gait.clone();
+        let i = a.role.index();
+        let meas = self.ch[i].meas_pa.unwrap_or(0.0);
+        let cmd = self.ch[i].cmd_pa;
+        let elapsed = now_s - a.started_s;
+        if a.until_contact && self.tip_contact {
+            return self.on_contact(now_s);
+        }
+        let in_band = match a.goal {
+            Goal::Vent => meas <= g.vent_below_pa,
+            Goal::Hold(t) => cmd == t && (meas - t).abs() <= g.settle_band_pa,
+        };
+        if in_band {
+            let since = *a.settled_since_s.get_or_insert(now_s);
+            self.action = Some(a);
+            if now_s - since >= g.settle_dwell_s {
+                self.ch[i].held = matches!(a.goal, Goal::Hold(_));
+                return self.on_settled(now_s);
+            }
+            return Ok(());
+        }
+        a.settled_since_s = None;
+        self.action = Some(a);
+        let name = || self.ch[i].name.clone();
+        let target = match a.goal {
+            Goal::Vent => 0.0,
+            Goal::Hold(t) => t,
+        };
+        let wanted_change = (target - a.start_meas_pa).abs();
+        let moved = (meas - a.start_meas_pa).abs();
+        // The ramp alone needs |change| / rate; allow that on top of the follow time.
+        let ramp_s = wanted_change / self.ch[i].rate_pa_per_s.max(1.0);
+        if wanted_change > 2.0 * g.follow_min_change_pa
+            && elapsed > g.follow_timeout_s
+            && moved < g.follow_min_change_pa
+        {
+            return Err(Fault::ValveStuck {
+                segment: name(),
+                setpoint_kpa: cmd / 1e3,
+                measured_kpa: meas / 1e3,
+                waited_s: elapsed,
+            });
+        }
+        if elapsed > g.phase_timeout_s + ramp_s {
+            if let Goal::Hold(t) = a.goal
+                && moved >= g.follow_min_change_pa
+                && self.ch[i].filt_pa < t - g.leak_margin_pa
+            {
+                return Err(Fault::Leak {
+                    segment: name(),
+                    target_kpa: t / 1e3,
+                    measured_kpa: self.ch[i].filt_pa / 1e3,
+                });
+            }
+            return Err(Fault::SettleTimeout {
+                segment: name(),
+                target_kpa: target / 1e3,
+                measured_kpa: meas / 1e3,
+                timeout_s: g.phase_timeout_s,
+            });
+        }
+        Ok(())
+    }
+
+    fn next(&mut self, stage: Stage, now_s: f64) -> Result<(), Fault> {
+        self.stage = stage;
+        self.begin_stage(now_s);
+        Ok(())
+    }
+
+    fn on_settled(&mut self, now_s: f64) -> Result<(), Fault> {
+        let plan = self.plan.expect("running implies planned");
+        match self.stage {
+            Stage::Crawl(2) => {
+                // Distance from the model at the pressure the extender actually holds.
+                let p = self.ch[Role::Extender.index()]
+                    .meas_pa
+                    .unwrap_or(0.0)
+                    .clamp(0.0, plan.push_max_pa);
+                let stroke = self.stroke_m(p);
+                self.distance_m += stroke;
+                let route = self.gait.route_length_m * (1.0 + self.gait.route_margin);
+                if self.distance_m > route {
+                    return Err(Fault::EndNotFound {
+                        distance_mm: self.distance_m * 1e3,
+                        route_mm: self.gait.route_length_m * 1e3,
+                    });
+                }
+                self.next(Stage::Crawl(3), now_s)
+            }
+            Stage::Crawl(5) => {
+                self.cycles += 1;
+                self.next(Stage::Crawl(0), now_s)
+            }
+            Stage::Crawl(k) => self.next(Stage::Crawl(k + 1), now_s),
+            Stage::Backoff => self.next(Stage::CalibrationTwist, now_s),
+            Stage::CalibrationTwist => self.next(Stage::CalibrationPush, now_s),
+            Stage::CalibrationPush | Stage::Push(_) => Err(Fault::PlateLost {
+                pressure_kpa: self.push_pa / 1e3,
+            }),
+            Stage::CalibrationRetract => self.try_candidate(0, now_s),
+            Stage::Twist(k) => self.next(Stage::Push(k), now_s),
+            Stage::Retract(k) => self.try_candidate(k + 1, now_s),
+            Stage::Inserted => Ok(()),
+        }
+    }
+
+    fn try_candidate(&mut self, k: u16, now_s: f64) -> Result<(), Fault> {
+        if (k as usize) < self.n_candidates {
+            self.attempts += 1;
+            self.next(Stage::Twist(k), now_s)
+        } else {
+            Err(Fault::HolesNotFound {
+                tried: self.attempts,
+                estimate_deg: self.gait.hole_offset_estimate_rad.to_degrees(),
+                tolerance_deg: self.gait.hole_offset_tolerance_rad.to_degrees(),
+            })
+        }
+    }
+
+    fn on_contact(&mut self, now_s: f64) -> Result<(), Fault> {
+        let pe = self.ch[Role::Extender.index()]
+            .meas_pa
+            .unwrap_or(0.0)
+            .max(0.0);
+        let pt = self.ch[Role::Twister.index()]
+            .meas_pa
+            .unwrap_or(0.0)
+            .max(0.0);
+        match self.stage {
+            Stage::Crawl(_) => {
+                self.touch_pa = pe;
+                self.plan_insertion()?;
+                self.next(Stage::Backoff, now_s)
+            }
+            Stage::CalibrationPush => {
+                self.tip_ref_m = self.tip_advance_m(pe, pt);
+                self.next(Stage::CalibrationRetract, now_s)
+            }
+            Stage::Push(k) => {
+                let tip = self.tip_advance_m(pe, pt);
+                if tip - self.tip_ref_m >= 0.5 * self.gait.insert_depth_m {
+                    // Hold everything where it is: the prongs stay in.
+                    let c = &mut self.ch[Role::Extender.index()];
+                    c.goal = Goal::Hold(c.cmd_pa);
+                    self.stage = Stage::Inserted;
+                    self.action = None;
+                    self.mode = Mode::Done;
+                    Ok(())
+                } else {
+                    self.next(Stage::Retract(k), now_s)
+                }
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// Advance of the prong tips (relative, m) from the extender and twister lengths the
+    /// model gives at these pressures; the rear anchor holds throughout the insertion.
+    fn tip_advance_m(&self, extender_pa: f64, twister_pa: f64) -> f64 {
+        let len = |r: Role, p: f64| {
+            let c = &self.chars[r.index()];
+            let p = p.min(self.ch[r.index()].max_pa);
+            c.interpolate(p).map_or(1.0, |s| s.axial_stretch) * self.ch[r.index()].length_m
+        };
+        len(Role::Extender, extender_pa) + len(Role::Twister, twister_pa)
+    }
+
+    fn stroke_m(&self, extender_pa: f64) -> f64 {
+        let c = &self.chars[Role::Extender.index()];
+        c.interpolate(extender_pa).map_or(0.0, |s| {
+            (s.axial_stretch - 1.0) * self.ch[Role::Extender.index()].length_m
+        })
+    }
+
+    /// Chooses the push pressure for the insertion from where the tips touched the plate.
+    fn plan_insertion(&mut self) -> Result<(), Fault> {
+        let plan = self.plan.expect("running implies planned");
+        let g = &self.gait;
+        let e = Role::Extender.index();
+        let ec = &self.chars[e];
+        let touch = ec
+            .interpolate(self.touch_pa.min(plan.push_max_pa))
+            .ok_or_else(|| Fault::Plan("extender pressure reading is not a number".into()))?;
+        let want =
+            touch.axial_stretch + (g.insert_depth_m + g.insert_margin_m) / self.ch[e].length_m;
+        self.push_pa = match ec.inverse(Target::AxialStretch(want), plan.push_max_pa) {
+            Ok(r) => r.pressure_pa,
+            Err(_) => plan.push_max_pa,
+        };
+        Ok(())
+    }
+
+    /// Chooses the calibration angle and the candidate twist angles through the model's
+    /// inverse, once, so no control step has to.
+    fn plan_twists(&mut self) -> Result<(), String> {
+        let g = &self.gait;
+        let t = Role::Twister.index();
+        let tc = &self.chars[t];
+        let tmax = self.ch[t].max_pa;
+        let table = tc.table();
+        let (a0, a1) = (
+            table[0].twist_angle_rad,
+            table[table.len() - 1].twist_angle_rad,
+        );
+        let (lo, hi) = (a0.min(a1), a0.max(a1));
+        // Two prongs 180 deg apart: an angle and that angle plus or minus pi are the same.
+        let reach = |theta: f64| -> Option<f64> {
+            let mut th = theta;
+            while th > hi {
+                th -= PI;
+            }
+            while th < lo {
+                th += PI;
+            }
+            (th <= hi).then_some(th)
+        };
+        let to_pa = |theta: f64| {
+            reach(theta)
+                .and_then(|th| tc.inverse(Target::TwistAngleRad(th), tmax).ok())
+                .map(|r| r.pressure_pa)
+        };
+        let est = g.hole_offset_estimate_rad;
+        let tol = g.hole_offset_tolerance_rad;
+        let step = 1.5 * g.align_tolerance_rad;
+        let miss = tol + 2.0 * g.align_tolerance_rad;
+        self.cal_twist_pa = to_pa(est + miss).or_else(|| to_pa(est - miss)).ok_or(
+            "the twister cannot reach an angle clear of the holes for the calibration push",
+        )?;
+        let n_side = (tol / step).ceil() as i32;
+        self.n_candidates = 0;
+        for j in 0..=(2 * n_side) {
+            // 0, +1, -1, +2, -2, ...: nearest to the estimate first.
+            let off = if j % 2 == 1 { (j + 1) / 2 } else { -(j / 2) };
+            if let Some(p) = to_pa(est + off as f64 * step)
+                && self.n_candidates < MAX_CANDIDATES
+            {
+                self.candidates[self.n_candidates] = p;
+                self.n_candidates += 1;
+            }
+        }
+        if self.n_candidates == 0 {
+            return Err(format!(
+                "the twister cannot reach any angle within {:.1} deg of the hole estimate {:.1} deg below its limit",
+                tol.to_degrees(),
+                est.to_degrees()
+            ));
+        }
+        Ok(())
+    }
+
+    /// The command for this step: set-points ramped toward their goals within each
+    /// segment's rate and clamped to its limit; vented channels open.
+    fn command(&mut self, dt: f64) -> Command {
+        let mut cmd = Command::VENT_ALL;
+        let paused = self.mode == Mode::Paused;
+        for c in &mut self.ch {
+            if c.channel >= MAX_CHANNELS {
+                continue;
+            }
+            match c.goal {
+                Goal::Vent => c.cmd_pa = 0.0,
+                Goal::Hold(t) => {
+                    let t = t.clamp(0.0, c.max_pa);
+                    if !paused {
+                        let max_step = c.rate_pa_per_s * dt;
+                        c.cmd_pa += (t - c.cmd_pa).clamp(-max_step, max_step);
+                        if (t - c.cmd_pa).abs() < 1e-9 {
+                            c.cmd_pa = t;
+                        }
+                    }
+                    c.cmd_pa = c.cmd_pa.clamp(0.0, c.max_pa);
+                    cmd.setpoint_pa[c.channel] = c.cmd_pa;
+                    cmd.vent_mask &= !(1 << c.channel);
+                }
+            }
+        }
+        cmd
+    }
+}

@@ -1,0 +1,25 @@
+//! softworm's gait controller.
+//!
+//! **Owns**: the gait of the four-segment worm (peristaltic crawl, twist-and-insert at the
+//! end plate; stop, pause, resume), the choice of every pressure from the reduced model's
+//! inverse ([`plan`]), closed-loop phase completion on measured pressure, fault detection
+//! ([`Fault`]) and the safe state (vent everything, say why).
+//!
+//! **Must not touch**: I/O, clocks, threads, logging. Time comes in as an argument to
+//! [`Controller::step`], samples come in as [`softworm_hal::Sample`], commands go out as
+//! [`softworm_hal::Command`]: the same code drives the simulated plant, the virtual rig and a
+//! real valve board.
+//!
+//! Limits: the commanded set-point of a segment never exceeds its `max_pressure_pa` and
+//! never changes faster than its `max_rate_pa_per_s` (venting, the safe direction, is
+//! immediate).
+
+pub mod config;
+pub mod fault;
+pub mod gait;
+pub mod plan;
+
+pub use config::{GaitConfig, Role, SegmentSpec};
+pub use fault::Fault;
+pub use gait::{Controller, MAX_CANDIDATES, Mode, Request, Stage, Status};
+pub use plan::{Plan, PlanError, plan};

@@ -1,0 +1,216 @@
+//! Pressures chosen from the model's inverse, once, before the worm moves.
+
+use crate::config::{GaitConfig, Role, SegmentSpec};
+use softworm_model::{Actuator, Characteristic, InverseError, Numerics, Target};
+use std::f64::consts::PI;
+
+/// The pressures the gait uses, and why.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Plan {
+    /// Extender pressure for the crawl stroke (Pa).
+    pub extend_pa: f64,
+    /// Extender stroke at `extend_pa` (m).
+    pub stroke_m: f64,
+    /// Highest extender pressure the run may use: the crawl stroke plus the insertion push (Pa).
+    pub push_max_pa: f64,
+    /// Extender end-cap force at `push_max_pa`: the largest push the anchors must hold (N).
+    pub push_force_n: f64,
+    /// Holding force each anchor must provide: push force times the safety factor (N).
+    pub required_hold_n: f64,
+    /// Rear anchor pressure (Pa).
+    pub rear_anchor_pa: f64,
+    /// Front anchor pressure (Pa).
+    pub front_anchor_pa: f64,
+    /// Holding force of the rear anchor at its pressure with the nominal friction (N).
+    pub rear_hold_n: f64,
+    /// Holding force of the front anchor at its pressure with the nominal friction (N).
+    pub front_hold_n: f64,
+}
+
+/// Why the controller cannot walk this robot.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum PlanError {
+    /// A gait setting out of range.
+    #[error("gait config: {field} is invalid (got {value})")]
+    InvalidConfig {
+        /// Field name.
+        field: &'static str,
+        /// Offending value.
+        value: f64,
+    },
+    /// The segment list is not one of each role, or a limit is bad.
+    #[error("segments: {0}")]
+    Segments(String),
+    /// A segment's parameters are invalid.
+    #[error("segment {segment}: {source}")]
+    Model {
+        /// Segment name.
+        segment: String,
+        /// What the model said.
+        source: softworm_model::ParamError,
+    },
+    /// The model could not be solved up to the segment's limit.
+    #[error("segment {segment}: {source}")]
+    Solve {
+        /// Segment name.
+        segment: String,
+        /// What the solver said.
+        source: softworm_model::SolveError,
+    },
+    /// The extender cannot give the wanted stroke.
+    #[error(
+        "extender {segment} cannot give a {stroke_mm:.2} mm stroke below its {limit_kpa:.0} kPa limit: {source}"
+    )]
+    Stroke {
+        /// Segment name.
+        segment: String,
+        /// Wanted stroke (mm).
+        stroke_mm: f64,
+        /// Pressure limit (kPa).
+        limit_kpa: f64,
+        /// The inverse's answer.
+        source: InverseError,
+    },
+    /// An anchor cannot hold the push: usually the tube is too wide.
+    #[error(
+        "{segment} cannot hold {force_n:.2} N (extender push {push_n:.2} N x safety {safety}) in a {tube_mm:.1} mm tube below its {limit_kpa:.0} kPa limit: the tube is too wide for this anchor or its pressure limit too low ({source})"
+    )]
+    CannotAnchor {
+        /// Segment name.
+        segment: String,
+        /// Holding force needed (N).
+        force_n: f64,
+        /// Extender push (N).
+        push_n: f64,
+        /// Safety factor on friction.
+        safety: f64,
+        /// Tube inner diameter (mm); NaN if none.
+        tube_mm: f64,
+        /// Pressure limit (kPa).
+        limit_kpa: f64,
+        /// The inverse's answer.
+        source: InverseError,
+    },
+}
+
+/// Builds each segment's characteristic up to its limit and chooses the gait pressures.
+pub fn plan(
+    segments: &[SegmentSpec],
+    gait: &GaitConfig,
+) -> Result<(Plan, Vec<Characteristic>), PlanError> {
+    gait.validate()?;
+    if segments.len() != 4
+        || Role::ALL
+            .iter()
+            .any(|r| segments.iter().filter(|s| s.role == *r).count() != 1)
+    {
+        return Err(PlanError::Segments(
+            "need exactly one rear anchor, extender, front anchor and twister".into(),
+        ));
+    }
+    let mut chars: Vec<Option<Characteristic>> = vec![None, None, None, None];
+    for s in segments {
+        if !(s.max_pressure_pa.is_finite() && s.max_pressure_pa > 0.0) {
+            return Err(PlanError::Segments(format!(
+                "{}: max_pressure must be positive",
+                s.name
+            )));
+        }
+        if !(s.max_rate_pa_per_s.is_finite() && s.max_rate_pa_per_s > 0.0) {
+            return Err(PlanError::Segments(format!(
+                "{}: max_rate must be positive",
+                s.name
+            )));
+        }
+        if s.channel >= softworm_hal::MAX_CHANNELS {
+            return Err(PlanError::Segments(format!(
+                "{}: channel {} out of range",
+                s.name, s.channel
+            )));
+        }
+        let act = Actuator::new(s.actuator.clone(), Numerics::default()).map_err(|e| {
+            PlanError::Model {
+                segment: s.name.clone(),
+                source: e,
+            }
+        })?;
+        let c = Characteristic::new(act, s.max_pressure_pa).map_err(|e| PlanError::Solve {
+            segment: s.name.clone(),
+            source: e,
+        })?;
+        chars[s.role.index()] = Some(c);
+    }
+    let chars: Vec<Characteristic> = chars
+        .into_iter()
+        .map(|c| c.expect("one per role"))
+        .collect();
+    let seg = |r: Role| segments.iter().find(|s| s.role == r).expect("one per role");
+
+    let ext = seg(Role::Extender);
+    let ext_len = ext.actuator.geometry.length_m;
+    let stroke_err = |stroke: f64, e| PlanError::Stroke {
+        segment: ext.name.clone(),
+        stroke_mm: stroke * 1e3,
+        limit_kpa: ext.max_pressure_pa / 1e3,
+        source: e,
+    };
+    let ec = &chars[Role::Extender.index()];
+    let crawl = ec
+        .inverse(
+            Target::AxialStretch(1.0 + gait.stroke_m / ext_len),
+            ext.max_pressure_pa,
+        )
+        .map_err(|e| stroke_err(gait.stroke_m, e))?;
+    let push_stroke = gait.stroke_m + gait.insert_depth_m + gait.insert_margin_m;
+    let push = ec
+        .inverse(
+            Target::AxialStretch(1.0 + push_stroke / ext_len),
+            ext.max_pressure_pa,
+        )
+        .map_err(|e| stroke_err(push_stroke, e))?;
+    // The extender pushes at most its end-cap force p pi a^2 (blocked, the wall helps it
+    // less than that), so holding that is conservative.
+    let push_force_n = push.pressure_pa * PI * push.inner_radius_m * push.inner_radius_m;
+    let required_hold_n = push_force_n * gait.friction_safety_factor;
+    let derated = gait.friction_coefficient / gait.friction_safety_factor;
+    let anchor = |r: Role| -> Result<(f64, f64), PlanError> {
+        let s = seg(r);
+        let r = chars[r.index()]
+            .inverse(
+                Target::AnchoringForceN {
+                    force_n: push_force_n,
+                    friction_coefficient: derated,
+                },
+                s.max_pressure_pa,
+            )
+            .map_err(|e| PlanError::CannotAnchor {
+                segment: s.name.clone(),
+                force_n: required_hold_n,
+                push_n: push_force_n,
+                safety: gait.friction_safety_factor,
+                tube_mm: s.actuator.tube.map_or(f64::NAN, |t| 2e3 * t.inner_radius_m),
+                limit_kpa: s.max_pressure_pa / 1e3,
+                source: e,
+            })?;
+        Ok((
+            r.pressure_pa,
+            r.anchoring_force_n(gait.friction_coefficient),
+        ))
+    };
+    let (rear_anchor_pa, rear_hold_n) = anchor(Role::RearAnchor)?;
+    let (front_anchor_pa, front_hold_n) = anchor(Role::FrontAnchor)?;
+    Ok((
+        Plan {
+            extend_pa: crawl.pressure_pa,
+            stroke_m: (crawl.axial_stretch - 1.0) * ext_len,
+            push_max_pa: push.pressure_pa,
+            push_force_n,
+            required_hold_n,
+            rear_anchor_pa,
+            front_anchor_pa,
+            rear_hold_n,
+            front_hold_n,
+        },
+        chars,
+    ))
+}

@@ -1,0 +1,367 @@
+//! The controller against a scripted first-order "rig": sequencing, settling, faults,
+//! pause/resume/stop and limits. (The full physics run is in softworm-sim's tests.)
+
+use proptest::prelude::*;
+use softworm_control::{Controller, Fault, GaitConfig, Mode, Request, Role, SegmentSpec, Stage};
+use softworm_hal::{Command, MAX_CHANNELS, Sample};
+use softworm_model::{ActuatorParams, Geometry, Tube};
+
+fn segments(tube_radius_m: f64) -> Vec<SegmentSpec> {
+    let g = |l: f64| Geometry {
+        inner_radius_m: 3e-3,
+        wall_m: 1e-3,
+        length_m: l,
+    };
+    let mk = |name: &str, role, ch, l, angles: &[f64], max_kpa: f64| {
+        let mut a = ActuatorParams::with_kevlar(g(l), angles);
+        a.tube = Some(Tube {
+            inner_radius_m: tube_radius_m,
+        });
+        SegmentSpec {
+            name: name.into(),
+            role,
+            channel: ch,
+            actuator: a,
+            max_pressure_pa: max_kpa * 1e3,
+            max_rate_pa_per_s: 200e3,
+        }
+    };
+    vec![
+        mk(
+            "rear anchor",
+            Role::RearAnchor,
+            0,
+            25e-3,
+            &[70.0, -70.0],
+            150.0,
+        ),
+        mk("extender", Role::Extender, 1, 40e-3, &[7.0, -7.0], 120.0),
+        mk(
+            "front anchor",
+            Role::FrontAnchor,
+            2,
+            25e-3,
+            &[70.0, -70.0],
+            150.0,
+        ),
+        mk("twister", Role::Twister, 3, 30e-3, &[10.0], 100.0),
+    ]
+}
+
+/// Pressures follow set-points with a 40 ms lag; vent drains fast. Faults are scripted.
+struct FakeRig {
+    p: [f64; 4],
+    t: f64,
+    seq: u32,
+    leak: Option<usize>,
+    stuck: Option<usize>,
+    drop: Option<usize>,
+    freeze: Option<(usize, f64)>,
+    supply_pa: f64,
+    contact: bool,
+    noise: u64,
+    tau_s: f64,
+}
+
+impl FakeRig {
+    fn new() -> Self {
+        Self {
+            p: [0.0; 4],
+            t: 0.0,
+            seq: 0,
+            leak: None,
+            stuck: None,
+            drop: None,
+            freeze: None,
+            supply_pa: 200e3,
+            contact: false,
+            noise: 1,
+            tau_s: 0.04,
+        }
+    }
+    fn advance(&mut self, cmd: &Command, dt: f64) {
+        for ch in 0..4 {
+            if self.stuck == Some(ch) && !cmd.vented(ch) {
+                continue;
+            }
+            let target = if cmd.vented(ch) {
+                0.0
+            } else {
+                cmd.setpoint_pa[ch].min(self.supply_pa)
+            };
+            self.p[ch] += (target - self.p[ch]) * (dt / self.tau_s).min(1.0);
+            if self.leak == Some(ch) {
+                self.p[ch] -= 8e3 * (dt / 0.04).min(1.0); // sags 8 kPa below target
+            }
+        }
+        self.t += dt;
+    }
+    fn sample(&mut self) -> Sample {
+        self.seq += 1;
+        let mut pressure_pa = [None; MAX_CHANNELS];
+        #[allow(clippy::needless_range_loop)]
+        // ch indexes both the pressures and the fault channels
+        for ch in 0..4 {
+            // Deterministic pseudo-noise, quantised to 0.1 kPa.
+            self.noise = self
+                .noise
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let n = ((self.noise >> 33) as f64 / (1u64 << 31) as f64 - 0.5) * 600.0;
+            let mut v = ((self.p[ch] + n) / 100.0).round() * 100.0;
+            if let Some((c, fv)) = self.freeze
+                && c == ch
+            {
+                v = fv;
+            }
+            pressure_pa[ch] = if self.drop == Some(ch) { None } else { Some(v) };
+        }
+        Sample {
+            time_s: self.t,
+            seq: self.seq,
+            pressure_pa,
+            supply_pa: Some(self.supply_pa),
+            tip_contact: self.contact,
+        }
+    }
+}
+
+struct Run {
+    ctl: Controller,
+    rig: FakeRig,
+    max_seen: [f64; 4],
+    stages: Vec<Stage>,
+}
+
+impl Run {
+    fn new(tube: f64) -> Self {
+        let mut ctl = Controller::new(&segments(tube), GaitConfig::default());
+        ctl.request(Request::Start, 0.0);
+        Self {
+            ctl,
+            rig: FakeRig::new(),
+            max_seen: [0.0; 4],
+            stages: vec![],
+        }
+    }
+    fn run_for(&mut self, seconds: f64, mut each: impl FnMut(&mut Self)) {
+        let n = (seconds / 1e-3) as usize;
+        for _ in 0..n {
+            let s = self.rig.sample();
+            let cmd = self.ctl.step(self.rig.t, Some(&s));
+            for ch in 0..4 {
+                if !cmd.vented(ch) {
+                    self.max_seen[ch] = self.max_seen[ch].max(cmd.setpoint_pa[ch]);
+                }
+            }
+            if self.stages.last() != Some(&self.ctl.stage()) {
+                self.stages.push(self.ctl.stage());
+            }
+            self.rig.advance(&cmd, 1e-3);
+            each(self);
+        }
+    }
+}
+
+#[test]
+fn crawls_through_the_cycle_in_order_on_settled_pressures() {
+    let mut r = Run::new(6.5e-3);
+    let plan = *r.ctl.plan().expect("planned");
+    assert!(
+        plan.rear_anchor_pa > 80e3 && plan.rear_anchor_pa < 150e3,
+        "{plan:?}"
+    );
+    assert!(plan.rear_hold_n >= plan.push_force_n * 1.5 * 0.999);
+    r.run_for(20.0, |_| {});
+    assert_eq!(r.ctl.mode(), Mode::Running, "{:?}", r.ctl.status().fault);
+    let expect: Vec<Stage> = (0..6).map(Stage::Crawl).collect();
+    assert_eq!(&r.stages[..6], &expect[..]);
+    assert_eq!(&r.stages[6..12], &expect[..]);
+    assert!(r.ctl.status().cycles >= 2);
+    // A slower plant makes the phases longer: completion follows the pressure, not a clock.
+    let mut slow = Run::new(6.5e-3);
+    slow.rig.tau_s = 0.25;
+    slow.run_for(20.0, |_| {});
+    assert_eq!(
+        slow.ctl.mode(),
+        Mode::Running,
+        "{:?}",
+        slow.ctl.status().fault
+    );
+    let (fast_n, slow_n) = (r.ctl.status().cycles, slow.ctl.status().cycles);
+    assert!(
+        slow_n >= 1 && slow_n < fast_n,
+        "slow plant {slow_n} cycles, fast {fast_n}"
+    );
+}
+
+#[test]
+fn phase_ends_only_when_the_pressure_is_in_band() {
+    let mut r = Run::new(6.5e-3);
+    // Supply too low for the anchor's target: the phase must not complete, then time out.
+    r.rig.supply_pa = 60e3;
+    let cfg_min = GaitConfig {
+        min_supply_pa: 10e3,
+        ..GaitConfig::default()
+    };
+    r.ctl = Controller::new(&segments(6.5e-3), cfg_min);
+    r.ctl.request(Request::Start, 0.0);
+    r.run_for(3.0, |_| {});
+    assert_eq!(
+        r.ctl.stage(),
+        Stage::Crawl(0),
+        "moved on without reaching the target"
+    );
+    r.run_for(10.0, |_| {});
+    assert_eq!(r.ctl.mode(), Mode::Faulted);
+    assert!(
+        matches!(
+            r.ctl.status().fault,
+            Some(Fault::Leak { .. } | Fault::SettleTimeout { .. })
+        ),
+        "{:?}",
+        r.ctl.status().fault
+    );
+}
+
+#[test]
+fn a_tube_too_wide_to_anchor_in_is_refused_with_the_reason_and_vented() {
+    let mut ctl = Controller::new(&segments(20e-3), GaitConfig::default());
+    assert_eq!(ctl.mode(), Mode::Faulted);
+    let msg = ctl.status().fault.unwrap().to_string();
+    assert!(
+        msg.contains("too wide") && msg.contains("40.0 mm tube"),
+        "{msg}"
+    );
+    ctl.request(Request::Start, 0.0);
+    let cmd = ctl.step(0.0, None);
+    assert_eq!(cmd.vent_mask, u8::MAX);
+}
+
+fn fault_after(
+    setup: impl FnOnce(&mut FakeRig),
+    at_s: f64,
+    total_s: f64,
+    change: impl Fn(&mut FakeRig),
+) -> (Fault, [f64; 4]) {
+    let mut r = Run::new(6.5e-3);
+    setup(&mut r.rig);
+    let mut done = false;
+    r.run_for(total_s, |s| {
+        if !done && s.rig.t >= at_s {
+            change(&mut s.rig);
+            done = true;
+        }
+    });
+    assert_eq!(
+        r.ctl.mode(),
+        Mode::Faulted,
+        "no fault; stage {:?}",
+        r.ctl.stage()
+    );
+    // Safe state: vented, and the fake rig drains.
+    let cmd = r.ctl.step(r.rig.t, None);
+    assert_eq!(cmd.vent_mask, u8::MAX);
+    (r.ctl.status().fault.unwrap(), r.rig.p)
+}
+
+#[test]
+fn each_fault_is_detected_named_and_vented() {
+    let (f, _) = fault_after(|_| {}, 3.0, 6.0, |r| r.drop = Some(2));
+    assert_eq!(f.kind(), "sensor_dropout", "{f}");
+    let (f, _) = fault_after(|_| {}, 3.0, 6.0, |r| r.freeze = Some((0, r.p[0])));
+    assert_eq!(f.kind(), "sensor_frozen", "{f}");
+    let (f, _) = fault_after(|_| {}, 3.0, 6.0, |r| r.supply_pa = 20e3);
+    assert_eq!(f.kind(), "supply_lost", "{f}");
+    let (f, _) = fault_after(|r| r.stuck = Some(1), 0.0, 8.0, |_| {});
+    assert_eq!(f.kind(), "valve_stuck", "{f}");
+    assert!(f.to_string().contains("extender"));
+    let (f, _) = fault_after(|_| {}, 0.5, 12.0, |r| r.leak = Some(0));
+    assert_eq!(f.kind(), "leak", "{f}");
+    assert!(f.to_string().contains("rear anchor"));
+}
+
+#[test]
+fn pause_holds_resume_continues_stop_vents() {
+    let mut r = Run::new(6.5e-3);
+    r.run_for(0.3, |_| {});
+    let held = r.ctl.commanded_pa(Role::RearAnchor);
+    assert!(held > 0.0);
+    r.ctl.request(Request::Pause, r.rig.t);
+    r.run_for(20.0, |_| {}); // far longer than any timeout: the clocks are stopped
+    assert_eq!(r.ctl.mode(), Mode::Paused);
+    assert_eq!(r.ctl.commanded_pa(Role::RearAnchor), held);
+    assert_eq!(
+        r.stages.len(),
+        1,
+        "no progress while paused: {:?}",
+        r.stages
+    );
+    r.ctl.request(Request::Resume, r.rig.t);
+    r.run_for(3.0, |_| {});
+    assert_eq!(r.ctl.mode(), Mode::Running);
+    assert!(r.stages.len() >= 3, "{:?}", r.stages);
+    r.ctl.request(Request::Stop, r.rig.t);
+    let cmd = r.ctl.step(r.rig.t, None);
+    assert_eq!(r.ctl.mode(), Mode::Stopped);
+    assert_eq!(cmd.vent_mask, u8::MAX);
+}
+
+#[test]
+fn reaching_the_plate_starts_the_insertion() {
+    let mut r = Run::new(6.5e-3);
+    r.run_for(10.0, |s| {
+        // Touch the plate the second time the extender inflates.
+        if s.ctl.status().cycles >= 1 && s.ctl.stage() == Stage::Crawl(2) && s.rig.p[1] > 20e3 {
+            s.rig.contact = true;
+        }
+        if s.ctl.stage() == Stage::Backoff {
+            s.rig.contact = false;
+        }
+    });
+    let st = r.ctl.status();
+    assert!(r.stages.contains(&Stage::Backoff), "{:?}", r.stages);
+    assert!(
+        r.stages.contains(&Stage::CalibrationTwist),
+        "{:?} {:?}",
+        r.stages,
+        st.fault
+    );
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+    /// Whatever the samples and requests, set-points stay within limits and rates.
+    #[test]
+    fn commands_never_exceed_limits(
+        events in prop::collection::vec((0..6u8, prop::array::uniform4(prop::option::of(-50e3..400e3f64)), any::<bool>(), 0.0..300e3f64), 1..400),
+        seed_gap in 1e-4..5e-3f64,
+    ) {
+        let segs = segments(6.5e-3);
+        let mut ctl = Controller::new(&segs, GaitConfig::default());
+        let mut t = 0.0;
+        let mut last = [0.0f64; 4];
+        for (i, (req, pressures, contact, supply)) in events.into_iter().enumerate() {
+            match req {
+                0 => ctl.request(Request::Start, t),
+                1 => ctl.request(Request::Pause, t),
+                2 => ctl.request(Request::Resume, t),
+                3 if i % 17 == 0 => ctl.request(Request::Stop, t),
+                _ => {}
+            }
+            let mut p = [None; MAX_CHANNELS];
+            p[..4].copy_from_slice(&pressures);
+            let s = Sample { time_s: t, seq: i as u32, pressure_pa: p, supply_pa: Some(supply), tip_contact: contact };
+            let cmd = ctl.step(t, Some(&s));
+            for (k, seg) in segs.iter().enumerate() {
+                let sp = if cmd.vented(seg.channel) { 0.0 } else { cmd.setpoint_pa[seg.channel] };
+                prop_assert!(sp <= seg.max_pressure_pa, "{} commanded {sp}", seg.name);
+                prop_assert!(sp >= 0.0);
+                let dt = if i == 0 { 0.0 } else { seed_gap };
+                prop_assert!(sp - last[k] <= seg.max_rate_pa_per_s * dt + 1e-6, "{} rose {} in {dt}", seg.name, sp - last[k]);
+                last[k] = sp;
+            }
+            t += seed_gap;
+        }
+    }
+}

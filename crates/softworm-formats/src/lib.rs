@@ -1,0 +1,59 @@
+//! The interchange formats at the softworm project's boundary.
+//!
+//! **Owns**: the files that cross the project's boundary, exactly as
+//! `shared/formats/README.md` specifies them, and their conversion to and from the
+//! model's SI types:
+//! - [`actuator`]: the actuator description `actuator.toml` (section 1), parsed into
+//!   [`softworm_model::ActuatorParams`] with one-line errors that name the field in file
+//!   terms, and written back out;
+//! - [`sweep`]: the model sweep CSV (section 3), written from the model's results, plus a
+//!   small reader for its fixed columns.
+//!
+//! The rig data folder (section 2) and the calibration report (section 4) will be added
+//! here when the commands that need them are written; they are not implemented yet.
+//!
+//! **Must not touch**: files, the clock, logging, the physics. Everything parses from a
+//! `&str` and writes to an [`std::io::Write`]; the caller (the CLI) owns paths and I/O.
+//! Units are the files' (mm, kPa, MPa, degrees) only here at the edge; everything handed
+//! to or taken from `softworm-model` is SI.
+//!
+//! Conventions shared by the modules: error messages are a single line, so a command
+//! line tool can print them after `error: `; fiber families are numbered from 1 in
+//! messages (`fibers[1]` is the first `[[fibers]]` table), as they are in the sweep CSV's
+//! `fiber1_*` columns.
+//!
+//! ```
+//! let parsed = softworm_formats::actuator::parse_actuator(
+//!     r#"
+//!     [geometry]
+//!     inner_radius_mm = 6.35
+//!     wall_mm = 2.0
+//!     length_mm = 165.0
+//!     [material]
+//!     model = "neo-hookean"
+//!     shear_modulus_kpa = 240.0
+//!     [[fibers]]
+//!     angle_deg = -3.0
+//!     "#,
+//! )?;
+//! assert!((parsed.params.geometry.wall_m - 2e-3).abs() < 1e-15);
+//! assert!(parsed.warnings.is_empty());
+//! # Ok::<(), softworm_formats::actuator::ActuatorError>(())
+//! ```
+
+pub mod actuator;
+pub mod sweep;
+
+pub use actuator::{ActuatorError, ActuatorFile, ActuatorWarning, ParsedActuator, parse_actuator};
+pub use sweep::{SweepCsvError, SweepCsvWriter, SweepRecord, SweepStatus, read_sweep_csv};
+
+/// Joins the lines of a message that may span several into one, so it can follow
+/// `error: ` on a terminal (library messages, e.g. toml's, are sometimes multi-line).
+pub(crate) fn one_line(message: &str) -> String {
+    message
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join("; ")
+}

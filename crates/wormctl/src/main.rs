@@ -1,0 +1,100 @@
+//! `wormctl`: the softworm project's command line.
+//!
+//! **Owns**: the command line (argument parsing, reading and writing files, terminal
+//! output, exit codes, figures). It has no physics of its own: numbers come from
+//! `softworm-model`, file formats from `softworm-formats`.
+//!
+//! **Must not touch**: the model's equations or numerics, and the interchange formats
+//! (change those in their crates, not by post-processing here). Inside the process
+//! everything is SI; kPa and mm appear only in arguments, tables and files.
+//!
+//! Exit codes: 0 success, 2 bad input or configuration, 1 any other failure. Errors are
+//! printed to stderr as one line, `error: <message>`.
+//!
+//! Adding a command: a new top-level group is a variant of [`Command`] with its own
+//! module; a new model command is a variant of [`model_cmd::ModelCommand`] with a file
+//! under `src/model_cmd/`.
+
+mod error;
+mod model_cmd;
+mod plot;
+
+use clap::{Parser, Subcommand};
+use std::io::Write;
+use std::process::ExitCode;
+
+/// Command line of the softworm soft-actuator controller.
+#[derive(Debug, Parser)]
+#[command(name = "wormctl", version, about, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// Top-level command groups.
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the physics model of one fiber-reinforced segment.
+    Model(model_cmd::ModelArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => return clap_error(e),
+    };
+    init_tracing();
+    let result = match cli.command {
+        Command::Model(args) => model_cmd::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::debug!(error = ?e, "command failed");
+            // If even stderr is gone there is nobody left to tell.
+            let _ = writeln!(std::io::stderr(), "error: {}", error::one_line(&e));
+            ExitCode::from(error::exit_code(&e))
+        }
+    }
+}
+
+/// Logs go to stderr, filtered by `RUST_LOG` (default: warnings only, so normal runs
+/// print nothing but their results).
+fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
+}
+
+/// Help and version go out as clap prints them; usage errors become one line (clap's
+/// first paragraph, which holds the message) with exit code 2.
+fn clap_error(e: clap::Error) -> ExitCode {
+    use clap::error::ErrorKind;
+    match e.kind() {
+        ErrorKind::DisplayHelp
+        | ErrorKind::DisplayVersion
+        | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
+            let _ = e.print();
+            ExitCode::from(if e.use_stderr() {
+                error::EXIT_BAD_INPUT
+            } else {
+                0
+            })
+        }
+        _ => {
+            let rendered = e.render().to_string();
+            let first: Vec<&str> = rendered
+                .lines()
+                .map(str::trim)
+                .take_while(|l| !l.is_empty() && !l.starts_with("Usage:"))
+                .collect();
+            let message = first.join(" ");
+            let message = message.strip_prefix("error: ").unwrap_or(&message);
+            let _ = writeln!(std::io::stderr(), "error: {message} (see --help)");
+            ExitCode::from(error::EXIT_BAD_INPUT)
+        }
+    }
+}

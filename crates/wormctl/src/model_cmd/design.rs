@@ -1,0 +1,241 @@
+//! `wormctl model design`: search fiber angles for a wanted motion at one pressure.
+
+use super::{create_output, fixed, load_actuator, parse_positive_kpa};
+use crate::error::bad_input;
+use anyhow::Result;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use softworm_model::design::{Bound, DesignQuery, Goal, Quantity, search};
+use softworm_model::{ActuatorParams, Geometry, Numerics};
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Arguments of `wormctl model design`.
+#[derive(Debug, Args)]
+pub struct DesignArgs {
+    /// Actuator whose geometry, elastomer, fiber properties and tube the candidates share
+    /// (its fiber angles are ignored). Default: the paper's characterisation tube.
+    #[arg(long)]
+    actuator: Option<PathBuf>,
+    /// Number of fiber families per design: 1 or 2.
+    #[arg(long, default_value_t = 2)]
+    families: usize,
+    /// Pressure at which designs are compared (kPa).
+    #[arg(long, default_value = "62", value_parser = parse_positive_kpa)]
+    pressure_kpa: f64,
+    /// Quantity to maximise: axial-stretch, radial-stretch, radial-change, axial-change,
+    /// twist, abs-twist.
+    #[arg(long, conflicts_with = "minimize")]
+    maximize: Option<String>,
+    /// Quantity to minimise (same names as --maximize).
+    #[arg(long)]
+    minimize: Option<String>,
+    /// Constraint, repeatable: `QUANTITY<=X`, `QUANTITY>=X` or `QUANTITY=LO..HI`,
+    /// e.g. `radial-change<=0.02` for |b/B - 1| < 2 %.
+    #[arg(long = "bound")]
+    bounds: Vec<String>,
+    /// Angle grid spacing (degrees).
+    #[arg(long, default_value_t = 1.0)]
+    step_deg: f64,
+    /// How many designs to print.
+    #[arg(long, default_value_t = 10)]
+    top: usize,
+    /// Also write the best designs as CSV.
+    #[arg(long)]
+    csv: Option<PathBuf>,
+}
+
+fn quantity(s: &str) -> Result<Quantity> {
+    Quantity::parse(s.trim()).ok_or_else(|| {
+        bad_input(format!(
+            "unknown quantity {s:?} (known: {})",
+            Quantity::NAMES.join(", ")
+        ))
+    })
+}
+
+/// Parses `q<=x`, `q>=x` or `q=lo..hi`.
+fn parse_bound(s: &str) -> Result<Bound> {
+    let num = |v: &str| -> Result<f64> {
+        v.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| bad_input(format!("--bound {s:?}: {v:?} is not a finite number")))
+    };
+    if let Some((q, x)) = s.split_once("<=") {
+        return Ok(Bound {
+            quantity: quantity(q)?,
+            min: f64::NEG_INFINITY,
+            max: num(x)?,
+        });
+    }
+    if let Some((q, x)) = s.split_once(">=") {
+        return Ok(Bound {
+            quantity: quantity(q)?,
+            min: num(x)?,
+            max: f64::INFINITY,
+        });
+    }
+    if let Some((q, range)) = s.split_once('=')
+        && let Some((lo, hi)) = range.split_once("..")
+    {
+        let (lo, hi) = (num(lo)?, num(hi)?);
+        if lo > hi {
+            return Err(bad_input(format!("--bound {s:?}: empty range")));
+        }
+        return Ok(Bound {
+            quantity: quantity(q)?,
+            min: lo,
+            max: hi,
+        });
+    }
+    Err(bad_input(format!(
+        "--bound {s:?}: write QUANTITY<=X, QUANTITY>=X or QUANTITY=LO..HI"
+    )))
+}
+
+/// Runs the search and prints the best designs.
+pub fn run(a: DesignArgs) -> Result<()> {
+    let goal = match (&a.maximize, &a.minimize) {
+        (Some(q), None) => Goal::Maximize(quantity(q)?),
+        (None, Some(q)) => Goal::Minimize(quantity(q)?),
+        _ => return Err(bad_input("give exactly one of --maximize or --minimize")),
+    };
+    if a.families != 1 && a.families != 2 {
+        return Err(bad_input(format!(
+            "--families must be 1 or 2, got {}",
+            a.families
+        )));
+    }
+    if !(a.step_deg.is_finite() && a.step_deg > 0.0 && a.step_deg <= 90.0) {
+        return Err(bad_input(format!(
+            "--step-deg must be in (0, 90], got {}",
+            a.step_deg
+        )));
+    }
+    if a.top == 0 || a.top > 10_000 {
+        return Err(bad_input("--top must be between 1 and 10000"));
+    }
+    let bounds = a
+        .bounds
+        .iter()
+        .map(|b| parse_bound(b))
+        .collect::<Result<Vec<_>>>()?;
+    let template = match &a.actuator {
+        Some(p) => load_actuator(p)?.params,
+        None => ActuatorParams::with_kevlar(Geometry::paper_characterisation(), &[0.0]),
+    };
+    let mut csv = a.csv.as_deref().map(create_output).transpose()?;
+    let query = DesignQuery {
+        template,
+        families: a.families,
+        angle_step_deg: a.step_deg,
+        pressure_pa: a.pressure_kpa * 1e3,
+        goal,
+        bounds,
+        top: a.top,
+        numerics: Numerics::default(),
+        threads: 0,
+    };
+    let total = query
+        .candidates()
+        .map_err(|e| bad_input(e.to_string()))?
+        .len();
+    let bar = ProgressBar::new(total as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} designs {pos}/{len} [{bar:30}] {elapsed_precise}")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    let t0 = Instant::now();
+    let report =
+        search(&query, &|n| bar.set_position(n as u64)).map_err(|e| bad_input(e.to_string()))?;
+    bar.finish_and_clear();
+    let elapsed = t0.elapsed();
+    let mut out = std::io::stdout().lock();
+    writeln!(
+        out,
+        "{} designs at {} kPa in {:.2} s: {} meet the bounds, {} have no stable equilibrium there",
+        report.evaluated,
+        fixed(a.pressure_kpa, 2),
+        elapsed.as_secs_f64(),
+        report.feasible,
+        report.unstable
+    )?;
+    if report.best.is_empty() {
+        writeln!(out, "no design meets the bounds")?;
+        return Ok(());
+    }
+    writeln!(
+        out,
+        "{:>4}  {:>16}  {:>9}  {:>9}  {:>13}  {:>8}",
+        "rank", "angles [deg]", "lambda_z", "b/B", "twist [rad/m]", "OD [mm]"
+    )?;
+    for (i, d) in report.best.iter().enumerate() {
+        let angles = d
+            .angles_deg
+            .iter()
+            .map(|x| fixed(*x, 1))
+            .collect::<Vec<_>>()
+            .join(" / ");
+        let r = &d.response;
+        writeln!(
+            out,
+            "{:>4}  {:>16}  {:>9}  {:>9}  {:>13}  {:>8}",
+            i + 1,
+            angles,
+            fixed(r.axial_stretch, 4),
+            fixed(r.radial_stretch, 4),
+            fixed(r.twist_rad_per_m, 3),
+            fixed(r.outer_diameter_m * 1e3, 3)
+        )?;
+    }
+    if let (Some(w), Some(path)) = (csv.as_mut(), a.csv.as_ref()) {
+        writeln!(
+            w,
+            "rank,angle1_deg,angle2_deg,pressure_kpa,axial_stretch,radial_stretch,twist_rad_per_m,outer_diameter_mm"
+        )?;
+        for (i, d) in report.best.iter().enumerate() {
+            let r = &d.response;
+            let a2 = d.angles_deg.get(1).map_or(String::new(), |x| x.to_string());
+            writeln!(
+                w,
+                "{},{},{},{},{},{},{},{}",
+                i + 1,
+                d.angles_deg[0],
+                a2,
+                a.pressure_kpa,
+                r.axial_stretch,
+                r.radial_stretch,
+                r.twist_rad_per_m,
+                r.outer_diameter_m * 1e3
+            )?;
+        }
+        w.flush()?;
+        writeln!(out, "wrote {}", path.display())?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bounds_parse() {
+        let b = parse_bound("radial-change<=0.02").unwrap();
+        assert_eq!(
+            (b.quantity, b.min, b.max),
+            (Quantity::RadialChange, f64::NEG_INFINITY, 0.02)
+        );
+        let b = parse_bound("axial-stretch=0.98..1.02").unwrap();
+        assert_eq!((b.min, b.max), (0.98, 1.02));
+        let b = parse_bound("abs-twist>=5").unwrap();
+        assert_eq!(b.min, 5.0);
+        for bad in ["twist", "foo<=1", "twist<=x", "twist=2..1", "twist<=nan"] {
+            assert!(parse_bound(bad).is_err(), "{bad}");
+        }
+    }
+}
