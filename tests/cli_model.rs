@@ -453,5 +453,7 @@ fn every_shipped_actuator_sweeps() {
         assert_eq!(text(&out.stderr), "", "{}", path.display());
         seen += 1;
     }
-    assert_eq!(seen, 6, "the six configurations of the brief");
+    // The paper's five characterisation actuators, the anchor example and the worm's four
+    // segments.
+    assert!(seen >= 10, "only {seen} actuator files found");
 }

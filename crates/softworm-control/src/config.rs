@@ -41,7 +41,7 @@ impl Role {
 }
 
 /// One segment as the controller sees it.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct SegmentSpec {
     /// Free-text name (for messages).
     pub name: String,

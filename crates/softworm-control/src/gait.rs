@@ -92,6 +92,21 @@ impl Stage {
         }
     }
 
+    /// A representative stage for a [`Stage::code`] (candidate indices are lost).
+    pub fn from_code(code: u8) -> Stage {
+        match code {
+            0..=5 => Stage::Crawl(code),
+            6 => Stage::Backoff,
+            7 => Stage::CalibrationTwist,
+            8 => Stage::CalibrationPush,
+            9 => Stage::CalibrationRetract,
+            10 => Stage::Twist(0),
+            11 => Stage::Push(0),
+            12 => Stage::Retract(0),
+            _ => Stage::Inserted,
+        }
+    }
+
     /// A small integer per stage kind, for plotting the phase against time.
     pub fn code(&self) -> u8 {
         match *self {

@@ -22,7 +22,8 @@ pub struct Command {
 }
 
 impl Command {
-    /// Every channel vented: the safe state.
+    /// Every channel vented: the safe state. A rig also closes its master supply valve when
+    /// every channel is vented, so that a channel whose valve has stuck open still empties.
     pub const VENT_ALL: Command = Command {
         setpoint_pa: [0.0; MAX_CHANNELS],
         vent_mask: u8::MAX,

@@ -170,6 +170,15 @@ impl Characteristic {
                     ..
                 }) => {
                     limit = Some((kind, last_stable_pressure_pa));
+                    // Keep the last stable state as the table's final entry, so lookups
+                    // and interpolation reach the end of the branch.
+                    if last_stable_pressure_pa > table[i - 1].pressure_pa
+                        && let Ok(r) =
+                            actuator.solve_from(&table[i - 1].state, last_stable_pressure_pa)
+                    {
+                        table[i] = r;
+                        n_valid = i + 1;
+                    }
                     break;
                 }
                 Err(e) => return Err(e),
@@ -226,6 +235,12 @@ impl Characteristic {
         self.limit
     }
 
+    /// Pressure at which the outer surface first touches the tube, if it does within the
+    /// table (found to 1e-9 relative at construction).
+    pub fn contact_onset_pa(&self) -> Option<f64> {
+        self.onset.as_ref().map(|(_, contact)| contact.pressure_pa)
+    }
+
     /// The tabulated responses, from rest upward.
     pub fn table(&self) -> &[Response] {
         &self.table[..self.n_valid]
@@ -270,6 +285,21 @@ impl Characteristic {
             });
         }
         let t = (p - a.pressure_pa) / h;
+        if self.limit.is_some() && i + 1 == last {
+            // Toward a limit point the pressure derivatives diverge: interpolate linearly.
+            let lin = |y0: f64, y1: f64| y0 + t * (y1 - y0);
+            return Some(Interpolated {
+                pressure_pa: p,
+                axial_stretch: lin(a.axial_stretch, b.axial_stretch),
+                radial_stretch: lin(a.radial_stretch, b.radial_stretch),
+                twist_angle_rad: lin(a.twist_angle_rad, b.twist_angle_rad),
+                cavity_volume_m3: lin(a.cavity_volume_m3, b.cavity_volume_m3),
+                compliance_m3_per_pa: (b.cavity_volume_m3 - a.cavity_volume_m3) / h,
+                contact_normal_force_n: lin(a.contact_normal_force_n, b.contact_normal_force_n)
+                    .max(0.0),
+                inner_radius_m: lin(a.inner_radius_m, b.inner_radius_m),
+            });
+        }
         let (t2, t3) = (t * t, t * t * t);
         let (h00, h10, h01, h11) = (
             2.0 * t3 - 3.0 * t2 + 1.0,

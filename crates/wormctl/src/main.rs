@@ -18,6 +18,7 @@
 mod error;
 mod model_cmd;
 mod plot;
+mod sim_cmd;
 
 use clap::{Parser, Subcommand};
 use std::io::Write;
@@ -36,6 +37,8 @@ struct Cli {
 enum Command {
     /// Run the physics model of one fiber-reinforced segment.
     Model(model_cmd::ModelArgs),
+    /// Simulate the whole worm: controller, pneumatics and tube.
+    Sim(sim_cmd::SimArgs),
 }
 
 fn main() -> ExitCode {
@@ -46,6 +49,7 @@ fn main() -> ExitCode {
     init_tracing();
     let result = match cli.command {
         Command::Model(args) => model_cmd::run(args),
+        Command::Sim(args) => sim_cmd::run_cmd(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,419 @@
+//! Gas flow: the ISO 6358 restriction and one channel's two-node network.
+
+use crate::config::{SegmentConfig, ValveConfig};
+use crate::shape::Shape;
+
+/// Specific gas constant of air (J/(kg K)).
+pub const GAS_CONSTANT_J_PER_KG_K: f64 = 287.05;
+/// ISO 6358 reference density (kg/m^3).
+pub const ISO_REFERENCE_DENSITY_KG_PER_M3: f64 = 1.185;
+/// ISO 6358 reference temperature (K).
+pub const ISO_REFERENCE_TEMPERATURE_K: f64 = 293.15;
+/// Critical pressure ratio of a leak (a sharp-edged hole).
+pub const LEAK_CRITICAL_RATIO: f64 = 0.5;
+
+/// ISO 6358 mass flow (kg/s) through a restriction of sonic conductance `c_m3_per_s_pa`
+/// and critical ratio `b`, from absolute pressure `p1_pa` to `p2_pa` (negative when the
+/// gas flows from 2 to 1), at gas temperature `temperature_k`.
+///
+/// `q = C p_up rho0 sqrt(T0/T) phi`, `phi = 1` if `r = p_down/p_up <= b` (choked), else
+/// `phi = sqrt(1 - ((r - b)/(1 - b))^2)`.
+pub fn iso6358_mass_flow_kg_per_s(
+    c_m3_per_s_pa: f64,
+    b: f64,
+    p1_pa: f64,
+    p2_pa: f64,
+    temperature_k: f64,
+) -> f64 {
+    Orifice::new(c_m3_per_s_pa, b, temperature_k).flow(p1_pa, p2_pa)
+}
+
+/// Pressure differences at or below this carry no flow (Pa): far below anything that
+/// matters, it lets a settled channel come to rest exactly instead of exchanging
+/// round-off forever.
+pub const DEAD_ZONE_PA: f64 = 1e-6;
+
+/// An ISO 6358 restriction with its constants folded for speed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Orifice {
+    /// `C rho0 sqrt(T0/T)` (kg/(s Pa)).
+    k: f64,
+    b: f64,
+    /// `1 / (1 - b)`.
+    inv_1mb: f64,
+}
+
+impl Orifice {
+    pub fn new(c_m3_per_s_pa: f64, b: f64, temperature_k: f64) -> Self {
+        Self {
+            k: c_m3_per_s_pa * k_scale(temperature_k),
+            b,
+            inv_1mb: 1.0 / (1.0 - b),
+        }
+    }
+
+    /// Mass flow from `p1` to `p2` (absolute), negative when reversed.
+    #[inline]
+    pub fn flow(&self, p1: f64, p2: f64) -> f64 {
+        if (p1 - p2).abs() <= DEAD_ZONE_PA {
+            return 0.0;
+        }
+        let (up, down, k) = if p1 > p2 {
+            (p1, p2, self.k)
+        } else {
+            (p2, p1, -self.k)
+        };
+        if up <= 0.0 {
+            return 0.0;
+        }
+        // r > b  <=>  down > b up: no division in the choked case.
+        if down <= self.b * up {
+            return k * up;
+        }
+        let x = (down / up - self.b) * self.inv_1mb;
+        k * up * (1.0 - x * x).max(0.0).sqrt()
+    }
+}
+
+/// Clamps a mass flow `q` (kg/s, positive from node 1 to node 2) so that within one step
+/// it alone cannot carry node 1 past `gap_pa` relative to node 2. `dp_per_q` is the change
+/// of the pressure difference per unit flow over the step, `h (1/K1 + 1/K2)` with
+/// `K = dm/dp` of each node (1/K = 0 for a reservoir). Divides only when it clamps.
+#[inline]
+fn limit(q: f64, gap_pa: f64, dp_per_q: f64) -> f64 {
+    if q > 0.0 {
+        let gap = gap_pa.max(0.0);
+        if q * dp_per_q > gap {
+            gap / dp_per_q
+        } else {
+            q
+        }
+    } else if q < 0.0 {
+        let gap = gap_pa.min(0.0);
+        if q * dp_per_q < gap {
+            gap / dp_per_q
+        } else {
+            q
+        }
+    } else {
+        0.0
+    }
+}
+
+/// How the channel's valve is driven.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Valve {
+    Regulator {
+        orifice: Orifice,
+        /// `1 / proportional band` (1/Pa).
+        inv_band_pa: f64,
+        /// Signed opening: > 0 toward supply, < 0 toward exhaust.
+        opening: f64,
+    },
+    Pair {
+        inlet_orifice: Orifice,
+        exhaust_orifice: Orifice,
+        deadband_pa: f64,
+        inlet: bool,
+        exhaust: bool,
+    },
+}
+
+/// One channel: supply -> valve -> manifold -> line -> cavity (+ line volume), with the
+/// dump valve on the manifold and an optional leak on the cavity.
+#[derive(Clone, Debug)]
+pub(crate) struct Channel {
+    /// Manifold pressure (Pa, absolute).
+    pub p_m: f64,
+    /// Cavity pressure (Pa, absolute).
+    pub p_c: f64,
+    pub valve: Valve,
+    pub stuck: bool,
+    vent: Orifice,
+    line: Orifice,
+    /// Total leak conductance (m^3/(s Pa)) and its orifice.
+    leak_c: f64,
+    leak: Option<Orifice>,
+    temperature_k: f64,
+    /// `R T / V_m` (Pa/kg): the manifold's inverse capacity.
+    inv_cap_m: f64,
+    v_line: f64,
+}
+
+/// Scale from conductance to `k = C rho0 sqrt(T0/T)`.
+fn k_scale(temperature_k: f64) -> f64 {
+    ISO_REFERENCE_DENSITY_KG_PER_M3 * (ISO_REFERENCE_TEMPERATURE_K / temperature_k).sqrt()
+}
+
+/// Inputs to one channel step that come from outside the channel.
+pub(crate) struct StepInput {
+    pub h: f64,
+    /// `1 / (R T)` (kg/J).
+    pub inv_rt: f64,
+    pub atm: f64,
+    /// Supply pressure (Pa, absolute).
+    pub p_s: f64,
+    /// Set-point (Pa, absolute); atmosphere when vented.
+    pub target: f64,
+    pub vented: bool,
+}
+
+impl Channel {
+    pub fn new(cfg: &SegmentConfig, temperature_k: f64, atm: f64) -> Self {
+        let rt = GAS_CONSTANT_J_PER_KG_K * temperature_k;
+        let valve = match cfg.valve {
+            ValveConfig::Regulator {
+                conductance_m3_per_s_pa,
+                critical_ratio,
+                proportional_band_pa,
+            } => Valve::Regulator {
+                orifice: Orifice::new(conductance_m3_per_s_pa, critical_ratio, temperature_k),
+                inv_band_pa: 1.0 / proportional_band_pa,
+                opening: 0.0,
+            },
+            ValveConfig::ValvePair {
+                inlet_conductance_m3_per_s_pa,
+                exhaust_conductance_m3_per_s_pa,
+                critical_ratio,
+                deadband_pa,
+            } => Valve::Pair {
+                inlet_orifice: Orifice::new(
+                    inlet_conductance_m3_per_s_pa,
+                    critical_ratio,
+                    temperature_k,
+                ),
+                exhaust_orifice: Orifice::new(
+                    exhaust_conductance_m3_per_s_pa,
+                    critical_ratio,
+                    temperature_k,
+                ),
+                deadband_pa,
+                inlet: false,
+                exhaust: false,
+            },
+        };
+        Self {
+            p_m: atm,
+            p_c: atm,
+            valve,
+            stuck: false,
+            vent: Orifice::new(
+                cfg.vent_conductance_m3_per_s_pa,
+                cfg.valve.critical_ratio(),
+                temperature_k,
+            ),
+            line: Orifice::new(
+                cfg.line.conductance_m3_per_s_pa,
+                cfg.line.critical_ratio,
+                temperature_k,
+            ),
+            leak_c: 0.0,
+            leak: None,
+            temperature_k,
+            inv_cap_m: rt / cfg.manifold_volume_m3,
+            v_line: cfg.line.volume_m3,
+        }
+    }
+
+    /// Adds a leak of conductance `c` from the cavity to atmosphere.
+    pub fn add_leak(&mut self, c_m3_per_s_pa: f64) {
+        self.leak_c += c_m3_per_s_pa;
+        self.leak = Some(Orifice::new(
+            self.leak_c,
+            LEAK_CRITICAL_RATIO,
+            self.temperature_k,
+        ));
+    }
+
+    /// One explicit Euler step of length `inp.h` with the cavity geometry `shape` (at the
+    /// current cavity pressure).
+    #[inline]
+    pub fn step(&mut self, inp: &StepInput, shape: &Shape) {
+        let (h, atm, p_s, target) = (inp.h, inp.atm, inp.p_s, inp.target);
+        let p_m = self.p_m;
+        let p_c = self.p_c;
+        let inv_m = self.inv_cap_m;
+        let m_rate = h * inv_m;
+
+        // Valve: flow from supply into the manifold and from the manifold to exhaust.
+        let mut q_supply = 0.0;
+        let mut q_exhaust = 0.0;
+        // Pressure the exhaust flows may bring the manifold down to: atmosphere, or the
+        // set-point where the regulator's own loop closes.
+        let mut exhaust_floor = atm;
+        match &mut self.valve {
+            Valve::Regulator {
+                orifice,
+                inv_band_pa,
+                opening,
+            } => {
+                if !self.stuck {
+                    let err = target - p_m;
+                    *opening = if err.abs() <= DEAD_ZONE_PA {
+                        0.0
+                    } else {
+                        (err * *inv_band_pa).clamp(-1.0, 1.0)
+                    };
+                }
+                let o = *opening;
+                if o > 0.0 {
+                    let q = o * orifice.flow(p_s, p_m);
+                    // The regulator's loop stops the flow at the set-point.
+                    let ceiling = if self.stuck { p_s } else { p_s.min(target) };
+                    let gap = if q >= 0.0 { ceiling - p_m } else { p_s - p_m };
+                    q_supply = limit(q, gap, m_rate);
+                } else if o < 0.0 {
+                    q_exhaust = -o * orifice.flow(p_m, atm);
+                    if !self.stuck {
+                        exhaust_floor = target.max(atm);
+                    }
+                }
+            }
+            Valve::Pair {
+                inlet_orifice,
+                exhaust_orifice,
+                deadband_pa,
+                inlet,
+                exhaust,
+            } => {
+                if !self.stuck {
+                    if *inlet && p_m >= target {
+                        *inlet = false;
+                    }
+                    if *exhaust && p_m <= target {
+                        *exhaust = false;
+                    }
+                    if p_m < target - *deadband_pa {
+                        *inlet = true;
+                        *exhaust = false;
+                    } else if p_m > target + *deadband_pa {
+                        *exhaust = true;
+                        *inlet = false;
+                    }
+                }
+                // The board switches far faster than the sub-step: within one step a valve
+                // carries the manifold at most to the set-point, where the loop would have
+                // closed it (otherwise a 0.5 mL manifold overshoots the deadband every step
+                // and the pair chatters around a biased mean). A stuck valve has no loop.
+                if *inlet {
+                    let ceiling = if self.stuck { p_s } else { p_s.min(target) };
+                    q_supply = limit(inlet_orifice.flow(p_s, p_m), ceiling - p_m, m_rate);
+                }
+                if *exhaust {
+                    q_exhaust = exhaust_orifice.flow(p_m, atm);
+                    if !self.stuck {
+                        exhaust_floor = target.max(atm);
+                    }
+                }
+            }
+        }
+        if inp.vented {
+            q_exhaust += self.vent.flow(p_m, atm);
+            exhaust_floor = atm;
+        }
+        let q_exhaust = limit(q_exhaust, p_m - exhaust_floor, m_rate);
+        let q_line = self.line.flow(p_m, p_c);
+        let q_leak = match &self.leak {
+            Some(o) => o.flow(p_c, atm),
+            None => 0.0,
+        };
+        if q_supply == 0.0 && q_exhaust == 0.0 && q_line == 0.0 && q_leak == 0.0 {
+            // Nothing flows (e.g. a vented channel at atmosphere): nothing changes.
+            return;
+        }
+        let cap_c = (self.v_line + shape.volume_m3 + p_c * shape.compliance_m3_per_pa) * inp.inv_rt;
+        let inv_c = 1.0 / cap_c;
+        let q_line = limit(q_line, p_m - p_c, h * (inv_m + inv_c));
+        let q_leak = limit(q_leak, p_c - atm, h * inv_c);
+
+        let mut new_m = p_m + h * inv_m * (q_supply - q_exhaust - q_line);
+        let mut new_c = p_c + h * inv_c * (q_line - q_leak);
+        // Several limited flows on one node may still add up past a neighbour: keep each
+        // node inside the range spanned by itself and the nodes it exchanged gas with.
+        let (mut lo, mut hi) = (p_m.min(p_c), p_m.max(p_c));
+        if q_supply != 0.0 {
+            lo = lo.min(p_s);
+            hi = hi.max(p_s);
+        }
+        if q_exhaust != 0.0 {
+            lo = lo.min(atm);
+            hi = hi.max(atm);
+        }
+        new_m = new_m.clamp(lo, hi);
+        let (mut lo, mut hi) = (p_m.min(p_c), p_m.max(p_c));
+        if q_leak != 0.0 {
+            lo = lo.min(atm);
+            hi = hi.max(atm);
+        }
+        new_c = new_c.clamp(lo, hi);
+        self.p_m = new_m;
+        self.p_c = new_c;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::PlantConfig;
+
+    fn shape() -> Shape {
+        Shape {
+            volume_m3: 1e-6,
+            compliance_m3_per_pa: 5e-12,
+            length_m: 0.04,
+            ..Shape::default()
+        }
+    }
+
+    /// Even with sub-steps 20x the default the limiter keeps every node between its
+    /// neighbours: no overshoot, no oscillation.
+    #[test]
+    fn coarse_steps_neither_overshoot_nor_oscillate() {
+        let cfg = PlantConfig::paper_worm();
+        let atm = cfg.atmosphere_pa;
+        let mut c = Channel::new(&cfg.segments[1], cfg.temperature_k, atm);
+        let target = atm + 120e3;
+        let mut inp = StepInput {
+            h: 5e-3,
+            inv_rt: 1.0 / (GAS_CONSTANT_J_PER_KG_K * cfg.temperature_k),
+            atm,
+            p_s: atm + cfg.supply_pa,
+            target,
+            vented: false,
+        };
+        let mut last_c = c.p_c;
+        for _ in 0..400 {
+            c.step(&inp, &shape());
+            assert!(c.p_m <= target + 1e-6 && c.p_m >= atm);
+            assert!(
+                c.p_c <= c.p_m + 1e-6,
+                "cavity {} above manifold {}",
+                c.p_c,
+                c.p_m
+            );
+            assert!(c.p_c >= last_c - 1e-6, "filling cavity fell");
+            last_c = c.p_c;
+        }
+        assert!((c.p_c - target).abs() < 1.0);
+        // Vent: the cavity falls monotonically to atmosphere (after the first step, which
+        // may still carry the last pascal of the fill), the manifold stays between it and
+        // atmosphere.
+        inp.vented = true;
+        inp.target = atm;
+        c.step(&inp, &shape());
+        let mut last_c = c.p_c;
+        for _ in 0..400 {
+            c.step(&inp, &shape());
+            assert!(c.p_m >= atm && c.p_c >= atm);
+            assert!(c.p_c <= last_c + 1e-6, "venting cavity rose");
+            assert!(
+                c.p_m <= c.p_c + 1e-6,
+                "manifold {} above cavity {}",
+                c.p_m,
+                c.p_c
+            );
+            last_c = c.p_c;
+        }
+        assert!(c.p_c - atm < 1.0);
+    }
+}

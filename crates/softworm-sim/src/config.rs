@@ -1,0 +1,681 @@
+//! `worm.toml`: a scenario in the units people write (mm, kPa, degrees).
+//!
+//! Every key is optional and overrides the default scenario ([`Scenario::paper_worm`]);
+//! unknown keys are errors (a typo in a robot configuration must not pass silently).
+//! Segments refer to actuator descriptions in the interchange format
+//! (`shared/formats` section 1), so a characterised segment can be copied in. The shipped
+//! `config/worm.toml` spells out every default.
+
+use crate::scenario::Scenario;
+use serde::Deserialize;
+use softworm_control::Role;
+use softworm_plant::{DM3_PER_S_BAR, FaultKind, FaultSpec, ValveConfig};
+
+/// A `worm.toml` the loader cannot use; the message names the field.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct ConfigError(pub String);
+
+fn bad(field: &str, why: impl std::fmt::Display) -> ConfigError {
+    ConfigError(format!("{field}: {why}"))
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct WormFile {
+    name: Option<String>,
+    #[serde(default)]
+    control: ControlSection,
+    segments: Option<Vec<SegmentSection>>,
+    #[serde(default)]
+    gait: GaitSection,
+    #[serde(default)]
+    tube: TubeSection,
+    #[serde(default)]
+    pneumatics: PneumaticsSection,
+    #[serde(default)]
+    sensor: SensorSection,
+    #[serde(default)]
+    mechanics: MechanicsSection,
+    #[serde(default)]
+    faults: Vec<FaultSection>,
+    #[serde(default)]
+    sim: SimSection,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct ControlSection {
+    rate_hz: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SegmentSection {
+    name: String,
+    role: String,
+    channel: usize,
+    actuator: String,
+    max_pressure_kpa: f64,
+    max_rate_kpa_per_s: f64,
+    connector_mm: Option<f64>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct GaitSection {
+    friction_coefficient: Option<f64>,
+    friction_safety_factor: Option<f64>,
+    stroke_mm: Option<f64>,
+    settle_band_kpa: Option<f64>,
+    settle_dwell_s: Option<f64>,
+    phase_timeout_s: Option<f64>,
+    vent_below_kpa: Option<f64>,
+    sample_timeout_s: Option<f64>,
+    leak_margin_kpa: Option<f64>,
+    min_supply_kpa: Option<f64>,
+    hole_offset_estimate_deg: Option<f64>,
+    hole_offset_tolerance_deg: Option<f64>,
+    insert_margin_mm: Option<f64>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct TubeSection {
+    inner_diameter_mm: Option<f64>,
+    straight_in_mm: Option<f64>,
+    bend_radius_mm: Option<f64>,
+    bend_angle_deg: Option<f64>,
+    straight_out_mm: Option<f64>,
+    hole_offset_deg: Option<f64>,
+    align_tolerance_deg: Option<f64>,
+    insert_depth_mm: Option<f64>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct PneumaticsSection {
+    supply_kpa: Option<f64>,
+    valve: Option<String>,
+    valve_conductance_dm3_per_s_bar: Option<f64>,
+    critical_ratio: Option<f64>,
+    proportional_band_kpa: Option<f64>,
+    deadband_kpa: Option<f64>,
+    vent_conductance_dm3_per_s_bar: Option<f64>,
+    line_volume_ml: Option<f64>,
+    line_conductance_dm3_per_s_bar: Option<f64>,
+    manifold_volume_ml: Option<f64>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct SensorSection {
+    noise_kpa: Option<f64>,
+    quantum_kpa: Option<f64>,
+    rate_hz: Option<f64>,
+    supply_sensor: Option<bool>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct MechanicsSection {
+    static_friction: Option<f64>,
+    kinetic_friction: Option<f64>,
+    segment_drag_n: Option<f64>,
+    bend_drag_n: Option<f64>,
+    tether_drag_n_per_m: Option<f64>,
+    tether_capstan_friction: Option<f64>,
+    prong_length_mm: Option<f64>,
+    start_rear_mm: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FaultSection {
+    kind: String,
+    segment: Option<String>,
+    at_s: f64,
+    conductance_dm3_per_s_bar: Option<f64>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct SimSection {
+    seed: Option<u64>,
+    max_time_s: Option<f64>,
+    trace_rate_hz: Option<f64>,
+}
+
+/// Role names as written in `worm.toml`.
+pub const ROLE_NAMES: [&str; 4] = ["rear-anchor", "extender", "front-anchor", "twister"];
+/// Fault kinds as written in `worm.toml` (and on the command line).
+pub const FAULT_NAMES: [&str; 5] = [
+    "leak",
+    "stuck-valve",
+    "sensor-dropout",
+    "sensor-freeze",
+    "supply-loss",
+];
+
+/// Parses a fault kind; `leak` takes a conductance (dm^3/(s bar)).
+pub fn fault_kind(name: &str, leak_dm3_per_s_bar: f64) -> Option<FaultKind> {
+    Some(match name {
+        "leak" => FaultKind::Leak {
+            conductance_m3_per_s_pa: leak_dm3_per_s_bar * DM3_PER_S_BAR,
+        },
+        "stuck-valve" => FaultKind::StuckValve,
+        "sensor-dropout" => FaultKind::SensorDropout,
+        "sensor-freeze" => FaultKind::SensorFreeze,
+        "supply-loss" => FaultKind::SupplyLoss,
+        _ => return None,
+    })
+}
+
+/// Default leak size for a `leak` fault without a conductance (dm^3/(s bar)): about half
+/// the regulator's, so the channel cannot hold its pressure.
+pub const DEFAULT_LEAK_DM3_PER_S_BAR: f64 = 0.03;
+
+/// Finds a segment by name or role name.
+pub fn segment_index(sc: &Scenario, key: &str) -> Option<usize> {
+    sc.segments.iter().position(|s| s.name == key).or_else(|| {
+        ROLE_NAMES
+            .iter()
+            .position(|r| *r == key)
+            .and_then(|ri| sc.segments.iter().position(|s| s.role == Role::ALL[ri]))
+    })
+}
+
+/// Builds a scenario from `worm.toml` text. `read(path)` returns the text of a file the
+/// config refers to (actuator descriptions), relative paths resolved by the caller.
+pub fn load_scenario(
+    text: &str,
+    read: &dyn Fn(&str) -> Result<String, String>,
+) -> Result<Scenario, ConfigError> {
+    let de = toml::Deserializer::parse(text).map_err(|e| ConfigError(one_line_toml(text, &e)))?;
+    let f: WormFile = serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        ConfigError(format!(
+            "{path}: {}",
+            inner.message().lines().next().unwrap_or("invalid")
+        ))
+    })?;
+    let mut sc = Scenario::paper_worm();
+    let _ = &f.name;
+    let num =
+        |field: &str, v: Option<f64>, min: f64, max: f64| -> Result<Option<f64>, ConfigError> {
+            match v {
+                None => Ok(None),
+                Some(x) if x.is_finite() && x >= min && x <= max => Ok(Some(x)),
+                Some(x) => Err(bad(
+                    field,
+                    format!("must be a number in [{min}, {max}], got {x}"),
+                )),
+            }
+        };
+    let pos = |field: &str, v: Option<f64>| num(field, v, f64::MIN_POSITIVE, f64::MAX);
+
+    if let Some(r) = pos("control.rate_hz", f.control.rate_hz)? {
+        sc.control_rate_hz = r;
+    }
+    if let Some(segs) = &f.segments {
+        if segs.len() != 4 {
+            return Err(bad(
+                "segments",
+                format!("the worm has four segments, got {}", segs.len()),
+            ));
+        }
+        let mut specs = Vec::new();
+        let mut plant_segs = Vec::new();
+        for (i, s) in segs.iter().enumerate() {
+            let field = |k: &str| format!("segments[{i}].{k}");
+            let ri = ROLE_NAMES
+                .iter()
+                .position(|r| *r == s.role)
+                .ok_or_else(|| {
+                    bad(
+                        &field("role"),
+                        format!(
+                            "unknown role {:?} (known: {})",
+                            s.role,
+                            ROLE_NAMES.join(", ")
+                        ),
+                    )
+                })?;
+            let role = Role::ALL[ri];
+            if role != Role::ALL[i] {
+                return Err(bad(
+                    &field("role"),
+                    format!(
+                        "segments run rear to front: entry {i} must be {}",
+                        ROLE_NAMES[i]
+                    ),
+                ));
+            }
+            let text = read(&s.actuator).map_err(|e| bad(&field("actuator"), e))?;
+            let parsed = softworm_formats::parse_actuator(&text)
+                .map_err(|e| bad(&field("actuator"), format!("{}: {e}", s.actuator)))?;
+            let max =
+                pos(&field("max_pressure_kpa"), Some(s.max_pressure_kpa))?.unwrap_or(0.0) * 1e3;
+            let rate =
+                pos(&field("max_rate_kpa_per_s"), Some(s.max_rate_kpa_per_s))?.unwrap_or(0.0) * 1e3;
+            if s.channel >= 4 {
+                return Err(bad(
+                    &field("channel"),
+                    format!("must be 0..3, got {}", s.channel),
+                ));
+            }
+            let mut ps = sc.plant.segments[i].clone();
+            ps.name = s.name.clone();
+            ps.actuator = parsed.params.clone();
+            if let Some(c) = num(&field("connector_mm"), s.connector_mm, 0.0, 1e3)? {
+                ps.connector_length_m = c / 1e3;
+            }
+            plant_segs.push(ps);
+            let mut spec = sc.segments[i].clone();
+            spec.name = s.name.clone();
+            spec.channel = s.channel;
+            spec.actuator = parsed.params;
+            spec.max_pressure_pa = max;
+            spec.max_rate_pa_per_s = rate;
+            specs.push(spec);
+        }
+        let mut chans: Vec<usize> = specs.iter().map(|s| s.channel).collect();
+        chans.sort_unstable();
+        chans.dedup();
+        if chans.len() != 4 {
+            return Err(bad("segments", "every segment needs its own channel"));
+        }
+        // The plant drives segment i from channel i; keep the controller's mapping the same.
+        if specs.iter().enumerate().any(|(i, s)| s.channel != i) {
+            return Err(bad(
+                "segments",
+                "the simulated board wires channel i to segment i (rear to front)",
+            ));
+        }
+        sc.segments = specs;
+        sc.plant.segments = plant_segs;
+    }
+
+    let g = &f.gait;
+    let gc = &mut sc.gait;
+    // Conversions divide (mm -> m: / 1e3) or use to_radians, so that a value written in the
+    // file converts to exactly the same double as the built-in default's literal.
+    let set = |dst: &mut f64, v: Option<f64>, unit: Unit| {
+        if let Some(x) = v {
+            *dst = unit.to_si(x);
+        }
+    };
+    set(
+        &mut gc.friction_coefficient,
+        pos("gait.friction_coefficient", g.friction_coefficient)?,
+        Unit::One,
+    );
+    set(
+        &mut gc.friction_safety_factor,
+        num(
+            "gait.friction_safety_factor",
+            g.friction_safety_factor,
+            1.0,
+            100.0,
+        )?,
+        Unit::One,
+    );
+    set(
+        &mut gc.stroke_m,
+        pos("gait.stroke_mm", g.stroke_mm)?,
+        Unit::Milli,
+    );
+    set(
+        &mut gc.settle_band_pa,
+        pos("gait.settle_band_kpa", g.settle_band_kpa)?,
+        Unit::Kilo,
+    );
+    set(
+        &mut gc.settle_dwell_s,
+        pos("gait.settle_dwell_s", g.settle_dwell_s)?,
+        Unit::One,
+    );
+    set(
+        &mut gc.phase_timeout_s,
+        pos("gait.phase_timeout_s", g.phase_timeout_s)?,
+        Unit::One,
+    );
+    set(
+        &mut gc.vent_below_pa,
+        pos("gait.vent_below_kpa", g.vent_below_kpa)?,
+        Unit::Kilo,
+    );
+    set(
+        &mut gc.sample_timeout_s,
+        pos("gait.sample_timeout_s", g.sample_timeout_s)?,
+        Unit::One,
+    );
+    set(
+        &mut gc.leak_margin_pa,
+        pos("gait.leak_margin_kpa", g.leak_margin_kpa)?,
+        Unit::Kilo,
+    );
+    set(
+        &mut gc.min_supply_pa,
+        num("gait.min_supply_kpa", g.min_supply_kpa, 0.0, 1e5)?,
+        Unit::Kilo,
+    );
+    set(
+        &mut gc.hole_offset_estimate_rad,
+        num(
+            "gait.hole_offset_estimate_deg",
+            g.hole_offset_estimate_deg,
+            -360.0,
+            360.0,
+        )?,
+        Unit::Degree,
+    );
+    set(
+        &mut gc.hole_offset_tolerance_rad,
+        num(
+            "gait.hole_offset_tolerance_deg",
+            g.hole_offset_tolerance_deg,
+            0.0,
+            90.0,
+        )?,
+        Unit::Degree,
+    );
+    set(
+        &mut gc.insert_margin_m,
+        pos("gait.insert_margin_mm", g.insert_margin_mm)?,
+        Unit::Milli,
+    );
+
+    let t = &f.tube;
+    let r = &mut sc.plant.route;
+    if let Some(d) = pos("tube.inner_diameter_mm", t.inner_diameter_mm)? {
+        r.inner_radius_m = d / 2e3;
+    }
+    set(
+        &mut r.straight_in_m,
+        num("tube.straight_in_mm", t.straight_in_mm, 0.0, 1e5)?,
+        Unit::Milli,
+    );
+    set(
+        &mut r.bend_radius_m,
+        pos("tube.bend_radius_mm", t.bend_radius_mm)?,
+        Unit::Milli,
+    );
+    set(
+        &mut r.bend_angle_rad,
+        num("tube.bend_angle_deg", t.bend_angle_deg, 0.0, 180.0)?,
+        Unit::Degree,
+    );
+    set(
+        &mut r.straight_out_m,
+        num("tube.straight_out_mm", t.straight_out_mm, 0.0, 1e5)?,
+        Unit::Milli,
+    );
+    set(
+        &mut r.plate.hole_offset_rad,
+        num("tube.hole_offset_deg", t.hole_offset_deg, -360.0, 360.0)?,
+        Unit::Degree,
+    );
+    set(
+        &mut r.plate.align_tolerance_rad,
+        num("tube.align_tolerance_deg", t.align_tolerance_deg, 0.0, 90.0)?,
+        Unit::Degree,
+    );
+    set(
+        &mut r.plate.insert_depth_m,
+        pos("tube.insert_depth_mm", t.insert_depth_mm)?,
+        Unit::Milli,
+    );
+
+    let p = &f.pneumatics;
+    set(
+        &mut sc.plant.supply_pa,
+        pos("pneumatics.supply_kpa", p.supply_kpa)?,
+        Unit::Kilo,
+    );
+    let cr = num("pneumatics.critical_ratio", p.critical_ratio, 0.0, 0.99)?;
+    let vc = pos(
+        "pneumatics.valve_conductance_dm3_per_s_bar",
+        p.valve_conductance_dm3_per_s_bar,
+    )?;
+    let band = pos("pneumatics.proportional_band_kpa", p.proportional_band_kpa)?;
+    let dead = pos("pneumatics.deadband_kpa", p.deadband_kpa)?;
+    let vent = pos(
+        "pneumatics.vent_conductance_dm3_per_s_bar",
+        p.vent_conductance_dm3_per_s_bar,
+    )?;
+    let lv = pos("pneumatics.line_volume_ml", p.line_volume_ml)?;
+    let lc = pos(
+        "pneumatics.line_conductance_dm3_per_s_bar",
+        p.line_conductance_dm3_per_s_bar,
+    )?;
+    let mv = pos("pneumatics.manifold_volume_ml", p.manifold_volume_ml)?;
+    for s in &mut sc.plant.segments {
+        let (c0, b0, band0) = match s.valve {
+            ValveConfig::Regulator {
+                conductance_m3_per_s_pa,
+                critical_ratio,
+                proportional_band_pa,
+            } => (
+                conductance_m3_per_s_pa,
+                critical_ratio,
+                proportional_band_pa,
+            ),
+            ValveConfig::ValvePair {
+                inlet_conductance_m3_per_s_pa,
+                critical_ratio,
+                deadband_pa,
+                ..
+            } => (
+                inlet_conductance_m3_per_s_pa,
+                critical_ratio,
+                deadband_pa * 2.0,
+            ),
+        };
+        let c = vc.map_or(c0, |x| x * DM3_PER_S_BAR);
+        let b = cr.unwrap_or(b0);
+        s.valve = match p.valve.as_deref().unwrap_or("regulator") {
+            "regulator" => ValveConfig::Regulator {
+                conductance_m3_per_s_pa: c,
+                critical_ratio: b,
+                proportional_band_pa: band.map_or(band0, |x| x * 1e3),
+            },
+            "valve-pair" => ValveConfig::ValvePair {
+                inlet_conductance_m3_per_s_pa: c,
+                exhaust_conductance_m3_per_s_pa: c,
+                critical_ratio: b,
+                deadband_pa: dead.map_or(0.5e3, |x| x * 1e3),
+            },
+            other => {
+                return Err(bad(
+                    "pneumatics.valve",
+                    format!("unknown valve {other:?} (known: regulator, valve-pair)"),
+                ));
+            }
+        };
+        if let Some(x) = vent {
+            s.vent_conductance_m3_per_s_pa = x * DM3_PER_S_BAR;
+        }
+        if let Some(x) = lv {
+            s.line.volume_m3 = x / 1e6;
+        }
+        if let Some(x) = lc {
+            s.line.conductance_m3_per_s_pa = x * DM3_PER_S_BAR;
+        }
+        if let Some(b) = cr {
+            s.line.critical_ratio = b;
+        }
+        if let Some(x) = mv {
+            s.manifold_volume_m3 = x / 1e6;
+        }
+    }
+
+    let s = &f.sensor;
+    set(
+        &mut sc.plant.sensor.noise_pa,
+        num("sensor.noise_kpa", s.noise_kpa, 0.0, 1e3)?,
+        Unit::Kilo,
+    );
+    set(
+        &mut sc.plant.sensor.quantum_pa,
+        num("sensor.quantum_kpa", s.quantum_kpa, 0.0, 1e3)?,
+        Unit::Kilo,
+    );
+    set(
+        &mut sc.plant.sensor.rate_hz,
+        pos("sensor.rate_hz", s.rate_hz)?,
+        Unit::One,
+    );
+    if let Some(b) = s.supply_sensor {
+        sc.plant.sensor.supply_sensor = b;
+    }
+
+    let m = &f.mechanics;
+    let mc = &mut sc.plant.mechanics;
+    set(
+        &mut mc.static_friction,
+        num("mechanics.static_friction", m.static_friction, 0.0, 10.0)?,
+        Unit::One,
+    );
+    set(
+        &mut mc.kinetic_friction,
+        num("mechanics.kinetic_friction", m.kinetic_friction, 0.0, 10.0)?,
+        Unit::One,
+    );
+    set(
+        &mut mc.segment_drag_n,
+        num("mechanics.segment_drag_n", m.segment_drag_n, 0.0, 1e3)?,
+        Unit::One,
+    );
+    set(
+        &mut mc.bend_drag_n,
+        num("mechanics.bend_drag_n", m.bend_drag_n, 0.0, 1e3)?,
+        Unit::One,
+    );
+    set(
+        &mut mc.tether_drag_n_per_m,
+        num(
+            "mechanics.tether_drag_n_per_m",
+            m.tether_drag_n_per_m,
+            0.0,
+            1e3,
+        )?,
+        Unit::One,
+    );
+    set(
+        &mut mc.tether_capstan_friction,
+        num(
+            "mechanics.tether_capstan_friction",
+            m.tether_capstan_friction,
+            0.0,
+            10.0,
+        )?,
+        Unit::One,
+    );
+    set(
+        &mut mc.prong_length_m,
+        num("mechanics.prong_length_mm", m.prong_length_mm, 0.0, 1e3)?,
+        Unit::Milli,
+    );
+    set(
+        &mut mc.start_rear_m,
+        num("mechanics.start_rear_mm", m.start_rear_mm, 0.0, 1e5)?,
+        Unit::Milli,
+    );
+
+    for (i, fs) in f.faults.iter().enumerate() {
+        let field = |k: &str| format!("faults[{i}].{k}");
+        let leak = num(
+            &field("conductance_dm3_per_s_bar"),
+            fs.conductance_dm3_per_s_bar,
+            0.0,
+            10.0,
+        )?
+        .unwrap_or(DEFAULT_LEAK_DM3_PER_S_BAR);
+        let kind = fault_kind(&fs.kind, leak).ok_or_else(|| {
+            bad(
+                &field("kind"),
+                format!(
+                    "unknown fault {:?} (known: {})",
+                    fs.kind,
+                    FAULT_NAMES.join(", ")
+                ),
+            )
+        })?;
+        let channel = match (&fs.segment, kind) {
+            (_, FaultKind::SupplyLoss) => 0,
+            (Some(k), _) => segment_index(&sc, k)
+                .ok_or_else(|| bad(&field("segment"), format!("no segment named {k:?}")))?,
+            (None, _) => {
+                return Err(bad(
+                    &field("segment"),
+                    "this fault needs a segment (name or role)",
+                ));
+            }
+        };
+        let at = num(&field("at_s"), Some(fs.at_s), 0.0, 1e6)?.unwrap_or(0.0);
+        sc.plant.faults.push(FaultSpec {
+            at_time_s: at,
+            channel,
+            kind,
+        });
+    }
+
+    if let Some(seed) = f.sim.seed {
+        sc.plant.seed = seed;
+    }
+    set(
+        &mut sc.max_sim_time_s,
+        pos("sim.max_time_s", f.sim.max_time_s)?,
+        Unit::One,
+    );
+    set(
+        &mut sc.trace_rate_hz,
+        pos("sim.trace_rate_hz", f.sim.trace_rate_hz)?,
+        Unit::One,
+    );
+    sc.sync_gait_with_route();
+    sc.plant
+        .validate()
+        .map_err(|e| ConfigError(e.to_string()))?;
+    sc.gait.validate().map_err(|e| ConfigError(e.to_string()))?;
+    Ok(sc)
+}
+
+#[derive(Clone, Copy)]
+enum Unit {
+    One,
+    Milli,
+    Kilo,
+    Degree,
+}
+
+impl Unit {
+    fn to_si(self, x: f64) -> f64 {
+        match self {
+            Unit::One => x,
+            Unit::Milli => x / 1e3,
+            Unit::Kilo => x * 1e3,
+            Unit::Degree => x.to_radians(),
+        }
+    }
+}
+
+fn one_line_toml(text: &str, e: &toml::de::Error) -> String {
+    let msg = e
+        .message()
+        .lines()
+        .next()
+        .unwrap_or("invalid TOML")
+        .to_string();
+    match e.span() {
+        Some(sp) => {
+            let before = &text[..sp.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+            format!("line {line}, column {col}: {msg}")
+        }
+        None => msg,
+    }
+}

@@ -1,0 +1,342 @@
+//! `wormctl sim ...`: simulated runs of the whole worm.
+
+use crate::error::bad_input;
+use crate::plot::{Figure, Panel, Series, categorical_color, ensure_font, render_png};
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use softworm_plant::FaultSpec;
+use softworm_sim::config::{DEFAULT_LEAK_DM3_PER_S_BAR, FAULT_NAMES, fault_kind, segment_index};
+use softworm_sim::{Outcome, Scenario, load_scenario, run};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Arguments of `wormctl sim`.
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    #[command(subcommand)]
+    command: SimCommand,
+}
+
+/// The simulation commands.
+#[derive(Debug, Subcommand)]
+pub enum SimCommand {
+    /// Crawl the worm through the tube and insert the prongs at the end, against the
+    /// simulated plant, with the same controller that drives real valves.
+    TubeRun(TubeRunArgs),
+}
+
+/// Arguments of `wormctl sim tube-run`.
+#[derive(Debug, Args)]
+pub struct TubeRunArgs {
+    /// Scenario file (`worm.toml`); default: the built-in worm and tube, which
+    /// `config/worm.toml` spells out.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Sensor-noise seed (overrides the config).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// True angle of the holes (deg; overrides the config). The controller keeps its estimate.
+    #[arg(long, allow_negative_numbers = true)]
+    hole_offset_deg: Option<f64>,
+    /// Tube inner diameter (mm; overrides the config).
+    #[arg(long)]
+    tube_diameter_mm: Option<f64>,
+    /// Inject a fault, repeatable: KIND:SEGMENT:AT_S, e.g. `leak:rear-anchor:20`
+    /// (kinds: leak, stuck-valve, sensor-dropout, sensor-freeze, supply-loss; supply-loss
+    /// takes `-` for the segment).
+    #[arg(long = "fault")]
+    faults: Vec<String>,
+    /// Write the summary as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Write a plot of position, pressures and gait phase against time (PNG).
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Write the trace as CSV.
+    #[arg(long)]
+    csv: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// Runs one simulation command.
+pub fn run_cmd(args: SimArgs) -> Result<()> {
+    match args.command {
+        SimCommand::TubeRun(a) => tube_run(a),
+    }
+}
+
+fn scenario(a: &TubeRunArgs) -> Result<Scenario> {
+    let mut sc = match &a.config {
+        None => Scenario::paper_worm(),
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| bad_input(format!("cannot read config {}: {e}", path.display())))?;
+            let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+            load_scenario(&text, &|p| {
+                std::fs::read_to_string(dir.join(p))
+                    .map_err(|e| format!("cannot read {}: {e}", dir.join(p).display()))
+            })
+            .map_err(|e| bad_input(format!("{}: {e}", path.display())))?
+        }
+    };
+    if let Some(s) = a.seed {
+        sc.plant.seed = s;
+    }
+    if let Some(h) = a.hole_offset_deg {
+        if !h.is_finite() {
+            return Err(bad_input("--hole-offset-deg must be finite"));
+        }
+        sc.plant.route.plate.hole_offset_rad = h.to_radians();
+    }
+    if let Some(d) = a.tube_diameter_mm {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(bad_input(format!(
+                "--tube-diameter-mm must be a positive number, got {d}"
+            )));
+        }
+        sc.plant.route.inner_radius_m = d / 2e3;
+    }
+    for f in &a.faults {
+        let parts: Vec<&str> = f.split(':').collect();
+        let [kind, seg, at] = parts[..] else {
+            return Err(bad_input(format!(
+                "--fault {f:?}: write KIND:SEGMENT:AT_S, e.g. leak:rear-anchor:20"
+            )));
+        };
+        let k = fault_kind(kind, DEFAULT_LEAK_DM3_PER_S_BAR).ok_or_else(|| {
+            bad_input(format!(
+                "--fault {f:?}: unknown kind {kind:?} (known: {})",
+                FAULT_NAMES.join(", ")
+            ))
+        })?;
+        let at_s: f64 = at
+            .parse()
+            .ok()
+            .filter(|x: &f64| x.is_finite() && *x >= 0.0)
+            .ok_or_else(|| {
+                bad_input(format!(
+                    "--fault {f:?}: time {at:?} must be a number of seconds >= 0"
+                ))
+            })?;
+        let channel = if kind == "supply-loss" {
+            0
+        } else {
+            segment_index(&sc, seg).ok_or_else(|| bad_input(format!("--fault {f:?}: no segment {seg:?} (use a name or rear-anchor, extender, front-anchor, twister)")))?
+        };
+        sc.plant.faults.push(FaultSpec {
+            at_time_s: at_s,
+            channel,
+            kind: k,
+        });
+    }
+    sc.sync_gait_with_route();
+    sc.plant.validate().map_err(|e| bad_input(e.to_string()))?;
+    Ok(sc)
+}
+
+fn tube_run(a: TubeRunArgs) -> Result<()> {
+    let sc = scenario(&a)?;
+    if a.plot.is_some() {
+        ensure_font()?;
+    }
+    let bar = if a.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(1000)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} tube run [{bar:30}] {percent:>3}% of the route, {msg}",
+        )
+        .expect("static template")
+        .progress_chars("=> "),
+    );
+    let t0 = Instant::now();
+    let out = run(&sc, &mut |t, frac| {
+        bar.set_position((frac * 1000.0) as u64);
+        bar.set_message(format!("{t:.0} s simulated"));
+    })
+    .map_err(|e| bad_input(e.to_string()))?;
+    let wall = t0.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    let r = &out.report;
+    let rtf = r.sim_time_s / wall.max(1e-9);
+    let mut o = std::io::stdout().lock();
+    writeln!(
+        o,
+        "tube run (seed {}): {}",
+        r.seed,
+        if r.peg_inserted {
+            "reached the end and inserted the prongs"
+        } else if r.reached_end {
+            "reached the end, prongs NOT inserted"
+        } else {
+            "did NOT reach the end"
+        }
+    )?;
+    writeln!(
+        o,
+        "  distance      {:.1} mm in {:.1} s simulated ({} cycles)",
+        r.distance_m * 1e3,
+        r.sim_time_s,
+        r.cycles
+    )?;
+    writeln!(
+        o,
+        "  speed         {:.2} mm/s, {:.2} mm/cycle, {:.4} body lengths/cycle",
+        r.mean_speed_mm_s, r.mm_per_cycle, r.body_lengths_per_cycle
+    )?;
+    if let Some(p) = &r.plan {
+        writeln!(
+            o,
+            "  plan (model)  anchors {:.1} kPa (hold {:.2} N >= 1.5 x push {:.2} N), extender {:.1} kPa for {:.2} mm",
+            p.rear_anchor_kpa, p.anchor_hold_n, p.push_force_n, p.extend_kpa, p.stroke_mm
+        )?;
+    }
+    writeln!(
+        o,
+        "  insertion     {} twist angle(s) tried",
+        r.insertion_attempts
+    )?;
+    writeln!(o, "  slips/stalls  {:?} / {:?}", r.slips, r.stalls)?;
+    writeln!(o, "  wall time     {:.3} s ({:.0} x real time)", wall, rtf)?;
+    for f in &r.faults {
+        writeln!(o, "  FAULT         {f}")?;
+    }
+    if !r.faults.is_empty() {
+        writeln!(
+            o,
+            "  final state   {}, {}",
+            r.final_mode,
+            if r.vented_at_end {
+                "all segments vented"
+            } else {
+                "NOT all vented"
+            }
+        )?;
+    }
+    if let Some(p) = &a.json {
+        let mut v = serde_json::to_value(r).context("serialising the report")?;
+        v["wall_time_s"] = wall.into();
+        v["realtime_factor"] = rtf.into();
+        let text = serde_json::to_string_pretty(&v)?;
+        std::fs::write(p, text + "\n").with_context(|| format!("cannot write {}", p.display()))?;
+        writeln!(o, "wrote {}", p.display())?;
+    }
+    if let Some(p) = &a.csv {
+        write_trace_csv(&out, p)?;
+        writeln!(o, "wrote {}", p.display())?;
+    }
+    if let Some(p) = &a.plot {
+        plot(&out, &sc, p)?;
+        writeln!(o, "wrote {}", p.display())?;
+    }
+    Ok(())
+}
+
+fn write_trace_csv(out: &Outcome, path: &Path) -> Result<()> {
+    let mut w = std::io::BufWriter::new(
+        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?,
+    );
+    writeln!(
+        w,
+        "time_s,rear_mm,tip_mm,cavity1_kpa,cavity2_kpa,cavity3_kpa,cavity4_kpa,measured1_kpa,measured2_kpa,measured3_kpa,measured4_kpa,commanded1_kpa,commanded2_kpa,commanded3_kpa,commanded4_kpa,stage,tip_contact"
+    )?;
+    for r in &out.trace {
+        let f = |x: f64| {
+            if x.is_finite() {
+                format!("{:.4}", x / 1e3)
+            } else {
+                String::new()
+            }
+        };
+        writeln!(
+            w,
+            "{:.3},{:.4},{:.4},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            r.time_s,
+            r.rear_m * 1e3,
+            r.tip_m * 1e3,
+            f(r.cavity_pa[0]),
+            f(r.cavity_pa[1]),
+            f(r.cavity_pa[2]),
+            f(r.cavity_pa[3]),
+            f(r.measured_pa[0]),
+            f(r.measured_pa[1]),
+            f(r.measured_pa[2]),
+            f(r.measured_pa[3]),
+            f(r.commanded_pa[0]),
+            f(r.commanded_pa[1]),
+            f(r.commanded_pa[2]),
+            f(r.commanded_pa[3]),
+            r.stage,
+            r.tip_contact as u8
+        )?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
+fn plot(out: &Outcome, sc: &Scenario, path: &Path) -> Result<()> {
+    let tr = &out.trace;
+    let series = |label: &str, color: usize, f: &dyn Fn(&softworm_sim::TraceRow) -> f64| Series {
+        label: label.to_string(),
+        points: tr
+            .iter()
+            .map(|r| (r.time_s, f(r)))
+            .filter(|p| p.1.is_finite())
+            .collect(),
+        color: Some(categorical_color(color)),
+    };
+    let names: Vec<String> = sc.segments.iter().map(|s| s.name.clone()).collect();
+    let end_mm = sc.plant.route.end_m() * 1e3;
+    let fig = Figure {
+        title: format!(
+            "simulated tube run: {} (seed {}, {:.1} mm in {:.0} s)",
+            if out.report.peg_inserted { "prongs inserted" } else { "not inserted" },
+            out.report.seed,
+            out.report.distance_m * 1e3,
+            out.report.sim_time_s
+        ),
+        panels: vec![
+            Panel {
+                title: "position along the tube".into(),
+                x_label: "time [s]".into(),
+                y_label: "path coordinate [mm]".into(),
+                series: vec![
+                    series("rear end", 0, &|r| r.rear_m * 1e3),
+                    series("prong tips", 1, &|r| r.tip_m * 1e3),
+                    Series { label: "end plate".into(), points: vec![(0.0, end_mm), (out.report.sim_time_s, end_mm)], color: Some(categorical_color(7)) },
+                ],
+                markers: false,
+                vertical_lines: vec![],
+                x_range: None,
+            },
+            Panel {
+                title: "segment pressures (cavity)".into(),
+                x_label: "time [s]".into(),
+                y_label: "pressure [kPa]".into(),
+                series: (0..4).map(|i| series(&names[i], i + 2, &move |r| r.cavity_pa[i] / 1e3)).collect(),
+                markers: false,
+                vertical_lines: vec![],
+                x_range: None,
+            },
+            Panel {
+                title: "gait phase (0-5 crawl cycle, 6-9 find the plate, 10-12 twist and push, 13 prongs in)".into(),
+                x_label: "time [s]".into(),
+                y_label: "stage code".into(),
+                series: vec![series("stage", 6, &|r| r.stage as f64)],
+                markers: false,
+                vertical_lines: vec![],
+                x_range: None,
+            },
+        ],
+        columns: 1,
+        panel_size_px: (1400, 300),
+        legend_title: Some("curves".into()),
+    };
+    render_png(&fig, path)
+}
