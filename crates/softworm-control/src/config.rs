@@ -106,6 +106,9 @@ pub struct GaitConfig {
     pub insert_margin_m: f64,
     /// Low-pass time constant of the readings used by the leak monitor (s).
     pub monitor_filter_s: f64,
+    /// A held reading must stay below `target - leak_margin_pa` this long to count as a
+    /// leak (s): longer than a segment needs to catch up with its manifold after settling.
+    pub leak_persist_s: f64,
 }
 
 impl Default for GaitConfig {
@@ -133,6 +136,7 @@ impl Default for GaitConfig {
             insert_depth_m: 4e-3,
             insert_margin_m: 1.5e-3,
             monitor_filter_s: 0.1,
+            leak_persist_s: 0.5,
         }
     }
 }
@@ -174,6 +178,7 @@ impl GaitConfig {
         pos("insert_depth_m", self.insert_depth_m)?;
         pos("insert_margin_m", self.insert_margin_m)?;
         pos("monitor_filter_s", self.monitor_filter_s)?;
+        pos("leak_persist_s", self.leak_persist_s)?;
         if !(self.hole_offset_estimate_rad.is_finite()
             && self.hole_offset_tolerance_rad.is_finite()
             && self.hole_offset_tolerance_rad >= 0.0)

@@ -471,7 +471,7 @@ impl Controller {
             if let Goal::Hold(t) = c.goal {
                 if c.filt_pa < t - g.leak_margin_pa {
                     let since = *c.below_since_s.get_or_insert(now_s);
-                    if now_s - since > g.settle_dwell_s {
+                    if now_s - since > g.leak_persist_s {
                         return Some(Fault::Leak {
                             segment: c.name.clone(),
                             target_kpa: t / 1e3,

@@ -73,6 +73,7 @@ struct GaitSection {
     vent_below_kpa: Option<f64>,
     sample_timeout_s: Option<f64>,
     leak_margin_kpa: Option<f64>,
+    leak_persist_s: Option<f64>,
     min_supply_kpa: Option<f64>,
     hole_offset_estimate_deg: Option<f64>,
     hole_offset_tolerance_deg: Option<f64>,
@@ -355,6 +356,11 @@ pub fn load_scenario(
         &mut gc.leak_margin_pa,
         pos("gait.leak_margin_kpa", g.leak_margin_kpa)?,
         Unit::Kilo,
+    );
+    set(
+        &mut gc.leak_persist_s,
+        pos("gait.leak_persist_s", g.leak_persist_s)?,
+        Unit::One,
     );
     set(
         &mut gc.min_supply_pa,
