@@ -2,52 +2,12 @@
 //! plate (the most model work any step does: one forward solve and one inverse).
 
 use criterion::{Criterion, criterion_main};
-use softworm_control::{Controller, GaitConfig, Request, Role, SegmentSpec, Stage};
-use softworm_hal::{MAX_CHANNELS, Sample};
-use softworm_model::{ActuatorParams, Geometry, Tube};
-use std::hint::black_box;
+#[path = "../tests/common/mod.rs"]
+mod common;
 
-fn segments() -> Vec<SegmentSpec> {
-    let g = |l: f64| Geometry {
-        inner_radius_m: 3e-3,
-        wall_m: 1e-3,
-        length_m: l,
-    };
-    let mk = |name: &str, role, ch, l, angles: &[f64], max_kpa: f64| {
-        let mut a = ActuatorParams::with_kevlar(g(l), angles);
-        a.tube = Some(Tube {
-            inner_radius_m: 6.5e-3,
-        });
-        SegmentSpec {
-            name: name.into(),
-            role,
-            channel: ch,
-            actuator: a,
-            max_pressure_pa: max_kpa * 1e3,
-            max_rate_pa_per_s: 200e3,
-        }
-    };
-    vec![
-        mk(
-            "rear anchor",
-            Role::RearAnchor,
-            0,
-            25e-3,
-            &[70.0, -70.0],
-            150.0,
-        ),
-        mk("extender", Role::Extender, 1, 40e-3, &[7.0, -7.0], 120.0),
-        mk(
-            "front anchor",
-            Role::FrontAnchor,
-            2,
-            25e-3,
-            &[70.0, -70.0],
-            150.0,
-        ),
-        mk("twister", Role::Twister, 3, 30e-3, &[10.0], 100.0),
-    ]
-}
+use softworm_control::{Controller, GaitConfig, Request, Role, Stage};
+use softworm_hal::{MAX_CHANNELS, Sample};
+use std::hint::black_box;
 
 fn sample(t: f64, p: [f64; 4], contact: bool) -> Sample {
     let mut pressure_pa = [None; MAX_CHANNELS];
@@ -65,7 +25,7 @@ fn sample(t: f64, p: [f64; 4], contact: bool) -> Sample {
 
 /// All controller benchmarks.
 fn benches(c: &mut Criterion) {
-    let mut ctl = Controller::new(&segments(), GaitConfig::default());
+    let mut ctl = Controller::new(&common::segments(6.5e-3), GaitConfig::default());
     ctl.request(Request::Start, 0.0);
     let mut t = 0.0;
     c.bench_function("controller step (steady, 1 kHz)", |b| {
@@ -84,7 +44,7 @@ fn benches(c: &mut Criterion) {
         })
     });
     // Drive a controller to the extend phase, then time the step on which contact arrives.
-    let mut base = Controller::new(&segments(), GaitConfig::default());
+    let mut base = Controller::new(&common::segments(6.5e-3), GaitConfig::default());
     base.request(Request::Start, 0.0);
     let plan = *base.plan().unwrap();
     let mut p = [0.0; 4];

@@ -2,51 +2,11 @@
 //! pause/resume/stop and limits. (The full physics run is in softworm-sim's tests.)
 
 use proptest::prelude::*;
-use softworm_control::{Controller, Fault, GaitConfig, Mode, Request, Role, SegmentSpec, Stage};
-use softworm_hal::{Command, MAX_CHANNELS, Sample};
-use softworm_model::{ActuatorParams, Geometry, Tube};
+mod common;
 
-fn segments(tube_radius_m: f64) -> Vec<SegmentSpec> {
-    let g = |l: f64| Geometry {
-        inner_radius_m: 3e-3,
-        wall_m: 1e-3,
-        length_m: l,
-    };
-    let mk = |name: &str, role, ch, l, angles: &[f64], max_kpa: f64| {
-        let mut a = ActuatorParams::with_kevlar(g(l), angles);
-        a.tube = Some(Tube {
-            inner_radius_m: tube_radius_m,
-        });
-        SegmentSpec {
-            name: name.into(),
-            role,
-            channel: ch,
-            actuator: a,
-            max_pressure_pa: max_kpa * 1e3,
-            max_rate_pa_per_s: 200e3,
-        }
-    };
-    vec![
-        mk(
-            "rear anchor",
-            Role::RearAnchor,
-            0,
-            25e-3,
-            &[70.0, -70.0],
-            150.0,
-        ),
-        mk("extender", Role::Extender, 1, 40e-3, &[7.0, -7.0], 120.0),
-        mk(
-            "front anchor",
-            Role::FrontAnchor,
-            2,
-            25e-3,
-            &[70.0, -70.0],
-            150.0,
-        ),
-        mk("twister", Role::Twister, 3, 30e-3, &[10.0], 100.0),
-    ]
-}
+use common::segments;
+use softworm_control::{Controller, Fault, GaitConfig, Mode, Request, Role, Stage};
+use softworm_hal::{Command, MAX_CHANNELS, Sample};
 
 /// Pressures follow set-points with a 40 ms lag; vent drains fast. Faults are scripted.
 struct FakeRig {
