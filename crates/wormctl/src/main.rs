@@ -18,6 +18,7 @@
 mod error;
 mod model_cmd;
 mod plot;
+mod rig_cmd;
 mod sim_cmd;
 
 use clap::{Parser, Subcommand};
@@ -39,6 +40,9 @@ enum Command {
     Model(model_cmd::ModelArgs),
     /// Simulate the whole worm: controller, pneumatics and tube.
     Sim(sim_cmd::SimArgs),
+    /// Serve a virtual valve board (the simulated plant behind the board protocol) on a
+    /// pseudo-terminal, for host-side tests without hardware.
+    Rig(rig_cmd::RigArgs),
 }
 
 fn main() -> ExitCode {
@@ -50,6 +54,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Model(args) => model_cmd::run(args),
         Command::Sim(args) => sim_cmd::run_cmd(args),
+        Command::Rig(args) => rig_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

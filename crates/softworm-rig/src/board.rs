@@ -1,0 +1,694 @@
+//! The virtual board: the board side of the protocol (firmware-proto/README.md section 6).
+
+use crate::faults::RigFaults;
+use softworm_firmware_proto::{
+    Ack, AckStatus, CHANNELS, CanDecoded, CanFrame, ChannelMode, Configure, DecodeError, Direction,
+    Message, MsgType, NodeId, OVER_PRESSURE_TRIP_MS, OVER_PRESSURE_TRIP_PERCENT,
+    PROTOCOL_VERSION_MAJOR, PROTOCOL_VERSION_MINOR, Pressure, STATUS_PERIOD_MS, Sample,
+    SampleFlags, SetValves, Status, StatusFlags, VENT_ALL, Version, WATCHDOG_TIMEOUT_MS,
+    decode_can,
+};
+use softworm_hal::{Command, MAX_CHANNELS, PressureRig};
+use softworm_plant::{Plant, PlantConfig, PlantError, ValveConfig};
+
+/// The rate (Hz) at which the virtual board reads the plant's sensors: the plant's sensor
+/// rate is raised to this, so that samples at any protocol rate carry fresh readings.
+pub const BOARD_SENSOR_RATE_HZ: f64 = 1000.0;
+
+/// When the board falls behind by more than this many sample periods (a stalled caller), it
+/// skips the missed measurements instead of sending them in a burst.
+pub const MAX_SAMPLE_CATCH_UP: u64 = 50;
+
+/// What the board is, as opposed to what the host configures.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BoardConfig {
+    /// CAN node id (used by [`VirtualBoard::handle_can_frame`] and for the frames the caller
+    /// encodes).
+    pub node: NodeId,
+    /// Firmware version reported in [`Version`]: major, minor, patch.
+    pub firmware: [u8; 3],
+    /// The board's hardware pressure limit: `Configure.max_pressure` above it is answered
+    /// `over_limit`.
+    pub hardware_limit: Pressure,
+    /// The highest sample rate the board sustains on its link (at most 1000); a `Configure`
+    /// asking more is answered `bad_value`.
+    pub max_sample_rate_hz: u16,
+    /// Supply readings below this (Pa, gauge) set `SUPPLY_LOW`.
+    pub supply_low_pa: f64,
+}
+
+impl Default for BoardConfig {
+    /// Node 0, firmware 0.1.0, 300 kPa hardware limit, 1000 Hz, supply low below 50 kPa.
+    fn default() -> Self {
+        BoardConfig {
+            node: NodeId::from_low_bits(0),
+            firmware: [0, 1, 0],
+            hardware_limit: Pressure::from_pa(300_000),
+            max_sample_rate_hz: 1000,
+            supply_low_pa: 50e3,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct ChannelState {
+    /// Mode and `max_pressure` of the last accepted Configure.
+    configured: Option<(ChannelMode, Pressure)>,
+    vented: bool,
+    setpoint_pa: f64,
+    /// Since when the reading has been above 110 % of `max_pressure`.
+    over_since_s: Option<f64>,
+}
+
+impl ChannelState {
+    const RESET: ChannelState = ChannelState {
+        configured: None,
+        vented: true,
+        setpoint_pa: 0.0,
+        over_since_s: None,
+    };
+}
+
+/// A virtual valve board: plays the board side of the softworm protocol exactly as
+/// `firmware-proto/README.md` specifies, in front of a simulated [`Plant`].
+///
+/// Pure: no I/O and no clock. Time is the `now_s` argument (board time in seconds since the
+/// board's reset; it must not go backwards — earlier values are taken as the latest one
+/// seen). [`VirtualBoard::handle`] takes one decoded host message and returns what the board
+/// sends in answer (after whatever [`VirtualBoard::tick`] would have sent up to `now_s`);
+/// [`VirtualBoard::tick`] advances the plant and returns samples, Status messages and the
+/// watchdog's and over-pressure trip's Status.
+///
+/// Mapping to the plant: each channel's set-point and vent bit become one
+/// [`softworm_hal::Command`]; the plant's master supply valve closes when every channel is
+/// vented, which is what the board's `SUPPLY_CLOSED` means (every path that closes the supply
+/// vents every channel). Channel modes follow the plant's valves: a
+/// [`ValveConfig::Regulator`] channel accepts only `regulator`, a [`ValveConfig::ValvePair`]
+/// channel only `valve_pair` (and set-points on it, since the plant closes the loop). On a
+/// valve pair, `SetValves` is approximated by a set-point: inlet only = supply pressure,
+/// exhaust only = 0, both = supply x inlet / (inlet + exhaust), neither = hold the present
+/// reading. An over-pressure trip vents every channel and closes the supply (the spec
+/// allows venting all), so a stuck-open valve still empties.
+#[derive(Clone, Debug)]
+pub struct VirtualBoard {
+    cfg: BoardConfig,
+    plant: Plant,
+    channels: usize,
+    hw_modes: [ChannelMode; CHANNELS],
+    ch: [ChannelState; CHANNELS],
+    configured_since_reset: bool,
+    supply_closed: bool,
+    watchdog_armed: bool,
+    /// Only WATCHDOG_TRIPPED and OVER_PRESSURE.
+    latched: StatusFlags,
+    rx_dropped: u16,
+    status_seq: u16,
+    sample_seq: u16,
+    last_status: Option<(StatusFlags, u8)>,
+    last_status_s: f64,
+    sample_rate_hz: u16,
+    sample_epoch_s: f64,
+    sample_index: u64,
+    latest: Option<softworm_hal::Sample>,
+    now_s: f64,
+    last_host_message_s: Option<f64>,
+    vented_at_s: Option<f64>,
+    over_pressure_at_s: Option<f64>,
+    command: Command,
+}
+
+impl VirtualBoard {
+    /// A board in front of a plant built from `plant` (with its sensor rate raised to
+    /// [`BOARD_SENSOR_RATE_HZ`] and the plant-level faults of `faults` added), in the state
+    /// after reset (section 6.1).
+    pub fn new(
+        cfg: BoardConfig,
+        mut plant: PlantConfig,
+        faults: &RigFaults,
+    ) -> Result<VirtualBoard, PlantError> {
+        plant.sensor.rate_hz = plant.sensor.rate_hz.max(BOARD_SENSOR_RATE_HZ);
+        plant.faults.extend(faults.plant_faults());
+        let hw_modes = std::array::from_fn(|i| match plant.segments.get(i).map(|s| s.valve) {
+            Some(ValveConfig::ValvePair { .. }) => ChannelMode::ValvePair,
+            _ => ChannelMode::Regulator,
+        });
+        let plant = Plant::new(plant)?;
+        let channels = plant.channels().min(CHANNELS);
+        let mut board = VirtualBoard {
+            cfg,
+            plant,
+            channels,
+            hw_modes,
+            ch: [ChannelState::RESET; CHANNELS],
+            configured_since_reset: false,
+            supply_closed: true,
+            watchdog_armed: false,
+            latched: StatusFlags(0),
+            rx_dropped: 0,
+            status_seq: 0,
+            sample_seq: 0,
+            last_status: None,
+            last_status_s: 0.0,
+            sample_rate_hz: 0,
+            sample_epoch_s: 0.0,
+            sample_index: 0,
+            latest: None,
+            now_s: 0.0,
+            last_host_message_s: None,
+            vented_at_s: None,
+            over_pressure_at_s: None,
+            command: Command::VENT_ALL,
+        };
+        board.poll_plant();
+        Ok(board)
+    }
+
+    /// A board in front of [`PlantConfig::paper_worm`] (plant noise seeded with `faults.seed`).
+    pub fn paper_worm(cfg: BoardConfig, faults: &RigFaults) -> Result<VirtualBoard, PlantError> {
+        let mut plant = PlantConfig::paper_worm();
+        plant.seed = faults.seed;
+        VirtualBoard::new(cfg, plant, faults)
+    }
+
+    /// The board's configuration.
+    pub fn config(&self) -> &BoardConfig {
+        &self.cfg
+    }
+
+    /// The plant behind the board (ground truth for tests: `plant().truth()`).
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// Pressure channels the board has (the plant's, at most 4).
+    pub fn channels(&self) -> usize {
+        self.channels
+    }
+
+    /// The `Version` the board sends in answer to `GetVersion` with this seq.
+    pub fn version(&self, seq: u16) -> Version {
+        Version {
+            seq,
+            protocol_major: PROTOCOL_VERSION_MAJOR,
+            protocol_minor: PROTOCOL_VERSION_MINOR,
+            firmware_major: self.cfg.firmware[0],
+            firmware_minor: self.cfg.firmware[1],
+            firmware_patch: self.cfg.firmware[2],
+            channels: self.channels as u8,
+        }
+    }
+
+    /// The status flags now.
+    pub fn status_flags(&self) -> StatusFlags {
+        let mut f = self.latched;
+        let latest = self.latest.as_ref();
+        let sensor_fault = (0..self.channels).any(|c| {
+            self.ch[c].configured.is_some() && latest.is_none_or(|s| s.pressure_pa[c].is_none())
+        });
+        if sensor_fault {
+            f = f.with(StatusFlags::SENSOR_FAULT);
+        }
+        if latest
+            .and_then(|s| s.supply_pa)
+            .is_some_and(|p| p < self.cfg.supply_low_pa)
+        {
+            f = f.with(StatusFlags::SUPPLY_LOW);
+        }
+        if self.supply_closed {
+            f = f.with(StatusFlags::SUPPLY_CLOSED);
+        }
+        if !self.configured_since_reset {
+            f = f.with(StatusFlags::UNCONFIGURED);
+        }
+        f
+    }
+
+    /// Bit `i` set: channel `i` is vented.
+    pub fn vented_mask(&self) -> u8 {
+        (0..self.channels)
+            .filter(|&c| self.ch[c].vented)
+            .fold(0, |m, c| m | 1 << c)
+    }
+
+    /// Frames dropped since reset (saturating).
+    pub fn rx_dropped(&self) -> u16 {
+        self.rx_dropped
+    }
+
+    /// The sample rate in force (Hz; 0 = no samples).
+    pub fn sample_rate_hz(&self) -> u16 {
+        self.sample_rate_hz
+    }
+
+    /// Whether the watchdog is armed (a Configure has been accepted since reset).
+    pub fn watchdog_armed(&self) -> bool {
+        self.watchdog_armed
+    }
+
+    /// Board time of the last decoded host message (what restarts the watchdog).
+    pub fn last_host_message_s(&self) -> Option<f64> {
+        self.last_host_message_s
+    }
+
+    /// Board time at which the watchdog last tripped and vented everything.
+    pub fn vented_at_s(&self) -> Option<f64> {
+        self.vented_at_s
+    }
+
+    /// Board time at which the over-pressure rule last tripped.
+    pub fn over_pressure_at_s(&self) -> Option<f64> {
+        self.over_pressure_at_s
+    }
+
+    /// The latest board time seen.
+    pub fn now_s(&self) -> f64 {
+        self.now_s
+    }
+
+    /// The command the plant is executing.
+    pub fn plant_command(&self) -> &Command {
+        &self.command
+    }
+
+    /// Advances the board and the plant to `now_s`; returns what the board sends meanwhile:
+    /// the Status after reset (first call), samples at the configured rate, a Status at once
+    /// when the flags or the vented mask change (watchdog, over-pressure, live faults) and
+    /// at least every 1000 ms.
+    pub fn tick(&mut self, now_s: f64) -> Vec<Message> {
+        let mut out = Vec::new();
+        self.tick_into(now_s, &mut out);
+        out
+    }
+
+    fn tick_into(&mut self, now_s: f64, out: &mut Vec<Message>) {
+        let now = if now_s.is_finite() {
+            now_s.max(self.now_s)
+        } else {
+            self.now_s
+        };
+        if self.last_status.is_none() {
+            self.send_status(out);
+        }
+        if self.sample_rate_hz > 0 {
+            let period = 1.0 / f64::from(self.sample_rate_hz);
+            loop {
+                let t = self.sample_epoch_s + self.sample_index as f64 * period;
+                if t > now + 1e-9 {
+                    break;
+                }
+                if now - t > MAX_SAMPLE_CATCH_UP as f64 * period {
+                    self.sample_index = ((now - self.sample_epoch_s) / period).floor() as u64;
+                    continue;
+                }
+                self.advance_to(t, out);
+                out.push(Message::Sample(self.sample(t)));
+                self.sample_index += 1;
+            }
+        }
+        self.advance_to(now, out);
+        if now - self.last_status_s >= f64::from(STATUS_PERIOD_MS) * 1e-3 - 1e-9 {
+            self.send_status(out);
+        }
+    }
+
+    /// Handles one decoded message received at `now_s`: first what [`VirtualBoard::tick`]
+    /// sends up to `now_s`, then the `Ack` (and the `Version` / `Status` a `GetVersion` /
+    /// `GetStatus` asks for, and a `Status` if the message changed the flags or vented mask).
+    /// Board messages (an echo) are not answered, only counted in `rx_dropped`.
+    pub fn handle(&mut self, now_s: f64, msg: &Message) -> Vec<Message> {
+        let mut out = self.tick(now_s);
+        if msg.direction() == Direction::BoardToHost {
+            self.count_dropped();
+            return out;
+        }
+        let now = self.now_s;
+        self.last_host_message_s = Some(now);
+        let status = self.apply(now, msg);
+        out.push(Message::Ack(Ack {
+            seq: msg.seq(),
+            acked_type: msg.msg_type().code(),
+            status,
+        }));
+        match msg {
+            Message::GetVersion(g) => out.push(Message::Version(self.version(g.seq))),
+            Message::GetStatus(_) => self.send_status(&mut out),
+            _ => {}
+        }
+        self.update_plant_command();
+        self.status_if_changed(&mut out);
+        out
+    }
+
+    /// Handles a frame that did not decode (section 6.2): counted in `rx_dropped`, answered
+    /// with the Ack of [`DecodeError::nack`] if its header is trustworthy, silently dropped
+    /// otherwise. Does not feed the watchdog.
+    pub fn handle_decode_error(&mut self, now_s: f64, err: &DecodeError) -> Vec<Message> {
+        let mut out = self.tick(now_s);
+        self.count_dropped();
+        if let Some(nack) = err.nack() {
+            out.push(Message::Ack(nack));
+        }
+        out
+    }
+
+    /// Handles one outcome of a serial decoder
+    /// ([`softworm_firmware_proto::SerialDecoder::feed`]).
+    pub fn handle_serial(
+        &mut self,
+        now_s: f64,
+        decoded: &Result<Message, DecodeError>,
+    ) -> Vec<Message> {
+        match decoded {
+            Ok(m) => self.handle(now_s, m),
+            Err(e) => self.handle_decode_error(now_s, e),
+        }
+    }
+
+    /// Handles one CAN frame from the bus (section 5.5): frames for other nodes and frames
+    /// of board kinds are ignored without counting; the board's own frames are decoded and
+    /// handled, or counted and answered `bad_message` / `bad_value` as the spec says.
+    pub fn handle_can_frame(&mut self, now_s: f64, frame: &CanFrame) -> Vec<Message> {
+        let board_kind = MsgType::from_code(frame.kind())
+            .is_some_and(|t| t.direction() == Direction::BoardToHost);
+        if frame.node() != self.cfg.node || board_kind {
+            return self.tick(now_s);
+        }
+        match decode_can(frame) {
+            Ok((_, CanDecoded::Message(m))) => self.handle(now_s, &m),
+            // A sample part is a board kind, filtered above.
+            Ok((_, CanDecoded::SamplePart(_))) => self.tick(now_s),
+            Err(e) => self.handle_decode_error(now_s, &e),
+        }
+    }
+
+    fn count_dropped(&mut self) {
+        self.rx_dropped = self.rx_dropped.saturating_add(1);
+    }
+
+    fn poll_plant(&mut self) {
+        if let Ok(Some(s)) = self.plant.poll() {
+            self.latest = Some(s);
+        }
+    }
+
+    /// Advances the plant to `t`, then runs the watchdog and the over-pressure rule at `t`.
+    fn advance_to(&mut self, t: f64, out: &mut Vec<Message>) {
+        let dt = t - self.plant.time_s();
+        if dt > 0.0 {
+            self.plant.advance(dt);
+        }
+        self.now_s = self.now_s.max(t);
+        self.poll_plant();
+        self.check_watchdog(t);
+        self.check_over_pressure(t);
+        self.status_if_changed(out);
+    }
+
+    fn check_watchdog(&mut self, t: f64) {
+        if !self.watchdog_armed || self.latched.contains(StatusFlags::WATCHDOG_TRIPPED) {
+            return;
+        }
+        let Some(last) = self.last_host_message_s else {
+            return;
+        };
+        if t - last >= f64::from(WATCHDOG_TIMEOUT_MS) * 1e-3 - 1e-9 {
+            self.vent_all();
+            self.latched = self.latched.with(StatusFlags::WATCHDOG_TRIPPED);
+            self.vented_at_s = Some(t);
+            self.update_plant_command();
+        }
+    }
+
+    fn check_over_pressure(&mut self, t: f64) {
+        let Some(latest) = self.latest else { return };
+        let mut trip = false;
+        for c in 0..self.channels {
+            let st = &mut self.ch[c];
+            let over = match (st.configured, latest.pressure_pa[c]) {
+                (Some((_, max)), Some(p)) => {
+                    let max_pa = max.to_pa_f64().unwrap_or(f64::INFINITY);
+                    p > max_pa * f64::from(OVER_PRESSURE_TRIP_PERCENT) / 100.0
+                }
+                _ => false,
+            };
+            if !over {
+                st.over_since_s = None;
+                continue;
+            }
+            let since = *st.over_since_s.get_or_insert(t);
+            if t - since >= f64::from(OVER_PRESSURE_TRIP_MS) * 1e-3 - 1e-9 {
+                trip = true;
+            }
+        }
+        if trip && !self.latched.contains(StatusFlags::OVER_PRESSURE) {
+            self.vent_all();
+            self.latched = self.latched.with(StatusFlags::OVER_PRESSURE);
+            self.over_pressure_at_s = Some(t);
+            self.update_plant_command();
+        }
+    }
+
+    fn vent_all(&mut self) {
+        for st in &mut self.ch[..self.channels] {
+            st.vented = true;
+            st.setpoint_pa = 0.0;
+        }
+        self.supply_closed = true;
+    }
+
+    fn update_plant_command(&mut self) {
+        let mut cmd = Command {
+            setpoint_pa: [0.0; MAX_CHANNELS],
+            vent_mask: !((1u16 << self.channels) - 1) as u8,
+        };
+        for c in 0..self.channels {
+            if self.ch[c].vented {
+                cmd.vent_mask |= 1 << c;
+            } else {
+                cmd.setpoint_pa[c] = self.ch[c].setpoint_pa;
+            }
+        }
+        if cmd != self.command {
+            self.command = cmd;
+            // The plant accepts every command.
+            let _ = self.plant.send(&cmd);
+        }
+    }
+
+    fn send_status(&mut self, out: &mut Vec<Message>) {
+        let flags = self.status_flags();
+        let vented = self.vented_mask();
+        out.push(Message::Status(Status {
+            seq: self.status_seq,
+            flags,
+            vented_mask: vented,
+            rx_dropped: self.rx_dropped,
+        }));
+        self.status_seq = self.status_seq.wrapping_add(1);
+        self.last_status = Some((flags, vented));
+        self.last_status_s = self.now_s;
+    }
+
+    fn status_if_changed(&mut self, out: &mut Vec<Message>) {
+        if self.last_status != Some((self.status_flags(), self.vented_mask())) {
+            self.send_status(out);
+        }
+    }
+
+    fn sample(&mut self, t: f64) -> Sample {
+        let latest = self.latest;
+        let mut pressures = [Pressure::NONE; CHANNELS];
+        for (c, p) in pressures.iter_mut().enumerate().take(self.channels) {
+            *p = latest
+                .and_then(|s| s.pressure_pa[c])
+                .and_then(Pressure::from_pa_f64)
+                .unwrap_or(Pressure::NONE);
+        }
+        let mut flags = SampleFlags::default();
+        if latest.is_some_and(|s| s.tip_contact) {
+            flags = flags.with(SampleFlags::TIP_CONTACT);
+        }
+        if self.status_flags().intersects(StatusFlags::FAULTS) {
+            flags = flags.with(SampleFlags::FAULT);
+        }
+        let s = Sample {
+            seq: self.sample_seq,
+            board_time_us: ((t * 1e6).round() as u64) as u32,
+            pressures,
+            supply: latest
+                .and_then(|s| s.supply_pa)
+                .and_then(Pressure::from_pa_f64)
+                .unwrap_or(Pressure::NONE),
+            flags,
+        };
+        self.sample_seq = self.sample_seq.wrapping_add(1);
+        s
+    }
+
+    fn faulted(&self) -> bool {
+        self.latched
+            .intersects(StatusFlags::WATCHDOG_TRIPPED.with(StatusFlags::OVER_PRESSURE))
+    }
+
+    /// The checks of section 6.4 for one set-point; `Ok(pa)` when it may be applied.
+    fn check_setpoint(&self, channel: usize, sp: Pressure) -> Result<f64, AckStatus> {
+        if channel >= self.channels {
+            return Err(AckStatus::BAD_CHANNEL);
+        }
+        let Some(pa) = sp.to_pa_f64() else {
+            return Err(AckStatus::BAD_VALUE);
+        };
+        let Some((_mode, max)) = self.ch[channel].configured else {
+            return Err(AckStatus::NOT_CONFIGURED);
+        };
+        // Both modes take set-points: the plant closes the loop on valve pairs.
+        if self.faulted() {
+            return Err(AckStatus::FAULTED);
+        }
+        // No vacuum source: nothing below 0.
+        if sp.raw() < 0 || sp > max {
+            return Err(AckStatus::OVER_LIMIT);
+        }
+        Ok(pa)
+    }
+
+    fn apply_setpoint(&mut self, channel: usize, pa: f64) {
+        let st = &mut self.ch[channel];
+        st.setpoint_pa = pa;
+        st.vented = false;
+        self.supply_closed = false;
+    }
+
+    fn configure(&mut self, now: f64, c: &Configure) -> AckStatus {
+        let ch = usize::from(c.channel);
+        if ch >= self.channels {
+            return AckStatus::BAD_CHANNEL;
+        }
+        if c.mode != self.hw_modes[ch] {
+            return AckStatus::WRONG_MODE;
+        }
+        if c.max_pressure.is_none() || c.max_pressure.raw() <= 0 {
+            return AckStatus::BAD_VALUE;
+        }
+        if c.max_pressure > self.cfg.hardware_limit {
+            return AckStatus::OVER_LIMIT;
+        }
+        if c.sample_rate_hz > self.cfg.max_sample_rate_hz.min(1000) {
+            return AckStatus::BAD_VALUE;
+        }
+        self.ch[ch] = ChannelState {
+            configured: Some((c.mode, c.max_pressure)),
+            ..ChannelState::RESET
+        };
+        if c.sample_rate_hz != self.sample_rate_hz {
+            self.sample_rate_hz = c.sample_rate_hz;
+            self.sample_epoch_s = now;
+            self.sample_index = 0;
+        }
+        self.configured_since_reset = true;
+        self.latched = StatusFlags(self.latched.0 & !StatusFlags::WATCHDOG_TRIPPED.0);
+        self.watchdog_armed = true;
+        AckStatus::OK
+    }
+
+    fn set_valves(&mut self, v: &SetValves) -> AckStatus {
+        let ch = usize::from(v.channel);
+        if ch >= self.channels {
+            return AckStatus::BAD_CHANNEL;
+        }
+        let Some((mode, _)) = self.ch[ch].configured else {
+            return AckStatus::NOT_CONFIGURED;
+        };
+        if mode != ChannelMode::ValvePair {
+            return AckStatus::WRONG_MODE;
+        }
+        if self.faulted() {
+            return AckStatus::FAULTED;
+        }
+        let supply = self.plant.config().supply_pa;
+        let (i, e) = (f64::from(v.inlet_duty), f64::from(v.exhaust_duty));
+        let pa = match (v.inlet_duty, v.exhaust_duty) {
+            (0, 0) => self
+                .latest
+                .and_then(|s| s.pressure_pa[ch])
+                .unwrap_or(0.0)
+                .max(0.0),
+            _ => supply * i / (i + e),
+        };
+        self.apply_setpoint(ch, pa);
+        AckStatus::OK
+    }
+
+    fn apply(&mut self, now: f64, msg: &Message) -> AckStatus {
+        match msg {
+            Message::Configure(c) => self.configure(now, c),
+            Message::SetPressure(s) => {
+                let ch = usize::from(s.channel);
+                match self.check_setpoint(ch, s.setpoint) {
+                    Ok(pa) => {
+                        self.apply_setpoint(ch, pa);
+                        AckStatus::OK
+                    }
+                    Err(e) => e,
+                }
+            }
+            Message::SetPressures(s) => {
+                let mut apply = [None; CHANNELS];
+                for (c, sp) in s.setpoints.iter().enumerate() {
+                    if sp.is_none() {
+                        continue;
+                    }
+                    match self.check_setpoint(c, *sp) {
+                        Ok(pa) => apply[c] = Some(pa),
+                        Err(e) => return e,
+                    }
+                }
+                for (c, pa) in apply.iter().enumerate() {
+                    if let Some(pa) = pa {
+                        self.apply_setpoint(c, *pa);
+                    }
+                }
+                AckStatus::OK
+            }
+            Message::SetValves(v) => self.set_valves(v),
+            Message::Vent(v) => {
+                for c in 0..self.channels {
+                    if v.mask & (1 << c) != 0 {
+                        self.ch[c].vented = true;
+                        self.ch[c].setpoint_pa = 0.0;
+                    }
+                }
+                if v.mask == VENT_ALL {
+                    self.supply_closed = true;
+                }
+                AckStatus::OK
+            }
+            Message::ClearFaults(_) => {
+                self.latched = StatusFlags(self.latched.0 & !StatusFlags::WATCHDOG_TRIPPED.0);
+                if self.latched.contains(StatusFlags::OVER_PRESSURE) && self.pressures_back() {
+                    self.latched = StatusFlags(self.latched.0 & !StatusFlags::OVER_PRESSURE.0);
+                }
+                self.watchdog_armed = self.configured_since_reset;
+                AckStatus::OK
+            }
+            Message::Heartbeat(_) | Message::GetStatus(_) | Message::GetVersion(_) => AckStatus::OK,
+            // Board messages are filtered out before this.
+            Message::Sample(_) | Message::Ack(_) | Message::Status(_) | Message::Version(_) => {
+                AckStatus::BAD_MESSAGE
+            }
+        }
+    }
+
+    /// Whether every configured channel reads at or below its `max_pressure` (a channel
+    /// without a valid reading does not count as back).
+    fn pressures_back(&self) -> bool {
+        (0..self.channels).all(|c| match self.ch[c].configured {
+            None => true,
+            Some((_, max)) => self
+                .latest
+                .and_then(|s| s.pressure_pa[c])
+                .zip(max.to_pa_f64())
+                .is_some_and(|(p, m)| p <= m),
+        })
+    }
+}

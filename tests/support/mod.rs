@@ -1,0 +1,57 @@
+//! Shared support for the hardware-in-the-loop tests: start `wormctl rig` on a real
+//! pseudo-terminal and read the device path it prints on its first line.
+
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+
+/// A running virtual rig; killed when dropped.
+pub struct Rig {
+    /// The child process.
+    pub child: Child,
+    /// The pty slave path the rig serves on.
+    pub device: PathBuf,
+}
+
+impl Rig {
+    /// Starts `wormctl rig` with these arguments and waits for its device path.
+    pub fn start(args: &[&str]) -> Rig {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_wormctl"))
+            .arg("rig")
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("start wormctl rig");
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .expect("read device path");
+        let device = PathBuf::from(line.trim());
+        assert!(
+            device.starts_with("/dev/"),
+            "first line must be the device path, got {line:?}"
+        );
+        Rig { child, device }
+    }
+
+    /// Kills the rig as a pulled cable would (SIGKILL).
+    pub fn kill(mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for Rig {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// A fresh directory for a stable `--link` path.
+pub fn link_in(dir: &Path) -> String {
+    dir.join("rig0").to_string_lossy().into_owned()
+}
