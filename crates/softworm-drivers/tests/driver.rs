@@ -1,0 +1,197 @@
+//! Driver behaviour beyond the conformance suite: reconnection after the board vanishes,
+//! recovery from a tripped watchdog, channel mapping, local limit rejection.
+
+mod support;
+
+use softworm_drivers::{
+    BoardDriver, ChannelConfig, ConnectionState, DriverConfig, SerialTransport, SlcanTransport,
+};
+use softworm_firmware_proto::{Message, NodeId, Pressure};
+use softworm_hal::{Command, PressureRig, RigError};
+use std::time::Duration;
+use support::{PtyBoard, Wire, eventually, runtime};
+
+const LONG: Duration = Duration::from_secs(15);
+
+fn one(ch: usize, pa: f64) -> Command {
+    let mut c = Command::VENT_ALL;
+    c.vent_mask &= !(1 << ch);
+    c.setpoint_pa[ch] = pa;
+    c
+}
+
+fn reading(rig: &mut softworm_drivers::DriverRig, ch: usize) -> Option<f64> {
+    rig.poll().ok().flatten().and_then(|s| s.pressure_pa[ch])
+}
+
+#[test]
+fn reconnects_after_the_board_restarts_and_resends_setpoints() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("board");
+    let board = PtyBoard::start(&path, Wire::Serial);
+    let rt = runtime();
+    let driver = BoardDriver::spawn_on(
+        rt.handle(),
+        SerialTransport::new(&path),
+        DriverConfig::uniform(4, 150e3),
+    )
+    .unwrap();
+    let mut rig = driver.rig();
+    assert!(eventually(LONG, || rig.is_connected()), "{}", rig.state());
+    rig.send(&one(1, 40e3)).unwrap();
+    assert!(eventually(LONG, || reading(&mut rig, 1).is_some_and(|p| p > 30e3)));
+
+    // The board vanishes (pty closed): the driver notices and reports it.
+    drop(board);
+    assert!(
+        eventually(LONG, || matches!(
+            rig.state(),
+            ConnectionState::Disconnected { .. }
+        )),
+        "{}",
+        rig.state()
+    );
+    assert!(matches!(rig.poll(), Err(RigError::Disconnected(_))));
+
+    // A new board (reset: unconfigured, vented) appears under the same path.
+    let board = PtyBoard::start(&path, Wire::Serial);
+    assert!(eventually(LONG, || rig.is_connected()), "{}", rig.state());
+    assert!(
+        eventually(LONG, || reading(&mut rig, 1).is_some_and(|p| p > 30e3)),
+        "set-point not re-applied"
+    );
+    let stats = rig.stats();
+    assert!(
+        stats.disconnects >= 1 && stats.reconnects >= 1,
+        "{stats:#?}"
+    );
+    assert_eq!(board.count(|c| &c.configures), 4);
+    assert!(board.count(|c| &c.clear_faults) >= 1);
+    let sp = board
+        .counters
+        .last_setpoints
+        .lock()
+        .unwrap()
+        .last()
+        .copied();
+    let Some(Message::SetPressures(sp)) = sp else {
+        panic!("no SetPressures: {sp:?}")
+    };
+    assert_eq!(sp.setpoints[1], Pressure::from_pa(40_000));
+    rt.block_on(driver.shutdown());
+}
+
+#[test]
+fn clears_a_tripped_watchdog_after_a_stall() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("board");
+    let node = NodeId::new(5).unwrap();
+    let board = PtyBoard::start(&path, Wire::Slcan(node));
+    let rt = runtime();
+    let driver = BoardDriver::spawn_on(
+        rt.handle(),
+        SlcanTransport::new(&path, node),
+        DriverConfig::uniform(4, 150e3),
+    )
+    .unwrap();
+    let mut rig = driver.rig();
+    assert!(eventually(LONG, || rig.is_connected()), "{}", rig.state());
+    rig.send(&one(0, 40e3)).unwrap();
+    assert!(eventually(LONG, || reading(&mut rig, 0).is_some_and(|p| p > 30e3)));
+
+    // The link stalls for longer than the watchdog: the board vents and latches the trip.
+    board.freeze(Duration::from_millis(600));
+    assert!(eventually(LONG, || board.count(|c| &c.watchdog_trips) == 1));
+    assert!(
+        eventually(LONG, || rig.stats().disconnects >= 1),
+        "{:#?}",
+        rig.stats()
+    );
+    // After the stall the driver reconnects, clears the trip and the set-point returns.
+    assert!(eventually(LONG, || rig.is_connected()), "{}", rig.state());
+    assert!(
+        eventually(LONG, || reading(&mut rig, 0).is_some_and(|p| p > 30e3)),
+        "{:#?}",
+        rig.stats()
+    );
+    assert!(board.count(|c| &c.clear_faults) >= 2);
+    assert_eq!(board.count(|c| &c.watchdog_trips), 1);
+    rt.block_on(driver.shutdown());
+    assert!(board.count(|c| &c.slcan_close) >= 1, "C\\r on close");
+}
+
+#[test]
+fn maps_logical_channels_and_rejects_over_limit_locally() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("board");
+    let board = PtyBoard::start(&path, Wire::Serial);
+    let rt = runtime();
+    let config = DriverConfig::new(vec![
+        ChannelConfig {
+            board_channel: 2,
+            max_pressure_pa: 60e3,
+        },
+        ChannelConfig {
+            board_channel: 0,
+            max_pressure_pa: 120e3,
+        },
+    ]);
+    let driver = BoardDriver::spawn_on(rt.handle(), SerialTransport::new(&path), config).unwrap();
+    let mut rig = driver.rig();
+    assert_eq!(rig.channels(), 2);
+    assert!(eventually(LONG, || rig.is_connected()), "{}", rig.state());
+    assert_eq!(board.count(|c| &c.configures), 2);
+
+    // Logical 0 is board channel 2.
+    rig.send(&one(0, 45e3)).unwrap();
+    assert!(eventually(LONG, || reading(&mut rig, 0).is_some_and(|p| p > 35e3)));
+    let s = rig.poll().ok().flatten();
+    assert!(s.is_none_or(|s| s.pressure_pa[1].is_some_and(|p| p < 3e3)));
+    let last = *board
+        .counters
+        .last_setpoints
+        .lock()
+        .unwrap()
+        .last()
+        .unwrap();
+    let Message::SetPressures(sp) = last else {
+        panic!("{last:?}")
+    };
+    assert_eq!(
+        sp.setpoints,
+        [
+            Pressure::NONE,
+            Pressure::NONE,
+            Pressure::from_pa(45_000),
+            Pressure::NONE
+        ]
+    );
+
+    // 61 kPa on logical 0 is above its 60 kPa limit; 100 kPa on logical 1 is fine.
+    let sent_before = board.count(|c| &c.set_pressures);
+    match rig.send(&one(0, 61e3)) {
+        Err(RigError::Rejected(m)) => assert!(m.contains("limit"), "{m}"),
+        r => panic!("expected a rejection, got {r:?}"),
+    }
+    assert!(matches!(
+        rig.send(&Command {
+            setpoint_pa: [f64::NAN; 8],
+            vent_mask: 0
+        }),
+        Err(RigError::Rejected(_))
+    ));
+    std::thread::sleep(Duration::from_millis(200));
+    assert_eq!(
+        board.count(|c| &c.set_pressures),
+        sent_before,
+        "nothing sent for a rejected command"
+    );
+    rig.send(&one(1, 100e3)).unwrap();
+    assert!(eventually(LONG, || reading(&mut rig, 1).is_some_and(|p| p > 80e3)));
+    assert_eq!(
+        rig.stats().rejections,
+        0,
+        "the board never had to refuse anything"
+    );
+    rt.block_on(driver.shutdown());
+}

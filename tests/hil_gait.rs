@@ -1,0 +1,232 @@
+//! Hardware-in-the-loop over real pseudo-terminals: the unchanged gait controller drives the
+//! virtual rig (`wormctl rig`, a separate process playing the board) through the real
+//! driver, as it would drive a valve board.
+
+mod support;
+
+use softworm_control::{Controller, GaitConfig, Mode, Request};
+use softworm_drivers::{
+    BoardDriver, ChannelConfig, ConnectionState, DriverConfig, DriverRig, SerialTransport,
+    SlcanTransport, Transport,
+};
+use softworm_hal::{Command, PressureRig, RigError};
+use softworm_sim::Scenario;
+use std::time::{Duration, Instant};
+use support::{Rig, link_in};
+
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
+fn driver_config(sc: &Scenario) -> DriverConfig {
+    DriverConfig::new(
+        sc.segments
+            .iter()
+            .map(|s| ChannelConfig {
+                board_channel: s.channel as u8,
+                max_pressure_pa: s.max_pressure_pa,
+            })
+            .collect(),
+    )
+}
+
+fn eventually(limit: Duration, mut f: impl FnMut() -> bool) -> bool {
+    let t = Instant::now();
+    while t.elapsed() < limit {
+        if f() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    false
+}
+
+/// Runs the controller in real time at 1 kHz against `rig` until `cycles` crawl cycles are
+/// done (or a fault, or the time limit).
+fn walk(rig: &mut DriverRig, cycles: u32, limit: Duration) -> Controller {
+    let sc = Scenario::paper_worm();
+    let mut ctl = Controller::new(
+        &sc.segments,
+        GaitConfig {
+            route_length_m: 10.0,
+            ..sc.gait.clone()
+        },
+    );
+    let t0 = Instant::now();
+    ctl.request(Request::Start, 0.0);
+    let mut next = t0;
+    while t0.elapsed() < limit && ctl.mode() == Mode::Running && ctl.status().cycles < cycles {
+        let now = t0.elapsed().as_secs_f64();
+        let sample = rig.poll().unwrap_or(None);
+        let cmd = ctl.step(now, sample.as_ref());
+        let _ = rig.send(&cmd);
+        next += Duration::from_millis(1);
+        if let Some(d) = next.checked_duration_since(Instant::now()) {
+            std::thread::sleep(d);
+        }
+    }
+    let _ = rig.send(&Command::VENT_ALL);
+    ctl
+}
+
+fn gait_through(transport: impl Transport, rig_proc: &mut Rig, cycles: u32, corrupted: bool) {
+    let sc = Scenario::paper_worm();
+    let rt = runtime();
+    let driver = BoardDriver::spawn_on(rt.handle(), transport, driver_config(&sc)).unwrap();
+    let mut rig = driver.rig();
+    assert!(
+        eventually(Duration::from_secs(10), || rig.is_connected()),
+        "not connected: {}",
+        rig.state()
+    );
+    let ctl = walk(&mut rig, cycles, Duration::from_secs(40));
+    let st = ctl.status();
+    let stats = driver.stats();
+    eprintln!(
+        "gait over {}: {} cycles, mode {:?}, fault {:?}; frames rx {}, crc errors {}, framing errors {}, retries {}, disconnects {}, samples lost {}, ack p50 {:?} p99 {:?}",
+        rig_proc.device.display(),
+        st.cycles,
+        st.mode,
+        st.fault,
+        stats.link.frames_received,
+        stats.link.crc_errors,
+        stats.link.framing_errors,
+        stats.retries,
+        stats.disconnects,
+        stats.samples_lost,
+        stats.ack_latency.p50,
+        stats.ack_latency.p99
+    );
+    assert_eq!(
+        st.fault, None,
+        "the gait must complete despite the corruption"
+    );
+    assert!(st.cycles >= cycles, "{} of {cycles} cycles", st.cycles);
+    if corrupted {
+        assert!(
+            stats.link.crc_errors + stats.link.framing_errors > 0,
+            "corrupted frames must be rejected and counted"
+        );
+    } else {
+        assert!(
+            stats.samples_lost + stats.retries > 0,
+            "dropped frames must show as lost samples or retries"
+        );
+    }
+    assert!(
+        rig_proc.child.try_wait().unwrap().is_none(),
+        "the rig must still be running"
+    );
+}
+
+#[test]
+fn the_gait_completes_over_serial_with_one_percent_corrupted_bytes() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = link_in(dir.path());
+    let mut rig = Rig::start(&[
+        "--transport",
+        "serial",
+        "--link",
+        &link,
+        "--fault",
+        "corrupt:0.01",
+        "--seed",
+        "3",
+    ]);
+    gait_through(SerialTransport::new(&link), &mut rig, 2, true);
+}
+
+/// On CAN a corrupted frame is discarded by every receiver's CRC check: the bus-level
+/// equivalent of corruption is a lost frame. (Corrupting the SLCAN ASCII between adapter
+/// and host is not covered: SLCAN has no integrity check of its own; see the README.)
+#[test]
+fn the_gait_completes_over_slcan_with_one_percent_lost_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = link_in(dir.path());
+    let mut rig = Rig::start(&[
+        "--transport",
+        "slcan",
+        "--link",
+        &link,
+        "--fault",
+        "drop:0.01",
+        "--seed",
+        "4",
+    ]);
+    let node = softworm_firmware_proto::NodeId::new(0).unwrap();
+    gait_through(SlcanTransport::new(&link, node), &mut rig, 1, false);
+}
+
+#[test]
+fn closing_the_rig_mid_run_is_detected_and_the_driver_reconnects_when_it_returns() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = link_in(dir.path());
+    let rig_proc = Rig::start(&["--transport", "serial", "--link", &link]);
+    let sc = Scenario::paper_worm();
+    let rt = runtime();
+    let driver =
+        BoardDriver::spawn_on(rt.handle(), SerialTransport::new(&link), driver_config(&sc))
+            .unwrap();
+    let mut rig = driver.rig();
+    assert!(
+        eventually(Duration::from_secs(10), || rig.is_connected()),
+        "{}",
+        rig.state()
+    );
+    let mut cmd = Command::VENT_ALL;
+    cmd.vent_mask &= !1;
+    cmd.setpoint_pa[0] = 60e3;
+    rig.send(&cmd).unwrap();
+    let rising = |rig: &mut DriverRig| {
+        rig.poll()
+            .ok()
+            .flatten()
+            .and_then(|s| s.pressure_pa[0])
+            .is_some_and(|p| p > 40e3)
+    };
+    assert!(
+        eventually(Duration::from_secs(10), || rising(&mut rig)),
+        "channel 0 did not rise"
+    );
+
+    // The rig dies (SIGKILL: no goodbye): the driver detects it and says so.
+    rig_proc.kill();
+    let t = Instant::now();
+    assert!(
+        eventually(Duration::from_secs(5), || matches!(
+            rig.state(),
+            ConnectionState::Disconnected { .. }
+        )),
+        "{}",
+        rig.state()
+    );
+    eprintln!(
+        "disconnect detected {:?} after the rig died: {}",
+        t.elapsed(),
+        rig.state()
+    );
+    assert!(matches!(rig.poll(), Err(RigError::Disconnected(_))));
+
+    // A new rig appears at the same path: the driver reconnects and restores the set-point.
+    let _rig_proc = Rig::start(&["--transport", "serial", "--link", &link]);
+    let t = Instant::now();
+    assert!(
+        eventually(Duration::from_secs(10), || rig.is_connected()),
+        "{}",
+        rig.state()
+    );
+    assert!(
+        eventually(Duration::from_secs(10), || rising(&mut rig)),
+        "the set-point was not restored after reconnecting"
+    );
+    eprintln!(
+        "reconnected and restored {:?} after the rig returned",
+        t.elapsed()
+    );
+    let stats = driver.stats();
+    assert!(stats.reconnects >= 1 && stats.disconnects >= 1, "{stats:?}");
+}
