@@ -230,3 +230,41 @@ fn closing_the_rig_mid_run_is_detected_and_the_driver_reconnects_when_it_returns
     let stats = driver.stats();
     assert!(stats.reconnects >= 1 && stats.disconnects >= 1, "{stats:?}");
 }
+
+#[test]
+fn wormctl_drive_walks_the_virtual_rig_and_refuses_a_missing_socketcan() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = link_in(dir.path());
+    let _rig = Rig::start(&["--transport", "serial", "--link", &link]);
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_wormctl"))
+        .args([
+            "drive",
+            "--transport",
+            "serial",
+            "--device",
+            &link,
+            "--cycles",
+            "1",
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("cycle 1 done") && !stdout.contains("FAULT"),
+        "{stdout}"
+    );
+    // This kernel may lack SocketCAN: the command must say so at once, as bad input.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_wormctl"))
+        .args(["drive", "--transport", "socketcan", "--device", "vcan0"])
+        .output()
+        .unwrap();
+    if out.status.code() == Some(2) {
+        eprintln!("skipped: no vcan (drive over SocketCAN)");
+        assert!(String::from_utf8_lossy(&out.stderr).contains("SocketCAN"));
+    }
+}

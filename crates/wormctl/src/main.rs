@@ -15,6 +15,7 @@
 //! module; a new model command is a variant of [`model_cmd::ModelCommand`] with a file
 //! under `src/model_cmd/`.
 
+mod drive_cmd;
 mod error;
 mod model_cmd;
 mod plot;
@@ -40,6 +41,8 @@ enum Command {
     Model(model_cmd::ModelArgs),
     /// Simulate the whole worm: controller, pneumatics and tube.
     Sim(sim_cmd::SimArgs),
+    /// Run the gait on a valve board (real, or `wormctl rig`) through the driver, in real time.
+    Drive(drive_cmd::DriveArgs),
     /// Serve a virtual valve board (the simulated plant behind the board protocol) on a
     /// pseudo-terminal, for host-side tests without hardware.
     Rig(rig_cmd::RigArgs),
@@ -54,6 +57,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Model(args) => model_cmd::run(args),
         Command::Sim(args) => sim_cmd::run_cmd(args),
+        Command::Drive(args) => drive_cmd::run(args),
         Command::Rig(args) => rig_cmd::run(args),
     };
     match result {

@@ -1,0 +1,190 @@
+//! `wormctl drive`: the gait controller on a valve board (real, or `wormctl rig`), through
+//! the driver, in real time. The same controller and configuration as `sim tube-run`.
+
+use crate::error::bad_input;
+use anyhow::{Context, Result};
+use clap::{Args, ValueEnum};
+use softworm_control::{Controller, Mode, Request};
+use softworm_drivers::{
+    BoardDriver, ChannelConfig, DriverConfig, SerialTransport, SlcanTransport, SocketCanTransport,
+    Transport,
+};
+use softworm_firmware_proto::NodeId;
+use softworm_hal::{Command, PressureRig};
+use softworm_sim::{Scenario, load_scenario};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// How the board is connected.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum Link {
+    /// USB serial (firmware-proto serial framing).
+    Serial,
+    /// A USB-CAN adapter speaking SLCAN (Lawicel), e.g. CANable.
+    Slcan,
+    /// A SocketCAN interface (`can0`, `vcan0`).
+    Socketcan,
+}
+
+/// Arguments of `wormctl drive`.
+#[derive(Debug, Args)]
+pub struct DriveArgs {
+    /// Link to the board.
+    #[arg(long, value_enum)]
+    transport: Link,
+    /// Serial device (serial, slcan) or interface name (socketcan).
+    #[arg(long)]
+    device: String,
+    /// CAN node id of the board (slcan, socketcan).
+    #[arg(long, default_value_t = 0)]
+    node: u8,
+    /// Robot and gait (`worm.toml`); default: the built-in worm.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Stop after this many crawl cycles (0 = until the end plate, a fault, or Ctrl-C).
+    #[arg(long, default_value_t = 0)]
+    cycles: u32,
+    /// Control rate (Hz).
+    #[arg(long, default_value_t = 1000.0)]
+    rate_hz: f64,
+}
+
+fn scenario(path: Option<&Path>) -> Result<Scenario> {
+    let Some(path) = path else {
+        return Ok(Scenario::paper_worm());
+    };
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| bad_input(format!("cannot read config {}: {e}", path.display())))?;
+    let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    load_scenario(&text, &|p| {
+        std::fs::read_to_string(dir.join(p))
+            .map_err(|e| format!("cannot read {}: {e}", dir.join(p).display()))
+    })
+    .map_err(|e| bad_input(format!("{}: {e}", path.display())))
+}
+
+/// Connects, walks, vents, reports.
+pub fn run(a: DriveArgs) -> Result<()> {
+    if !(a.rate_hz.is_finite() && (10.0..=10_000.0).contains(&a.rate_hz)) {
+        return Err(bad_input(format!(
+            "--rate-hz must be 10 to 10000, got {}",
+            a.rate_hz
+        )));
+    }
+    let sc = scenario(a.config.as_deref())?;
+    let node = NodeId::new(a.node)
+        .ok_or_else(|| bad_input(format!("--node must be 0 to 15, got {}", a.node)))?;
+    let transport: Box<dyn Transport> = match a.transport {
+        Link::Serial => Box::new(SerialTransport::new(&a.device)),
+        Link::Slcan => Box::new(SlcanTransport::new(&a.device, node)),
+        Link::Socketcan => Box::new(SocketCanTransport::new(&a.device, node)),
+    };
+    let cfg = DriverConfig::new(
+        sc.segments
+            .iter()
+            .map(|s| ChannelConfig {
+                board_channel: s.channel as u8,
+                max_pressure_pa: s.max_pressure_pa,
+            })
+            .collect(),
+    );
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .context("starting the I/O runtime")?;
+    let driver =
+        BoardDriver::spawn_on(rt.handle(), transport, cfg).map_err(|e| bad_input(e.to_string()))?;
+    let mut rig = driver.rig();
+    let t = Instant::now();
+    while !rig.is_connected() {
+        // A transport this machine cannot have (e.g. no SocketCAN) stops the driver at once.
+        if let softworm_drivers::ConnectionState::Stopped { reason } = rig.state() {
+            return Err(bad_input(format!("{}: {reason}", a.device)));
+        }
+        if t.elapsed() > Duration::from_secs(5) {
+            anyhow::bail!(
+                "no board answered on {} within 5 s ({})",
+                a.device,
+                rig.state()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        // A second Ctrl-C while stopping is ignored: venting always completes.
+        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
+    }
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "connected to {} ({})", a.device, rig.state())?;
+    let mut ctl = Controller::new(&sc.segments, sc.gait.clone());
+    let t0 = Instant::now();
+    ctl.request(Request::Start, 0.0);
+    let period = Duration::from_secs_f64(1.0 / a.rate_hz);
+    let mut next = t0;
+    let mut last_cycles = 0;
+    loop {
+        let now = t0.elapsed().as_secs_f64();
+        if stop.load(Ordering::SeqCst) && !matches!(ctl.mode(), Mode::Stopped | Mode::Faulted) {
+            ctl.request(Request::Stop, now);
+        }
+        let sample = match rig.poll() {
+            Ok(s) => s,
+            Err(e) => {
+                tracing::warn!("{e}");
+                None
+            }
+        };
+        let cmd = ctl.step(now, sample.as_ref());
+        if let Err(e) = rig.send(&cmd) {
+            tracing::debug!("{e}");
+        }
+        let st = ctl.status();
+        if st.cycles != last_cycles {
+            last_cycles = st.cycles;
+            writeln!(out, "  cycle {} done at {:.1} s", st.cycles, now)?;
+        }
+        let done = matches!(st.mode, Mode::Done | Mode::Stopped | Mode::Faulted)
+            || (a.cycles > 0 && st.cycles >= a.cycles);
+        if done {
+            break;
+        }
+        next += period;
+        if let Some(d) = next.checked_duration_since(Instant::now()) {
+            std::thread::sleep(d);
+        }
+    }
+    let _ = rig.send(&Command::VENT_ALL);
+    std::thread::sleep(Duration::from_millis(200));
+    let st = ctl.status();
+    let stats = driver.stats();
+    writeln!(
+        out,
+        "{:?} after {:.1} s: {} cycles, stage {}",
+        st.mode,
+        t0.elapsed().as_secs_f64(),
+        st.cycles,
+        st.stage.name()
+    )?;
+    if let Some(f) = &st.fault {
+        writeln!(out, "  FAULT {}: {f}", f.kind())?;
+    }
+    writeln!(
+        out,
+        "  link: {} frames in, {} CRC / {} framing errors, {} retries, {} disconnects; Ack p50 {:?}, p99 {:?}",
+        stats.link.frames_received,
+        stats.link.crc_errors,
+        stats.link.framing_errors,
+        stats.retries,
+        stats.disconnects,
+        stats.ack_latency.p50,
+        stats.ack_latency.p99
+    )?;
+    rt.block_on(driver.shutdown());
+    Ok(())
+}
