@@ -11,9 +11,8 @@ use softworm_drivers::{
 };
 use softworm_firmware_proto::NodeId;
 use softworm_hal::{Command, PressureRig};
-use softworm_sim::{Scenario, load_scenario};
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -52,20 +51,6 @@ pub struct DriveArgs {
     rate_hz: f64,
 }
 
-fn scenario(path: Option<&Path>) -> Result<Scenario> {
-    let Some(path) = path else {
-        return Ok(Scenario::paper_worm());
-    };
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| bad_input(format!("cannot read config {}: {e}", path.display())))?;
-    let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-    load_scenario(&text, &|p| {
-        std::fs::read_to_string(dir.join(p))
-            .map_err(|e| format!("cannot read {}: {e}", dir.join(p).display()))
-    })
-    .map_err(|e| bad_input(format!("{}: {e}", path.display())))
-}
-
 /// Connects, walks, vents, reports.
 pub fn run(a: DriveArgs) -> Result<()> {
     if !(a.rate_hz.is_finite() && (10.0..=10_000.0).contains(&a.rate_hz)) {
@@ -74,7 +59,7 @@ pub fn run(a: DriveArgs) -> Result<()> {
             a.rate_hz
         )));
     }
-    let sc = scenario(a.config.as_deref())?;
+    let sc = crate::sim_cmd::load_scenario_file(a.config.as_deref())?;
     let node = NodeId::new(a.node)
         .ok_or_else(|| bad_input(format!("--node must be 0 to 15, got {}", a.node)))?;
     let transport: Box<dyn Transport> = match a.transport {

@@ -69,20 +69,24 @@ pub fn run_cmd(args: SimArgs) -> Result<()> {
     }
 }
 
-fn scenario(a: &TubeRunArgs) -> Result<Scenario> {
-    let mut sc = match &a.config {
-        None => Scenario::paper_worm(),
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| bad_input(format!("cannot read config {}: {e}", path.display())))?;
-            let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-            load_scenario(&text, &|p| {
-                std::fs::read_to_string(dir.join(p))
-                    .map_err(|e| format!("cannot read {}: {e}", dir.join(p).display()))
-            })
-            .map_err(|e| bad_input(format!("{}: {e}", path.display())))?
-        }
+/// Reads a `worm.toml` (relative actuator paths resolve against its folder), or the
+/// built-in worm without one. Every error is bad input and names the file.
+pub(crate) fn load_scenario_file(path: Option<&Path>) -> Result<Scenario> {
+    let Some(path) = path else {
+        return Ok(Scenario::paper_worm());
     };
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| bad_input(format!("cannot read config {}: {e}", path.display())))?;
+    let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    load_scenario(&text, &|p| {
+        std::fs::read_to_string(dir.join(p))
+            .map_err(|e| format!("cannot read {}: {e}", dir.join(p).display()))
+    })
+    .map_err(|e| bad_input(format!("{}: {e}", path.display())))
+}
+
+fn scenario(a: &TubeRunArgs) -> Result<Scenario> {
+    let mut sc = load_scenario_file(a.config.as_deref())?;
     if let Some(s) = a.seed {
         sc.plant.seed = s;
     }
