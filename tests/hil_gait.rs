@@ -14,6 +14,14 @@ use softworm_sim::Scenario;
 use std::time::{Duration, Instant};
 use support::{Rig, link_in};
 
+/// These tests run real-time loops (a rig process, the driver, a 1 kHz controller) on a
+/// machine that may have two cores: one at a time, so they do not starve each other.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn runtime() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
@@ -125,6 +133,7 @@ fn gait_through(transport: impl Transport, rig_proc: &mut Rig, cycles: u32, corr
 
 #[test]
 fn the_gait_completes_over_serial_with_one_percent_corrupted_bytes() {
+    let _one = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let link = link_in(dir.path());
     let mut rig = Rig::start(&[
@@ -145,6 +154,7 @@ fn the_gait_completes_over_serial_with_one_percent_corrupted_bytes() {
 /// and host is not covered: SLCAN has no integrity check of its own; see the README.)
 #[test]
 fn the_gait_completes_over_slcan_with_one_percent_lost_frames() {
+    let _one = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let link = link_in(dir.path());
     let mut rig = Rig::start(&[
@@ -163,6 +173,7 @@ fn the_gait_completes_over_slcan_with_one_percent_lost_frames() {
 
 #[test]
 fn closing_the_rig_mid_run_is_detected_and_the_driver_reconnects_when_it_returns() {
+    let _one = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let link = link_in(dir.path());
     let rig_proc = Rig::start(&["--transport", "serial", "--link", &link]);
@@ -233,9 +244,13 @@ fn closing_the_rig_mid_run_is_detected_and_the_driver_reconnects_when_it_returns
 
 #[test]
 fn wormctl_drive_walks_the_virtual_rig_and_refuses_a_missing_socketcan() {
+    let _one = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let link = link_in(dir.path());
     let _rig = Rig::start(&["--transport", "serial", "--link", &link]);
+    // The CI-tolerant dropout deadline (see `walk`), through the user's config file.
+    let cfg = dir.path().join("worm.toml");
+    std::fs::write(&cfg, "[gait]\nsample_timeout_s = 0.5\n").unwrap();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_wormctl"))
         .args([
             "drive",
@@ -245,7 +260,9 @@ fn wormctl_drive_walks_the_virtual_rig_and_refuses_a_missing_socketcan() {
             &link,
             "--cycles",
             "1",
+            "--config",
         ])
+        .arg(&cfg)
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
