@@ -677,6 +677,67 @@ impl Actuator {
         out
     }
 
+    /// Derivatives of the outputs at equilibrium `r` with respect to one fit parameter, for
+    /// a calibration fitter: the equilibrium `g(x, theta) = 0` moves by
+    /// `dx/dtheta = -H^-1 dg/dtheta` (implicit differentiation with the exact Hessian at the
+    /// solution; in contact `b` stays pinned to the tube). `dg/dtheta` is a central difference
+    /// of the exact energy gradient at fixed `x` (relative step 1e-6). The fields of the
+    /// returned [`Sensitivity`] are then per unit of the parameter instead of per Pa; the
+    /// contact fields are left at zero (the contact pressure's parameter derivative is not
+    /// provided). Builds two perturbed models, so it allocates: for a fitter, not the
+    /// control loop.
+    pub fn parameter_sensitivity(
+        &self,
+        r: &Response,
+        param: crate::FitParameter,
+    ) -> Result<Sensitivity, ParamError> {
+        let theta = self.params.get(param);
+        let h = 1e-6
+            * theta.abs().max(1.0)
+            * if matches!(param, crate::FitParameter::FiberAngleOffsetRad) {
+                1e-3
+            } else {
+                1.0
+            };
+        let side = |v: f64| Actuator::new(self.params.with(param, v), self.numerics);
+        let (plus, minus) = (side(theta + h)?, side(theta - h)?);
+        let x = r.state.x;
+        let p = r.pressure_pa;
+        // Physical energy gradients (the scaled ones differ by mu_ref B^2, which a shear
+        // modulus change alters).
+        let b2 = self.outer_radius_m * self.outer_radius_m;
+        let phys = |a: &Actuator| {
+            let (_, g, _) = a.eval(&x, p / a.mu_ref_pa);
+            g * (a.mu_ref_pa * b2)
+        };
+        let dg = (phys(&plus) - phys(&minus)) / (2.0 * h);
+        let (_, _, hs) = self.eval(&x, p / self.mu_ref_pa);
+        let hp = hs * (self.mu_ref_pa * b2);
+        let dx = if r.state.in_contact {
+            let hr = Matrix2::new(hp[(1, 1)], hp[(1, 2)], hp[(2, 1)], hp[(2, 2)]);
+            let d = hr
+                .lu()
+                .solve(&Vector2::new(-dg[1], -dg[2]))
+                .unwrap_or_else(Vector2::zeros);
+            Vector3::new(0.0, d[0], d[1])
+        } else {
+            solve_sym3(&hp, &-dg).unwrap_or_else(Vector3::zeros)
+        };
+        let (big_b, len) = (self.outer_radius_m, self.params.geometry.length_m);
+        let [_, lam, g] = x;
+        let dv = self.dvolume(&x);
+        Ok(Sensitivity {
+            axial_stretch: dx[1],
+            radial_stretch: dx[0],
+            twist_rad_per_m: (dx[2] * lam - g * dx[1]) / (big_b * lam * lam),
+            twist_angle_rad: dx[2] * len / big_b,
+            outer_diameter_m: 2.0 * big_b * dx[0],
+            cavity_volume_m3: (dv[0] * dx[0] + dv[1] * dx[1]) * big_b * big_b * len,
+            contact_pressure_pa: 0.0,
+            contact_normal_force_n: 0.0,
+        })
+    }
+
     /// Gradient of the scaled energy at a state (for tests of the tangent).
     #[doc(hidden)]
     pub fn debug_gradient(&self, x: [f64; 3], pressure_pa: f64) -> [f64; 3] {

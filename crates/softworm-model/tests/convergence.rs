@@ -225,3 +225,78 @@ fn other_elastomer_laws_reduce_to_neo_hookean_in_their_limits() {
     assert!(solve(stiff_gent).radial_stretch < a.radial_stretch - 1e-3);
     assert!((solve(mr2).radial_stretch - a.radial_stretch).abs() > 1e-4);
 }
+
+#[test]
+fn parameter_sensitivities_match_finite_differences_of_whole_solves() {
+    use softworm_model::FitParameter;
+    let anchor = Geometry {
+        inner_radius_m: 3e-3,
+        wall_m: 1e-3,
+        length_m: 20e-3,
+    };
+    let cases = [
+        (
+            ActuatorParams::with_kevlar(Geometry::paper_characterisation(), &[30.0]),
+            40e3,
+        ),
+        (
+            ActuatorParams::with_kevlar(Geometry::paper_characterisation(), &[17.0, -67.0]),
+            60e3,
+        ),
+        (
+            {
+                let mut p = ActuatorParams::with_kevlar(anchor, &[70.0, -70.0]);
+                p.tube = Some(Tube {
+                    inner_radius_m: 6.5e-3,
+                });
+                p
+            },
+            120e3,
+        ),
+    ];
+    for (params, p) in cases {
+        let act = Actuator::new(params.clone(), Numerics::default()).unwrap();
+        let r = act.solve(p).unwrap();
+        for fp in [
+            FitParameter::ShearModulusPa,
+            FitParameter::FiberAngleOffsetRad,
+            FitParameter::FiberModulusScale,
+        ] {
+            let s = act.parameter_sensitivity(&r, fp).unwrap();
+            let theta = params.get(fp);
+            let h = if fp == FitParameter::FiberAngleOffsetRad {
+                1e-5
+            } else {
+                1e-4 * theta.abs().max(1.0)
+            };
+            let solve_at = |v: f64| {
+                Actuator::new(params.with(fp, v), Numerics::default())
+                    .unwrap()
+                    .solve(p)
+                    .unwrap()
+            };
+            let (rp, rm) = (solve_at(theta + h), solve_at(theta - h));
+            let fd = |f: fn(&Response) -> f64| (f(&rp) - f(&rm)) / (2.0 * h);
+            for (an, num, what) in [
+                (s.axial_stretch, fd(|r| r.axial_stretch), "axial"),
+                (s.radial_stretch, fd(|r| r.radial_stretch), "radial"),
+                (s.twist_rad_per_m, fd(|r| r.twist_rad_per_m), "twist"),
+                (s.cavity_volume_m3, fd(|r| r.cavity_volume_m3), "volume"),
+            ] {
+                let scale = an.abs().max(num.abs());
+                assert!(
+                    (an - num).abs() <= 1e-3 * scale + 1e-15,
+                    "{fp:?} {what}: {an} vs {num}"
+                );
+                // Axial stretch and volume always move with these parameters (b/B is pinned in
+                // contact, twist vanishes for symmetric fibers): a zero there would check nothing.
+                // (An angle offset on a symmetric pair is second order by symmetry.)
+                let moduli = fp != FitParameter::FiberAngleOffsetRad;
+                assert!(
+                    !(moduli && matches!(what, "axial" | "volume")) || an.abs() > 0.0,
+                    "{fp:?} {what}: zero derivative"
+                );
+            }
+        }
+    }
+}
