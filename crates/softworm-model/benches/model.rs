@@ -8,11 +8,7 @@ use softworm_model::{
 use std::hint::black_box;
 
 fn anchor() -> ActuatorParams {
-    let g = Geometry {
-        inner_radius_m: 3e-3,
-        wall_m: 1e-3,
-        length_m: 20e-3,
-    };
+    let g = Geometry::worm_section(20e-3);
     let mut p = ActuatorParams::with_kevlar(g, &[70.0, -70.0]);
     p.tube = Some(Tube {
         inner_radius_m: 6.5e-3,

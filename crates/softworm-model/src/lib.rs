@@ -12,7 +12,7 @@
 //!
 //! ```
 //! use softworm_model::{Actuator, ActuatorParams, Geometry, Numerics};
-//! let anchor = Geometry { inner_radius_m: 3e-3, wall_m: 1e-3, length_m: 20e-3 };
+//! let anchor = Geometry::worm_section(20e-3);
 //! let act = Actuator::new(ActuatorParams::with_kevlar(anchor, &[70.0, -70.0]), Numerics::default())?;
 //! let r = act.solve(100e3)?;
 //! assert!((r.outer_diameter_m * 1e3 - 14.5).abs() < 0.3);

@@ -25,6 +25,16 @@ impl Geometry {
         self.inner_radius_m + self.wall_m
     }
 
+    /// The section of the paper's worm segments (Fig. 4: 8 mm mold, 6 mm rod): inner radius
+    /// 3 mm, wall 1 mm, at the given length.
+    pub fn worm_section(length_m: f64) -> Self {
+        Self {
+            inner_radius_m: 3e-3,
+            wall_m: 1e-3,
+            length_m,
+        }
+    }
+
     /// The paper's characterisation actuators: inner radius 6.35 mm, wall 2 mm, 165 mm long.
     pub fn paper_characterisation() -> Self {
         Self {

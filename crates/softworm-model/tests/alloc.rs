@@ -27,11 +27,7 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn solves_do_not_allocate() {
-    let g = Geometry {
-        inner_radius_m: 3e-3,
-        wall_m: 1e-3,
-        length_m: 20e-3,
-    };
+    let g = Geometry::worm_section(20e-3);
     let mut params = ActuatorParams::with_kevlar(g, &[70.0, -70.0]);
     params.tube = Some(Tube {
         inner_radius_m: 6.5e-3,

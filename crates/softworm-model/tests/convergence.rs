@@ -15,11 +15,7 @@ fn outputs(r: &Response) -> [f64; 6] {
 
 fn designs() -> Vec<(Geometry, Vec<f64>)> {
     let paper = Geometry::paper_characterisation();
-    let anchor = Geometry {
-        inner_radius_m: 3e-3,
-        wall_m: 1e-3,
-        length_m: 20e-3,
-    };
+    let anchor = Geometry::worm_section(20e-3);
     let thick = Geometry {
         inner_radius_m: 2e-3,
         wall_m: 5e-3,
@@ -89,11 +85,7 @@ fn doubling_the_wall_resolution_changes_no_output_by_more_than_0_1_percent() {
 #[test]
 fn pressure_derivatives_match_finite_differences() {
     let mut cases = designs();
-    let anchor = Geometry {
-        inner_radius_m: 3e-3,
-        wall_m: 1e-3,
-        length_m: 20e-3,
-    };
+    let anchor = Geometry::worm_section(20e-3);
     cases.push((anchor, vec![70.0, -70.0]));
     for (k, (g, angles)) in cases.into_iter().enumerate() {
         let mut params = ActuatorParams::with_kevlar(g, &angles);
@@ -229,11 +221,7 @@ fn other_elastomer_laws_reduce_to_neo_hookean_in_their_limits() {
 #[test]
 fn parameter_sensitivities_match_finite_differences_of_whole_solves() {
     use softworm_model::FitParameter;
-    let anchor = Geometry {
-        inner_radius_m: 3e-3,
-        wall_m: 1e-3,
-        length_m: 20e-3,
-    };
+    let anchor = Geometry::worm_section(20e-3);
     let cases = [
         (
             ActuatorParams::with_kevlar(Geometry::paper_characterisation(), &[30.0]),

@@ -155,11 +155,7 @@ fn cauchy_equilibrium_holds_for_two_families_and_thick_walls() {
     check(&[30.0], thick, &[50e3, 150e3]);
     check(
         &[70.0, -70.0],
-        Geometry {
-            inner_radius_m: 3e-3,
-            wall_m: 1e-3,
-            length_m: 20e-3,
-        },
+        Geometry::worm_section(20e-3),
         &[50e3, 100e3],
     );
 }
@@ -257,11 +253,7 @@ fn hoop_fibers_reduce_to_constrained_extension() {
 #[test]
 fn contact_pressure_balances_the_radial_equation() {
     // In contact, the tube's pressure p_c adds to the fiber squeeze at r = b.
-    let g = Geometry {
-        inner_radius_m: 3e-3,
-        wall_m: 1e-3,
-        length_m: 20e-3,
-    };
+    let g = Geometry::worm_section(20e-3);
     let mut params = ActuatorParams::with_kevlar(g, &[70.0, -70.0]);
     params.tube = Some(Tube {
         inner_radius_m: 6.5e-3,

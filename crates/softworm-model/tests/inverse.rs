@@ -6,11 +6,7 @@ use softworm_model::{
 
 fn character(angles: &[f64], tube: Option<f64>, max_pa: f64) -> Characteristic {
     let g = if tube.is_some() {
-        Geometry {
-            inner_radius_m: 3e-3,
-            wall_m: 1e-3,
-            length_m: 20e-3,
-        }
+        Geometry::worm_section(20e-3)
     } else {
         Geometry::paper_characterisation()
     };

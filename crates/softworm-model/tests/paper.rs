@@ -175,11 +175,7 @@ fn two_designs_share_a_twist_curve_but_move_oppositely() {
 
 #[test]
 fn worm_anchor_reaches_14_5_mm_at_100_kpa() {
-    let g = Geometry {
-        inner_radius_m: 3e-3,
-        wall_m: 1e-3,
-        length_m: 20e-3,
-    };
+    let g = Geometry::worm_section(20e-3);
     let act = Actuator::new(
         ActuatorParams::with_kevlar(g, &[70.0, -70.0]),
         Numerics::default(),

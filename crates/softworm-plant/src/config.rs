@@ -275,11 +275,7 @@ impl PlantConfig {
     /// The worm of the paper (Fig. 4) in a 13 mm tube with a 90 deg bend, on a board of
     /// proportional regulators. See the crate documentation for every number.
     pub fn paper_worm() -> Self {
-        let section = |length_m: f64| Geometry {
-            inner_radius_m: 3e-3,
-            wall_m: 1e-3,
-            length_m,
-        };
+        let section = Geometry::worm_section;
         let valve = ValveConfig::Regulator {
             conductance_m3_per_s_pa: 0.05 * DM3_PER_S_BAR,
             critical_ratio: 0.3,

@@ -126,14 +126,8 @@ fn pressure_above_the_stability_limit_sets_over_limit_and_clamps_the_geometry() 
     // Nearly axial fibers in a wide tube: the segment balloons (run-away) at ~84 kPa.
     let mut cfg = PlantConfig::paper_worm();
     cfg.route.inner_radius_m = 0.05;
-    cfg.segments[REAR].actuator = ActuatorParams::with_kevlar(
-        Geometry {
-            inner_radius_m: 3e-3,
-            wall_m: 1e-3,
-            length_m: 25e-3,
-        },
-        &[85.0, -85.0],
-    );
+    cfg.segments[REAR].actuator =
+        ActuatorParams::with_kevlar(Geometry::worm_section(25e-3), &[85.0, -85.0]);
     let mut p = plant(cfg);
     let limit = p
         .shape_table(REAR)

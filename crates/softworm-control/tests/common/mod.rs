@@ -7,11 +7,7 @@ use softworm_model::{ActuatorParams, Geometry, Tube};
 /// The four segments (OD 8 mm, wall 1 mm) in a tube of the given inner radius, with the
 /// default limits.
 pub fn segments(tube_radius_m: f64) -> Vec<SegmentSpec> {
-    let g = |l: f64| Geometry {
-        inner_radius_m: 3e-3,
-        wall_m: 1e-3,
-        length_m: l,
-    };
+    let g = Geometry::worm_section;
     let mk = |name: &str, role, ch, l, angles: &[f64], max_kpa: f64| {
         let mut a = ActuatorParams::with_kevlar(g(l), angles);
         a.tube = Some(Tube {
