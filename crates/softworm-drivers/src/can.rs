@@ -5,7 +5,7 @@ use crate::error::LinkError;
 use crate::link::{
     Link, LinkKind, LinkStats, READ_SLICE, RxHalf, ThreadedLink, Transport, TxHalf, lock,
 };
-use crate::serial::{open_port, read_some};
+use crate::serial::{PortRx, WireDecoder, open_port};
 use crate::slcan::{self, Bitrate, Line, LineDecoder};
 use serialport::TTYPort;
 use softworm_firmware_proto::{
@@ -124,13 +124,14 @@ impl Transport for SlcanTransport {
         let link = ThreadedLink::spawn(
             self.describe(),
             LinkKind::Can,
-            SlcanRx {
-                port: reader,
-                lines: LineDecoder::new(),
-                core: CanRxCore::new(self.node),
-                device: device.clone(),
-                buf: vec![0; 4096],
-            },
+            PortRx::new(
+                reader,
+                SlcanDecoder {
+                    lines: LineDecoder::new(),
+                    core: CanRxCore::new(self.node),
+                },
+                device.clone(),
+            ),
             SlcanTx {
                 port: writer,
                 node: self.node,
@@ -142,35 +143,20 @@ impl Transport for SlcanTransport {
     }
 }
 
-struct SlcanRx {
-    port: TTYPort,
+/// SLCAN lines of CAN frames, reassembled into board messages for one node.
+struct SlcanDecoder {
     lines: LineDecoder,
     core: CanRxCore,
-    device: String,
-    buf: Vec<u8>,
 }
 
-impl RxHalf for SlcanRx {
-    fn read(
-        &mut self,
-        out: &mut dyn FnMut(Message),
-        stats: &Mutex<LinkStats>,
-    ) -> Result<(), LinkError> {
-        let n = read_some(&mut self.port, &mut self.buf, &self.device)?;
-        if n == 0 {
-            return Ok(());
-        }
-        let mut delivered = Vec::new();
-        let mut s = lock(stats);
-        s.bytes_received += n as u64;
-        let core = &mut self.core;
-        let device = &self.device;
-        for line in self.lines.feed(&self.buf[..n]) {
+impl WireDecoder for SlcanDecoder {
+    fn decode(&mut self, bytes: &[u8], device: &str, s: &mut LinkStats, out: &mut Vec<Message>) {
+        for line in self.lines.feed(bytes) {
             match line {
                 Ok(Line::Frame(f)) => match f.to_proto() {
                     Some(f) => {
-                        if let Some(m) = core.push(&f, &mut s) {
-                            delivered.push(m);
+                        if let Some(m) = self.core.push(&f, s) {
+                            out.push(m);
                         }
                     }
                     // Extended or remote frames are not this protocol's.
@@ -188,11 +174,6 @@ impl RxHalf for SlcanRx {
                 }
             }
         }
-        drop(s);
-        for m in delivered {
-            out(m);
-        }
-        Ok(())
     }
 }
 

@@ -101,12 +101,7 @@ impl Transport for SerialTransport {
         let link = ThreadedLink::spawn(
             self.describe(),
             LinkKind::Serial,
-            SerialRx {
-                port: reader,
-                decoder: SerialDecoder::new(),
-                device: device.clone(),
-                buf: vec![0; 4096],
-            },
+            PortRx::new(reader, SerialDecoder::new(), device.clone()),
             SerialTx {
                 port: writer,
                 device,
@@ -116,14 +111,50 @@ impl Transport for SerialTransport {
     }
 }
 
-struct SerialRx {
-    port: TTYPort,
-    decoder: SerialDecoder,
-    device: String,
-    buf: Vec<u8>,
+/// What turns the bytes of one serial port into board messages: the protocol's own framing
+/// or SLCAN lines of CAN frames.
+pub(crate) trait WireDecoder: Send + 'static {
+    /// Decodes `bytes`, counting into `stats` and pushing board messages to `out`.
+    fn decode(&mut self, bytes: &[u8], device: &str, stats: &mut LinkStats, out: &mut Vec<Message>);
 }
 
-impl RxHalf for SerialRx {
+impl WireDecoder for SerialDecoder {
+    fn decode(&mut self, bytes: &[u8], _device: &str, s: &mut LinkStats, out: &mut Vec<Message>) {
+        for r in self.feed(bytes) {
+            match r {
+                Ok(m) if m.direction() == Direction::BoardToHost => {
+                    s.frames_received += 1;
+                    s.messages_received += 1;
+                    out.push(m);
+                }
+                Ok(_) => s.ignored += 1,
+                Err(e) => s.count_error(&e),
+            }
+        }
+    }
+}
+
+/// The receiving half of a serial port, for any [`WireDecoder`].
+pub(crate) struct PortRx<D> {
+    pub(crate) port: TTYPort,
+    pub(crate) decoder: D,
+    pub(crate) device: String,
+    pub(crate) buf: Vec<u8>,
+}
+
+impl<D: WireDecoder> PortRx<D> {
+    /// A reader of `port` with a 4 KiB buffer.
+    pub(crate) fn new(port: TTYPort, decoder: D, device: String) -> Self {
+        Self {
+            port,
+            decoder,
+            device,
+            buf: vec![0; 4096],
+        }
+    }
+}
+
+impl<D: WireDecoder> RxHalf for PortRx<D> {
     fn read(
         &mut self,
         out: &mut dyn FnMut(Message),
@@ -134,20 +165,13 @@ impl RxHalf for SerialRx {
             return Ok(());
         }
         let mut delivered = Vec::new();
-        let mut s = lock(stats);
-        s.bytes_received += n as u64;
-        for r in self.decoder.feed(&self.buf[..n]) {
-            match r {
-                Ok(m) if m.direction() == Direction::BoardToHost => {
-                    s.frames_received += 1;
-                    s.messages_received += 1;
-                    delivered.push(m);
-                }
-                Ok(_) => s.ignored += 1,
-                Err(e) => s.count_error(&e),
-            }
+        {
+            // Deliver outside the lock: `out` may take it too.
+            let mut s = lock(stats);
+            s.bytes_received += n as u64;
+            self.decoder
+                .decode(&self.buf[..n], &self.device, &mut s, &mut delivered);
         }
-        drop(s);
         for m in delivered {
             out(m);
         }
