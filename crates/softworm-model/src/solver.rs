@@ -617,14 +617,9 @@ impl Actuator {
             contact_length_m: lc,
             contact_normal_force_n: pc * circ * lc,
             d_dp: Sensitivity {
-                axial_stretch: dxdp[1],
-                radial_stretch: dxdp[0],
-                twist_rad_per_m: (dxdp[2] * lam - g * dxdp[1]) / (big_b * lam * lam),
-                twist_angle_rad: dxdp[2] * len / big_b,
-                outer_diameter_m: 2.0 * big_b * dxdp[0],
-                cavity_volume_m3: (dv[0] * dxdp[0] + dv[1] * dxdp[1]) * big_b * big_b * len,
                 contact_pressure_pa: d_pc,
                 contact_normal_force_n: circ * (d_pc * lc + pc * d_lc),
+                ..self.kinematic_sensitivity(&c.x, &dxdp)
             },
             stability_margin: margin,
             state: State {
@@ -723,10 +718,16 @@ impl Actuator {
         } else {
             solve_sym3(&hp, &-dg).unwrap_or_else(Vector3::zeros)
         };
+        Ok(self.kinematic_sensitivity(&x, &[dx[0], dx[1], dx[2]]))
+    }
+
+    /// The outputs' derivatives (contact fields zero) from the derivative `dx` of the scaled
+    /// unknowns at `x`, with respect to whatever `dx` is taken against.
+    fn kinematic_sensitivity(&self, x: &[f64; 3], dx: &[f64; 3]) -> Sensitivity {
         let (big_b, len) = (self.outer_radius_m, self.params.geometry.length_m);
-        let [_, lam, g] = x;
-        let dv = self.dvolume(&x);
-        Ok(Sensitivity {
+        let [_, lam, g] = *x;
+        let dv = self.dvolume(x);
+        Sensitivity {
             axial_stretch: dx[1],
             radial_stretch: dx[0],
             twist_rad_per_m: (dx[2] * lam - g * dx[1]) / (big_b * lam * lam),
@@ -735,7 +736,7 @@ impl Actuator {
             cavity_volume_m3: (dv[0] * dx[0] + dv[1] * dx[1]) * big_b * big_b * len,
             contact_pressure_pa: 0.0,
             contact_normal_force_n: 0.0,
-        })
+        }
     }
 
     /// Gradient of the scaled energy at a state (for tests of the tangent).
