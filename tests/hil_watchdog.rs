@@ -115,13 +115,16 @@ fn the_rig_vents_within_the_watchdog_time_when_heartbeats_stop() {
         tripped.as_secs_f64() * 1e3,
         low_after
     );
-    // 300 ms by the specification, plus the board's 1 ms tick and scheduling slack.
+    // 300 ms by the specification. The exact trip time is asserted with injected time in
+    // softworm-rig's board tests; over a real pty on a busy CI machine only the order is
+    // certain (never early), so the late bound here is wide: it catches a watchdog that never
+    // fires or fires on the wrong clock, not scheduling jitter.
     assert!(
         tripped >= Duration::from_millis(fp::WATCHDOG_TIMEOUT_MS as u64 - 20),
         "tripped too early: {tripped:?}"
     );
     assert!(
-        tripped <= Duration::from_millis(fp::WATCHDOG_TIMEOUT_MS as u64 + 150),
+        tripped <= Duration::from_millis(3 * fp::WATCHDOG_TIMEOUT_MS as u64),
         "tripped late: {tripped:?}"
     );
     assert!(

@@ -101,9 +101,13 @@ proptest! {
         prop_assert_eq!(&out[..v], &before[..]);
         prop_assert_eq!(&out[out.len() - after.len()..], &after[..]);
         // What the victim became: nothing (it became empty), errors, or — with the odds of a
-        // CRC-16 collision — some other message; never the original message.
+        // CRC-16 collision — some other message; never the original message, unless the edits
+        // left the original frame whole between delimiters they added (a 0x00 inserted at
+        // its start or end is a spare delimiter, not a corruption).
         let middle = &out[v..out.len() - after.len()];
-        prop_assert!(!middle.contains(&Ok(msgs[v])));
+        let body = &frames[v][..frames[v].len() - 1];
+        let survives_whole = bad.split(|&b| b == 0).any(|piece| piece == body);
+        prop_assert!(survives_whole || !middle.contains(&Ok(msgs[v])));
         let emptied = bad.iter().all(|&b| b == 0);
         prop_assert!(emptied || !middle.is_empty());
         if middle.iter().all(|r| r.is_err()) {
