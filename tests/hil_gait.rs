@@ -6,8 +6,8 @@ mod support;
 
 use softworm_control::{Controller, GaitConfig, Mode, Request};
 use softworm_drivers::{
-    BoardDriver, ChannelConfig, ConnectionState, DriverConfig, DriverRig, SerialTransport,
-    SlcanTransport, Transport,
+    BoardDriver, ChannelConfig, ConnectionState, DriverConfig, DriverRig, LinkError,
+    SerialTransport, SlcanTransport, SocketCanTransport, Transport,
 };
 use softworm_hal::{Command, PressureRig, RigError};
 use softworm_sim::Scenario;
@@ -169,6 +169,37 @@ fn the_gait_completes_over_slcan_with_one_percent_lost_frames() {
     ]);
     let node = softworm_firmware_proto::NodeId::new(0).unwrap();
     gait_through(SlcanTransport::new(&link, node), &mut rig, 1, false);
+}
+
+/// The same gait with the rig on a SocketCAN interface, where the kernel has vcan0
+/// (`ip link add dev vcan0 type vcan && ip link set up vcan0`). Elsewhere the rig must refuse
+/// `--transport socketcan` with exit code 2 and say why, and the test says it skipped.
+#[test]
+fn the_gait_completes_over_socketcan_where_the_kernel_has_vcan() {
+    let _one = one_at_a_time();
+    let node = softworm_firmware_proto::NodeId::new(0).unwrap();
+    let transport = SocketCanTransport::new("vcan0", node);
+    match transport.open_socket() {
+        Ok(_) => {}
+        Err(e @ (LinkError::Unsupported(_) | LinkError::NoSuchInterface(_))) => {
+            let out = std::process::Command::new(env!("CARGO_BIN_EXE_wormctl"))
+                .args(["rig", "--transport", "socketcan", "--interface", "vcan0"])
+                .output()
+                .unwrap();
+            let stderr = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{stderr}");
+            let why = match e {
+                LinkError::Unsupported(_) => "no SocketCAN in this kernel",
+                _ => "no CAN interface vcan0",
+            };
+            assert!(stderr.contains(why), "the rig must say {why:?}: {stderr}");
+            println!("skipped: no vcan ({e}); the rig refuses socketcan with: {stderr}");
+            return;
+        }
+        Err(e) => panic!("vcan0 exists but cannot be opened: {e}"),
+    }
+    let mut rig = Rig::start_socketcan("vcan0", &["--fault", "drop:0.01", "--seed", "5"]);
+    gait_through(transport, &mut rig, 1, false);
 }
 
 #[test]

@@ -1,5 +1,6 @@
 //! Shared support for the hardware-in-the-loop tests: start `wormctl rig` on a real
-//! pseudo-terminal and read the device path it prints on its first line.
+//! pseudo-terminal (or a vcan interface) and read the device path it prints on its first
+//! line.
 
 #![allow(dead_code)]
 
@@ -18,23 +19,26 @@ pub struct Rig {
 impl Rig {
     /// Starts `wormctl rig` with these arguments and waits for its device path.
     pub fn start(args: &[&str]) -> Rig {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_wormctl"))
-            .arg("rig")
-            .args(args)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("start wormctl rig");
-        let mut line = String::new();
-        BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut line)
-            .expect("read device path");
+        let (child, line) = spawn_rig(args);
         let device = PathBuf::from(line.trim());
         assert!(
             device.starts_with("/dev/"),
             "first line must be the device path, got {line:?}"
         );
         Rig { child, device }
+    }
+
+    /// Starts `wormctl rig --transport socketcan --interface IFACE` with these further
+    /// arguments and waits for it to name the interface on its first line.
+    pub fn start_socketcan(iface: &str, args: &[&str]) -> Rig {
+        let mut all = vec!["--transport", "socketcan", "--interface", iface];
+        all.extend_from_slice(args);
+        let (child, line) = spawn_rig(&all);
+        assert_eq!(line.trim(), iface, "first line must be the interface");
+        Rig {
+            child,
+            device: PathBuf::from(iface),
+        }
     }
 
     /// Kills the rig as a pulled cable would (SIGKILL).
@@ -49,6 +53,22 @@ impl Drop for Rig {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+}
+
+/// Spawns `wormctl rig ARGS` and returns it with the first line it printed.
+fn spawn_rig(args: &[&str]) -> (Child, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_wormctl"))
+        .arg("rig")
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("start wormctl rig");
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .expect("read the rig's first line");
+    (child, line)
 }
 
 /// A fresh directory for a stable `--link` path.

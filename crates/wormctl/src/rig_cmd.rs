@@ -1,12 +1,15 @@
-//! `wormctl rig`: the virtual board on a pseudo-terminal.
+//! `wormctl rig`: the virtual board on a pseudo-terminal or a SocketCAN interface.
 //!
 //! Creates a pty pair, prints the slave device path as the first line of stdout and serves
 //! the board side of the softworm protocol on the master, in real time, until SIGINT,
 //! SIGTERM or SIGHUP: serial frames (COBS + CRC) with `--transport serial`, or SLCAN lines
 //! carrying the CAN encoding with `--transport slcan` (the rig also answers the adapter
-//! commands `S0`..`S8`, `O`, `L`, `C`, `V`, `N`, so a host opens it like a CANable). The
-//! protocol logic is `softworm-rig`'s [`VirtualBoard`]; this module owns only the pty, the
-//! clock (seconds since start), the byte- and frame-level faults and the symlink.
+//! commands `S0`..`S8`, `O`, `L`, `C`, `V`, `N`, so a host opens it like a CANable). With
+//! `--transport socketcan --interface vcan0` it serves the CAN encoding on that interface
+//! instead and prints the interface name first; a kernel without SocketCAN makes that a
+//! clear error. The protocol logic is `softworm-rig`'s [`VirtualBoard`]; this module owns
+//! only the port, the clock (seconds since start), the byte- and frame-level faults and the
+//! symlink.
 //!
 //! While no process has the slave open the rig keeps running (the watchdog trips as on a
 //! real board) and discards what it would send, so a host that reconnects gets no stale
@@ -16,8 +19,9 @@ use crate::error::bad_input;
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use serialport::{SerialPort, TTYPort};
+use softworm_drivers::{LinkError, SocketCanTransport};
 use softworm_firmware_proto::{
-    Message, NodeId, SERIAL_FRAME_CAPACITY, SerialDecoder, encode_can, encode_serial,
+    CanFrame, Message, NodeId, SERIAL_FRAME_CAPACITY, SerialDecoder, encode_can, encode_serial,
 };
 use softworm_rig::{BoardConfig, FaultInjector, RigFaults, VirtualBoard};
 use softworm_slcan::{Frame, Line, LineDecoder, encode};
@@ -42,6 +46,8 @@ pub enum Transport {
     Serial,
     /// SLCAN (Lawicel) lines of the CAN encoding (a board on CAN behind a USB-CAN adapter).
     Slcan,
+    /// The CAN encoding on a SocketCAN interface (`--interface`, e.g. vcan0).
+    Socketcan,
 }
 
 /// One `--fault` option.
@@ -62,9 +68,13 @@ pub enum FaultArg {
 /// Arguments of `wormctl rig`.
 #[derive(Debug, Args)]
 pub struct RigArgs {
-    /// The link to serve: serial frames or SLCAN lines.
+    /// The link to serve: serial frames or SLCAN lines on a pty, or CAN frames on a
+    /// SocketCAN interface.
     #[arg(long, value_enum, default_value = "serial")]
     transport: Transport,
+    /// The SocketCAN interface to serve on (with --transport socketcan).
+    #[arg(long, value_name = "IFACE", default_value = "vcan0")]
+    interface: String,
     /// Also create a symlink at PATH to the slave device (replaced if it exists, removed on
     /// a clean exit), so that a host can reconnect to one path after the rig restarts.
     #[arg(long, value_name = "PATH")]
@@ -73,7 +83,7 @@ pub struct RigArgs {
     /// is answered bad_value.
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u16).range(1..=1000))]
     rate_hz: u16,
-    /// CAN node id of the board (0..=15; used with --transport slcan).
+    /// CAN node id of the board (0..=15; used with --transport slcan and socketcan).
     #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u8).range(0..=15))]
     node: u8,
     /// Inject a fault, repeatable: drop:P, corrupt:P (probabilities 0..=1), late:MS,
@@ -195,6 +205,19 @@ pub fn run(args: RigArgs) -> Result<()> {
         max_sample_rate_hz: args.rate_hz,
         ..BoardConfig::default()
     };
+    if args.transport == Transport::Socketcan {
+        if faults.corrupt_byte_prob > 0.0 {
+            return Err(bad_input(
+                "corrupt:P has no meaning on SocketCAN: the bus's CRC discards a corrupted \
+                 frame before any receiver sees it; use drop:P for lost frames",
+            ));
+        }
+        if args.link.is_some() {
+            return Err(bad_input(
+                "--link makes a symlink to a pty; a SocketCAN interface keeps its name",
+            ));
+        }
+    }
     let board = VirtualBoard::paper_worm(cfg, &faults).context("cannot build the plant")?;
 
     let stop = Arc::new(AtomicBool::new(false));
@@ -204,23 +227,45 @@ pub fn run(args: RigArgs) -> Result<()> {
             .context("cannot install the signal handler")?;
     }
 
-    let (mut master, slave) = TTYPort::pair().context("cannot create a pseudo-terminal pair")?;
-    let slave_path = slave
-        .name()
-        .context("the pseudo-terminal has no slave path")?;
-    // Not kept open: with no process on the slave the master reports a hang-up, which tells
-    // the loop that nobody listens.
-    drop(slave);
-    master
-        .set_timeout(TICK)
-        .context("cannot set the pty timeout")?;
-
-    if let Some(link) = &args.link {
-        make_link(link, Path::new(&slave_path))?;
-    }
+    let (port, served_on) = match args.transport {
+        Transport::Serial | Transport::Slcan => {
+            let (mut master, slave) =
+                TTYPort::pair().context("cannot create a pseudo-terminal pair")?;
+            let slave_path = slave
+                .name()
+                .context("the pseudo-terminal has no slave path")?;
+            // Not kept open: with no process on the slave the master reports a hang-up, which
+            // tells the loop that nobody listens.
+            drop(slave);
+            master
+                .set_timeout(TICK)
+                .context("cannot set the pty timeout")?;
+            if let Some(link) = &args.link {
+                make_link(link, Path::new(&slave_path))?;
+            }
+            (Port::Pty(master), slave_path)
+        }
+        Transport::Socketcan => {
+            let socket = SocketCanTransport::new(&args.interface, node)
+                .open_socket()
+                .map_err(|e| match e {
+                    LinkError::Unsupported(why) => bad_input(format!(
+                        "cannot serve on {}: {why}; use --transport serial or slcan (a pty) \
+                         on this machine",
+                        args.interface
+                    )),
+                    LinkError::NoSuchInterface(name) => bad_input(format!(
+                        "no CAN interface {name}; create one with `ip link add dev {name} \
+                         type vcan && ip link set up {name}`"
+                    )),
+                    other => anyhow::Error::new(other),
+                })?;
+            (Port::Can(socket), args.interface.clone())
+        }
+    };
     {
         let mut out = std::io::stdout().lock();
-        writeln!(out, "{slave_path}").context("cannot write to stdout")?;
+        writeln!(out, "{served_on}").context("cannot write to stdout")?;
         out.flush().context("cannot write to stdout")?;
     }
 
@@ -228,21 +273,31 @@ pub fn run(args: RigArgs) -> Result<()> {
         board,
         inject: faults.injector(),
         transport: args.transport,
+        port,
         node,
         serial: SerialDecoder::new(),
         slcan: LineDecoder::new(),
         can_open: false,
         delayed: VecDeque::new(),
-        host_present: false,
+        // A bus has no notion of a listener: always send.
+        host_present: args.transport == Transport::Socketcan,
         stats: Stats::default(),
         scratch: Vec::with_capacity(256),
     };
-    let result = server.serve(&mut master, &stop, args.verbose);
+    let result = server.serve(&stop, args.verbose);
 
     if let Some(link) = &args.link {
-        remove_link(link, Path::new(&slave_path));
+        remove_link(link, Path::new(&served_on));
     }
     result
+}
+
+/// Where the board is served.
+enum Port {
+    /// The master side of a pseudo-terminal (serial frames or SLCAN lines).
+    Pty(TTYPort),
+    /// A raw SocketCAN socket (CAN frames).
+    Can(socketcan::CanSocket),
 }
 
 /// Creates `link` -> `target`, replacing a file or symlink already there.
@@ -273,6 +328,7 @@ struct Server {
     board: VirtualBoard,
     inject: FaultInjector,
     transport: Transport,
+    port: Port,
     node: NodeId,
     serial: SerialDecoder,
     slcan: LineDecoder,
@@ -287,30 +343,17 @@ struct Server {
 }
 
 impl Server {
-    fn serve(&mut self, port: &mut TTYPort, stop: &AtomicBool, verbose: bool) -> Result<()> {
+    fn serve(&mut self, stop: &AtomicBool, verbose: bool) -> Result<()> {
         let start = Instant::now();
         let mut buf = [0u8; 4096];
         let mut next_tick = 0.0;
         let mut next_report = 1.0;
         while !stop.load(Ordering::SeqCst) {
-            match port.read(&mut buf) {
-                Ok(n) => {
-                    self.host_present = true;
-                    let now = start.elapsed().as_secs_f64();
-                    self.received(port, now, &mut buf[..n]);
-                }
-                Err(e) if e.kind() == ErrorKind::TimedOut => self.host_present = true,
-                Err(e) if e.kind() == ErrorKind::Interrupted => {}
-                Err(_) => {
-                    // Hang-up: nobody has the slave open.
-                    self.host_present = false;
-                    std::thread::sleep(TICK);
-                }
-            }
+            self.read_port(&start, &mut buf)?;
             let now = start.elapsed().as_secs_f64();
             if now >= next_tick {
                 let out = self.board.tick(now);
-                self.send_all(port, &out);
+                self.send_all(&out);
                 next_tick += TICK.as_secs_f64();
                 if next_tick < now {
                     next_tick = now + TICK.as_secs_f64();
@@ -321,7 +364,7 @@ impl Server {
                     break;
                 }
                 self.delayed.pop_front();
-                self.send(port, &msg);
+                self.send(&msg);
             }
             if verbose && now >= next_report {
                 next_report = now + 1.0;
@@ -336,6 +379,7 @@ impl Server {
         let dec_bad = match self.transport {
             Transport::Serial => self.serial.stats().dropped(),
             Transport::Slcan => self.slcan.stats().bad_lines,
+            Transport::Socketcan => 0,
         };
         eprintln!(
             "rig t={now:.1}s host={} rx_bytes={} rx_bad={} rx_dropped(board)={} \
@@ -355,7 +399,54 @@ impl Server {
         );
     }
 
-    fn received(&mut self, port: &mut TTYPort, now: f64, bytes: &mut [u8]) {
+    /// Waits up to one tick for input and hands what came to the board.
+    fn read_port(&mut self, start: &Instant, buf: &mut [u8]) -> Result<()> {
+        match &mut self.port {
+            Port::Pty(pty) => match pty.read(buf) {
+                Ok(n) => {
+                    self.host_present = true;
+                    let now = start.elapsed().as_secs_f64();
+                    self.received(now, &mut buf[..n]);
+                }
+                Err(e) if e.kind() == ErrorKind::TimedOut => self.host_present = true,
+                Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                Err(_) => {
+                    // Hang-up: nobody has the slave open.
+                    self.host_present = false;
+                    std::thread::sleep(TICK);
+                }
+            },
+            Port::Can(socket) => {
+                use socketcan::{EmbeddedFrame, Socket};
+                match socket.read_frame_timeout(TICK) {
+                    Ok(socketcan::CanFrame::Data(d)) => {
+                        // Extended identifiers and oversize frames are other traffic on the bus.
+                        if let socketcan::Id::Standard(id) = d.id()
+                            && let Some(f) = CanFrame::new(id.as_raw(), d.data())
+                        {
+                            self.stats.rx_bytes += d.data().len() as u64;
+                            let now = start.elapsed().as_secs_f64();
+                            self.can_frame(now, &f);
+                        }
+                    }
+                    // Remote and error frames carry nothing for the board.
+                    Ok(_) => {}
+                    Err(e)
+                        if matches!(
+                            e.kind(),
+                            ErrorKind::TimedOut | ErrorKind::WouldBlock | ErrorKind::Interrupted
+                        ) => {}
+                    Err(e) => {
+                        return Err(anyhow::Error::new(e)
+                            .context("the SocketCAN interface failed (is it still up?)"));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn received(&mut self, now: f64, bytes: &mut [u8]) {
         self.stats.rx_bytes += bytes.len() as u64;
         self.stats.corrupted_bytes += self.inject.corrupt(bytes) as u64;
         match self.transport {
@@ -367,41 +458,41 @@ impl Server {
                         continue;
                     }
                     let out = self.board.handle_serial(now, &r);
-                    self.replies(port, now, out);
+                    self.replies(now, out);
                 }
             }
             Transport::Slcan => {
                 for r in self.slcan.feed(bytes) {
-                    self.slcan_line(port, now, r);
+                    self.slcan_line(now, r);
                 }
             }
+            // CAN frames arrive whole, through `can_frame`.
+            Transport::Socketcan => {}
         }
     }
 
-    fn slcan_line(
-        &mut self,
-        port: &mut TTYPort,
-        now: f64,
-        line: Result<Line, softworm_slcan::LineError>,
-    ) {
+    /// One CAN frame from the bus (SocketCAN) or the adapter (SLCAN), subject to the drop
+    /// fault.
+    fn can_frame(&mut self, now: f64, frame: &CanFrame) {
+        if self.inject.should_drop() {
+            self.stats.rx_dropped_fault += 1;
+        } else {
+            let out = self.board.handle_can_frame(now, frame);
+            self.replies(now, out);
+        }
+    }
+
+    fn slcan_line(&mut self, now: f64, line: Result<Line, softworm_slcan::LineError>) {
         let reply = match line {
             Ok(Line::Frame(f)) => {
                 if !self.can_open {
                     Some(Line::Error)
                 } else {
-                    self.write_line(
-                        port,
-                        &Line::TxAck {
-                            extended: f.extended,
-                        },
-                    );
+                    self.write_line(&Line::TxAck {
+                        extended: f.extended,
+                    });
                     if let Some(pf) = f.to_proto() {
-                        if self.inject.should_drop() {
-                            self.stats.rx_dropped_fault += 1;
-                        } else {
-                            let out = self.board.handle_can_frame(now, &pf);
-                            self.replies(port, now, out);
-                        }
+                        self.can_frame(now, &pf);
                     }
                     None
                 }
@@ -430,13 +521,13 @@ impl Server {
             Err(_) => Some(Line::Error),
         };
         if let Some(l) = reply {
-            self.write_line(port, &l);
+            self.write_line(&l);
         }
     }
 
     /// Sends the output of a `handle`: what came before the Ack (the board's own tick) at
     /// once, the Ack and what follows it after the `late` delay.
-    fn replies(&mut self, port: &mut TTYPort, now: f64, out: Vec<Message>) {
+    fn replies(&mut self, now: f64, out: Vec<Message>) {
         let late = self.inject.late_reply_s();
         let split = if late > 0.0 {
             out.iter()
@@ -445,25 +536,25 @@ impl Server {
         } else {
             out.len()
         };
-        self.send_all(port, &out[..split]);
+        self.send_all(&out[..split]);
         for m in &out[split..] {
             self.delayed.push_back((now + late, *m));
         }
     }
 
-    fn send_all(&mut self, port: &mut TTYPort, msgs: &[Message]) {
+    fn send_all(&mut self, msgs: &[Message]) {
         for m in msgs {
-            self.send(port, m);
+            self.send(m);
         }
     }
 
-    fn send(&mut self, port: &mut TTYPort, msg: &Message) {
+    fn send(&mut self, msg: &Message) {
         match self.transport {
             Transport::Serial => {
                 let mut buf = [0u8; SERIAL_FRAME_CAPACITY];
                 // Every board message fits the buffer.
                 if let Ok(n) = encode_serial(msg, &mut buf) {
-                    self.write_frame(port, &buf[..n]);
+                    self.write_frame(&buf[..n]);
                 }
             }
             Transport::Slcan => {
@@ -475,7 +566,14 @@ impl Server {
                     for f in &frames {
                         let mut bytes = Vec::with_capacity(24);
                         encode(&Line::Frame(Frame::from_proto(f)), &mut bytes);
-                        self.write_frame(port, &bytes);
+                        self.write_frame(&bytes);
+                    }
+                }
+            }
+            Transport::Socketcan => {
+                if let Ok(frames) = encode_can(msg, self.node) {
+                    for f in &frames {
+                        self.write_can(f);
                     }
                 }
             }
@@ -483,32 +581,60 @@ impl Server {
     }
 
     /// Writes one frame, subject to the drop and corrupt faults.
-    fn write_frame(&mut self, port: &mut TTYPort, bytes: &[u8]) {
+    fn write_frame(&mut self, bytes: &[u8]) {
         if self.inject.should_drop() {
             self.stats.tx_dropped_fault += 1;
             return;
         }
         self.stats.tx_frames += 1;
-        self.write_bytes(port, bytes);
+        self.write_bytes(bytes);
+    }
+
+    /// Writes one CAN frame to the SocketCAN bus, subject to the drop fault.
+    fn write_can(&mut self, f: &CanFrame) {
+        use socketcan::{EmbeddedFrame, Socket, StandardId};
+        if self.inject.should_drop() {
+            self.stats.tx_dropped_fault += 1;
+            return;
+        }
+        let Port::Can(socket) = &self.port else {
+            return;
+        };
+        // The protocol's identifiers are 11-bit and its payloads <= 8 bytes by construction.
+        let Some(frame) =
+            StandardId::new(f.id).and_then(|id| socketcan::CanDataFrame::new(id, f.payload()))
+        else {
+            return;
+        };
+        // A full transmit queue (ENOBUFS: nobody acknowledges on a real bus) drops the frame,
+        // as a board's CAN controller would give up on it.
+        if socket.write_frame(&frame).is_ok() {
+            self.stats.tx_frames += 1;
+        } else {
+            self.stats.tx_discarded += 1;
+        }
     }
 
     /// Writes an SLCAN adapter reply (subject to corruption, never dropped).
-    fn write_line(&mut self, port: &mut TTYPort, line: &Line) {
+    fn write_line(&mut self, line: &Line) {
         let mut bytes = Vec::with_capacity(8);
         encode(line, &mut bytes);
-        self.write_bytes(port, &bytes);
+        self.write_bytes(&bytes);
     }
 
-    fn write_bytes(&mut self, port: &mut TTYPort, bytes: &[u8]) {
+    fn write_bytes(&mut self, bytes: &[u8]) {
         if !self.host_present {
             self.stats.tx_discarded += 1;
             return;
         }
+        let Port::Pty(pty) = &mut self.port else {
+            return;
+        };
         self.scratch.clear();
         self.scratch.extend_from_slice(bytes);
         self.stats.corrupted_bytes += self.inject.corrupt(&mut self.scratch) as u64;
         // A host that stops reading fills the pty; then output is discarded, not queued.
-        if port.write_all(&self.scratch).is_err() {
+        if pty.write_all(&self.scratch).is_err() {
             self.stats.tx_discarded += 1;
         }
     }
