@@ -677,10 +677,12 @@ impl Actuator {
     /// `dx/dtheta = -H^-1 dg/dtheta` (implicit differentiation with the exact Hessian at the
     /// solution; in contact `b` stays pinned to the tube). `dg/dtheta` is a central difference
     /// of the exact energy gradient at fixed `x` (relative step 1e-6). The fields of the
-    /// returned [`Sensitivity`] are then per unit of the parameter instead of per Pa; the
-    /// contact fields are left at zero (the contact pressure's parameter derivative is not
-    /// provided). Builds two perturbed models, so it allocates: for a fitter, not the
-    /// control loop.
+    /// returned [`Sensitivity`] are then per unit of the parameter instead of per Pa. In
+    /// contact the contact pressure is the radial reaction `p_c = -G_b / (2 pi b lambda B^2)`
+    /// (`G` the physical energy gradient), so its derivative follows from `dG_b/dtheta` at
+    /// fixed `x` plus the Hessian's row times `dx`; the normal force adds the contact length's
+    /// change. Builds two perturbed models, so it allocates: for a fitter, not the control
+    /// loop.
     pub fn parameter_sensitivity(
         &self,
         r: &Response,
@@ -706,19 +708,34 @@ impl Actuator {
             g * (a.mu_ref_pa * b2)
         };
         let dg = (phys(&plus) - phys(&minus)) / (2.0 * h);
-        let (_, _, hs) = self.eval(&x, p / self.mu_ref_pa);
+        let (_, gs, hs) = self.eval(&x, p / self.mu_ref_pa);
         let hp = hs * (self.mu_ref_pa * b2);
-        let dx = if r.state.in_contact {
-            let hr = Matrix2::new(hp[(1, 1)], hp[(1, 2)], hp[(2, 1)], hp[(2, 2)]);
-            let d = hr
-                .lu()
-                .solve(&Vector2::new(-dg[1], -dg[2]))
-                .unwrap_or_else(Vector2::zeros);
-            Vector3::new(0.0, d[0], d[1])
-        } else {
-            solve_sym3(&hp, &-dg).unwrap_or_else(Vector3::zeros)
-        };
-        Ok(self.kinematic_sensitivity(&x, &[dx[0], dx[1], dx[2]]))
+        if !r.state.in_contact {
+            let dx = solve_sym3(&hp, &-dg).unwrap_or_else(Vector3::zeros);
+            return Ok(self.kinematic_sensitivity(&x, &[dx[0], dx[1], dx[2]]));
+        }
+        let hr = Matrix2::new(hp[(1, 1)], hp[(1, 2)], hp[(2, 1)], hp[(2, 2)]);
+        let d = hr
+            .lu()
+            .solve(&Vector2::new(-dg[1], -dg[2]))
+            .unwrap_or_else(Vector2::zeros);
+        let dx = Vector3::new(0.0, d[0], d[1]);
+        // p_c = -G_b / (2 pi b lambda B^2) with b pinned: differentiate G_b (partial in theta
+        // plus the Hessian's row along dx) and the lambda in the denominator.
+        let [b, lam, _] = x;
+        let g_b = gs[0] * (self.mu_ref_pa * b2);
+        let dg_b = dg[0] + (hp.row(0) * dx)[0];
+        let ring = 2.0 * PI * b * b2;
+        let d_pc = -(dg_b / (ring * lam) - g_b / (ring * lam * lam) * dx[1]);
+        let len = self.params.geometry.length_m;
+        let lc = self.params.contact_length_fraction * lam * len;
+        let d_lc = self.params.contact_length_fraction * len * dx[1];
+        let circ = 2.0 * PI * b * self.outer_radius_m;
+        Ok(Sensitivity {
+            contact_pressure_pa: d_pc,
+            contact_normal_force_n: circ * (d_pc * lc + r.contact_pressure_pa * d_lc),
+            ..self.kinematic_sensitivity(&x, &[dx[0], dx[1], dx[2]])
+        })
     }
 
     /// The outputs' derivatives (contact fields zero) from the derivative `dx` of the scaled

@@ -270,6 +270,16 @@ fn parameter_sensitivities_match_finite_differences_of_whole_solves() {
                 (s.radial_stretch, fd(|r| r.radial_stretch), "radial"),
                 (s.twist_rad_per_m, fd(|r| r.twist_rad_per_m), "twist"),
                 (s.cavity_volume_m3, fd(|r| r.cavity_volume_m3), "volume"),
+                (
+                    s.contact_pressure_pa,
+                    fd(|r| r.contact_pressure_pa),
+                    "contact",
+                ),
+                (
+                    s.contact_normal_force_n,
+                    fd(|r| r.contact_normal_force_n),
+                    "normal force",
+                ),
             ] {
                 let scale = an.abs().max(num.abs());
                 assert!(
@@ -283,6 +293,12 @@ fn parameter_sensitivities_match_finite_differences_of_whole_solves() {
                 assert!(
                     !(moduli && matches!(what, "axial" | "volume")) || an.abs() > 0.0,
                     "{fp:?} {what}: zero derivative"
+                );
+                // In contact the wall pressure moves with the moduli (the anchor's holding force
+                // is what a fitter of friction data varies them for).
+                assert!(
+                    !(moduli && r.contact_pressure_pa > 0.0 && what == "contact") || an.abs() > 0.0,
+                    "{fp:?} {what}: zero derivative in contact"
                 );
             }
         }
