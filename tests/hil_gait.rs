@@ -316,3 +316,46 @@ fn wormctl_drive_walks_the_virtual_rig_and_refuses_a_missing_socketcan() {
         assert!(String::from_utf8_lossy(&out.stderr).contains("SocketCAN"));
     }
 }
+
+/// `launch-scripts/run-hil` starts the rig, drives it for the asked cycles, stops the rig,
+/// and refuses a transport it cannot serve without starting anything.
+#[test]
+fn the_hil_launch_script_runs_the_rig_and_the_drive_and_cleans_up() {
+    let _one = one_at_a_time();
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../launch-scripts/run-hil");
+    let dir = tempfile::tempdir().unwrap();
+    // The dropout deadline the other real-time tests use, through the user's config file.
+    let cfg = dir.path().join("worm.toml");
+    std::fs::write(&cfg, "[gait]\nsample_timeout_s = 0.5\n").unwrap();
+    let out = std::process::Command::new(script)
+        .args(["slcan", "1", "--fault", "drop:0.01"])
+        .env("WORMCTL", env!("CARGO_BIN_EXE_wormctl"))
+        .env("WORM_CONFIG", &cfg)
+        .env("TMPDIR", dir.path())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stdout}{stderr}");
+    assert!(
+        stdout.contains("virtual rig: slcan on /dev/")
+            && stdout.contains("cycle 1 done")
+            && stdout.contains("Stopped after"),
+        "{stdout}"
+    );
+    // The rig is gone: its temporary folder (link and output) was removed on exit.
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name() != "worm.toml")
+        .collect();
+    assert!(left.is_empty(), "left behind: {left:?}");
+
+    let out = std::process::Command::new(script)
+        .args(["can", "1"])
+        .env("WORMCTL", env!("CARGO_BIN_EXE_wormctl"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("serial or slcan"));
+}

@@ -134,10 +134,12 @@ pub fn run(a: DriveArgs) -> Result<()> {
             last_cycles = st.cycles;
             writeln!(out, "  cycle {} done at {:.1} s", st.cycles, now)?;
         }
-        let done = matches!(st.mode, Mode::Done | Mode::Stopped | Mode::Faulted)
-            || (a.cycles > 0 && st.cycles >= a.cycles);
-        if done {
+        if matches!(st.mode, Mode::Done | Mode::Stopped | Mode::Faulted) {
             break;
+        }
+        // Enough cycles: stop through the controller, so it vents and says Stopped.
+        if a.cycles > 0 && st.cycles >= a.cycles {
+            ctl.request(Request::Stop, now);
         }
         next += period;
         if let Some(d) = next.checked_duration_since(Instant::now()) {
