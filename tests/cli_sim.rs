@@ -141,3 +141,107 @@ fn bad_arguments_exit_2_with_one_line() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("gait.stroke_mm"));
 }
+
+/// The Python interpreter that has the MCAP readers (`mcap`, `mcap-ros2-support`,
+/// `rosbags`): `SOFTWORM_PYTHON` (set by `tests/run-all`, which installs them with
+/// `tests/setup-python`), else `python3` if it has them. `None` only outside run-all.
+fn python_with_mcap_readers() -> Option<String> {
+    let probe = |py: &str| {
+        Command::new(py)
+            .args(["-c", "import mcap, mcap_ros2, rosbags"])
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    if let Ok(py) = std::env::var("SOFTWORM_PYTHON") {
+        assert!(
+            probe(&py),
+            "SOFTWORM_PYTHON={py} cannot import mcap, mcap_ros2 and rosbags: run tests/setup-python"
+        );
+        return Some(py);
+    }
+    probe("python3").then(|| "python3".to_string())
+}
+
+#[test]
+fn the_mcap_recording_opens_in_python_mcap_and_rosbags_and_matches_the_trace() {
+    let Some(py) = python_with_mcap_readers() else {
+        println!(
+            "skipped: no Python MCAP readers (tests/setup-python installs them; run-all does)"
+        );
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let (mcap, csv, j) = (
+        dir.path().join("run.mcap"),
+        dir.path().join("trace.csv"),
+        dir.path().join("run.json"),
+    );
+    let out = wormctl()
+        .args(["sim", "tube-run", "--quiet", "--seed", "2", "--mcap"])
+        .arg(&mcap)
+        .arg("--csv")
+        .arg(&csv)
+        .arg("--json")
+        .arg(&j)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/py/read_mcap.py");
+    let read = Command::new(&py).arg(script).arg(&mcap).output().unwrap();
+    let stdout = String::from_utf8_lossy(&read.stdout);
+    assert!(
+        read.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&read.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(v["problems"], serde_json::json!([]), "the readers disagree");
+    let m = &v["mcap"];
+    assert_eq!(m["profile"], "ros2");
+    assert_eq!(
+        m["types"]["/softworm/rear_anchor/pressure"],
+        "sensor_msgs/msg/FluidPressure"
+    );
+    assert_eq!(m["types"]["/softworm/gait/stage"], "std_msgs/msg/String");
+    // One message per trace row on every sampled topic: the CSV's rows.
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let rows: Vec<Vec<&str>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    for topic in [
+        "/softworm/extender/setpoint",
+        "/softworm/sim/twister/cavity_pressure",
+        "/softworm/sim/tip_position_m",
+    ] {
+        assert_eq!(m["counts"][topic], rows.len(), "{topic}");
+    }
+    // The same numbers as the CSV (which rounds to 0.1 Pa and 0.1 um).
+    let last = rows.last().unwrap();
+    let commanded_extender_pa = last[12].parse::<f64>().unwrap() * 1e3;
+    let got = m["last"]["/softworm/extender/setpoint"]["pa"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        (got - commanded_extender_pa).abs() < 0.1,
+        "{got} vs {commanded_extender_pa}"
+    );
+    let tip_m = last[2].parse::<f64>().unwrap() / 1e3;
+    let got = m["last"]["/softworm/sim/tip_position_m"].as_f64().unwrap();
+    assert!((got - tip_m).abs() < 1e-6, "{got} vs {tip_m}");
+    let stamp = &m["last"]["/softworm/extender/setpoint"];
+    assert_eq!(stamp["stamp_ns"], stamp["log_time_ns"]);
+    assert_eq!(stamp["frame_id"], "extender");
+    // The run's story: it ends inserted, and the report is the JSON report.
+    assert_eq!(m["last"]["/softworm/gait/stage"], "inserted");
+    let report: serde_json::Value =
+        serde_json::from_str(m["last"]["/softworm/run_report"].as_str().unwrap()).unwrap();
+    assert_eq!(report["peg_inserted"], json(&j)["peg_inserted"]);
+    assert_eq!(report["cycles"], json(&j)["cycles"]);
+    assert_eq!(m["metadata"]["softworm.sim"]["seed"], "2");
+}

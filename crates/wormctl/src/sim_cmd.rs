@@ -57,6 +57,10 @@ pub struct TubeRunArgs {
     /// Write the trace as CSV.
     #[arg(long)]
     csv: Option<PathBuf>,
+    /// Record the run as MCAP (ROS 2 profile: sensor_msgs/FluidPressure per segment and
+    /// more; opens in Foxglove, `ros2 bag`, Python mcap and rosbags).
+    #[arg(long)]
+    mcap: Option<PathBuf>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -223,12 +227,16 @@ fn tube_run(a: TubeRunArgs) -> Result<()> {
             }
         )?;
     }
+    let mut report = serde_json::to_value(r).context("serialising the report")?;
+    report["wall_time_s"] = wall.into();
+    report["realtime_factor"] = rtf.into();
     if let Some(p) = &a.json {
-        let mut v = serde_json::to_value(r).context("serialising the report")?;
-        v["wall_time_s"] = wall.into();
-        v["realtime_factor"] = rtf.into();
-        let text = serde_json::to_string_pretty(&v)?;
+        let text = serde_json::to_string_pretty(&report)?;
         std::fs::write(p, text + "\n").with_context(|| format!("cannot write {}", p.display()))?;
+        writeln!(o, "wrote {}", p.display())?;
+    }
+    if let Some(p) = &a.mcap {
+        write_mcap(&out, &sc, &report, p)?;
         writeln!(o, "wrote {}", p.display())?;
     }
     if let Some(p) = &a.csv {
@@ -239,6 +247,96 @@ fn tube_run(a: TubeRunArgs) -> Result<()> {
         plot(&out, &sc, p)?;
         writeln!(o, "wrote {}", p.display())?;
     }
+    Ok(())
+}
+
+/// The trace as a ROS 2 MCAP recording: per segment the measured and commanded pressure and
+/// (simulation truth) the cavity pressure; the tips' and rear's path coordinates; the gait
+/// stage and the contact switch on change; the report as JSON text at the end. Stamps are
+/// simulated time since the start.
+fn write_mcap(out: &Outcome, sc: &Scenario, report: &serde_json::Value, path: &Path) -> Result<()> {
+    use softworm_record::{
+        Bool, Float64, FluidPressure, Header, Recorder, RosString, Time, secs_to_nanos, topics,
+    };
+    let file = std::io::BufWriter::new(
+        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?,
+    );
+    let mut rec =
+        Recorder::new(file).with_context(|| format!("cannot start {}", path.display()))?;
+    let mut meta = std::collections::BTreeMap::new();
+    meta.insert("seed".to_string(), sc.plant.seed.to_string());
+    meta.insert("wormctl".to_string(), env!("CARGO_PKG_VERSION").to_string());
+    meta.insert(
+        "segments".to_string(),
+        sc.segments
+            .iter()
+            .map(|s| s.name.as_str())
+            .collect::<Vec<_>>()
+            .join(","),
+    );
+    rec.metadata("softworm.sim", meta)?;
+    let mut per_segment = Vec::new();
+    for s in &sc.segments {
+        per_segment.push((
+            s.name.clone(),
+            rec.channel::<FluidPressure>(&topics::segment(&s.name, topics::PRESSURE))?,
+            rec.channel::<FluidPressure>(&topics::segment(&s.name, topics::SETPOINT))?,
+            rec.channel::<FluidPressure>(&topics::sim_segment(&s.name, topics::CAVITY_PRESSURE))?,
+        ));
+    }
+    let tip = rec.channel::<Float64>(topics::SIM_TIP_POSITION)?;
+    let rear = rec.channel::<Float64>(topics::SIM_REAR_POSITION)?;
+    let stage = rec.channel::<RosString>(topics::GAIT_STAGE)?;
+    let contact = rec.channel::<Bool>(topics::TIP_CONTACT)?;
+    let (mut last_stage, mut last_contact) = (None, None);
+    let mut t_end = 0;
+    for row in &out.trace {
+        let t = secs_to_nanos(row.time_s);
+        t_end = t;
+        for (i, (name, measured, commanded, cavity)) in per_segment.iter().enumerate() {
+            let msg = |pa: f64| FluidPressure {
+                header: Header {
+                    stamp: Time::from_nanos(t),
+                    frame_id: name.clone(),
+                },
+                fluid_pressure: pa,
+                variance: 0.0,
+            };
+            // No reading yet (or a dropped-out sensor): no message, as a sensor would send.
+            if row.measured_pa[i].is_finite() {
+                rec.write(*measured, t, &msg(row.measured_pa[i]))?;
+            }
+            rec.write(*commanded, t, &msg(row.commanded_pa[i]))?;
+            rec.write(*cavity, t, &msg(row.cavity_pa[i]))?;
+        }
+        rec.write(tip, t, &Float64 { data: row.tip_m })?;
+        rec.write(rear, t, &Float64 { data: row.rear_m })?;
+        if last_stage != Some(row.stage) {
+            last_stage = Some(row.stage);
+            let name = softworm_control::Stage::from_code(row.stage).name();
+            rec.write(stage, t, &RosString { data: name.into() })?;
+        }
+        if last_contact != Some(row.tip_contact) {
+            last_contact = Some(row.tip_contact);
+            rec.write(
+                contact,
+                t,
+                &Bool {
+                    data: row.tip_contact,
+                },
+            )?;
+        }
+    }
+    rec.write_on(
+        topics::RUN_REPORT,
+        t_end,
+        &RosString {
+            data: report.to_string(),
+        },
+    )?;
+    rec.finish()?
+        .flush()
+        .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
 }
 

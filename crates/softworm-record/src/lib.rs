@@ -1,0 +1,56 @@
+//! ROS 2-compatible recordings of softworm runs.
+//!
+//! Owns: the ROS 2 message types softworm publishes and records (serde structs named and
+//! laid out as their ROS interfaces, so the ROS node can publish the same structs), their
+//! `ros2msg` schema text, the CDR payloads, the topic names, and [`Recorder`], which writes
+//! an MCAP file with the `ros2` profile that `ros2 bag`, Foxglove, Python `mcap` +
+//! `mcap-ros2-support` and `rosbags` open. What it must not touch: opening files, clocks,
+//! threads or ROS itself. The caller hands in any `Write + Seek` sink and every time stamp,
+//! so a simulated run, a replay and the live daemon record the same way.
+//!
+//! Times are nanoseconds since the run's epoch: the Unix epoch for live runs, the start of
+//! the simulation for simulated ones (their stamps then read as early 1970).
+
+pub mod msgs;
+mod recorder;
+pub mod topics;
+
+pub use msgs::{
+    Bool, Float64, FluidPressure, Header, RosMessage, RosString, Time, decode, encode,
+    secs_to_nanos,
+};
+pub use recorder::{Channel, Recorder};
+
+/// What can go wrong while recording.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// A message could not be serialised.
+    #[error("cannot encode a message as CDR: {0}")]
+    Encode(String),
+    /// A payload is not a message of the asked type.
+    #[error("cannot decode the CDR payload: {0}")]
+    Decode(String),
+    /// A topic name that ROS 2 would reject.
+    #[error(
+        "topic {topic:?} is not a valid ROS 2 name: {why} (use /a/b with letters, digits and _)"
+    )]
+    BadTopic {
+        /// The name given.
+        topic: String,
+        /// What is wrong with it.
+        why: &'static str,
+    },
+    /// The topic already carries another message type.
+    #[error("topic {topic} already carries {existing}, cannot also record {requested}")]
+    TypeClash {
+        /// The topic.
+        topic: String,
+        /// Its type so far.
+        existing: &'static str,
+        /// The type asked for now.
+        requested: &'static str,
+    },
+    /// The MCAP writer or the sink failed.
+    #[error("MCAP: {0}")]
+    Mcap(#[from] mcap::McapError),
+}
