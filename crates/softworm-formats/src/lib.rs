@@ -9,8 +9,9 @@
 //! - [`sweep`]: the model sweep CSV (section 3), written from the model's results, plus a
 //!   small reader for its fixed columns.
 //!
-//! The rig data folder (section 2) and the calibration report (section 4) will be added
-//! here when the commands that need them are written; they are not implemented yet.
+//! - [`rig_data`]: the rig data folder (section 2): `actuator.toml` and `samples.csv`, read
+//!   with line-and-column errors, and a writer for exporting samples in that form;
+//! - [`calibration`]: the calibration report JSON (section 4), written and read back.
 //!
 //! **Must not touch**: files, the clock, logging, the physics. Everything parses from a
 //! `&str` and writes to an [`std::io::Write`]; the caller (the CLI) owns paths and I/O.
@@ -42,9 +43,15 @@
 //! ```
 
 pub mod actuator;
+pub mod calibration;
+pub mod rig_data;
 pub mod sweep;
 
 pub use actuator::{ActuatorError, ActuatorFile, ActuatorWarning, ParsedActuator, parse_actuator};
+pub use calibration::{CalibrationReport, Candidate, Effect, ReportError, RmsByOutput};
+pub use rig_data::{
+    RigData, RigDataError, RigSample, SamplesCsvWriter, parse_rig_data, parse_samples_csv,
+};
 pub use sweep::{SweepCsvError, SweepCsvWriter, SweepRecord, SweepStatus, read_sweep_csv};
 
 /// Joins the lines of a message that may span several into one, so it can follow
