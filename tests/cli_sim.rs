@@ -1,7 +1,10 @@
 //! End-to-end: `wormctl sim tube-run` as a user runs it.
 
+mod support;
+
 use std::path::PathBuf;
 use std::process::Command;
+use support::{python_with_mcap_readers, read_mcap};
 
 fn wormctl() -> Command {
     Command::new(env!("CARGO_BIN_EXE_wormctl"))
@@ -142,26 +145,6 @@ fn bad_arguments_exit_2_with_one_line() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("gait.stroke_mm"));
 }
 
-/// The Python interpreter that has the MCAP readers (`mcap`, `mcap-ros2-support`,
-/// `rosbags`): `SOFTWORM_PYTHON` (set by `tests/run-all`, which installs them with
-/// `tests/setup-python`), else `python3` if it has them. `None` only outside run-all.
-fn python_with_mcap_readers() -> Option<String> {
-    let probe = |py: &str| {
-        Command::new(py)
-            .args(["-c", "import mcap, mcap_ros2, rosbags"])
-            .output()
-            .is_ok_and(|o| o.status.success())
-    };
-    if let Ok(py) = std::env::var("SOFTWORM_PYTHON") {
-        assert!(
-            probe(&py),
-            "SOFTWORM_PYTHON={py} cannot import mcap, mcap_ros2 and rosbags: run tests/setup-python"
-        );
-        return Some(py);
-    }
-    probe("python3").then(|| "python3".to_string())
-}
-
 #[test]
 fn the_mcap_recording_opens_in_python_mcap_and_rosbags_and_matches_the_trace() {
     let Some(py) = python_with_mcap_readers() else {
@@ -190,16 +173,7 @@ fn the_mcap_recording_opens_in_python_mcap_and_rosbags_and_matches_the_trace() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/py/read_mcap.py");
-    let read = Command::new(&py).arg(script).arg(&mcap).output().unwrap();
-    let stdout = String::from_utf8_lossy(&read.stdout);
-    assert!(
-        read.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&read.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
-    assert_eq!(v["problems"], serde_json::json!([]), "the readers disagree");
+    let v = read_mcap(&py, &mcap);
     let m = &v["mcap"];
     assert_eq!(m["profile"], "ros2");
     assert_eq!(
@@ -243,5 +217,5 @@ fn the_mcap_recording_opens_in_python_mcap_and_rosbags_and_matches_the_trace() {
         serde_json::from_str(m["last"]["/softworm/run_report"].as_str().unwrap()).unwrap();
     assert_eq!(report["peg_inserted"], json(&j)["peg_inserted"]);
     assert_eq!(report["cycles"], json(&j)["cycles"]);
-    assert_eq!(m["metadata"]["softworm.sim"]["seed"], "2");
+    assert_eq!(m["metadata"]["softworm.run"]["seed"], "2");
 }

@@ -294,6 +294,8 @@ fn wormctl_drive_walks_the_virtual_rig_and_refuses_a_missing_socketcan() {
             "--config",
         ])
         .arg(&cfg)
+        .arg("--mcap")
+        .arg(dir.path().join("drive.mcap"))
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -306,6 +308,30 @@ fn wormctl_drive_walks_the_virtual_rig_and_refuses_a_missing_socketcan() {
         stdout.contains("cycle 1 done") && !stdout.contains("FAULT"),
         "{stdout}"
     );
+    // The live recording: every sample's pressures, the stages walked, the report.
+    if let Some(py) = support::python_with_mcap_readers() {
+        let v = support::read_mcap(&py, &dir.path().join("drive.mcap"));
+        let m = &v["mcap"];
+        let samples = m["counts"]["/softworm/rear_anchor/pressure"]
+            .as_u64()
+            .unwrap();
+        // 1 cycle of about 3.2 s at the rig's sample rate (hundreds of Hz).
+        assert!(samples > 300, "{samples} samples recorded");
+        assert_eq!(m["counts"]["/softworm/extender/setpoint"], samples);
+        assert!(m["counts"]["/softworm/gait/stage"].as_u64().unwrap() >= 6);
+        assert!(m["types"].get("/softworm/sim/tip_position_m").is_none());
+        let report: serde_json::Value =
+            serde_json::from_str(m["last"]["/softworm/run_report"].as_str().unwrap()).unwrap();
+        assert_eq!(report["cycles"], 1);
+        assert_eq!(report["mode"], "Stopped");
+        // Stamps are Unix time (after 2020).
+        let stamp = m["first"]["/softworm/extender/pressure"]["stamp_ns"]
+            .as_u64()
+            .unwrap();
+        assert!(stamp > 1_577_836_800_000_000_000, "{stamp}");
+    } else {
+        println!("skipped: reading the drive's MCAP (no Python MCAP readers)");
+    }
     // This kernel may lack SocketCAN: the command must say so at once, as bad input.
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_wormctl"))
         .args(["drive", "--transport", "socketcan", "--device", "vcan0"])

@@ -1,6 +1,6 @@
-//! Shared support for the hardware-in-the-loop tests: start `wormctl rig` on a real
-//! pseudo-terminal (or a vcan interface) and read the device path it prints on its first
-//! line.
+//! Shared support for the end-to-end tests: start `wormctl rig` on a real pseudo-terminal
+//! (or a vcan interface) and read the device path it prints on its first line; read an MCAP
+//! recording with the real Python readers.
 
 #![allow(dead_code)]
 
@@ -74,4 +74,40 @@ fn spawn_rig(args: &[&str]) -> (Child, String) {
 /// A fresh directory for a stable `--link` path.
 pub fn link_in(dir: &Path) -> String {
     dir.join("rig0").to_string_lossy().into_owned()
+}
+
+/// The Python interpreter that has the MCAP readers (`mcap`, `mcap-ros2-support`,
+/// `rosbags`): `SOFTWORM_PYTHON` (set by `tests/run-all`, which installs them with
+/// `tests/setup-python`), else `python3` if it has them. `None` only outside run-all.
+pub fn python_with_mcap_readers() -> Option<String> {
+    let probe = |py: &str| {
+        Command::new(py)
+            .args(["-c", "import mcap, mcap_ros2, rosbags"])
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    if let Ok(py) = std::env::var("SOFTWORM_PYTHON") {
+        assert!(
+            probe(&py),
+            "SOFTWORM_PYTHON={py} cannot import mcap, mcap_ros2 and rosbags: run tests/setup-python"
+        );
+        return Some(py);
+    }
+    probe("python3").then(|| "python3".to_string())
+}
+
+/// Reads a recording with `tests/py/read_mcap.py` (Python `mcap` and `rosbags`), asserts the
+/// two readers agree, and returns what they found.
+pub fn read_mcap(python: &str, path: &Path) -> serde_json::Value {
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/py/read_mcap.py");
+    let read = Command::new(python).arg(script).arg(path).output().unwrap();
+    let stdout = String::from_utf8_lossy(&read.stdout);
+    assert!(
+        read.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&read.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(v["problems"], serde_json::json!([]), "the readers disagree");
+    v
 }

@@ -14,12 +14,14 @@
 pub mod msgs;
 mod recorder;
 pub mod topics;
+mod worm;
 
 pub use msgs::{
     Bool, Float64, FluidPressure, Header, RosMessage, RosString, Time, decode, encode,
     secs_to_nanos,
 };
 pub use recorder::{Channel, Recorder};
+pub use worm::{WormFrame, WormRecorder};
 
 /// What can go wrong while recording.
 #[derive(Debug, thiserror::Error)]

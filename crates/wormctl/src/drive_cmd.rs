@@ -49,6 +49,70 @@ pub struct DriveArgs {
     /// Control rate (Hz).
     #[arg(long, default_value_t = 1000.0)]
     rate_hz: f64,
+    /// Record the run as MCAP (ROS 2 profile): every sample's measured pressures with the
+    /// set-points in force, the gait stage, the report. Written by a thread of its own, so
+    /// the control loop never waits on the disk.
+    #[arg(long)]
+    mcap: Option<PathBuf>,
+}
+
+/// One sample's worth of a live run, for the recording thread.
+struct LiveFrame {
+    time_ns: u64,
+    measured_pa: Vec<Option<f64>>,
+    commanded_pa: Vec<f64>,
+    stage: &'static str,
+}
+
+enum ToRecorder {
+    Frame(LiveFrame),
+    Finish(String),
+}
+
+/// The recording thread: frames in, an MCAP file out. Returns how it ended.
+fn spawn_recorder(
+    path: &std::path::Path,
+    names: Vec<String>,
+    meta: std::collections::BTreeMap<String, String>,
+) -> Result<(
+    std::sync::mpsc::SyncSender<ToRecorder>,
+    std::thread::JoinHandle<Result<()>>,
+)> {
+    use softworm_record::{WormFrame, WormRecorder};
+    let file = std::io::BufWriter::new(
+        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?,
+    );
+    let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+    let mut rec = WormRecorder::new(file, &refs, meta)
+        .with_context(|| format!("cannot start {}", path.display()))?;
+    // About 8 s of samples at 1 kHz: the writer only falls behind if the disk stalls.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<ToRecorder>(8192);
+    let shown = path.display().to_string();
+    let handle = std::thread::spawn(move || -> Result<()> {
+        let mut report = String::from("{}");
+        for m in rx {
+            match m {
+                ToRecorder::Frame(f) => rec.write(&WormFrame {
+                    time_ns: f.time_ns,
+                    measured_pa: &f.measured_pa,
+                    commanded_pa: &f.commanded_pa,
+                    cavity_pa: None,
+                    positions_m: None,
+                    stage: f.stage,
+                    tip_contact: None,
+                })?,
+                ToRecorder::Finish(r) => {
+                    report = r;
+                    break;
+                }
+            }
+        }
+        rec.finish(&report)?
+            .flush()
+            .with_context(|| format!("cannot write {shown}"))?;
+        Ok(())
+    });
+    Ok((tx, handle))
 }
 
 /// Connects, walks, vents, reports.
@@ -105,6 +169,25 @@ pub fn run(a: DriveArgs) -> Result<()> {
         // A second Ctrl-C while stopping is ignored: venting always completes.
         let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
     }
+    let recorder = match &a.mcap {
+        Some(p) => {
+            let meta = [
+                ("source".to_string(), "wormctl drive".to_string()),
+                ("device".to_string(), a.device.clone()),
+                ("wormctl".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+            ]
+            .into_iter()
+            .collect();
+            let names = sc.segments.iter().map(|s| s.name.clone()).collect();
+            Some(spawn_recorder(p, names, meta)?)
+        }
+        None => None,
+    };
+    let mut frames_dropped = 0u64;
+    // Live stamps are Unix time: the run's start plus the monotonic clock since.
+    let unix_start_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
     let mut out = std::io::stdout().lock();
     writeln!(out, "connected to {} ({})", a.device, rig.state())?;
     let mut ctl = Controller::new(&sc.segments, sc.gait.clone());
@@ -128,6 +211,32 @@ pub fn run(a: DriveArgs) -> Result<()> {
         let cmd = ctl.step(now, sample.as_ref());
         if let Err(e) = rig.send(&cmd) {
             tracing::debug!("{e}");
+        }
+        if let (Some((tx, _)), Some(s)) = (&recorder, &sample) {
+            let frame = LiveFrame {
+                time_ns: unix_start_ns + (now * 1e9) as u64,
+                measured_pa: sc
+                    .segments
+                    .iter()
+                    .map(|g| s.pressure_pa.get(g.channel).copied().flatten())
+                    .collect(),
+                commanded_pa: sc
+                    .segments
+                    .iter()
+                    .map(|g| {
+                        if cmd.vent_mask & (1 << g.channel) != 0 {
+                            0.0
+                        } else {
+                            cmd.setpoint_pa.get(g.channel).copied().unwrap_or(0.0)
+                        }
+                    })
+                    .collect(),
+                stage: ctl.status().stage.name(),
+            };
+            // Never block the control loop: a full queue drops the frame, and says so.
+            if tx.try_send(ToRecorder::Frame(frame)).is_err() {
+                frames_dropped += 1;
+            }
         }
         let st = ctl.status();
         if st.cycles != last_cycles {
@@ -173,5 +282,35 @@ pub fn run(a: DriveArgs) -> Result<()> {
         stats.ack_latency.p99
     )?;
     rt.block_on(driver.shutdown());
+    if let (Some((tx, handle)), Some(p)) = (recorder, &a.mcap) {
+        let report = serde_json::json!({
+            "mode": format!("{:?}", st.mode),
+            "cycles": st.cycles,
+            "stage": st.stage.name(),
+            "fault": st.fault.as_ref().map(|f| f.to_string()),
+            "duration_s": t0.elapsed().as_secs_f64(),
+            "frames_dropped": frames_dropped,
+            "link": {
+                "frames_received": stats.link.frames_received,
+                "crc_errors": stats.link.crc_errors,
+                "framing_errors": stats.link.framing_errors,
+                "retries": stats.retries,
+                "disconnects": stats.disconnects,
+            },
+        });
+        // A recorder that already failed has hung up: its error comes from join below.
+        let _ = tx.send(ToRecorder::Finish(report.to_string()));
+        drop(tx);
+        handle
+            .join()
+            .map_err(|_| anyhow::anyhow!("the recording thread panicked"))??;
+        writeln!(out, "wrote {}", p.display())?;
+        if frames_dropped > 0 {
+            writeln!(
+                out,
+                "  {frames_dropped} frames not recorded (the disk fell behind)"
+            )?;
+        }
+    }
     Ok(())
 }

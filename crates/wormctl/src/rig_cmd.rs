@@ -87,7 +87,8 @@ pub struct RigArgs {
     #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u8).range(0..=15))]
     node: u8,
     /// Inject a fault, repeatable: drop:P, corrupt:P (probabilities 0..=1), late:MS,
-    /// stuck:CH[@T], dropout:CH[@T] (channel 0..=3, start time in s).
+    /// stuck:CH[@T], dropout:CH[@T] (channel 0..=3, start time in s; stuck and dropout
+    /// together must start at the same time).
     #[arg(long = "fault", value_name = "KIND:VALUE", value_parser = parse_fault)]
     faults: Vec<FaultArg>,
     /// Seed of the fault injection and of the plant's sensor noise.

@@ -250,91 +250,38 @@ fn tube_run(a: TubeRunArgs) -> Result<()> {
     Ok(())
 }
 
-/// The trace as a ROS 2 MCAP recording: per segment the measured and commanded pressure and
-/// (simulation truth) the cavity pressure; the tips' and rear's path coordinates; the gait
-/// stage and the contact switch on change; the report as JSON text at the end. Stamps are
-/// simulated time since the start.
+/// The trace as a ROS 2 MCAP recording (`softworm_record::WormRecorder`): per segment the
+/// measured and commanded pressure and (simulation truth) the cavity pressure; the tips' and
+/// rear's path coordinates; the gait stage and the contact switch on change; the report as
+/// JSON text at the end. Stamps are simulated time since the start.
 fn write_mcap(out: &Outcome, sc: &Scenario, report: &serde_json::Value, path: &Path) -> Result<()> {
-    use softworm_record::{
-        Bool, Float64, FluidPressure, Header, Recorder, RosString, Time, secs_to_nanos, topics,
-    };
+    use softworm_record::{WormFrame, WormRecorder, secs_to_nanos};
     let file = std::io::BufWriter::new(
         std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?,
     );
-    let mut rec =
-        Recorder::new(file).with_context(|| format!("cannot start {}", path.display()))?;
-    let mut meta = std::collections::BTreeMap::new();
-    meta.insert("seed".to_string(), sc.plant.seed.to_string());
-    meta.insert("wormctl".to_string(), env!("CARGO_PKG_VERSION").to_string());
-    meta.insert(
-        "segments".to_string(),
-        sc.segments
-            .iter()
-            .map(|s| s.name.as_str())
-            .collect::<Vec<_>>()
-            .join(","),
-    );
-    rec.metadata("softworm.sim", meta)?;
-    let mut per_segment = Vec::new();
-    for s in &sc.segments {
-        per_segment.push((
-            s.name.clone(),
-            rec.channel::<FluidPressure>(&topics::segment(&s.name, topics::PRESSURE))?,
-            rec.channel::<FluidPressure>(&topics::segment(&s.name, topics::SETPOINT))?,
-            rec.channel::<FluidPressure>(&topics::sim_segment(&s.name, topics::CAVITY_PRESSURE))?,
-        ));
-    }
-    let tip = rec.channel::<Float64>(topics::SIM_TIP_POSITION)?;
-    let rear = rec.channel::<Float64>(topics::SIM_REAR_POSITION)?;
-    let stage = rec.channel::<RosString>(topics::GAIT_STAGE)?;
-    let contact = rec.channel::<Bool>(topics::TIP_CONTACT)?;
-    let (mut last_stage, mut last_contact) = (None, None);
-    let mut t_end = 0;
+    let names: Vec<&str> = sc.segments.iter().map(|s| s.name.as_str()).collect();
+    let meta = [
+        ("source".to_string(), "wormctl sim tube-run".to_string()),
+        ("seed".to_string(), sc.plant.seed.to_string()),
+        ("wormctl".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+    ]
+    .into_iter()
+    .collect();
+    let mut rec = WormRecorder::new(file, &names, meta)
+        .with_context(|| format!("cannot start {}", path.display()))?;
     for row in &out.trace {
-        let t = secs_to_nanos(row.time_s);
-        t_end = t;
-        for (i, (name, measured, commanded, cavity)) in per_segment.iter().enumerate() {
-            let msg = |pa: f64| FluidPressure {
-                header: Header {
-                    stamp: Time::from_nanos(t),
-                    frame_id: name.clone(),
-                },
-                fluid_pressure: pa,
-                variance: 0.0,
-            };
-            // No reading yet (or a dropped-out sensor): no message, as a sensor would send.
-            if row.measured_pa[i].is_finite() {
-                rec.write(*measured, t, &msg(row.measured_pa[i]))?;
-            }
-            rec.write(*commanded, t, &msg(row.commanded_pa[i]))?;
-            rec.write(*cavity, t, &msg(row.cavity_pa[i]))?;
-        }
-        rec.write(tip, t, &Float64 { data: row.tip_m })?;
-        rec.write(rear, t, &Float64 { data: row.rear_m })?;
-        if last_stage != Some(row.stage) {
-            last_stage = Some(row.stage);
-            let name = softworm_control::Stage::from_code(row.stage).name();
-            rec.write(stage, t, &RosString { data: name.into() })?;
-        }
-        if last_contact != Some(row.tip_contact) {
-            last_contact = Some(row.tip_contact);
-            rec.write(
-                contact,
-                t,
-                &Bool {
-                    data: row.tip_contact,
-                },
-            )?;
-        }
+        let measured = row.measured_pa.map(|p| p.is_finite().then_some(p));
+        rec.write(&WormFrame {
+            time_ns: secs_to_nanos(row.time_s),
+            measured_pa: &measured,
+            commanded_pa: &row.commanded_pa,
+            cavity_pa: Some(&row.cavity_pa),
+            positions_m: Some((row.tip_m, row.rear_m)),
+            stage: softworm_control::Stage::from_code(row.stage).name(),
+            tip_contact: Some(row.tip_contact),
+        })?;
     }
-    rec.write_on(
-        topics::RUN_REPORT,
-        t_end,
-        &RosString {
-            data: report.to_string(),
-        },
-    )?;
-    rec.finish()?
+    rec.finish(&report.to_string())?
         .flush()
         .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
