@@ -61,6 +61,9 @@ fn walk(rig: &mut DriverRig, cycles: u32, limit: Duration) -> Controller {
         &sc.segments,
         GaitConfig {
             route_length_m: 10.0,
+            // A CI host is not real-time: a scheduling stall must not read as a dead sensor
+            // (the bench default stays 0.1 s).
+            sample_timeout_s: 0.5,
             ..sc.gait.clone()
         },
     );

@@ -4,7 +4,10 @@
 //! Per connection: open the transport, `GetVersion` (refuse a board of another major version),
 //! `Configure` every mapped channel (regulator mode, the channel's limit as `max_pressure`, the
 //! sample rate), `ClearFaults` (a board that stayed powered while the link was down has
-//! tripped its watchdog), then the current set-points. While connected: a `Heartbeat` every
+//! tripped its watchdog), then the current set-points. On a reconnection the driver first asks
+//! `GetStatus`: a board that kept the configuration this driver gave it (no reset, so
+//! `UNCONFIGURED` is clear) is resumed without `Configure`, which would vent every channel: a
+//! link blip shorter than the watchdog must not make the anchors let go. While connected: a `Heartbeat` every
 //! 100 ms, the newest command whenever it changes (a `Vent` for the vented channels, then
 //! `SetPressures` on serial or one `SetPressure` per channel on CAN), every message but
 //! heartbeats resent after 20 ms without its Ack, at most 3 times. The connection is declared
@@ -17,10 +20,10 @@ use crate::link::{Link, LinkStats, Transport};
 use crate::rig::DriverRig;
 use crate::stats::{DriverStats, LatencyHistogram};
 use softworm_firmware_proto::{
-    ACK_RETRIES, ACK_TIMEOUT_MS, AckStatus, ChannelMode, ClearFaults, Configure, GetVersion,
-    HEARTBEAT_PERIOD_MS, Heartbeat, MAX_SAMPLE_RATE_HZ, Message, PROTOCOL_VERSION_MAJOR, Pressure,
-    Sample as WireSample, SetPressure, SetPressures, StatusFlags, VENT_ALL, Vent,
-    WATCHDOG_TIMEOUT_MS,
+    ACK_RETRIES, ACK_TIMEOUT_MS, AckStatus, ChannelMode, ClearFaults, Configure, GetStatus,
+    GetVersion, HEARTBEAT_PERIOD_MS, Heartbeat, MAX_SAMPLE_RATE_HZ, Message,
+    PROTOCOL_VERSION_MAJOR, Pressure, Sample as WireSample, SetPressure, SetPressures, StatusFlags,
+    VENT_ALL, Vent, WATCHDOG_TIMEOUT_MS,
 };
 use softworm_hal::{Command, Sample};
 use std::collections::VecDeque;
@@ -599,6 +602,8 @@ struct Session<'a> {
     last_ack: Instant,
     last_rx: Instant,
     version: Option<softworm_firmware_proto::Version>,
+    /// The board's latest `Status` flags in this session.
+    status: Option<StatusFlags>,
     /// The command state the board has acknowledged.
     applied: Option<Wire>,
     /// The command being sent: its wire form, whether any part was rejected.
@@ -635,6 +640,7 @@ impl<'a> Session<'a> {
             last_ack: Instant::now(),
             last_rx: now,
             version: None,
+            status: None,
             applied: None,
             inflight: None,
             cmd_dirty: true,
@@ -805,6 +811,49 @@ impl<'a> Session<'a> {
                 )));
             }
         }
+        if self.reconnecting && self.board_kept_its_configuration().await? {
+            tracing::info!("board kept its configuration: resuming without Configure");
+            self.shared.acc().stats.resumes += 1;
+        } else {
+            self.configure_channels(&channels).await?;
+        }
+        let seq = self.next_seq();
+        let status = self
+            .transact(Message::ClearFaults(ClearFaults { seq }))
+            .await?;
+        if !status.is_ok() {
+            tracing::warn!("board answered ClearFaults with {status:?}");
+        }
+        Ok(())
+    }
+
+    /// Asks `GetStatus` and waits for the `Status`: true if the board has not reset since it
+    /// was configured (`UNCONFIGURED` clear).
+    async fn board_kept_its_configuration(&mut self) -> Result<bool, End> {
+        self.status = None;
+        let seq = self.next_seq();
+        let status = self.transact(Message::GetStatus(GetStatus { seq })).await?;
+        if !status.is_ok() {
+            return Ok(false);
+        }
+        let cfg = &self.shared.config;
+        let deadline = Instant::now() + cfg.ack_timeout * (u32::from(cfg.ack_retries) + 1);
+        while self.status.is_none() {
+            if Instant::now() >= deadline {
+                return Ok(false);
+            }
+            tokio::select! {
+                r = self.step() => { r?; }
+                _ = tokio::time::sleep_until(deadline) => {}
+            }
+        }
+        Ok(self
+            .status
+            .is_some_and(|f| !f.contains(StatusFlags::UNCONFIGURED)))
+    }
+
+    /// `Configure` for every mapped channel (each vents its channel).
+    async fn configure_channels(&mut self, channels: &[ChannelConfig]) -> Result<(), End> {
         let rate = self.shared.config.sample_rate_hz;
         for (i, c) in channels.iter().enumerate() {
             let seq = self.next_seq();
@@ -823,13 +872,6 @@ impl<'a> Session<'a> {
                     c.board_channel, c.max_pressure_pa
                 )));
             }
-        }
-        let seq = self.next_seq();
-        let status = self
-            .transact(Message::ClearFaults(ClearFaults { seq }))
-            .await?;
-        if !status.is_ok() {
-            tracing::warn!("board answered ClearFaults with {status:?}");
         }
         Ok(())
     }
@@ -1027,6 +1069,7 @@ impl<'a> Session<'a> {
                 Ok(None)
             }
             Message::Status(s) => {
+                self.status = Some(s.flags);
                 self.shared.acc().stats.board_status = Some(s.flags);
                 if self.connected && s.flags.contains(StatusFlags::UNCONFIGURED) {
                     return Err(End::Lost(

@@ -139,6 +139,9 @@ pub struct DriverStats {
     pub disconnects: u64,
     /// Connections made after an earlier one was lost.
     pub reconnects: u64,
+    /// Reconnections that found the board still configured and resumed it without
+    /// `Configure` (so its channels kept their pressure).
+    pub resumes: u64,
     /// Times the board reported a tripped watchdog while connected (cleared with
     /// `ClearFaults`).
     pub watchdog_trips: u64,

@@ -8,7 +8,7 @@ use softworm_drivers::{
 };
 use softworm_firmware_proto::{Message, NodeId, Pressure};
 use softworm_hal::{Command, PressureRig, RigError};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use support::{PtyBoard, Wire, eventually, runtime};
 
 const LONG: Duration = Duration::from_secs(15);
@@ -118,6 +118,51 @@ fn clears_a_tripped_watchdog_after_a_stall() {
     assert_eq!(board.count(|c| &c.watchdog_trips), 1);
     rt.block_on(driver.shutdown());
     assert!(board.count(|c| &c.slcan_close) >= 1, "C\\r on close");
+}
+
+#[test]
+fn a_silence_shorter_than_the_watchdog_resumes_the_board_without_venting() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("board");
+    let board = PtyBoard::start(&path, Wire::Serial);
+    let rt = runtime();
+    let mut config = DriverConfig::uniform(4, 150e3);
+    // Reopen at once, so that the host's own silence stays well inside the watchdog.
+    config.reconnect_period = Duration::from_millis(20);
+    let driver = BoardDriver::spawn_on(rt.handle(), SerialTransport::new(&path), config).unwrap();
+    let mut rig = driver.rig();
+    assert!(eventually(LONG, || rig.is_connected()), "{}", rig.state());
+    assert_eq!(board.count(|c| &c.configures), 4);
+    rig.send(&one(0, 60e3)).unwrap();
+    assert!(eventually(LONG, || reading(&mut rig, 0).is_some_and(|p| p > 55e3)));
+
+    // The board falls silent for 400 ms (it still hears the host): the driver gives the link
+    // up after 250 ms and reopens it.
+    board.mute(Duration::from_millis(400));
+    assert!(
+        eventually(LONG, || rig.stats().disconnects >= 1),
+        "{:#?}",
+        rig.stats()
+    );
+    assert!(eventually(LONG, || rig.is_connected()), "{}", rig.state());
+    // Resumed, not re-configured (Configure would have vented the channel) and no trip.
+    let stats = rig.stats();
+    assert!(stats.resumes >= 1, "{stats:#?}");
+    assert_eq!(board.count(|c| &c.configures), 4, "no second Configure");
+    assert_eq!(board.count(|c| &c.watchdog_trips), 0);
+    let mut lowest = f64::MAX;
+    let t = Instant::now();
+    while t.elapsed() < Duration::from_millis(300) {
+        if let Some(p) = reading(&mut rig, 0) {
+            lowest = lowest.min(p);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert!(
+        lowest > 55e3,
+        "the channel kept its pressure: lowest {lowest} Pa"
+    );
+    rt.block_on(driver.shutdown());
 }
 
 #[test]

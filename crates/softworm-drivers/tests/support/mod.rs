@@ -66,6 +66,7 @@ pub struct Counters {
     pub slcan_open: AtomicU32,
     pub slcan_close: AtomicU32,
     pub freeze_until: Mutex<Option<Instant>>,
+    pub mute_until: Mutex<Option<Instant>>,
     pub last_setpoints: Mutex<Vec<Message>>,
 }
 
@@ -107,6 +108,12 @@ impl PtyBoard {
     /// The board stops reading and sending (its clock and watchdog go on) for `d`.
     pub fn freeze(&self, d: Duration) {
         *self.counters.freeze_until.lock().unwrap() = Some(Instant::now() + d);
+    }
+
+    /// The board goes on reading and acting (its watchdog is fed) but sends nothing for
+    /// `d`: to the host, a silent link.
+    pub fn mute(&self, d: Duration) {
+        *self.counters.mute_until.lock().unwrap() = Some(Instant::now() + d);
     }
 
     pub fn count(&self, f: impl Fn(&Counters) -> &AtomicU32) -> u32 {
@@ -265,7 +272,12 @@ fn serve(mut master: TTYPort, wire: Wire, counters: &Counters, stop: &AtomicBool
                 Wire::Slcan(_) => {}
             }
         }
-        if !out.is_empty() {
+        let muted = counters
+            .mute_until
+            .lock()
+            .unwrap()
+            .is_some_and(|t| Instant::now() < t);
+        if !out.is_empty() && !muted {
             let _ = master.write_all(&out);
         }
     }
