@@ -88,7 +88,8 @@ pub struct RigArgs {
     node: u8,
     /// Inject a fault, repeatable: drop:P, corrupt:P (probabilities 0..=1), late:MS,
     /// stuck:CH[@T], dropout:CH[@T] (channel 0..=3, start time in s; stuck and dropout
-    /// together must start at the same time).
+    /// together must start at the same time). A valve that sticks while its channel fills
+    /// stays part-open: the channel rises to the supply and trips OVER_PRESSURE.
     #[arg(long = "fault", value_name = "KIND:VALUE", value_parser = parse_fault)]
     faults: Vec<FaultArg>,
     /// Seed of the fault injection and of the plant's sensor noise.
