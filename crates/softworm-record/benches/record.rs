@@ -1,7 +1,7 @@
 //! What recording costs: one FluidPressure's CDR encoding, and one worm frame (4 segments:
 //! measured and commanded pressure, stage) into an in-memory MCAP with zstd chunks.
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, criterion_main};
 use softworm_record::{FluidPressure, Header, Time, WormFrame, WormRecorder, encode};
 use std::hint::black_box;
 use std::io::Cursor;
@@ -42,5 +42,9 @@ fn bench(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench);
-criterion_main!(benches);
+#[allow(missing_docs)]
+mod group {
+    criterion::criterion_group!(record, super::bench);
+}
+use group::record;
+criterion_main!(record);
