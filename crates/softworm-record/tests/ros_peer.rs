@@ -1,0 +1,130 @@
+//! The message layouts against a real ROS 2 peer: rclpy (the `ros-rclpy` wheels) reads the
+//! CDR this crate writes into its own message classes, and this crate reads rclpy's bytes
+//! back (rclpy pads with uninitialised bytes, so the bytes are compared through decoding).
+
+use serde::de::DeserializeOwned;
+use softworm_record::{
+    Bool, Float64, FluidPressure, Header, RosMessage, RosString, Time, decode, encode,
+};
+use std::io::Write;
+use std::process::{Command, Stdio};
+
+/// `SOFTWORM_PYTHON` (set by `tests/run-all`, installed by `tests/setup-python`), else
+/// `python3` if it has rclpy; `None` only outside run-all.
+fn python_with_rclpy() -> Option<String> {
+    let probe = |py: &str| {
+        Command::new(py)
+            .args([
+                "-c",
+                "import rclpy.serialization, sensor_msgs.msg, std_msgs.msg",
+            ])
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    if let Ok(py) = std::env::var("SOFTWORM_PYTHON") {
+        assert!(
+            probe(&py),
+            "SOFTWORM_PYTHON={py} cannot import rclpy and the message packages: run tests/setup-python"
+        );
+        return Some(py);
+    }
+    probe("python3").then(|| "python3".to_string())
+}
+
+fn item<M: RosMessage>(m: &M) -> serde_json::Value {
+    let hex: String = encode(m)
+        .unwrap()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    serde_json::json!({ "type": M::TYPE_NAME, "cdr": hex })
+}
+
+fn unhex(s: &str) -> Vec<u8> {
+    (0..s.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap())
+        .collect()
+}
+
+fn back<M: DeserializeOwned>(v: &serde_json::Value) -> M {
+    decode(&unhex(v["cdr"].as_str().unwrap())).unwrap()
+}
+
+#[test]
+fn rclpy_reads_what_this_crate_writes_and_back() {
+    let Some(py) = python_with_rclpy() else {
+        println!("skipped: no rclpy (tests/setup-python installs it; run-all does)");
+        return;
+    };
+    let pressure = FluidPressure {
+        header: Header {
+            stamp: Time {
+                sec: 1_765_000_000,
+                nanosec: 123_456_789,
+            },
+            frame_id: "rear anchor".into(),
+        },
+        fluid_pressure: 97_493.178,
+        variance: 0.09,
+    };
+    // An odd-length string puts padding before the float64s; an empty one is the edge case.
+    let unframed = FluidPressure {
+        header: Header::default(),
+        fluid_pressure: -200.0,
+        variance: 0.0,
+    };
+    let f = Float64 { data: 0.2408 };
+    let b = Bool { data: true };
+    let s = RosString {
+        data: "front anchor on".into(),
+    };
+    let request = serde_json::json!([
+        item(&pressure),
+        item(&unframed),
+        item(&f),
+        item(&b),
+        item(&s)
+    ]);
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/py/ros_cdr.py");
+    let mut child = Command::new(&py)
+        .arg(script)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(request.to_string().as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+
+    // rclpy's reading of our bytes.
+    let fp = &v[0]["fields"];
+    assert_eq!(fp["header"]["stamp"]["sec"], 1_765_000_000);
+    assert_eq!(fp["header"]["stamp"]["nanosec"], 123_456_789);
+    assert_eq!(fp["header"]["frame_id"], "rear anchor");
+    assert_eq!(fp["fluid_pressure"], 97_493.178);
+    assert_eq!(fp["variance"], 0.09);
+    assert_eq!(v[1]["fields"]["header"]["frame_id"], "");
+    assert_eq!(v[1]["fields"]["fluid_pressure"], -200.0);
+    assert_eq!(v[2]["fields"]["data"], 0.2408);
+    assert_eq!(v[3]["fields"]["data"], true);
+    assert_eq!(v[4]["fields"]["data"], "front anchor on");
+
+    // Our reading of rclpy's bytes.
+    assert_eq!(back::<FluidPressure>(&v[0]), pressure);
+    assert_eq!(back::<FluidPressure>(&v[1]), unframed);
+    assert_eq!(back::<Float64>(&v[2]), f);
+    assert_eq!(back::<Bool>(&v[3]), b);
+    assert_eq!(back::<RosString>(&v[4]), s);
+}
