@@ -219,3 +219,24 @@ fn the_mcap_recording_opens_in_python_mcap_and_rosbags_and_matches_the_trace() {
     assert_eq!(report["cycles"], json(&j)["cycles"]);
     assert_eq!(m["metadata"]["softworm.run"]["seed"], "2");
 }
+
+#[test]
+fn an_unwritable_output_loses_no_other_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let (j, csv) = (dir.path().join("run.json"), dir.path().join("trace.csv"));
+    let bad = dir.path().join("no-such-folder").join("run.mcap");
+    let out = wormctl()
+        .args(["sim", "tube-run", "--quiet", "--mcap"])
+        .arg(&bad)
+        .arg("--json")
+        .arg(&j)
+        .arg("--csv")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("run.mcap"), "names the output: {stderr}");
+    assert_eq!(json(&j)["peg_inserted"], true);
+    assert!(std::fs::read_to_string(&csv).unwrap().lines().count() > 1000);
+}

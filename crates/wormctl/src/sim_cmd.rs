@@ -230,24 +230,44 @@ fn tube_run(a: TubeRunArgs) -> Result<()> {
     let mut report = serde_json::to_value(r).context("serialising the report")?;
     report["wall_time_s"] = wall.into();
     report["realtime_factor"] = rtf.into();
+    // Every output is attempted even if one fails, so one bad path loses no other result; the
+    // first failure is the command's error, any further ones are printed before it.
+    let mut failures = Vec::new();
+    let mut done = |p: &Path, r: Result<()>| -> Result<()> {
+        match r {
+            Ok(()) => writeln!(o, "wrote {}", p.display())?,
+            Err(e) => failures.push(e),
+        }
+        Ok(())
+    };
     if let Some(p) = &a.json {
-        let text = serde_json::to_string_pretty(&report)?;
-        std::fs::write(p, text + "\n").with_context(|| format!("cannot write {}", p.display()))?;
-        writeln!(o, "wrote {}", p.display())?;
+        let r = serde_json::to_string_pretty(&report)
+            .context("serialising the report")
+            .and_then(|text| {
+                std::fs::write(p, text + "\n")
+                    .with_context(|| format!("cannot write {}", p.display()))
+            });
+        done(p, r)?;
     }
     if let Some(p) = &a.mcap {
-        write_mcap(&out, &sc, &report, p)?;
-        writeln!(o, "wrote {}", p.display())?;
+        done(p, write_mcap(&out, &sc, &report, p))?;
     }
     if let Some(p) = &a.csv {
-        write_trace_csv(&out, p)?;
-        writeln!(o, "wrote {}", p.display())?;
+        done(p, write_trace_csv(&out, p))?;
     }
     if let Some(p) = &a.plot {
-        plot(&out, &sc, p)?;
-        writeln!(o, "wrote {}", p.display())?;
+        done(p, plot(&out, &sc, p))?;
     }
-    Ok(())
+    let mut failures = failures.into_iter();
+    match failures.next() {
+        None => Ok(()),
+        Some(first) => {
+            for e in failures {
+                eprintln!("error: {e:#}");
+            }
+            Err(first)
+        }
+    }
 }
 
 /// The trace as a ROS 2 MCAP recording (`softworm_record::WormRecorder`): per segment the
