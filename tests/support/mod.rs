@@ -4,6 +4,8 @@
 
 #![allow(dead_code)]
 
+mod python;
+
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -76,24 +78,9 @@ pub fn link_in(dir: &Path) -> String {
     dir.join("rig0").to_string_lossy().into_owned()
 }
 
-/// The Python interpreter that has the MCAP readers (`mcap`, `mcap-ros2-support`,
-/// `rosbags`): `SOFTWORM_PYTHON` (set by `tests/run-all`, which installs them with
-/// `tests/setup-python`), else `python3` if it has them. `None` only outside run-all.
+/// The interpreter with the MCAP readers (`mcap`, `mcap-ros2-support`, `rosbags`).
 pub fn python_with_mcap_readers() -> Option<String> {
-    let probe = |py: &str| {
-        Command::new(py)
-            .args(["-c", "import mcap, mcap_ros2, rosbags"])
-            .output()
-            .is_ok_and(|o| o.status.success())
-    };
-    if let Ok(py) = std::env::var("SOFTWORM_PYTHON") {
-        assert!(
-            probe(&py),
-            "SOFTWORM_PYTHON={py} cannot import mcap, mcap_ros2 and rosbags: run tests/setup-python"
-        );
-        return Some(py);
-    }
-    probe("python3").then(|| "python3".to_string())
+    python::python_with("mcap, mcap_ros2, rosbags")
 }
 
 /// Reads a recording with `tests/py/read_mcap.py` (Python `mcap` and `rosbags`), asserts the

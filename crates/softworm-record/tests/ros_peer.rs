@@ -9,26 +9,12 @@ use softworm_record::{
 use std::io::Write;
 use std::process::{Command, Stdio};
 
-/// `SOFTWORM_PYTHON` (set by `tests/run-all`, installed by `tests/setup-python`), else
-/// `python3` if it has rclpy; `None` only outside run-all.
+#[path = "../../../tests/support/python.rs"]
+mod python;
+
+/// The interpreter with rclpy and the message packages.
 fn python_with_rclpy() -> Option<String> {
-    let probe = |py: &str| {
-        Command::new(py)
-            .args([
-                "-c",
-                "import rclpy.serialization, sensor_msgs.msg, std_msgs.msg",
-            ])
-            .output()
-            .is_ok_and(|o| o.status.success())
-    };
-    if let Ok(py) = std::env::var("SOFTWORM_PYTHON") {
-        assert!(
-            probe(&py),
-            "SOFTWORM_PYTHON={py} cannot import rclpy and the message packages: run tests/setup-python"
-        );
-        return Some(py);
-    }
-    probe("python3").then(|| "python3".to_string())
+    python::python_with("rclpy.serialization, sensor_msgs.msg, std_msgs.msg")
 }
 
 fn item<M: RosMessage>(m: &M) -> serde_json::Value {
