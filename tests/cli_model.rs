@@ -2,7 +2,7 @@
 //! check exit codes, stdout, stderr and the files it writes.
 
 use softworm_formats::{SweepStatus, read_sweep_csv};
-use softworm_model::{Actuator, Numerics};
+use softworm_model::{Actuator, FitParameter, Numerics};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -456,4 +456,115 @@ fn every_shipped_actuator_sweeps() {
     // The paper's five characterisation actuators, the anchor example and the worm's four
     // segments.
     assert!(seen >= 10, "only {seen} actuator files found");
+}
+
+/// A rig-data folder whose samples come from the model with `mu_scale` times the declared
+/// shear modulus, a 0 -> 60 -> 0 kPa ramp at 10 Hz, and a deterministic +-1e-4 "camera"
+/// wobble on the stretches.
+fn synthetic_rig_data(dir: &Path, actuator: &str, mu_scale: f64) -> PathBuf {
+    use softworm_formats::{RigSample, SamplesCsvWriter, parse_actuator};
+    let folder = dir.join(format!("rig-{mu_scale}"));
+    std::fs::create_dir_all(&folder).unwrap();
+    let toml = std::fs::read_to_string(config(actuator)).unwrap();
+    std::fs::write(folder.join("actuator.toml"), &toml).unwrap();
+    let declared = parse_actuator(&toml).unwrap().params;
+    let mu = declared.get(FitParameter::ShearModulusPa);
+    let params = declared.with(FitParameter::ShearModulusPa, mu * mu_scale);
+    let act = Actuator::new(params, Numerics::default()).unwrap();
+    let mut w = SamplesCsvWriter::new(Vec::new()).unwrap();
+    for i in 0..=120u32 {
+        let p = 60e3 * f64::from(if i <= 60 { i } else { 120 - i }) / 60.0;
+        let r = act.solve(p).unwrap();
+        let wobble = 1e-4 * (f64::from(i) * 1.7).sin();
+        w.write(&RigSample {
+            time_s: f64::from(i) * 0.1,
+            pressure_cmd_pa: p,
+            pressure_pa: Some(p),
+            axial_stretch: Some(r.axial_stretch + wobble),
+            radial_stretch: (i % 7 != 0).then_some(r.radial_stretch - wobble),
+            twist_rad_per_m: Some(r.twist_rad_per_m),
+        })
+        .unwrap();
+    }
+    std::fs::write(folder.join("samples.csv"), w.into_inner().unwrap()).unwrap();
+    folder
+}
+
+#[test]
+fn compare_measures_the_residual_of_the_nominal_model_against_rig_data() {
+    let dir = tempfile::tempdir().unwrap();
+    let summary = |folder: &Path| -> serde_json::Value {
+        let json = folder.join("summary.json");
+        let csv = folder.join("residuals.csv");
+        let out = wormctl(&[
+            "model",
+            "compare",
+            "--rig-data",
+            path_str(folder),
+            "--json",
+            path_str(&json),
+            "--csv",
+            path_str(&csv),
+        ]);
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        assert!(
+            text(&out.stdout).contains("axial_stretch"),
+            "{}",
+            text(&out.stdout)
+        );
+        let rows = std::fs::read_to_string(&csv).unwrap().lines().count();
+        assert_eq!(rows, 122, "header + one row per sample");
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap()
+    };
+    // Data from the declared actuator itself: the residual is the wobble (RMS 0.7e-4).
+    let same = summary(&synthetic_rig_data(dir.path(), "paper-alpha-m3.toml", 1.0));
+    assert_eq!(same["samples"], 121);
+    let rms_same = same["rms"]["axial_stretch"].as_f64().unwrap();
+    assert!(rms_same > 5e-5 && rms_same < 1e-4, "{same}");
+    assert!(
+        same["rms"]["twist_rad_per_m"].as_f64().unwrap() < 1e-9,
+        "{same}"
+    );
+    // The gaps in radial_stretch are left out, not counted as zeros.
+    assert!(same["max_abs"]["radial_stretch"].as_f64().unwrap() <= 1.0001e-4);
+
+    // A 25 % stiffer elastomer than declared: a systematic residual far above the wobble,
+    // with the sign of an actuator that stretches less than the model says.
+    let stiff = summary(&synthetic_rig_data(dir.path(), "paper-alpha-m3.toml", 1.25));
+    let rms_stiff = stiff["rms"]["axial_stretch"].as_f64().unwrap();
+    assert!(rms_stiff > 20.0 * rms_same, "{stiff}");
+    assert!(
+        stiff["bias"]["axial_stretch"].as_f64().unwrap() < 0.0,
+        "{stiff}"
+    );
+}
+
+#[test]
+fn compare_refuses_bad_rig_data_naming_the_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let folder = synthetic_rig_data(dir.path(), "paper-alpha-m3.toml", 1.0);
+    let samples = folder.join("samples.csv");
+    let mut text_csv = std::fs::read_to_string(&samples).unwrap();
+    text_csv.push_str("99,10,10,abc,1,0\n");
+    std::fs::write(&samples, text_csv).unwrap();
+    let out = wormctl(&["model", "compare", "--rig-data", path_str(&folder)]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = text(&out.stderr);
+    assert!(
+        err.contains("line 123") && err.contains("axial_stretch"),
+        "{err}"
+    );
+
+    let out = wormctl(&[
+        "model",
+        "compare",
+        "--rig-data",
+        path_str(&dir.path().join("none")),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("actuator.toml"),
+        "{}",
+        text(&out.stderr)
+    );
 }

@@ -4,6 +4,7 @@
 //! [`ModelCommand`]; helpers shared by them (reading an actuator file, the pressure
 //! ramp, opening output files) are here.
 
+mod compare;
 mod design;
 mod fig2a;
 mod sweep;
@@ -35,6 +36,9 @@ pub enum ModelCommand {
     /// e.g. the most twist with |b/B - 1| < 2 %: the design-space exploration the paper
     /// does by hand.
     Design(design::DesignArgs),
+    /// Compare the nominal model with measured rig data (a folder with actuator.toml and
+    /// samples.csv): RMS residual, bias and largest miss per output.
+    Compare(compare::CompareArgs),
 }
 
 /// Runs one model command.
@@ -43,6 +47,7 @@ pub fn run(args: ModelArgs) -> Result<()> {
         ModelCommand::Sweep(a) => sweep::run(a),
         ModelCommand::Fig2a(a) => fig2a::run(a),
         ModelCommand::Design(a) => design::run(a),
+        ModelCommand::Compare(a) => compare::run(a),
     }
 }
 

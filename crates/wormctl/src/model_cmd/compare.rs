@@ -1,0 +1,278 @@
+//! `wormctl model compare`: the nominal model against measured rig data.
+//!
+//! The first step of closing the loop with data: the declared actuator, solved at each
+//! sample's pressure, against what the rig measured; per output the RMS residual, the bias
+//! and the largest miss. This is the "before" of a calibration, with no effect added.
+
+use super::{create_output, fixed};
+use crate::error::bad_input;
+use crate::plot::{self, Figure, Panel, Series};
+use anyhow::{Context, Result};
+use clap::{Args, ValueEnum};
+use softworm_formats::{RigSample, parse_rig_data};
+use softworm_model::{Actuator, Numerics, Response, SolveError};
+use std::io::Write;
+use std::path::PathBuf;
+
+/// Which pressure the model is solved at.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum PressureSource {
+    /// The measured manifold pressure (`pressure_kpa`), the commanded one where it is empty.
+    Measured,
+    /// The commanded pressure (`pressure_cmd_kpa`).
+    Commanded,
+}
+
+/// Arguments of `wormctl model compare`.
+#[derive(Debug, Args)]
+pub struct CompareArgs {
+    /// Rig-data folder: `actuator.toml` and `samples.csv` (shared/formats/README.md section 2).
+    #[arg(long, value_name = "DIR")]
+    rig_data: PathBuf,
+    /// The pressure the model is solved at.
+    #[arg(long, value_enum, default_value = "measured")]
+    pressure: PressureSource,
+    /// Write per-sample measured, model and residual values as CSV.
+    #[arg(long, value_name = "OUT.csv")]
+    csv: Option<PathBuf>,
+    /// Plot measured and model outputs against pressure (PNG).
+    #[arg(long, value_name = "OUT.png")]
+    plot: Option<PathBuf>,
+    /// Write the summary (RMS, bias, largest residual per output) as JSON.
+    #[arg(long, value_name = "OUT.json")]
+    json: Option<PathBuf>,
+}
+
+/// The three outputs the rig measures.
+const OUTPUTS: [&str; 3] = ["axial_stretch", "radial_stretch", "twist_rad_per_m"];
+
+fn measured(s: &RigSample, k: usize) -> Option<f64> {
+    [s.axial_stretch, s.radial_stretch, s.twist_rad_per_m][k]
+}
+
+fn modelled(r: &Response, k: usize) -> f64 {
+    [r.axial_stretch, r.radial_stretch, r.twist_rad_per_m][k]
+}
+
+/// Residual statistics of one output.
+#[derive(Clone, Copy, Debug, Default)]
+struct Stats {
+    n: usize,
+    sum: f64,
+    sum_sq: f64,
+    max_abs: f64,
+}
+
+impl Stats {
+    fn add(&mut self, r: f64) {
+        self.n += 1;
+        self.sum += r;
+        self.sum_sq += r * r;
+        self.max_abs = self.max_abs.max(r.abs());
+    }
+    fn rms(&self) -> Option<f64> {
+        (self.n > 0).then(|| (self.sum_sq / self.n as f64).sqrt())
+    }
+    fn bias(&self) -> Option<f64> {
+        (self.n > 0).then(|| self.sum / self.n as f64)
+    }
+}
+
+/// Runs the comparison.
+pub fn run(a: CompareArgs) -> Result<()> {
+    let read = |name: &str| {
+        let p = a.rig_data.join(name);
+        std::fs::read_to_string(&p)
+            .map_err(|e| bad_input(format!("cannot read {}: {e}", p.display())))
+    };
+    let data = parse_rig_data(&read("actuator.toml")?, &read("samples.csv")?)
+        .map_err(|e| bad_input(format!("{}: {e}", a.rig_data.display())))?;
+    for w in &data.actuator.warnings {
+        eprintln!("warning: actuator.toml: {w}");
+    }
+    if a.plot.is_some() {
+        plot::ensure_font()?;
+    }
+    let csv_out = a.csv.as_deref().map(create_output).transpose()?;
+    let actuator = Actuator::new(data.actuator.params.clone(), Numerics::default())
+        .map_err(|e| bad_input(format!("actuator.toml: the model rejects it: {e}")))?;
+
+    // Solve at every sample's pressure along one ascending path (continuation), then map
+    // back to sample order.
+    let pressure_of = |s: &RigSample| match a.pressure {
+        PressureSource::Measured => s.pressure_pa.unwrap_or(s.pressure_cmd_pa),
+        PressureSource::Commanded => s.pressure_cmd_pa,
+    };
+    // The model is for inflation: a slightly negative reading (sensor noise at rest) is 0.
+    let pressures: Vec<f64> = data
+        .samples
+        .iter()
+        .map(|s| pressure_of(s).max(0.0))
+        .collect();
+    let mut order: Vec<usize> = (0..pressures.len()).collect();
+    order.sort_by(|&i, &j| pressures[i].total_cmp(&pressures[j]));
+    let sorted: Vec<f64> = order.iter().map(|&i| pressures[i]).collect();
+    let solved = actuator.sweep(&sorted);
+    let mut results: Vec<Option<Result<Response, SolveError>>> = vec![None; pressures.len()];
+    for (k, &i) in order.iter().enumerate() {
+        results[i] = Some(solved[k]);
+    }
+
+    let mut stats = [Stats::default(); 3];
+    let mut no_equilibrium = 0usize;
+    let mut rows = Vec::with_capacity(pressures.len());
+    for (s, r) in data.samples.iter().zip(&results) {
+        let r = r.as_ref().and_then(|r| r.as_ref().ok());
+        if r.is_none() {
+            no_equilibrium += 1;
+        }
+        let mut cells = [(None, None); 3];
+        for (k, cell) in cells.iter_mut().enumerate() {
+            let m = measured(s, k);
+            let model = r.map(|r| modelled(r, k));
+            if let (Some(m), Some(model)) = (m, model) {
+                stats[k].add(m - model);
+            }
+            *cell = (m, model);
+        }
+        rows.push(cells);
+    }
+
+    let mut out = std::io::stdout().lock();
+    writeln!(
+        out,
+        "{} samples from {} ({} pressure); nominal model: {}",
+        data.samples.len(),
+        a.rig_data.display(),
+        match a.pressure {
+            PressureSource::Measured => "measured",
+            PressureSource::Commanded => "commanded",
+        },
+        data.actuator
+            .file
+            .name
+            .as_deref()
+            .unwrap_or("the declared actuator")
+    )?;
+    writeln!(
+        out,
+        "{:<16} {:>8} {:>12} {:>12} {:>12}",
+        "output", "samples", "rms", "bias", "max |res|"
+    )?;
+    for (k, st) in stats.iter().enumerate() {
+        let show = |v: Option<f64>| v.map_or("-".to_string(), |v| fixed(v, 6));
+        writeln!(
+            out,
+            "{:<16} {:>8} {:>12} {:>12} {:>12}",
+            OUTPUTS[k],
+            st.n,
+            show(st.rms()),
+            show(st.bias()),
+            show((st.n > 0).then_some(st.max_abs))
+        )?;
+    }
+    if no_equilibrium > 0 {
+        writeln!(
+            out,
+            "{no_equilibrium} samples at pressures where the model has no stable equilibrium (left out)"
+        )?;
+    }
+
+    if let (Some(path), Some(mut w)) = (&a.csv, csv_out) {
+        let opt = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
+        (|| -> std::io::Result<()> {
+            writeln!(
+                w,
+                "time_s,pressure_kpa,{}",
+                OUTPUTS
+                    .iter()
+                    .map(|o| format!("{o}_measured,{o}_model,{o}_residual"))
+                    .collect::<Vec<_>>()
+                    .join(",")
+            )?;
+            for ((s, p), cells) in data.samples.iter().zip(&pressures).zip(&rows) {
+                write!(w, "{},{}", s.time_s, p / 1e3)?;
+                for (m, model) in cells {
+                    let res = m.zip(*model).map(|(m, model)| m - model);
+                    write!(w, ",{},{},{}", opt(*m), opt(*model), opt(res))?;
+                }
+                writeln!(w)?;
+            }
+            w.flush()
+        })()
+        .with_context(|| format!("cannot write {}", path.display()))?;
+        writeln!(out, "wrote {}", path.display())?;
+    }
+    if let Some(path) = &a.json {
+        let per = |f: &dyn Fn(&Stats) -> Option<f64>| {
+            serde_json::Value::Object(
+                OUTPUTS
+                    .iter()
+                    .zip(&stats)
+                    .map(|(o, s)| (o.to_string(), f(s).into()))
+                    .collect(),
+            )
+        };
+        let v = serde_json::json!({
+            "samples": data.samples.len(),
+            "pressure_source": format!("{:?}", a.pressure).to_lowercase(),
+            "rms": per(&|s| s.rms()),
+            "bias": per(&|s| s.bias()),
+            "max_abs": per(&|s| (s.n > 0).then_some(s.max_abs)),
+            "samples_without_equilibrium": no_equilibrium,
+        });
+        std::fs::write(path, serde_json::to_string_pretty(&v)? + "\n")
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        writeln!(out, "wrote {}", path.display())?;
+    }
+    if let Some(path) = &a.plot {
+        let panel = |k: usize, title: &str, y_label: &str| {
+            let points = |which: usize| -> Vec<(f64, f64)> {
+                pressures
+                    .iter()
+                    .zip(&rows)
+                    .filter_map(|(p, c)| {
+                        let v = if which == 0 { c[k].0 } else { c[k].1 };
+                        v.map(|v| (p / 1e3, v))
+                    })
+                    .collect()
+            };
+            let mut model = points(1);
+            model.sort_by(|a, b| a.0.total_cmp(&b.0));
+            Panel {
+                title: title.to_owned(),
+                x_label: "pressure [kPa]".to_owned(),
+                y_label: y_label.to_owned(),
+                series: vec![
+                    Series {
+                        label: "measured".to_owned(),
+                        points: points(0),
+                        color: None,
+                    },
+                    Series {
+                        label: "nominal model".to_owned(),
+                        points: model,
+                        color: None,
+                    },
+                ],
+                markers: true,
+                vertical_lines: Vec::new(),
+                x_range: None,
+            }
+        };
+        let fig = Figure {
+            title: format!("{}: rig data vs nominal model", a.rig_data.display()),
+            panels: vec![
+                panel(0, "axial stretch", "λz = l/L [-]"),
+                panel(1, "radial stretch", "b/B [-]"),
+                panel(2, "twist", "twist [rad/m]"),
+            ],
+            columns: 3,
+            panel_size_px: (520, 420),
+            legend_title: Some("rig data".to_owned()),
+        };
+        plot::render_png(&fig, path)?;
+        writeln!(out, "wrote {}", path.display())?;
+    }
+    Ok(())
+}
