@@ -91,7 +91,9 @@ fn too_wide_a_tube_and_injected_faults_are_reported() {
         .arg(&j)
         .output()
         .unwrap();
-    assert!(out.status.success());
+    // Exit 3: the program worked, the robot did not (outputs written all the same).
+    assert_eq!(out.status.code(), Some(3));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("did not insert the prongs"));
     let v = json(&j);
     assert_eq!(v["reached_end"], false);
     assert_eq!(v["vented_at_end"], true);
@@ -111,7 +113,8 @@ fn too_wide_a_tube_and_injected_faults_are_reported() {
         .arg(&j)
         .output()
         .unwrap();
-    assert!(out.status.success());
+    assert_eq!(out.status.code(), Some(3));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("sensor dropout on extender"));
     let v = json(&j);
     assert_eq!(v["fault_kinds"][0], "sensor_dropout");
     assert_eq!(v["vented_at_end"], true);

@@ -90,6 +90,9 @@ pub struct GaitConfig {
     pub min_supply_pa: f64,
     /// A reading this far above the segment's limit vents everything (Pa).
     pub over_pressure_margin_pa: f64,
+    /// Over-pressure and supply loss count once this many consecutive readings show them,
+    /// so that a single corrupted or spiking sample does not vent the worm (>= 1).
+    pub confirm_samples: u32,
     /// Distance the prong tips must travel to reach the end plate, as far as it is known (m).
     pub route_length_m: f64,
     /// Allowed excess over `route_length_m` before "end not found" (fraction).
@@ -128,6 +131,7 @@ impl Default for GaitConfig {
             leak_margin_pa: 0.8e3,
             min_supply_pa: 120e3,
             over_pressure_margin_pa: 10e3,
+            confirm_samples: 2,
             route_length_m: 0.23,
             route_margin: 0.5,
             hole_offset_estimate_rad: (-30f64).to_radians(),
@@ -186,6 +190,12 @@ impl GaitConfig {
             return Err(crate::PlanError::InvalidConfig {
                 field: "hole_offset_estimate_rad / hole_offset_tolerance_rad",
                 value: self.hole_offset_tolerance_rad,
+            });
+        }
+        if self.confirm_samples < 1 {
+            return Err(crate::PlanError::InvalidConfig {
+                field: "confirm_samples (must be >= 1)",
+                value: self.confirm_samples as f64,
             });
         }
         if self.frozen_after_samples < 3 {

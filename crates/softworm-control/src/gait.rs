@@ -152,6 +152,8 @@ struct Channel {
     last_valid_s: f64,
     last_time_s: Option<f64>,
     identical: u32,
+    /// Consecutive readings above the over-pressure threshold.
+    over_readings: u32,
     goal: Goal,
     held: bool,
     below_since_s: Option<f64>,
@@ -198,6 +200,8 @@ pub struct Controller {
     fault: Option<Fault>,
     tip_contact: bool,
     supply_pa: Option<f64>,
+    /// Consecutive supply readings below the minimum.
+    supply_low_readings: u32,
     touch_pa: f64,
     push_pa: f64,
     tip_ref_m: f64,
@@ -227,6 +231,7 @@ impl Controller {
                     last_valid_s: 0.0,
                     last_time_s: None,
                     identical: 0,
+                    over_readings: 0,
                     goal: Goal::Vent,
                     held: false,
                     below_since_s: None,
@@ -260,6 +265,7 @@ impl Controller {
             fault,
             tip_contact: false,
             supply_pa: None,
+            supply_low_readings: 0,
             touch_pa: 0.0,
             push_pa: 0.0,
             tip_ref_m: 0.0,
@@ -390,7 +396,15 @@ impl Controller {
     fn ingest(&mut self, s: &Sample, now_s: f64) {
         self.tip_contact = s.tip_contact;
         self.supply_pa = s.supply_pa;
+        if let Some(sup) = s.supply_pa {
+            self.supply_low_readings = if sup < self.gait.min_supply_pa {
+                self.supply_low_readings.saturating_add(1)
+            } else {
+                0
+            };
+        }
         let tau = self.gait.monitor_filter_s;
+        let over_margin_pa = self.gait.over_pressure_margin_pa;
         for c in &mut self.ch {
             if c.channel >= MAX_CHANNELS {
                 continue;
@@ -411,6 +425,11 @@ impl Controller {
                 v
             } else {
                 c.filt_pa + a * (v - c.filt_pa)
+            };
+            c.over_readings = if v > c.max_pa + over_margin_pa {
+                c.over_readings.saturating_add(1)
+            } else {
+                0
             };
             c.meas_pa = Some(v);
             c.last_time_s = Some(s.time_s);
@@ -435,8 +454,10 @@ impl Controller {
                     value_kpa: c.meas_pa.unwrap_or(0.0) / 1e3,
                 });
             }
+            // Confirmed by consecutive readings: one corrupted or spiking sample (an SLCAN
+            // link has no checksum) must not vent the worm.
             if let Some(m) = c.meas_pa
-                && m > c.max_pa + g.over_pressure_margin_pa
+                && c.over_readings >= g.confirm_samples
             {
                 return Some(Fault::OverPressure {
                     segment: c.name.clone(),
@@ -451,7 +472,7 @@ impl Controller {
             .any(|c| matches!(c.goal, Goal::Hold(t) if t > 0.0));
         if let Some(sup) = self.supply_pa
             && inflating
-            && sup < g.min_supply_pa
+            && self.supply_low_readings >= g.confirm_samples
         {
             return Some(Fault::SupplyLost {
                 supply_kpa: sup / 1e3,

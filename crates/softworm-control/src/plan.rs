@@ -59,7 +59,7 @@ pub enum PlanError {
     },
     /// The extender cannot give the wanted stroke.
     #[error(
-        "extender {segment} cannot give a {stroke_mm:.2} mm stroke below its {limit_kpa:.0} kPa limit: {source}"
+        "{segment} cannot give a {stroke_mm:.2} mm stroke below its {limit_kpa:.0} kPa limit: {source}"
     )]
     Stroke {
         /// Segment name.
@@ -73,7 +73,7 @@ pub enum PlanError {
     },
     /// An anchor cannot hold the push: usually the tube is too wide.
     #[error(
-        "{segment} cannot hold {force_n:.2} N (extender push {push_n:.2} N x safety {safety}) in a {tube_mm:.1} mm tube below its {limit_kpa:.0} kPa limit: the tube is too wide for this anchor or its pressure limit too low ({source})"
+        "{segment} cannot hold {force_n:.2} N (extender push {push_n:.2} N x safety {safety}) in a {tube_mm:.1} mm tube below its {limit_kpa:.0} kPa limit: the tube is too wide for this anchor or its pressure limit too low (holding the {push_n:.2} N push at friction / {safety}: {source})"
     )]
     CannotAnchor {
         /// Segment name.

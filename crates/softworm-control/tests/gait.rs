@@ -241,6 +241,38 @@ fn each_fault_is_detected_named_and_vented() {
     assert!(f.to_string().contains("rear anchor"));
 }
 
+/// One reading far above the limit (a corrupted frame on a link without a checksum, a
+/// spike) does not vent the worm; the same reading twice in a row does. Likewise a single
+/// supply reading of 0.
+#[test]
+fn a_single_wild_reading_is_not_a_fault_but_a_repeated_one_is() {
+    let spike = |repeats: u32, supply: bool| {
+        let mut r = Run::new(6.5e-3);
+        r.run_for(3.0, |_| {});
+        assert_eq!(r.ctl.mode(), Mode::Running);
+        for _ in 0..repeats {
+            let mut s = r.rig.sample();
+            if supply {
+                s.supply_pa = Some(0.0);
+            } else {
+                s.pressure_pa[0] = Some(260e3);
+            }
+            let cmd = r.ctl.step(r.rig.t, Some(&s));
+            r.rig.advance(&cmd, 1e-3);
+        }
+        r.run_for(0.5, |_| {});
+        (r.ctl.mode(), r.ctl.status().fault)
+    };
+    assert_eq!(spike(1, false).0, Mode::Running);
+    let (mode, fault) = spike(2, false);
+    assert_eq!(mode, Mode::Faulted);
+    assert_eq!(fault.unwrap().kind(), "over_pressure");
+    assert_eq!(spike(1, true).0, Mode::Running);
+    let (mode, fault) = spike(2, true);
+    assert_eq!(mode, Mode::Faulted);
+    assert_eq!(fault.unwrap().kind(), "supply_lost");
+}
+
 #[test]
 fn pause_holds_resume_continues_stop_vents() {
     let mut r = Run::new(6.5e-3);

@@ -271,12 +271,31 @@ pub fn parse_actuator(text: &str) -> Result<ParsedActuator, ActuatorError> {
     };
     // serde_ignored reports unknown keys; serde_path_to_error tells which field a type
     // error is in (toml's message alone says only "invalid type: ...").
-    let file: ActuatorFile =
-        serde_path_to_error::deserialize(serde_ignored::Deserializer::new(de, &mut on_ignored))
-            .map_err(|e| {
-                let path = error_path(e.path());
-                toml_error(text, e.inner(), &path)
-            })?;
+    let parsed: Result<ActuatorFile, _> =
+        serde_path_to_error::deserialize(serde_ignored::Deserializer::new(de, &mut on_ignored));
+    let file = match parsed {
+        Ok(f) => f,
+        Err(e) => {
+            let mut err = toml_error(text, e.inner(), &error_path(e.path()));
+            // A missing key next to an unknown one is usually a typo: say both.
+            if let ActuatorError::Syntax { message, .. } = &mut err {
+                let unknown: Vec<String> = warnings
+                    .iter()
+                    .filter_map(|w| match w {
+                        ActuatorWarning::UnknownKey { path } => Some(format!("`{path}`")),
+                        _ => None,
+                    })
+                    .collect();
+                if !unknown.is_empty() {
+                    message.push_str(&format!(
+                        " (unknown key {} in the file: a typo?)",
+                        unknown.join(", ")
+                    ));
+                }
+            }
+            return Err(err);
+        }
+    };
     let params = file.to_params()?;
     warnings.extend(file.material.unused_keys());
     Ok(ParsedActuator {
@@ -808,6 +827,19 @@ inner_radius_mm = 9.0
             }
             e => panic!("not mooney-rivlin: {e:?}"),
         }
+    }
+
+    #[test]
+    fn a_missing_key_next_to_an_unknown_one_suggests_the_typo() {
+        let text = "[geometry]\ninner_radius_mm = 3\nwall_mm = 1\nlength_mm = 25\n\
+                    [material]\nmodel = \"neo-hookean\"\nshear_modulus_kp = 240\n\
+                    [[fibers]]\nangle_deg = 70\n";
+        let e = parse_actuator(text).unwrap_err().to_string();
+        assert!(
+            e.contains("shear_modulus_kpa is required")
+                && e.contains("unknown key `material.shear_modulus_kp`"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -113,7 +113,8 @@ pub enum InverseError {
     NoTube,
     /// No pressure in `[0, max]` on the stable branch gives the target.
     #[error(
-        "{what} = {target} is not reachable below {max_pressure_pa:.0} Pa on the stable branch (reachable: {reachable_min:.6} to {reachable_max:.6})"
+        "{what} = {target:.6} is not reachable below {:.1} kPa on the stable branch (reachable: {reachable_min:.6} to {reachable_max:.6})",
+        .max_pressure_pa / 1e3
     )]
     Unreachable {
         /// Which quantity.

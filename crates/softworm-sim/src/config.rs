@@ -208,9 +208,16 @@ pub fn load_scenario(
             match v {
                 None => Ok(None),
                 Some(x) if x.is_finite() && x >= min && x <= max => Ok(Some(x)),
+                // Open-ended bounds read as words, not as 300-digit numbers.
                 Some(x) => Err(bad(
                     field,
-                    format!("must be a number in [{min}, {max}], got {x}"),
+                    if min == f64::MIN_POSITIVE && max == f64::MAX {
+                        format!("must be a number > 0, got {x}")
+                    } else if max == f64::MAX {
+                        format!("must be a number >= {min}, got {x}")
+                    } else {
+                        format!("must be a number in [{min}, {max}], got {x}")
+                    },
                 )),
             }
         };

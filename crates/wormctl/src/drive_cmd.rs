@@ -156,7 +156,8 @@ pub fn run(a: DriveArgs) -> Result<()> {
         }
         if t.elapsed() > Duration::from_secs(5) {
             anyhow::bail!(
-                "no board answered on {} within 5 s ({})",
+                "no board answered on {} within 5 s ({}); check that --transport matches the \
+                 board (serial frames or SLCAN) and that it is powered and connected",
                 a.device,
                 rig.state()
             );
@@ -189,7 +190,7 @@ pub fn run(a: DriveArgs) -> Result<()> {
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos() as u64);
     let mut out = std::io::stdout().lock();
-    writeln!(out, "connected to {} ({})", a.device, rig.state())?;
+    writeln!(out, "connected to {}", a.device)?;
     let mut ctl = Controller::new(&sc.segments, sc.gait.clone());
     let t0 = Instant::now();
     ctl.request(Request::Start, 0.0);
@@ -272,14 +273,14 @@ pub fn run(a: DriveArgs) -> Result<()> {
     }
     writeln!(
         out,
-        "  link: {} frames in, {} CRC / {} framing errors, {} retries, {} disconnects; Ack p50 {:?}, p99 {:?}",
+        "  link: {} frames in, {} CRC / {} framing errors, {} retries, {} disconnects; Ack p50 {}, p99 {}",
         stats.link.frames_received,
         stats.link.crc_errors,
         stats.link.framing_errors,
         stats.retries,
         stats.disconnects,
-        stats.ack_latency.p50,
-        stats.ack_latency.p99
+        latency(stats.ack_latency.p50),
+        latency(stats.ack_latency.p99)
     )?;
     rt.block_on(driver.shutdown());
     if let (Some((tx, handle)), Some(p)) = (recorder, &a.mcap) {
@@ -312,5 +313,15 @@ pub fn run(a: DriveArgs) -> Result<()> {
             )?;
         }
     }
-    Ok(())
+    match &st.fault {
+        Some(f) => Err(crate::error::run_failed(format!("the gait faulted: {f}"))),
+        None => Ok(()),
+    }
+}
+
+/// A latency for the summary: "0.17 ms", or "-" before any Ack.
+fn latency(d: Option<Duration>) -> String {
+    d.map_or("-".to_string(), |d| {
+        format!("{:.2} ms", d.as_secs_f64() * 1e3)
+    })
 }

@@ -1,9 +1,12 @@
-//! The two kinds of failure the command line tells apart by exit code.
+//! The kinds of failure the command line tells apart by exit code.
 //!
 //! Anything the user can fix in what they gave us (arguments, input files, configuration
-//! such as `SOFTWORM_FONT`) exits with code 2; every other failure (the solver, writing
-//! outputs, a missing system font) exits with 1. Code that finds bad input wraps the
-//! message with [`bad_input`]; `main` looks for that marker anywhere in the error chain.
+//! such as `SOFTWORM_FONT`) exits with code 2. A run that worked as a program but not as a
+//! robot (a simulated or driven gait that faulted, a tube run that did not insert the
+//! prongs) exits with 3, after writing all its outputs, so a script can tell it from
+//! success. Every other failure (the solver, writing outputs, a missing system font) exits
+//! with 1. Code wraps the message with [`bad_input`] or [`run_failed`]; `main` looks for the
+//! marker anywhere in the error chain.
 
 use std::fmt;
 
@@ -11,6 +14,25 @@ use std::fmt;
 pub const EXIT_BAD_INPUT: u8 = 2;
 /// Exit code for any other failure.
 pub const EXIT_FAILURE: u8 = 1;
+/// Exit code for a run that ended without doing its job (faulted, not inserted).
+pub const EXIT_RUN_FAILED: u8 = 3;
+
+/// Marker error: the run completed as a program but the robot did not do its job.
+#[derive(Debug)]
+pub struct RunFailed(pub String);
+
+impl fmt::Display for RunFailed {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for RunFailed {}
+
+/// An [`anyhow::Error`] marked as a failed run.
+pub fn run_failed(message: impl Into<String>) -> anyhow::Error {
+    anyhow::Error::new(RunFailed(message.into()))
+}
 
 /// Marker error: the user's input or configuration is wrong.
 #[derive(Debug)]
@@ -33,6 +55,8 @@ pub fn bad_input(message: impl Into<String>) -> anyhow::Error {
 pub fn exit_code(error: &anyhow::Error) -> u8 {
     if error.chain().any(|e| e.is::<BadInput>()) {
         EXIT_BAD_INPUT
+    } else if error.chain().any(|e| e.is::<RunFailed>()) {
+        EXIT_RUN_FAILED
     } else {
         EXIT_FAILURE
     }

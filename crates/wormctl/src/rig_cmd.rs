@@ -220,6 +220,15 @@ pub fn run(args: RigArgs) -> Result<()> {
             ));
         }
     }
+    if args.transport == Transport::Slcan && faults.corrupt_byte_prob > 0.0 {
+        // Serial frames carry a CRC; SLCAN lines carry none, so a flipped bit that leaves a
+        // valid hex digit reaches the other side as a wrong value (a set-point, a reading).
+        eprintln!(
+            "warning: SLCAN has no checksum: corrupted bytes that stay valid hex arrive as \
+             wrong values on both sides; corrupt:P tests that exposure, not a link softworm \
+             can protect (a USB adapter's own CRC makes it rare in practice)"
+        );
+    }
     let board = VirtualBoard::paper_worm(cfg, &faults).context("cannot build the plant")?;
 
     let stop = Arc::new(AtomicBool::new(false));

@@ -44,8 +44,8 @@ pub struct TubeRunArgs {
     #[arg(long)]
     tube_diameter_mm: Option<f64>,
     /// Inject a fault, repeatable: KIND:SEGMENT:AT_S, e.g. `leak:rear-anchor:20`
-    /// (kinds: leak, stuck-valve, sensor-dropout, sensor-freeze, supply-loss; supply-loss
-    /// takes `-` for the segment).
+    /// (kinds: leak, stuck-valve, sensor-dropout, sensor-freeze, supply-loss; the supply is
+    /// no segment's: `supply-loss:AT_S` or `supply-loss:-:AT_S`).
     #[arg(long = "fault")]
     faults: Vec<String>,
     /// Write the summary as JSON.
@@ -106,15 +106,38 @@ fn scenario(a: &TubeRunArgs) -> Result<Scenario> {
                 "--tube-diameter-mm must be a positive number, got {d}"
             )));
         }
+        let widest_m = sc
+            .segments
+            .iter()
+            .map(|s| s.actuator.geometry.inner_radius_m + s.actuator.geometry.wall_m)
+            .fold(0.0, f64::max);
+        if d / 2e3 < widest_m {
+            return Err(bad_input(format!(
+                "--tube-diameter-mm {d}: the tube is narrower than the worm (outer diameter \
+                 {:.1} mm), which could not enter it",
+                2e3 * widest_m
+            )));
+        }
         sc.plant.route.inner_radius_m = d / 2e3;
     }
     for f in &a.faults {
         let parts: Vec<&str> = f.split(':').collect();
-        let [kind, seg, at] = parts[..] else {
-            return Err(bad_input(format!(
-                "--fault {f:?}: write KIND:SEGMENT:AT_S, e.g. leak:rear-anchor:20"
-            )));
+        let (kind, seg, at) = match parts[..] {
+            [kind, seg, at] => (kind, seg, at),
+            // The supply is not a segment's: `supply-loss:AT_S` is enough.
+            ["supply-loss", at] => ("supply-loss", "-", at),
+            _ => {
+                return Err(bad_input(format!(
+                    "--fault {f:?}: write KIND:SEGMENT:AT_S, e.g. leak:rear-anchor:20 \
+                     (supply-loss:AT_S for the supply)"
+                )));
+            }
         };
+        if kind == "supply-loss" && seg != "-" {
+            return Err(bad_input(format!(
+                "--fault {f:?}: supply-loss is not a segment's fault; write supply-loss:{at}"
+            )));
+        }
         let k = fault_kind(kind, DEFAULT_LEAK_DM3_PER_S_BAR).ok_or_else(|| {
             bad_input(format!(
                 "--fault {f:?}: unknown kind {kind:?} (known: {})",
@@ -135,6 +158,12 @@ fn scenario(a: &TubeRunArgs) -> Result<Scenario> {
         } else {
             segment_index(&sc, seg).ok_or_else(|| bad_input(format!("--fault {f:?}: no segment {seg:?} (use a name or rear-anchor, extender, front-anchor, twister)")))?
         };
+        if at_s > sc.max_sim_time_s {
+            eprintln!(
+                "warning: --fault {f}: {at_s} s is after the run's {} s time limit; it will not happen",
+                sc.max_sim_time_s
+            );
+        }
         sc.plant.faults.push(FaultSpec {
             at_time_s: at_s,
             channel,
@@ -259,14 +288,23 @@ fn tube_run(a: TubeRunArgs) -> Result<()> {
         done(p, plot(&out, &sc, p))?;
     }
     let mut failures = failures.into_iter();
-    match failures.next() {
-        None => Ok(()),
-        Some(first) => {
-            for e in failures {
-                eprintln!("error: {e:#}");
-            }
-            Err(first)
+    if let Some(first) = failures.next() {
+        for e in failures {
+            eprintln!("error: {e:#}");
         }
+        return Err(first);
+    }
+    if r.peg_inserted {
+        Ok(())
+    } else {
+        let why = if r.faults.is_empty() {
+            format!("ended {} without a fault (time limit?)", r.final_mode)
+        } else {
+            r.faults.join("; ")
+        };
+        Err(crate::error::run_failed(format!(
+            "the run did not insert the prongs: {why}"
+        )))
     }
 }
 
