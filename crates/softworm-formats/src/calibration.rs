@@ -217,7 +217,7 @@ impl CalibrationReport {
 mod tests {
     use super::*;
 
-    /// The example of `shared/formats/README.md`, section 4 (with its `"..."` placeholders
+    /// The example of `docs/formats.md`, section 4 (with its `"..."` placeholders
     /// spelled out).
     const EXAMPLE: &str = r#"{
       "format": "calibration-report/1",

@@ -1,7 +1,7 @@
 //! The interchange formats at the softworm project's boundary.
 //!
 //! **Owns**: the files that cross the project's boundary, exactly as
-//! `shared/formats/README.md` specifies them, and their conversion to and from the
+//! `docs/formats.md` specifies them, and their conversion to and from the
 //! model's SI types:
 //! - [`actuator`]: the actuator description `actuator.toml` (section 1), parsed into
 //!   [`softworm_model::ActuatorParams`] with one-line errors that name the field in file

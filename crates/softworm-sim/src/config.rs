@@ -3,7 +3,7 @@
 //! Every key is optional and overrides the default scenario ([`Scenario::paper_worm`]);
 //! unknown keys are errors (a typo in a robot configuration must not pass silently).
 //! Segments refer to actuator descriptions in the interchange format
-//! (`shared/formats` section 1), so a characterised segment can be copied in. The shipped
+//! (`docs/formats.md` section 1), so a characterised segment can be copied in. The shipped
 //! `config/worm.toml` spells out every default.
 
 use crate::scenario::Scenario;

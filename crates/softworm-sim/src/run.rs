@@ -71,9 +71,10 @@ pub struct RunReport {
     pub max_commanded_pa: [f64; 4],
     /// Each segment's limit (Pa).
     pub limit_pa: [f64; 4],
-    /// Anchor slips per segment (plant truth).
+    /// Episodes per segment in which it slid along the wall while gripping (plant truth).
     pub slips: [u32; 4],
-    /// Stalls per segment (plant truth).
+    /// Episodes per segment in which its length change could move neither end of the body,
+    /// so its shape lagged the pressure (plant truth).
     pub stalls: [u32; 4],
     /// The pressures the controller chose from the model.
     pub plan: Option<PlanReport>,

@@ -239,7 +239,16 @@ fn tube_run(a: TubeRunArgs) -> Result<()> {
         "  insertion     {} twist angle(s) tried",
         r.insertion_attempts
     )?;
-    writeln!(o, "  slips/stalls  {:?} / {:?}", r.slips, r.stalls)?;
+    if let Some(t) = r.end_reached_at_s {
+        writeln!(o, "  end plate     touched at {t:.1} s")?;
+    }
+    // Slips: a gripping segment slid along the wall; stalls: a length change moved neither
+    // end of the body (both per segment, rear to front).
+    writeln!(
+        o,
+        "  slips/stalls  {:?} / {:?} (per segment: slid while gripping / could not move)",
+        r.slips, r.stalls
+    )?;
     writeln!(o, "  wall time     {:.3} s ({:.0} x real time)", wall, rtf)?;
     for f in &r.faults {
         writeln!(o, "  FAULT         {f}")?;
@@ -351,7 +360,7 @@ fn write_trace_csv(out: &Outcome, path: &Path) -> Result<()> {
     );
     writeln!(
         w,
-        "time_s,rear_mm,tip_mm,cavity1_kpa,cavity2_kpa,cavity3_kpa,cavity4_kpa,measured1_kpa,measured2_kpa,measured3_kpa,measured4_kpa,commanded1_kpa,commanded2_kpa,commanded3_kpa,commanded4_kpa,stage,tip_contact"
+        "time_s,rear_mm,tip_mm,cavity1_kpa,cavity2_kpa,cavity3_kpa,cavity4_kpa,measured1_kpa,measured2_kpa,measured3_kpa,measured4_kpa,commanded1_kpa,commanded2_kpa,commanded3_kpa,commanded4_kpa,stage,tip_contact,stage_name"
     )?;
     for r in &out.trace {
         let f = |x: f64| {
@@ -363,7 +372,7 @@ fn write_trace_csv(out: &Outcome, path: &Path) -> Result<()> {
         };
         writeln!(
             w,
-            "{:.3},{:.4},{:.4},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{:.3},{:.4},{:.4},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.time_s,
             r.rear_m * 1e3,
             r.tip_m * 1e3,
@@ -380,7 +389,8 @@ fn write_trace_csv(out: &Outcome, path: &Path) -> Result<()> {
             f(r.commanded_pa[2]),
             f(r.commanded_pa[3]),
             r.stage,
-            r.tip_contact as u8
+            r.tip_contact as u8,
+            softworm_control::Stage::from_code(r.stage).name()
         )?;
     }
     w.flush()?;

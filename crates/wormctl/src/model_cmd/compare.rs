@@ -1,8 +1,8 @@
 //! `wormctl model compare`: the nominal model against measured rig data.
 //!
 //! The first step of closing the loop with data: the declared actuator, solved at each
-//! sample's pressure, against what the rig measured; per output the RMS residual, the bias
-//! and the largest miss. This is the "before" of a calibration, with no effect added.
+//! sample's pressure, against what the rig measured; per output the RMS residual
+//! (measured minus model), the bias and the largest miss. This is the "before" of a calibration, with no effect added.
 
 use super::{create_output, fixed};
 use crate::error::bad_input;
@@ -26,7 +26,7 @@ pub enum PressureSource {
 /// Arguments of `wormctl model compare`.
 #[derive(Debug, Args)]
 pub struct CompareArgs {
-    /// Rig-data folder: `actuator.toml` and `samples.csv` (shared/formats/README.md section 2).
+    /// Rig-data folder: `actuator.toml` and `samples.csv` (docs/formats.md section 2).
     #[arg(long, value_name = "DIR")]
     rig_data: PathBuf,
     /// The pressure the model is solved at.
@@ -154,6 +154,7 @@ pub fn run(a: CompareArgs) -> Result<()> {
             .as_deref()
             .unwrap_or("the declared actuator")
     )?;
+    writeln!(out, "residual = measured - model")?;
     writeln!(
         out,
         "{:<16} {:>8} {:>12} {:>12} {:>12}",

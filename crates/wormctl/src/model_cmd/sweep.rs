@@ -15,7 +15,7 @@ use std::path::PathBuf;
 /// Arguments of `wormctl model sweep`.
 #[derive(Debug, Args)]
 pub struct SweepArgs {
-    /// Actuator description (TOML, see shared/formats/README.md section 1).
+    /// Actuator description (TOML, see docs/formats.md section 1).
     #[arg(long, value_name = "FILE.toml")]
     actuator: PathBuf,
     /// Highest gauge pressure (kPa). The paper went to 62.05 kPa (9 psi).
@@ -24,7 +24,7 @@ pub struct SweepArgs {
     /// Number of pressure increments: the sweep has STEPS + 1 points from 0 to the maximum.
     #[arg(long, value_name = "STEPS", default_value = "9", value_parser = parse_steps, allow_negative_numbers = true)]
     steps: usize,
-    /// Write the sweep as CSV (shared/formats/README.md section 3).
+    /// Write the sweep as CSV (docs/formats.md section 3).
     #[arg(long, value_name = "OUT.csv")]
     csv: Option<PathBuf>,
     /// Plot axial stretch, radial stretch and twist against pressure to a PNG.
