@@ -99,12 +99,21 @@ pub(crate) fn parse_positive_kpa(s: &str) -> Result<f64, String> {
         .trim()
         .parse()
         .map_err(|_| format!("not a number: {s:?}"))?;
-    if v.is_finite() && v > 0.0 {
+    if v.is_finite() && v > 0.0 && v <= MAX_MODEL_KPA {
         Ok(v)
+    } else if v > MAX_MODEL_KPA {
+        // Far beyond any elastomer actuator's burst pressure: the equilibria there are
+        // mathematics, not a prediction.
+        Err(format!(
+            "{s} kPa is beyond what the model is meant for (at most {MAX_MODEL_KPA} kPa; elastomer actuators burst at hundreds)"
+        ))
     } else {
         Err(format!("must be a finite pressure > 0 kPa, got {s}"))
     }
 }
+
+/// Highest pressure a model command accepts (kPa).
+pub(crate) const MAX_MODEL_KPA: f64 = 10_000.0;
 
 /// Parses a number of pressure increments, 1 to 10000 (for `--steps`).
 pub(crate) fn parse_steps(s: &str) -> Result<usize, String> {
@@ -143,7 +152,7 @@ mod tests {
     #[test]
     fn argument_checks() {
         assert_eq!(parse_positive_kpa("62"), Ok(62.0));
-        for bad in ["-1", "0", "nan", "inf", "x"] {
+        for bad in ["-1", "0", "nan", "inf", "x", "1e6"] {
             assert!(parse_positive_kpa(bad).is_err(), "{bad}");
         }
         assert_eq!(parse_steps("9"), Ok(9));
