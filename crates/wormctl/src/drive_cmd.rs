@@ -10,7 +10,7 @@ use softworm_drivers::{
     Transport,
 };
 use softworm_firmware_proto::NodeId;
-use softworm_hal::{Command, PressureRig};
+use softworm_hal::{Command, MAX_CHANNELS, PressureRig};
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -57,10 +57,13 @@ pub struct DriveArgs {
 }
 
 /// One sample's worth of a live run, for the recording thread.
+/// Fixed-size, so the control loop does not allocate for it.
 struct LiveFrame {
     time_ns: u64,
-    measured_pa: Vec<Option<f64>>,
-    commanded_pa: Vec<f64>,
+    /// Per segment (the first `segments` entries).
+    measured_pa: [Option<f64>; MAX_CHANNELS],
+    commanded_pa: [f64; MAX_CHANNELS],
+    segments: usize,
     stage: &'static str,
 }
 
@@ -94,8 +97,8 @@ fn spawn_recorder(
             match m {
                 ToRecorder::Frame(f) => rec.write(&WormFrame {
                     time_ns: f.time_ns,
-                    measured_pa: &f.measured_pa,
-                    commanded_pa: &f.commanded_pa,
+                    measured_pa: &f.measured_pa[..f.segments],
+                    commanded_pa: &f.commanded_pa[..f.segments],
                     cavity_pa: None,
                     positions_m: None,
                     stage: f.stage,
@@ -213,33 +216,26 @@ pub fn run(a: DriveArgs) -> Result<()> {
         if let Err(e) = rig.send(&cmd) {
             tracing::debug!("{e}");
         }
+        let st = ctl.status();
         if let (Some((tx, _)), Some(s)) = (&recorder, &sample) {
-            let frame = LiveFrame {
+            let mut frame = LiveFrame {
                 time_ns: unix_start_ns + (now * 1e9) as u64,
-                measured_pa: sc
-                    .segments
-                    .iter()
-                    .map(|g| s.pressure_pa.get(g.channel).copied().flatten())
-                    .collect(),
-                commanded_pa: sc
-                    .segments
-                    .iter()
-                    .map(|g| {
-                        if cmd.vent_mask & (1 << g.channel) != 0 {
-                            0.0
-                        } else {
-                            cmd.setpoint_pa.get(g.channel).copied().unwrap_or(0.0)
-                        }
-                    })
-                    .collect(),
-                stage: ctl.status().stage.name(),
+                measured_pa: [None; MAX_CHANNELS],
+                commanded_pa: [0.0; MAX_CHANNELS],
+                segments: sc.segments.len().min(MAX_CHANNELS),
+                stage: st.stage.name(),
             };
+            for (i, g) in sc.segments.iter().take(MAX_CHANNELS).enumerate() {
+                frame.measured_pa[i] = s.pressure_pa.get(g.channel).copied().flatten();
+                if g.channel < MAX_CHANNELS && !cmd.vented(g.channel) {
+                    frame.commanded_pa[i] = cmd.setpoint_pa[g.channel];
+                }
+            }
             // Never block the control loop: a full queue drops the frame, and says so.
             if tx.try_send(ToRecorder::Frame(frame)).is_err() {
                 frames_dropped += 1;
             }
         }
-        let st = ctl.status();
         if st.cycles != last_cycles {
             last_cycles = st.cycles;
             writeln!(out, "  cycle {} done at {:.1} s", st.cycles, now)?;
