@@ -362,32 +362,27 @@ fn write_trace_csv(out: &Outcome, path: &Path) -> Result<()> {
         w,
         "time_s,rear_mm,tip_mm,cavity1_kpa,cavity2_kpa,cavity3_kpa,cavity4_kpa,measured1_kpa,measured2_kpa,measured3_kpa,measured4_kpa,commanded1_kpa,commanded2_kpa,commanded3_kpa,commanded4_kpa,stage,tip_contact,stage_name"
     )?;
+    // kPa with 4 decimals; an empty cell where there is no reading.
+    let kpa = |x: f64| {
+        if x.is_finite() {
+            format!("{:.4}", x / 1e3)
+        } else {
+            String::new()
+        }
+    };
     for r in &out.trace {
-        let f = |x: f64| {
-            if x.is_finite() {
-                format!("{:.4}", x / 1e3)
-            } else {
-                String::new()
-            }
-        };
+        let pressures: Vec<String> = [r.cavity_pa, r.measured_pa, r.commanded_pa]
+            .iter()
+            .flatten()
+            .map(|&x| kpa(x))
+            .collect();
         writeln!(
             w,
-            "{:.3},{:.4},{:.4},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{:.3},{:.4},{:.4},{},{},{},{}",
             r.time_s,
             r.rear_m * 1e3,
             r.tip_m * 1e3,
-            f(r.cavity_pa[0]),
-            f(r.cavity_pa[1]),
-            f(r.cavity_pa[2]),
-            f(r.cavity_pa[3]),
-            f(r.measured_pa[0]),
-            f(r.measured_pa[1]),
-            f(r.measured_pa[2]),
-            f(r.measured_pa[3]),
-            f(r.commanded_pa[0]),
-            f(r.commanded_pa[1]),
-            f(r.commanded_pa[2]),
-            f(r.commanded_pa[3]),
+            pressures.join(","),
             r.stage,
             r.tip_contact as u8,
             softworm_control::Stage::from_code(r.stage).name()
