@@ -19,9 +19,10 @@ use softworm_model::{Characteristic, Target};
 use std::f64::consts::PI;
 
 /// Operator requests.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Request {
-    /// Start walking from the vented state.
+    /// Start walking from the vented state: crawl to the end plate, then insert (the whole
+    /// autonomous run of `sim tube-run`).
     Start,
     /// Hold every set-point where it is and stop the phase clocks.
     Pause,
@@ -29,6 +30,73 @@ pub enum Request {
     Resume,
     /// Vent everything and stop.
     Stop,
+    /// A crawl goal: from the vented state or from a hold, crawl until `cycles` more cycles
+    /// (0 = no limit) or `distance_m` more distance (0 = no limit) or the end plate, then hold
+    /// (anchors on, extender vented).
+    Crawl {
+        /// Cycles to do (0 = no limit).
+        cycles: u32,
+        /// Distance to cover (m; 0 = no limit).
+        distance_m: f64,
+    },
+    /// An insert goal: at the end plate (after a crawl goal reached it), twist and push until
+    /// the prongs are in, trying angles within `tolerance_rad` of `hole_angle_rad`.
+    Insert {
+        /// Believed hole angle relative to the prongs (rad).
+        hole_angle_rad: f64,
+        /// The true angle lies within this of the belief (rad).
+        tolerance_rad: f64,
+    },
+    /// End the running goal at a safe state: a crawl completes its phase and holds with the
+    /// anchors on; an insertion backs the extender off and vents the twister.
+    Cancel,
+    /// Forget a fault: back to the vented, stopped state (not if the gait cannot be planned).
+    ClearFaults,
+    /// Hold one segment at a pressure by hand (Pa). Only while no goal runs; out of range is
+    /// refused, never clamped.
+    SetPressure {
+        /// Which segment.
+        role: Role,
+        /// Gauge pressure (Pa).
+        pressure_pa: f64,
+    },
+    /// Vent one segment by hand.
+    VentSegment(Role),
+}
+
+/// Why a request was not taken, in words that say what to do.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct Refused(pub String);
+
+/// What a goal was.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Operation {
+    /// `Request::Start`: crawl to the plate and insert.
+    Auto,
+    /// `Request::Crawl`.
+    Crawl,
+    /// `Request::Insert`.
+    Insert,
+}
+
+/// How the last goal ended (taken once with [`Controller::take_outcome`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Outcome {
+    /// Which goal.
+    pub operation: Operation,
+    /// It reached its aim.
+    pub success: bool,
+    /// It was cancelled.
+    pub canceled: bool,
+    /// Cycles done during the goal.
+    pub cycles: u32,
+    /// Distance covered during the goal (m, model estimate).
+    pub distance_m: f64,
+    /// Twist attempts during the goal.
+    pub attempts: u32,
+    /// Why it ended.
+    pub message: String,
 }
 
 /// Top-level mode.
@@ -46,6 +114,26 @@ pub enum Mode {
     Stopped,
     /// A fault was detected; everything vented.
     Faulted,
+    /// A goal ended at a safe state: anchors on, extender vented; ready for the next goal.
+    Holding,
+    /// Segments held by hand ([`Request::SetPressure`]).
+    Manual,
+}
+
+impl Mode {
+    /// Lower-case name for telemetry.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Idle => "idle",
+            Mode::Running => "running",
+            Mode::Paused => "paused",
+            Mode::Done => "done",
+            Mode::Stopped => "stopped",
+            Mode::Faulted => "faulted",
+            Mode::Holding => "holding",
+            Mode::Manual => "manual",
+        }
+    }
 }
 
 /// Where in the gait the controller is.
@@ -180,6 +268,10 @@ pub struct Status {
     pub inserted: bool,
     /// Twist angles tried at the plate.
     pub attempts: u32,
+    /// The running goal, if any.
+    pub operation: Option<Operation>,
+    /// The tips have touched the end plate (the insertion can begin).
+    pub at_plate: bool,
 }
 
 /// The gait controller. Pure: call [`Controller::step`] every control period with the time
@@ -209,6 +301,17 @@ pub struct Controller {
     candidates: [f64; MAX_CANDIDATES],
     n_candidates: usize,
     attempts: u32,
+    operation: Option<Operation>,
+    /// Hold after the next "rear anchor on" (crawl) or back-off (insert) settles.
+    hold_requested: bool,
+    cancel_requested: bool,
+    at_plate: bool,
+    goal_cycles: u32,
+    goal_distance_m: f64,
+    goal_start_cycles: u32,
+    goal_start_distance_m: f64,
+    goal_start_attempts: u32,
+    outcome: Option<Outcome>,
 }
 
 impl Controller {
@@ -273,6 +376,16 @@ impl Controller {
             candidates: [0.0; MAX_CANDIDATES],
             n_candidates: 0,
             attempts: 0,
+            operation: None,
+            hold_requested: false,
+            cancel_requested: false,
+            at_plate: false,
+            goal_cycles: 0,
+            goal_distance_m: 0.0,
+            goal_start_cycles: 0,
+            goal_start_distance_m: 0.0,
+            goal_start_attempts: 0,
+            outcome: None,
         };
         if ctl.plan.is_some()
             && let Err(e) = ctl.plan_twists()
@@ -303,6 +416,304 @@ impl Controller {
             fault: self.fault.clone(),
             inserted: self.stage == Stage::Inserted,
             attempts: self.attempts,
+            operation: self.operation,
+            at_plate: self.at_plate,
+        }
+    }
+
+    /// How the last goal ended, once: `None` until a goal ends, and after it was taken.
+    pub fn take_outcome(&mut self) -> Option<Outcome> {
+        self.outcome.take()
+    }
+
+    /// The model's shape of a role's segment at a pressure (from the planned tables), for
+    /// telemetry: `None` before a plan exists.
+    pub fn predict(&self, role: Role, pressure_pa: f64) -> Option<softworm_model::Interpolated> {
+        let c = self.chars.get(role.index())?;
+        c.interpolate(pressure_pa.clamp(0.0, self.ch[role.index()].max_pa))
+    }
+
+    /// The gait configuration in force.
+    pub fn gait(&self) -> &GaitConfig {
+        &self.gait
+    }
+
+    /// A segment's pressure limit (Pa).
+    pub fn limit_pa(&self, role: Role) -> f64 {
+        self.ch[role.index()].max_pa
+    }
+
+    /// Takes over the plan, tables, gait configuration and segment limits of `other` (a
+    /// controller built, and so planned, elsewhere: planning takes milliseconds, which a
+    /// real-time loop should not spend). Refused while a goal runs.
+    pub fn adopt_plan(&mut self, other: &Controller) -> Result<(), Refused> {
+        if matches!(self.mode, Mode::Running | Mode::Paused) {
+            return Err(Refused(
+                "a gait goal is running: cancel it, then change the gait".into(),
+            ));
+        }
+        if other.plan.is_none() {
+            return Err(Refused(
+                other
+                    .fault
+                    .as_ref()
+                    .map_or("the gait cannot be planned".into(), |f| f.to_string()),
+            ));
+        }
+        self.gait = other.gait.clone();
+        self.plan = other.plan;
+        self.chars = other.chars.clone();
+        for (c, o) in self.ch.iter_mut().zip(&other.ch) {
+            c.max_pa = o.max_pa;
+            c.rate_pa_per_s = o.rate_pa_per_s;
+        }
+        self.candidates = other.candidates;
+        self.n_candidates = other.n_candidates;
+        self.cal_twist_pa = other.cal_twist_pa;
+        Ok(())
+    }
+
+    fn arm_monitors(&mut self, now_s: f64) {
+        for c in &mut self.ch {
+            c.last_valid_s = c.last_valid_s.max(now_s);
+            c.below_since_s = None;
+        }
+    }
+
+    fn begin_goal(&mut self, op: Operation) {
+        self.operation = Some(op);
+        self.hold_requested = false;
+        self.cancel_requested = false;
+        self.goal_start_cycles = self.cycles;
+        self.goal_start_distance_m = self.distance_m;
+        self.goal_start_attempts = self.attempts;
+        self.outcome = None;
+    }
+
+    fn end_goal(&mut self, success: bool, message: String) {
+        if let Some(op) = self.operation.take() {
+            self.outcome = Some(Outcome {
+                operation: op,
+                success,
+                canceled: self.cancel_requested,
+                cycles: self.cycles - self.goal_start_cycles,
+                distance_m: self.distance_m - self.goal_start_distance_m,
+                attempts: self.attempts - self.goal_start_attempts,
+                message,
+            });
+        }
+        self.hold_requested = false;
+        self.cancel_requested = false;
+    }
+
+    /// Handles a request, saying why when it cannot be taken.
+    pub fn try_request(&mut self, r: Request, now_s: f64) -> Result<(), Refused> {
+        let busy = || {
+            Refused("a gait goal is running: cancel it (or stop) first".to_string())
+        };
+        let faulted = |s: &Self| {
+            Refused(format!(
+                "faulted ({}): clear faults first",
+                s.fault.as_ref().map_or(String::new(), |f| f.to_string())
+            ))
+        };
+        match r {
+            Request::Start | Request::Pause | Request::Resume => {
+                let before = self.mode;
+                self.request(r, now_s);
+                if before == self.mode {
+                    return Err(Refused(format!(
+                        "{r:?} does nothing while {}",
+                        self.mode.name()
+                    )));
+                }
+                Ok(())
+            }
+            Request::Stop => {
+                self.request(r, now_s);
+                Ok(())
+            }
+            Request::Crawl { cycles, distance_m } => {
+                if !(distance_m.is_finite() && distance_m >= 0.0) {
+                    return Err(Refused(format!(
+                        "crawl distance must be a finite number >= 0 m, got {distance_m}"
+                    )));
+                }
+                match self.mode {
+                    Mode::Running | Mode::Paused => return Err(busy()),
+                    Mode::Faulted => return Err(faulted(self)),
+                    Mode::Manual => {
+                        return Err(Refused(
+                            "segments are held by hand: vent first, then crawl".into(),
+                        ));
+                    }
+                    Mode::Done => {
+                        return Err(Refused(
+                            "the prongs are in: vent (or stop) before crawling again".into(),
+                        ));
+                    }
+                    _ => {}
+                }
+                if self.at_plate {
+                    return Err(Refused(
+                        "the tips are at the end plate: insert, or vent to start over".into(),
+                    ));
+                }
+                if self.plan.is_none() {
+                    return Err(faulted(self));
+                }
+                let from_hold = self.mode == Mode::Holding;
+                self.begin_goal(Operation::Crawl);
+                self.goal_cycles = cycles;
+                self.goal_distance_m = distance_m;
+                self.mode = Mode::Running;
+                self.arm_monitors(now_s);
+                // From a hold the rear anchor is already on: go on with the cycle.
+                self.stage = if from_hold {
+                    Stage::Crawl(1)
+                } else {
+                    Stage::Crawl(0)
+                };
+                self.begin_stage(now_s);
+                Ok(())
+            }
+            Request::Insert {
+                hole_angle_rad,
+                tolerance_rad,
+            } => {
+                if !(hole_angle_rad.is_finite()
+                    && tolerance_rad.is_finite()
+                    && (0.0..=std::f64::consts::FRAC_PI_2).contains(&tolerance_rad))
+                {
+                    return Err(Refused(format!(
+                        "hole angle must be finite and its tolerance 0 to 90 deg, got {:.1} +- {:.1} deg",
+                        hole_angle_rad.to_degrees(),
+                        tolerance_rad.to_degrees()
+                    )));
+                }
+                match self.mode {
+                    Mode::Running | Mode::Paused => return Err(busy()),
+                    Mode::Faulted => return Err(faulted(self)),
+                    Mode::Holding if self.at_plate => {}
+                    _ => {
+                        return Err(Refused(
+                            "the tips have not touched the end plate: crawl to it first".into(),
+                        ));
+                    }
+                }
+                let saved = (
+                    self.gait.hole_offset_estimate_rad,
+                    self.gait.hole_offset_tolerance_rad,
+                );
+                self.gait.hole_offset_estimate_rad = hole_angle_rad;
+                self.gait.hole_offset_tolerance_rad = tolerance_rad;
+                if let Err(e) = self.plan_twists() {
+                    (
+                        self.gait.hole_offset_estimate_rad,
+                        self.gait.hole_offset_tolerance_rad,
+                    ) = saved;
+                    let _ = self.plan_twists();
+                    return Err(Refused(e));
+                }
+                self.begin_goal(Operation::Insert);
+                self.mode = Mode::Running;
+                self.arm_monitors(now_s);
+                self.stage = Stage::CalibrationTwist;
+                self.begin_stage(now_s);
+                Ok(())
+            }
+            Request::Cancel => {
+                if !matches!(self.mode, Mode::Running | Mode::Paused) || self.operation.is_none()
+                {
+                    return Err(Refused("no gait goal is running".into()));
+                }
+                if self.mode == Mode::Paused {
+                    self.request(Request::Resume, now_s);
+                }
+                self.cancel_requested = true;
+                self.hold_requested = true;
+                match self.stage {
+                    // Inserting: back the extender off, let the twister go, then hold.
+                    Stage::CalibrationTwist
+                    | Stage::CalibrationPush
+                    | Stage::CalibrationRetract
+                    | Stage::Twist(_)
+                    | Stage::Push(_)
+                    | Stage::Retract(_) => {
+                        let t = &mut self.ch[Role::Twister.index()];
+                        t.goal = Goal::Vent;
+                        t.held = false;
+                        self.stage = Stage::Backoff;
+                        self.begin_stage(now_s);
+                    }
+                    _ => {}
+                }
+                Ok(())
+            }
+            Request::ClearFaults => {
+                if self.mode != Mode::Faulted {
+                    return Err(Refused("no fault to clear".into()));
+                }
+                if self.plan.is_none() {
+                    return Err(faulted(self));
+                }
+                self.fault = None;
+                self.vent_all();
+                self.mode = Mode::Stopped;
+                self.at_plate = false;
+                self.stage = Stage::Crawl(0);
+                Ok(())
+            }
+            Request::SetPressure { role, pressure_pa } => {
+                match self.mode {
+                    Mode::Running | Mode::Paused => return Err(busy()),
+                    Mode::Faulted => return Err(faulted(self)),
+                    _ => {}
+                }
+                let c = &self.ch[role.index()];
+                if c.channel >= MAX_CHANNELS {
+                    return Err(Refused(format!("the worm has no {}", role.name())));
+                }
+                if !(pressure_pa.is_finite() && pressure_pa >= 0.0 && pressure_pa <= c.max_pa) {
+                    return Err(Refused(format!(
+                        "{}: {} kPa is out of range 0 to {:.1} kPa (its limit); nothing changed",
+                        c.name,
+                        if pressure_pa.is_finite() {
+                            format!("{:.1}", pressure_pa / 1e3)
+                        } else {
+                            format!("{pressure_pa}")
+                        },
+                        c.max_pa / 1e3
+                    )));
+                }
+                if !matches!(self.mode, Mode::Manual) {
+                    self.arm_monitors(now_s);
+                }
+                let c = &mut self.ch[role.index()];
+                c.goal = Goal::Hold(pressure_pa);
+                c.held = false;
+                self.mode = Mode::Manual;
+                Ok(())
+            }
+            Request::VentSegment(role) => {
+                match self.mode {
+                    Mode::Running | Mode::Paused => return Err(busy()),
+                    Mode::Faulted => return Ok(()),
+                    _ => {}
+                }
+                let c = &mut self.ch[role.index()];
+                c.goal = Goal::Vent;
+                c.cmd_pa = 0.0;
+                c.held = false;
+                if self.ch.iter().all(|c| c.goal == Goal::Vent) {
+                    if self.mode == Mode::Manual {
+                        self.mode = Mode::Stopped;
+                    }
+                } else {
+                    self.mode = Mode::Manual;
+                }
+                Ok(())
+            }
         }
     }
 
@@ -322,9 +733,21 @@ impl Controller {
     }
 
     /// Applies an operator request at time `now_s`.
+    ///
+    /// Requests beyond start, pause, resume and stop go through [`Controller::try_request`],
+    /// which says why one is refused; here a refusal is ignored.
     pub fn request(&mut self, r: Request, now_s: f64) {
+        if !matches!(
+            r,
+            Request::Start | Request::Pause | Request::Resume | Request::Stop
+        ) {
+            let _ = self.try_request(r, now_s);
+            return;
+        }
         match (r, self.mode) {
-            (Request::Start, Mode::Idle) => {
+            (Request::Start, Mode::Idle | Mode::Stopped) => {
+                self.begin_goal(Operation::Auto);
+                self.at_plate = false;
                 self.mode = Mode::Running;
                 for c in &mut self.ch {
                     c.last_valid_s = now_s;
@@ -349,8 +772,20 @@ impl Controller {
                 }
                 self.mode = Mode::Running;
             }
-            (Request::Stop, Mode::Running | Mode::Paused | Mode::Idle | Mode::Done) => {
+            (
+                Request::Stop,
+                Mode::Running
+                | Mode::Paused
+                | Mode::Idle
+                | Mode::Done
+                | Mode::Holding
+                | Mode::Manual
+                | Mode::Stopped,
+            ) => {
+                self.end_goal(false, "stopped: everything vented".into());
                 self.mode = Mode::Stopped;
+                self.at_plate = false;
+                self.stage = Stage::Crawl(0);
                 self.vent_all();
             }
             _ => {}
@@ -366,7 +801,10 @@ impl Controller {
         if let Some(s) = sample {
             self.ingest(s, now_s);
         }
-        if matches!(self.mode, Mode::Running | Mode::Paused) {
+        if matches!(
+            self.mode,
+            Mode::Running | Mode::Paused | Mode::Holding | Mode::Manual
+        ) {
             if let Some(f) = self.monitor(now_s) {
                 self.enter_fault(f);
             } else if self.mode == Mode::Running
@@ -379,6 +817,8 @@ impl Controller {
     }
 
     fn enter_fault(&mut self, f: Fault) {
+        self.end_goal(false, format!("faulted: {f}"));
+        self.at_plate = false;
         self.fault = Some(f);
         self.mode = Mode::Faulted;
         self.vent_all();
@@ -479,7 +919,7 @@ impl Controller {
                 min_kpa: g.min_supply_pa / 1e3,
             });
         }
-        if self.mode != Mode::Running {
+        if !matches!(self.mode, Mode::Running | Mode::Holding) {
             return None;
         }
         // Held segments must stay up: a sag below target is a leak.
@@ -645,9 +1085,47 @@ impl Controller {
             }
             Stage::Crawl(5) => {
                 self.cycles += 1;
+                if self.operation == Some(Operation::Crawl) {
+                    let done_cycles = self.goal_cycles > 0
+                        && self.cycles - self.goal_start_cycles >= self.goal_cycles;
+                    let done_distance = self.goal_distance_m > 0.0
+                        && self.distance_m - self.goal_start_distance_m >= self.goal_distance_m;
+                    if done_cycles || done_distance {
+                        self.hold_requested = true;
+                    }
+                }
                 self.next(Stage::Crawl(0), now_s)
             }
+            Stage::Crawl(0) if self.hold_requested => {
+                let msg = if self.cancel_requested {
+                    "cancelled: holding with the anchors on".to_string()
+                } else {
+                    format!(
+                        "crawled {:.1} mm in {} cycles; holding with the anchors on",
+                        (self.distance_m - self.goal_start_distance_m) * 1e3,
+                        self.cycles - self.goal_start_cycles
+                    )
+                };
+                self.hold(msg, !self.cancel_requested);
+                Ok(())
+            }
             Stage::Crawl(k) => self.next(Stage::Crawl(k + 1), now_s),
+            Stage::Backoff if self.operation != Some(Operation::Auto) => {
+                // A crawl goal ends at the plate; a cancelled insertion ends backed off.
+                self.at_plate = true;
+                let msg = if self.cancel_requested {
+                    "cancelled: extender backed off, twister vented, rear anchor holding"
+                        .to_string()
+                } else {
+                    format!(
+                        "reached the end plate after {:.1} mm ({} cycles); holding, ready to insert",
+                        (self.distance_m - self.goal_start_distance_m) * 1e3,
+                        self.cycles - self.goal_start_cycles
+                    )
+                };
+                self.hold(msg, !self.cancel_requested);
+                Ok(())
+            }
             Stage::Backoff => self.next(Stage::CalibrationTwist, now_s),
             Stage::CalibrationTwist => self.next(Stage::CalibrationPush, now_s),
             Stage::CalibrationPush | Stage::Push(_) => Err(Fault::PlateLost {
@@ -658,6 +1136,13 @@ impl Controller {
             Stage::Retract(k) => self.try_candidate(k + 1, now_s),
             Stage::Inserted => Ok(()),
         }
+    }
+
+    /// Ends the goal at a safe hold: whatever is held stays held, the phase clocks stop.
+    fn hold(&mut self, message: String, success: bool) {
+        self.action = None;
+        self.mode = Mode::Holding;
+        self.end_goal(success, message);
     }
 
     fn try_candidate(&mut self, k: u16, now_s: f64) -> Result<(), Fault> {
@@ -701,6 +1186,13 @@ impl Controller {
                     self.stage = Stage::Inserted;
                     self.action = None;
                     self.mode = Mode::Done;
+                    self.end_goal(
+                        true,
+                        format!(
+                            "prongs in after {} twist attempts",
+                            self.attempts - self.goal_start_attempts
+                        ),
+                    );
                     Ok(())
                 } else {
                     self.next(Stage::Retract(k), now_s)

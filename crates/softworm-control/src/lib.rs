@@ -21,5 +21,7 @@ pub mod plan;
 
 pub use config::{GaitConfig, Role, SegmentSpec};
 pub use fault::Fault;
-pub use gait::{Controller, MAX_CANDIDATES, Mode, Request, Stage, Status};
+pub use gait::{
+    Controller, MAX_CANDIDATES, Mode, Operation, Outcome, Refused, Request, Stage, Status,
+};
 pub use plan::{Plan, PlanError, plan};

@@ -81,4 +81,55 @@ pub trait PressureRig {
     fn send(&mut self, cmd: &Command) -> Result<(), RigError>;
     /// The newest sample since the last call.
     fn poll(&mut self) -> Result<Option<Sample>, RigError>;
+    /// The loop's clock (s): a simulated rig advances its physics to this time before the
+    /// next `poll`; a real rig has its own physics and ignores it.
+    fn set_time(&mut self, _now_s: f64) {}
+    /// What a simulated rig knows that a real one cannot (positions, cavity pressures).
+    fn sim_truth(&self) -> Option<SimTruth> {
+        None
+    }
+    /// The link's state and statistics, for diagnostics (a simulated rig has none).
+    fn link(&self) -> LinkInfo {
+        LinkInfo {
+            connected: true,
+            status: "simulated".into(),
+            stats: Vec::new(),
+        }
+    }
+}
+
+/// Simulation truth a simulated rig reports (fixed size: read every control step).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SimTruth {
+    /// Path coordinate of the prong tips (m).
+    pub tip_m: f64,
+    /// Path coordinate of the rear end (m).
+    pub rear_m: f64,
+    /// Cavity pressure per channel (Pa).
+    pub cavity_pa: [f64; MAX_CHANNELS],
+    /// The prongs are in the holes.
+    pub peg_inserted: bool,
+}
+
+/// A link's state for diagnostics.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct LinkInfo {
+    /// Samples arrive.
+    pub connected: bool,
+    /// In words ("connected", "reconnecting: ...").
+    pub status: String,
+    /// Statistics as key/value pairs (frames, errors, retries, latencies).
+    pub stats: Vec<(String, String)>,
+}
+
+/// What brings a rig up and takes it down: the simulated plant, or a valve board behind a
+/// driver. Connecting may take a while (a board has to answer); the runtime calls it off
+/// its control thread.
+pub trait RigBackend: Send {
+    /// Connects and configures the rig's channels, everything vented.
+    fn connect(&mut self) -> Result<Box<dyn PressureRig + Send>, RigError>;
+    /// Closes the link (after the runtime has vented everything).
+    fn disconnect(&mut self);
+    /// One line for logs: what this backend is ("sim", "serial /dev/ttyACM0").
+    fn describe(&self) -> String;
 }

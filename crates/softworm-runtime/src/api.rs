@@ -1,0 +1,356 @@
+//! What crosses between the loop and its surfaces (ROS node, iceoryx2, CLI): commands in,
+//! state and events out. Plain data; no transport.
+
+use softworm_control::Role;
+use softworm_hal::MAX_CHANNELS;
+
+/// The node's lifecycle, as ROS 2 managed nodes have it (`lifecycle_msgs/msg/State`): the
+/// runtime owns it so every surface shows the same state.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Lifecycle {
+    /// No link to the rig.
+    Unconfigured,
+    /// Linked, channels configured, everything vented; nothing may pressurise.
+    Inactive,
+    /// May pressurise: gait goals and manual set-points are accepted.
+    Active,
+    /// A fault vented everything; the link is closed next (then `Unconfigured`).
+    ErrorProcessing,
+    /// Shut down for good.
+    Finalized,
+}
+
+impl Lifecycle {
+    /// The `lifecycle_msgs/msg/State` id.
+    pub fn ros_id(self) -> u8 {
+        match self {
+            Lifecycle::Unconfigured => 1,
+            Lifecycle::Inactive => 2,
+            Lifecycle::Active => 3,
+            Lifecycle::Finalized => 4,
+            Lifecycle::ErrorProcessing => 14,
+        }
+    }
+
+    /// The `lifecycle_msgs/msg/State` label.
+    pub fn label(self) -> &'static str {
+        match self {
+            Lifecycle::Unconfigured => "unconfigured",
+            Lifecycle::Inactive => "inactive",
+            Lifecycle::Active => "active",
+            Lifecycle::ErrorProcessing => "errorprocessing",
+            Lifecycle::Finalized => "finalized",
+        }
+    }
+}
+
+/// A lifecycle transition a user asks for (`lifecycle_msgs/msg/Transition` ids).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Transition {
+    /// Unconfigured -> Inactive: connect to the rig, configure its channels (vented).
+    Configure,
+    /// Inactive -> Unconfigured: close the link.
+    Cleanup,
+    /// Inactive -> Active.
+    Activate,
+    /// Active -> Inactive: end any goal, vent, keep the link.
+    Deactivate,
+    /// Any primary state -> Finalized: vent, close the link.
+    Shutdown,
+}
+
+impl Transition {
+    /// From a `lifecycle_msgs/msg/Transition` id (1 configure, 2 cleanup, 3 activate,
+    /// 4 deactivate, 5/6/7 shutdown from unconfigured/inactive/active).
+    pub fn from_ros_id(id: u8) -> Option<Transition> {
+        Some(match id {
+            1 => Transition::Configure,
+            2 => Transition::Cleanup,
+            3 => Transition::Activate,
+            4 => Transition::Deactivate,
+            5..=7 => Transition::Shutdown,
+            _ => return None,
+        })
+    }
+
+    /// The `lifecycle_msgs/msg/Transition` label.
+    pub fn label(self) -> &'static str {
+        match self {
+            Transition::Configure => "configure",
+            Transition::Cleanup => "cleanup",
+            Transition::Activate => "activate",
+            Transition::Deactivate => "deactivate",
+            Transition::Shutdown => "shutdown",
+        }
+    }
+}
+
+/// A request to the loop. Each is answered by a [`Reply`].
+#[derive(Clone, Debug, PartialEq)]
+pub enum Request {
+    /// A lifecycle transition.
+    Lifecycle(Transition),
+    /// Vent everything now; works in every state (faulted included) and ends any goal.
+    Vent,
+    /// End any goal and vent (the gait stops).
+    Stop,
+    /// Forget a latched fault (after `ErrorProcessing` the node is `Unconfigured`; this
+    /// clears the fault shown in the state).
+    ClearFaults,
+    /// Hold one segment at a pressure (Pa). Only while no gait goal runs, only when active;
+    /// never clamped: out of range is refused with the limit.
+    SetSegmentPressure {
+        /// The segment's name (as in `worm.toml`, or its ROS form `rear_anchor`).
+        segment: String,
+        /// Gauge pressure (Pa).
+        pressure_pa: f64,
+    },
+    /// Start a crawl goal: until this distance (m, 0 = no limit) or this many cycles (0 = no
+    /// limit) or the end plate, whichever comes first. Ends holding (anchors on).
+    Crawl {
+        /// Distance to cover (m); 0 = no distance limit.
+        distance_m: f64,
+        /// Cycles to do; 0 = no cycle limit.
+        cycles: u32,
+    },
+    /// Start the twist-and-insert goal at the end plate.
+    Insert {
+        /// Believed angle of the holes relative to the prongs (rad).
+        hole_angle_rad: f64,
+        /// The true angle lies within this of the belief (rad).
+        tolerance_rad: f64,
+    },
+    /// End the running goal at a safe state (anchors holding, nothing half-pressurised).
+    CancelGoal,
+    /// Change the gait's tunables; validated by planning with the model first.
+    SetTunables(Tunables),
+}
+
+/// The loop's answer to a [`Request`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Reply {
+    /// Accepted.
+    pub ok: bool,
+    /// What happened, or why it was refused (says what to do).
+    pub message: String,
+    /// For an accepted goal: its id (results and feedback carry it).
+    pub goal_id: Option<u64>,
+}
+
+/// The gait's tunables exposed to users (ROS 2 parameters).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tunables {
+    /// Extender stroke per crawl cycle (m).
+    pub stroke_m: f64,
+    /// Set-point rate limit, every segment (Pa/s).
+    pub rate_limit_pa_per_s: f64,
+    /// Settle dwell (s).
+    pub settle_dwell_s: f64,
+    /// Settle band (Pa).
+    pub settle_band_pa: f64,
+    /// Anchor friction safety factor (>= 1).
+    pub friction_safety_factor: f64,
+}
+
+/// What a goal is.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum GoalKind {
+    /// A crawl goal.
+    Crawl,
+    /// An insert goal.
+    Insert,
+}
+
+/// A running goal's progress (action feedback).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GoalProgress {
+    /// Goal id.
+    pub id: u64,
+    /// What it is.
+    pub kind: GoalKind,
+    /// Distance covered since the goal began (m).
+    pub distance_m: f64,
+    /// Crawl cycles done since the goal began.
+    pub cycles: u32,
+    /// Twist attempts so far (insert).
+    pub attempts: u32,
+    /// Commanded twist angle (rad, from the model at the twister's set-point).
+    pub twist_angle_rad: f64,
+}
+
+/// How a goal ended (action result).
+#[derive(Clone, Debug, PartialEq)]
+pub struct GoalResult {
+    /// Goal id.
+    pub id: u64,
+    /// What it was.
+    pub kind: GoalKind,
+    /// Reached its aim (crawl: distance, cycles or the plate; insert: prongs in).
+    pub success: bool,
+    /// Ended by a cancel request.
+    pub canceled: bool,
+    /// Distance covered (m).
+    pub distance_m: f64,
+    /// Cycles done.
+    pub cycles: u32,
+    /// Twist attempts (insert).
+    pub attempts: u32,
+    /// Final twist angle (rad; insert).
+    pub twist_angle_rad: f64,
+    /// Why it ended.
+    pub message: String,
+}
+
+/// One segment in the state.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct SegmentState {
+    /// Measured at the manifold (Pa); NaN when the sensor gave nothing.
+    pub pressure_pa: f64,
+    /// Commanded set-point (Pa; 0 when vented).
+    pub setpoint_pa: f64,
+    /// Vented.
+    pub vented: bool,
+    /// The model's axial stretch at the measured pressure.
+    pub stretch: f64,
+    /// The model's outer diameter at the measured pressure (m).
+    pub diameter_m: f64,
+    /// The model's twist angle at the measured pressure (rad).
+    pub twist_rad: f64,
+    /// The model says it presses on the tube.
+    pub contact: bool,
+}
+
+/// Where the distance in the state comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DistanceSource {
+    /// Estimated from the model at the measured pressures.
+    Model,
+    /// The simulated plant's truth.
+    SimTruth,
+}
+
+/// Loop timing (the last statistics window).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct LoopTiming {
+    /// Configured period (s).
+    pub period_s: f64,
+    /// Measured period, median (s).
+    pub p50_s: f64,
+    /// 99th percentile (s).
+    pub p99_s: f64,
+    /// Largest (s).
+    pub max_s: f64,
+    /// Iterations that started more than half a period late, since start.
+    pub overruns: u64,
+    /// Iterations since start.
+    pub iterations: u64,
+    /// The loop runs under SCHED_FIFO.
+    pub realtime: bool,
+    /// Its memory is locked.
+    pub memory_locked: bool,
+}
+
+/// Link to the rig, for state and diagnostics.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct LinkState {
+    /// Samples arrive.
+    pub connected: bool,
+    /// Human-readable state ("connected", "reconnecting: ...").
+    pub status: String,
+    /// Key/value statistics (frames, CRC errors, retries, disconnects, Ack latency ...).
+    pub stats: Vec<(String, String)>,
+}
+
+/// Everything a surface shows, as of one loop iteration.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Snapshot {
+    /// Time since the runtime started (s, the loop's clock: simulated time on `sim`).
+    pub time_s: f64,
+    /// Unix time of this snapshot (ns).
+    pub unix_ns: u64,
+    /// Lifecycle state.
+    pub lifecycle: Lifecycle,
+    /// Controller mode (`idle`, `running`, `holding`, `manual`, ...).
+    pub mode: &'static str,
+    /// Gait stage name.
+    pub stage: &'static str,
+    /// Per segment, in `worm.toml` order.
+    pub segments: Vec<SegmentState>,
+    /// Segment names (as in `worm.toml`).
+    pub segment_names: Vec<String>,
+    /// Completed crawl cycles since start.
+    pub cycles: u32,
+    /// Distance crawled (m).
+    pub distance_m: f64,
+    /// Where `distance_m` comes from.
+    pub distance_source: DistanceSource,
+    /// The prongs are in (controller's belief).
+    pub inserted: bool,
+    /// The tips touched the end plate.
+    pub at_plate: bool,
+    /// The prong contact switch.
+    pub tip_contact: bool,
+    /// Active faults (the latched one, until cleared).
+    pub faults: Vec<String>,
+    /// The running goal, if any.
+    pub goal: Option<GoalProgress>,
+    /// Loop timing.
+    pub timing: LoopTiming,
+    /// Link.
+    pub link: LinkState,
+    /// Messages the surfaces' queues dropped because a reader fell behind.
+    pub dropped_events: u64,
+    /// Recording frames dropped because the disk fell behind.
+    pub dropped_frames: u64,
+}
+
+/// Something that happened, in order (for logs, `/rosout`, action results, recordings).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Event {
+    /// The lifecycle moved.
+    Lifecycle {
+        /// From.
+        from: Lifecycle,
+        /// To.
+        to: Lifecycle,
+        /// Transition label.
+        transition: &'static str,
+    },
+    /// A fault vented the worm.
+    Fault {
+        /// Machine-readable kind.
+        kind: String,
+        /// What happened.
+        message: String,
+    },
+    /// A goal's progress changed (new cycle, new attempt, new stage).
+    GoalProgress(GoalProgress),
+    /// A goal ended.
+    GoalResult(GoalResult),
+    /// A request was handled (for the recording of service calls).
+    Handled {
+        /// The request, in words.
+        request: String,
+        /// The reply.
+        reply: Reply,
+    },
+    /// Information worth a log line (link lost/back, realtime not permitted, ...).
+    Info {
+        /// Severity: true = warning.
+        warning: bool,
+        /// Text.
+        message: String,
+    },
+}
+
+/// Maps a segment name as a user may type it (`rear anchor`, `rear_anchor`) to its index.
+pub fn find_segment(names: &[String], wanted: &str) -> Option<usize> {
+    let norm = |s: &str| s.trim().to_ascii_lowercase().replace([' ', '-'], "_");
+    let w = norm(wanted);
+    names.iter().position(|n| norm(n) == w)
+}
+
+/// A role's index in a fixed-size per-channel array.
+pub fn role_slot(role: Role) -> usize {
+    role.index().min(MAX_CHANNELS - 1)
+}

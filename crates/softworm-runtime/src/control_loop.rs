@@ -1,0 +1,906 @@
+//! The control thread: one iteration per period, never waiting on a surface or the disk.
+
+use crate::api::*;
+use crate::timing::PeriodStats;
+use crate::{Envelope, RuntimeConfig, Shared};
+use softworm_control::{Controller, Mode, Request as Ctl, Role, SegmentSpec};
+use softworm_hal::{Command, MAX_CHANNELS, PressureRig, RigBackend, RigError, SimTruth};
+use std::sync::atomic::Ordering;
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// One control step's worth of a run, for the recorder. Fixed size: the loop does not
+/// allocate for it.
+#[derive(Clone, Copy, Debug)]
+pub struct Frame {
+    /// Unix time (ns).
+    pub unix_ns: u64,
+    /// The loop's clock (s since start).
+    pub time_s: f64,
+    /// Lifecycle state.
+    pub lifecycle: Lifecycle,
+    /// Controller mode name.
+    pub mode: &'static str,
+    /// Gait stage name.
+    pub stage: &'static str,
+    /// How many of the per-segment entries are used.
+    pub segments: usize,
+    /// Measured pressure per segment (Pa), when a sample arrived this step.
+    pub measured_pa: [Option<f64>; MAX_CHANNELS],
+    /// Commanded set-point per segment (Pa; 0 when vented).
+    pub commanded_pa: [f64; MAX_CHANNELS],
+    /// A sample arrived this step.
+    pub fresh_sample: bool,
+    /// The prong contact switch.
+    pub tip_contact: bool,
+    /// Simulation truth (sim backend only).
+    pub truth: Option<SimTruth>,
+}
+
+/// Where the recorder thread puts frames and events (an MCAP writer, in the shells).
+/// Called on the recorder's own thread, never on the control thread.
+pub trait FrameSink: Send {
+    /// One control step.
+    fn frame(&mut self, f: &Frame);
+    /// An event, stamped with Unix time (ns).
+    fn event(&mut self, unix_ns: u64, e: &Event);
+    /// Called after each message with the wall clock (Unix ns): flush what is due.
+    fn tick(&mut self, unix_ns: u64);
+    /// The run ended: write what is left and close. The error says what was lost.
+    fn finish(&mut self) -> Result<(), String>;
+}
+
+enum ToRecorder {
+    Frame(Frame),
+    Event(u64, Event),
+    Finish,
+}
+
+/// About 8 s of frames at 1 kHz: the writer falls behind only when the disk stalls.
+const RECORDER_QUEUE: usize = 8192;
+/// How long the loop keeps commanding "vent" before it closes the link after a fault (s).
+const ERROR_VENT_S: f64 = 0.5;
+/// Requests handled per iteration at most (the rest wait one period).
+const REQUESTS_PER_STEP: usize = 16;
+
+fn spawn_recorder(
+    mut sink: Box<dyn FrameSink>,
+) -> (SyncSender<ToRecorder>, JoinHandle<Result<(), String>>) {
+    let (tx, rx) = sync_channel::<ToRecorder>(RECORDER_QUEUE);
+    let h = std::thread::Builder::new()
+        .name("softworm-recorder".into())
+        .spawn(move || {
+            for m in rx {
+                match m {
+                    ToRecorder::Frame(f) => {
+                        sink.frame(&f);
+                        sink.tick(f.unix_ns);
+                    }
+                    ToRecorder::Event(t, e) => {
+                        sink.event(t, &e);
+                        sink.tick(t);
+                    }
+                    ToRecorder::Finish => break,
+                }
+            }
+            sink.finish()
+        })
+        .expect("spawning the recorder thread");
+    (tx, h)
+}
+
+type Connecting = JoinHandle<Result<Box<dyn PressureRig + Send>, RigError>>;
+
+struct Loop {
+    speed: f64,
+    backend: Arc<Mutex<Box<dyn RigBackend>>>,
+    rig: Option<Box<dyn PressureRig + Send>>,
+    connecting: Option<(Connecting, Vec<futures_channel::oneshot::Sender<Reply>>)>,
+    ctl: Controller,
+    segments: Vec<SegmentSpec>,
+    roles: Vec<Role>,
+    outer_radius_m: Vec<f64>,
+    lifecycle: Lifecycle,
+    latched: Vec<String>,
+    error_since_s: Option<f64>,
+    next_goal_id: u64,
+    goal: Option<(u64, GoalKind)>,
+    last_progress: (u32, u32, &'static str),
+    goal_base: (u32, f64, u32),
+    tip0_m: Option<f64>,
+    recorder: Option<SyncSender<ToRecorder>>,
+    dropped_frames: u64,
+    shared: Arc<Shared>,
+    unix_start_ns: u64,
+    started: Instant,
+    timing: LoopTiming,
+    link: LinkState,
+    last_cmd: Command,
+    tip_contact: bool,
+    last_measured: [f64; MAX_CHANNELS],
+}
+
+pub(crate) fn run(
+    config: RuntimeConfig,
+    backend: Box<dyn RigBackend>,
+    inbox: Receiver<Envelope>,
+    shared: Arc<Shared>,
+) {
+    let (fifo, locked, warnings) = crate::realtime::apply(config.realtime);
+    let unix_start_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    let (recorder, rec_thread) = match config.recorder {
+        Some(sink) => {
+            let (tx, h) = spawn_recorder(sink);
+            (Some(tx), Some(h))
+        }
+        None => (None, None),
+    };
+    let period = Duration::from_secs_f64(1.0 / config.rate_hz);
+    let mut lp = Loop {
+        speed: config.speed,
+        backend: Arc::new(Mutex::new(backend)),
+        rig: None,
+        connecting: None,
+        ctl: Controller::new(&config.segments, config.gait.clone()),
+        roles: config.segments.iter().map(|s| s.role).collect(),
+        outer_radius_m: config
+            .segments
+            .iter()
+            .map(|s| s.actuator.geometry.inner_radius_m + s.actuator.geometry.wall_m)
+            .collect(),
+        segments: config.segments,
+        lifecycle: Lifecycle::Unconfigured,
+        latched: Vec::new(),
+        error_since_s: None,
+        next_goal_id: 1,
+        goal: None,
+        last_progress: (0, 0, ""),
+        goal_base: (0, 0.0, 0),
+        tip0_m: None,
+        recorder,
+        dropped_frames: 0,
+        shared,
+        unix_start_ns,
+        started: Instant::now(),
+        timing: LoopTiming {
+            period_s: period.as_secs_f64(),
+            realtime: fifo,
+            memory_locked: locked,
+            ..Default::default()
+        },
+        link: LinkState {
+            connected: false,
+            status: "not configured".into(),
+            stats: Vec::new(),
+        },
+        last_cmd: Command::VENT_ALL,
+        tip_contact: false,
+        last_measured: [f64::NAN; MAX_CHANNELS],
+    };
+    for w in warnings {
+        tracing::warn!("{w}");
+        lp.emit(Event::Info {
+            warning: true,
+            message: w,
+        });
+    }
+    if fifo {
+        tracing::info!("control loop at SCHED_FIFO, memory locked: {locked}");
+    }
+    if config.autostart {
+        lp.start_connect(None);
+    }
+    let mut stats = PeriodStats::new(config.rate_hz.round() as usize);
+    let mut next = Instant::now();
+    let mut last_start: Option<Instant> = None;
+    let mut last_link_s = f64::NEG_INFINITY;
+    loop {
+        let start = Instant::now();
+        if let Some(prev) = last_start {
+            let late = start > next + period / 2;
+            if let Some((p50, p99, max)) = stats.push((start - prev).as_secs_f64(), late) {
+                lp.timing.p50_s = p50;
+                lp.timing.p99_s = p99;
+                lp.timing.max_s = max;
+            }
+            lp.timing.overruns = stats.overruns;
+            lp.timing.iterations = stats.iterations;
+        }
+        last_start = Some(start);
+        let now_s = lp.now_s();
+        if lp.shared.stop.load(Ordering::SeqCst) {
+            break;
+        }
+        for _ in 0..REQUESTS_PER_STEP {
+            match inbox.try_recv() {
+                Ok(env) => lp.handle(env, now_s),
+                Err(TryRecvError::Empty) => break,
+                Err(TryRecvError::Disconnected) => break,
+            }
+        }
+        lp.poll_connect();
+        lp.step(now_s);
+        if now_s - last_link_s >= lp.speed {
+            last_link_s = now_s;
+            lp.refresh_link();
+        }
+        lp.publish(now_s);
+        next += period;
+        let now = Instant::now();
+        match next.checked_duration_since(now) {
+            Some(d) => std::thread::sleep(d),
+            // Far behind (a stall): start afresh rather than run a burst of iterations.
+            None if now - next > period * 10 => next = now,
+            None => {}
+        }
+    }
+    lp.finish();
+    if let Some(tx) = lp.recorder.take() {
+        let _ = tx.send(ToRecorder::Finish);
+    }
+    if let Some(h) = rec_thread {
+        match h.join() {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => tracing::error!("recording: {e}"),
+            Err(_) => tracing::error!("the recording thread panicked"),
+        }
+    }
+}
+
+impl Loop {
+    fn now_s(&self) -> f64 {
+        self.started.elapsed().as_secs_f64() * self.speed
+    }
+
+    fn unix_ns(&self) -> u64 {
+        self.unix_start_ns + self.started.elapsed().as_nanos() as u64
+    }
+
+    fn emit(&mut self, e: Event) {
+        self.shared.events.publish(&e);
+        if let Some(tx) = &self.recorder {
+            let t = self.unix_ns();
+            if tx.try_send(ToRecorder::Event(t, e)).is_err() {
+                self.dropped_frames += 1;
+            }
+        }
+    }
+
+    fn set_lifecycle(&mut self, to: Lifecycle, transition: &'static str) {
+        let from = self.lifecycle;
+        if from == to {
+            return;
+        }
+        self.lifecycle = to;
+        tracing::info!("lifecycle: {} -> {} ({transition})", from.label(), to.label());
+        self.emit(Event::Lifecycle {
+            from,
+            to,
+            transition,
+        });
+    }
+
+    fn fresh_controller(&mut self) {
+        let (segments, gait) = {
+            let c = self
+                .shared
+                .config
+                .lock()
+                .unwrap_or_else(|p| p.into_inner());
+            (c.0.clone(), c.1.clone())
+        };
+        self.ctl = Controller::new(&segments, gait);
+        self.segments = segments;
+        self.goal = None;
+        self.tip0_m = None;
+        if let Some(f) = &self.ctl.status().fault {
+            let msg = f.to_string();
+            tracing::error!("{msg}");
+            self.latched = vec![msg];
+        }
+    }
+
+    fn start_connect(&mut self, reply: Option<futures_channel::oneshot::Sender<Reply>>) {
+        if let Some((_, waiting)) = &mut self.connecting {
+            if let Some(r) = reply {
+                waiting.push(r);
+            }
+            return;
+        }
+        let backend = self.backend.clone();
+        let h = std::thread::spawn(move || {
+            let mut b = backend.lock().unwrap_or_else(|p| p.into_inner());
+            b.connect()
+        });
+        self.link.status = "connecting".into();
+        self.connecting = Some((h, reply.into_iter().collect()));
+    }
+
+    fn poll_connect(&mut self) {
+        let done = self
+            .connecting
+            .as_ref()
+            .is_some_and(|(h, _)| h.is_finished());
+        if !done {
+            return;
+        }
+        let Some((h, waiting)) = self.connecting.take() else {
+            return;
+        };
+        let result = h
+            .join()
+            .unwrap_or_else(|_| Err(RigError::Disconnected("the connecting thread panicked".into())));
+        let reply = match result {
+            Ok(mut rig) => {
+                let _ = rig.send(&Command::VENT_ALL);
+                self.rig = Some(rig);
+                self.fresh_controller();
+                self.latched.clear();
+                self.set_lifecycle(Lifecycle::Inactive, "configure");
+                self.refresh_link();
+                let describe = self.describe_backend();
+                Reply {
+                    ok: true,
+                    message: format!("configured: {describe}, every channel vented"),
+                    goal_id: None,
+                }
+            }
+            Err(e) => {
+                let message = format!("configure failed: {e}");
+                tracing::error!("{message}");
+                self.link.status = message.clone();
+                self.emit(Event::Info {
+                    warning: true,
+                    message: message.clone(),
+                });
+                Reply {
+                    ok: false,
+                    message,
+                    goal_id: None,
+                }
+            }
+        };
+        // autostart (drive): configured means activate as well.
+        let autostart = waiting.is_empty() && reply.ok && self.lifecycle == Lifecycle::Inactive;
+        for w in waiting {
+            let _ = w.send(reply.clone());
+        }
+        if autostart {
+            self.set_lifecycle(Lifecycle::Active, "activate");
+        }
+    }
+
+    fn describe_backend(&self) -> String {
+        self.backend
+            .try_lock()
+            .map(|b| b.describe())
+            .unwrap_or_else(|_| "rig".into())
+    }
+
+    fn close_link(&mut self) {
+        if let Some(mut rig) = self.rig.take() {
+            let _ = rig.send(&Command::VENT_ALL);
+        }
+        let backend = self.backend.clone();
+        // A driver's shutdown may take a moment: not on the control thread.
+        std::thread::spawn(move || {
+            backend.lock().unwrap_or_else(|p| p.into_inner()).disconnect();
+        });
+        self.link = LinkState {
+            connected: false,
+            status: "not configured".into(),
+            stats: Vec::new(),
+        };
+    }
+
+    fn refresh_link(&mut self) {
+        match &self.rig {
+            Some(r) => {
+                let l = r.link();
+                self.link = LinkState {
+                    connected: l.connected,
+                    status: l.status,
+                    stats: l.stats,
+                };
+            }
+            None if self.connecting.is_some() => self.link.status = "connecting".into(),
+            None => {}
+        }
+    }
+
+    fn refuse(message: impl Into<String>) -> Reply {
+        Reply {
+            ok: false,
+            message: message.into(),
+            goal_id: None,
+        }
+    }
+
+    fn accept(message: impl Into<String>) -> Reply {
+        Reply {
+            ok: true,
+            message: message.into(),
+            goal_id: None,
+        }
+    }
+
+    fn need_active(&self) -> Result<(), Reply> {
+        if self.lifecycle == Lifecycle::Active {
+            Ok(())
+        } else {
+            Err(Self::refuse(format!(
+                "the node is {}: it must be active (configure, then activate) to move the worm",
+                self.lifecycle.label()
+            )))
+        }
+    }
+
+    fn handle(&mut self, env: Envelope, now_s: f64) {
+        let Envelope {
+            request,
+            prepared,
+            reply,
+        } = env;
+        let words = describe_request(&request);
+        if let Request::Lifecycle(Transition::Configure) = request {
+            if self.lifecycle == Lifecycle::Unconfigured {
+                self.emit(Event::Handled {
+                    request: words,
+                    reply: Self::accept("configuring"),
+                });
+                self.start_connect(Some(reply));
+                return;
+            }
+        }
+        let r = self.answer(request, prepared, now_s);
+        self.emit(Event::Handled {
+            request: words,
+            reply: r.clone(),
+        });
+        let _ = reply.send(r);
+    }
+
+    fn answer(&mut self, request: Request, prepared: Option<Box<Controller>>, now_s: f64) -> Reply {
+        use Lifecycle as L;
+        match request {
+            Request::Lifecycle(t) => match (t, self.lifecycle) {
+                (Transition::Configure, _) => Self::refuse(format!(
+                    "configure is only possible from unconfigured (the node is {})",
+                    self.lifecycle.label()
+                )),
+                (Transition::Activate, L::Inactive) => {
+                    self.set_lifecycle(L::Active, "activate");
+                    Self::accept("active: the worm may be pressurised")
+                }
+                (Transition::Deactivate, L::Active) => {
+                    self.end_goal_by_stop(now_s, "deactivated");
+                    self.set_lifecycle(L::Inactive, "deactivate");
+                    Self::accept("inactive: everything vented, link kept")
+                }
+                (Transition::Cleanup, L::Inactive) => {
+                    self.close_link();
+                    self.set_lifecycle(L::Unconfigured, "cleanup");
+                    Self::accept("unconfigured: link closed")
+                }
+                (Transition::Shutdown, L::Unconfigured | L::Inactive | L::Active) => {
+                    self.end_goal_by_stop(now_s, "shut down");
+                    self.close_link();
+                    self.set_lifecycle(L::Finalized, "shutdown");
+                    Self::accept("finalized: everything vented, link closed")
+                }
+                (t, s) => Self::refuse(format!(
+                    "{} is not possible from {}",
+                    t.label(),
+                    s.label()
+                )),
+            },
+            Request::Vent | Request::Stop => {
+                let what = if request == Request::Vent {
+                    "vented"
+                } else {
+                    "stopped"
+                };
+                let Some(rig) = &mut self.rig else {
+                    return Self::accept(format!("{what}: no rig is connected, nothing to vent"));
+                };
+                let _ = rig.send(&Command::VENT_ALL);
+                self.end_goal_by_stop(now_s, what);
+                Self::accept(format!("{what}: every segment vented"))
+            }
+            Request::ClearFaults => {
+                let had = !self.latched.is_empty();
+                self.latched.clear();
+                match self.ctl.try_request(Ctl::ClearFaults, now_s) {
+                    Ok(()) => Self::accept("fault cleared; everything vented"),
+                    Err(_) if had => Self::accept("fault cleared"),
+                    Err(e) => Self::refuse(e.0),
+                }
+            }
+            Request::SetSegmentPressure {
+                segment,
+                pressure_pa,
+            } => {
+                if let Err(r) = self.need_active() {
+                    return r;
+                }
+                let names: Vec<String> = self.segments.iter().map(|s| s.name.clone()).collect();
+                let Some(i) = find_segment(&names, &segment) else {
+                    return Self::refuse(format!(
+                        "unknown segment {:?}; the worm has: {}",
+                        sanitize(&segment),
+                        names.join(", ")
+                    ));
+                };
+                match self.ctl.try_request(
+                    Ctl::SetPressure {
+                        role: self.roles[i],
+                        pressure_pa,
+                    },
+                    now_s,
+                ) {
+                    Ok(()) => Self::accept(format!(
+                        "{} held at {:.1} kPa",
+                        names[i],
+                        pressure_pa / 1e3
+                    )),
+                    Err(e) => Self::refuse(e.0),
+                }
+            }
+            Request::Crawl { distance_m, cycles } => {
+                if let Err(r) = self.need_active() {
+                    return r;
+                }
+                self.start_goal(GoalKind::Crawl, Ctl::Crawl { cycles, distance_m }, now_s)
+            }
+            Request::Insert {
+                hole_angle_rad,
+                tolerance_rad,
+            } => {
+                if let Err(r) = self.need_active() {
+                    return r;
+                }
+                self.start_goal(
+                    GoalKind::Insert,
+                    Ctl::Insert {
+                        hole_angle_rad,
+                        tolerance_rad,
+                    },
+                    now_s,
+                )
+            }
+            Request::CancelGoal => match self.ctl.try_request(Ctl::Cancel, now_s) {
+                Ok(()) => Self::accept("cancelling: ending at a safe state"),
+                Err(e) => Self::refuse(e.0),
+            },
+            Request::SetTunables(t) => {
+                let Some(p) = prepared else {
+                    return Self::refuse("tunables were not planned");
+                };
+                match self.ctl.adopt_plan(&p) {
+                    Ok(()) => {
+                        let mut c = self
+                            .shared
+                            .config
+                            .lock()
+                            .unwrap_or_else(|e| e.into_inner());
+                        let (segments, gait) = &mut *c;
+                        t.apply(segments, gait);
+                        self.segments = segments.clone();
+                        Self::accept("gait tunables changed")
+                    }
+                    Err(e) => Self::refuse(e.0),
+                }
+            }
+        }
+    }
+
+    fn start_goal(&mut self, kind: GoalKind, r: Ctl, now_s: f64) -> Reply {
+        if self.goal.is_some() {
+            return Self::refuse("a goal is already running: cancel it first");
+        }
+        match self.ctl.try_request(r, now_s) {
+            Ok(()) => {
+                let id = self.next_goal_id;
+                self.next_goal_id += 1;
+                self.goal = Some((id, kind));
+                let st = self.ctl.status();
+                self.goal_base = (st.cycles, self.distance_m(), st.attempts);
+                self.last_progress = (st.cycles, st.attempts, st.stage.name());
+                Reply {
+                    ok: true,
+                    message: format!("goal {id} accepted"),
+                    goal_id: Some(id),
+                }
+            }
+            Err(e) => Self::refuse(e.0),
+        }
+    }
+
+    /// Stops the controller (venting); a running goal ends with a result saying why.
+    fn end_goal_by_stop(&mut self, now_s: f64, why: &str) {
+        if self.ctl.mode() != Mode::Faulted {
+            self.ctl.request(Ctl::Stop, now_s);
+        }
+        self.take_outcome(Some(why));
+    }
+
+    fn distance_m(&self) -> f64 {
+        match (self.rig.as_ref().and_then(|r| r.sim_truth()), self.tip0_m) {
+            (Some(t), Some(t0)) => t.tip_m - t0,
+            _ => self.ctl.status().distance_estimate_m,
+        }
+    }
+
+    fn twist_angle_rad(&self) -> f64 {
+        let p = self.ctl.commanded_pa(Role::Twister);
+        self.ctl
+            .predict(Role::Twister, p)
+            .map_or(0.0, |s| s.twist_angle_rad)
+    }
+
+    fn take_outcome(&mut self, override_message: Option<&str>) {
+        let out = self.ctl.take_outcome();
+        let Some((id, kind)) = self.goal else {
+            return;
+        };
+        let st = self.ctl.status();
+        let (success, canceled, message) = match (&out, override_message) {
+            (Some(o), None) => (o.success, o.canceled, o.message.clone()),
+            (Some(o), Some(w)) => (false, o.canceled, format!("{w}: {}", o.message)),
+            (None, Some(w)) => (false, false, format!("{w}: everything vented")),
+            (None, None) => return,
+        };
+        let distance_m = self.distance_m() - self.goal_base.1;
+        let result = GoalResult {
+            id,
+            kind,
+            success,
+            canceled,
+            distance_m,
+            cycles: st.cycles - self.goal_base.0,
+            attempts: st.attempts - self.goal_base.2,
+            twist_angle_rad: self.twist_angle_rad(),
+            message,
+        };
+        self.goal = None;
+        self.emit(Event::GoalResult(result));
+    }
+
+    fn step(&mut self, now_s: f64) {
+        let Some(rig) = &mut self.rig else {
+            return;
+        };
+        rig.set_time(now_s);
+        let sample = match rig.poll() {
+            Ok(s) => s,
+            Err(e) => {
+                tracing::debug!("{e}");
+                None
+            }
+        };
+        if self.tip0_m.is_none() {
+            self.tip0_m = rig.sim_truth().map(|t| t.tip_m);
+        }
+        let mut cmd = self.ctl.step(now_s, sample.as_ref());
+        if self.lifecycle != Lifecycle::Active {
+            cmd = Command::VENT_ALL;
+        }
+        if let Err(e) = rig.send(&cmd) {
+            tracing::debug!("{e}");
+        }
+        self.last_cmd = cmd;
+        if let Some(s) = &sample {
+            self.tip_contact = s.tip_contact;
+            for (i, seg) in self.segments.iter().enumerate().take(MAX_CHANNELS) {
+                self.last_measured[i] = s
+                    .pressure_pa
+                    .get(seg.channel)
+                    .copied()
+                    .flatten()
+                    .unwrap_or(f64::NAN);
+            }
+        }
+        let truth = rig.sim_truth();
+        // Goal bookkeeping.
+        if self.goal.is_some() {
+            let st = self.ctl.status();
+            let now = (st.cycles, st.attempts, st.stage.name());
+            if now != self.last_progress {
+                self.last_progress = now;
+                if let Some((id, kind)) = self.goal {
+                    let p = GoalProgress {
+                        id,
+                        kind,
+                        distance_m: self.distance_m() - self.goal_base.1,
+                        cycles: st.cycles - self.goal_base.0,
+                        attempts: st.attempts - self.goal_base.2,
+                        twist_angle_rad: self.twist_angle_rad(),
+                    };
+                    self.emit(Event::GoalProgress(p));
+                }
+            }
+            if st.operation.is_none() {
+                self.take_outcome(None);
+            }
+        }
+        // A fault while active: vent (the controller did), show it, then close the link.
+        if self.ctl.mode() == Mode::Faulted && self.lifecycle == Lifecycle::Active {
+            let f = self.ctl.status().fault;
+            let message = f.as_ref().map_or("fault".to_string(), |f| f.to_string());
+            let kind = f.as_ref().map_or("fault", |f| f.kind()).to_string();
+            tracing::error!("fault: {message}");
+            self.take_outcome(Some("faulted"));
+            self.latched = vec![message.clone()];
+            self.emit(Event::Fault { kind, message });
+            self.set_lifecycle(Lifecycle::ErrorProcessing, "error");
+            self.error_since_s = Some(now_s);
+        }
+        if self.lifecycle == Lifecycle::ErrorProcessing
+            && self
+                .error_since_s
+                .is_some_and(|t| now_s - t >= ERROR_VENT_S * self.speed)
+        {
+            self.error_since_s = None;
+            self.close_link();
+            self.set_lifecycle(Lifecycle::Unconfigured, "error handled");
+        }
+        if let Some(tx) = &self.recorder {
+            let n = self.segments.len().min(MAX_CHANNELS);
+            let mut f = Frame {
+                unix_ns: self.unix_start_ns + self.started.elapsed().as_nanos() as u64,
+                time_s: now_s,
+                lifecycle: self.lifecycle,
+                mode: self.ctl.mode().name(),
+                stage: self.ctl.stage().name(),
+                segments: n,
+                measured_pa: [None; MAX_CHANNELS],
+                commanded_pa: [0.0; MAX_CHANNELS],
+                fresh_sample: sample.is_some(),
+                tip_contact: self.tip_contact,
+                truth,
+            };
+            for (i, seg) in self.segments.iter().take(n).enumerate() {
+                if let Some(s) = &sample {
+                    f.measured_pa[i] = s.pressure_pa.get(seg.channel).copied().flatten();
+                }
+                if seg.channel < MAX_CHANNELS && !cmd.vented(seg.channel) {
+                    f.commanded_pa[i] = cmd.setpoint_pa[seg.channel];
+                }
+            }
+            if tx.try_send(ToRecorder::Frame(f)).is_err() {
+                self.dropped_frames += 1;
+            }
+        }
+    }
+
+    fn publish(&mut self, now_s: f64) {
+        let st = self.ctl.status();
+        let distance = self.distance_m();
+        let sim = self.rig.as_ref().and_then(|r| r.sim_truth()).is_some();
+        let goal = self.goal.map(|(id, kind)| GoalProgress {
+            id,
+            kind,
+            distance_m: distance - self.goal_base.1,
+            cycles: st.cycles - self.goal_base.0,
+            attempts: st.attempts - self.goal_base.2,
+            twist_angle_rad: self.twist_angle_rad(),
+        });
+        let unix_ns = self.unix_ns();
+        let dropped_events = self.shared.events.dropped.load(Ordering::Relaxed);
+        // try_lock: a surface copying the snapshot never holds up the loop; this period's
+        // update is skipped instead (the next one carries everything).
+        let Ok(mut s) = self.shared.snapshot.try_lock() else {
+            return;
+        };
+        s.time_s = now_s;
+        s.unix_ns = unix_ns;
+        s.lifecycle = self.lifecycle;
+        s.mode = st.mode.name();
+        s.stage = st.stage.name();
+        for (i, seg) in self.segments.iter().enumerate().take(s.segments.len()) {
+            let p = self.last_measured.get(i).copied().unwrap_or(f64::NAN);
+            let vented = seg.channel >= MAX_CHANNELS || self.last_cmd.vented(seg.channel);
+            let setpoint = if vented {
+                0.0
+            } else {
+                self.last_cmd.setpoint_pa[seg.channel]
+            };
+            let shape = if p.is_finite() {
+                self.ctl.predict(self.roles[i], p.max(0.0))
+            } else {
+                None
+            };
+            s.segments[i] = SegmentState {
+                pressure_pa: p,
+                setpoint_pa: setpoint,
+                vented,
+                stretch: shape.map_or(1.0, |x| x.axial_stretch),
+                diameter_m: shape.map_or(2.0 * self.outer_radius_m[i], |x| {
+                    2.0 * x.radial_stretch * self.outer_radius_m[i]
+                }),
+                twist_rad: shape.map_or(0.0, |x| x.twist_angle_rad),
+                contact: shape.is_some_and(|x| x.contact_normal_force_n > 0.0),
+            };
+        }
+        s.cycles = st.cycles;
+        s.distance_m = distance;
+        s.distance_source = if sim {
+            DistanceSource::SimTruth
+        } else {
+            DistanceSource::Model
+        };
+        s.inserted = st.inserted;
+        s.at_plate = st.at_plate;
+        s.tip_contact = self.tip_contact;
+        if s.faults != self.latched {
+            s.faults = self.latched.clone();
+        }
+        s.goal = goal;
+        s.timing = self.timing;
+        if s.link != self.link {
+            s.link = self.link.clone();
+        }
+        s.dropped_events = dropped_events;
+        s.dropped_frames = self.dropped_frames;
+    }
+
+    fn finish(&mut self) {
+        let now_s = self.now_s();
+        self.end_goal_by_stop(now_s, "shut down");
+        if let Some(rig) = &mut self.rig {
+            // A few times: a lossy link must not lose the one vent that matters.
+            for _ in 0..3 {
+                let _ = rig.send(&Command::VENT_ALL);
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+        if let Some((h, _)) = self.connecting.take() {
+            let _ = h.join();
+        }
+        self.rig = None;
+        self.backend
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .disconnect();
+        self.set_lifecycle(Lifecycle::Finalized, "shutdown");
+        self.publish(now_s);
+    }
+}
+
+/// A request in words, for logs and the recording of service calls.
+fn describe_request(r: &Request) -> String {
+    match r {
+        Request::SetSegmentPressure {
+            segment,
+            pressure_pa,
+        } => format!(
+            "set_segment_pressure {} {:.1} kPa",
+            sanitize(segment),
+            pressure_pa / 1e3
+        ),
+        Request::Crawl { distance_m, cycles } => {
+            format!("crawl distance {:.1} mm, cycles {cycles}", distance_m * 1e3)
+        }
+        Request::Insert {
+            hole_angle_rad,
+            tolerance_rad,
+        } => format!(
+            "insert at {:.1} +- {:.1} deg",
+            hole_angle_rad.to_degrees(),
+            tolerance_rad.to_degrees()
+        ),
+        other => format!("{other:?}").to_lowercase(),
+    }
+}
+
+/// A user's text made safe to print (no terminal escapes), at most 64 characters.
+pub fn sanitize(s: &str) -> String {
+    s.chars()
+        .take(64)
+        .map(|c| if c.is_control() { '?' } else { c })
+        .collect()
+}

@@ -1,0 +1,67 @@
+//! Real-time scheduling for the control thread, where the system permits it.
+
+/// What the control thread asks of the scheduler.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RealtimePolicy {
+    /// SCHED_FIFO priority (1-99); 0 = normal scheduling.
+    pub fifo_priority: u8,
+    /// Lock the process's memory (no page faults in the loop).
+    pub lock_memory: bool,
+}
+
+impl Default for RealtimePolicy {
+    fn default() -> Self {
+        Self {
+            fifo_priority: 80,
+            lock_memory: true,
+        }
+    }
+}
+
+impl RealtimePolicy {
+    /// Normal scheduling, nothing locked.
+    pub const OFF: RealtimePolicy = RealtimePolicy {
+        fifo_priority: 0,
+        lock_memory: false,
+    };
+}
+
+/// What was granted: (SCHED_FIFO, memory locked, warnings to log).
+pub(crate) fn apply(policy: RealtimePolicy) -> (bool, bool, Vec<String>) {
+    let mut warnings = Vec::new();
+    let mut fifo = false;
+    if policy.fifo_priority > 0 {
+        use thread_priority::{
+            RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue,
+            ThreadSchedulePolicy, set_thread_priority_and_policy, thread_native_id,
+        };
+        let prio = ThreadPriorityValue::try_from(policy.fifo_priority.min(99))
+            .map(ThreadPriority::Crossplatform)
+            .unwrap_or(ThreadPriority::Max);
+        match set_thread_priority_and_policy(
+            thread_native_id(),
+            prio,
+            ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+        ) {
+            Ok(()) => fifo = true,
+            Err(e) => warnings.push(format!(
+                "real-time priority (SCHED_FIFO {}) not permitted ({e:?}): the control loop runs \
+                 at normal priority and may be delayed by other load; grant CAP_SYS_NICE or \
+                 LimitRTPRIO (see launch-scripts/wormd.service)",
+                policy.fifo_priority
+            )),
+        }
+    }
+    let mut locked = false;
+    if policy.lock_memory {
+        use nix::sys::mman::{MlockAllFlags, mlockall};
+        match mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE) {
+            Ok(()) => locked = true,
+            Err(e) => warnings.push(format!(
+                "memory locking not permitted ({e}): page faults may delay the loop; raise \
+                 LimitMEMLOCK (see launch-scripts/wormd.service)"
+            )),
+        }
+    }
+    (fifo, locked, warnings)
+}
