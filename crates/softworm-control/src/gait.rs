@@ -508,9 +508,7 @@ impl Controller {
 
     /// Handles a request, saying why when it cannot be taken.
     pub fn try_request(&mut self, r: Request, now_s: f64) -> Result<(), Refused> {
-        let busy = || {
-            Refused("a gait goal is running: cancel it (or stop) first".to_string())
-        };
+        let busy = || Refused("a gait goal is running: cancel it (or stop) first".to_string());
         let faulted = |s: &Self| {
             Refused(format!(
                 "faulted ({}): clear faults first",
@@ -623,8 +621,7 @@ impl Controller {
                 Ok(())
             }
             Request::Cancel => {
-                if !matches!(self.mode, Mode::Running | Mode::Paused) || self.operation.is_none()
-                {
+                if !matches!(self.mode, Mode::Running | Mode::Paused) || self.operation.is_none() {
                     return Err(Refused("no gait goal is running".into()));
                 }
                 if self.mode == Mode::Paused {

@@ -11,6 +11,7 @@
 //! Times are nanoseconds since the run's epoch: the Unix epoch for live runs, the start of
 //! the simulation for simulated ones (their stamps then read as early 1970).
 
+pub mod interfaces;
 pub mod msgs;
 mod recorder;
 pub mod topics;

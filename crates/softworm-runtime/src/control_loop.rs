@@ -276,7 +276,11 @@ impl Loop {
             return;
         }
         self.lifecycle = to;
-        tracing::info!("lifecycle: {} -> {} ({transition})", from.label(), to.label());
+        tracing::info!(
+            "lifecycle: {} -> {} ({transition})",
+            from.label(),
+            to.label()
+        );
         self.emit(Event::Lifecycle {
             from,
             to,
@@ -286,11 +290,7 @@ impl Loop {
 
     fn fresh_controller(&mut self) {
         let (segments, gait) = {
-            let c = self
-                .shared
-                .config
-                .lock()
-                .unwrap_or_else(|p| p.into_inner());
+            let c = self.shared.config.lock().unwrap_or_else(|p| p.into_inner());
             (c.0.clone(), c.1.clone())
         };
         self.ctl = Controller::new(&segments, gait);
@@ -331,9 +331,11 @@ impl Loop {
         let Some((h, waiting)) = self.connecting.take() else {
             return;
         };
-        let result = h
-            .join()
-            .unwrap_or_else(|_| Err(RigError::Disconnected("the connecting thread panicked".into())));
+        let result = h.join().unwrap_or_else(|_| {
+            Err(RigError::Disconnected(
+                "the connecting thread panicked".into(),
+            ))
+        });
         let reply = match result {
             Ok(mut rig) => {
                 let _ = rig.send(&Command::VENT_ALL);
@@ -388,7 +390,10 @@ impl Loop {
         let backend = self.backend.clone();
         // A driver's shutdown may take a moment: not on the control thread.
         std::thread::spawn(move || {
-            backend.lock().unwrap_or_else(|p| p.into_inner()).disconnect();
+            backend
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .disconnect();
         });
         self.link = LinkState {
             connected: false,
@@ -492,11 +497,7 @@ impl Loop {
                     self.set_lifecycle(L::Finalized, "shutdown");
                     Self::accept("finalized: everything vented, link closed")
                 }
-                (t, s) => Self::refuse(format!(
-                    "{} is not possible from {}",
-                    t.label(),
-                    s.label()
-                )),
+                (t, s) => Self::refuse(format!("{} is not possible from {}", t.label(), s.label())),
             },
             Request::Vent | Request::Stop => {
                 let what = if request == Request::Vent {
@@ -542,11 +543,9 @@ impl Loop {
                     },
                     now_s,
                 ) {
-                    Ok(()) => Self::accept(format!(
-                        "{} held at {:.1} kPa",
-                        names[i],
-                        pressure_pa / 1e3
-                    )),
+                    Ok(()) => {
+                        Self::accept(format!("{} held at {:.1} kPa", names[i], pressure_pa / 1e3))
+                    }
                     Err(e) => Self::refuse(e.0),
                 }
             }
@@ -582,11 +581,7 @@ impl Loop {
                 };
                 match self.ctl.adopt_plan(&p) {
                     Ok(()) => {
-                        let mut c = self
-                            .shared
-                            .config
-                            .lock()
-                            .unwrap_or_else(|e| e.into_inner());
+                        let mut c = self.shared.config.lock().unwrap_or_else(|e| e.into_inner());
                         let (segments, gait) = &mut *c;
                         t.apply(segments, gait);
                         self.segments = segments.clone();

@@ -1,0 +1,221 @@
+//! The daemon's own interface types (`softworm_interfaces`, the ROS 2 package in
+//! `crates/softworm-ros/ros/softworm_interfaces`), field for field in declaration order. Their
+//! `ros2msg` definitions are the package's files themselves, so a recording's schema and the
+//! package cannot drift apart.
+
+use crate::msgs::{Header, RosMessage};
+use serde::{Deserialize, Serialize};
+
+macro_rules! iface {
+    ($path:literal) => {
+        include_str!(concat!(
+            "../../softworm-ros/ros/softworm_interfaces/",
+            $path
+        ))
+    };
+}
+macro_rules! sep {
+    () => {
+        "================================================================================\n"
+    };
+}
+
+/// `softworm_interfaces/msg/SegmentState`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SegmentState {
+    /// Segment name (ROS form).
+    pub name: String,
+    /// Measured at the manifold (Pa); NaN when no reading.
+    pub pressure_pa: f64,
+    /// Commanded set-point (Pa); 0 when vented.
+    pub setpoint_pa: f64,
+    /// The dump valve is open.
+    pub vented: bool,
+    /// Model: axial stretch at the measured pressure.
+    pub predicted_stretch: f64,
+    /// Model: outer diameter (m).
+    pub predicted_diameter_m: f64,
+    /// Model: twist angle (rad).
+    pub predicted_twist_rad: f64,
+    /// Model: presses on the tube.
+    pub contact: bool,
+}
+
+/// `softworm_interfaces/msg/WormState`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct WormState {
+    /// Stamp; `frame_id` is the node's name.
+    pub header: Header,
+    /// `lifecycle_msgs/State` id.
+    pub lifecycle_id: u8,
+    /// `lifecycle_msgs/State` label.
+    pub lifecycle_label: String,
+    /// Controller mode.
+    pub mode: String,
+    /// Gait stage.
+    pub stage: String,
+    /// Rear to front.
+    pub segments: Vec<SegmentState>,
+    /// Completed crawl cycles since configure.
+    pub cycles: u32,
+    /// Distance crawled (m).
+    pub distance_m: f64,
+    /// [`WormState::DISTANCE_MODEL`] or [`WormState::DISTANCE_SIM_TRUTH`].
+    pub distance_source: u8,
+    /// The tips have touched the end plate.
+    pub at_plate: bool,
+    /// The prongs are in.
+    pub inserted: bool,
+    /// The prong contact switch.
+    pub tip_contact: bool,
+    /// Samples arrive from the rig.
+    pub link_connected: bool,
+    /// The link in words.
+    pub link_status: String,
+    /// Active faults.
+    pub faults: Vec<String>,
+    /// Running goal id; 0 = none.
+    pub goal_id: u64,
+    /// "crawl", "insert" or "".
+    pub goal_kind: String,
+}
+
+impl WormState {
+    /// Distance estimated from the model.
+    pub const DISTANCE_MODEL: u8 = 0;
+    /// Distance from the simulated plant's truth.
+    pub const DISTANCE_SIM_TRUTH: u8 = 1;
+}
+
+impl RosMessage for SegmentState {
+    const TYPE_NAME: &'static str = "softworm_interfaces/msg/SegmentState";
+    const DEFINITION: &'static str = iface!("msg/SegmentState.msg");
+}
+
+impl RosMessage for WormState {
+    const TYPE_NAME: &'static str = "softworm_interfaces/msg/WormState";
+    const DEFINITION: &'static str = concat!(
+        iface!("msg/WormState.msg"),
+        sep!(),
+        "MSG: std_msgs/Header\n",
+        "builtin_interfaces/Time stamp\nstring frame_id\n",
+        sep!(),
+        "MSG: builtin_interfaces/Time\n",
+        "int32 sec\nuint32 nanosec\n",
+        sep!(),
+        "MSG: softworm_interfaces/SegmentState\n",
+        iface!("msg/SegmentState.msg"),
+    );
+}
+
+/// `softworm_interfaces/srv/SetSegmentPressure` request.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SetSegmentPressureRequest {
+    /// Segment name.
+    pub segment: String,
+    /// Gauge pressure (Pa).
+    pub pressure_pa: f64,
+}
+
+/// `softworm_interfaces/srv/SetSegmentPressure` response.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SetSegmentPressureResponse {
+    /// Accepted.
+    pub success: bool,
+    /// What happened, or why not.
+    pub message: String,
+}
+
+/// `softworm_interfaces/action/Crawl` goal.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CrawlGoal {
+    /// Distance to cover (m); 0 = no limit.
+    pub distance_m: f64,
+    /// Cycles; 0 = no limit.
+    pub cycles: u32,
+}
+
+/// `softworm_interfaces/action/Crawl` result.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CrawlResult {
+    /// Reached its aim.
+    pub success: bool,
+    /// Distance covered (m).
+    pub distance_m: f64,
+    /// Cycles done.
+    pub cycles: u32,
+    /// Why it ended.
+    pub message: String,
+}
+
+/// `softworm_interfaces/action/Crawl` feedback.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CrawlFeedback {
+    /// Distance so far (m).
+    pub distance_m: f64,
+    /// Cycles so far.
+    pub cycles: u32,
+    /// Gait stage.
+    pub stage: String,
+}
+
+/// `softworm_interfaces/action/Insert` goal.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct InsertGoal {
+    /// Believed hole angle (rad).
+    pub hole_angle_rad: f64,
+    /// Tolerance (rad).
+    pub tolerance_rad: f64,
+}
+
+/// `softworm_interfaces/action/Insert` result.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct InsertResult {
+    /// The prongs are in.
+    pub inserted: bool,
+    /// Twist angle at the end (rad).
+    pub angle_rad: f64,
+    /// Angles tried.
+    pub attempts: u32,
+    /// Why it ended.
+    pub message: String,
+}
+
+/// `softworm_interfaces/action/Insert` feedback.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct InsertFeedback {
+    /// Angles tried so far.
+    pub attempt: u32,
+    /// Commanded twist angle (rad).
+    pub twist_angle_rad: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn definitions_are_the_package_files() {
+        assert!(WormState::DEFINITION.starts_with("# The worm and its daemon"));
+        assert!(WormState::DEFINITION.contains("MSG: softworm_interfaces/SegmentState\n"));
+        assert!(SegmentState::DEFINITION.contains("float64 predicted_diameter_m"));
+    }
+
+    #[test]
+    fn worm_state_round_trips_through_cdr() {
+        let m = WormState {
+            lifecycle_id: 3,
+            lifecycle_label: "active".into(),
+            segments: vec![SegmentState {
+                name: "extender".into(),
+                pressure_pa: 60e3,
+                ..Default::default()
+            }],
+            faults: vec!["leak".into()],
+            goal_id: 7,
+            ..Default::default()
+        };
+        let b = crate::msgs::encode(&m).unwrap();
+        assert_eq!(crate::msgs::decode::<WormState>(&b).unwrap(), m);
+    }
+}

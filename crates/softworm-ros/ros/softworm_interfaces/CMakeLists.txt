@@ -1,0 +1,20 @@
+cmake_minimum_required(VERSION 3.16)
+project(softworm_interfaces)
+
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(std_msgs REQUIRED)
+find_package(builtin_interfaces REQUIRED)
+find_package(action_msgs REQUIRED)
+
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/SegmentState.msg"
+  "msg/WormState.msg"
+  "srv/SetSegmentPressure.srv"
+  "action/Crawl.action"
+  "action/Insert.action"
+  DEPENDENCIES std_msgs builtin_interfaces action_msgs
+)
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()

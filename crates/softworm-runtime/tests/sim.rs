@@ -1,0 +1,181 @@
+//! The runtime on the simulated plant, faster than real time: lifecycle, goals, refusals.
+
+use softworm_runtime::*;
+use softworm_sim::Scenario;
+use std::time::{Duration, Instant};
+
+fn runtime(speed: f64) -> Runtime {
+    let sc = Scenario::paper_worm();
+    Runtime::spawn(
+        RuntimeConfig {
+            segments: sc.segments.clone(),
+            gait: sc.gait.clone(),
+            rate_hz: 1000.0,
+            speed,
+            realtime: RealtimePolicy::OFF,
+            recorder: None,
+            autostart: false,
+        },
+        Box::new(SimBackend::new(sc.plant.clone())),
+    )
+    .expect("runtime starts")
+}
+
+fn ask(h: &Handle, r: Request) -> Reply {
+    h.request_blocking(r, Duration::from_secs(10))
+        .expect("the loop answers")
+}
+
+fn wait_for(h: &Handle, what: &str, limit: Duration, f: impl Fn(&Snapshot) -> bool) -> Snapshot {
+    let t0 = Instant::now();
+    loop {
+        let s = h.snapshot();
+        if f(&s) {
+            return s;
+        }
+        assert!(
+            t0.elapsed() < limit,
+            "{what}: not within {limit:?}; last state {s:?}"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+#[test]
+fn lifecycle_goals_and_refusals_on_the_simulated_worm() {
+    let rt = runtime(8.0);
+    let h = rt.handle();
+    let events = h.subscribe(10_000);
+    let r = ask(
+        &h,
+        Request::Crawl {
+            distance_m: 0.0,
+            cycles: 1,
+        },
+    );
+    assert!(!r.ok && r.message.contains("unconfigured"), "{r:?}");
+    let r = ask(&h, Request::Lifecycle(Transition::Configure));
+    assert!(r.ok, "{r:?}");
+    assert_eq!(h.snapshot().lifecycle, Lifecycle::Inactive);
+    let r = ask(
+        &h,
+        Request::SetSegmentPressure {
+            segment: "extender".into(),
+            pressure_pa: 10e3,
+        },
+    );
+    assert!(!r.ok && r.message.contains("inactive"), "{r:?}");
+    assert!(ask(&h, Request::Lifecycle(Transition::Activate)).ok);
+    // Out of range and NaN: refused with the limit, nothing commanded.
+    let r = ask(
+        &h,
+        Request::SetSegmentPressure {
+            segment: "extender".into(),
+            pressure_pa: 500e3,
+        },
+    );
+    assert!(!r.ok && r.message.contains("120.0 kPa"), "{r:?}");
+    let r = ask(
+        &h,
+        Request::SetSegmentPressure {
+            segment: "extender".into(),
+            pressure_pa: f64::NAN,
+        },
+    );
+    assert!(!r.ok, "{r:?}");
+    let r = ask(
+        &h,
+        Request::SetSegmentPressure {
+            segment: "nose".into(),
+            pressure_pa: 1e3,
+        },
+    );
+    assert!(!r.ok && r.message.contains("unknown segment"), "{r:?}");
+    assert!(h.snapshot().segments.iter().all(|s| s.vented));
+    // Manual pressure, then vent.
+    let r = ask(
+        &h,
+        Request::SetSegmentPressure {
+            segment: "rear_anchor".into(),
+            pressure_pa: 40e3,
+        },
+    );
+    assert!(r.ok, "{r:?}");
+    wait_for(&h, "rear anchor at 40 kPa", Duration::from_secs(10), |s| {
+        (s.segments[0].pressure_pa - 40e3).abs() < 3e3
+    });
+    assert!(ask(&h, Request::Vent).ok);
+    // A crawl goal of two cycles ends holding, with a result.
+    let r = ask(
+        &h,
+        Request::Crawl {
+            distance_m: 0.0,
+            cycles: 2,
+        },
+    );
+    assert!(r.ok, "{r:?}");
+    let id = r.goal_id.expect("goal id");
+    let r2 = ask(
+        &h,
+        Request::Crawl {
+            distance_m: 0.0,
+            cycles: 2,
+        },
+    );
+    assert!(!r2.ok, "a second goal is refused: {r2:?}");
+    let s = wait_for(&h, "crawl done", Duration::from_secs(20), |s| {
+        s.goal.is_none()
+    });
+    assert_eq!(s.mode, "holding", "{s:?}");
+    assert_eq!(s.cycles, 2);
+    assert!(s.distance_m > 0.005, "{s:?}");
+    let results: Vec<_> = events
+        .try_iter()
+        .filter_map(|e| match e {
+            Event::GoalResult(r) => Some(r),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(results.len(), 1, "{results:?}");
+    assert!(
+        results[0].success && results[0].id == id && results[0].cycles == 2,
+        "{results:?}"
+    );
+    // Insert before the plate: refused.
+    let r = ask(
+        &h,
+        Request::Insert {
+            hole_angle_rad: -0.5,
+            tolerance_rad: 0.4,
+        },
+    );
+    assert!(!r.ok && r.message.contains("end plate"), "{r:?}");
+    // Cancel mid-crawl ends at a hold.
+    assert!(
+        ask(
+            &h,
+            Request::Crawl {
+                distance_m: 0.0,
+                cycles: 0
+            }
+        )
+        .ok
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(ask(&h, Request::CancelGoal).ok);
+    let s = wait_for(&h, "cancel done", Duration::from_secs(10), |s| {
+        s.goal.is_none()
+    });
+    assert_eq!(s.mode, "holding");
+    assert!(ask(&h, Request::Lifecycle(Transition::Deactivate)).ok);
+    let s = wait_for(&h, "vented", Duration::from_secs(5), |s| {
+        s.segments.iter().all(|x| x.vented)
+    });
+    assert_eq!(s.lifecycle, Lifecycle::Inactive);
+    assert!(
+        s.timing.iterations > 100 && s.timing.p50_s > 0.0,
+        "{:?}",
+        s.timing
+    );
+    rt.shutdown();
+}
