@@ -26,6 +26,7 @@
 //! # let _ = newest; driver.shutdown().await; Ok(()) }
 //! ```
 
+mod backend;
 mod can;
 pub mod conformance;
 mod driver;
@@ -36,6 +37,7 @@ mod serial;
 pub mod slcan;
 mod stats;
 
+pub use backend::{BoardBackend, TransportFactory};
 pub use can::{SlcanTransport, SocketCanTransport};
 pub use driver::{BOARD_CHANNELS, BoardDriver, ChannelConfig, ConnectionState, DriverConfig};
 pub use error::{DriverError, LinkError};

@@ -15,12 +15,14 @@
 pub mod api;
 mod control_loop;
 mod realtime;
+mod record_sink;
 mod sim;
 mod timing;
 
 pub use api::*;
 pub use control_loop::{Frame, FrameSink};
 pub use realtime::RealtimePolicy;
+pub use record_sink::{McapSink, ReportSlot};
 pub use sim::SimBackend;
 pub use timing::PeriodStats;
 

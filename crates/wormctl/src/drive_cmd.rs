@@ -4,13 +4,11 @@
 use crate::error::bad_input;
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
-use softworm_control::{Controller, Mode, Request};
 use softworm_drivers::{
-    BoardDriver, ChannelConfig, DriverConfig, SerialTransport, SlcanTransport, SocketCanTransport,
-    Transport,
+    BoardBackend, ChannelConfig, DriverConfig, SerialTransport, SlcanTransport, SocketCanTransport,
+    Transport, TransportFactory,
 };
 use softworm_firmware_proto::NodeId;
-use softworm_hal::{Command, MAX_CHANNELS, PressureRig};
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -54,72 +52,18 @@ pub struct DriveArgs {
     /// the control loop never waits on the disk.
     #[arg(long)]
     mcap: Option<PathBuf>,
+    /// Run the control loop at normal priority (by default it asks for SCHED_FIFO and locked
+    /// memory, and says so when the system does not permit it).
+    #[arg(long)]
+    no_realtime: bool,
 }
 
-/// One sample's worth of a live run, for the recording thread.
-/// Fixed-size, so the control loop does not allocate for it.
-struct LiveFrame {
-    time_ns: u64,
-    /// Per segment (the first `segments` entries).
-    measured_pa: [Option<f64>; MAX_CHANNELS],
-    commanded_pa: [f64; MAX_CHANNELS],
-    segments: usize,
-    stage: &'static str,
-}
-
-enum ToRecorder {
-    Frame(LiveFrame),
-    Finish(String),
-}
-
-/// The recording thread: frames in, an MCAP file out. Returns how it ended.
-fn spawn_recorder(
-    path: &std::path::Path,
-    names: Vec<String>,
-    meta: std::collections::BTreeMap<String, String>,
-) -> Result<(
-    std::sync::mpsc::SyncSender<ToRecorder>,
-    std::thread::JoinHandle<Result<()>>,
-)> {
-    use softworm_record::{WormFrame, WormRecorder};
-    let file = std::io::BufWriter::new(
-        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?,
-    );
-    let refs: Vec<&str> = names.iter().map(String::as_str).collect();
-    let mut rec = WormRecorder::new(file, &refs, meta)
-        .with_context(|| format!("cannot start {}", path.display()))?;
-    // About 8 s of samples at 1 kHz: the writer only falls behind if the disk stalls.
-    let (tx, rx) = std::sync::mpsc::sync_channel::<ToRecorder>(8192);
-    let shown = path.display().to_string();
-    let handle = std::thread::spawn(move || -> Result<()> {
-        let mut report = String::from("{}");
-        for m in rx {
-            match m {
-                ToRecorder::Frame(f) => rec.write(&WormFrame {
-                    time_ns: f.time_ns,
-                    measured_pa: &f.measured_pa[..f.segments],
-                    commanded_pa: &f.commanded_pa[..f.segments],
-                    cavity_pa: None,
-                    positions_m: None,
-                    stage: f.stage,
-                    tip_contact: None,
-                })?,
-                ToRecorder::Finish(r) => {
-                    report = r;
-                    break;
-                }
-            }
-        }
-        rec.finish(&report)?
-            .flush()
-            .with_context(|| format!("cannot write {shown}"))?;
-        Ok(())
-    });
-    Ok((tx, handle))
-}
-
-/// Connects, walks, vents, reports.
+/// Connects, walks, vents, reports: the runtime's loop on the board, driven by goals.
 pub fn run(a: DriveArgs) -> Result<()> {
+    use softworm_runtime::{
+        Event, GoalKind, Handle, McapSink, RealtimePolicy, ReportSlot, Request, Runtime,
+        RuntimeConfig, Transition,
+    };
     if !(a.rate_hz.is_finite() && (10.0..=10_000.0).contains(&a.rate_hz)) {
         return Err(bad_input(format!(
             "--rate-hz must be 10 to 10000, got {}",
@@ -129,11 +73,14 @@ pub fn run(a: DriveArgs) -> Result<()> {
     let sc = crate::sim_cmd::load_scenario_file(a.config.as_deref())?;
     let node = NodeId::new(a.node)
         .ok_or_else(|| bad_input(format!("--node must be 0 to 15, got {}", a.node)))?;
-    let transport: Box<dyn Transport> = match a.transport {
-        Link::Serial => Box::new(SerialTransport::new(&a.device)),
-        Link::Slcan => Box::new(SlcanTransport::new(&a.device, node)),
-        Link::Socketcan => Box::new(SocketCanTransport::new(&a.device, node)),
-    };
+    let (kind, device) = (a.transport, a.device.clone());
+    let make: TransportFactory = Box::new(move || -> Box<dyn Transport> {
+        match kind {
+            Link::Serial => Box::new(SerialTransport::new(&device)),
+            Link::Slcan => Box::new(SlcanTransport::new(&device, node)),
+            Link::Socketcan => Box::new(SocketCanTransport::new(&device, node)),
+        }
+    });
     let cfg = DriverConfig::new(
         sc.segments
             .iter()
@@ -143,38 +90,16 @@ pub fn run(a: DriveArgs) -> Result<()> {
             })
             .collect(),
     );
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .context("starting the I/O runtime")?;
-    let driver =
-        BoardDriver::spawn_on(rt.handle(), transport, cfg).map_err(|e| bad_input(e.to_string()))?;
-    let mut rig = driver.rig();
-    let t = Instant::now();
-    while !rig.is_connected() {
-        // A transport this machine cannot have (e.g. no SocketCAN) stops the driver at once.
-        if let softworm_drivers::ConnectionState::Stopped { reason } = rig.state() {
-            return Err(bad_input(format!("{}: {reason}", a.device)));
-        }
-        if t.elapsed() > Duration::from_secs(5) {
-            anyhow::bail!(
-                "no board answered on {} within 5 s ({}); check that --transport matches the \
-                 board (serial frames or SLCAN) and that it is powered and connected",
-                a.device,
-                rig.state()
-            );
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        // A second Ctrl-C while stopping is ignored: venting always completes.
-        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
-    }
-    let recorder = match &a.mcap {
+    cfg.validate().map_err(|e| bad_input(e.to_string()))?;
+    let backend = BoardBackend::new(make, cfg, Duration::from_secs(5));
+    let names: Vec<String> = sc.segments.iter().map(|s| s.name.clone()).collect();
+    let report_slot = ReportSlot::default();
+    let recorder: Option<Box<dyn softworm_runtime::FrameSink>> = match &a.mcap {
         Some(p) => {
+            let file = std::io::BufWriter::new(
+                std::fs::File::create(p)
+                    .with_context(|| format!("cannot create {}", p.display()))?,
+            );
             let meta = [
                 ("source".to_string(), "wormctl drive".to_string()),
                 ("device".to_string(), a.device.clone()),
@@ -182,142 +107,212 @@ pub fn run(a: DriveArgs) -> Result<()> {
             ]
             .into_iter()
             .collect();
-            let names = sc.segments.iter().map(|s| s.name.clone()).collect();
-            Some(spawn_recorder(p, names, meta)?)
+            Some(Box::new(
+                McapSink::new(file, &names, meta, report_slot.clone())
+                    .map_err(|e| anyhow::anyhow!("cannot start {}: {e}", p.display()))?,
+            ))
         }
         None => None,
     };
-    let mut frames_dropped = 0u64;
-    // Live stamps are Unix time: the run's start plus the monotonic clock since.
-    let unix_start_ns = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64);
+    let runtime = Runtime::spawn(
+        RuntimeConfig {
+            segments: sc.segments.clone(),
+            gait: sc.gait.clone(),
+            rate_hz: a.rate_hz,
+            speed: 1.0,
+            realtime: if a.no_realtime {
+                RealtimePolicy::OFF
+            } else {
+                RealtimePolicy::default()
+            },
+            recorder,
+            autostart: false,
+        },
+        Box::new(backend),
+    )
+    .map_err(|e| bad_input(e.to_string()))?;
+    let h = runtime.handle();
+    let events = h.subscribe(4096);
+    let ask = |h: &Handle, r: Request| {
+        h.request_blocking(r, Duration::from_secs(15))
+            .map_err(|e| anyhow::anyhow!("{e}"))
+    };
+    let r = ask(&h, Request::Lifecycle(Transition::Configure))?;
+    if !r.ok {
+        // A transport this machine cannot have (e.g. no SocketCAN) is refused at once.
+        if r.message.contains("rejected") || r.message.contains("driver stopped") {
+            return Err(bad_input(format!("{}: {}", a.device, r.message)));
+        }
+        anyhow::bail!("{}", r.message);
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        // A second Ctrl-C while stopping is ignored: venting always completes.
+        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
+    }
     let mut out = std::io::stdout().lock();
     writeln!(out, "connected to {}", a.device)?;
-    let mut ctl = Controller::new(&sc.segments, sc.gait.clone());
     let t0 = Instant::now();
-    ctl.request(Request::Start, 0.0);
-    let period = Duration::from_secs_f64(1.0 / a.rate_hz);
-    let mut next = t0;
-    let mut last_cycles = 0;
-    loop {
-        let now = t0.elapsed().as_secs_f64();
-        if stop.load(Ordering::SeqCst) && !matches!(ctl.mode(), Mode::Stopped | Mode::Faulted) {
-            ctl.request(Request::Stop, now);
-        }
-        let sample = match rig.poll() {
-            Ok(s) => s,
-            Err(e) => {
-                tracing::warn!("{e}");
-                None
-            }
-        };
-        let cmd = ctl.step(now, sample.as_ref());
-        if let Err(e) = rig.send(&cmd) {
-            tracing::debug!("{e}");
-        }
-        let st = ctl.status();
-        if let (Some((tx, _)), Some(s)) = (&recorder, &sample) {
-            let mut frame = LiveFrame {
-                time_ns: unix_start_ns + (now * 1e9) as u64,
-                measured_pa: [None; MAX_CHANNELS],
-                commanded_pa: [0.0; MAX_CHANNELS],
-                segments: sc.segments.len().min(MAX_CHANNELS),
-                stage: st.stage.name(),
-            };
-            for (i, g) in sc.segments.iter().take(MAX_CHANNELS).enumerate() {
-                frame.measured_pa[i] = s.pressure_pa.get(g.channel).copied().flatten();
-                if g.channel < MAX_CHANNELS && !cmd.vented(g.channel) {
-                    frame.commanded_pa[i] = cmd.setpoint_pa[g.channel];
-                }
-            }
-            // Never block the control loop: a full queue drops the frame, and says so.
-            if tx.try_send(ToRecorder::Frame(frame)).is_err() {
-                frames_dropped += 1;
-            }
-        }
-        if st.cycles != last_cycles {
-            last_cycles = st.cycles;
-            writeln!(out, "  cycle {} done at {:.1} s", st.cycles, now)?;
-        }
-        if matches!(st.mode, Mode::Done | Mode::Stopped | Mode::Faulted) {
+    ask(&h, Request::Lifecycle(Transition::Activate))?;
+    let r = ask(
+        &h,
+        Request::Crawl {
+            distance_m: 0.0,
+            cycles: a.cycles,
+        },
+    )?;
+    if !r.ok {
+        anyhow::bail!("the crawl was refused: {}", r.message);
+    }
+    let mut fault: Option<(String, String)> = None;
+    let mut cycles_done = 0u32;
+    let mut last_result = None;
+    'run: loop {
+        if stop.load(Ordering::SeqCst) {
+            let _ = ask(&h, Request::Stop);
             break;
         }
-        // Enough cycles: stop through the controller, so it vents and says Stopped.
-        if a.cycles > 0 && st.cycles >= a.cycles {
-            ctl.request(Request::Stop, now);
+        while let Ok(e) = events.try_recv() {
+            match e {
+                Event::GoalProgress(p) if p.kind == GoalKind::Crawl && p.cycles > cycles_done => {
+                    cycles_done = p.cycles;
+                    writeln!(
+                        out,
+                        "  cycle {} done at {:.1} s",
+                        p.cycles,
+                        t0.elapsed().as_secs_f64()
+                    )?;
+                }
+                Event::Fault { kind, message } => {
+                    fault = Some((kind, message));
+                    break 'run;
+                }
+                Event::GoalResult(r) => {
+                    if r.kind == GoalKind::Crawl && r.cycles > cycles_done {
+                        cycles_done = r.cycles;
+                        writeln!(
+                            out,
+                            "  cycle {} done at {:.1} s",
+                            r.cycles,
+                            t0.elapsed().as_secs_f64()
+                        )?;
+                    }
+                    let at_plate = h.snapshot().at_plate;
+                    if r.kind == GoalKind::Crawl && r.success && at_plate {
+                        writeln!(out, "  {}", r.message)?;
+                        let g = &sc.gait;
+                        let ins = ask(
+                            &h,
+                            Request::Insert {
+                                hole_angle_rad: g.hole_offset_estimate_rad,
+                                tolerance_rad: g.hole_offset_tolerance_rad,
+                            },
+                        )?;
+                        if !ins.ok {
+                            writeln!(out, "  insert refused: {}", ins.message)?;
+                            last_result = Some(r);
+                            break 'run;
+                        }
+                        continue;
+                    }
+                    let inserted = r.kind == GoalKind::Insert && r.success;
+                    last_result = Some(r);
+                    if !inserted {
+                        let _ = ask(&h, Request::Stop);
+                    }
+                    break 'run;
+                }
+                _ => {}
+            }
         }
-        next += period;
-        if let Some(d) = next.checked_duration_since(Instant::now()) {
-            std::thread::sleep(d);
-        }
+        std::thread::sleep(Duration::from_millis(10));
     }
-    let _ = rig.send(&Command::VENT_ALL);
-    std::thread::sleep(Duration::from_millis(200));
-    let st = ctl.status();
-    let stats = driver.stats();
+    let snap = h.snapshot();
+    let mode = if fault.is_some() {
+        "Faulted".to_string()
+    } else {
+        let m = snap.mode;
+        let mut c = m.chars();
+        c.next()
+            .map(|f| f.to_uppercase().collect::<String>() + c.as_str())
+            .unwrap_or_default()
+    };
     writeln!(
         out,
-        "{:?} after {:.1} s: {} cycles, stage {}",
-        st.mode,
+        "{mode} after {:.1} s: {} cycles, stage {}",
         t0.elapsed().as_secs_f64(),
-        st.cycles,
-        st.stage.name()
+        snap.cycles,
+        snap.stage
     )?;
-    if let Some(f) = &st.fault {
-        writeln!(out, "  FAULT {}: {f}", f.kind())?;
+    if let Some((kind, message)) = &fault {
+        writeln!(out, "  FAULT {kind}: {message}")?;
     }
+    let stat = |k: &str| {
+        snap.link
+            .stats
+            .iter()
+            .find(|(n, _)| n == k)
+            .map_or("-".to_string(), |(_, v)| v.clone())
+    };
     writeln!(
         out,
-        "  link: {} frames in, {} CRC / {} framing errors, {} retries, {} disconnects; Ack p50 {}, p99 {}",
-        stats.link.frames_received,
-        stats.link.crc_errors,
-        stats.link.framing_errors,
-        stats.retries,
-        stats.disconnects,
-        latency(stats.ack_latency.p50),
-        latency(stats.ack_latency.p99)
+        "  link: {} frames in, {} CRC / {} framing errors, {} retries, {} disconnects; Ack p50 {} ms, p99 {} ms",
+        stat("frames_received"),
+        stat("crc_errors"),
+        stat("framing_errors"),
+        stat("retries"),
+        stat("disconnects"),
+        stat("ack_p50_ms"),
+        stat("ack_p99_ms"),
     )?;
-    rt.block_on(driver.shutdown());
-    if let (Some((tx, handle)), Some(p)) = (recorder, &a.mcap) {
-        let report = serde_json::json!({
-            "mode": format!("{:?}", st.mode),
-            "cycles": st.cycles,
-            "stage": st.stage.name(),
-            "fault": st.fault.as_ref().map(|f| f.to_string()),
-            "duration_s": t0.elapsed().as_secs_f64(),
-            "frames_dropped": frames_dropped,
-            "link": {
-                "frames_received": stats.link.frames_received,
-                "crc_errors": stats.link.crc_errors,
-                "framing_errors": stats.link.framing_errors,
-                "retries": stats.retries,
-                "disconnects": stats.disconnects,
-            },
-        });
-        // A recorder that already failed has hung up: its error comes from join below.
-        let _ = tx.send(ToRecorder::Finish(report.to_string()));
-        drop(tx);
-        handle
-            .join()
-            .map_err(|_| anyhow::anyhow!("the recording thread panicked"))??;
+    writeln!(
+        out,
+        "  loop: period p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms, {} overruns in {} iterations; {}",
+        snap.timing.p50_s * 1e3,
+        snap.timing.p99_s * 1e3,
+        snap.timing.max_s * 1e3,
+        snap.timing.overruns,
+        snap.timing.iterations,
+        if snap.timing.realtime {
+            "SCHED_FIFO"
+        } else {
+            "normal priority"
+        }
+    )?;
+    let report = serde_json::json!({
+        "mode": mode,
+        "cycles": snap.cycles,
+        "stage": snap.stage,
+        "fault": fault.as_ref().map(|f| f.1.clone()),
+        "result": last_result.as_ref().map(|r| r.message.clone()),
+        "duration_s": t0.elapsed().as_secs_f64(),
+        "frames_dropped": snap.dropped_frames,
+        "loop": {
+            "p50_ms": snap.timing.p50_s * 1e3,
+            "p99_ms": snap.timing.p99_s * 1e3,
+            "max_ms": snap.timing.max_s * 1e3,
+            "overruns": snap.timing.overruns,
+            "realtime": snap.timing.realtime,
+        },
+        "link": snap.link.stats.iter().cloned().collect::<std::collections::BTreeMap<_, _>>(),
+    });
+    if let Ok(mut r) = report_slot.lock() {
+        *r = report.to_string();
+    }
+    runtime.shutdown();
+    if let Some(p) = &a.mcap {
         writeln!(out, "wrote {}", p.display())?;
-        if frames_dropped > 0 {
+        if snap.dropped_frames > 0 {
             writeln!(
                 out,
-                "  {frames_dropped} frames not recorded (the disk fell behind)"
+                "  {} frames not recorded (the disk fell behind)",
+                snap.dropped_frames
             )?;
         }
     }
-    match &st.fault {
-        Some(f) => Err(crate::error::run_failed(format!("the gait faulted: {f}"))),
+    match &fault {
+        Some((_, f)) => Err(crate::error::run_failed(format!("the gait faulted: {f}"))),
         None => Ok(()),
     }
-}
-
-/// A latency for the summary: "0.17 ms", or "-" before any Ack.
-fn latency(d: Option<Duration>) -> String {
-    d.map_or("-".to_string(), |d| {
-        format!("{:.2} ms", d.as_secs_f64() * 1e3)
-    })
 }

@@ -1,0 +1,144 @@
+//! [`BoardBackend`]: a valve board behind its driver as a [`RigBackend`], so the runtime
+//! brings it up on configure and takes it down on cleanup. The driver's tokio runtime lives
+//! here, not in the caller.
+
+use crate::driver::{BoardDriver, ConnectionState, DriverConfig};
+use crate::link::Transport;
+use crate::rig::DriverRig;
+use softworm_hal::{Command, LinkInfo, PressureRig, RigBackend, RigError, Sample};
+use std::time::{Duration, Instant};
+
+/// Makes a fresh transport for each connection.
+pub type TransportFactory = Box<dyn Fn() -> Box<dyn Transport> + Send>;
+
+/// A board behind a [`BoardDriver`] on a runtime of its own.
+pub struct BoardBackend {
+    make: TransportFactory,
+    config: DriverConfig,
+    connect_timeout: Duration,
+    rt: Option<tokio::runtime::Runtime>,
+    driver: Option<BoardDriver>,
+    describe: String,
+}
+
+impl BoardBackend {
+    /// A backend that connects through `make()` with `config`, waiting at most
+    /// `connect_timeout` for the board to answer.
+    pub fn new(make: TransportFactory, config: DriverConfig, connect_timeout: Duration) -> Self {
+        let describe = make().describe();
+        BoardBackend {
+            make,
+            config,
+            connect_timeout,
+            rt: None,
+            driver: None,
+            describe,
+        }
+    }
+}
+
+impl RigBackend for BoardBackend {
+    fn connect(&mut self) -> Result<Box<dyn PressureRig + Send>, RigError> {
+        self.disconnect();
+        if self.rt.is_none() {
+            self.rt = Some(
+                tokio::runtime::Builder::new_multi_thread()
+                    .worker_threads(1)
+                    .thread_name("softworm-driver")
+                    .enable_all()
+                    .build()
+                    .map_err(|e| {
+                        RigError::Disconnected(format!("cannot start the I/O runtime: {e}"))
+                    })?,
+            );
+        }
+        let rt = self.rt.as_ref().expect("just made");
+        let driver = BoardDriver::spawn_on(rt.handle(), (self.make)(), self.config.clone())
+            .map_err(|e| RigError::Rejected(e.to_string()))?;
+        let t0 = Instant::now();
+        loop {
+            match driver.state() {
+                ConnectionState::Connected => break,
+                ConnectionState::Stopped { reason } => {
+                    return Err(RigError::Rejected(format!("{}: {reason}", self.describe)));
+                }
+                s if t0.elapsed() > self.connect_timeout => {
+                    rt.block_on(driver.shutdown());
+                    return Err(RigError::Disconnected(format!(
+                        "no board answered on {} within {:.0} s ({s}); check that the transport \
+                         matches the board (serial frames or SLCAN) and that it is powered and \
+                         connected",
+                        self.describe,
+                        self.connect_timeout.as_secs_f64()
+                    )));
+                }
+                _ => std::thread::sleep(Duration::from_millis(10)),
+            }
+        }
+        let rig = driver.rig();
+        self.driver = Some(driver);
+        Ok(Box::new(BoardRig {
+            rig,
+            describe: self.describe.clone(),
+        }))
+    }
+
+    fn disconnect(&mut self) {
+        if let (Some(d), Some(rt)) = (self.driver.take(), &self.rt) {
+            rt.block_on(d.shutdown());
+        }
+    }
+
+    fn describe(&self) -> String {
+        self.describe.clone()
+    }
+}
+
+impl Drop for BoardBackend {
+    fn drop(&mut self) {
+        self.disconnect();
+    }
+}
+
+/// The driver's rig with its link statistics for diagnostics.
+struct BoardRig {
+    rig: DriverRig,
+    describe: String,
+}
+
+impl PressureRig for BoardRig {
+    fn channels(&self) -> usize {
+        self.rig.channels()
+    }
+
+    fn send(&mut self, cmd: &Command) -> Result<(), RigError> {
+        self.rig.send(cmd)
+    }
+
+    fn poll(&mut self) -> Result<Option<Sample>, RigError> {
+        self.rig.poll()
+    }
+
+    fn link(&self) -> LinkInfo {
+        let s = self.rig.stats();
+        let ms = |d: Option<Duration>| {
+            d.map_or("-".to_string(), |d| format!("{:.3}", d.as_secs_f64() * 1e3))
+        };
+        LinkInfo {
+            connected: self.rig.is_connected(),
+            status: format!("{}: {}", self.describe, self.rig.state()),
+            stats: vec![
+                ("frames_received".into(), s.link.frames_received.to_string()),
+                ("crc_errors".into(), s.link.crc_errors.to_string()),
+                ("framing_errors".into(), s.link.framing_errors.to_string()),
+                ("retries".into(), s.retries.to_string()),
+                ("disconnects".into(), s.disconnects.to_string()),
+                ("resumes".into(), s.resumes.to_string()),
+                ("samples_received".into(), s.samples_received.to_string()),
+                ("samples_lost".into(), s.samples_lost.to_string()),
+                ("ack_p50_ms".into(), ms(s.ack_latency.p50)),
+                ("ack_p99_ms".into(), ms(s.ack_latency.p99)),
+            ],
+        }
+    }
+}
