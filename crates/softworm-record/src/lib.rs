@@ -11,10 +11,18 @@
 //! Times are nanoseconds since the run's epoch: the Unix epoch for live runs, the start of
 //! the simulation for simulated ones (their stamps then read as early 1970).
 
+mod attachment;
+pub mod events;
 pub mod msgs;
 mod recorder;
+mod recover;
+mod rotate;
 pub mod topics;
 mod worm;
+
+pub use attachment::Attachment;
+pub use recover::{Damage, RecoverError, RecoverReport, recover};
+pub use rotate::{FileSummary, ROTATION_METADATA, RotatingRecorder, RotationPolicy, SinkFactory};
 
 pub use msgs::{
     Bool, Float64, FluidPressure, Header, RosMessage, RosString, Time, decode, encode,
@@ -55,4 +63,32 @@ pub enum RecordError {
     /// The MCAP writer or the sink failed.
     #[error("MCAP: {0}")]
     Mcap(#[from] mcap::McapError),
+    /// The sink failed outside the MCAP writer (e.g. flushing it at the end).
+    #[error("the recording's sink failed: {0}")]
+    Sink(#[from] std::io::Error),
+    /// The shell's factory could not make the next file of a rotating recording.
+    #[error("cannot create recording file {index}: {source} (check the folder and free space)")]
+    CreateSink {
+        /// The file's index.
+        index: u32,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The shell's factory failed to take back a complete file.
+    #[error("cannot close recording file {index}: {source}")]
+    CloseSink {
+        /// The file's index.
+        index: u32,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A channel handle from another recorder.
+    #[error("channel {0} was not registered with this recorder (use the handle it gave)")]
+    UnknownChannel(u16),
+    /// More channels than an MCAP file can number.
+    #[error("too many channels: an MCAP file numbers at most 65535")]
+    TooManyChannels,
+    /// The recorder lost its open file after an earlier error.
+    #[error("the recording has no open file after an earlier error (start a new one)")]
+    Closed,
 }

@@ -151,6 +151,18 @@ impl<W: Write + Seek> WormRecorder<W> {
         Ok(())
     }
 
+    /// Flush at least every `interval_ns` of the times given to
+    /// [`WormRecorder::flush_if_due`] (see [`Recorder::flush_if_due`]).
+    pub fn with_flush_interval(mut self, interval_ns: Option<u64>) -> WormRecorder<W> {
+        self.rec = self.rec.with_flush_interval(interval_ns);
+        self
+    }
+
+    /// Flushes if the interval has passed at `now_ns`; returns whether it did.
+    pub fn flush_if_due(&mut self, now_ns: u64) -> Result<bool, RecordError> {
+        self.rec.flush_if_due(now_ns)
+    }
+
     /// Records the run's report (JSON text) at the last frame's time and closes the file.
     pub fn finish(mut self, report_json: &str) -> Result<W, RecordError> {
         self.rec.write_on(
