@@ -211,13 +211,20 @@ pub fn recover<R: Read, W: Write + Seek>(
     let mut pos = MAGIC.len();
     let mut library = String::new();
     if let Some((OP_HEADER, body, next)) = record_at(&buf, pos) {
-        if let Ok(Record::Header(h)) = mcap::parse_record(OP_HEADER, body) {
-            report.profile = h.profile;
-            library = h.library;
-        } else {
-            report.discard(pos, next - pos, "the header record does not parse");
+        match mcap::parse_record(OP_HEADER, body) {
+            Ok(Record::Header(h)) if 8 + h.profile.len() + h.library.len() == body.len() => {
+                report.profile = h.profile;
+                library = h.library;
+                pos = next;
+            }
+            _ => {
+                // Its length may be what is damaged: look for the next record that proves
+                // itself rather than trusting it.
+                let next = resync(&buf, pos + 1);
+                report.discard(pos, next - pos, "the header record does not parse");
+                pos = next;
+            }
         }
-        pos = next;
     }
     let mut out = Output::new(writer, &report.profile, &library)?;
 
@@ -310,9 +317,7 @@ fn item_at(buf: &[u8], pos: usize, strict: bool) -> Result<(Item, usize), Why> {
         OP_CHUNK => Item::Chunk(chunk(body, strict).map_err(|text| Why { text, chunk: true })?),
         OP_ATTACHMENT => Item::Attachment(attachment(body, strict).map_err(why)?),
         OP_METADATA => match mcap::parse_record(op, body) {
-            Ok(Record::Metadata(m)) if !strict || metadata_len(&m) == body.len() => {
-                Item::Metadata(m)
-            }
+            Ok(Record::Metadata(m)) if metadata_len(&m) == body.len() => Item::Metadata(m),
             Ok(_) => return Err(why("a metadata record that its fields do not fill")),
             Err(e) => return Err(why(format!("a metadata record that does not parse: {e}"))),
         },
@@ -327,11 +332,25 @@ fn item_at(buf: &[u8], pos: usize, strict: bool) -> Result<(Item, usize), Why> {
     Ok((item, next))
 }
 
-/// A schema, channel or message record.
+/// A schema, channel or message record. Schemas and channels must fill their record
+/// exactly: a record that parses but leaves bytes over had its length damaged.
 fn plain(op: u8, body: &[u8]) -> Result<Item, String> {
+    let unfilled = || format!("record 0x{op:02x} is not filled by its fields (damaged)");
     match mcap::parse_record(op, body) {
-        Ok(Record::Schema { header, data }) => Ok(Item::Schema(header, data.into_owned())),
-        Ok(Record::Channel(c)) => Ok(Item::Channel(c)),
+        Ok(Record::Schema { header, data }) => {
+            if 2 + 4 + header.name.len() + 4 + header.encoding.len() + 4 + data.len() != body.len()
+            {
+                return Err(unfilled());
+            }
+            Ok(Item::Schema(header, data.into_owned()))
+        }
+        Ok(Record::Channel(c)) => {
+            let map: usize = c.metadata.iter().map(|(k, v)| 8 + k.len() + v.len()).sum();
+            if 2 + 2 + 4 + c.topic.len() + 4 + c.message_encoding.len() + 4 + map != body.len() {
+                return Err(unfilled());
+            }
+            Ok(Item::Channel(c))
+        }
         Ok(Record::Message { header, data }) => Ok(Item::Message(header, data.into_owned())),
         Ok(_) => Err(format!("record 0x{op:02x} parsed as another kind")),
         Err(e) => Err(format!("record 0x{op:02x} does not parse: {e}")),
@@ -346,6 +365,9 @@ fn chunk(body: &[u8], strict: bool) -> Result<Vec<Item>, String> {
         Ok(_) => return Err("a chunk that parses as another record".into()),
         Err(e) => return Err(format!("a chunk whose header does not parse: {e}")),
     };
+    if 8 * 4 + 4 + 4 + header.compression.len() + data.len() != body.len() {
+        return Err("a chunk whose fields do not fill it (damaged)".into());
+    }
     if header.uncompressed_size > MAX_CHUNK_BYTES {
         return Err(format!(
             "a chunk claiming {} bytes uncompressed (more than 1 GiB: damaged)",
