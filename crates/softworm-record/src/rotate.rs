@@ -50,9 +50,10 @@ where
 /// first); neither means one file.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct RotationPolicy {
-    /// Start a new file before the next message once a file holds this many bytes (checked
-    /// on the bytes that reached the sink, so a file overshoots by up to one compressed
-    /// block, about 128 KiB at most).
+    /// Start a new file before the next message once a file holds this many bytes. Counted
+    /// on the bytes that reached the sink: the open chunk reaches it when it ends (at a
+    /// flush, or at 1 MiB uncompressed), so a file overshoots by up to one flush interval's
+    /// worth of data.
     pub max_bytes: Option<u64>,
     /// Start a new file before a message stamped this long after the file's first stamp.
     pub max_duration_ns: Option<u64>,
