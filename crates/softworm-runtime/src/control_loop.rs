@@ -52,6 +52,8 @@ pub trait FrameSink: Send {
     fn finish(&mut self) -> Result<(), String>;
 }
 
+// Frames are nearly every message: boxing them would allocate in the control loop.
+#[allow(clippy::large_enum_variant)]
 enum ToRecorder {
     Frame(Frame),
     Event(u64, Event),
@@ -451,15 +453,15 @@ impl Loop {
             reply,
         } = env;
         let words = describe_request(&request);
-        if let Request::Lifecycle(Transition::Configure) = request {
-            if self.lifecycle == Lifecycle::Unconfigured {
-                self.emit(Event::Handled {
-                    request: words,
-                    reply: Self::accept("configuring"),
-                });
-                self.start_connect(Some(reply));
-                return;
-            }
+        if let Request::Lifecycle(Transition::Configure) = request
+            && self.lifecycle == Lifecycle::Unconfigured
+        {
+            self.emit(Event::Handled {
+                request: words,
+                reply: Self::accept("configuring"),
+            });
+            self.start_connect(Some(reply));
+            return;
         }
         let r = self.answer(request, prepared, now_s);
         self.emit(Event::Handled {

@@ -1,0 +1,341 @@
+//! `wormd.toml`: what the daemon runs, read and checked before anything moves.
+
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+/// The whole file.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DaemonConfig {
+    /// The rig.
+    pub backend: Backend,
+    /// The robot.
+    pub robot: Robot,
+    /// The ROS 2 node.
+    pub ros: Ros,
+    /// The control loop.
+    #[serde(rename = "loop")]
+    pub control: Loop,
+    /// MCAP recording.
+    pub recording: Recording,
+}
+
+/// `[backend]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Backend {
+    /// `sim`, `serial`, `slcan` or `socketcan`.
+    pub kind: BackendKind,
+    /// Serial device or CAN interface (not for `sim`).
+    #[serde(default)]
+    pub device: String,
+    /// The board's CAN node id.
+    #[serde(default)]
+    pub node_id: u8,
+    /// Loop clock relative to the wall (`sim` only).
+    #[serde(default = "one")]
+    pub speed: f64,
+    /// How long configure waits for a board (s).
+    #[serde(default = "five")]
+    pub connect_timeout_s: f64,
+}
+
+/// Which rig.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BackendKind {
+    /// The simulated worm in real time.
+    Sim,
+    /// A board on a serial port (firmware-proto framing).
+    Serial,
+    /// A board on CAN through an SLCAN adapter.
+    Slcan,
+    /// A board on a SocketCAN interface.
+    Socketcan,
+}
+
+/// `[robot]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Robot {
+    /// `worm.toml`, relative to the daemon's config file; empty = the built-in worm.
+    #[serde(default)]
+    pub worm: String,
+}
+
+/// `[ros]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ros {
+    /// Offer the ROS 2 node.
+    pub enabled: bool,
+    /// Namespace of every topic, service and action.
+    pub namespace: String,
+    /// The node's name.
+    pub node_name: String,
+    /// Per-segment pressure topics (Hz).
+    pub pressure_hz: f64,
+    /// `state` (Hz).
+    pub state_hz: f64,
+    /// `/diagnostics` (Hz).
+    pub diagnostics_hz: f64,
+}
+
+/// `[loop]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Loop {
+    /// Control rate (Hz).
+    pub rate_hz: f64,
+    /// SCHED_FIFO priority (0 = normal).
+    pub realtime_priority: u8,
+    /// mlockall.
+    pub lock_memory: bool,
+}
+
+/// `[recording]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Recording {
+    /// Record.
+    pub enabled: bool,
+    /// Folder of the files.
+    pub folder: PathBuf,
+    /// Rotate past this size (MB).
+    pub max_file_mb: f64,
+    /// Rotate past this duration (s).
+    pub max_file_s: f64,
+    /// Flush at least this often (s).
+    pub flush_interval_s: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+fn five() -> f64 {
+    5.0
+}
+
+/// A config error: the file, where in it, and what to fix.
+#[derive(Debug)]
+pub struct ConfigError(pub String);
+
+impl std::fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+/// Where a byte offset falls: "line L, column C".
+fn at(text: &str, offset: usize) -> String {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    format!("line {line}, column {col}")
+}
+
+/// Finds the line of `key` inside `[table]` (for errors about values, which serde gives no
+/// span for once parsed).
+fn line_of(text: &str, table: &str, key: &str) -> String {
+    let mut in_table = false;
+    for (i, l) in text.lines().enumerate() {
+        let t = l.trim();
+        if t.starts_with('[') {
+            in_table = t.trim_matches(|c| c == '[' || c == ']').trim() == table;
+            continue;
+        }
+        if in_table && t.split('=').next().map(str::trim) == Some(key) {
+            return format!("line {}", i + 1);
+        }
+    }
+    format!("[{table}]")
+}
+
+impl DaemonConfig {
+    /// Reads and checks a file; every error names the file, the line and the key.
+    pub fn load(path: &Path) -> Result<DaemonConfig, ConfigError> {
+        const MAX_BYTES: u64 = 1 << 20;
+        let shown = path.display();
+        let meta = std::fs::metadata(path)
+            .map_err(|e| ConfigError(format!("cannot read {shown}: {e}")))?;
+        if !meta.is_file() || meta.len() > MAX_BYTES {
+            return Err(ConfigError(format!(
+                "{shown}: not a regular file of at most 1 MiB"
+            )));
+        }
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ConfigError(format!("cannot read {shown}: {e}")))?;
+        Self::parse(&text).map_err(|e| ConfigError(format!("{shown}: {e}")))
+    }
+
+    /// Parses and checks the text of a `wormd.toml`.
+    pub fn parse(text: &str) -> Result<DaemonConfig, String> {
+        let c: DaemonConfig = toml::from_str(text).map_err(|e| {
+            let msg = e.message().lines().next().unwrap_or("invalid").to_string();
+            match e.span() {
+                Some(sp) => format!("{}: {msg}", at(text, sp.start)),
+                None => msg,
+            }
+        })?;
+        c.check(text)?;
+        Ok(c)
+    }
+
+    fn check(&self, text: &str) -> Result<(), String> {
+        let range = |table: &str, key: &str, v: f64, lo: f64, hi: f64, unit: &str| {
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(())
+            } else {
+                Err(format!(
+                    "{}: {table}.{key} must be {lo} to {hi} {unit}, got {v}",
+                    line_of(text, table, key)
+                ))
+            }
+        };
+        let b = &self.backend;
+        range("backend", "speed", b.speed, 0.01, 100.0, "times real time")?;
+        if b.kind != BackendKind::Sim && b.speed != 1.0 {
+            return Err(format!(
+                "{}: backend.speed must be 1 for a real board (got {}); only kind = \"sim\" runs faster or slower",
+                line_of(text, "backend", "speed"),
+                b.speed
+            ));
+        }
+        range(
+            "backend",
+            "connect_timeout_s",
+            b.connect_timeout_s,
+            0.1,
+            600.0,
+            "s",
+        )?;
+        if b.kind != BackendKind::Sim && b.device.trim().is_empty() {
+            return Err(format!(
+                "{}: backend.device is required for kind = {:?} (e.g. /dev/ttyACM0 or can0)",
+                line_of(text, "backend", "device"),
+                b.kind
+            ));
+        }
+        if b.node_id > 15 {
+            return Err(format!(
+                "{}: backend.node_id must be 0 to 15, got {}",
+                line_of(text, "backend", "node_id"),
+                b.node_id
+            ));
+        }
+        let r = &self.ros;
+        range("ros", "pressure_hz", r.pressure_hz, 0.1, 1000.0, "Hz")?;
+        range("ros", "state_hz", r.state_hz, 0.1, 1000.0, "Hz")?;
+        range("ros", "diagnostics_hz", r.diagnostics_hz, 0.01, 100.0, "Hz")?;
+        let ros_name = |s: &str| {
+            !s.is_empty()
+                && s.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '/')
+                && !s.contains("//")
+                && !s.chars().next().is_some_and(|c| c.is_ascii_digit())
+        };
+        if !(self.ros.namespace.starts_with('/') && ros_name(&self.ros.namespace)) {
+            return Err(format!(
+                "{}: ros.namespace must be an absolute ROS name such as \"/softworm\", got {:?}",
+                line_of(text, "ros", "namespace"),
+                self.ros.namespace
+            ));
+        }
+        if !ros_name(&self.ros.node_name) || self.ros.node_name.contains('/') {
+            return Err(format!(
+                "{}: ros.node_name must be letters, digits and '_', got {:?}",
+                line_of(text, "ros", "node_name"),
+                self.ros.node_name
+            ));
+        }
+        range(
+            "loop",
+            "rate_hz",
+            self.control.rate_hz,
+            10.0,
+            10_000.0,
+            "Hz",
+        )?;
+        if self.control.realtime_priority > 99 {
+            return Err(format!(
+                "{}: loop.realtime_priority must be 0 to 99, got {}",
+                line_of(text, "loop", "realtime_priority"),
+                self.control.realtime_priority
+            ));
+        }
+        let rec = &self.recording;
+        range("recording", "max_file_mb", rec.max_file_mb, 1.0, 1e6, "MB")?;
+        range("recording", "max_file_s", rec.max_file_s, 1.0, 1e7, "s")?;
+        range(
+            "recording",
+            "flush_interval_s",
+            rec.flush_interval_s,
+            0.05,
+            1.0,
+            "s",
+        )?;
+        if rec.enabled && rec.folder.as_os_str().is_empty() {
+            return Err(format!(
+                "{}: recording.folder is required when recording is enabled",
+                line_of(text, "recording", "folder")
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The robot file a config names, relative to the config's folder.
+pub fn robot_path(config_path: &Path, c: &DaemonConfig) -> Option<PathBuf> {
+    if c.robot.worm.trim().is_empty() {
+        return None;
+    }
+    let p = PathBuf::from(&c.robot.worm);
+    Some(if p.is_absolute() {
+        p
+    } else {
+        config_path.parent().unwrap_or(Path::new(".")).join(p)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DEFAULT: &str = include_str!("../../../config/wormd.toml");
+
+    #[test]
+    fn the_shipped_config_is_valid() {
+        let c = DaemonConfig::parse(DEFAULT).unwrap();
+        assert_eq!(c.backend.kind, BackendKind::Sim);
+        assert_eq!(c.ros.namespace, "/softworm");
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_name_line_and_key() {
+        let e =
+            DaemonConfig::parse(&DEFAULT.replace("[ros]\n", "[ros]\ncolour = 1\n")).unwrap_err();
+        assert!(e.contains("line 15") && e.contains("colour"), "{e}");
+        let e =
+            DaemonConfig::parse(&DEFAULT.replace("rate_hz = 1000.0", "rate_hz = 1e9")).unwrap_err();
+        assert!(e.contains("loop.rate_hz") && e.contains("line 23"), "{e}");
+        let e =
+            DaemonConfig::parse(&DEFAULT.replace("kind = \"sim\"", "kind = \"usb\"")).unwrap_err();
+        assert!(e.contains("line 5") && e.contains("usb"), "{e}");
+        let e = DaemonConfig::parse(&DEFAULT.replace("kind = \"sim\"", "kind = \"serial\""))
+            .unwrap_err();
+        assert!(e.contains("backend.device is required"), "{e}");
+        let e =
+            DaemonConfig::parse(&DEFAULT.replace("flush_interval_s = 1.0", "flush_interval_s = 5"))
+                .unwrap_err();
+        assert!(e.contains("recording.flush_interval_s"), "{e}");
+        let e = DaemonConfig::parse(
+            &DEFAULT.replace("namespace = \"/softworm\"", "namespace = \"x y\""),
+        )
+        .unwrap_err();
+        assert!(e.contains("ros.namespace"), "{e}");
+        let e = DaemonConfig::parse("[backend]\nkind = \"sim\"\n").unwrap_err();
+        assert!(e.contains("missing"), "{e}");
+    }
+}

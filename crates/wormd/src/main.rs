@@ -1,0 +1,301 @@
+//! `wormd`: the softworm daemon.
+//!
+//! Owns the process: argument parsing, the config file, the backend (the simulated worm or a
+//! valve board), the recording folder, signals and exit codes. The control loop is
+//! `softworm-runtime`'s; the ROS 2 node is `softworm-ros`'s. Nothing here decides a pressure.
+//!
+//! Exit codes: 0 after SIGINT/SIGTERM (everything vented, the recording flushed); 2 for a bad
+//! config or argument (nothing actuated); 1 for anything else.
+
+mod config;
+mod record;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use config::{BackendKind, DaemonConfig};
+use softworm_drivers::{
+    BoardBackend, ChannelConfig, DriverConfig, SerialTransport, SlcanTransport, SocketCanTransport,
+    Transport, TransportFactory,
+};
+use softworm_firmware_proto::NodeId;
+use softworm_hal::RigBackend;
+use softworm_runtime::{FrameSink, RealtimePolicy, Runtime, RuntimeConfig};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
+use std::time::Duration;
+
+/// The softworm daemon: runs the worm (the simulated one by default) and offers it as the
+/// ROS 2 managed node `wormd` (lifecycle, topics, services, actions, parameters).
+#[derive(Debug, Parser)]
+#[command(version, about, long_about = None)]
+struct Args {
+    /// The daemon's configuration (default: config/wormd.toml, the simulated worm).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Check a configuration file (and the robot it names) and exit: 0 if valid, 2 if not.
+    #[arg(long, value_name = "FILE")]
+    check_config: Option<PathBuf>,
+    /// Override `backend.speed` (sim only): the loop clock relative to the wall.
+    #[arg(long)]
+    speed: Option<f64>,
+    /// Override `recording.folder`.
+    #[arg(long)]
+    record_dir: Option<PathBuf>,
+    /// Do not record.
+    #[arg(long)]
+    no_record: bool,
+    /// Configure and activate at start (without a ROS 2 user to do it).
+    #[arg(long)]
+    autostart: bool,
+}
+
+/// A bad config or argument: exit code 2.
+#[derive(Debug)]
+struct BadInput(String);
+
+impl std::fmt::Display for BadInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for BadInput {}
+
+fn bad(msg: impl Into<String>) -> anyhow::Error {
+    anyhow::Error::new(BadInput(msg.into()))
+}
+
+fn default_config() -> PathBuf {
+    // Next to the binary's workspace when run from the repository; else the working folder.
+    let here = PathBuf::from("config/wormd.toml");
+    if here.exists() {
+        return here;
+    }
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config/wormd.toml")
+}
+
+/// Everything a run needs, checked.
+struct Prepared {
+    cfg: DaemonConfig,
+    scenario: softworm_sim::Scenario,
+    config_text: String,
+    robot_text: Option<(String, String)>,
+}
+
+fn prepare(path: &Path) -> Result<Prepared> {
+    let cfg = DaemonConfig::load(path).map_err(|e| bad(e.0))?;
+    let config_text = std::fs::read_to_string(path).unwrap_or_default();
+    let robot = config::robot_path(path, &cfg);
+    let (scenario, robot_text) = match &robot {
+        None => (softworm_sim::Scenario::paper_worm(), None),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|e| {
+                bad(format!(
+                    "{}: robot.worm: cannot read {}: {e}",
+                    path.display(),
+                    p.display()
+                ))
+            })?;
+            let dir = p.parent().map(Path::to_path_buf).unwrap_or_default();
+            let sc = softworm_sim::load_scenario(&text, &|f| {
+                std::fs::read_to_string(dir.join(f))
+                    .map_err(|e| format!("cannot read {}: {e}", dir.join(f).display()))
+            })
+            .map_err(|e| bad(format!("{}: {e}", p.display())))?;
+            let name = p
+                .file_name()
+                .map_or("worm.toml".to_string(), |n| n.to_string_lossy().to_string());
+            (sc, Some((name, text)))
+        }
+    };
+    // The controller must be able to plan with this robot before anything is connected.
+    if let Some(e) = softworm_control::Controller::plan_error(&scenario.segments, &scenario.gait) {
+        return Err(bad(format!(
+            "{}: the gait cannot be planned: {e}",
+            robot.as_deref().unwrap_or(path).display()
+        )));
+    }
+    Ok(Prepared {
+        cfg,
+        scenario,
+        config_text,
+        robot_text,
+    })
+}
+
+fn backend(p: &Prepared) -> Result<Box<dyn RigBackend>> {
+    let b = &p.cfg.backend;
+    if b.kind == BackendKind::Sim {
+        return Ok(Box::new(softworm_runtime::SimBackend::new(
+            p.scenario.plant.clone(),
+        )));
+    }
+    let node = NodeId::new(b.node_id).ok_or_else(|| bad("backend.node_id must be 0 to 15"))?;
+    let (kind, device) = (b.kind, b.device.clone());
+    let make: TransportFactory = Box::new(move || -> Box<dyn Transport> {
+        match kind {
+            BackendKind::Slcan => Box::new(SlcanTransport::new(&device, node)),
+            BackendKind::Socketcan => Box::new(SocketCanTransport::new(&device, node)),
+            _ => Box::new(SerialTransport::new(&device)),
+        }
+    });
+    let cfg = DriverConfig::new(
+        p.scenario
+            .segments
+            .iter()
+            .map(|s| ChannelConfig {
+                board_channel: s.channel as u8,
+                max_pressure_pa: s.max_pressure_pa,
+            })
+            .collect(),
+    );
+    cfg.validate().map_err(|e| bad(e.to_string()))?;
+    Ok(Box::new(BoardBackend::new(
+        make,
+        cfg,
+        Duration::from_secs_f64(b.connect_timeout_s),
+    )))
+}
+
+fn run(args: Args) -> Result<()> {
+    if let Some(p) = &args.check_config {
+        let prep = prepare(p)?;
+        println!(
+            "{}: valid ({:?} backend, {} segments, ROS 2 {}, recording {})",
+            p.display(),
+            prep.cfg.backend.kind,
+            prep.scenario.segments.len(),
+            if prep.cfg.ros.enabled { "on" } else { "off" },
+            if prep.cfg.recording.enabled {
+                "on"
+            } else {
+                "off"
+            }
+        );
+        return Ok(());
+    }
+    let path = args.config.clone().unwrap_or_else(default_config);
+    let mut prep = prepare(&path)?;
+    if let Some(s) = args.speed {
+        if prep.cfg.backend.kind != BackendKind::Sim && s != 1.0 {
+            return Err(bad(
+                "--speed is for the sim backend only; a board runs at 1",
+            ));
+        }
+        if !(s.is_finite() && (0.01..=100.0).contains(&s)) {
+            return Err(bad(format!("--speed must be 0.01 to 100, got {s}")));
+        }
+        prep.cfg.backend.speed = s;
+    }
+    if let Some(d) = &args.record_dir {
+        prep.cfg.recording.folder = d.clone();
+    }
+    if args.no_record {
+        prep.cfg.recording.enabled = false;
+    }
+    let names: Vec<String> = prep
+        .scenario
+        .segments
+        .iter()
+        .map(|s| s.name.clone())
+        .collect();
+    let handle_slot: Arc<OnceLock<softworm_runtime::Handle>> = Arc::new(OnceLock::new());
+    let recorder: Option<Box<dyn FrameSink>> = if prep.cfg.recording.enabled {
+        let mut att = vec![("wormd.toml".to_string(), prep.config_text.clone())];
+        att.extend(prep.robot_text.clone());
+        let sink = record::DaemonSink::new(
+            &prep.cfg.recording,
+            &prep.cfg.ros.namespace,
+            &prep.cfg.ros.node_name,
+            &names,
+            prep.cfg.ros.state_hz,
+            att,
+            handle_slot.clone(),
+        )?;
+        tracing::info!("recording into {}", sink.folder.display());
+        Some(Box::new(sink))
+    } else {
+        None
+    };
+    let rig = backend(&prep)?;
+    let runtime = Runtime::spawn(
+        RuntimeConfig {
+            segments: prep.scenario.segments.clone(),
+            gait: prep.scenario.gait.clone(),
+            rate_hz: prep.cfg.control.rate_hz,
+            speed: prep.cfg.backend.speed,
+            realtime: RealtimePolicy {
+                fifo_priority: prep.cfg.control.realtime_priority,
+                lock_memory: prep.cfg.control.lock_memory,
+            },
+            recorder,
+            autostart: args.autostart,
+        },
+        rig,
+    )
+    .map_err(|e| bad(e.to_string()))?;
+    let _ = handle_slot.set(runtime.handle());
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
+            .context("installing the SIGINT/SIGTERM handler")?;
+    }
+    let _ros = start_ros(&prep, runtime.handle())?;
+    tracing::info!(
+        "wormd running: {:?} backend, speed {}, namespace {}",
+        prep.cfg.backend.kind,
+        prep.cfg.backend.speed,
+        prep.cfg.ros.namespace
+    );
+    say(&format!(
+        "wormd: ready ({} backend)",
+        format!("{:?}", prep.cfg.backend.kind).to_lowercase()
+    ));
+    while !stop.load(Ordering::SeqCst) && !runtime.finished() {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    tracing::info!("stopping: venting, flushing the recording");
+    runtime.shutdown();
+    say("wormd: stopped, everything vented");
+    Ok(())
+}
+
+/// A line on stdout for whoever started the daemon; a closed stdout is no reason to fail.
+fn say(line: &str) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "{line}");
+    let _ = out.flush();
+}
+
+/// The ROS 2 node, if enabled (kept alive by the returned value).
+fn start_ros(p: &Prepared, _h: softworm_runtime::Handle) -> Result<Option<()>> {
+    if !p.cfg.ros.enabled {
+        return Ok(None);
+    }
+    tracing::warn!("ROS 2 node not built into this wormd yet");
+    Ok(None)
+}
+
+fn main() {
+    let log = tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()));
+    log.init();
+    let args = Args::parse();
+    if let Err(e) = run(args) {
+        eprintln!("wormd: {e:#}");
+        let code = if e.downcast_ref::<BadInput>().is_some() {
+            2
+        } else {
+            1
+        };
+        std::process::exit(code);
+    }
+}

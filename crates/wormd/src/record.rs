@@ -1,0 +1,351 @@
+//! The daemon's recording: rotating MCAP files in the configured folder, with the live node's
+//! topic names and types, the events (lifecycle, service calls, goals, faults) and the
+//! configuration as attachments. Runs on the runtime's recorder thread.
+
+use crate::config::Recording;
+use softworm_record::events::Event as RecEvent;
+use softworm_record::interfaces::{SegmentState as RosSegment, WormState};
+use softworm_record::msgs::{FluidPressure, Header, RosString, Time};
+use softworm_record::{Attachment, Channel, RotatingRecorder, RotationPolicy, topics};
+use softworm_runtime::{DistanceSource, Event, Frame, FrameSink, GoalKind, Handle, Snapshot};
+use std::collections::BTreeMap;
+use std::io::BufWriter;
+use std::path::PathBuf;
+use std::sync::{Arc, OnceLock};
+
+type Files = Box<dyn FnMut(u32) -> std::io::Result<BufWriter<std::fs::File>> + Send>;
+
+/// The recorder thread's sink.
+pub struct DaemonSink {
+    rec: Option<RotatingRecorder<Files>>,
+    namespace: String,
+    node: String,
+    names: Vec<String>,
+    pressure: Vec<(Channel<FluidPressure>, Channel<FluidPressure>)>,
+    state: Channel<WormState>,
+    stage: Channel<RosString>,
+    last_stage: &'static str,
+    state_every_ns: u64,
+    last_state_ns: u64,
+    handle: Arc<OnceLock<Handle>>,
+    error: Option<String>,
+    /// Where the files go, for the log.
+    pub folder: PathBuf,
+}
+
+/// UTC `YYYYmmdd-HHMMSS` of a Unix time, for file names (no calendar crate needed).
+fn utc_stamp(unix_s: u64) -> String {
+    let days = (unix_s / 86_400) as i64;
+    let secs = unix_s % 86_400;
+    // Civil from days (Howard Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let y = yoe + era * 400;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = if m <= 2 { y + 1 } else { y };
+    format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
+        secs / 3600,
+        secs / 60 % 60,
+        secs % 60
+    )
+}
+
+impl DaemonSink {
+    /// Opens the first file in `cfg.folder` (created if missing) and declares every topic.
+    pub fn new(
+        cfg: &Recording,
+        namespace: &str,
+        node: &str,
+        segment_names: &[String],
+        state_hz: f64,
+        attachments: Vec<(String, String)>,
+        handle: Arc<OnceLock<Handle>>,
+    ) -> anyhow::Result<DaemonSink> {
+        use anyhow::Context;
+        std::fs::create_dir_all(&cfg.folder).with_context(|| {
+            format!(
+                "cannot create the recording folder {}",
+                cfg.folder.display()
+            )
+        })?;
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap_or_default();
+        let prefix = format!("wormd-{}", utc_stamp(now.as_secs()));
+        let folder = cfg.folder.clone();
+        let dir = folder.clone();
+        let files: Files = Box::new(move |i| {
+            let p = dir.join(format!("{prefix}-{i:03}.mcap"));
+            let f = std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&p)?;
+            tracing::info!("recording to {}", p.display());
+            Ok(BufWriter::new(f))
+        });
+        let policy = RotationPolicy {
+            max_bytes: Some((cfg.max_file_mb * 1e6) as u64),
+            max_duration_ns: Some((cfg.max_file_s * 1e9) as u64),
+        };
+        let mut rec = RotatingRecorder::new(
+            files,
+            policy,
+            Some((cfg.flush_interval_s * 1e9 * 0.9) as u64),
+        )
+        .map_err(|e| anyhow::anyhow!("cannot start the recording in {}: {e}", folder.display()))?;
+        let t = now.as_nanos() as u64;
+        let mut meta = BTreeMap::new();
+        meta.insert("source".to_string(), "wormd".to_string());
+        meta.insert("wormd".to_string(), env!("CARGO_PKG_VERSION").to_string());
+        meta.insert("segments".to_string(), segment_names.join(","));
+        meta.insert("namespace".to_string(), namespace.to_string());
+        rec.metadata("softworm.run", meta)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        for (name, text) in attachments {
+            rec.attach(Attachment::toml(&name, &text, t))
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+        }
+        let ns = namespace.trim_end_matches('/').to_string();
+        let mut pressure = Vec::new();
+        for n in segment_names {
+            let c = topics::component(n);
+            let p = rec
+                .channel(&format!("{ns}/{c}/pressure"))
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            let s = rec
+                .channel(&format!("{ns}/{c}/setpoint"))
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            pressure.push((p, s));
+        }
+        let state = rec
+            .channel(&format!("{ns}/state"))
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let stage = rec
+            .channel(&format!("{ns}/gait/stage"))
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        Ok(DaemonSink {
+            rec: Some(rec),
+            namespace: ns,
+            node: node.to_string(),
+            names: segment_names.iter().map(|n| topics::component(n)).collect(),
+            pressure,
+            state,
+            stage,
+            last_stage: "",
+            state_every_ns: (1e9 / state_hz.max(0.1)) as u64,
+            last_state_ns: 0,
+            handle,
+            error: None,
+            folder,
+        })
+    }
+
+    fn fail(&mut self, e: impl std::fmt::Display) {
+        if self.error.is_none() {
+            let msg = format!("recording stopped: {e}");
+            tracing::error!("{msg}");
+            self.error = Some(msg);
+        }
+    }
+}
+
+/// The `state` message of a snapshot (shared with the ROS node's publisher).
+pub fn worm_state(s: &Snapshot, node: &str, names: &[String]) -> WormState {
+    WormState {
+        header: Header {
+            stamp: Time::from_nanos(s.unix_ns),
+            frame_id: node.to_string(),
+        },
+        lifecycle_id: s.lifecycle.ros_id(),
+        lifecycle_label: s.lifecycle.label().to_string(),
+        mode: s.mode.to_string(),
+        stage: s.stage.to_string(),
+        segments: s
+            .segments
+            .iter()
+            .zip(names)
+            .map(|(g, n)| RosSegment {
+                name: n.clone(),
+                pressure_pa: g.pressure_pa,
+                setpoint_pa: g.setpoint_pa,
+                vented: g.vented,
+                predicted_stretch: g.stretch,
+                predicted_diameter_m: g.diameter_m,
+                predicted_twist_rad: g.twist_rad,
+                contact: g.contact,
+            })
+            .collect(),
+        cycles: s.cycles,
+        distance_m: s.distance_m,
+        distance_source: match s.distance_source {
+            DistanceSource::Model => WormState::DISTANCE_MODEL,
+            DistanceSource::SimTruth => WormState::DISTANCE_SIM_TRUTH,
+        },
+        at_plate: s.at_plate,
+        inserted: s.inserted,
+        tip_contact: s.tip_contact,
+        link_connected: s.link.connected,
+        link_status: s.link.status.clone(),
+        faults: s.faults.clone(),
+        goal_id: s.goal.map_or(0, |g| g.id),
+        goal_kind: match s.goal.map(|g| g.kind) {
+            Some(GoalKind::Crawl) => "crawl".into(),
+            Some(GoalKind::Insert) => "insert".into(),
+            None => String::new(),
+        },
+    }
+}
+
+impl FrameSink for DaemonSink {
+    fn frame(&mut self, f: &Frame) {
+        if self.error.is_some() {
+            return;
+        }
+        let Some(rec) = &mut self.rec else { return };
+        let t = f.unix_ns;
+        let mut result = Ok(());
+        if f.fresh_sample {
+            for (i, (p, s)) in self.pressure.iter().enumerate().take(f.segments) {
+                let msg = |pa: f64| FluidPressure {
+                    header: Header {
+                        stamp: Time::from_nanos(t),
+                        frame_id: self.names[i].clone(),
+                    },
+                    fluid_pressure: pa,
+                    variance: 0.0,
+                };
+                if let Some(pa) = f.measured_pa[i].filter(|v| v.is_finite()) {
+                    result = result.and(rec.write(*p, t, &msg(pa)));
+                }
+                result = result.and(rec.write(*s, t, &msg(f.commanded_pa[i])));
+            }
+        }
+        if f.stage != self.last_stage {
+            self.last_stage = f.stage;
+            result = result.and(rec.write(
+                self.stage,
+                t,
+                &RosString {
+                    data: f.stage.to_string(),
+                },
+            ));
+        }
+        if t >= self.last_state_ns + self.state_every_ns
+            && let Some(h) = self.handle.get()
+        {
+            self.last_state_ns = t;
+            let s = h.snapshot();
+            let names = self.names.clone();
+            result = result.and(rec.write(self.state, t, &worm_state(&s, &self.node, &names)));
+        }
+        if let Err(e) = result {
+            self.fail(e);
+        }
+    }
+
+    fn event(&mut self, unix_ns: u64, e: &Event) {
+        let ns = self.namespace.clone();
+        let ev = match e {
+            Event::Lifecycle {
+                from,
+                to,
+                transition,
+            } => RecEvent::Lifecycle {
+                transition: transition.to_string(),
+                from: from.label().to_string(),
+                to: to.label().to_string(),
+            },
+            Event::Handled { request, reply } => RecEvent::ServiceCall {
+                service: format!("{ns}/{}", request.split(' ').next().unwrap_or("request")),
+                request: serde_json::json!({ "request": request }),
+                response: serde_json::json!({ "success": reply.ok, "message": reply.message, "goal_id": reply.goal_id }),
+            },
+            Event::GoalResult(r) => RecEvent::ActionResult {
+                action: format!(
+                    "{ns}/{}",
+                    match r.kind {
+                        GoalKind::Crawl => "crawl",
+                        GoalKind::Insert => "insert",
+                    }
+                ),
+                goal_id: r.id.to_string(),
+                status: if r.canceled {
+                    "canceled"
+                } else if r.success {
+                    "succeeded"
+                } else {
+                    "aborted"
+                }
+                .to_string(),
+                result: serde_json::json!({
+                    "success": r.success, "distance_m": r.distance_m, "cycles": r.cycles,
+                    "attempts": r.attempts, "twist_angle_rad": r.twist_angle_rad, "message": r.message,
+                }),
+            },
+            Event::Fault { kind, message } => RecEvent::Fault {
+                source: "controller".into(),
+                message: format!("{kind}: {message}"),
+            },
+            Event::Info {
+                warning: true,
+                message,
+            } => RecEvent::Fault {
+                source: "daemon".into(),
+                message: message.clone(),
+            },
+            _ => return,
+        };
+        if self.error.is_some() {
+            return;
+        }
+        if let Some(rec) = &mut self.rec
+            && let Err(err) = rec.write_on(ev.topic(), unix_ns, &ev.message())
+        {
+            self.fail(err);
+        }
+    }
+
+    fn tick(&mut self, unix_ns: u64) {
+        if self.error.is_some() {
+            return;
+        }
+        if let Some(rec) = &mut self.rec
+            && let Err(e) = rec.flush_if_due(unix_ns)
+        {
+            self.fail(e);
+        }
+    }
+
+    fn finish(&mut self) -> Result<(), String> {
+        if let Some(rec) = self.rec.take() {
+            match rec.finish() {
+                Ok(files) => {
+                    for f in files {
+                        tracing::info!("recorded {f:?}");
+                    }
+                }
+                Err(e) => return Err(format!("closing the recording: {e}")),
+            }
+        }
+        match self.error.take() {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn utc_stamps() {
+        assert_eq!(super::utc_stamp(0), "19700101-000000");
+        assert_eq!(super::utc_stamp(1_797_326_955), "20261215-092915");
+        assert_eq!(super::utc_stamp(951_782_400), "20000229-000000");
+    }
+}
