@@ -8,6 +8,9 @@ use crate::rig::DriverRig;
 use softworm_hal::{Command, LinkInfo, PressureRig, RigBackend, RigError, Sample};
 use std::time::{Duration, Instant};
 
+/// Run on every I/O thread the driver starts (e.g. to give it real-time priority).
+pub type ThreadStart = std::sync::Arc<dyn Fn() + Send + Sync>;
+
 /// Makes a fresh transport for each connection.
 pub type TransportFactory = Box<dyn Fn() -> Box<dyn Transport> + Send>;
 
@@ -19,6 +22,7 @@ pub struct BoardBackend {
     rt: Option<tokio::runtime::Runtime>,
     driver: Option<BoardDriver>,
     describe: String,
+    thread_start: Option<ThreadStart>,
 }
 
 impl BoardBackend {
@@ -33,7 +37,15 @@ impl BoardBackend {
             rt: None,
             driver: None,
             describe,
+            thread_start: None,
         }
+    }
+
+    /// Runs `f` at the start of each of the driver's threads (the heartbeat and the reader
+    /// must keep going when other work loads the machine: give them real-time priority).
+    pub fn on_thread_start(mut self, f: ThreadStart) -> Self {
+        self.thread_start = Some(f);
+        self
     }
 }
 
@@ -41,12 +53,13 @@ impl RigBackend for BoardBackend {
     fn connect(&mut self) -> Result<Box<dyn PressureRig + Send>, RigError> {
         self.disconnect();
         if self.rt.is_none() {
+            let mut b = tokio::runtime::Builder::new_multi_thread();
+            b.worker_threads(1).thread_name("softworm-driver").enable_all();
+            if let Some(f) = self.thread_start.clone() {
+                b.on_thread_start(move || f());
+            }
             self.rt = Some(
-                tokio::runtime::Builder::new_multi_thread()
-                    .worker_threads(1)
-                    .thread_name("softworm-driver")
-                    .enable_all()
-                    .build()
+                b.build()
                     .map_err(|e| {
                         RigError::Disconnected(format!("cannot start the I/O runtime: {e}"))
                     })?,

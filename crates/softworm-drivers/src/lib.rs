@@ -37,7 +37,7 @@ mod serial;
 pub mod slcan;
 mod stats;
 
-pub use backend::{BoardBackend, TransportFactory};
+pub use backend::{BoardBackend, ThreadStart, TransportFactory};
 pub use can::{SlcanTransport, SocketCanTransport};
 pub use driver::{BOARD_CHANNELS, BoardDriver, ChannelConfig, ConnectionState, DriverConfig};
 pub use error::{DriverError, LinkError};

@@ -26,29 +26,35 @@ impl RealtimePolicy {
     };
 }
 
+/// Puts the calling thread under SCHED_FIFO at `priority` (1-99), e.g. a driver's I/O
+/// threads, which must keep a board's heartbeat going under load; says why when it cannot.
+pub fn promote_current_thread(priority: u8) -> Result<(), String> {
+    use thread_priority::{
+        RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
+        set_thread_priority_and_policy, thread_native_id,
+    };
+    let prio = ThreadPriorityValue::try_from(priority.clamp(1, 99))
+        .map(ThreadPriority::Crossplatform)
+        .unwrap_or(ThreadPriority::Max);
+    set_thread_priority_and_policy(
+        thread_native_id(),
+        prio,
+        ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+    )
+    .map_err(|e| format!("SCHED_FIFO {priority} not permitted ({e:?})"))
+}
+
 /// What was granted: (SCHED_FIFO, memory locked, warnings to log).
 pub(crate) fn apply(policy: RealtimePolicy) -> (bool, bool, Vec<String>) {
     let mut warnings = Vec::new();
     let mut fifo = false;
     if policy.fifo_priority > 0 {
-        use thread_priority::{
-            RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue,
-            ThreadSchedulePolicy, set_thread_priority_and_policy, thread_native_id,
-        };
-        let prio = ThreadPriorityValue::try_from(policy.fifo_priority.min(99))
-            .map(ThreadPriority::Crossplatform)
-            .unwrap_or(ThreadPriority::Max);
-        match set_thread_priority_and_policy(
-            thread_native_id(),
-            prio,
-            ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
-        ) {
+        match promote_current_thread(policy.fifo_priority) {
             Ok(()) => fifo = true,
             Err(e) => warnings.push(format!(
-                "real-time priority (SCHED_FIFO {}) not permitted ({e:?}): the control loop runs \
-                 at normal priority and may be delayed by other load; grant CAP_SYS_NICE or \
-                 LimitRTPRIO (see launch-scripts/wormd.service)",
-                policy.fifo_priority
+                "real-time priority: {e}: the control loop runs at normal priority and may be \
+                 delayed by other load; grant CAP_SYS_NICE or LimitRTPRIO (see \
+                 launch-scripts/wormd.service)"
             )),
         }
     }

@@ -91,7 +91,20 @@ pub fn run(a: DriveArgs) -> Result<()> {
             .collect(),
     );
     cfg.validate().map_err(|e| bad_input(e.to_string()))?;
-    let backend = BoardBackend::new(make, cfg, Duration::from_secs(5));
+    let realtime = if a.no_realtime {
+        RealtimePolicy::OFF
+    } else {
+        RealtimePolicy::default()
+    };
+    let mut backend = BoardBackend::new(make, cfg, Duration::from_secs(5));
+    if realtime.fifo_priority > 0 {
+        // The driver's heartbeat and reader must not starve either (the board vents after
+        // 300 ms of silence): just below the control loop. Refusal is said by the loop.
+        let prio = realtime.fifo_priority.saturating_sub(10).max(1);
+        backend = backend.on_thread_start(Arc::new(move || {
+            let _ = softworm_runtime::promote_current_thread(prio);
+        }));
+    }
     let names: Vec<String> = sc.segments.iter().map(|s| s.name.clone()).collect();
     let report_slot = ReportSlot::default();
     let recorder: Option<Box<dyn softworm_runtime::FrameSink>> = match &a.mcap {
@@ -120,11 +133,7 @@ pub fn run(a: DriveArgs) -> Result<()> {
             gait: sc.gait.clone(),
             rate_hz: a.rate_hz,
             speed: 1.0,
-            realtime: if a.no_realtime {
-                RealtimePolicy::OFF
-            } else {
-                RealtimePolicy::default()
-            },
+            realtime,
             recorder,
             autostart: false,
         },

@@ -151,11 +151,18 @@ fn backend(p: &Prepared) -> Result<Box<dyn RigBackend>> {
             .collect(),
     );
     cfg.validate().map_err(|e| bad(e.to_string()))?;
-    Ok(Box::new(BoardBackend::new(
-        make,
-        cfg,
-        Duration::from_secs_f64(b.connect_timeout_s),
-    )))
+    let mut backend =
+        BoardBackend::new(make, cfg, Duration::from_secs_f64(b.connect_timeout_s));
+    let prio = p.cfg.control.realtime_priority;
+    if prio > 0 {
+        // The heartbeat and reader threads must not starve (the board vents after 300 ms
+        // of silence): just below the control loop.
+        let prio = prio.saturating_sub(10).max(1);
+        backend = backend.on_thread_start(Arc::new(move || {
+            let _ = softworm_runtime::promote_current_thread(prio);
+        }));
+    }
+    Ok(Box::new(backend))
 }
 
 fn run(args: Args) -> Result<()> {
