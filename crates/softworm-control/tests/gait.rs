@@ -321,12 +321,217 @@ fn reaching_the_plate_starts_the_insertion() {
     );
 }
 
+impl Run {
+    /// A controller left idle (no Start): goals come by request.
+    fn idle(tube: f64) -> Self {
+        Self {
+            ctl: Controller::new(&segments(tube), GaitConfig::default()),
+            rig: FakeRig::new(),
+            max_seen: [0.0; 4],
+            stages: vec![],
+        }
+    }
+}
+
+#[test]
+fn a_crawl_goal_ends_holding_with_the_anchors_on_and_an_outcome() {
+    let mut r = Run::idle(6.5e-3);
+    r.ctl
+        .try_request(
+            Request::Crawl {
+                cycles: 2,
+                distance_m: 0.0,
+            },
+            0.0,
+        )
+        .unwrap();
+    let busy = r.ctl.try_request(
+        Request::Crawl {
+            cycles: 1,
+            distance_m: 0.0,
+        },
+        0.0,
+    );
+    assert!(busy.unwrap_err().0.contains("running"));
+    r.run_for(30.0, |_| {});
+    assert_eq!(r.ctl.mode(), Mode::Holding, "{:?}", r.ctl.status());
+    let out = r.ctl.take_outcome().expect("an outcome");
+    assert!(out.success && !out.canceled && out.cycles == 2, "{out:?}");
+    assert!(r.ctl.take_outcome().is_none(), "taken once");
+    // Holding: both anchors inflated, extender vented, nothing moves on.
+    assert!(r.ctl.commanded_pa(Role::RearAnchor) > 80e3);
+    assert!(r.ctl.commanded_pa(Role::FrontAnchor) > 80e3);
+    assert_eq!(r.ctl.commanded_pa(Role::Extender), 0.0);
+    let stages = r.stages.len();
+    r.run_for(10.0, |_| {});
+    assert_eq!(r.stages.len(), stages);
+    // From the hold a distance goal goes on with the cycle.
+    r.ctl
+        .try_request(
+            Request::Crawl {
+                cycles: 0,
+                distance_m: 1e-3,
+            },
+            r.rig.t,
+        )
+        .unwrap();
+    r.run_for(10.0, |_| {});
+    let out = r.ctl.take_outcome().expect("an outcome");
+    assert!(
+        out.success && out.cycles == 1 && out.distance_m >= 1e-3,
+        "{out:?}"
+    );
+}
+
+#[test]
+fn cancel_ends_at_a_hold_and_says_so() {
+    let mut r = Run::idle(6.5e-3);
+    assert!(
+        r.ctl.try_request(Request::Cancel, 0.0).is_err(),
+        "nothing to cancel"
+    );
+    r.ctl
+        .try_request(
+            Request::Crawl {
+                cycles: 0,
+                distance_m: 0.0,
+            },
+            0.0,
+        )
+        .unwrap();
+    r.run_for(1.2, |_| {});
+    r.ctl.try_request(Request::Cancel, r.rig.t).unwrap();
+    r.run_for(8.0, |_| {});
+    assert_eq!(r.ctl.mode(), Mode::Holding);
+    let out = r.ctl.take_outcome().unwrap();
+    assert!(out.canceled && !out.success, "{out:?}");
+    assert!(r.ctl.commanded_pa(Role::RearAnchor) > 80e3, "anchor holds");
+    assert_eq!(
+        r.ctl.commanded_pa(Role::Extender),
+        0.0,
+        "nothing half-pressurised"
+    );
+}
+
+#[test]
+fn insert_needs_the_plate_and_manual_pressure_is_refused_with_the_limit() {
+    let mut r = Run::idle(6.5e-3);
+    let e = r
+        .ctl
+        .try_request(
+            Request::Insert {
+                hole_angle_rad: -0.5,
+                tolerance_rad: 0.4,
+            },
+            0.0,
+        )
+        .unwrap_err();
+    assert!(e.0.contains("end plate"), "{e}");
+    for bad in [f64::NAN, -1.0, 121e3, f64::INFINITY] {
+        let e = r
+            .ctl
+            .try_request(
+                Request::SetPressure {
+                    role: Role::Extender,
+                    pressure_pa: bad,
+                },
+                0.0,
+            )
+            .unwrap_err();
+        assert!(e.0.contains("120.0 kPa"), "{bad}: {e}");
+    }
+    assert_eq!(r.ctl.mode(), Mode::Idle, "nothing changed");
+    r.ctl
+        .try_request(
+            Request::SetPressure {
+                role: Role::Extender,
+                pressure_pa: 30e3,
+            },
+            0.0,
+        )
+        .unwrap();
+    r.run_for(1.0, |_| {});
+    assert_eq!(r.ctl.mode(), Mode::Manual);
+    assert!((r.rig.p[1] - 30e3).abs() < 2e3, "{}", r.rig.p[1]);
+    let e = r
+        .ctl
+        .try_request(
+            Request::Crawl {
+                cycles: 1,
+                distance_m: 0.0,
+            },
+            r.rig.t,
+        )
+        .unwrap_err();
+    assert!(e.0.contains("vent first"), "{e}");
+    r.ctl
+        .try_request(Request::VentSegment(Role::Extender), r.rig.t)
+        .unwrap();
+    assert_eq!(r.ctl.mode(), Mode::Stopped);
+}
+
+#[test]
+fn a_crawl_goal_stops_at_the_plate_and_an_insert_goal_takes_over() {
+    let mut r = Run::idle(6.5e-3);
+    r.ctl
+        .try_request(
+            Request::Crawl {
+                cycles: 0,
+                distance_m: 0.0,
+            },
+            0.0,
+        )
+        .unwrap();
+    r.run_for(10.0, |s| {
+        if s.ctl.status().cycles >= 1 && s.ctl.stage() == Stage::Crawl(2) && s.rig.p[1] > 20e3 {
+            s.rig.contact = true;
+        }
+        if s.ctl.stage() == Stage::Backoff {
+            s.rig.contact = false;
+        }
+    });
+    let st = r.ctl.status();
+    assert_eq!(st.mode, Mode::Holding, "{st:?}");
+    assert!(st.at_plate);
+    assert!(r.ctl.take_outcome().unwrap().success);
+    assert!(
+        !r.stages.contains(&Stage::CalibrationTwist),
+        "the crawl goal does not insert"
+    );
+    let e = r
+        .ctl
+        .try_request(
+            Request::Crawl {
+                cycles: 1,
+                distance_m: 0.0,
+            },
+            r.rig.t,
+        )
+        .unwrap_err();
+    assert!(e.0.contains("end plate"), "{e}");
+    r.ctl
+        .try_request(
+            Request::Insert {
+                hole_angle_rad: -0.5,
+                tolerance_rad: 0.4,
+            },
+            r.rig.t,
+        )
+        .unwrap();
+    r.run_for(3.0, |_| {});
+    assert!(
+        r.stages.contains(&Stage::CalibrationTwist),
+        "{:?}",
+        r.stages
+    );
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
     /// Whatever the samples and requests, set-points stay within limits and rates.
     #[test]
     fn commands_never_exceed_limits(
-        events in prop::collection::vec((0..6u8, prop::array::uniform4(prop::option::of(-50e3..400e3f64)), any::<bool>(), 0.0..300e3f64), 1..400),
+        events in prop::collection::vec((0..14u8, prop::array::uniform4(prop::option::of(-50e3..400e3f64)), any::<bool>(), 0.0..300e3f64), 1..400),
         seed_gap in 1e-4..5e-3f64,
     ) {
         let segs = segments(6.5e-3);
@@ -339,6 +544,14 @@ proptest! {
                 1 => ctl.request(Request::Pause, t),
                 2 => ctl.request(Request::Resume, t),
                 3 if i % 17 == 0 => ctl.request(Request::Stop, t),
+                // Goals and manual requests with values from the sample: refusals are fine,
+                // limits must hold whatever is asked.
+                6 => ctl.request(Request::Crawl { cycles: (i % 3) as u32, distance_m: 0.0 }, t),
+                7 => ctl.request(Request::Insert { hole_angle_rad: -0.5, tolerance_rad: 0.4 }, t),
+                8 => ctl.request(Request::Cancel, t),
+                9 => ctl.request(Request::ClearFaults, t),
+                10 => ctl.request(Request::SetPressure { role: Role::ALL[i % 4], pressure_pa: pressures[0].unwrap_or(f64::NAN) }, t),
+                11 => ctl.request(Request::VentSegment(Role::ALL[i % 4]), t),
                 _ => {}
             }
             let mut p = [None; MAX_CHANNELS];

@@ -54,16 +54,15 @@ impl RigBackend for BoardBackend {
         self.disconnect();
         if self.rt.is_none() {
             let mut b = tokio::runtime::Builder::new_multi_thread();
-            b.worker_threads(1).thread_name("softworm-driver").enable_all();
+            b.worker_threads(1)
+                .thread_name("softworm-driver")
+                .enable_all();
             if let Some(f) = self.thread_start.clone() {
                 b.on_thread_start(move || f());
             }
-            self.rt = Some(
-                b.build()
-                    .map_err(|e| {
-                        RigError::Disconnected(format!("cannot start the I/O runtime: {e}"))
-                    })?,
-            );
+            self.rt = Some(b.build().map_err(|e| {
+                RigError::Disconnected(format!("cannot start the I/O runtime: {e}"))
+            })?);
         }
         let rt = self.rt.as_ref().expect("just made");
         let driver = BoardDriver::spawn_on(rt.handle(), (self.make)(), self.config.clone())

@@ -151,8 +151,7 @@ fn backend(p: &Prepared) -> Result<Box<dyn RigBackend>> {
             .collect(),
     );
     cfg.validate().map_err(|e| bad(e.to_string()))?;
-    let mut backend =
-        BoardBackend::new(make, cfg, Duration::from_secs_f64(b.connect_timeout_s));
+    let mut backend = BoardBackend::new(make, cfg, Duration::from_secs_f64(b.connect_timeout_s));
     let prio = p.cfg.control.realtime_priority;
     if prio > 0 {
         // The heartbeat and reader threads must not starve (the board vents after 300 ms
