@@ -95,7 +95,10 @@ impl Event {
         // Serialising a tagged enum of strings, bools and `Value`s into a string cannot
         // fail (no maps with non-string keys, no I/O).
         let data = serde_json::to_string(self).unwrap_or_else(|e| {
-            format!("{{\"event\":\"unencodable\",\"error\":{:?}}}", e.to_string())
+            format!(
+                "{{\"event\":\"unencodable\",\"error\":{:?}}}",
+                e.to_string()
+            )
         });
         RosString { data }
     }

@@ -22,7 +22,10 @@ mod worm;
 
 pub use attachment::Attachment;
 pub use recover::{Damage, RecoverError, RecoverReport, recover};
-pub use rotate::{FileSummary, ROTATION_METADATA, RotatingRecorder, RotationPolicy, SinkFactory};
+pub use rotate::{
+    FileSummary, LIVE_FLUSH_INTERVAL_NS, ROTATION_METADATA, RotatingRecorder, RotationPolicy,
+    SinkFactory,
+};
 
 pub use msgs::{
     Bool, Float64, FluidPressure, Header, RosMessage, RosString, Time, decode, encode,

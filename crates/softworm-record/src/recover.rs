@@ -430,7 +430,9 @@ fn attachment(body: &[u8], strict: bool) -> Result<mcap::Attachment<'static>, St
     let name = r.string().ok_or_else(bad)?;
     let media_type = r.string().ok_or_else(bad)?;
     let len = r.u64().ok_or_else(bad)?;
-    let data = r.bytes(usize::try_from(len).map_err(|_| bad())?).ok_or_else(bad)?;
+    let data = r
+        .bytes(usize::try_from(len).map_err(|_| bad())?)
+        .ok_or_else(bad)?;
     let covered = r.pos;
     let crc = r.u32().ok_or_else(bad)?;
     if r.pos != body.len() {
@@ -490,10 +492,8 @@ fn metadata_len(m: &records::Metadata) -> usize {
 fn resync(buf: &[u8], from: usize) -> usize {
     (from..buf.len())
         .find(|&p| {
-            matches!(
-                buf[p],
-                OP_CHUNK | OP_ATTACHMENT | OP_METADATA | OP_DATA_END
-            ) && record_at(buf, p).is_some()
+            matches!(buf[p], OP_CHUNK | OP_ATTACHMENT | OP_METADATA | OP_DATA_END)
+                && record_at(buf, p).is_some()
                 && item_at(buf, p, true).is_ok()
         })
         .unwrap_or(buf.len())
@@ -607,4 +607,3 @@ impl<W: Write + Seek> Output<W> {
         Ok(sink)
     }
 }
-

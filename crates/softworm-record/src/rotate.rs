@@ -385,6 +385,11 @@ impl<F: SinkFactory> RotatingRecorder<F> {
     }
 }
 
+/// The flush interval for a live recording that must lose nothing older than 1 s when the
+/// process is killed: 0.9 s, leaving 100 ms for the time between two calls of
+/// `flush_if_due` and for the flush itself (the loss bound is the interval plus that).
+pub const LIVE_FLUSH_INTERVAL_NS: u64 = 900_000_000;
+
 /// The metadata record every file of a rotating recording carries: `file_index`.
 pub const ROTATION_METADATA: &str = "softworm.rotation";
 

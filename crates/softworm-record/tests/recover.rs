@@ -4,7 +4,7 @@
 
 use proptest::prelude::*;
 use softworm_record::{
-    Attachment, FluidPressure, Header, RecoverError, Recorder, Time, decode, recover,
+    Attachment, FluidPressure, Header, Recorder, RecoverError, Time, decode, recover,
 };
 use std::collections::BTreeMap;
 use std::io::{self, Cursor, Seek, SeekFrom, Write};
@@ -69,8 +69,12 @@ fn killed_run(seconds: f64) -> Run {
         BTreeMap::from([("seed".to_string(), "1".to_string())]),
     )
     .unwrap();
-    rec.attach(&Attachment::toml("worm.toml", "[tube]\nbore_mm = 13.0\n", 0))
-        .unwrap();
+    rec.attach(&Attachment::toml(
+        "worm.toml",
+        "[tube]\nbore_mm = 13.0\n",
+        0,
+    ))
+    .unwrap();
     let p = rec
         .channel::<FluidPressure>("/softworm/rear_anchor/pressure")
         .unwrap();
@@ -142,7 +146,12 @@ fn a_killed_recording_gives_back_everything_flushed_and_nothing_else() {
     assert_eq!(report.chunks, 3, "one chunk per flush interval");
     assert!(report.bytes_discarded > 0, "the unfinished chunk: {report}");
     assert!(
-        report.damage.last().unwrap().why.contains("unfinished chunk"),
+        report
+            .damage
+            .last()
+            .unwrap()
+            .why
+            .contains("unfinished chunk"),
         "{report}"
     );
     assert_eq!((report.metadata, report.attachments), (1, 1));
@@ -151,10 +160,7 @@ fn a_killed_recording_gives_back_everything_flushed_and_nothing_else() {
 
     let msgs = messages(&file);
     // Every message up to the last flush at t = 3.000 s, in order, each value as written.
-    let pressure: Vec<_> = msgs
-        .iter()
-        .filter(|m| m.0.ends_with("/pressure"))
-        .collect();
+    let pressure: Vec<_> = msgs.iter().filter(|m| m.0.ends_with("/pressure")).collect();
     assert_eq!(pressure.len() as u64, flushed / 2);
     for (i, m) in pressure.iter().enumerate() {
         assert_eq!((m.1, m.2, m.3), (i as u32, i as u64 * 1_000_000, i as f64));
@@ -214,7 +220,10 @@ fn a_damaged_chunk_in_the_middle_costs_that_chunk_only() {
         run.flushes.last().unwrap().1 - per_chunk,
         "{report}"
     );
-    assert_eq!(report.chunks_discarded, 2, "the damaged one, the unfinished one");
+    assert_eq!(
+        report.chunks_discarded, 2,
+        "the damaged one, the unfinished one"
+    );
     assert!(report.damage[0].why.contains("CRC"), "{report}");
     assert!(report.damage[0].offset < target as u64);
     let msgs = messages(&file);
@@ -276,7 +285,11 @@ fn small_recording() -> (Vec<u8>, Vec<(u64, u64, u64)>, u64) {
         .iter()
         .map(|c| {
             let count = summary.stream_chunk(&bytes, c).unwrap().count() as u64;
-            (c.chunk_start_offset, c.chunk_start_offset + c.chunk_length, count)
+            (
+                c.chunk_start_offset,
+                c.chunk_start_offset + c.chunk_length,
+                count,
+            )
         })
         .collect();
     (bytes, chunks, n)

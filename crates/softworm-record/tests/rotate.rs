@@ -145,7 +145,11 @@ fn check_files(dir: &Path, files: &[FileSummary]) -> Vec<(String, u32, u64)> {
         for t in [PRESSURE, SETPOINT, events::LIFECYCLE] {
             assert!(r.topics.iter().any(|x| x == t), "file {k} lacks {t}");
         }
-        assert!(r.metadata.iter().any(|(n, m)| n == "softworm.run" && m["seed"] == "7"));
+        assert!(
+            r.metadata
+                .iter()
+                .any(|(n, m)| n == "softworm.run" && m["seed"] == "7")
+        );
         assert!(r.metadata.iter().any(|(n, m)| {
             n == softworm_record::ROTATION_METADATA && m["file_index"] == k.to_string()
         }));
@@ -187,7 +191,11 @@ fn size_rotation_splits_without_losing_or_doubling_a_message() {
         .position(|f| f.time_range_ns.unwrap().1 >= 3 * S)
         .unwrap();
     for f in &files[late_from..] {
-        assert!(read(&file_name(dir.path(), f.index)).topics.contains(&"/softworm/late".into()));
+        assert!(
+            read(&file_name(dir.path(), f.index))
+                .topics
+                .contains(&"/softworm/late".into())
+        );
     }
 }
 
@@ -201,7 +209,10 @@ fn time_rotation_cuts_at_the_interval() {
     let files = record(dir.path(), policy, 7);
     assert_eq!(files.len(), 4, "{files:?}");
     let all = check_files(dir.path(), &files);
-    assert_eq!(all.len() as u64, files.iter().map(|f| f.messages).sum::<u64>());
+    assert_eq!(
+        all.len() as u64,
+        files.iter().map(|f| f.messages).sum::<u64>()
+    );
     for (k, f) in files.iter().enumerate() {
         let (a, b) = f.time_range_ns.unwrap();
         assert_eq!(a, k as u64 * 2 * S, "{f:?}");
@@ -224,7 +235,10 @@ fn a_factory_that_fails_is_reported_with_the_file_and_a_clash_is_refused() {
     assert!(matches!(e, RecordError::TypeClash { .. }), "{e}");
     rec.write(p, 0, &pressure(0, 1.0)).unwrap();
     let e = rec.rotate().unwrap_err();
-    assert!(e.to_string().contains("file 1") && e.to_string().contains("disk full"), "{e}");
+    assert!(
+        e.to_string().contains("file 1") && e.to_string().contains("disk full"),
+        "{e}"
+    );
     // File 0 was completed; with no open file further writes say so.
     assert_eq!(rec.closed_files().len(), 1);
     assert_eq!(rec.closed_files()[0].messages, 1);
@@ -235,7 +249,9 @@ fn a_factory_that_fails_is_reported_with_the_file_and_a_clash_is_refused() {
 #[test]
 fn every_rotated_file_opens_in_both_python_readers_and_the_counts_add_up() {
     let Some(py) = python::python_with("mcap, mcap_ros2, rosbags") else {
-        println!("skipped: no Python MCAP readers (tests/setup-python installs them; run-all does)");
+        println!(
+            "skipped: no Python MCAP readers (tests/setup-python installs them; run-all does)"
+        );
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -245,10 +261,20 @@ fn every_rotated_file_opens_in_both_python_readers_and_the_counts_add_up() {
     };
     let files = record(dir.path(), policy, 5);
     assert!(files.len() >= 3);
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/py/mcap_messages.py");
-    let paths: Vec<PathBuf> = files.iter().map(|f| file_name(dir.path(), f.index)).collect();
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../tests/py/mcap_messages.py"
+    );
+    let paths: Vec<PathBuf> = files
+        .iter()
+        .map(|f| file_name(dir.path(), f.index))
+        .collect();
     let out = Command::new(&py).arg(script).args(&paths).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let mut values = Vec::new();
     let mut faults = Vec::new();
@@ -276,7 +302,10 @@ fn every_rotated_file_opens_in_both_python_readers_and_the_counts_add_up() {
         }
     }
     let want: Vec<f64> = (0..5000).map(f64::from).collect();
-    assert_eq!(values, want, "every message once, in order, across the files");
+    assert_eq!(
+        values, want,
+        "every message once, in order, across the files"
+    );
     assert_eq!(faults.len(), 1);
     let fault: serde_json::Value = serde_json::from_str(&faults[0]).unwrap();
     assert_eq!(fault["event"], "fault");

@@ -19,6 +19,7 @@ mod drive_cmd;
 mod error;
 mod model_cmd;
 mod plot;
+mod recover_cmd;
 mod rig_cmd;
 mod sim_cmd;
 
@@ -46,6 +47,9 @@ enum Command {
     /// Serve a virtual valve board (the simulated plant behind the board protocol) on a
     /// pseudo-terminal, for host-side tests without hardware.
     Rig(rig_cmd::RigArgs),
+    /// Make an unfinished or damaged MCAP recording (e.g. of a killed daemon) into a valid,
+    /// indexed file: every complete message, schema, channel, metadata record and attachment.
+    Recover(recover_cmd::RecoverArgs),
 }
 
 fn main() -> ExitCode {
@@ -59,6 +63,7 @@ fn main() -> ExitCode {
         Command::Sim(args) => sim_cmd::run_cmd(args),
         Command::Drive(args) => drive_cmd::run(args),
         Command::Rig(args) => rig_cmd::run(args),
+        Command::Recover(args) => recover_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
