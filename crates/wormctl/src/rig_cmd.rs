@@ -98,6 +98,10 @@ pub struct RigArgs {
     /// Print link statistics to stderr about once a second.
     #[arg(long)]
     verbose: bool,
+    /// Serve at SCHED_FIFO priority PRIO (1-99), as a board's firmware is never starved by
+    /// the host's other work; 0 = normal scheduling. Says so if not permitted.
+    #[arg(long, value_name = "PRIO", default_value_t = 0, value_parser = clap::value_parser!(u8).range(0..=99))]
+    realtime: u8,
 }
 
 /// Parses one `--fault` value.
@@ -201,6 +205,12 @@ struct Stats {
 /// Runs `wormctl rig`.
 pub fn run(args: RigArgs) -> Result<()> {
     let faults = rig_faults(&args)?;
+    if args.realtime > 0 {
+        // Threads the rig starts from here on inherit the policy.
+        if let Err(e) = softworm_runtime::promote_current_thread(args.realtime) {
+            tracing::warn!("--realtime: {e}; serving at normal priority");
+        }
+    }
     let node = NodeId::new(args.node).ok_or_else(|| bad_input("--node must be 0..=15"))?;
     let cfg = BoardConfig {
         node,
