@@ -18,8 +18,9 @@ pub mod topics;
 mod worm;
 
 pub use msgs::{
-    Bool, Float64, FluidPressure, Header, RosMessage, RosString, Time, decode, encode,
-    secs_to_nanos,
+    Bool, DiagnosticArray, DiagnosticStatus, Float64, FluidPressure, Header, KeyValue,
+    LifecycleState, LifecycleTransition, RosMessage, RosString, Time, TransitionEvent, decode,
+    encode, secs_to_nanos,
 };
 pub use recorder::{Channel, Recorder};
 pub use worm::{WormFrame, WormRecorder};

@@ -174,6 +174,132 @@ impl RosMessage for RosString {
     const DEFINITION: &'static str = "string data\n";
 }
 
+/// `diagnostic_msgs/msg/KeyValue`.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct KeyValue {
+    /// What the value is.
+    pub key: String,
+    /// The value, as text.
+    pub value: String,
+}
+
+/// `diagnostic_msgs/msg/DiagnosticStatus`: one component's health.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct DiagnosticStatus {
+    /// [`DiagnosticStatus::OK`], `WARN`, `ERROR` or `STALE`.
+    pub level: u8,
+    /// Component name (`wormd: control loop`).
+    pub name: String,
+    /// Summary in words.
+    pub message: String,
+    /// Which hardware (board, plant) it is about.
+    pub hardware_id: String,
+    /// Details.
+    pub values: Vec<KeyValue>,
+}
+
+impl DiagnosticStatus {
+    /// All is well.
+    pub const OK: u8 = 0;
+    /// Works, with a warning.
+    pub const WARN: u8 = 1;
+    /// Does not work.
+    pub const ERROR: u8 = 2;
+    /// No recent information.
+    pub const STALE: u8 = 3;
+}
+
+/// `diagnostic_msgs/msg/DiagnosticArray`, published on `/diagnostics`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DiagnosticArray {
+    /// Stamp (`frame_id` empty).
+    pub header: Header,
+    /// One entry per component.
+    pub status: Vec<DiagnosticStatus>,
+}
+
+/// `lifecycle_msgs/msg/State`.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LifecycleState {
+    /// State id (1 unconfigured, 2 inactive, 3 active, 4 finalized, 10-15 transition states).
+    pub id: u8,
+    /// State label.
+    pub label: String,
+}
+
+/// `lifecycle_msgs/msg/Transition`.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LifecycleTransition {
+    /// Transition id (1 configure, 2 cleanup, 3 activate, 4 deactivate, 5-7 shutdown, ...).
+    pub id: u8,
+    /// Transition label.
+    pub label: String,
+}
+
+/// `lifecycle_msgs/msg/TransitionEvent`, published on `~/transition_event`.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TransitionEvent {
+    /// When (ns since the Unix epoch).
+    pub timestamp: u64,
+    /// Which transition.
+    pub transition: LifecycleTransition,
+    /// From.
+    pub start_state: LifecycleState,
+    /// To.
+    pub goal_state: LifecycleState,
+}
+
+macro_rules! key_value_msg {
+    () => {
+        "string key\nstring value\n"
+    };
+}
+macro_rules! diagnostic_status_msg {
+    () => {
+        concat!(
+            "byte OK=0\nbyte WARN=1\nbyte ERROR=2\nbyte STALE=3\n",
+            "byte level\nstring name\nstring message\nstring hardware_id\nKeyValue[] values\n"
+        )
+    };
+}
+macro_rules! state_msg {
+    () => {
+        "uint8 id\nstring label\n"
+    };
+}
+
+impl RosMessage for DiagnosticArray {
+    const TYPE_NAME: &'static str = "diagnostic_msgs/msg/DiagnosticArray";
+    const DEFINITION: &'static str = concat!(
+        "std_msgs/Header header\nDiagnosticStatus[] status\n",
+        separator!(),
+        "MSG: std_msgs/Header\n",
+        header_msg!(),
+        separator!(),
+        "MSG: builtin_interfaces/Time\n",
+        time_msg!(),
+        separator!(),
+        "MSG: diagnostic_msgs/DiagnosticStatus\n",
+        diagnostic_status_msg!(),
+        separator!(),
+        "MSG: diagnostic_msgs/KeyValue\n",
+        key_value_msg!(),
+    );
+}
+
+impl RosMessage for TransitionEvent {
+    const TYPE_NAME: &'static str = "lifecycle_msgs/msg/TransitionEvent";
+    const DEFINITION: &'static str = concat!(
+        "uint64 timestamp\nTransition transition\nState start_state\nState goal_state\n",
+        separator!(),
+        "MSG: lifecycle_msgs/Transition\n",
+        state_msg!(),
+        separator!(),
+        "MSG: lifecycle_msgs/State\n",
+        state_msg!(),
+    );
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -206,6 +332,25 @@ mod tests {
         want.extend_from_slice(&0.0f64.to_le_bytes());
         assert_eq!(b, want);
         assert_eq!(decode::<FluidPressure>(&b).unwrap(), m);
+    }
+
+    #[test]
+    fn diagnostics_round_trip_through_cdr() {
+        let m = DiagnosticArray {
+            header: Header::default(),
+            status: vec![DiagnosticStatus {
+                level: DiagnosticStatus::WARN,
+                name: "loop".into(),
+                message: "not realtime".into(),
+                hardware_id: "sim".into(),
+                values: vec![KeyValue {
+                    key: "p99_us".into(),
+                    value: "12".into(),
+                }],
+            }],
+        };
+        assert_eq!(decode::<DiagnosticArray>(&encode(&m).unwrap()).unwrap(), m);
+        assert!(DiagnosticArray::DEFINITION.contains("MSG: diagnostic_msgs/KeyValue\n"));
     }
 
     #[test]

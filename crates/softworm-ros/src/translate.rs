@@ -1,0 +1,547 @@
+//! The pure half of the node: the runtime's state, events and replies as ROS messages, and
+//! ROS requests as runtime requests. No DDS, no clock (stamps come from the snapshot).
+
+use crate::wire::{LifecycleState, LifecycleTransition, TransitionDescription};
+use softworm_record::interfaces::{
+    CrawlFeedback, CrawlResult, InsertFeedback, InsertResult, SegmentState, WormState,
+};
+use softworm_record::topics::component;
+use softworm_record::{
+    DiagnosticArray, DiagnosticStatus, FluidPressure, Header, KeyValue, Time, TransitionEvent,
+};
+use softworm_runtime::{
+    DistanceSource, GoalKind, GoalProgress, GoalResult, Lifecycle, Snapshot, Transition, Tunables,
+};
+
+/// The `lifecycle_msgs/msg/State` id. The runtime's own `ros_id()` gives 14 for
+/// `ErrorProcessing`, which lifecycle_msgs calls `TRANSITION_STATE_DEACTIVATING`; the error
+/// state is 15 (`TRANSITION_STATE_ERRORPROCESSING`), so the node maps it itself.
+pub fn state_id(l: Lifecycle) -> u8 {
+    match l {
+        Lifecycle::ErrorProcessing => 15,
+        other => other.ros_id(),
+    }
+}
+
+/// `lifecycle_msgs/msg/State` of a lifecycle state.
+pub fn state_msg(l: Lifecycle) -> LifecycleState {
+    LifecycleState {
+        id: state_id(l),
+        label: l.label().into(),
+    }
+}
+
+/// Every state a managed node has (`~/get_available_states`), as rclcpp lists them.
+pub fn available_states() -> Vec<LifecycleState> {
+    [
+        (0, "unknown"),
+        (1, "unconfigured"),
+        (2, "inactive"),
+        (3, "active"),
+        (4, "finalized"),
+        (10, "configuring"),
+        (11, "cleaningup"),
+        (12, "shuttingdown"),
+        (13, "activating"),
+        (14, "deactivating"),
+        (15, "errorprocessing"),
+    ]
+    .into_iter()
+    .map(|(id, label)| LifecycleState {
+        id,
+        label: label.into(),
+    })
+    .collect()
+}
+
+/// The transitions `~/change_state` takes from `from`: (ROS id, transition, goal state).
+pub fn transitions_from(from: Lifecycle) -> Vec<(u8, Transition, Lifecycle)> {
+    use Lifecycle as L;
+    use Transition as T;
+    match from {
+        L::Unconfigured => vec![
+            (1, T::Configure, L::Inactive),
+            (5, T::Shutdown, L::Finalized),
+        ],
+        L::Inactive => vec![
+            (2, T::Cleanup, L::Unconfigured),
+            (3, T::Activate, L::Active),
+            (6, T::Shutdown, L::Finalized),
+        ],
+        L::Active => vec![
+            (4, T::Deactivate, L::Inactive),
+            (7, T::Shutdown, L::Finalized),
+        ],
+        L::ErrorProcessing | L::Finalized => Vec::new(),
+    }
+}
+
+/// `~/get_available_transitions` in the state `from`.
+pub fn available_transitions(from: Lifecycle) -> Vec<TransitionDescription> {
+    transitions_from(from)
+        .into_iter()
+        .map(|(id, t, to)| TransitionDescription {
+            transition: LifecycleTransition {
+                id,
+                label: t.label().into(),
+            },
+            start_state: state_msg(from),
+            goal_state: state_msg(to),
+        })
+        .collect()
+}
+
+/// A `~/change_state` request as a runtime transition: by id, or by label when the id is 0
+/// (as rclcpp does). Refused with what is possible now when it does not apply to `from`.
+pub fn resolve_transition(from: Lifecycle, t: &LifecycleTransition) -> Result<Transition, String> {
+    let options = transitions_from(from);
+    let found = if t.id != 0 {
+        options.iter().find(|(id, _, _)| *id == t.id)
+    } else {
+        let want = t.label.trim().to_ascii_lowercase();
+        options.iter().find(|(_, tr, _)| tr.label() == want)
+    };
+    if let Some((_, tr, _)) = found {
+        return Ok(*tr);
+    }
+    let what = if t.id != 0 {
+        match Transition::from_ros_id(t.id) {
+            Some(tr) => format!("transition {} ({})", t.id, tr.label()),
+            None => format!("unknown transition id {}", t.id),
+        }
+    } else {
+        format!("transition label {:?}", t.label)
+    };
+    let possible: Vec<String> = options
+        .iter()
+        .map(|(id, tr, _)| format!("{id} {}", tr.label()))
+        .collect();
+    Err(format!(
+        "{what} is not available in state {}; available: {}",
+        from.label(),
+        if possible.is_empty() {
+            "none".to_string()
+        } else {
+            possible.join(", ")
+        }
+    ))
+}
+
+/// `~/transition_event` for a runtime lifecycle event. ROS has no transition for a fault in
+/// a primary state, so "error" gets the nearest error transition out of the state it left.
+pub fn transition_event(
+    unix_ns: u64,
+    from: Lifecycle,
+    to: Lifecycle,
+    label: &str,
+) -> TransitionEvent {
+    let id = match (label, from) {
+        ("configure", _) => 1,
+        ("cleanup", _) => 2,
+        ("activate", _) => 3,
+        ("deactivate", _) => 4,
+        ("shutdown", Lifecycle::Unconfigured) => 5,
+        ("shutdown", Lifecycle::Inactive) => 6,
+        ("shutdown", _) => 7,
+        ("error handled", _) => 60,
+        ("error", Lifecycle::Unconfigured) => 12,
+        ("error", Lifecycle::Inactive) => 32,
+        ("error", _) => 42,
+        _ => 0,
+    };
+    TransitionEvent {
+        timestamp: unix_ns,
+        transition: LifecycleTransition {
+            id,
+            label: label.into(),
+        },
+        start_state: state_msg(from),
+        goal_state: state_msg(to),
+    }
+}
+
+/// Segment names in their ROS form (`rear anchor` -> `rear_anchor`), in `worm.toml` order.
+pub fn segment_names(s: &Snapshot) -> Vec<String> {
+    s.segment_names.iter().map(|n| component(n)).collect()
+}
+
+fn header(s: &Snapshot, frame: &str) -> Header {
+    Header {
+        stamp: Time::from_nanos(s.unix_ns),
+        frame_id: frame.into(),
+    }
+}
+
+/// Per segment: (measured, set-point) as `sensor_msgs/FluidPressure` (Pa, frame = segment).
+pub fn pressures(s: &Snapshot, names: &[String]) -> Vec<(FluidPressure, FluidPressure)> {
+    s.segments
+        .iter()
+        .zip(names)
+        .map(|(seg, name)| {
+            let msg = |pa: f64| FluidPressure {
+                header: header(s, name),
+                fluid_pressure: pa,
+                variance: 0.0,
+            };
+            (msg(seg.pressure_pa), msg(seg.setpoint_pa))
+        })
+        .collect()
+}
+
+fn kind_name(k: GoalKind) -> &'static str {
+    match k {
+        GoalKind::Crawl => "crawl",
+        GoalKind::Insert => "insert",
+    }
+}
+
+/// `state` (`softworm_interfaces/msg/WormState`).
+pub fn worm_state(s: &Snapshot, names: &[String], node_name: &str) -> WormState {
+    WormState {
+        header: header(s, node_name),
+        lifecycle_id: state_id(s.lifecycle),
+        lifecycle_label: s.lifecycle.label().into(),
+        mode: s.mode.into(),
+        stage: s.stage.into(),
+        segments: s
+            .segments
+            .iter()
+            .zip(names)
+            .map(|(g, n)| SegmentState {
+                name: n.clone(),
+                pressure_pa: g.pressure_pa,
+                setpoint_pa: g.setpoint_pa,
+                vented: g.vented,
+                predicted_stretch: g.stretch,
+                predicted_diameter_m: g.diameter_m,
+                predicted_twist_rad: g.twist_rad,
+                contact: g.contact,
+            })
+            .collect(),
+        cycles: s.cycles,
+        distance_m: s.distance_m,
+        distance_source: match s.distance_source {
+            DistanceSource::Model => WormState::DISTANCE_MODEL,
+            DistanceSource::SimTruth => WormState::DISTANCE_SIM_TRUTH,
+        },
+        at_plate: s.at_plate,
+        inserted: s.inserted,
+        tip_contact: s.tip_contact,
+        link_connected: s.link.connected,
+        link_status: s.link.status.clone(),
+        faults: s.faults.clone(),
+        goal_id: s.goal.map_or(0, |g| g.id),
+        goal_kind: s.goal.map_or("", |g| kind_name(g.kind)).into(),
+    }
+}
+
+/// What the node knows about the recording, for `/diagnostics`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RecordingInfo {
+    /// Where it goes, if the shell told the node ("" = not known).
+    pub target: String,
+}
+
+fn kv(key: &str, value: impl ToString) -> KeyValue {
+    KeyValue {
+        key: key.into(),
+        value: value.to_string(),
+    }
+}
+
+/// `/diagnostics`: the control loop, the link, the gait and the recorder.
+pub fn diagnostics(s: &Snapshot, node_name: &str, rec: &RecordingInfo) -> DiagnosticArray {
+    let t = &s.timing;
+    let us = |x: f64| format!("{:.1}", x * 1e6);
+    let (loop_level, loop_msg) = if !t.realtime {
+        (
+            DiagnosticStatus::WARN,
+            "running without real-time priority (SCHED_FIFO not permitted)".to_string(),
+        )
+    } else {
+        (
+            DiagnosticStatus::OK,
+            "real-time priority (SCHED_FIFO)".to_string(),
+        )
+    };
+    let control = DiagnosticStatus {
+        level: loop_level,
+        name: format!("{node_name}: control loop"),
+        message: loop_msg,
+        hardware_id: String::new(),
+        values: vec![
+            kv("period_us", us(t.period_s)),
+            kv("period_p50_us", us(t.p50_s)),
+            kv("period_p99_us", us(t.p99_s)),
+            kv("period_max_us", us(t.max_s)),
+            kv("overruns", t.overruns),
+            kv("iterations", t.iterations),
+            kv("realtime", t.realtime),
+            kv("memory_locked", t.memory_locked),
+        ],
+    };
+    let linked_state = matches!(s.lifecycle, Lifecycle::Inactive | Lifecycle::Active);
+    let link_level = if s.link.connected {
+        DiagnosticStatus::OK
+    } else if linked_state {
+        DiagnosticStatus::ERROR
+    } else {
+        DiagnosticStatus::WARN
+    };
+    let mut link_values = vec![kv("connected", s.link.connected)];
+    link_values.extend(s.link.stats.iter().map(|(k, v)| kv(k, v)));
+    let link = DiagnosticStatus {
+        level: link_level,
+        name: format!("{node_name}: link"),
+        message: if s.link.status.is_empty() {
+            "not configured".into()
+        } else {
+            s.link.status.clone()
+        },
+        hardware_id: s.link.status.clone(),
+        values: link_values,
+    };
+    let gait = DiagnosticStatus {
+        level: if s.faults.is_empty() {
+            DiagnosticStatus::OK
+        } else {
+            DiagnosticStatus::ERROR
+        },
+        name: format!("{node_name}: gait"),
+        message: if s.faults.is_empty() {
+            format!("{}, {}", s.lifecycle.label(), s.mode)
+        } else {
+            format!("faulted: {}", s.faults.join("; "))
+        },
+        hardware_id: String::new(),
+        values: vec![
+            kv("lifecycle", s.lifecycle.label()),
+            kv("mode", s.mode),
+            kv("stage", s.stage),
+            kv("cycles", s.cycles),
+            kv("distance_m", format!("{:.4}", s.distance_m)),
+            kv("dropped_events", s.dropped_events),
+        ],
+    };
+    let recording = DiagnosticStatus {
+        level: if s.dropped_frames > 0 {
+            DiagnosticStatus::WARN
+        } else {
+            DiagnosticStatus::OK
+        },
+        name: format!("{node_name}: recording"),
+        message: match (rec.target.is_empty(), s.dropped_frames) {
+            (true, 0) => "no frames dropped (target not known to the node)".into(),
+            (true, n) => format!("{n} frames dropped: the disk falls behind"),
+            (false, 0) => format!("recording to {}", rec.target),
+            (false, n) => format!("recording to {}: {n} frames dropped", rec.target),
+        },
+        hardware_id: String::new(),
+        values: vec![
+            kv("target", &rec.target),
+            kv("dropped_frames", s.dropped_frames),
+        ],
+    };
+    DiagnosticArray {
+        header: header(s, ""),
+        status: vec![control, link, gait, recording],
+    }
+}
+
+/// Crawl feedback from runtime progress (the stage from the newest snapshot).
+pub fn crawl_feedback(p: &GoalProgress, stage: &str) -> CrawlFeedback {
+    CrawlFeedback {
+        distance_m: p.distance_m,
+        cycles: p.cycles,
+        stage: stage.into(),
+    }
+}
+
+/// Insert feedback from runtime progress.
+pub fn insert_feedback(p: &GoalProgress) -> InsertFeedback {
+    InsertFeedback {
+        attempt: p.attempts,
+        twist_angle_rad: p.twist_angle_rad,
+    }
+}
+
+/// The result's message: the runtime's, and for a cancel, that it ended safely.
+fn result_message(r: &GoalResult) -> String {
+    if r.canceled && !r.message.contains("safe state") {
+        format!(
+            "{}; canceled: ended at a safe state (anchors holding, nothing half-pressurised)",
+            r.message
+        )
+    } else {
+        r.message.clone()
+    }
+}
+
+/// Crawl result.
+pub fn crawl_result(r: &GoalResult) -> CrawlResult {
+    CrawlResult {
+        success: r.success,
+        distance_m: r.distance_m,
+        cycles: r.cycles,
+        message: result_message(r),
+    }
+}
+
+/// Insert result.
+pub fn insert_result(r: &GoalResult) -> InsertResult {
+    InsertResult {
+        inserted: r.success,
+        angle_rad: r.twist_angle_rad,
+        attempts: r.attempts,
+        message: result_message(r),
+    }
+}
+
+/// The ROS parameters of the gait, in the order `ros2 param list` shows them.
+pub const PARAMETERS: [&str; 5] = [
+    "friction_safety_factor",
+    "rate_limit_pa_per_s",
+    "settle_band_pa",
+    "settle_dwell_s",
+    "stroke_m",
+];
+
+/// One tunable's value by parameter name.
+pub fn tunable(t: &Tunables, name: &str) -> Option<f64> {
+    Some(match name {
+        "stroke_m" => t.stroke_m,
+        "rate_limit_pa_per_s" => t.rate_limit_pa_per_s,
+        "settle_dwell_s" => t.settle_dwell_s,
+        "settle_band_pa" => t.settle_band_pa,
+        "friction_safety_factor" => t.friction_safety_factor,
+        _ => return None,
+    })
+}
+
+/// The tunables with one parameter changed; unknown names and non-finite values refused.
+pub fn with_tunable(t: &Tunables, name: &str, v: f64) -> Result<Tunables, String> {
+    if !v.is_finite() {
+        return Err(format!("{name} must be a finite number, got {v}"));
+    }
+    let mut n = *t;
+    match name {
+        "stroke_m" => n.stroke_m = v,
+        "rate_limit_pa_per_s" => n.rate_limit_pa_per_s = v,
+        "settle_dwell_s" => n.settle_dwell_s = v,
+        "settle_band_pa" => n.settle_band_pa = v,
+        "friction_safety_factor" => n.friction_safety_factor = v,
+        _ => {
+            return Err(format!(
+                "unknown parameter {name:?}; the node has {}",
+                PARAMETERS.join(", ")
+            ));
+        }
+    }
+    Ok(n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lifecycle_ids_follow_lifecycle_msgs() {
+        assert_eq!(state_id(Lifecycle::Unconfigured), 1);
+        assert_eq!(state_id(Lifecycle::Active), 3);
+        assert_eq!(state_id(Lifecycle::ErrorProcessing), 15);
+        let states = available_states();
+        assert!(
+            states
+                .iter()
+                .any(|s| s.id == 15 && s.label == "errorprocessing")
+        );
+        let tr = available_transitions(Lifecycle::Inactive);
+        let ids: Vec<u8> = tr.iter().map(|d| d.transition.id).collect();
+        assert_eq!(ids, [2, 3, 6]);
+        assert_eq!(tr[1].goal_state.id, 3);
+    }
+
+    #[test]
+    fn transitions_resolve_by_id_or_label_and_refuse_with_what_is_possible() {
+        let by = |id: u8, label: &str| LifecycleTransition {
+            id,
+            label: label.into(),
+        };
+        assert_eq!(
+            resolve_transition(Lifecycle::Unconfigured, &by(1, "")),
+            Ok(Transition::Configure)
+        );
+        assert_eq!(
+            resolve_transition(Lifecycle::Active, &by(0, "Deactivate")),
+            Ok(Transition::Deactivate)
+        );
+        let e = resolve_transition(Lifecycle::Unconfigured, &by(3, "")).unwrap_err();
+        assert!(e.contains("activate") && e.contains("1 configure"), "{e}");
+        let e = resolve_transition(Lifecycle::Active, &by(99, "")).unwrap_err();
+        assert!(e.contains("unknown transition id 99"), "{e}");
+        // Shutdown ids belong to one state each.
+        assert!(resolve_transition(Lifecycle::Active, &by(5, "")).is_err());
+        assert_eq!(
+            resolve_transition(Lifecycle::Active, &by(7, "")),
+            Ok(Transition::Shutdown)
+        );
+        let e = resolve_transition(Lifecycle::Finalized, &by(1, "")).unwrap_err();
+        assert!(e.ends_with("none"), "{e}");
+    }
+
+    #[test]
+    fn transition_events_carry_ids() {
+        let e = transition_event(5, Lifecycle::Inactive, Lifecycle::Active, "activate");
+        assert_eq!(
+            (e.transition.id, e.start_state.id, e.goal_state.id),
+            (3, 2, 3)
+        );
+        let e = transition_event(5, Lifecycle::Active, Lifecycle::ErrorProcessing, "error");
+        assert_eq!(e.goal_state.id, 15);
+        let e = transition_event(5, Lifecycle::Active, Lifecycle::Finalized, "shutdown");
+        assert_eq!(e.transition.id, 7);
+    }
+
+    fn tunables() -> Tunables {
+        Tunables {
+            stroke_m: 5e-3,
+            rate_limit_pa_per_s: 200e3,
+            settle_dwell_s: 0.1,
+            settle_band_pa: 2e3,
+            friction_safety_factor: 1.5,
+        }
+    }
+
+    #[test]
+    fn tunables_by_parameter_name() {
+        let t = tunables();
+        for p in PARAMETERS {
+            let v = tunable(&t, p).unwrap();
+            let n = with_tunable(&t, p, v * 2.0).unwrap();
+            assert_eq!(tunable(&n, p), Some(v * 2.0), "{p}");
+        }
+        assert!(tunable(&t, "gain").is_none());
+        let e = with_tunable(&t, "stroke_m", f64::NAN).unwrap_err();
+        assert!(e.contains("finite"), "{e}");
+        let e = with_tunable(&t, "gain", 1.0).unwrap_err();
+        assert!(e.contains("stroke_m"), "{e}");
+    }
+
+    #[test]
+    fn a_cancelled_result_says_it_ended_safely() {
+        let r = GoalResult {
+            id: 1,
+            kind: GoalKind::Crawl,
+            success: false,
+            canceled: true,
+            distance_m: 0.01,
+            cycles: 1,
+            attempts: 0,
+            twist_angle_rad: 0.0,
+            message: "canceled".into(),
+        };
+        let c = crawl_result(&r);
+        assert!(c.message.contains("safe state"), "{}", c.message);
+        assert!(!c.success);
+    }
+}

@@ -1,0 +1,58 @@
+"""What every rclpy peer script of the softworm-ros tests shares: a node, waiting for the
+daemon on the graph, calling a service with a deadline, and printing one JSON result.
+
+The scripts only observe and report; the Rust tests decide what passes."""
+
+import json
+import sys
+import time
+
+import rclpy
+from rclpy.node import Node
+
+NS = "/softworm"
+NODE = "/softworm/wormd"
+
+
+def start(name):
+    rclpy.init()
+    return rclpy.create_node(name)
+
+
+def wait_until(node, what, pred, timeout_s=30.0):
+    """Spins until pred() is true; raises with `what` when it is not within the time."""
+    t0 = time.monotonic()
+    while not pred():
+        if time.monotonic() - t0 > timeout_s:
+            raise TimeoutError(f"{what}: not within {timeout_s} s")
+        rclpy.spin_once(node, timeout_sec=0.05)
+    return time.monotonic() - t0
+
+
+def call(node, client, request, timeout_s=15.0):
+    """One service call; returns (response, round trip in s)."""
+    if not client.wait_for_service(timeout_sec=timeout_s):
+        raise TimeoutError(f"service {client.srv_name} not available")
+    t0 = time.perf_counter()
+    fut = client.call_async(request)
+    rclpy.spin_until_future_complete(node, fut, timeout_sec=timeout_s)
+    if not fut.done():
+        raise TimeoutError(f"service {client.srv_name} did not answer within {timeout_s} s")
+    return fut.result(), time.perf_counter() - t0
+
+
+def percentile(xs, q):
+    xs = sorted(xs)
+    if not xs:
+        return float("nan")
+    k = min(len(xs) - 1, max(0, int(round(q / 100.0 * (len(xs) - 1)))))
+    return xs[k]
+
+
+def finish(result):
+    print("RESULT " + json.dumps(result, default=str), flush=True)
+    try:
+        rclpy.shutdown()
+    except Exception:  # noqa: BLE001 (already shut down)
+        pass
+    sys.exit(0)

@@ -1,0 +1,336 @@
+//! The node against a real ROS 2 peer: rclpy on Fast DDS (the registry's `ros-*` wheels),
+//! every packet on loopback, a distinct domain per test. The Python scripts in `tests/py`
+//! only observe and report one JSON line; the judging is here.
+
+use serde_json::Value;
+use softworm_ros::{RosNode, RosOptions};
+use softworm_runtime::*;
+use softworm_sim::Scenario;
+use std::io::Read;
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+#[path = "../../../tests/support/python.rs"]
+mod python;
+
+const STANDARD: &str = "rclpy, lifecycle_msgs.srv, std_srvs.srv, diagnostic_msgs.msg, \
+                        rcl_interfaces.srv, sensor_msgs.msg";
+
+fn runtime(speed: f64) -> Runtime {
+    let sc = Scenario::paper_worm();
+    Runtime::spawn(
+        RuntimeConfig {
+            segments: sc.segments.clone(),
+            gait: sc.gait.clone(),
+            rate_hz: 1000.0,
+            speed,
+            realtime: RealtimePolicy::OFF,
+            recorder: None,
+            autostart: false,
+        },
+        Box::new(SimBackend::new(sc.plant.clone())),
+    )
+    .expect("runtime starts")
+}
+
+/// A domain of its own per test and per test process (other workers may run the same tests).
+fn domain(test: u16) -> u16 {
+    60 + (std::process::id() % 40) as u16 * 4 + test
+}
+
+fn node(h: Handle, domain_id: u16) -> RosNode {
+    RosNode::start(
+        h,
+        RosOptions {
+            domain_id,
+            localhost_only: true,
+            ..RosOptions::default()
+        },
+    )
+    .expect("the ROS node starts")
+}
+
+/// Runs a peer script and returns its JSON result (the script's stderr is shown).
+fn peer(py: &str, script: &str, domain_id: u16, args: &[&str], limit: Duration) -> Value {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/py");
+    let mut child = Command::new(py)
+        .arg(dir.join(script))
+        .args(args)
+        .current_dir(&dir)
+        .env("PYTHONPATH", &dir)
+        .env("ROS_DOMAIN_ID", domain_id.to_string())
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .env("PYTHONUNBUFFERED", "1")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("python starts");
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().expect("wait") {
+            break s;
+        }
+        if t0.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            let mut err = String::new();
+            let _ = child.stderr.take().unwrap().read_to_string(&mut err);
+            panic!("{script} did not finish within {limit:?}; stderr:\n{err}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let (mut out, mut err) = (String::new(), String::new());
+    child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut out)
+        .unwrap();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    eprintln!("--- {script} stderr ---\n{err}");
+    assert!(status.success(), "{script} failed: {status}\n{out}\n{err}");
+    let line = out
+        .lines()
+        .find_map(|l| l.strip_prefix("RESULT "))
+        .unwrap_or_else(|| panic!("{script} printed no RESULT line:\n{out}"));
+    serde_json::from_str(line).expect("the result is JSON")
+}
+
+fn has_type(map: &Value, name: &str, ty: &str) -> bool {
+    map[name]
+        .as_array()
+        .is_some_and(|a| a.iter().any(|t| t == ty))
+}
+
+fn strs(v: &Value) -> Vec<String> {
+    v.as_array()
+        .map(|a| a.iter().map(|x| x.to_string()).collect())
+        .unwrap_or_default()
+}
+
+#[test]
+fn graph_lifecycle_topics_services_and_parameters_from_rclpy() {
+    let Some(py) = python::python_with(STANDARD) else {
+        println!("skipped: no rclpy with the standard interfaces (tests/setup-python)");
+        return;
+    };
+    let rt = runtime(4.0);
+    let h = rt.handle();
+    let d = domain(0);
+    let n = node(h.clone(), d);
+    assert_eq!(n.fully_qualified_name(), "/softworm/wormd");
+    let r = peer(&py, "graph_lifecycle.py", d, &[], Duration::from_secs(150));
+
+    // The graph.
+    assert!(
+        strs(&r["nodes"]).iter().any(|x| x == "\"/softworm/wormd\""),
+        "{}",
+        r["nodes"]
+    );
+    let topics = &r["topics"];
+    for seg in ["rear_anchor", "extender", "front_anchor", "twister"] {
+        for what in ["pressure", "setpoint"] {
+            let t = format!("/softworm/{seg}/{what}");
+            assert!(
+                has_type(topics, &t, "sensor_msgs/msg/FluidPressure"),
+                "{t}: {topics}"
+            );
+        }
+    }
+    for (t, ty) in [
+        ("/softworm/state", "softworm_interfaces/msg/WormState"),
+        ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"),
+        ("/rosout", "rcl_interfaces/msg/Log"),
+        ("/parameter_events", "rcl_interfaces/msg/ParameterEvent"),
+        (
+            "/softworm/wormd/transition_event",
+            "lifecycle_msgs/msg/TransitionEvent",
+        ),
+    ] {
+        assert!(has_type(topics, t, ty), "{t}: {topics}");
+    }
+    let services = &r["services"];
+    for (s, ty) in [
+        ("/softworm/vent", "std_srvs/srv/Trigger"),
+        ("/softworm/stop", "std_srvs/srv/Trigger"),
+        ("/softworm/clear_faults", "std_srvs/srv/Trigger"),
+        (
+            "/softworm/set_segment_pressure",
+            "softworm_interfaces/srv/SetSegmentPressure",
+        ),
+        (
+            "/softworm/wormd/change_state",
+            "lifecycle_msgs/srv/ChangeState",
+        ),
+        ("/softworm/wormd/get_state", "lifecycle_msgs/srv/GetState"),
+        (
+            "/softworm/wormd/get_available_transitions",
+            "lifecycle_msgs/srv/GetAvailableTransitions",
+        ),
+        (
+            "/softworm/wormd/set_parameters",
+            "rcl_interfaces/srv/SetParameters",
+        ),
+    ] {
+        assert!(has_type(services, s, ty), "{s}: {services}");
+    }
+    assert!(has_type(
+        &r["actions"],
+        "/softworm/crawl",
+        "softworm_interfaces/action/Crawl"
+    ));
+    assert!(has_type(
+        &r["actions"],
+        "/softworm/insert",
+        "softworm_interfaces/action/Insert"
+    ));
+
+    // The lifecycle.
+    assert_eq!(r["state_initial"], serde_json::json!([1, "unconfigured"]));
+    assert_eq!(
+        r["transitions_unconfigured"],
+        serde_json::json!([[1, "configure", 2], [5, "shutdown", 4]])
+    );
+    assert!(
+        r["available_states"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|s| s[0] == 15 && s[1] == "errorprocessing")
+    );
+    assert_eq!(r["activate_while_unconfigured"], false);
+    assert_eq!(r["unknown_transition"], false);
+    assert_eq!(r["configure"], true);
+    assert_eq!(r["state_configured"], serde_json::json!([2, "inactive"]));
+    assert_eq!(r["activate_by_label"], true);
+    assert_eq!(r["state_active"], serde_json::json!([3, "active"]));
+    assert_eq!(
+        r["transitions_active"],
+        serde_json::json!([[4, "deactivate", 2], [7, "shutdown", 4]])
+    );
+    assert_eq!(r["deactivate"], true);
+    assert_eq!(r["state_deactivated"], serde_json::json!([2, "inactive"]));
+    let ev = r["transition_events"].as_array().unwrap();
+    for want in [
+        serde_json::json!([1, "configure", 1, 2]),
+        serde_json::json!([3, "activate", 2, 3]),
+        serde_json::json!([4, "deactivate", 3, 2]),
+    ] {
+        assert!(ev.contains(&want), "{want} not in {ev:?}");
+    }
+
+    // Rates: 100 Hz pressures and set-points, 1 Hz diagnostics (a 3 s window).
+    let rates = &r["rates_hz"];
+    println!("topic rates from rclpy (Hz): {rates}");
+    for seg in ["rear_anchor", "twister"] {
+        for what in ["pressure", "setpoint"] {
+            let hz = rates[format!("{seg}/{what}")].as_f64().unwrap_or(0.0);
+            assert!((80.0..=115.0).contains(&hz), "{seg}/{what} at {hz} Hz");
+        }
+    }
+    let dhz = rates["diagnostics"].as_f64().unwrap_or(0.0);
+    assert!((0.6..=1.4).contains(&dhz), "diagnostics at {dhz} Hz");
+    assert_eq!(r["pressure_frame"], "rear_anchor");
+    let diag = &r["diagnostics"];
+    let lp = &diag["wormd: control loop"];
+    assert!(lp["values"]["period_p99_us"].as_str().is_some(), "{diag}");
+    assert!(lp["values"]["overruns"].as_str().is_some(), "{diag}");
+    assert_eq!(lp["values"]["realtime"], "false", "{diag}");
+    assert_eq!(lp["level"], 1, "not real-time is a warning: {diag}");
+    assert!(
+        diag["wormd: link"]["message"]
+            .as_str()
+            .is_some_and(|m| !m.is_empty())
+    );
+    assert!(
+        diag["wormd: recording"]["values"]["dropped_frames"]
+            .as_str()
+            .is_some()
+    );
+
+    // Every Trigger service answers with the loop's words.
+    let trig = &r["triggers"];
+    for s in ["vent", "stop", "clear_faults"] {
+        assert!(
+            trig[s][1].as_str().is_some_and(|m| !m.is_empty()),
+            "{s}: {trig}"
+        );
+    }
+    assert_eq!(trig["vent"][0], true, "{trig}");
+
+    // Parameters: listed, read, a good value set (and in force in the runtime), bad ones
+    // refused with a reason.
+    let names = strs(&r["param_names"]);
+    for p in softworm_ros::translate::PARAMETERS {
+        assert!(names.contains(&format!("\"{p}\"")), "{p} not in {names:?}");
+    }
+    assert_eq!(r["param_types"], serde_json::json!([3, 3, 3, 3, 3, 0]));
+    let set = r["set_results"].as_array().unwrap();
+    println!("set_parameters answers: {set:?}");
+    assert_eq!(set[0][0], true, "{set:?}");
+    for (i, word) in [
+        (1, "stroke"),
+        (2, "finite"),
+        (3, "type"),
+        (4, "undeclared"),
+        (5, "cannot be undeclared"),
+        (6, "the model cannot honour"),
+    ] {
+        assert_eq!(set[i][0], false, "{i}: {set:?}");
+        assert!(set[i][1].as_str().unwrap().contains(word), "{i}: {set:?}");
+    }
+    let atomic = &r["set_atomic_bad"];
+    assert_eq!(atomic[0], false);
+    assert!(
+        atomic[1]
+            .as_str()
+            .unwrap()
+            .contains("friction safety factor"),
+        "{atomic}"
+    );
+    let new_stroke = r["new_stroke"].as_f64().unwrap();
+    assert_eq!(r["params_after"]["stroke_m"].as_f64(), Some(new_stroke));
+    assert!(
+        (h.tunables().stroke_m - new_stroke).abs() < 1e-12,
+        "the runtime has it"
+    );
+    assert_eq!(
+        r["params_after"]["friction_safety_factor"],
+        r["params_before"]["friction_safety_factor"]
+    );
+
+    // Refusals reach /rosout with their reason.
+    let rosout = strs(&r["rosout"]);
+    assert!(
+        rosout
+            .iter()
+            .any(|l| l.contains("unknown transition id 99")),
+        "{rosout:?}"
+    );
+    assert!(
+        rosout
+            .iter()
+            .any(|l| l.contains("lifecycle: unconfigured -> inactive"))
+    );
+
+    let rtt = &r["rtt_ms"];
+    println!(
+        "service round trip from rclpy (ms): get_state p50 {:.3} p99 {:.3} max {:.3}; vent (through the loop) p50 {:.3} p99 {:.3} max {:.3}; n = {}",
+        rtt["get_state"]["p50"].as_f64().unwrap(),
+        rtt["get_state"]["p99"].as_f64().unwrap(),
+        rtt["get_state"]["max"].as_f64().unwrap(),
+        rtt["vent"]["p50"].as_f64().unwrap(),
+        rtt["vent"]["p99"].as_f64().unwrap(),
+        rtt["vent"]["max"].as_f64().unwrap(),
+        rtt["vent"]["n"]
+    );
+    assert_eq!(h.snapshot().lifecycle, Lifecycle::Inactive);
+    n.stop();
+    rt.shutdown();
+}
