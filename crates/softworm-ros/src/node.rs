@@ -822,7 +822,16 @@ async fn run_action<G, R, F>(
                     Err(_) => None,
                 };
                 match started {
-                    Some(e) => current = Some((e, id)),
+                    Some(e) => {
+                        // Feedback at once (the goal as the loop has it now), so a client
+                        // sees the goal running before its first stage ends.
+                        let snap = h.snapshot();
+                        if let Some(p) = snap.goal.filter(|p| p.id == id) {
+                            let fb = (kind.feedback)(&p, &snap);
+                            let _ = server.publish_feedback(e.clone(), Wire(fb)).await;
+                        }
+                        current = Some((e, id));
+                    }
                     None => {
                         // The client is gone: do not leave the worm running unattended.
                         let _ = ask(&h, Request::CancelGoal).await;

@@ -369,7 +369,7 @@ pub fn insert_feedback(p: &GoalProgress) -> InsertFeedback {
 fn result_message(r: &GoalResult) -> String {
     if r.canceled && !r.message.contains("safe state") {
         format!(
-            "{}; canceled: ended at a safe state (anchors holding, nothing half-pressurised)",
+            "{}; ended at a safe state (anchors holding, nothing half-pressurised)",
             r.message
         )
     } else {

@@ -14,6 +14,9 @@ use std::time::{Duration, Instant};
 #[path = "../../../tests/support/python.rs"]
 mod python;
 
+/// One ROS test at a time: they measure rates and latencies on a 2-core machine.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 const STANDARD: &str = "rclpy, lifecycle_msgs.srv, std_srvs.srv, diagnostic_msgs.msg, \
                         rcl_interfaces.srv, sensor_msgs.msg";
 
@@ -120,6 +123,7 @@ fn graph_lifecycle_topics_services_and_parameters_from_rclpy() {
         println!("skipped: no rclpy with the standard interfaces (tests/setup-python)");
         return;
     };
+    let _one = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
     let rt = runtime(4.0);
     let h = rt.handle();
     let d = domain(0);
@@ -331,6 +335,156 @@ fn graph_lifecycle_topics_services_and_parameters_from_rclpy() {
         rtt["vent"]["n"]
     );
     assert_eq!(h.snapshot().lifecycle, Lifecycle::Inactive);
+    n.stop();
+    rt.shutdown();
+}
+
+#[test]
+fn actions_state_and_set_segment_pressure_from_rclpy_down_the_tube() {
+    let Some(py) = python::python_with(&format!(
+        "{STANDARD}, action_msgs.msg, softworm_interfaces.action"
+    )) else {
+        println!("skipped: no rclpy with softworm_interfaces (tests/setup-python builds it)");
+        return;
+    };
+    let _one = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
+    let gait = Scenario::paper_worm().gait;
+    let rt = runtime(8.0);
+    let h = rt.handle();
+    let d = domain(1);
+    let n = node(h.clone(), d);
+    let (angle, tol) = (
+        gait.hole_offset_estimate_rad.to_string(),
+        gait.hole_offset_tolerance_rad.to_string(),
+    );
+    let r = peer(
+        &py,
+        "actions.py",
+        d,
+        &[&angle, &tol],
+        Duration::from_secs(300),
+    );
+    let rosout = strs(&r["rosout"]);
+    let logged = |w: &str| rosout.iter().any(|l| l.contains(w));
+
+    // Refusals: each with its reason, nothing actuated.
+    assert_eq!(r["crawl_unconfigured_accepted"], false);
+    assert!(
+        logged("crawl goal rejected: the node is unconfigured"),
+        "{rosout:?}"
+    );
+    assert_eq!(r["configure"], true);
+    let inactive = &r["set_pressure_inactive"];
+    assert_eq!(inactive[0], false);
+    assert!(
+        inactive[1].as_str().unwrap().contains("inactive"),
+        "{inactive}"
+    );
+    assert_eq!(r["activate"], true);
+    let bad = &r["set_pressure_bad"];
+    for (k, word) in [
+        ("unknown", "unknown segment"),
+        ("nan", ""),
+        ("over", "120.0 kPa"),
+        ("negative", ""),
+    ] {
+        assert_eq!(bad[k][0], false, "{k}: {bad}");
+        let m = bad[k][1].as_str().unwrap();
+        assert!(!m.is_empty() && m.contains(word), "{k}: {bad}");
+    }
+    assert_eq!(r["set_pressure_ok"][0], true, "{}", r["set_pressure_ok"]);
+    let held = r["rear_anchor_pa"].as_f64().unwrap();
+    assert!((held - 30e3).abs() < 3e3, "rear anchor held at {held} Pa");
+    assert_eq!(r["vent"][0], true);
+
+    // State at 50 Hz with the lifecycle and the segments.
+    let hz = r["state_hz"].as_f64().unwrap();
+    println!("state from rclpy: {hz} Hz");
+    assert!((40.0..=58.0).contains(&hz), "state at {hz} Hz");
+    assert_eq!(r["state"]["lifecycle"], serde_json::json!([3, "active"]));
+    assert_eq!(
+        r["state"]["segments"],
+        serde_json::json!(["rear_anchor", "extender", "front_anchor", "twister"])
+    );
+    assert_eq!(r["state"]["distance_source"], 1, "the sim's truth");
+    assert_eq!(r["state"]["link_connected"], true);
+
+    // A crawl of two cycles: feedback and a result; second goals refused meanwhile.
+    let codes = &r["status_codes"];
+    assert_eq!(r["crawl_nan_accepted"], false);
+    assert!(
+        logged("crawl distance must be a finite number"),
+        "{rosout:?}"
+    );
+    assert_eq!(r["insert_nan_accepted"], false);
+    assert_eq!(r["crawl_accepted"], true);
+    assert_eq!(r["second_crawl_accepted"], false);
+    assert_eq!(r["insert_during_crawl_accepted"], false);
+    assert!(
+        logged("goal rejected: a goal is already running"),
+        "{rosout:?}"
+    );
+    assert_eq!(r["set_pressure_during_goal"][0], false);
+    let cr = &r["crawl_result"];
+    assert_eq!(cr["status"], codes["succeeded"], "{cr}");
+    assert_eq!(cr["success"], true, "{cr}");
+    assert_eq!(cr["cycles"], 2, "{cr}");
+    assert!(cr["distance_m"].as_f64().unwrap() > 0.005, "{cr}");
+    let fb = r["crawl_feedback"].as_array().unwrap();
+    assert!(fb.len() >= 4, "feedback: {fb:?}");
+    assert!(
+        fb.iter().any(|f| f[0] == 1)
+            && fb
+                .iter()
+                .any(|f| f[2].as_str().is_some_and(|s| !s.is_empty()))
+    );
+
+    // Cancel ends at a safe state and says so.
+    let c = &r["cancel_response"];
+    assert_eq!(c["return_code"], 0, "{c}");
+    assert_eq!(c["canceling"], 1, "{c}");
+    let cr = &r["cancel_result"];
+    assert_eq!(cr["status"], codes["canceled"], "{cr}");
+    assert!(
+        cr["message"].as_str().unwrap().contains("safe state"),
+        "{cr}"
+    );
+    let after = &r["after_cancel"];
+    assert_eq!(after["mode"], "holding", "{after}");
+    assert_eq!(after["goal_id"], 0, "{after}");
+    let segs = &after["segments"];
+    for anchor in ["rear_anchor", "front_anchor"] {
+        assert!(
+            segs[anchor][0].as_f64().unwrap() > 10e3,
+            "{anchor} holds: {after}"
+        );
+    }
+    assert_eq!(segs["extender"][2], true, "extender vented: {after}");
+
+    // To the plate, then the prongs in.
+    let tp = &r["to_plate"];
+    assert_eq!(tp["status"], codes["succeeded"], "{tp}");
+    assert_eq!(r["at_plate"], true, "{tp}");
+    assert_eq!(r["insert_accepted"], true);
+    let ir = &r["insert_result"];
+    assert_eq!(ir["status"], codes["succeeded"], "{ir}");
+    assert_eq!(ir["inserted"], true, "{ir}");
+    assert!(ir["attempts"].as_u64().unwrap() >= 1, "{ir}");
+    assert!(!r["insert_feedback"].as_array().unwrap().is_empty());
+    assert_eq!(r["final_state"]["inserted"], true);
+    let s = h.snapshot();
+    assert!(s.inserted && s.at_plate, "the runtime agrees: {s:?}");
+
+    println!(
+        "action goal -> first feedback (ms): crawl {:.2}, crawl (cancelled one) {:.2}, insert {:.2}; crawl goal accepted in {:.2} ms; to the plate: {} cycles, {:.3} m in {:.1} s wall at speed 8",
+        r["crawl_first_feedback_ms"].as_f64().unwrap_or(f64::NAN),
+        r["first_feedback_ms"][0].as_f64().unwrap_or(f64::NAN),
+        r["insert_first_feedback_ms"].as_f64().unwrap_or(f64::NAN),
+        r["crawl_accept_ms"].as_f64().unwrap_or(f64::NAN),
+        tp["cycles"],
+        tp["distance_m"].as_f64().unwrap_or(f64::NAN),
+        tp["wall_s"].as_f64().unwrap_or(f64::NAN),
+    );
     n.stop();
     rt.shutdown();
 }
