@@ -21,7 +21,10 @@ const STANDARD: &str = "rclpy, lifecycle_msgs.srv, std_srvs.srv, diagnostic_msgs
                         rcl_interfaces.srv, sensor_msgs.msg";
 
 fn runtime(speed: f64) -> Runtime {
-    let sc = Scenario::paper_worm();
+    runtime_of(Scenario::paper_worm(), speed)
+}
+
+fn runtime_of(sc: Scenario, speed: f64) -> Runtime {
     Runtime::spawn(
         RuntimeConfig {
             segments: sc.segments.clone(),
@@ -485,6 +488,63 @@ fn actions_state_and_set_segment_pressure_from_rclpy_down_the_tube() {
         tp["distance_m"].as_f64().unwrap_or(f64::NAN),
         tp["wall_s"].as_f64().unwrap_or(f64::NAN),
     );
+    n.stop();
+    rt.shutdown();
+}
+
+#[test]
+fn a_fault_shows_as_the_error_state_and_is_recovered_from_rclpy() {
+    let Some(py) = python::python_with(&format!("{STANDARD}, softworm_interfaces.action")) else {
+        println!("skipped: no rclpy with softworm_interfaces (tests/setup-python builds it)");
+        return;
+    };
+    let _one = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
+    let mut sc = Scenario::paper_worm();
+    // The rear anchor's sensor dies 4 s (simulated) after the link comes up, mid-crawl.
+    sc.plant.faults.push(softworm_plant::FaultSpec {
+        at_time_s: 4.0,
+        channel: sc.segments[0].channel,
+        kind: softworm_plant::FaultKind::SensorDropout,
+    });
+    let rt = runtime_of(sc, 8.0);
+    let h = rt.handle();
+    let d = domain(2);
+    let n = node(h.clone(), d);
+    let r = peer(&py, "fault.py", d, &[], Duration::from_secs(150));
+    assert_eq!(r["configure"], true);
+    assert_eq!(r["activate"], true);
+    assert_eq!(r["crawl_accepted"], true);
+    let cr = &r["crawl_result"];
+    assert_eq!(cr["status"], 6, "aborted: {cr}");
+    assert_eq!(cr["success"], false, "{cr}");
+    let sf = &r["state_faulted"];
+    assert!(!sf["faults"].as_array().unwrap().is_empty(), "{sf}");
+    assert!(
+        sf["vented"].as_array().unwrap().iter().all(|v| v == true),
+        "vented: {sf}"
+    );
+    assert_eq!(r["diag_gait"]["level"], 2, "{}", r["diag_gait"]);
+    let ev = r["transition_events"].as_array().unwrap();
+    assert!(
+        ev.iter()
+            .any(|e| e[1] == "error" && e[2] == 3 && e[3] == 15),
+        "active -> errorprocessing: {ev:?}"
+    );
+    assert!(
+        ev.iter().any(|e| e[0] == 60 && e[2] == 15 && e[3] == 1),
+        "errorprocessing -> unconfigured: {ev:?}"
+    );
+    assert_eq!(r["state_after"], serde_json::json!([1, "unconfigured"]));
+    assert_eq!(
+        r["vent"][0], true,
+        "vent works after a fault: {}",
+        r["vent"]
+    );
+    assert_eq!(r["clear_faults"][0], true, "{}", r["clear_faults"]);
+    assert_eq!(r["faults_after_clear"], serde_json::json!([]));
+    assert_eq!(r["configure_again"], true);
+    let errors = strs(&r["rosout_errors"]);
+    assert!(errors.iter().any(|m| m.contains("fault")), "{errors:?}");
     n.stop();
     rt.shutdown();
 }
