@@ -620,7 +620,9 @@ fn build(
     {
         let h = handle.clone();
         let node_label = opts.node_name.clone();
-        let rec = RecordingInfo::default();
+        let rec = RecordingInfo {
+            target: opts.recording.clone().unwrap_or_default(),
+        };
         every(opts.rates.diagnostics_hz, move || {
             let s = h.snapshot();
             let _ = diag_pub.publish(Wire(translate::diagnostics(&s, &node_label, &rec)));

@@ -49,6 +49,9 @@ pub struct RosOptions {
     pub localhost_only: bool,
     /// Publishing rates.
     pub rates: Rates,
+    /// Where the daemon records (a folder or file, shown on `/diagnostics`); `None` when the
+    /// shell does not say (the recorder's dropped frames are shown either way).
+    pub recording: Option<String>,
 }
 
 impl Default for RosOptions {
@@ -59,6 +62,7 @@ impl Default for RosOptions {
             domain_id: 0,
             localhost_only: false,
             rates: Rates::default(),
+            recording: None,
         }
     }
 }

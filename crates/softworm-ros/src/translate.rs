@@ -502,6 +502,115 @@ mod tests {
         assert_eq!(e.transition.id, 7);
     }
 
+    fn snapshot() -> Snapshot {
+        use softworm_runtime::{LinkState, LoopTiming, SegmentState as Seg};
+        Snapshot {
+            time_s: 1.0,
+            unix_ns: 1_500_000_000,
+            lifecycle: Lifecycle::Active,
+            mode: "running",
+            stage: "extend",
+            segments: vec![
+                Seg {
+                    pressure_pa: 40e3,
+                    setpoint_pa: 41e3,
+                    ..Default::default()
+                },
+                Seg {
+                    pressure_pa: f64::NAN,
+                    vented: true,
+                    ..Default::default()
+                },
+            ],
+            segment_names: vec!["rear anchor".into(), "extender".into()],
+            cycles: 3,
+            distance_m: 0.02,
+            distance_source: DistanceSource::SimTruth,
+            inserted: false,
+            at_plate: false,
+            tip_contact: false,
+            faults: vec!["sensor lost".into()],
+            goal: Some(GoalProgress {
+                id: 4,
+                kind: GoalKind::Crawl,
+                distance_m: 0.01,
+                cycles: 1,
+                attempts: 0,
+                twist_angle_rad: 0.0,
+            }),
+            timing: LoopTiming {
+                period_s: 1e-3,
+                p50_s: 1.0e-3,
+                p99_s: 1.2e-3,
+                max_s: 2e-3,
+                overruns: 7,
+                iterations: 1000,
+                realtime: true,
+                memory_locked: true,
+            },
+            link: LinkState {
+                connected: false,
+                status: "reconnecting: no samples".into(),
+                stats: vec![("crc_errors".into(), "2".into())],
+            },
+            dropped_events: 0,
+            dropped_frames: 5,
+        }
+    }
+
+    #[test]
+    fn snapshot_to_topics() {
+        let s = snapshot();
+        let names = segment_names(&s);
+        assert_eq!(names, ["rear_anchor", "extender"]);
+        let p = pressures(&s, &names);
+        assert_eq!(p[0].0.header.frame_id, "rear_anchor");
+        assert_eq!((p[0].0.fluid_pressure, p[0].1.fluid_pressure), (40e3, 41e3));
+        assert!(p[1].0.fluid_pressure.is_nan(), "no reading stays NaN");
+        assert_eq!(p[0].0.header.stamp.as_nanos(), 1_500_000_000);
+        let w = worm_state(&s, &names, "wormd");
+        assert_eq!(
+            (w.lifecycle_id, w.goal_id, w.goal_kind.as_str()),
+            (3, 4, "crawl")
+        );
+        assert_eq!(w.distance_source, WormState::DISTANCE_SIM_TRUTH);
+        assert_eq!(w.segments[1].name, "extender");
+        assert!(w.segments[1].vented && !w.link_connected);
+        let d = diagnostics(
+            &s,
+            "wormd",
+            &RecordingInfo {
+                target: "/var/log/worm".into(),
+            },
+        );
+        let by = |n: &str| {
+            d.status
+                .iter()
+                .find(|x| x.name == format!("wormd: {n}"))
+                .unwrap()
+        };
+        assert_eq!(by("control loop").level, DiagnosticStatus::OK);
+        assert!(
+            by("control loop")
+                .values
+                .iter()
+                .any(|kv| kv.key == "period_p99_us" && kv.value == "1200.0")
+        );
+        assert_eq!(
+            by("link").level,
+            DiagnosticStatus::ERROR,
+            "active without samples"
+        );
+        assert!(by("link").values.iter().any(|kv| kv.key == "crc_errors"));
+        assert_eq!(by("gait").level, DiagnosticStatus::ERROR);
+        assert_eq!(by("recording").level, DiagnosticStatus::WARN);
+        assert!(
+            by("recording")
+                .message
+                .contains("/var/log/worm: 5 frames dropped")
+        );
+    }
+
     fn tunables() -> Tunables {
         Tunables {
             stroke_m: 5e-3,
