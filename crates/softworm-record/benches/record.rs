@@ -1,10 +1,56 @@
-//! What recording costs: one FluidPressure's CDR encoding, and one worm frame (4 segments:
-//! measured and commanded pressure, stage) into an in-memory MCAP with zstd chunks.
+//! What recording costs: one FluidPressure's CDR encoding; one worm frame (4 segments:
+//! measured and commanded pressure, stage) into an in-memory MCAP with zstd chunks, without
+//! and with the live flush interval; one second of the 1 kHz live stream (its time is the
+//! CPU share of recording it); and recovering a killed recording.
 
-use criterion::{Criterion, criterion_main};
-use softworm_record::{FluidPressure, Header, Time, WormFrame, WormRecorder, encode};
+use criterion::{BatchSize, Criterion, Throughput, criterion_main};
+use softworm_record::{
+    FluidPressure, Header, LIVE_FLUSH_INTERVAL_NS, Time, WormFrame, WormRecorder, encode, recover,
+};
 use std::hint::black_box;
 use std::io::Cursor;
+
+const NAMES: [&str; 4] = ["rear anchor", "extender", "front anchor", "twister"];
+/// Messages per live frame: measured and commanded pressure of 4 segments.
+const MESSAGES_PER_FRAME: u64 = 8;
+
+fn frame(rec: &mut WormRecorder<Cursor<Vec<u8>>>, t: u64) {
+    let p = (t % 1_000_000_000) as f64 * 1e-4;
+    rec.write(&WormFrame {
+        time_ns: t,
+        measured_pa: &[Some(p), Some(p + 1.0), Some(p + 2.0), Some(p + 3.0)],
+        commanded_pa: &[p, p, 0.0, p],
+        cavity_pa: None,
+        positions_m: None,
+        stage: "extend",
+        tip_contact: None,
+    })
+    .unwrap()
+}
+
+fn live_recorder() -> WormRecorder<Cursor<Vec<u8>>> {
+    WormRecorder::new(Cursor::new(Vec::new()), &NAMES, Default::default())
+        .unwrap()
+        .with_flush_interval(Some(LIVE_FLUSH_INTERVAL_NS))
+}
+
+/// `seconds` of the 1 kHz stream, flushed, finished.
+fn stream(seconds: u64) -> Vec<u8> {
+    let mut rec = live_recorder();
+    for i in 0..seconds * 1000 {
+        let t = i * 1_000_000;
+        frame(&mut rec, t);
+        rec.flush_if_due(t).unwrap();
+    }
+    rec.finish("{}").unwrap().into_inner()
+}
+
+/// What `recover` sees after a kill: no data end, no summary, no footer, a torn last
+/// chunk. A finished 10 s recording cut at 90 % of its bytes is that.
+fn killed_recording() -> Vec<u8> {
+    let full = stream(10);
+    full[..full.len() * 9 / 10].to_vec()
+}
 
 fn bench(c: &mut Criterion) {
     let msg = FluidPressure {
@@ -19,27 +65,54 @@ fn bench(c: &mut Criterion) {
         b.iter(|| encode(black_box(&msg)).unwrap())
     });
 
-    let names = ["rear anchor", "extender", "front anchor", "twister"];
-    c.bench_function("record one live worm frame (4 segments, 8 messages)", |b| {
+    let bytes_per_second = stream(1).len() as u64;
+    let mut g = c.benchmark_group("live frame (4 segments, 8 messages)");
+    g.throughput(Throughput::Elements(MESSAGES_PER_FRAME));
+    g.bench_function("no flushing", |b| {
         let mut rec =
-            WormRecorder::new(Cursor::new(Vec::new()), &names, Default::default()).unwrap();
+            WormRecorder::new(Cursor::new(Vec::new()), &NAMES, Default::default()).unwrap();
         let mut t = 0u64;
         b.iter(|| {
-            t += 2_000_000;
-            let p = (t % 1_000_000_000) as f64 * 1e-4;
-            rec.write(&WormFrame {
-                time_ns: t,
-                measured_pa: &[Some(p), Some(p + 1.0), None, Some(p + 3.0)],
-                commanded_pa: &[p, p, 0.0, p],
-                cavity_pa: None,
-                positions_m: None,
-                stage: "extend",
-                tip_contact: None,
-            })
-            .unwrap()
+            t += 1_000_000;
+            frame(&mut rec, t)
         });
         black_box(rec.finish("{}").unwrap());
     });
+    g.bench_function("flushing every 0.9 s of 1 kHz stamps", |b| {
+        let mut rec = live_recorder();
+        let mut t = 0u64;
+        b.iter(|| {
+            t += 1_000_000;
+            frame(&mut rec, t);
+            rec.flush_if_due(t).unwrap()
+        });
+        black_box(rec.finish("{}").unwrap());
+    });
+    g.finish();
+
+    let mut g = c.benchmark_group("one second of the 1 kHz live stream");
+    g.throughput(Throughput::Bytes(bytes_per_second));
+    g.sample_size(30);
+    g.bench_function("1000 frames, flushed, finished", |b| {
+        b.iter(|| black_box(stream(1)))
+    });
+    g.finish();
+
+    let killed = killed_recording();
+    let mut g = c.benchmark_group("recover");
+    g.throughput(Throughput::Bytes(killed.len() as u64));
+    g.sample_size(20);
+    g.bench_function(
+        "a killed recording (10 s of the live stream cut at 90 %)",
+        |b| {
+            b.iter_batched(
+                || Cursor::new(Vec::with_capacity(killed.len())),
+                |out| recover(&killed[..], out).unwrap(),
+                BatchSize::SmallInput,
+            )
+        },
+    );
+    g.finish();
 }
 
 #[allow(missing_docs)]

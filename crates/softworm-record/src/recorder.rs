@@ -229,3 +229,48 @@ impl<W: Write + Seek> Recorder<W> {
         Ok(sink)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::msgs::Float64;
+    use std::io::Cursor;
+
+    const S: u64 = 1_000_000_000;
+
+    #[test]
+    fn flush_if_due_flushes_once_per_interval_and_only_after_writes() {
+        let mut rec = Recorder::new(Cursor::new(Vec::new()))
+            .unwrap()
+            .with_flush_interval(Some(S));
+        let ch = rec.channel::<Float64>("/x").unwrap();
+        // The first call starts the clock.
+        assert!(!rec.flush_if_due(10 * S).unwrap());
+        rec.write(ch, 10 * S, &Float64 { data: 1.0 }).unwrap();
+        assert!(!rec.flush_if_due(11 * S - 1).unwrap(), "not yet due");
+        assert!(rec.flush_if_due(11 * S).unwrap(), "due, and written to");
+        assert!(!rec.flush_if_due(11 * S + 1).unwrap());
+        // Due but nothing new: no flush (and the interval restarts).
+        assert!(!rec.flush_if_due(12 * S).unwrap());
+        rec.write(ch, 12 * S, &Float64 { data: 2.0 }).unwrap();
+        assert!(!rec.flush_if_due(12 * S + S / 2).unwrap());
+        assert!(rec.flush_if_due(13 * S).unwrap());
+        // A clock that steps back restarts the interval where it landed.
+        rec.write(ch, 13 * S, &Float64 { data: 3.0 }).unwrap();
+        assert!(!rec.flush_if_due(5 * S).unwrap());
+        assert!(!rec.flush_if_due(6 * S - 1).unwrap());
+        assert!(rec.flush_if_due(6 * S).unwrap());
+        rec.finish().unwrap();
+    }
+
+    #[test]
+    fn without_an_interval_nothing_is_flushed_by_time() {
+        let mut rec = Recorder::new(Cursor::new(Vec::new())).unwrap();
+        rec.write_on("/x", 0, &Float64 { data: 1.0 }).unwrap();
+        for t in [0, S, 100 * S] {
+            assert!(!rec.flush_if_due(t).unwrap());
+        }
+        rec.flush().unwrap();
+        rec.finish().unwrap();
+    }
+}

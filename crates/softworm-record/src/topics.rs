@@ -2,7 +2,9 @@
 //!
 //! Segment topics are `/softworm/<segment>/<what>` with the segment's configured name made a
 //! valid ROS name component (`rear-anchor` -> `rear_anchor`). Plant truth that only a
-//! simulation knows lives under `/softworm/sim/`.
+//! simulation knows lives under `/softworm/sim/`. The daemon's events (lifecycle, service
+//! calls, action goals and results, faults) are under `/softworm/events/`: see
+//! [`crate::events`].
 
 use crate::RecordError;
 
