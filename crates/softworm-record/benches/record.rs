@@ -5,7 +5,8 @@
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_main};
 use softworm_record::{
-    FluidPressure, Header, LIVE_FLUSH_INTERVAL_NS, Time, WormFrame, WormRecorder, encode, recover,
+    FileSummary, FluidPressure, Header, LIVE_FLUSH_INTERVAL_NS, RotatingRecorder, RotationPolicy,
+    Time, WormFrame, WormRecorder, encode, recover, topics,
 };
 use std::hint::black_box;
 use std::io::Cursor;
@@ -52,6 +53,42 @@ fn killed_recording() -> Vec<u8> {
     full[..full.len() * 9 / 10].to_vec()
 }
 
+/// One second of the same stream (8 FluidPressure per 1 ms) through a [`RotatingRecorder`]
+/// over in-memory files of about 100 kB (so it rotates once or twice); returns the files.
+fn rotating_second() -> Vec<FileSummary> {
+    let policy = RotationPolicy {
+        max_bytes: Some(100_000),
+        max_duration_ns: None,
+    };
+    let factory = |_i: u32| Ok(Cursor::new(Vec::with_capacity(200_000)));
+    let mut rec = RotatingRecorder::new(factory, policy, Some(LIVE_FLUSH_INTERVAL_NS)).unwrap();
+    let mut channels = Vec::new();
+    for name in NAMES {
+        for what in [topics::PRESSURE, topics::SETPOINT] {
+            let ch = rec
+                .channel::<FluidPressure>(&topics::segment(name, what))
+                .unwrap();
+            channels.push((name, ch));
+        }
+    }
+    for i in 0..1000u64 {
+        let t = i * 1_000_000;
+        for (k, (name, ch)) in channels.iter().enumerate() {
+            let msg = FluidPressure {
+                header: Header {
+                    stamp: Time::from_nanos(t),
+                    frame_id: name.to_string(),
+                },
+                fluid_pressure: (t % 1_000_000_000) as f64 * 1e-4 + k as f64,
+                variance: 0.0,
+            };
+            rec.write(*ch, t, &msg).unwrap();
+        }
+        rec.flush_if_due(t).unwrap();
+    }
+    rec.finish().unwrap()
+}
+
 fn bench(c: &mut Criterion) {
     let msg = FluidPressure {
         header: Header {
@@ -96,6 +133,10 @@ fn bench(c: &mut Criterion) {
     g.bench_function("1000 frames, flushed, finished", |b| {
         b.iter(|| black_box(stream(1)))
     });
+    g.bench_function(
+        "RotatingRecorder: 8000 FluidPressure, flushed, files of 100 kB",
+        |b| b.iter(|| black_box(rotating_second())),
+    );
     g.finish();
 
     let killed = killed_recording();
