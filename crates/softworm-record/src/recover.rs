@@ -220,7 +220,7 @@ pub fn recover<R: Read, W: Write + Seek>(
             _ => {
                 // Its length may be what is damaged: look for the next record that proves
                 // itself rather than trusting it.
-                let next = resync(&buf, pos + 1);
+                let next = resync(&buf, pos + 1, pos);
                 report.discard(pos, next - pos, "the header record does not parse");
                 pos = next;
             }
@@ -228,12 +228,24 @@ pub fn recover<R: Read, W: Write + Seek>(
     }
     let mut out = Output::new(writer, &report.profile, &library)?;
 
+    // The end of the last record that proved itself (CRC or exact fill). Records after it
+    // (indexes, plain schemas, channels, messages) carry lengths nothing checks: when one
+    // leads into garbage, the damaged length may be any of them, so the search for a place
+    // to resume starts here and can find a chunk that a bad length stepped over.
+    let mut anchor = pos;
     while pos < buf.len() {
         match item_at(&buf, pos, false) {
             Ok((item, next)) => {
                 let ended = matches!(item, Item::DataEnd | Item::Footer);
+                let proven = matches!(
+                    item,
+                    Item::Chunk(_) | Item::Attachment(_) | Item::Metadata(_) | Item::DataEnd
+                );
                 out.apply(item, &mut report)?;
                 pos = next;
+                if proven {
+                    anchor = next;
+                }
                 if ended {
                     // After the data section come the summary and footer, which are not
                     // copied: the output gets its own.
@@ -245,9 +257,11 @@ pub fn recover<R: Read, W: Write + Seek>(
                 if why.chunk {
                     report.chunks_discarded += 1;
                 }
-                let next = resync(&buf, pos + 1);
-                report.discard(pos, next - pos, why.text);
+                // Resume at the first proven record after the anchor that is not this one.
+                let next = resync(&buf, anchor, pos);
+                report.discard(pos, next.saturating_sub(pos), why.text);
                 pos = next;
+                anchor = next;
             }
         }
     }
@@ -487,12 +501,13 @@ fn metadata_len(m: &records::Metadata) -> usize {
             .sum::<usize>()
 }
 
-/// The first position at or after `from` where a record proves itself (see [`item_at`]),
-/// or the end of the file.
-fn resync(buf: &[u8], from: usize) -> usize {
+/// The first position at or after `from`, other than `failed`, where a record proves
+/// itself (see [`item_at`]), or the end of the file.
+fn resync(buf: &[u8], from: usize, failed: usize) -> usize {
     (from..buf.len())
         .find(|&p| {
-            matches!(buf[p], OP_CHUNK | OP_ATTACHMENT | OP_METADATA | OP_DATA_END)
+            p != failed
+                && matches!(buf[p], OP_CHUNK | OP_ATTACHMENT | OP_METADATA | OP_DATA_END)
                 && record_at(buf, p).is_some()
                 && item_at(buf, p, true).is_ok()
         })
