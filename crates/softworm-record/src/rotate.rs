@@ -400,3 +400,45 @@ fn handle<M>(i: usize) -> Channel<M> {
         _msg: PhantomData,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::msgs::Float64;
+    use std::io::Cursor;
+
+    type FileFactory = fn(u32) -> io::Result<io::BufWriter<std::fs::File>>;
+
+    #[test]
+    fn a_rotating_recorder_can_live_on_its_own_thread() {
+        fn is_send<T: Send>() {}
+        is_send::<RotatingRecorder<FileFactory>>();
+    }
+
+    #[test]
+    fn flush_if_due_counts_on_the_callers_clock_and_time_rotation_needs_a_message() {
+        let s = 1_000_000_000;
+        let policy = RotationPolicy {
+            max_bytes: None,
+            max_duration_ns: Some(10 * s),
+        };
+        let factory = |_i: u32| Ok(Cursor::new(Vec::new()));
+        let mut rec = RotatingRecorder::new(factory, policy, Some(s)).unwrap();
+        assert!(!rec.flush_if_due(100 * s).unwrap(), "starts the clock");
+        // An empty file is never cut, however long it stays open.
+        assert!(!rec.flush_if_due(100 * s + s / 2).unwrap());
+        assert!(rec.flush_if_due(200 * s).unwrap());
+        assert_eq!(rec.file_index(), 0);
+        let ch = rec.channel::<Float64>("/x").unwrap();
+        rec.write(ch, 200 * s, &Float64 { data: 1.0 }).unwrap();
+        rec.flush_if_due(209 * s).unwrap();
+        assert_eq!(rec.file_index(), 0);
+        rec.flush_if_due(210 * s).unwrap();
+        assert_eq!(rec.file_index(), 1, "10 s after the file's first message");
+        let files = rec.finish().unwrap();
+        assert_eq!(files.len(), 2);
+        assert_eq!(files[0].messages, 1);
+        assert_eq!(files[0].time_range_ns, Some((200 * s, 200 * s)));
+        assert_eq!(files[1].messages, 0);
+    }
+}
