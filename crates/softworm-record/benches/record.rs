@@ -5,8 +5,8 @@
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_main};
 use softworm_record::{
-    FileSummary, FluidPressure, Header, LIVE_FLUSH_INTERVAL_NS, RotatingRecorder, RotationPolicy,
-    Time, WormFrame, WormRecorder, encode, recover, topics,
+    FileSummary, FluidPressure, Header, LIVE_FLUSH_INTERVAL_NS, Recorder, RotatingRecorder,
+    RotationPolicy, Time, WormFrame, WormRecorder, encode, recover, topics,
 };
 use std::hint::black_box;
 use std::io::Cursor;
@@ -15,7 +15,7 @@ const NAMES: [&str; 4] = ["rear anchor", "extender", "front anchor", "twister"];
 /// Messages per live frame: measured and commanded pressure of 4 segments.
 const MESSAGES_PER_FRAME: u64 = 8;
 
-fn frame(rec: &mut WormRecorder<Cursor<Vec<u8>>>, t: u64) {
+fn frame(rec: &mut WormRecorder<Recorder<Cursor<Vec<u8>>>>, t: u64) {
     let p = (t % 1_000_000_000) as f64 * 1e-4;
     rec.write(&WormFrame {
         time_ns: t,
@@ -29,7 +29,7 @@ fn frame(rec: &mut WormRecorder<Cursor<Vec<u8>>>, t: u64) {
     .unwrap()
 }
 
-fn live_recorder() -> WormRecorder<Cursor<Vec<u8>>> {
+fn live_recorder() -> WormRecorder<Recorder<Cursor<Vec<u8>>>> {
     WormRecorder::new(Cursor::new(Vec::new()), &NAMES, Default::default())
         .unwrap()
         .with_flush_interval(Some(LIVE_FLUSH_INTERVAL_NS))

@@ -21,6 +21,7 @@ pub mod msgs;
 mod recorder;
 mod recover;
 mod rotate;
+mod target;
 pub mod topics;
 mod worm;
 
@@ -36,6 +37,7 @@ pub use msgs::{
     secs_to_nanos,
 };
 pub use recorder::{Channel, Recorder};
+pub use target::RecordTarget;
 pub use worm::{WormFrame, WormRecorder};
 
 /// What can go wrong while recording.

@@ -3,6 +3,8 @@
 
 use crate::msgs::{Bool, Float64, FluidPressure, Header, RosString, Time};
 use crate::recorder::{Channel, Recorder};
+use crate::rotate::{FileSummary, RotatingRecorder, SinkFactory};
+use crate::target::RecordTarget;
 use crate::{RecordError, topics};
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
@@ -35,9 +37,11 @@ struct SegmentChannels {
     cavity: Option<Channel<FluidPressure>>,
 }
 
-/// Records frames of a worm run into an MCAP file (see [`crate::topics`] for the topics).
-pub struct WormRecorder<W: Write + Seek> {
-    rec: Recorder<W>,
+/// Records frames of a worm run (see [`crate::topics`] for the topics) into one MCAP file
+/// ([`WormRecorder::new`]) or into any [`RecordTarget`], e.g. a [`RotatingRecorder`]
+/// ([`WormRecorder::over`]).
+pub struct WormRecorder<R: RecordTarget> {
+    rec: R,
     segments: Vec<SegmentChannels>,
     positions: Option<(Channel<Float64>, Channel<Float64>)>,
     stage: Channel<RosString>,
@@ -47,15 +51,48 @@ pub struct WormRecorder<W: Write + Seek> {
     last_time_ns: u64,
 }
 
-impl<W: Write + Seek> WormRecorder<W> {
-    /// Starts a recording of a worm whose segments have these names, with a metadata record
-    /// `softworm.run` holding `metadata` (seed, configuration, versions, ...).
+impl<W: Write + Seek> WormRecorder<Recorder<W>> {
+    /// Starts a recording of a worm whose segments have these names on `sink`, with a
+    /// metadata record `softworm.run` holding `metadata` (seed, configuration, versions, ...).
     pub fn new(
         sink: W,
         segment_names: &[&str],
         metadata: BTreeMap<String, String>,
-    ) -> Result<WormRecorder<W>, RecordError> {
-        let mut rec = Recorder::new(sink)?;
+    ) -> Result<WormRecorder<Recorder<W>>, RecordError> {
+        WormRecorder::over(Recorder::new(sink)?, segment_names, metadata)
+    }
+
+    /// Flush at least every `interval_ns` of the times given to
+    /// [`WormRecorder::flush_if_due`] (see [`Recorder::flush_if_due`]).
+    pub fn with_flush_interval(mut self, interval_ns: Option<u64>) -> WormRecorder<Recorder<W>> {
+        self.rec = self.rec.with_flush_interval(interval_ns);
+        self
+    }
+
+    /// Records the run's report (JSON text) at the last frame's time and closes the file.
+    pub fn finish(mut self, report_json: &str) -> Result<W, RecordError> {
+        self.write_report(report_json)?;
+        self.rec.finish()
+    }
+}
+
+impl<F: SinkFactory> WormRecorder<RotatingRecorder<F>> {
+    /// Records the run's report (JSON text) at the last frame's time and completes the last
+    /// file; returns every file's summary.
+    pub fn finish(mut self, report_json: &str) -> Result<Vec<FileSummary>, RecordError> {
+        self.write_report(report_json)?;
+        self.rec.finish()
+    }
+}
+
+impl<R: RecordTarget> WormRecorder<R> {
+    /// Starts recording a worm whose segments have these names into `rec`, with a metadata
+    /// record `softworm.run` holding `metadata`.
+    pub fn over(
+        mut rec: R,
+        segment_names: &[&str],
+        metadata: BTreeMap<String, String>,
+    ) -> Result<WormRecorder<R>, RecordError> {
         let mut meta = metadata;
         meta.insert("segments".into(), segment_names.join(","));
         rec.metadata("softworm.run", meta)?;
@@ -151,27 +188,24 @@ impl<W: Write + Seek> WormRecorder<W> {
         Ok(())
     }
 
-    /// Flush at least every `interval_ns` of the times given to
-    /// [`WormRecorder::flush_if_due`] (see [`Recorder::flush_if_due`]).
-    pub fn with_flush_interval(mut self, interval_ns: Option<u64>) -> WormRecorder<W> {
-        self.rec = self.rec.with_flush_interval(interval_ns);
-        self
-    }
-
     /// Flushes if the interval has passed at `now_ns`; returns whether it did.
     pub fn flush_if_due(&mut self, now_ns: u64) -> Result<bool, RecordError> {
         self.rec.flush_if_due(now_ns)
     }
 
-    /// Records the run's report (JSON text) at the last frame's time and closes the file.
-    pub fn finish(mut self, report_json: &str) -> Result<W, RecordError> {
-        self.rec.write_on(
-            topics::RUN_REPORT,
+    /// The recorder underneath (for events, attachments, further topics).
+    pub fn target(&mut self) -> &mut R {
+        &mut self.rec
+    }
+
+    fn write_report(&mut self, report_json: &str) -> Result<(), RecordError> {
+        let ch = self.rec.channel::<RosString>(topics::RUN_REPORT)?;
+        self.rec.write(
+            ch,
             self.last_time_ns,
             &RosString {
                 data: report_json.to_string(),
             },
-        )?;
-        self.rec.finish()
+        )
     }
 }

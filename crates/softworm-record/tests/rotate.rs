@@ -311,3 +311,67 @@ fn every_rotated_file_opens_in_both_python_readers_and_the_counts_add_up() {
     assert_eq!(fault["event"], "fault");
     assert_eq!(fault["message"], "leak on rear anchor");
 }
+
+#[test]
+fn the_worm_frames_go_into_rotating_files_with_their_topics_in_each() {
+    use softworm_record::{WormFrame, WormRecorder};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().to_path_buf();
+    let factory = move |i: u32| File::create(file_name(&d, i)).map(BufWriter::new);
+    let policy = RotationPolicy {
+        max_bytes: Some(50_000),
+        max_duration_ns: None,
+    };
+    let rotating = RotatingRecorder::new(factory, policy, Some(S)).unwrap();
+    let names = ["rear anchor", "extender", "front anchor", "twister"];
+    let mut rec = WormRecorder::over(rotating, &names, BTreeMap::new()).unwrap();
+    let stages = ["rear anchor on", "extend", "front anchor on"];
+    for i in 0..3000u64 {
+        let p = i as f64;
+        rec.write(&WormFrame {
+            time_ns: i * MS,
+            measured_pa: &[Some(p), Some(p), None, Some(p)],
+            commanded_pa: &[p, p, p, p],
+            cavity_pa: None,
+            positions_m: None,
+            stage: stages[(i / 700) as usize % 3],
+            tip_contact: None,
+        })
+        .unwrap();
+        rec.flush_if_due(i * MS).unwrap();
+    }
+    let files = rec.finish("{\"ok\":true}").unwrap();
+    assert!(files.len() >= 2, "{files:?}");
+    let mut measured = 0;
+    let mut stage_changes = 0;
+    let mut reports = 0;
+    for f in &files {
+        let r = read(&file_name(dir.path(), f.index));
+        for n in names {
+            let t = softworm_record::topics::segment(n, softworm_record::topics::PRESSURE);
+            assert!(r.topics.contains(&t), "file {} lacks {t}", f.index);
+        }
+        measured += r
+            .messages
+            .iter()
+            .filter(|m| m.0.ends_with("/pressure"))
+            .count();
+        stage_changes += r
+            .messages
+            .iter()
+            .filter(|m| m.0 == "/softworm/gait/stage")
+            .count();
+        reports += r
+            .messages
+            .iter()
+            .filter(|m| m.0 == "/softworm/run_report")
+            .count();
+    }
+    assert_eq!(
+        measured,
+        3 * 3000,
+        "three segments measured (one gives no reading)"
+    );
+    assert_eq!(stage_changes, 5, "0, 0.7, 1.4, 2.1, 2.8 s");
+    assert_eq!(reports, 1);
+}
