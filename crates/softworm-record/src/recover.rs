@@ -11,7 +11,12 @@
 //! verify by CRC (a chunk or an attachment, or a metadata record whose fields fill it
 //! exactly) and carries on from there. Schemas, channels, messages (with their sequence
 //! numbers and times), metadata and attachments are copied with their original ids; the
-//! output's summary and indexes are built anew.
+//! output's summary and indexes are built anew. The input is read into memory whole (a
+//! rotated file is as large as its policy allows), the output is written as it goes.
+//!
+//! What cannot come back: the open chunk of a killed writer (its bytes are an unfinished
+//! zstd frame without size or CRC), and messages whose channel was declared only in a
+//! chunk that was lost (MCAP declares a channel once, in the chunk of its first message).
 
 use crate::RecordError;
 use mcap::records::{self, MessageHeader, Record};
