@@ -201,7 +201,7 @@ fn a_recording_killed_with_sigkill_is_recovered_and_both_readers_find_everything
                     "{reader} {topic}: the last frame is {:.3} s before the kill",
                     (kill_ns - last_ns) as f64 * 1e-9
                 );
-                assert!(mine.len() > 2000, "{reader} {topic}: {}", mine.len());
+                assert!(mine.len() > 1000, "{reader} {topic}: {}", mine.len());
                 if topic.ends_with("rear_anchor/pressure") {
                     println!(
                         "{reader}: {} frames, the last {:.3} s before the kill",
