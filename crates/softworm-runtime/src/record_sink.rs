@@ -4,7 +4,7 @@
 use crate::api::Event;
 use crate::control_loop::{Frame, FrameSink};
 use softworm_hal::MAX_CHANNELS;
-use softworm_record::{WormFrame, WormRecorder};
+use softworm_record::{LIVE_FLUSH_INTERVAL_NS, Recorder, WormFrame, WormRecorder};
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
 use std::sync::{Arc, Mutex};
@@ -17,7 +17,7 @@ pub type ReportSlot = Arc<Mutex<String>>;
 /// stage, the contact switch, simulation truth where there is one) and closes with the
 /// report.
 pub struct McapSink<W: Write + Seek + Send> {
-    rec: Option<WormRecorder<W>>,
+    rec: Option<WormRecorder<Recorder<W>>>,
     report: ReportSlot,
     error: Option<String>,
     written: u64,
@@ -32,7 +32,10 @@ impl<W: Write + Seek + Send> McapSink<W> {
         report: ReportSlot,
     ) -> Result<Self, String> {
         let names: Vec<&str> = segment_names.iter().map(String::as_str).collect();
-        let rec = WormRecorder::new(sink, &names, metadata).map_err(|e| e.to_string())?;
+        // Flushed on the wall clock, so a killed run loses at most about a second.
+        let rec = WormRecorder::new(sink, &names, metadata)
+            .map_err(|e| e.to_string())?
+            .with_flush_interval(Some(LIVE_FLUSH_INTERVAL_NS));
         Ok(McapSink {
             rec: Some(rec),
             report,
@@ -72,7 +75,16 @@ impl<W: Write + Seek + Send> FrameSink for McapSink<W> {
 
     fn event(&mut self, _unix_ns: u64, _e: &Event) {}
 
-    fn tick(&mut self, _unix_ns: u64) {}
+    fn tick(&mut self, unix_ns: u64) {
+        if self.error.is_some() {
+            return;
+        }
+        if let Some(rec) = &mut self.rec
+            && let Err(e) = rec.flush_if_due(unix_ns)
+        {
+            self.error = Some(format!("recording stopped after {} frames: {e}", self.written));
+        }
+    }
 
     fn finish(&mut self) -> Result<(), String> {
         let report = self.report.lock().map(|r| r.clone()).unwrap_or_default();

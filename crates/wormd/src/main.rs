@@ -248,7 +248,7 @@ fn run(args: Args) -> Result<()> {
         ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
             .context("installing the SIGINT/SIGTERM handler")?;
     }
-    let _ros = start_ros(&prep, runtime.handle())?;
+    let ros = start_ros(&prep, runtime.handle())?;
     tracing::info!(
         "wormd running: {:?} backend, speed {}, namespace {}",
         prep.cfg.backend.kind,
@@ -263,6 +263,9 @@ fn run(args: Args) -> Result<()> {
         std::thread::sleep(Duration::from_millis(20));
     }
     tracing::info!("stopping: venting, flushing the recording");
+    if let Some(node) = ros {
+        node.stop();
+    }
     runtime.shutdown();
     say("wormd: stopped, everything vented");
     Ok(())
@@ -276,13 +279,34 @@ fn say(line: &str) {
     let _ = out.flush();
 }
 
-/// The ROS 2 node, if enabled (kept alive by the returned value).
-fn start_ros(p: &Prepared, _h: softworm_runtime::Handle) -> Result<Option<()>> {
+/// The ROS 2 node, if enabled: the config's names and rates, the environment's domain and
+/// discovery range (as a ROS user expects).
+fn start_ros(p: &Prepared, h: softworm_runtime::Handle) -> Result<Option<softworm_ros::RosNode>> {
     if !p.cfg.ros.enabled {
         return Ok(None);
     }
-    tracing::warn!("ROS 2 node not built into this wormd yet");
-    Ok(None)
+    let mut o = softworm_ros::RosOptions::from_env().map_err(|e| bad(e.to_string()))?;
+    o.namespace = p.cfg.ros.namespace.clone();
+    o.node_name = p.cfg.ros.node_name.clone();
+    o.rates = softworm_ros::Rates {
+        pressure_hz: p.cfg.ros.pressure_hz,
+        state_hz: p.cfg.ros.state_hz,
+        diagnostics_hz: p.cfg.ros.diagnostics_hz,
+    };
+    o.recording = p
+        .cfg
+        .recording
+        .enabled
+        .then(|| p.cfg.recording.folder.display().to_string());
+    tracing::info!(
+        "ROS 2 node {}/{} on domain {}{}",
+        o.namespace,
+        o.node_name,
+        o.domain_id,
+        if o.localhost_only { ", loopback only" } else { "" }
+    );
+    let node = softworm_ros::RosNode::start(h, o).context("starting the ROS 2 node")?;
+    Ok(Some(node))
 }
 
 fn main() {

@@ -4,10 +4,10 @@
 
 use crate::config::Recording;
 use softworm_record::events::Event as RecEvent;
-use softworm_record::interfaces::{SegmentState as RosSegment, WormState};
+use softworm_record::interfaces::WormState;
 use softworm_record::msgs::{FluidPressure, Header, RosString, Time};
 use softworm_record::{Attachment, Channel, RotatingRecorder, RotationPolicy, topics};
-use softworm_runtime::{DistanceSource, Event, Frame, FrameSink, GoalKind, Handle, Snapshot};
+use softworm_runtime::{Event, Frame, FrameSink, GoalKind, Handle};
 use std::collections::BTreeMap;
 use std::io::BufWriter;
 use std::path::PathBuf;
@@ -155,53 +155,6 @@ impl DaemonSink {
     }
 }
 
-/// The `state` message of a snapshot (shared with the ROS node's publisher).
-pub fn worm_state(s: &Snapshot, node: &str, names: &[String]) -> WormState {
-    WormState {
-        header: Header {
-            stamp: Time::from_nanos(s.unix_ns),
-            frame_id: node.to_string(),
-        },
-        lifecycle_id: s.lifecycle.ros_id(),
-        lifecycle_label: s.lifecycle.label().to_string(),
-        mode: s.mode.to_string(),
-        stage: s.stage.to_string(),
-        segments: s
-            .segments
-            .iter()
-            .zip(names)
-            .map(|(g, n)| RosSegment {
-                name: n.clone(),
-                pressure_pa: g.pressure_pa,
-                setpoint_pa: g.setpoint_pa,
-                vented: g.vented,
-                predicted_stretch: g.stretch,
-                predicted_diameter_m: g.diameter_m,
-                predicted_twist_rad: g.twist_rad,
-                contact: g.contact,
-            })
-            .collect(),
-        cycles: s.cycles,
-        distance_m: s.distance_m,
-        distance_source: match s.distance_source {
-            DistanceSource::Model => WormState::DISTANCE_MODEL,
-            DistanceSource::SimTruth => WormState::DISTANCE_SIM_TRUTH,
-        },
-        at_plate: s.at_plate,
-        inserted: s.inserted,
-        tip_contact: s.tip_contact,
-        link_connected: s.link.connected,
-        link_status: s.link.status.clone(),
-        faults: s.faults.clone(),
-        goal_id: s.goal.map_or(0, |g| g.id),
-        goal_kind: match s.goal.map(|g| g.kind) {
-            Some(GoalKind::Crawl) => "crawl".into(),
-            Some(GoalKind::Insert) => "insert".into(),
-            None => String::new(),
-        },
-    }
-}
-
 impl FrameSink for DaemonSink {
     fn frame(&mut self, f: &Frame) {
         if self.error.is_some() {
@@ -242,7 +195,11 @@ impl FrameSink for DaemonSink {
             self.last_state_ns = t;
             let s = h.snapshot();
             let names = self.names.clone();
-            result = result.and(rec.write(self.state, t, &worm_state(&s, &self.node, &names)));
+            result = result.and(rec.write(
+                self.state,
+                t,
+                &softworm_ros::translate::worm_state(&s, &names, &self.node),
+            ));
         }
         if let Err(e) = result {
             self.fail(e);

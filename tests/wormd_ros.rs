@@ -1,0 +1,168 @@
+//! The daemon as a ROS 2 user meets it: `wormd` on the simulated worm (and on the virtual
+//! rig over a pty), driven only through ROS 2 from rclpy (a real peer, Fast DDS from the
+//! registry's wheels), every DDS packet on loopback.
+
+#[path = "support/python.rs"]
+mod python;
+
+use serde_json::Value;
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn wormctl() -> PathBuf {
+    let p = Path::new(env!("CARGO_BIN_EXE_wormd")).with_file_name("wormctl");
+    assert!(p.exists(), "{} missing: build the workspace", p.display());
+    p
+}
+
+/// The rclpy peer with the daemon's interface package, or `None` outside run-all (said).
+fn peer_python() -> Option<String> {
+    python::python_with("rclpy, softworm_interfaces.action, diagnostic_msgs.msg, lifecycle_msgs.srv")
+}
+
+/// A domain of its own per test and test process.
+fn domain(test: u16) -> u16 {
+    20 + (std::process::id() % 30) as u16 * 4 + test
+}
+
+struct Daemon(Child);
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Starts `wormd` with a config derived from `base` (edited by `edit`), on `domain`.
+fn daemon(dir: &Path, base: &str, edit: impl Fn(String) -> String, domain: u16, extra: &[&str]) -> Daemon {
+    let text = std::fs::read_to_string(root().join("config").join(base)).unwrap();
+    let text = edit(text.replace(
+        "worm = \"worm.toml\"",
+        &format!("worm = {:?}", root().join("config/worm.toml")),
+    ));
+    let cfg = dir.join("wormd.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_wormd"))
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--record-dir")
+        .arg(dir.join("rec"))
+        .args(extra)
+        .env("ROS_DOMAIN_ID", domain.to_string())
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("start wormd");
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    assert!(line.contains("wormd: ready"), "first line: {line:?}");
+    Daemon(child)
+}
+
+/// Runs `tests/py/SCRIPT ARGS` on `domain` and returns its RESULT; `during` is called every
+/// 50 ms while it runs.
+fn peer(py: &str, script: &str, domain: u16, args: &[&str], limit: Duration, mut during: impl FnMut()) -> Value {
+    let py_dir = root().join("tests/py");
+    let shared = root().join("crates/softworm-ros/tests/py");
+    let mut child = Command::new(py)
+        .arg(py_dir.join(script))
+        .args(args)
+        .env("PYTHONPATH", format!("{}:{}", py_dir.display(), shared.display()))
+        .env("ROS_DOMAIN_ID", domain.to_string())
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .env("PYTHONUNBUFFERED", "1")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("python starts");
+    let mut out_pipe = child.stdout.take().unwrap();
+    let mut err_pipe = child.stderr.take().unwrap();
+    let out_t = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = out_pipe.read_to_string(&mut s);
+        s
+    });
+    let err_t = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = err_pipe.read_to_string(&mut s);
+        s
+    });
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if t0.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{script} did not finish within {limit:?}:\n{}", err_t.join().unwrap());
+        }
+        during();
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let (out, err) = (out_t.join().unwrap(), err_t.join().unwrap());
+    assert!(status.success(), "{script} failed: {status}\n{out}\n{err}");
+    let line = out
+        .lines()
+        .find_map(|l| l.strip_prefix("RESULT "))
+        .unwrap_or_else(|| panic!("{script} printed no RESULT:\n{out}\n{err}"));
+    serde_json::from_str(line).unwrap()
+}
+
+#[test]
+fn a_whole_tube_run_through_ros_2_reaches_the_outcome_of_sim_tube_run() {
+    let Some(py) = peer_python() else {
+        println!("skipped: no rclpy peer with softworm_interfaces (run tests/setup-python)");
+        return;
+    };
+    // The batch simulation's outcome, for the same robot, tube and seed.
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("sim.json");
+    let out = Command::new(wormctl())
+        .args(["sim", "tube-run", "--json"])
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let sim: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let d = domain(0);
+    let _wormd = daemon(dir.path(), "wormd.toml", |t| t, d, &["--speed", "6"]);
+    let r = peer(&py, "ros_tube_run.py", d, &["-0.5236", "0.4363"], Duration::from_secs(240), || {});
+    println!("{}", serde_json::to_string_pretty(&r).unwrap());
+    assert_eq!(r["configure"], true);
+    assert_eq!(r["activate"], true);
+    assert_eq!(r["crawl"]["success"], true, "{}", r["crawl"]);
+    assert!(r["crawl"]["message"].as_str().unwrap().contains("end plate"), "{}", r["crawl"]);
+    assert_eq!(r["insert"]["inserted"], true, "{}", r["insert"]);
+    let report = &sim;
+    let sim_cycles = report["cycles"].as_u64().unwrap() as i64;
+    let ros_cycles = r["crawl"]["cycles"].as_u64().unwrap() as i64;
+    assert!((ros_cycles - sim_cycles).abs() <= 1, "cycles: ROS {ros_cycles}, sim {sim_cycles}");
+    let sim_mm = report["distance_m"].as_f64().unwrap() * 1e3;
+    let ros_mm = r["final_state"]["distance_m"].as_f64().unwrap() * 1e3;
+    assert!((ros_mm - sim_mm).abs() < 10.0, "distance: ROS {ros_mm:.1} mm, sim {sim_mm:.1} mm");
+    assert_eq!(r["final_state"]["inserted"], true);
+    assert_eq!(r["final_state"]["distance_source"], 1, "sim truth");
+    println!(
+        "tube run through ROS 2: {ros_cycles} cycles, {ros_mm:.1} mm, inserted after {} attempts \
+         (sim tube-run: {sim_cycles} cycles, {sim_mm:.1} mm, {} attempts); get_state p50 {:.2} ms p99 {:.2} ms; \
+         crawl goal -> first feedback {:.1} ms; loop period p99 {} us, max {} us",
+        r["insert"]["attempts"],
+        report["insertion_attempts"],
+        r["get_state_ms"]["p50"].as_f64().unwrap(),
+        r["get_state_ms"]["p99"].as_f64().unwrap(),
+        r["crawl"]["first_feedback_ms"].as_f64().unwrap_or(f64::NAN),
+        r["diagnostics"]["wormd: control loop/period_p99_us"],
+        r["diagnostics"]["wormd: control loop/period_max_us"],
+    );
+}
