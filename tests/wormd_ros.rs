@@ -23,7 +23,9 @@ fn wormctl() -> PathBuf {
 
 /// The rclpy peer with the daemon's interface package, or `None` outside run-all (said).
 fn peer_python() -> Option<String> {
-    python::python_with("rclpy, softworm_interfaces.action, diagnostic_msgs.msg, lifecycle_msgs.srv")
+    python::python_with(
+        "rclpy, softworm_interfaces.action, diagnostic_msgs.msg, lifecycle_msgs.srv",
+    )
 }
 
 /// A domain of its own per test and test process.
@@ -41,7 +43,13 @@ impl Drop for Daemon {
 }
 
 /// Starts `wormd` with a config derived from `base` (edited by `edit`), on `domain`.
-fn daemon(dir: &Path, base: &str, edit: impl Fn(String) -> String, domain: u16, extra: &[&str]) -> Daemon {
+fn daemon(
+    dir: &Path,
+    base: &str,
+    edit: impl Fn(String) -> String,
+    domain: u16,
+    extra: &[&str],
+) -> Daemon {
     let text = std::fs::read_to_string(root().join("config").join(base)).unwrap();
     let text = edit(text.replace(
         "worm = \"worm.toml\"",
@@ -71,13 +79,23 @@ fn daemon(dir: &Path, base: &str, edit: impl Fn(String) -> String, domain: u16, 
 
 /// Runs `tests/py/SCRIPT ARGS` on `domain` and returns its RESULT; `during` is called every
 /// 50 ms while it runs.
-fn peer(py: &str, script: &str, domain: u16, args: &[&str], limit: Duration, mut during: impl FnMut()) -> Value {
+fn peer(
+    py: &str,
+    script: &str,
+    domain: u16,
+    args: &[&str],
+    limit: Duration,
+    mut during: impl FnMut(),
+) -> Value {
     let py_dir = root().join("tests/py");
     let shared = root().join("crates/softworm-ros/tests/py");
     let mut child = Command::new(py)
         .arg(py_dir.join(script))
         .args(args)
-        .env("PYTHONPATH", format!("{}:{}", py_dir.display(), shared.display()))
+        .env(
+            "PYTHONPATH",
+            format!("{}:{}", py_dir.display(), shared.display()),
+        )
         .env("ROS_DOMAIN_ID", domain.to_string())
         .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         .env("PYTHONUNBUFFERED", "1")
@@ -105,7 +123,10 @@ fn peer(py: &str, script: &str, domain: u16, args: &[&str], limit: Duration, mut
         if t0.elapsed() > limit {
             let _ = child.kill();
             let _ = child.wait();
-            panic!("{script} did not finish within {limit:?}:\n{}", err_t.join().unwrap());
+            panic!(
+                "{script} did not finish within {limit:?}:\n{}",
+                err_t.join().unwrap()
+            );
         }
         during();
         std::thread::sleep(Duration::from_millis(50));
@@ -133,24 +154,48 @@ fn a_whole_tube_run_through_ros_2_reaches_the_outcome_of_sim_tube_run() {
         .arg(&json)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let sim: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let d = domain(0);
     let _wormd = daemon(dir.path(), "wormd.toml", |t| t, d, &["--speed", "6"]);
-    let r = peer(&py, "ros_tube_run.py", d, &["-0.5236", "0.4363"], Duration::from_secs(240), || {});
+    let r = peer(
+        &py,
+        "ros_tube_run.py",
+        d,
+        &["-0.5236", "0.4363"],
+        Duration::from_secs(240),
+        || {},
+    );
     println!("{}", serde_json::to_string_pretty(&r).unwrap());
     assert_eq!(r["configure"], true);
     assert_eq!(r["activate"], true);
     assert_eq!(r["crawl"]["success"], true, "{}", r["crawl"]);
-    assert!(r["crawl"]["message"].as_str().unwrap().contains("end plate"), "{}", r["crawl"]);
+    assert!(
+        r["crawl"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("end plate"),
+        "{}",
+        r["crawl"]
+    );
     assert_eq!(r["insert"]["inserted"], true, "{}", r["insert"]);
     let report = &sim;
     let sim_cycles = report["cycles"].as_u64().unwrap() as i64;
     let ros_cycles = r["crawl"]["cycles"].as_u64().unwrap() as i64;
-    assert!((ros_cycles - sim_cycles).abs() <= 1, "cycles: ROS {ros_cycles}, sim {sim_cycles}");
+    assert!(
+        (ros_cycles - sim_cycles).abs() <= 1,
+        "cycles: ROS {ros_cycles}, sim {sim_cycles}"
+    );
     let sim_mm = report["distance_m"].as_f64().unwrap() * 1e3;
     let ros_mm = r["final_state"]["distance_m"].as_f64().unwrap() * 1e3;
-    assert!((ros_mm - sim_mm).abs() < 10.0, "distance: ROS {ros_mm:.1} mm, sim {sim_mm:.1} mm");
+    assert!(
+        (ros_mm - sim_mm).abs() < 10.0,
+        "distance: ROS {ros_mm:.1} mm, sim {sim_mm:.1} mm"
+    );
     assert_eq!(r["final_state"]["inserted"], true);
     assert_eq!(r["final_state"]["distance_source"], 1, "sim truth");
     println!(
@@ -164,5 +209,123 @@ fn a_whole_tube_run_through_ros_2_reaches_the_outcome_of_sim_tube_run() {
         r["crawl"]["first_feedback_ms"].as_f64().unwrap_or(f64::NAN),
         r["diagnostics"]["wormd: control loop/period_p99_us"],
         r["diagnostics"]["wormd: control loop/period_max_us"],
+    );
+}
+
+/// `wormctl rig` serving serial frames on a pty linked at `link`; killed when dropped.
+struct RigProcess(Child);
+
+impl RigProcess {
+    fn start(link: &Path) -> RigProcess {
+        let mut child = Command::new(wormctl())
+            .args(["rig", "--transport", "serial", "--realtime", "70", "--link"])
+            .arg(link)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("start wormctl rig");
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        assert!(line.starts_with("/dev/"), "the rig's first line: {line:?}");
+        RigProcess(child)
+    }
+}
+
+impl Drop for RigProcess {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+fn over_the_virtual_rig_a_killed_rig_is_reported_vented_and_recovered_from() {
+    let Some(py) = peer_python() else {
+        println!("skipped: no rclpy peer with softworm_interfaces (run tests/setup-python)");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("rig0");
+    let mut rig = Some(RigProcess::start(&link));
+    let d = domain(1);
+    let shown = link.display().to_string();
+    // The robot as configured, with the CI-tolerant dropout deadline the HIL tests use (a
+    // loaded CI machine can hold a pty back for more than the default 0.1 s).
+    let worm = dir.path().join("worm.toml");
+    std::fs::write(&worm, "[gait]\nsample_timeout_s = 0.5\n").unwrap();
+    let worm_shown = worm.display().to_string();
+    let _wormd = daemon(
+        dir.path(),
+        "wormd-hil.toml",
+        |t| {
+            t.replace(
+                "device = \"/tmp/softworm-rig\"",
+                &format!("device = {shown:?}"),
+            )
+            .replace(
+                &format!("worm = {:?}", root().join("config/worm.toml")),
+                &format!("worm = {worm_shown:?}"),
+            )
+        },
+        d,
+        &[],
+    );
+    let kill_file = dir.path().join("kill-now");
+    let kill_arg = kill_file.display().to_string();
+    let mut restarted = false;
+    let r = peer(
+        &py,
+        "ros_tube_run.py",
+        d,
+        &["-0.5236", "0.4363", "--kill-file", &kill_arg],
+        Duration::from_secs(180),
+        || {
+            if !restarted && kill_file.exists() {
+                // The cable is pulled (SIGKILL), and the board comes back at the same path.
+                drop(rig.take());
+                std::thread::sleep(Duration::from_millis(500));
+                rig = Some(RigProcess::start(&link));
+                restarted = true;
+            }
+        },
+    );
+    println!("{}", serde_json::to_string_pretty(&r).unwrap());
+    assert!(restarted, "the crawl never reached its first cycle");
+    // Reported: the fault in the state, the error state in the lifecycle, diagnostics at ERROR.
+    let faults = r["faults_seen"].to_string();
+    assert!(faults.contains("sensor dropout"), "{faults}");
+    assert!(
+        r["lifecycle_seen"].to_string().contains("errorprocessing"),
+        "{}",
+        r["lifecycle_seen"]
+    );
+    assert!(
+        r["diag_levels"].to_string().contains('2'),
+        "ERROR on /diagnostics: {}",
+        r["diag_levels"]
+    );
+    assert_eq!(
+        r["crawl"]["success"], false,
+        "the goal was aborted: {}",
+        r["crawl"]
+    );
+    // Safe: everything vented; then recovered: configured again, one more cycle crawled.
+    assert!(
+        r["after"]["vented"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|v| v == true),
+        "{}",
+        r["after"]
+    );
+    assert_eq!(r["reconfigure"], true);
+    assert_eq!(r["reactivate"], true);
+    assert_eq!(
+        r["crawl_after_recovery"]["success"], true,
+        "{}",
+        r["crawl_after_recovery"]
     );
 }

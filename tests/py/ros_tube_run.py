@@ -102,13 +102,16 @@ out["crawl"] = {"accepted": c["accepted"], "status": c.get("status"), "success":
                 "message": c["result"].message, "first_feedback_ms": c["first_feedback_ms"],
                 "wall_s": time.monotonic() - t0}
 if kill_file:
+    # What the node says in the seconds after (state at 50 Hz, /diagnostics at 1 Hz).
+    t_end = time.monotonic() + 2.5
+    while time.monotonic() < t_end:
+        rclpy.spin_once(node, timeout_sec=0.05)
     out["link_down_seen"] = any(not s.link_connected for s in states)
     out["faults_seen"] = sorted({f for s in states for f in s.faults})
     out["lifecycle_seen"] = sorted({s.lifecycle_label for s in states})
     out["transitions"] = [[t.start_state.label, t.goal_state.label] for t in transitions]
     out["diag_levels"] = sorted({int.from_bytes(st.level, "little") if isinstance(st.level, bytes) else int(st.level)
                                  for d in diags for st in d.status})
-    wait_until(node, "a state message after the crawl", lambda: len(states) > 0, 5)
     s = states[-1]
     out["after"] = {"lifecycle": s.lifecycle_label, "vented": [x.vented for x in s.segments], "mode": s.mode}
     # Recover: if the node went to its error state, clear and configure again; crawl one cycle.
@@ -128,6 +131,8 @@ if c["result"].success:
                      "attempts": i["result"].attempts, "angle_rad": i["result"].angle_rad,
                      "message": i["result"].message, "first_feedback_ms": i["first_feedback_ms"]}
 wait_until(node, "diagnostics", lambda: len(diags) > 0, 5)
+n = len(states)
+wait_until(node, "fresh state messages", lambda: len(states) >= n + 5, 5)
 s = states[-1]
 out["final_state"] = {"lifecycle": s.lifecycle_label, "mode": s.mode, "stage": s.stage, "cycles": s.cycles,
                       "distance_m": s.distance_m, "distance_source": s.distance_source, "inserted": s.inserted}

@@ -82,7 +82,10 @@ impl<W: Write + Seek + Send> FrameSink for McapSink<W> {
         if let Some(rec) = &mut self.rec
             && let Err(e) = rec.flush_if_due(unix_ns)
         {
-            self.error = Some(format!("recording stopped after {} frames: {e}", self.written));
+            self.error = Some(format!(
+                "recording stopped after {} frames: {e}",
+                self.written
+            ));
         }
     }
 

@@ -303,7 +303,11 @@ fn start_ros(p: &Prepared, h: softworm_runtime::Handle) -> Result<Option<softwor
         o.namespace,
         o.node_name,
         o.domain_id,
-        if o.localhost_only { ", loopback only" } else { "" }
+        if o.localhost_only {
+            ", loopback only"
+        } else {
+            ""
+        }
     );
     let node = softworm_ros::RosNode::start(h, o).context("starting the ROS 2 node")?;
     Ok(Some(node))
