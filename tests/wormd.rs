@@ -132,7 +132,10 @@ fn check_config_accepts_the_default_and_refuses_bad_files_before_anything_runs()
     );
     assert!(String::from_utf8_lossy(&out.stdout).contains("valid"));
     let dir = tempfile::tempdir().unwrap();
-    let good = std::fs::read_to_string(config()).unwrap();
+    let worm = format!("worm = {:?}", config().with_file_name("worm.toml"));
+    let good = std::fs::read_to_string(config())
+        .unwrap()
+        .replace("worm = \"worm.toml\"", &worm);
     let cases = [
         (
             good.replace("[loop]\n", "[loop]\nrate = 5\n"),
@@ -147,10 +150,21 @@ fn check_config_accepts_the_default_and_refuses_bad_files_before_anything_runs()
             "unknown variant `usb`",
         ),
         (
-            good.replace("worm = \"worm.toml\"", "worm = \"missing.toml\""),
+            good.replace(&worm, "worm = \"missing.toml\""),
             "missing.toml",
         ),
         ("this is not toml".to_string(), "line 1"),
+        (
+            good.replace("[ros]", "calibrated = { \"nose\" = \"x.toml\" }\n\n[ros]"),
+            "unknown segment \"nose\"",
+        ),
+        (
+            good.replace(
+                "[ros]",
+                "calibrated = { \"twister\" = \"nothing.toml\" }\n\n[ros]",
+            ),
+            "nothing.toml",
+        ),
     ];
     for (text, want) in cases {
         let p = dir.path().join("bad.toml");
@@ -176,6 +190,50 @@ fn check_config_accepts_the_default_and_refuses_bad_files_before_anything_runs()
             "nothing may run on a bad config"
         );
     }
+}
+
+#[test]
+fn a_calibrated_actuator_replaces_the_controllers_belief_for_its_segment() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg_dir = config().parent().unwrap().to_path_buf();
+    let twister = std::fs::read_to_string(cfg_dir.join("actuators/worm-twister.toml")).unwrap();
+    std::fs::write(dir.path().join("cal.toml"), &twister).unwrap();
+    let text = std::fs::read_to_string(config())
+        .unwrap()
+        .replace(
+            "worm = \"worm.toml\"",
+            &format!("worm = {:?}", cfg_dir.join("worm.toml")),
+        )
+        .replace(
+            "[ros]",
+            "calibrated = { \"twister\" = \"cal.toml\" }\n\n[ros]",
+        );
+    let p = dir.path().join("wormd.toml");
+    std::fs::write(&p, &text).unwrap();
+    let out = wormd().arg("--check-config").arg(&p).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // A calibrated file the gait cannot be planned with is refused before anything runs.
+    let weak = twister.replace("[material]", "[material]\n# calibrated far too stiff\n");
+    let weak = weak
+        .lines()
+        .map(|l| {
+            if l.trim_start().starts_with("shear_modulus_kpa") {
+                "shear_modulus_kpa = 50000.0".to_string()
+            } else {
+                l.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    std::fs::write(dir.path().join("cal.toml"), weak).unwrap();
+    let out = wormd().arg("--check-config").arg(&p).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("cannot be planned"), "{err}");
 }
 
 #[test]

@@ -61,6 +61,11 @@ pub struct Robot {
     /// `worm.toml`, relative to the daemon's config file; empty = the built-in worm.
     #[serde(default)]
     pub worm: String,
+    /// Calibrated actuator files (`wormctl calibrate --out-actuator`), by segment name: the
+    /// controller plans that segment's pressures with this description instead of the one in
+    /// `worm.toml` (the tube stays the world's). Relative to the daemon's config file.
+    #[serde(default)]
+    pub calibrated: std::collections::BTreeMap<String, String>,
 }
 
 /// `[ros]`.
@@ -286,17 +291,22 @@ impl DaemonConfig {
     }
 }
 
+/// A path from the config, relative to the config's folder.
+pub fn relative_to(config_path: &Path, p: &str) -> PathBuf {
+    let p = PathBuf::from(p);
+    if p.is_absolute() {
+        p
+    } else {
+        config_path.parent().unwrap_or(Path::new(".")).join(p)
+    }
+}
+
 /// The robot file a config names, relative to the config's folder.
 pub fn robot_path(config_path: &Path, c: &DaemonConfig) -> Option<PathBuf> {
     if c.robot.worm.trim().is_empty() {
         return None;
     }
-    let p = PathBuf::from(&c.robot.worm);
-    Some(if p.is_absolute() {
-        p
-    } else {
-        config_path.parent().unwrap_or(Path::new(".")).join(p)
-    })
+    Some(relative_to(config_path, &c.robot.worm))
 }
 
 #[cfg(test)]

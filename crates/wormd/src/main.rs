@@ -109,10 +109,39 @@ fn prepare(path: &Path) -> Result<Prepared> {
             (sc, Some((name, text)))
         }
     };
+    let mut scenario = scenario;
+    for (segment, file) in &cfg.robot.calibrated {
+        let names: Vec<String> = scenario.segments.iter().map(|s| s.name.clone()).collect();
+        let i = softworm_runtime::find_segment(&names, segment).ok_or_else(|| {
+            bad(format!(
+                "{}: robot.calibrated: unknown segment {segment:?}; the worm has: {}",
+                path.display(),
+                names.join(", ")
+            ))
+        })?;
+        let p = config::relative_to(path, file);
+        let text = std::fs::read_to_string(&p).map_err(|e| {
+            bad(format!(
+                "{}: robot.calibrated.{segment}: cannot read {}: {e}",
+                path.display(),
+                p.display()
+            ))
+        })?;
+        let parsed = softworm_formats::parse_actuator(&text)
+            .map_err(|e| bad(format!("{}: {e}", p.display())))?;
+        // The belief changes, the world does not: the tube is the scenario's.
+        let spec = &mut scenario.segments[i];
+        let tube = spec.actuator.tube;
+        spec.actuator = parsed.params;
+        spec.actuator.tube = tube;
+        tracing::info!("{}: planned with the calibrated {}", names[i], p.display());
+    }
     // The controller must be able to plan with this robot before anything is connected.
-    if let Some(e) = softworm_control::Controller::plan_error(&scenario.segments, &scenario.gait) {
+    // (Planning includes the twister's angles, which `plan_error` alone does not check.)
+    let ctl = softworm_control::Controller::new(&scenario.segments, scenario.gait.clone());
+    if let Some(f) = ctl.status().fault {
         return Err(bad(format!(
-            "{}: the gait cannot be planned: {e}",
+            "{}: the gait cannot be planned: {f}",
             robot.as_deref().unwrap_or(path).display()
         )));
     }
