@@ -1,8 +1,9 @@
 //! The classic-CAN encoding: 11-bit identifier `kind << 4 | node`, data `seq u16 LE, body`.
 
+use crate::crc8::{CRC8_INIT, crc8_finish, crc8_update};
 use crate::error::{DecodeError, EncodeError};
-use crate::message::{Message, MsgType, Reader, Sample, Writer};
-use crate::types::{NodeId, Pressure, SampleFlags};
+use crate::message::{Configure, Message, MsgType, Reader, Sample, Writer};
+use crate::types::{ChannelMode, NodeId, Pressure, SampleFlags};
 
 /// The highest 11-bit identifier.
 pub const CAN_MAX_ID: u16 = 0x7FF;
@@ -283,6 +284,210 @@ pub fn decode_can(frame: &CanFrame) -> Result<(NodeId, CanDecoded), DecodeError>
     Ok((node, decoded))
 }
 
+/// The CAN kind of `Configure` in the checked encoding (1.1): its 1.0 frame already has 8
+/// data bytes, so the checked form packs channel and mode into one byte (README 5.7).
+pub const CONFIGURE_CHECKED_KIND: u8 = 0x1B;
+
+/// Which form a CAN frame came in (README section 5.7).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum CanForm {
+    /// The 1.0 form: no check byte. Sample parts A and B are always in this form (their
+    /// check travels in part C).
+    #[default]
+    Plain,
+    /// The checked form, check byte verified.
+    Checked,
+    /// A sample part C in the checked form: its last byte is the CRC-8 over the whole
+    /// sample (parts A, B, C), to be verified once the sample is assembled.
+    SampleCheck(u8),
+}
+
+/// The CRC-8 check over `frames`: for each frame, its identifier as two bytes little-endian,
+/// then its data bytes (`payload()`).
+pub fn can_check(frames: &[CanFrame]) -> u8 {
+    let mut reg = CRC8_INIT;
+    for f in frames {
+        reg = crc8_update(reg, &f.id.to_le_bytes());
+        reg = crc8_update(reg, f.payload());
+    }
+    crc8_finish(reg)
+}
+
+/// Appends `check` as one more data byte (the frame has at most 7).
+fn with_check_byte(mut f: CanFrame, check: u8) -> CanFrame {
+    let n = usize::from(f.len.min(7));
+    f.data[n] = check;
+    f.len = n as u8 + 1;
+    f
+}
+
+/// Encodes `msg` in the checked CAN form of protocol 1.1 (README section 5.7): the 1.0 frame
+/// with one more data byte, the CRC-8 of [`can_check`]; for a sample the check of all three
+/// frames in part C; for `Configure` a frame of kind [`CONFIGURE_CHECKED_KIND`].
+/// `GetVersion` and `Version` have no checked form ([`EncodeError::NoCheckedForm`]), nor
+/// does `SetPressures` have any CAN form.
+pub fn encode_can_checked(msg: &Message, node: NodeId) -> Result<CanFrames, EncodeError> {
+    let t = msg.msg_type();
+    match msg {
+        Message::GetVersion(_) | Message::Version(_) => {
+            Err(EncodeError::NoCheckedForm { msg_type: t })
+        }
+        Message::Configure(c) => {
+            if c.channel > 0x0F {
+                return Err(EncodeError::NoCheckedForm { msg_type: t });
+            }
+            let mut data = [0u8; 8];
+            let mut w = Writer {
+                out: &mut data,
+                pos: 0,
+            };
+            w.u16(c.seq);
+            w.u8(c.mode.code() << 4 | c.channel);
+            w.pressure(c.max_pressure);
+            w.u16(c.sample_rate_hz);
+            let plain = CanFrame {
+                id: (u16::from(CONFIGURE_CHECKED_KIND) << 4) | u16::from(node.get()),
+                len: 7,
+                data,
+            };
+            let check = can_check(&[plain]);
+            let mut frames = CanFrames {
+                frames: [CanFrame::default(); 3],
+                len: 1,
+            };
+            frames.frames[0] = with_check_byte(plain, check);
+            Ok(frames)
+        }
+        _ => {
+            let mut frames = encode_can(msg, node)?;
+            let n = frames.len();
+            let check = can_check(frames.as_slice());
+            // Every remaining message's last frame has at most 7 data bytes (checked in the
+            // tests); the sample's check covers all three frames and goes into part C.
+            frames.frames[n - 1] = with_check_byte(frames.frames[n - 1], check);
+            Ok(frames)
+        }
+    }
+}
+
+/// Decodes one CAN frame in either form (README section 5.7): a frame with the 1.0 length is
+/// decoded as [`decode_can`] does; a frame one byte longer is the checked form, whose check
+/// byte is verified (a mismatch is [`DecodeError::CanCheck`]), except for a sample part C,
+/// whose check covers the whole sample ([`CanForm::SampleCheck`]).
+pub fn decode_can_any(frame: &CanFrame) -> Result<(NodeId, CanDecoded, CanForm), DecodeError> {
+    if frame.id > CAN_MAX_ID {
+        return Err(DecodeError::BadCanId { id: frame.id });
+    }
+    if frame.len > 8 {
+        return Err(DecodeError::BadCanLen { len: frame.len });
+    }
+    let node = frame.node();
+    let data = frame.payload();
+    let seq = match data {
+        [lo, hi, ..] => Some(u16::from_le_bytes([*lo, *hi])),
+        _ => None,
+    };
+    let kind = frame.kind();
+    if kind == CONFIGURE_CHECKED_KIND {
+        let (8, Some(seq)) = (frame.len, seq) else {
+            return Err(DecodeError::BadLength {
+                msg_type: MsgType::Configure,
+                seq,
+                len: usize::from(frame.len),
+            });
+        };
+        verify(frame)?;
+        let packed = data[2];
+        let mode = ChannelMode::from_code(packed >> 4).ok_or(DecodeError::BadValue {
+            msg_type: MsgType::Configure,
+            seq,
+            field: "mode",
+        })?;
+        let mut r = Reader {
+            data: &data[3..7],
+            pos: 0,
+        };
+        let msg = Message::Configure(Configure {
+            seq,
+            channel: packed & 0x0F,
+            mode,
+            max_pressure: r.pressure(),
+            sample_rate_hz: r.u16(),
+        });
+        return Ok((node, CanDecoded::Message(msg), CanForm::Checked));
+    }
+    let plain_len = MsgType::from_code(kind).and_then(MsgType::can_len);
+    match plain_len {
+        Some(n) if frame.len == n => {
+            decode_can(frame).map(|(node, d)| (node, d, CanForm::Plain))
+        }
+        Some(n)
+            if frame.len == n + 1
+                && kind != MsgType::GetVersion.code()
+                && kind != MsgType::SampleB.code() =>
+        {
+            let mut plain = *frame;
+            plain.len = n;
+            let check = frame.data[usize::from(n)];
+            plain.data[usize::from(n)] = 0;
+            let (node, decoded) = decode_can_checked_plain(&plain, check)?;
+            let form = if kind == MsgType::SampleC.code() {
+                CanForm::SampleCheck(check)
+            } else {
+                CanForm::Checked
+            };
+            Ok((node, decoded, form))
+        }
+        // Unknown kinds and wrong lengths: the 1.0 decoder gives the right error.
+        _ => decode_can(frame).map(|(node, d)| (node, d, CanForm::Plain)),
+    }
+}
+
+/// Verifies a checked frame's last byte against the rest of it.
+fn verify(frame: &CanFrame) -> Result<(), DecodeError> {
+    let n = usize::from(frame.len.saturating_sub(1));
+    let mut plain = *frame;
+    plain.len = n as u8;
+    let computed = can_check(&[plain]);
+    let received = frame.data[n];
+    if computed == received {
+        Ok(())
+    } else {
+        Err(DecodeError::CanCheck { computed, received })
+    }
+}
+
+/// Decodes the 1.0 part of a checked frame, verifying the check first (except for part C).
+fn decode_can_checked_plain(
+    plain: &CanFrame,
+    check: u8,
+) -> Result<(NodeId, CanDecoded), DecodeError> {
+    if plain.kind() != MsgType::SampleC.code() {
+        let computed = can_check(&[*plain]);
+        if computed != check {
+            return Err(DecodeError::CanCheck {
+                computed,
+                received: check,
+            });
+        }
+    }
+    decode_can(plain)
+}
+
+/// What a [`CanDecoder`] accepts (README section 5.7).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum CheckPolicy {
+    /// Protocol 1.0: the plain form only (a checked frame is a wrong length).
+    #[default]
+    Plain,
+    /// Either form; checked frames are verified. What a host uses before it has negotiated.
+    Either,
+    /// The checked form only, except the frames that never have one: sample parts A and B
+    /// (checked through part C), `Version`, and the `Ack` of a `GetVersion`. A plain frame
+    /// is dropped as [`DecodeError::Unchecked`].
+    Required,
+}
+
 /// Pairs the three parts of each sample from one node by their seq.
 ///
 /// Parts may come in any order. A part with a seq other than the one being assembled abandons
@@ -388,49 +593,120 @@ pub struct CanDecoderStats {
     pub dropped: u32,
     /// Samples abandoned unfinished (all nodes).
     pub incomplete_samples: u32,
+    /// Frames (or assembled samples) dropped for a bad check byte (also in `dropped`).
+    pub check_errors: u32,
+    /// Plain frames dropped under [`CheckPolicy::Required`] (also in `dropped`).
+    pub unchecked: u32,
 }
 
 /// Decodes CAN frames into whole messages, assembling samples per node.
 #[derive(Clone, Debug, Default)]
 pub struct CanDecoder {
     assemblers: [SampleAssembler; 16],
+    /// Per node: the form of the latest part C (its sample check, if checked).
+    part_c: [CanForm; 16],
+    policy: CheckPolicy,
     stats: CanDecoderStats,
 }
+
+
 
 impl CanDecoder {
     /// A decoder with nothing pending.
     pub const fn new() -> CanDecoder {
+        CanDecoder::with_policy(CheckPolicy::Plain)
+    }
+
+    /// A decoder with nothing pending that accepts what `policy` says.
+    pub const fn with_policy(policy: CheckPolicy) -> CanDecoder {
         CanDecoder {
             assemblers: [SampleAssembler::new(); 16],
+            part_c: [CanForm::Plain; 16],
+            policy,
             stats: CanDecoderStats {
                 messages: 0,
                 sample_parts: 0,
                 dropped: 0,
                 incomplete_samples: 0,
+                check_errors: 0,
+                unchecked: 0,
             },
         }
+    }
+
+    /// Changes what the decoder accepts from the next frame on (after negotiation).
+    pub fn set_policy(&mut self, policy: CheckPolicy) {
+        self.policy = policy;
+    }
+
+    /// What the decoder accepts.
+    pub fn policy(&self) -> CheckPolicy {
+        self.policy
+    }
+
+    fn drop_frame(&mut self, e: DecodeError) -> DecodeError {
+        self.stats.dropped = self.stats.dropped.saturating_add(1);
+        match e {
+            DecodeError::CanCheck { .. } => {
+                self.stats.check_errors = self.stats.check_errors.saturating_add(1)
+            }
+            DecodeError::Unchecked { .. } => {
+                self.stats.unchecked = self.stats.unchecked.saturating_add(1)
+            }
+            _ => {}
+        }
+        e
     }
 
     /// Takes one frame; returns the message it completes, if any (a sample part completes a
     /// message only when it is the last of its three).
     pub fn push(&mut self, frame: &CanFrame) -> Result<Option<(NodeId, Message)>, DecodeError> {
-        let (node, decoded) = match decode_can(frame) {
-            Ok(d) => d,
-            Err(e) => {
-                self.stats.dropped = self.stats.dropped.saturating_add(1);
-                return Err(e);
-            }
+        let decoded = match self.policy {
+            CheckPolicy::Plain => decode_can(frame).map(|(n, d)| (n, d, CanForm::Plain)),
+            CheckPolicy::Either | CheckPolicy::Required => decode_can_any(frame),
         };
+        let (node, decoded, form) = match decoded {
+            Ok(d) => d,
+            Err(e) => return Err(self.drop_frame(e)),
+        };
+        if self.policy == CheckPolicy::Required && form == CanForm::Plain {
+            let exempt = match decoded {
+                CanDecoded::SamplePart(SamplePart::A { .. } | SamplePart::B { .. }) => true,
+                CanDecoded::Message(Message::Version(_)) => true,
+                CanDecoded::Message(Message::Ack(a)) => a.acked_type == MsgType::GetVersion.code(),
+                _ => false,
+            };
+            if !exempt {
+                return Err(self.drop_frame(DecodeError::Unchecked {
+                    msg_type: frame.kind(),
+                }));
+            }
+        }
         let msg = match decoded {
             CanDecoded::Message(m) => Some(m),
             CanDecoded::SamplePart(part) => {
                 self.stats.sample_parts = self.stats.sample_parts.saturating_add(1);
-                let asm = &mut self.assemblers[usize::from(node.get())];
+                let slot = usize::from(node.get());
+                if let SamplePart::C { .. } = part {
+                    self.part_c[slot] = form;
+                }
+                let asm = &mut self.assemblers[slot];
                 let before = asm.incomplete();
                 let sample = asm.push(part);
                 let lost = asm.incomplete().saturating_sub(before);
                 self.stats.incomplete_samples = self.stats.incomplete_samples.saturating_add(lost);
-                sample.map(Message::Sample)
+                match (sample, self.part_c[slot]) {
+                    (Some(s), CanForm::SampleCheck(received)) => {
+                        let computed = sample_check(&s, node);
+                        if computed != received {
+                            return Err(
+                                self.drop_frame(DecodeError::CanCheck { computed, received })
+                            );
+                        }
+                        Some(Message::Sample(s))
+                    }
+                    (s, _) => s.map(Message::Sample),
+                }
             }
         };
         if msg.is_some() {
@@ -443,4 +719,12 @@ impl CanDecoder {
     pub fn stats(&self) -> &CanDecoderStats {
         &self.stats
     }
+}
+
+/// The check byte of `s` from `node` in the checked form: the CRC-8 over its three plain
+/// frames (the encoding is one-to-one, so re-encoding the decoded fields gives the bytes
+/// that were sent).
+fn sample_check(s: &Sample, node: NodeId) -> u8 {
+    let parts = SamplePart::split(s).map(|p| encode_can_sample_part(&p, node));
+    can_check(&parts)
 }

@@ -19,6 +19,12 @@ pub enum EncodeError {
         /// The message's type.
         msg_type: MsgType,
     },
+    /// The message has no checked CAN form (`GetVersion` and `Version` are always sent in
+    /// the 1.0 form; a `Configure` needs channel and mode codes 0..=15).
+    NoCheckedForm {
+        /// The message's type.
+        msg_type: MsgType,
+    },
 }
 
 impl fmt::Display for EncodeError {
@@ -30,6 +36,10 @@ impl fmt::Display for EncodeError {
             EncodeError::NotOnCan { msg_type } => {
                 write!(f, "{msg_type:?} has no CAN encoding (serial only)")
             }
+            EncodeError::NoCheckedForm { msg_type } => write!(
+                f,
+                "{msg_type:?} has no checked CAN form (send it in the 1.0 form)"
+            ),
         }
     }
 }
@@ -73,6 +83,20 @@ pub enum DecodeError {
     BadCanLen {
         /// The length.
         len: u8,
+    },
+    /// CAN, checked encoding (1.1): the check byte does not match the frame (or, for a
+    /// sample, the three frames). Nothing in it can be trusted.
+    CanCheck {
+        /// The CRC-8 computed over the identifier and data.
+        computed: u8,
+        /// The check byte the frame carried.
+        received: u8,
+    },
+    /// CAN: a frame in the 1.0 (unchecked) form where the checked form is required (a host
+    /// that negotiated the check, a board in checked mode).
+    Unchecked {
+        /// The frame's kind.
+        msg_type: u8,
     },
     /// The type byte (serial) or kind (CAN) is not one this link carries in protocol 1.0.
     UnknownType {
@@ -121,6 +145,8 @@ impl DecodeError {
                 | DecodeError::Crc { .. }
                 | DecodeError::BadCanId { .. }
                 | DecodeError::BadCanLen { .. }
+                | DecodeError::CanCheck { .. }
+                | DecodeError::Unchecked { .. }
         )
     }
 
@@ -179,6 +205,14 @@ impl fmt::Display for DecodeError {
             ),
             DecodeError::BadCanId { id } => write!(f, "CAN id {id:#x} is not an 11-bit id"),
             DecodeError::BadCanLen { len } => write!(f, "CAN data length {len} is above 8"),
+            DecodeError::CanCheck { computed, received } => write!(
+                f,
+                "bad CAN check byte: frame carries {received:#04x}, contents give {computed:#04x}"
+            ),
+            DecodeError::Unchecked { msg_type } => write!(
+                f,
+                "unchecked CAN frame of kind {msg_type:#04x} where the checked form is required"
+            ),
             DecodeError::UnknownType { msg_type, .. } => {
                 write!(f, "unknown message type {msg_type:#04x}")
             }

@@ -34,35 +34,47 @@
 mod can;
 mod cobs;
 mod crc;
+mod crc8;
 mod error;
 mod message;
 mod serial;
 mod types;
 
 pub use can::{
-    CAN_MAX_ID, CanDecoded, CanDecoder, CanDecoderStats, CanFrame, CanFrames, SampleAssembler,
-    SamplePart, can_id, decode_can, encode_can, encode_can_sample_part,
+    CAN_MAX_ID, CONFIGURE_CHECKED_KIND, CanDecoded, CanDecoder, CanDecoderStats, CanForm,
+    CanFrame, CanFrames, CheckPolicy, SampleAssembler, SamplePart, can_check, can_id, decode_can,
+    decode_can_any, encode_can, encode_can_checked, encode_can_sample_part,
 };
 pub use cobs::{CobsError, cobs_decode, cobs_decode_in_place, cobs_encode, cobs_max_encoded_len};
 pub use crc::{CRC16_CHECK, CRC16_INIT, CRC16_POLY, crc16, crc16_bitwise, crc16_update};
+pub use crc8::{
+    CRC8_CHECK, CRC8_INIT, CRC8_POLY, CRC8_XOROUT, crc8, crc8_bitwise, crc8_finish, crc8_update,
+};
 pub use error::{DecodeError, EncodeError};
 pub use message::{
-    Ack, ClearFaults, Configure, Direction, GetStatus, GetVersion, Heartbeat, Message, MsgType,
-    Sample, SetPressure, SetPressures, SetValves, Status, Vent, Version,
+    Ack, BoardCapabilities, ChannelCapabilities, ClearFaults, Configure, Direction,
+    GetCapabilities, GetStatus, GetVersion, Heartbeat, Message, MsgType, Reset, Sample,
+    SetPressure, SetPressures, SetValves, Status, Vent, Version,
 };
 pub use serial::{
     DecoderStats, Feed, SERIAL_FRAME_CAPACITY, SERIAL_HEADER_LEN, SERIAL_MAX_ENCODED,
     SERIAL_MAX_PAYLOAD, SERIAL_MAX_RAW, SerialDecoder, decode_serial_frame, decode_serial_raw,
     encode_serial, encode_serial_raw,
 };
-pub use types::{AckStatus, ChannelMode, NodeId, Pressure, SampleFlags, StatusFlags};
+pub use types::{
+    AckStatus, BoardFeatures, ChannelMode, ChannelModes, NodeId, Pressure, SampleFlags,
+    StatusFlags,
+};
 
 /// Major protocol version. A change here is incompatible: a host must not drive a board whose
 /// [`Version::protocol_major`] differs from its own.
 pub const PROTOCOL_VERSION_MAJOR: u8 = 1;
 /// Minor protocol version. Minor versions only add message types, status codes and flag bits;
 /// they never change the layout or meaning of an existing message.
-pub const PROTOCOL_VERSION_MINOR: u8 = 0;
+pub const PROTOCOL_VERSION_MINOR: u8 = 1;
+
+/// The key a [`Reset`] must carry (`0x5352`, the ASCII bytes `R S` little-endian).
+pub const RESET_KEY: u16 = 0x5352;
 
 /// Number of pressure channels a message can carry (channels `0..CHANNELS`).
 pub const CHANNELS: usize = 4;

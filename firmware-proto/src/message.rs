@@ -7,7 +7,9 @@
 
 use crate::CHANNELS;
 use crate::error::DecodeError;
-use crate::types::{AckStatus, ChannelMode, Pressure, SampleFlags, StatusFlags};
+use crate::types::{
+    AckStatus, BoardFeatures, ChannelMode, ChannelModes, Pressure, SampleFlags, StatusFlags,
+};
 
 /// Which way a message travels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -54,11 +56,20 @@ pub enum MsgType {
     GetVersion = 0x0E,
     /// 0x0F, board -> host: protocol and firmware version.
     Version = 0x0F,
+    /// 0x10 (1.1), host -> board: ask for the [`BoardCapabilities`] and one
+    /// [`ChannelCapabilities`] per channel.
+    GetCapabilities = 0x10,
+    /// 0x11 (1.1), board -> host: sample rate, vacuum and feature limits of the board.
+    BoardCapabilities = 0x11,
+    /// 0x12 (1.1), board -> host: what one channel's hardware can do.
+    ChannelCapabilities = 0x12,
+    /// 0x13 (1.1), host -> board: return to the state after reset (everything vented).
+    Reset = 0x13,
 }
 
 impl MsgType {
-    /// Every type of protocol 1.0, by code.
-    pub const ALL: [MsgType; 15] = [
+    /// Every type of protocol 1.1, by code (1.0's are the first 15).
+    pub const ALL: [MsgType; 19] = [
         MsgType::Vent,
         MsgType::Heartbeat,
         MsgType::Status,
@@ -74,11 +85,15 @@ impl MsgType {
         MsgType::GetStatus,
         MsgType::GetVersion,
         MsgType::Version,
+        MsgType::GetCapabilities,
+        MsgType::BoardCapabilities,
+        MsgType::ChannelCapabilities,
+        MsgType::Reset,
     ];
 
-    /// The type with this code, if protocol 1.0 defines it.
+    /// The type with this code, if protocol 1.1 defines it.
     pub const fn from_code(code: u8) -> Option<MsgType> {
-        if code >= 1 && code <= 15 {
+        if code >= 1 && code as usize <= Self::ALL.len() {
             Some(Self::ALL[code as usize - 1])
         } else {
             None
@@ -98,7 +113,9 @@ impl MsgType {
             | MsgType::Sample
             | MsgType::SampleB
             | MsgType::SampleC
-            | MsgType::Version => Direction::BoardToHost,
+            | MsgType::Version
+            | MsgType::BoardCapabilities
+            | MsgType::ChannelCapabilities => Direction::BoardToHost,
             _ => Direction::HostToBoard,
         }
     }
@@ -118,7 +135,16 @@ impl MsgType {
             MsgType::Configure => 6,
             MsgType::ClearFaults | MsgType::GetStatus | MsgType::GetVersion => 0,
             MsgType::Version => 6,
+            MsgType::GetCapabilities => 0,
+            MsgType::BoardCapabilities => 5,
+            MsgType::ChannelCapabilities => 4,
+            MsgType::Reset => 2,
         })
+    }
+
+    /// Whether this type was added by protocol 1.1 (a 1.0 board answers it `bad_message`).
+    pub const fn since_1_1(self) -> bool {
+        self.code() >= MsgType::GetCapabilities.code()
     }
 
     /// The data length code on CAN, seq included (`None`: not carried on CAN).
@@ -287,7 +313,54 @@ pub struct Version {
     pub channels: u8,
 }
 
-/// Any message of protocol 1.0.
+/// Host -> board (1.1): ask for the board's capabilities. Answered with the Ack, then one
+/// [`BoardCapabilities`] and one [`ChannelCapabilities`] per channel the board has, in
+/// channel order, all with this seq.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct GetCapabilities {
+    /// Host sequence number.
+    pub seq: u16,
+}
+
+/// Board -> host (1.1): what the whole board can do.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct BoardCapabilities {
+    /// The seq of the `GetCapabilities` answered.
+    pub seq: u16,
+    /// The highest `sample_rate_hz` the board sustains on this link (1..=1000).
+    pub max_sample_rate_hz: u16,
+    /// The lowest set-point the board accepts: [`Pressure::ZERO`] without a vacuum source,
+    /// negative with one.
+    pub vacuum_limit: Pressure,
+    /// Optional features.
+    pub features: BoardFeatures,
+}
+
+/// Board -> host (1.1): what one channel's hardware can do.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct ChannelCapabilities {
+    /// The seq of the `GetCapabilities` answered.
+    pub seq: u16,
+    /// Channel 0..=3.
+    pub channel: u8,
+    /// The modes the channel supports.
+    pub modes: ChannelModes,
+    /// The hardware pressure limit: the highest `Configure.max_pressure` accepted.
+    pub max_pressure: Pressure,
+}
+
+/// Host -> board (1.1): return to the state after reset (README section 6.1): every channel
+/// vented and unconfigured, the supply closed, faults cleared, watchdog disarmed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Reset {
+    /// Host sequence number.
+    pub seq: u16,
+    /// Must be [`RESET_KEY`](crate::RESET_KEY); anything else is answered `bad_value` and
+    /// does nothing (so that no corrupted frame resets a board by accident).
+    pub key: u16,
+}
+
+/// Any message of protocol 1.1.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Message {
     /// See [`Configure`].
@@ -316,6 +389,14 @@ pub enum Message {
     Status(Status),
     /// See [`Version`].
     Version(Version),
+    /// See [`GetCapabilities`] (1.1).
+    GetCapabilities(GetCapabilities),
+    /// See [`BoardCapabilities`] (1.1).
+    BoardCapabilities(BoardCapabilities),
+    /// See [`ChannelCapabilities`] (1.1).
+    ChannelCapabilities(ChannelCapabilities),
+    /// See [`Reset`] (1.1).
+    Reset(Reset),
 }
 
 macro_rules! impl_from {
@@ -340,7 +421,11 @@ impl_from!(
     Sample,
     Ack,
     Status,
-    Version
+    Version,
+    GetCapabilities,
+    BoardCapabilities,
+    ChannelCapabilities,
+    Reset
 );
 
 impl Message {
@@ -360,6 +445,10 @@ impl Message {
             Message::Ack(_) => MsgType::Ack,
             Message::Status(_) => MsgType::Status,
             Message::Version(_) => MsgType::Version,
+            Message::GetCapabilities(_) => MsgType::GetCapabilities,
+            Message::BoardCapabilities(_) => MsgType::BoardCapabilities,
+            Message::ChannelCapabilities(_) => MsgType::ChannelCapabilities,
+            Message::Reset(_) => MsgType::Reset,
         }
     }
 
@@ -380,6 +469,10 @@ impl Message {
             Message::Ack(m) => m.seq,
             Message::Status(m) => m.seq,
             Message::Version(m) => m.seq,
+            Message::GetCapabilities(m) => m.seq,
+            Message::BoardCapabilities(m) => m.seq,
+            Message::ChannelCapabilities(m) => m.seq,
+            Message::Reset(m) => m.seq,
         }
     }
 
@@ -441,6 +534,18 @@ impl Message {
                 w.u8(m.firmware_patch);
                 w.u8(m.channels);
             }
+            Message::GetCapabilities(_) => {}
+            Message::BoardCapabilities(m) => {
+                w.u16(m.max_sample_rate_hz);
+                w.pressure(m.vacuum_limit);
+                w.u8(m.features.0);
+            }
+            Message::ChannelCapabilities(m) => {
+                w.u8(m.channel);
+                w.u8(m.modes.0);
+                w.pressure(m.max_pressure);
+            }
+            Message::Reset(m) => w.u16(m.key),
         }
         w.pos
     }
@@ -520,6 +625,20 @@ impl Message {
                 firmware_patch: r.u8(),
                 channels: r.u8(),
             }),
+            MsgType::GetCapabilities => Message::GetCapabilities(GetCapabilities { seq }),
+            MsgType::BoardCapabilities => Message::BoardCapabilities(BoardCapabilities {
+                seq,
+                max_sample_rate_hz: r.u16(),
+                vacuum_limit: r.pressure(),
+                features: BoardFeatures(r.u8()),
+            }),
+            MsgType::ChannelCapabilities => Message::ChannelCapabilities(ChannelCapabilities {
+                seq,
+                channel: r.u8(),
+                modes: ChannelModes(r.u8()),
+                max_pressure: r.pressure(),
+            }),
+            MsgType::Reset => Message::Reset(Reset { seq, key: r.u16() }),
             MsgType::SampleB | MsgType::SampleC => {
                 return Err(DecodeError::UnknownType {
                     msg_type: t.code(),
@@ -594,7 +713,8 @@ mod tests {
             assert_eq!(MsgType::from_code(t.code()), Some(*t));
         }
         assert_eq!(MsgType::from_code(0), None);
-        assert_eq!(MsgType::from_code(16), None);
+        assert_eq!(MsgType::from_code(0x14), None);
+        assert!(!MsgType::Version.since_1_1() && MsgType::Reset.since_1_1());
         for t in MsgType::ALL {
             if let Some(n) = t.can_len() {
                 assert!(n <= 8, "{t:?}");

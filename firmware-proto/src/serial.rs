@@ -150,7 +150,12 @@ impl DecoderStats {
             Err(DecodeError::BadLength { .. }) => &mut self.bad_length,
             Err(DecodeError::BadValue { .. }) => &mut self.bad_value,
             // CAN-only errors never come out of the serial path.
-            Err(DecodeError::BadCanId { .. } | DecodeError::BadCanLen { .. }) => &mut self.cobs,
+            Err(
+                DecodeError::BadCanId { .. }
+                | DecodeError::BadCanLen { .. }
+                | DecodeError::CanCheck { .. }
+                | DecodeError::Unchecked { .. },
+            ) => &mut self.cobs,
         };
         *counter = counter.saturating_add(1);
     }

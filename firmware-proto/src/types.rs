@@ -307,6 +307,72 @@ impl fmt::Debug for AckStatus {
     }
 }
 
+/// The optional features of a board, in [`BoardCapabilities`](crate::BoardCapabilities)
+/// (1.1). Bits not named here are reserved: sent as 0, ignored by receivers.
+#[derive(Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct BoardFeatures(pub u8);
+
+impl BoardFeatures {
+    /// Bit 0: the board speaks the checked CAN encoding (README section 5.7). Every 1.1 board
+    /// with a CAN interface sets it.
+    pub const CAN_CHECK: BoardFeatures = BoardFeatures(1 << 0);
+
+    /// Whether every bit of `other` is set here.
+    pub const fn contains(self, other: BoardFeatures) -> bool {
+        self.0 & other.0 == other.0
+    }
+}
+
+impl fmt::Debug for BoardFeatures {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        fmt_flags(f, u32::from(self.0), &[(1, "CAN_CHECK")])
+    }
+}
+
+/// The modes one channel's hardware supports, in
+/// [`ChannelCapabilities`](crate::ChannelCapabilities) (1.1). Bits not named here are
+/// reserved.
+#[derive(Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct ChannelModes(pub u8);
+
+impl ChannelModes {
+    /// Bit 0: `regulator`.
+    pub const REGULATOR: ChannelModes = ChannelModes(1 << 0);
+    /// Bit 1: `valve_pair`.
+    pub const VALVE_PAIR: ChannelModes = ChannelModes(1 << 1);
+    /// Bit 2: in `valve_pair` mode the board closes the loop on the channel's sensor, so the
+    /// channel also takes set-points.
+    pub const CLOSED_LOOP: ChannelModes = ChannelModes(1 << 2);
+
+    /// Whether every bit of `other` is set here.
+    pub const fn contains(self, other: ChannelModes) -> bool {
+        self.0 & other.0 == other.0
+    }
+
+    /// These modes with the bits of `other` set as well.
+    pub const fn with(self, other: ChannelModes) -> ChannelModes {
+        ChannelModes(self.0 | other.0)
+    }
+
+    /// Whether the channel supports `mode`.
+    pub const fn supports(self, mode: ChannelMode) -> bool {
+        match mode {
+            ChannelMode::Regulator => self.contains(Self::REGULATOR),
+            ChannelMode::ValvePair => self.contains(Self::VALVE_PAIR),
+        }
+    }
+}
+
+impl fmt::Debug for ChannelModes {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        fmt_flags(
+            f,
+            u32::from(self.0),
+            &[(1, "REGULATOR"), (2, "VALVE_PAIR"), (4, "CLOSED_LOOP")],
+        )
+    }
+}
+
 /// How a channel's valves are driven, set by [`Configure`](crate::Configure).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum ChannelMode {

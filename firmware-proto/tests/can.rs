@@ -183,8 +183,8 @@ fn bad_frames_are_named() {
         }
     );
     assert_eq!(err.nack().unwrap().status, AckStatus::BAD_VALUE);
-    // Kind 0 and kinds above 0x0F are not defined in 1.0.
-    for id in [0x003, 0x103, 0x7F3] {
+    // Kind 0 and kinds above 0x13 are not defined in 1.1 (0x1B is only the checked form).
+    for id in [0x003, 0x143, 0x1B3, 0x7F3] {
         let err = decode_can(&CanFrame::new(id, &[0, 0]).unwrap()).unwrap_err();
         assert!(matches!(err, DecodeError::UnknownType { .. }), "{id:#x}");
     }

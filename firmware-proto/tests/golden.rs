@@ -17,6 +17,8 @@ struct Line<'a> {
     message: &'a str,
     serial: &'a str,
     can: &'a str,
+    /// The checked CAN form of protocol 1.1 (README section 5.7); `-` where there is none.
+    can_checked: &'a str,
 }
 
 fn lines() -> Vec<Line<'static>> {
@@ -25,12 +27,13 @@ fn lines() -> Vec<Line<'static>> {
         .filter(|l| !l.trim().is_empty() && !l.starts_with('#'))
         .map(|l| {
             let cols: Vec<&str> = l.split(" | ").map(str::trim).collect();
-            assert_eq!(cols.len(), 4, "golden line needs 4 columns: {l}");
+            assert_eq!(cols.len(), 5, "golden line needs 5 columns: {l}");
             Line {
                 name: cols[0],
                 message: cols[1],
                 serial: cols[2],
                 can: cols[3],
+                can_checked: cols[4],
             }
         })
         .collect()
@@ -147,6 +150,23 @@ fn parse_message(text: &str) -> Message {
             firmware_patch: int(take("firmware_patch")) as u8,
             channels: int(take("channels")) as u8,
         }),
+        "GetCapabilities" => Message::GetCapabilities(GetCapabilities { seq }),
+        "BoardCapabilities" => Message::BoardCapabilities(BoardCapabilities {
+            seq,
+            max_sample_rate_hz: int(take("max_sample_rate_hz")) as u16,
+            vacuum_limit: pressure(take("vacuum_limit")),
+            features: BoardFeatures(int(take("features")) as u8),
+        }),
+        "ChannelCapabilities" => Message::ChannelCapabilities(ChannelCapabilities {
+            seq,
+            channel: int(take("channel")) as u8,
+            modes: ChannelModes(int(take("modes")) as u8),
+            max_pressure: pressure(take("max_pressure")),
+        }),
+        "Reset" => Message::Reset(Reset {
+            seq,
+            key: int(take("key")) as u16,
+        }),
         other => panic!("unknown message type {other}"),
     };
     assert!(fields.is_empty(), "{ty}: unknown fields {fields:?}");
@@ -189,14 +209,22 @@ fn serial_of(msg: &Message) -> String {
 }
 
 fn can_of(msg: &Message) -> String {
-    match encode_can(msg, NodeId::new(NODE).unwrap()) {
+    frames_text(encode_can(msg, NodeId::new(NODE).unwrap()))
+}
+
+fn can_checked_of(msg: &Message) -> String {
+    frames_text(encode_can_checked(msg, NodeId::new(NODE).unwrap()))
+}
+
+fn frames_text(r: Result<CanFrames, EncodeError>) -> String {
+    match r {
         Ok(frames) => frames
             .as_slice()
             .iter()
             .map(candump)
             .collect::<Vec<_>>()
             .join(" "),
-        Err(EncodeError::NotOnCan { .. }) => "-".into(),
+        Err(EncodeError::NotOnCan { .. } | EncodeError::NoCheckedForm { .. }) => "-".into(),
         Err(e) => panic!("{e}"),
     }
 }
@@ -222,6 +250,12 @@ fn encoding_matches_golden_bytes() {
         let msg = parse_message(l.message);
         assert_eq!(serial_of(&msg), l.serial, "serial frame of {}", l.name);
         assert_eq!(can_of(&msg), l.can, "CAN frames of {}", l.name);
+        assert_eq!(
+            can_checked_of(&msg),
+            l.can_checked,
+            "checked CAN frames of {}",
+            l.name
+        );
     }
 }
 
@@ -253,6 +287,46 @@ fn golden_bytes_decode_to_the_message() {
             "{} over CAN",
             l.name
         );
+
+        if l.can_checked == "-" {
+            continue;
+        }
+        for policy in [CheckPolicy::Either, CheckPolicy::Required] {
+            let mut can = CanDecoder::with_policy(policy);
+            let mut got = Vec::new();
+            for f in l.can_checked.split_whitespace().map(uncandump) {
+                if let Some(m) = can.push(&f).unwrap() {
+                    got.push(m);
+                }
+            }
+            assert_eq!(
+                got,
+                [(NodeId::new(NODE).unwrap(), msg)],
+                "{} over CAN, checked, {policy:?}",
+                l.name
+            );
+        }
+        // Every bit of every checked frame matters: one flipped bit never decodes to
+        // the message (it is rejected, or decodes to nothing, or to a part of nothing).
+        let frames: Vec<CanFrame> = l.can_checked.split_whitespace().map(uncandump).collect();
+        for (i, f) in frames.iter().enumerate() {
+            // 11 identifier bits, then the data bits.
+            for bit in 0..(11 + usize::from(f.len) * 8) {
+                let mut bad = frames.clone();
+                if bit < 11 {
+                    bad[i].id ^= 1 << bit;
+                } else {
+                    bad[i].data[(bit - 11) / 8] ^= 1 << ((bit - 11) % 8);
+                }
+                let mut can = CanDecoder::with_policy(CheckPolicy::Required);
+                let got: Vec<_> = bad.iter().filter_map(|f| can.push(f).ok().flatten()).collect();
+                assert!(
+                    got.is_empty(),
+                    "{}: bit {bit} of frame {i} flipped still decodes: {got:?}",
+                    l.name
+                );
+            }
+        }
     }
 }
 
@@ -273,8 +347,11 @@ fn readme_quotes_the_golden_bytes() {
             l.name,
             l.message
         );
-        if l.can != "-" {
-            for f in l.can.split_whitespace() {
+        for col in [l.can, l.can_checked] {
+            if col == "-" {
+                continue;
+            }
+            for f in col.split_whitespace() {
                 assert!(
                     readme.contains(f),
                     "README.md lacks CAN frame {f} of {}",
@@ -305,6 +382,8 @@ fn readme_states_the_constants() {
     let version = format!("protocol **{PROTOCOL_VERSION_MAJOR}.{PROTOCOL_VERSION_MINOR}**");
     assert!(README.contains(&version), "README.md lacks {version}");
     assert!(README.contains(&format!("{CRC16_CHECK:#06X}")));
+    assert!(README.contains(&format!("**`{CRC8_CHECK:#04X}`**")));
+    assert!(README.contains(&format!("`{RESET_KEY:#06X}`")));
     assert!(README.contains(&format!("{SERIAL_MAX_ENCODED} encoded bytes")));
     // The type table has a row for every code.
     for t in MsgType::ALL {
@@ -327,11 +406,12 @@ fn regenerate() {
         let cols: Vec<&str> = l.split(" | ").map(str::trim).collect();
         let msg = parse_message(cols[1]);
         println!(
-            "{} | {} | {} | {}",
+            "{} | {} | {} | {} | {}",
             cols[0],
             cols[1],
             serial_of(&msg),
-            can_of(&msg)
+            can_of(&msg),
+            can_checked_of(&msg)
         );
     }
 }
