@@ -9,34 +9,48 @@ use crate::serial::{PortRx, WireDecoder, open_port};
 use crate::slcan::{self, Bitrate, Line, LineDecoder};
 use serialport::TTYPort;
 use softworm_firmware_proto::{
-    CanDecoder, CanFrame, Direction, Message, MsgType, NodeId, encode_can,
+    CONFIGURE_CHECKED_KIND, CanDecoder, CanFrame, CheckPolicy, Direction, EncodeError, Message,
+    MsgType, NodeId, encode_can, encode_can_checked,
 };
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 /// Reassembles board messages from the CAN frames of one node.
 struct CanRxCore {
     node: NodeId,
     decoder: CanDecoder,
+    /// The checked form is on (shared with the link and the sending half).
+    check: Arc<AtomicBool>,
 }
 
 impl CanRxCore {
-    fn new(node: NodeId) -> CanRxCore {
+    fn new(node: NodeId, check: Arc<AtomicBool>) -> CanRxCore {
         CanRxCore {
             node,
-            decoder: CanDecoder::new(),
+            // Either form until the driver has negotiated: a 1.0 board sends plain frames,
+            // and a checked frame is still verified.
+            decoder: CanDecoder::with_policy(CheckPolicy::Either),
+            check,
         }
     }
 
     /// Takes one frame; returns the board message it completes, if any.
     fn push(&mut self, frame: &CanFrame, s: &mut LinkStats) -> Option<Message> {
-        let from_board = MsgType::from_code(frame.kind())
-            .is_none_or(|t| t.direction() == Direction::BoardToHost);
+        let from_board = frame.kind() != CONFIGURE_CHECKED_KIND
+            && MsgType::from_code(frame.kind())
+                .is_none_or(|t| t.direction() == Direction::BoardToHost);
         if frame.node() != self.node || !from_board {
             s.ignored += 1;
             return None;
         }
+        let policy = if self.check.load(Ordering::Relaxed) {
+            CheckPolicy::Required
+        } else {
+            CheckPolicy::Either
+        };
+        self.decoder.set_policy(policy);
         let before = self.decoder.stats().incomplete_samples;
         let r = self.decoder.push(frame);
         s.incomplete_samples += u64::from(self.decoder.stats().incomplete_samples - before);
@@ -56,8 +70,22 @@ impl CanRxCore {
     }
 }
 
-fn encode_frames(msg: &Message, node: NodeId, device: &str) -> Result<Vec<CanFrame>, LinkError> {
-    let frames = encode_can(msg, node).map_err(|e| LinkError::Encode {
+fn encode_frames(
+    msg: &Message,
+    node: NodeId,
+    device: &str,
+    checked: bool,
+) -> Result<Vec<CanFrame>, LinkError> {
+    let frames = if checked {
+        // GetVersion is always plain (its form is frozen).
+        match encode_can_checked(msg, node) {
+            Err(EncodeError::NoCheckedForm { .. }) => encode_can(msg, node),
+            r => r,
+        }
+    } else {
+        encode_can(msg, node)
+    };
+    let frames = frames.map_err(|e| LinkError::Encode {
         device: device.to_owned(),
         msg: format!("{:?}", msg.msg_type()),
         reason: e.to_string(),
@@ -121,6 +149,7 @@ impl Transport for SlcanTransport {
         writer
             .write_all(&init)
             .map_err(|e| LinkError::io(&device, &e))?;
+        let check = Arc::new(AtomicBool::new(false));
         let link = ThreadedLink::spawn(
             self.describe(),
             LinkKind::Can,
@@ -128,7 +157,7 @@ impl Transport for SlcanTransport {
                 reader,
                 SlcanDecoder {
                     lines: LineDecoder::new(),
-                    core: CanRxCore::new(self.node),
+                    core: CanRxCore::new(self.node, check.clone()),
                 },
                 device.clone(),
             ),
@@ -137,8 +166,11 @@ impl Transport for SlcanTransport {
                 node: self.node,
                 device,
                 line: Vec::with_capacity(64),
+                check: check.clone(),
             },
-        )?;
+            Some(check),
+        )?
+        .unprotected();
         Ok(Box::new(link))
     }
 }
@@ -182,11 +214,13 @@ struct SlcanTx {
     node: NodeId,
     device: String,
     line: Vec<u8>,
+    check: Arc<AtomicBool>,
 }
 
 impl TxHalf for SlcanTx {
     fn write(&mut self, msg: &Message, stats: &Mutex<LinkStats>) -> Result<(), LinkError> {
-        let frames = encode_frames(msg, self.node, &self.device)?;
+        let checked = self.check.load(Ordering::Relaxed);
+        let frames = encode_frames(msg, self.node, &self.device, checked)?;
         self.line.clear();
         for f in &frames {
             slcan::encode_frame(f, &mut self.line);
@@ -266,19 +300,22 @@ impl Transport for SocketCanTransport {
 
     fn open(&self) -> Result<Box<dyn Link>, LinkError> {
         let socket = Arc::new(self.open_socket()?);
+        let check = Arc::new(AtomicBool::new(false));
         let link = ThreadedLink::spawn(
             self.describe(),
             LinkKind::Can,
             SocketCanRx {
                 socket: socket.clone(),
-                core: CanRxCore::new(self.node),
+                core: CanRxCore::new(self.node, check.clone()),
                 device: self.ifname.clone(),
             },
             SocketCanTx {
                 socket,
                 node: self.node,
                 device: self.ifname.clone(),
+                check: check.clone(),
             },
+            Some(check),
         )?;
         Ok(Box::new(link))
     }
@@ -337,12 +374,14 @@ struct SocketCanTx {
     socket: Arc<socketcan::CanSocket>,
     node: NodeId,
     device: String,
+    check: Arc<AtomicBool>,
 }
 
 impl TxHalf for SocketCanTx {
     fn write(&mut self, msg: &Message, stats: &Mutex<LinkStats>) -> Result<(), LinkError> {
         use socketcan::{EmbeddedFrame, Socket, StandardId};
-        for f in encode_frames(msg, self.node, &self.device)? {
+        let checked = self.check.load(Ordering::Relaxed);
+        for f in encode_frames(msg, self.node, &self.device, checked)? {
             let id = StandardId::new(f.id).ok_or_else(|| LinkError::Encode {
                 device: self.device.clone(),
                 msg: format!("{:?}", msg.msg_type()),

@@ -1,8 +1,11 @@
 //! The board driver: a tokio task that keeps one board connected and in step with the newest
 //! [`Command`].
 //!
-//! Per connection: open the transport, `GetVersion` (refuse a board of another major version),
-//! `Configure` every mapped channel (regulator mode, the channel's limit as `max_pressure`, the
+//! Per connection: open the transport, `GetVersion` (refuse a board of another major version);
+//! on a 1.1 board `GetCapabilities`, refusing for good (no retries) a configuration beyond
+//! them ([`CapabilityError`]), and on a CAN link switching to the checked form (README section
+//! 5.7; on SLCAN to a 1.0 board a warning says the link is unprotected); `Configure` every
+//! mapped channel (regulator mode, the channel's limit as `max_pressure`, the
 //! sample rate), `ClearFaults` (a board that stayed powered while the link was down has
 //! tripped its watchdog), then the current set-points. On a reconnection the driver first asks
 //! `GetStatus`: a board that kept the configuration this driver gave it (no reset, so
@@ -15,13 +18,15 @@
 //! without an Ack, no frame from the board for 250 ms, or the board reporting `UNCONFIGURED`
 //! (it reset); the driver then re-opens the same transport every 200 ms.
 
+use crate::capabilities::{Capabilities, CapabilityError};
 use crate::error::{DriverError, LinkError};
 use crate::link::{Link, LinkStats, Transport};
 use crate::rig::DriverRig;
 use crate::stats::{DriverStats, LatencyHistogram};
 use softworm_firmware_proto::{
-    ACK_RETRIES, ACK_TIMEOUT_MS, AckStatus, ChannelMode, ClearFaults, Configure, GetStatus,
-    GetVersion, HEARTBEAT_PERIOD_MS, Heartbeat, MAX_SAMPLE_RATE_HZ, Message,
+    ACK_RETRIES, ACK_TIMEOUT_MS, AckStatus, BoardCapabilities, ChannelCapabilities, ChannelMode,
+    ClearFaults, Configure, GetCapabilities, GetStatus, GetVersion, HEARTBEAT_PERIOD_MS,
+    Heartbeat, MAX_SAMPLE_RATE_HZ, Message,
     PROTOCOL_VERSION_MAJOR, Pressure, Sample as WireSample, SetPressure, SetPressures, StatusFlags,
     VENT_ALL, Vent, WATCHDOG_TIMEOUT_MS,
 };
@@ -210,6 +215,10 @@ pub(crate) struct Shared {
     pub(crate) samples: watch::Sender<Option<Sample>>,
     pub(crate) command: watch::Sender<Command>,
     stats: Mutex<StatsAcc>,
+    /// What the board of the current (or last) connection reported (1.1 boards only).
+    capabilities: Mutex<Option<Capabilities>>,
+    /// Why the driver refused the board for good.
+    refusal: Mutex<Option<CapabilityError>>,
 }
 
 impl Shared {
@@ -228,6 +237,24 @@ impl Shared {
 
     pub(crate) fn state(&self) -> ConnectionState {
         self.state.borrow().clone()
+    }
+
+    fn capabilities(&self) -> Option<Capabilities> {
+        self.capabilities
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
+    }
+
+    fn set_capabilities(&self, caps: Option<Capabilities>) {
+        *self.capabilities.lock().unwrap_or_else(|p| p.into_inner()) = caps;
+    }
+
+    fn refusal(&self) -> Option<CapabilityError> {
+        self.refusal
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
     }
 }
 
@@ -266,6 +293,8 @@ impl BoardDriver {
             samples: watch::Sender::new(None),
             command: watch::Sender::new(Command::VENT_ALL),
             stats: Mutex::new(StatsAcc::default()),
+            capabilities: Mutex::new(None),
+            refusal: Mutex::new(None),
         });
         let (shutdown, shutdown_rx) = watch::channel(false);
         let task = handle.spawn(run(Arc::new(transport), shared.clone(), shutdown_rx));
@@ -291,6 +320,19 @@ impl BoardDriver {
         self.shared.stats()
     }
 
+    /// What the board reported in answer to `GetCapabilities` (protocol 1.1), from the
+    /// current or last connection; `None` before the first handshake and for a 1.0 board
+    /// (which cannot say: its limits are met as `over_limit` Acks).
+    pub fn capabilities(&self) -> Option<Capabilities> {
+        self.shared.capabilities()
+    }
+
+    /// Why the driver refused the board for good, if it did (a configuration beyond the
+    /// board's capabilities).
+    pub fn refusal(&self) -> Option<CapabilityError> {
+        self.shared.refusal()
+    }
+
     /// Waits until the board is connected, at most `timeout`.
     pub async fn wait_connected(&self, timeout: Duration) -> Result<(), DriverError> {
         let mut rx = self.shared.state.subscribe();
@@ -299,7 +341,10 @@ impl BoardDriver {
                 match &*rx.borrow_and_update() {
                     ConnectionState::Connected => return Ok(()),
                     ConnectionState::Stopped { reason } => {
-                        return Err(DriverError::Failed(reason.clone()));
+                        return Err(match self.shared.refusal() {
+                            Some(e) => DriverError::Refused(e),
+                            None => DriverError::Failed(reason.clone()),
+                        });
                     }
                     _ => {}
                 }
@@ -395,6 +440,12 @@ async fn run(
                 }
                 match end {
                     End::Shutdown => break "shut down".to_owned(),
+                    End::Refused(e) => {
+                        let reason = e.to_string();
+                        tracing::error!(link = %desc, "{reason}; the board is left vented");
+                        *shared.refusal.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+                        break reason;
+                    }
                     End::Lost(reason) => {
                         tracing::warn!(link = %desc, "connection lost: {reason}");
                         shared
@@ -575,6 +626,8 @@ impl Wire {
 enum End {
     Shutdown,
     Lost(String),
+    /// The board cannot do what the configuration asks: stop for good.
+    Refused(CapabilityError),
 }
 
 enum Wake {
@@ -602,6 +655,9 @@ struct Session<'a> {
     last_ack: Instant,
     last_rx: Instant,
     version: Option<softworm_firmware_proto::Version>,
+    /// The capability messages received in this session.
+    caps_board: Option<BoardCapabilities>,
+    caps_channels: Vec<ChannelCapabilities>,
     /// The board's latest `Status` flags in this session.
     status: Option<StatusFlags>,
     /// The command state the board has acknowledged.
@@ -640,6 +696,8 @@ impl<'a> Session<'a> {
             last_ack: Instant::now(),
             last_rx: now,
             version: None,
+            caps_board: None,
+            caps_channels: Vec::new(),
             status: None,
             applied: None,
             inflight: None,
@@ -801,16 +859,13 @@ impl<'a> Session<'a> {
                 v.protocol_major, v.protocol_minor
             )));
         }
+        self.shared.acc().stats.board_protocol = Some((v.protocol_major, v.protocol_minor));
         let channels = self.shared.config.channels.clone();
-        for (i, c) in channels.iter().enumerate() {
-            if c.board_channel >= v.channels {
-                return Err(End::Lost(format!(
-                    "logical channel {i} is mapped to board channel {}, but the board has {} \
-                     channels: fix DriverConfig::channels",
-                    c.board_channel, v.channels
-                )));
-            }
-        }
+        self.shared
+            .config
+            .check_channel_count(v.channels)
+            .map_err(End::Refused)?;
+        self.negotiate(v).await?;
         if self.reconnecting && self.board_kept_its_configuration().await? {
             tracing::info!("board kept its configuration: resuming without Configure");
             self.shared.acc().stats.resumes += 1;
@@ -823,6 +878,76 @@ impl<'a> Session<'a> {
             .await?;
         if !status.is_ok() {
             tracing::warn!("board answered ClearFaults with {status:?}");
+        }
+        Ok(())
+    }
+
+    /// On a 1.1 board: reads the capabilities, refuses a configuration beyond them and, on a
+    /// CAN link to a board with the check, switches the link to the checked form (the next
+    /// host frame, checked, switches the board). On a 1.0 board: nothing to read, and a
+    /// warning when the link is SLCAN (no check at all on the ASCII side).
+    async fn negotiate(&mut self, v: softworm_firmware_proto::Version) -> Result<(), End> {
+        self.link.set_can_check(false);
+        self.shared.acc().stats.can_check = false;
+        if v.protocol_minor < 1 {
+            self.shared.set_capabilities(None);
+            if self.link.unprotected_without_check() {
+                tracing::warn!(
+                    link = %self.link.describe(),
+                    "the board speaks protocol 1.{}: no CAN check, so SLCAN is unprotected \
+                     (a corrupted hex digit becomes a wrong set-point or reading); update the \
+                     firmware to 1.1",
+                    v.protocol_minor
+                );
+            }
+            return Ok(());
+        }
+        let cfg = &self.shared.config;
+        let seq = self.next_seq();
+        self.caps_board = None;
+        self.caps_channels.clear();
+        let status = self
+            .transact(Message::GetCapabilities(GetCapabilities { seq }))
+            .await?;
+        if !status.is_ok() {
+            return Err(End::Lost(format!(
+                "board (protocol 1.{}) answered GetCapabilities with {status:?}",
+                v.protocol_minor
+            )));
+        }
+        let deadline = Instant::now() + cfg.ack_timeout * (u32::from(cfg.ack_retries) + 1);
+        let complete = |s: &Self| {
+            s.caps_board.is_some_and(|b| b.seq == seq)
+                && s.caps_channels.iter().filter(|c| c.seq == seq).count()
+                    >= usize::from(v.channels)
+        };
+        while !complete(self) {
+            if Instant::now() >= deadline {
+                return Err(End::Lost(
+                    "board acknowledged GetCapabilities but its answer did not arrive".into(),
+                ));
+            }
+            tokio::select! {
+                r = self.step() => { r?; }
+                _ = tokio::time::sleep_until(deadline) => {}
+            }
+        }
+        let board = self.caps_board.expect("checked above");
+        let chans: Vec<_> = self
+            .caps_channels
+            .iter()
+            .filter(|c| c.seq == seq)
+            .copied()
+            .collect();
+        let caps = Capabilities::from_messages(&board, &chans);
+        self.shared.set_capabilities(Some(caps.clone()));
+        self.shared
+            .config
+            .check_capabilities(&caps)
+            .map_err(End::Refused)?;
+        if caps.can_check && self.link.set_can_check(true) {
+            self.shared.acc().stats.can_check = true;
+            tracing::debug!(link = %self.link.describe(), "checked CAN form on");
         }
         Ok(())
     }
@@ -1066,6 +1191,15 @@ impl<'a> Session<'a> {
             }
             Message::Version(v) => {
                 self.version = Some(v);
+                Ok(None)
+            }
+            Message::BoardCapabilities(b) => {
+                self.caps_board = Some(b);
+                Ok(None)
+            }
+            Message::ChannelCapabilities(c) => {
+                self.caps_channels.retain(|x| x.channel != c.channel);
+                self.caps_channels.push(c);
                 Ok(None)
             }
             Message::Status(s) => {

@@ -85,4 +85,8 @@ pub enum DriverError {
     /// The driver gave up for good.
     #[error("the driver stopped: {0}")]
     Failed(String),
+    /// The board cannot do what the configuration asks (the driver stopped and left the
+    /// board vented).
+    #[error("the board cannot do what the configuration asks: {0}")]
+    Refused(crate::CapabilityError),
 }

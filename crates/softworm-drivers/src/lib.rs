@@ -27,6 +27,7 @@
 //! ```
 
 mod can;
+mod capabilities;
 pub mod conformance;
 mod driver;
 mod error;
@@ -37,6 +38,7 @@ pub mod slcan;
 mod stats;
 
 pub use can::{SlcanTransport, SocketCanTransport};
+pub use capabilities::{Capabilities, CapabilityError, ChannelCapability};
 pub use driver::{BOARD_CHANNELS, BoardDriver, ChannelConfig, ConnectionState, DriverConfig};
 pub use error::{DriverError, LinkError};
 pub use link::{Link, LinkKind, LinkStats, Transport, recv};

@@ -57,6 +57,10 @@ pub struct LinkStats {
     pub bad_length: u64,
     /// Frames with a field out of range.
     pub bad_value: u64,
+    /// CAN frames (or assembled samples) dropped for a bad check byte (checked form, 1.1).
+    pub check_errors: u64,
+    /// CAN frames dropped for coming in the plain form after the check was negotiated.
+    pub unchecked: u64,
     /// CAN samples abandoned because a part was missing.
     pub incomplete_samples: u64,
     /// Frames ignored: host messages (an echo), other nodes' CAN traffic, extended or remote
@@ -77,13 +81,21 @@ impl LinkStats {
         self.unknown_type += other.unknown_type;
         self.bad_length += other.bad_length;
         self.bad_value += other.bad_value;
+        self.check_errors += other.check_errors;
+        self.unchecked += other.unchecked;
         self.incomplete_samples += other.incomplete_samples;
         self.ignored += other.ignored;
     }
 
     /// Every frame that was dropped because it did not decode.
     pub fn decode_errors(&self) -> u64 {
-        self.crc_errors + self.framing_errors + self.unknown_type + self.bad_length + self.bad_value
+        self.crc_errors
+            + self.framing_errors
+            + self.unknown_type
+            + self.bad_length
+            + self.bad_value
+            + self.check_errors
+            + self.unchecked
     }
 
     /// Counts one decode error under its kind.
@@ -98,6 +110,8 @@ impl LinkStats {
             DecodeError::UnknownType { .. } => self.unknown_type += 1,
             DecodeError::BadLength { .. } => self.bad_length += 1,
             DecodeError::BadValue { .. } => self.bad_value += 1,
+            DecodeError::CanCheck { .. } => self.check_errors += 1,
+            DecodeError::Unchecked { .. } => self.unchecked += 1,
         }
     }
 }
@@ -119,6 +133,18 @@ pub trait Link: Send {
     fn poll_recv(&mut self, cx: &mut Context<'_>) -> Poll<Result<Message, LinkError>>;
     /// The link's counters so far.
     fn stats(&self) -> LinkStats;
+    /// Switches the checked CAN form (protocol 1.1, README section 5.7) on or off: when on,
+    /// every frame is sent checked and only checked frames are accepted. Returns whether the
+    /// link has such a form (serial links do not: their frames carry a CRC-16 already).
+    fn set_can_check(&mut self, on: bool) -> bool {
+        let _ = on;
+        false
+    }
+    /// Whether the link carries CAN frames over a path without a check of its own (SLCAN:
+    /// ASCII on a serial port), so that only the protocol's CAN check protects them.
+    fn unprotected_without_check(&self) -> bool {
+        false
+    }
 }
 
 /// Waits for the next message from `link`.
@@ -163,6 +189,9 @@ pub(crate) struct ThreadedLink {
     stats: Arc<Mutex<LinkStats>>,
     stop: Arc<AtomicBool>,
     dead: bool,
+    /// Shared with the halves: the checked CAN form is on (`None`: not a CAN link).
+    can_check: Option<Arc<AtomicBool>>,
+    unprotected: bool,
 }
 
 impl ThreadedLink {
@@ -172,6 +201,7 @@ impl ThreadedLink {
         kind: LinkKind,
         mut rx_half: impl RxHalf,
         mut tx_half: impl TxHalf,
+        can_check: Option<Arc<AtomicBool>>,
     ) -> Result<ThreadedLink, LinkError> {
         let stats = Arc::new(Mutex::new(LinkStats::default()));
         let stop = Arc::new(AtomicBool::new(false));
@@ -228,7 +258,15 @@ impl ThreadedLink {
             stats,
             stop,
             dead: false,
+            can_check,
+            unprotected: false,
         })
+    }
+
+    /// Marks the link as SLCAN-like (see [`Link::unprotected_without_check`]).
+    pub(crate) fn unprotected(mut self) -> ThreadedLink {
+        self.unprotected = true;
+        self
     }
 }
 
@@ -283,6 +321,20 @@ impl Link for ThreadedLink {
 
     fn stats(&self) -> LinkStats {
         *self.stats.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn set_can_check(&mut self, on: bool) -> bool {
+        match &self.can_check {
+            Some(flag) => {
+                flag.store(on, Ordering::SeqCst);
+                true
+            }
+            None => false,
+        }
+    }
+
+    fn unprotected_without_check(&self) -> bool {
+        self.unprotected
     }
 }
 

@@ -106,6 +106,7 @@ impl Transport for SerialTransport {
                 port: writer,
                 device,
             },
+            None,
         )?;
         Ok(Box::new(link))
     }

@@ -149,6 +149,10 @@ pub struct DriverStats {
     pub board_status: Option<StatusFlags>,
     /// The board's firmware version `(major, minor, patch)` and channel count from `Version`.
     pub board_version: Option<(u8, u8, u8, u8)>,
+    /// The board's protocol version `(major, minor)` from `Version`.
+    pub board_protocol: Option<(u8, u8)>,
+    /// Whether the current (or last) connection uses the checked CAN form (1.1).
+    pub can_check: bool,
 }
 
 #[cfg(test)]

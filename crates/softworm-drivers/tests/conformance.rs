@@ -102,7 +102,7 @@ fn socketcan_absence_is_reported_as_unsupported() {
 mod support_vcan {
     //! The VirtualBoard on a SocketCAN bus (only used where vcan0 exists).
     use socketcan::{CanSocket, EmbeddedFrame, Socket, StandardId};
-    use softworm_firmware_proto::{CanFrame, NodeId, encode_can};
+    use softworm_firmware_proto::{CanFrame, NodeId};
     use softworm_rig::{BoardConfig, RigFaults, VirtualBoard};
     use std::sync::Arc;
     use std::sync::atomic::{AtomicBool, Ordering};
@@ -138,7 +138,7 @@ mod support_vcan {
                 }
                 out.extend(board.tick(now));
                 for m in out {
-                    if let Ok(frames) = encode_can(&m, node) {
+                    if let Ok(frames) = board.encode_can_out(&m) {
                         for f in frames.as_slice() {
                             let frame = socketcan::CanDataFrame::new(
                                 StandardId::new(f.id).unwrap(),

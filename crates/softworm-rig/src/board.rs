@@ -2,11 +2,12 @@
 
 use crate::faults::RigFaults;
 use softworm_firmware_proto::{
-    Ack, AckStatus, CHANNELS, CanDecoded, CanFrame, ChannelMode, Configure, DecodeError, Direction,
-    Message, MsgType, NodeId, OVER_PRESSURE_TRIP_MS, OVER_PRESSURE_TRIP_PERCENT,
-    PROTOCOL_VERSION_MAJOR, PROTOCOL_VERSION_MINOR, Pressure, STATUS_PERIOD_MS, Sample,
+    Ack, AckStatus, BoardCapabilities, BoardFeatures, CHANNELS, CanDecoded, CanForm, CanFrame,
+    CanFrames, ChannelCapabilities, ChannelMode, ChannelModes, Configure, DecodeError, Direction,
+    EncodeError, Message, MsgType, NodeId, OVER_PRESSURE_TRIP_MS, OVER_PRESSURE_TRIP_PERCENT,
+    PROTOCOL_VERSION_MAJOR, PROTOCOL_VERSION_MINOR, Pressure, RESET_KEY, STATUS_PERIOD_MS, Sample,
     SampleFlags, SetValves, Status, StatusFlags, VENT_ALL, Version, WATCHDOG_TIMEOUT_MS,
-    decode_can,
+    decode_can, decode_can_any, encode_can, encode_can_checked,
 };
 use softworm_hal::{Command, MAX_CHANNELS, PressureRig};
 use softworm_plant::{Plant, PlantConfig, PlantError, ValveConfig};
@@ -35,18 +36,53 @@ pub struct BoardConfig {
     pub max_sample_rate_hz: u16,
     /// Supply readings below this (Pa, gauge) set `SUPPLY_LOW`.
     pub supply_low_pa: f64,
+    /// Per-channel hardware limits that override [`BoardConfig::hardware_limit`] (`None`:
+    /// the board-wide limit).
+    pub channel_limits: [Option<Pressure>; CHANNELS],
+    /// The protocol minor version the board implements: 1 (this crate's, the default) or 0
+    /// to emulate a 1.0 board (no capabilities, no Reset, no CAN check, the 1.0 clearing
+    /// rule), so that hosts can be tested against both.
+    pub protocol_minor: u8,
 }
 
 impl Default for BoardConfig {
-    /// Node 0, firmware 0.1.0, 300 kPa hardware limit, 1000 Hz, supply low below 50 kPa.
+    /// Node 0, firmware 0.2.0, protocol 1.1, 300 kPa hardware limit on every channel, 1000 Hz,
+    /// supply low below 50 kPa.
     fn default() -> Self {
         BoardConfig {
             node: NodeId::from_low_bits(0),
-            firmware: [0, 1, 0],
+            firmware: [0, 2, 0],
             hardware_limit: Pressure::from_pa(300_000),
             max_sample_rate_hz: 1000,
             supply_low_pa: 50e3,
+            channel_limits: [None; CHANNELS],
+            protocol_minor: PROTOCOL_VERSION_MINOR,
         }
+    }
+}
+
+impl BoardConfig {
+    /// This configuration as a protocol 1.0 board (firmware 0.1.0, as the 1.0 rig was).
+    pub fn protocol_1_0(self) -> BoardConfig {
+        BoardConfig {
+            protocol_minor: 0,
+            firmware: [0, 1, 0],
+            ..self
+        }
+    }
+
+    /// The hardware pressure limit of `channel`.
+    pub fn channel_limit(&self, channel: usize) -> Pressure {
+        self.channel_limits
+            .get(channel)
+            .copied()
+            .flatten()
+            .unwrap_or(self.hardware_limit)
+    }
+
+    /// Whether the board implements protocol 1.1 (capabilities, Reset, the CAN check).
+    pub fn is_1_1(&self) -> bool {
+        self.protocol_minor >= 1
     }
 }
 
@@ -115,6 +151,9 @@ pub struct VirtualBoard {
     vented_at_s: Option<f64>,
     over_pressure_at_s: Option<f64>,
     command: Command,
+    /// The checked CAN form is in use (README section 5.7): set by a valid checked host
+    /// frame, cleared by a plain `GetVersion`.
+    can_checked: bool,
 }
 
 impl VirtualBoard {
@@ -158,6 +197,7 @@ impl VirtualBoard {
             vented_at_s: None,
             over_pressure_at_s: None,
             command: Command::VENT_ALL,
+            can_checked: false,
         };
         board.poll_plant();
         Ok(board)
@@ -190,11 +230,56 @@ impl VirtualBoard {
         Version {
             seq,
             protocol_major: PROTOCOL_VERSION_MAJOR,
-            protocol_minor: PROTOCOL_VERSION_MINOR,
+            protocol_minor: self.cfg.protocol_minor,
             firmware_major: self.cfg.firmware[0],
             firmware_minor: self.cfg.firmware[1],
             firmware_patch: self.cfg.firmware[2],
             channels: self.channels as u8,
+        }
+    }
+
+    /// The capabilities the board reports to `GetCapabilities` with this seq (1.1): the
+    /// board message and one channel message per channel.
+    pub fn capabilities(&self, seq: u16) -> (BoardCapabilities, Vec<ChannelCapabilities>) {
+        let board = BoardCapabilities {
+            seq,
+            max_sample_rate_hz: self.cfg.max_sample_rate_hz.min(1000),
+            // The plant has no vacuum source.
+            vacuum_limit: Pressure::ZERO,
+            features: BoardFeatures::CAN_CHECK,
+        };
+        let channels = (0..self.channels)
+            .map(|c| ChannelCapabilities {
+                seq,
+                channel: c as u8,
+                modes: match self.hw_modes[c] {
+                    ChannelMode::Regulator => ChannelModes::REGULATOR,
+                    // The plant closes the loop on valve pairs, so they take set-points.
+                    ChannelMode::ValvePair => {
+                        ChannelModes::VALVE_PAIR.with(ChannelModes::CLOSED_LOOP)
+                    }
+                },
+                max_pressure: self.cfg.channel_limit(c),
+            })
+            .collect();
+        (board, channels)
+    }
+
+    /// Whether the board is using the checked CAN form (README section 5.7).
+    pub fn can_check_active(&self) -> bool {
+        self.can_checked
+    }
+
+    /// Encodes one board message for the CAN bus in the form in use: checked while
+    /// [`VirtualBoard::can_check_active`], except `Version`, which is always plain.
+    pub fn encode_can_out(&self, msg: &Message) -> Result<CanFrames, EncodeError> {
+        if self.can_checked {
+            match encode_can_checked(msg, self.cfg.node) {
+                Err(EncodeError::NoCheckedForm { .. }) => encode_can(msg, self.cfg.node),
+                r => r,
+            }
+        } else {
+            encode_can(msg, self.cfg.node)
         }
     }
 
@@ -321,6 +406,16 @@ impl VirtualBoard {
             self.count_dropped();
             return out;
         }
+        if !self.cfg.is_1_1() && msg.msg_type().since_1_1() {
+            // A 1.0 board does not know the type: a decode failure (section 6.2).
+            self.count_dropped();
+            out.push(Message::Ack(Ack {
+                seq: msg.seq(),
+                acked_type: msg.msg_type().code(),
+                status: AckStatus::BAD_MESSAGE,
+            }));
+            return out;
+        }
         let now = self.now_s;
         self.last_host_message_s = Some(now);
         let status = self.apply(now, msg);
@@ -332,6 +427,12 @@ impl VirtualBoard {
         match msg {
             Message::GetVersion(g) => out.push(Message::Version(self.version(g.seq))),
             Message::GetStatus(_) => self.send_status(&mut out),
+            Message::GetCapabilities(g) => {
+                let (board, channels) = self.capabilities(g.seq);
+                out.push(Message::BoardCapabilities(board));
+                out.extend(channels.into_iter().map(Message::ChannelCapabilities));
+            }
+            Message::Reset(_) if status.is_ok() => self.reset(&mut out),
             _ => {}
         }
         self.update_plant_command();
@@ -367,16 +468,39 @@ impl VirtualBoard {
     /// Handles one CAN frame from the bus (section 5.5): frames for other nodes and frames
     /// of board kinds are ignored without counting; the board's own frames are decoded and
     /// handled, or counted and answered `bad_message` / `bad_value` as the spec says.
+    ///
+    /// A 1.1 board takes either CAN form (section 5.7): a checked frame whose check fails is
+    /// dropped silently and counted; a valid checked frame turns the checked form on (the
+    /// replies and every later board frame are checked), a plain `GetVersion` turns it off,
+    /// and while it is on other plain frames are dropped silently and counted. A 1.0 board
+    /// decodes the 1.0 form only.
     pub fn handle_can_frame(&mut self, now_s: f64, frame: &CanFrame) -> Vec<Message> {
         let board_kind = MsgType::from_code(frame.kind())
             .is_some_and(|t| t.direction() == Direction::BoardToHost);
         if frame.node() != self.cfg.node || board_kind {
             return self.tick(now_s);
         }
-        match decode_can(frame) {
-            Ok((_, CanDecoded::Message(m))) => self.handle(now_s, &m),
+        let decoded = if self.cfg.is_1_1() {
+            decode_can_any(frame)
+        } else {
+            decode_can(frame).map(|(n, d)| (n, d, CanForm::Plain))
+        };
+        match decoded {
+            Ok((_, CanDecoded::Message(m), form)) => {
+                match form {
+                    CanForm::Checked => self.can_checked = true,
+                    _ if matches!(m, Message::GetVersion(_)) => self.can_checked = false,
+                    _ if self.can_checked => {
+                        let out = self.tick(now_s);
+                        self.count_dropped();
+                        return out;
+                    }
+                    _ => {}
+                }
+                self.handle(now_s, &m)
+            }
             // A sample part is a board kind, filtered above.
-            Ok((_, CanDecoded::SamplePart(_))) => self.tick(now_s),
+            Ok((_, CanDecoded::SamplePart(_), _)) => self.tick(now_s),
             Err(e) => self.handle_decode_error(now_s, &e),
         }
     }
@@ -570,7 +694,7 @@ impl VirtualBoard {
         if c.max_pressure.is_none() || c.max_pressure.raw() <= 0 {
             return AckStatus::BAD_VALUE;
         }
-        if c.max_pressure > self.cfg.hardware_limit {
+        if c.max_pressure > self.cfg.channel_limit(ch) {
             return AckStatus::OVER_LIMIT;
         }
         if c.sample_rate_hz > self.cfg.max_sample_rate_hz.min(1000) {
@@ -665,22 +789,69 @@ impl VirtualBoard {
             }
             Message::ClearFaults(_) => {
                 self.latched = StatusFlags(self.latched.0 & !StatusFlags::WATCHDOG_TRIPPED.0);
-                if self.latched.contains(StatusFlags::OVER_PRESSURE) && self.pressures_back() {
+                let back = if self.cfg.is_1_1() {
+                    self.pressures_back_1_1()
+                } else {
+                    self.pressures_back()
+                };
+                if self.latched.contains(StatusFlags::OVER_PRESSURE) && back {
                     self.latched = StatusFlags(self.latched.0 & !StatusFlags::OVER_PRESSURE.0);
                 }
                 self.watchdog_armed = self.configured_since_reset;
                 AckStatus::OK
             }
-            Message::Heartbeat(_) | Message::GetStatus(_) | Message::GetVersion(_) => AckStatus::OK,
+            Message::Heartbeat(_)
+            | Message::GetStatus(_)
+            | Message::GetVersion(_)
+            | Message::GetCapabilities(_) => AckStatus::OK,
+            Message::Reset(r) if r.key != RESET_KEY => AckStatus::BAD_VALUE,
+            // Applied after the Ack (section 6.10).
+            Message::Reset(_) => AckStatus::OK,
             // Board messages are filtered out before this.
-            Message::Sample(_) | Message::Ack(_) | Message::Status(_) | Message::Version(_) => {
-                AckStatus::BAD_MESSAGE
-            }
+            Message::Sample(_)
+            | Message::Ack(_)
+            | Message::Status(_)
+            | Message::Version(_)
+            | Message::BoardCapabilities(_)
+            | Message::ChannelCapabilities(_) => AckStatus::BAD_MESSAGE,
         }
     }
 
-    /// Whether every configured channel reads at or below its `max_pressure` (a channel
-    /// without a valid reading does not count as back).
+    /// `Reset` (1.1, section 6.10): the state after reset of section 6.1, then its Status.
+    /// The plant stays as it is (the board's reset does not empty the segments; venting
+    /// does), and so does the CAN form in use (it belongs to the link).
+    fn reset(&mut self, out: &mut Vec<Message>) {
+        self.ch = [ChannelState::RESET; CHANNELS];
+        self.configured_since_reset = false;
+        self.supply_closed = true;
+        self.watchdog_armed = false;
+        self.latched = StatusFlags(0);
+        self.rx_dropped = 0;
+        self.status_seq = 0;
+        self.sample_seq = 0;
+        self.sample_rate_hz = 0;
+        self.sample_index = 0;
+        self.last_host_message_s = None;
+        self.update_plant_command();
+        self.send_status(out);
+    }
+
+    /// The 1.1 clearing rule (section 6.8): every configured channel reads at or below its
+    /// `max_pressure`, or has no valid reading and is vented (its dump valve is open, so it
+    /// cannot build pressure); unconfigured channels do not count.
+    fn pressures_back_1_1(&self) -> bool {
+        (0..self.channels).all(|c| match self.ch[c].configured {
+            None => true,
+            Some((_, max)) => match self.latest.and_then(|s| s.pressure_pa[c]) {
+                Some(p) => max.to_pa_f64().is_some_and(|m| p <= m),
+                None => self.ch[c].vented,
+            },
+        })
+    }
+
+    /// The 1.0 clearing rule as the 1.0 rig implemented it: every configured channel reads at
+    /// or below its `max_pressure` (a channel without a valid reading does not count as back,
+    /// which is gap 1 of issue 7: such a board stays faulted until power-cycled).
     fn pressures_back(&self) -> bool {
         (0..self.channels).all(|c| match self.ch[c].configured {
             None => true,

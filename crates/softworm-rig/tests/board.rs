@@ -116,11 +116,11 @@ fn version_status_configure_round_trips_over_serial() {
     };
     assert_eq!(
         (v.seq, v.protocol_major, v.protocol_minor, v.channels),
-        (1, 1, 0, 4)
+        (1, 1, 1, 4)
     );
     assert_eq!(
         [v.firmware_major, v.firmware_minor, v.firmware_patch],
-        [0, 1, 0]
+        [0, 2, 0]
     );
     // Configure: Ack ok, then a Status because UNCONFIGURED went away.
     assert!(matches!(

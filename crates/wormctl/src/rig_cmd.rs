@@ -21,7 +21,7 @@ use clap::{Args, ValueEnum};
 use serialport::{SerialPort, TTYPort};
 use softworm_drivers::{LinkError, SocketCanTransport};
 use softworm_firmware_proto::{
-    CanFrame, Message, NodeId, SERIAL_FRAME_CAPACITY, SerialDecoder, encode_can, encode_serial,
+    CanFrame, Message, NodeId, SERIAL_FRAME_CAPACITY, SerialDecoder, encode_serial,
 };
 use softworm_rig::{BoardConfig, FaultInjector, RigFaults, VirtualBoard};
 use softworm_slcan::{Frame, Line, LineDecoder, encode};
@@ -48,6 +48,18 @@ pub enum Transport {
     Slcan,
     /// The CAN encoding on a SocketCAN interface (`--interface`, e.g. vcan0).
     Socketcan,
+}
+
+/// The protocol version the virtual board implements (`--protocol`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Protocol {
+    /// Protocol 1.0: no capabilities, no Reset, no CAN check (to test hosts against an old
+    /// board).
+    #[value(name = "1.0")]
+    V1_0,
+    /// Protocol 1.1 (the default).
+    #[value(name = "1.1")]
+    V1_1,
 }
 
 /// One `--fault` option.
@@ -83,6 +95,10 @@ pub struct RigArgs {
     /// is answered bad_value.
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u16).range(1..=1000))]
     rate_hz: u16,
+    /// The protocol version the board implements: 1.1, or 1.0 to emulate an old board (no
+    /// capabilities, no Reset, no CAN check).
+    #[arg(long, value_enum, default_value = "1.1")]
+    protocol: Protocol,
     /// CAN node id of the board (0..=15; used with --transport slcan and socketcan).
     #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u8).range(0..=15))]
     node: u8,
@@ -202,11 +218,14 @@ struct Stats {
 pub fn run(args: RigArgs) -> Result<()> {
     let faults = rig_faults(&args)?;
     let node = NodeId::new(args.node).ok_or_else(|| bad_input("--node must be 0..=15"))?;
-    let cfg = BoardConfig {
+    let mut cfg = BoardConfig {
         node,
         max_sample_rate_hz: args.rate_hz,
         ..BoardConfig::default()
     };
+    if args.protocol == Protocol::V1_0 {
+        cfg = cfg.protocol_1_0();
+    }
     if args.transport == Transport::Socketcan {
         if faults.corrupt_byte_prob > 0.0 {
             return Err(bad_input(
@@ -220,13 +239,17 @@ pub fn run(args: RigArgs) -> Result<()> {
             ));
         }
     }
-    if args.transport == Transport::Slcan && faults.corrupt_byte_prob > 0.0 {
-        // Serial frames carry a CRC; SLCAN lines carry none, so a flipped bit that leaves a
-        // valid hex digit reaches the other side as a wrong value (a set-point, a reading).
+    if args.transport == Transport::Slcan
+        && faults.corrupt_byte_prob > 0.0
+        && args.protocol == Protocol::V1_0
+    {
+        // Serial frames carry a CRC; SLCAN lines carry none, and a 1.0 board has no CAN
+        // check, so a flipped bit that leaves a valid hex digit reaches the other side as a
+        // wrong value (a set-point, a reading).
         eprintln!(
-            "warning: SLCAN has no checksum: corrupted bytes that stay valid hex arrive as \
-             wrong values on both sides; corrupt:P tests that exposure, not a link softworm \
-             can protect (a USB adapter's own CRC makes it rare in practice)"
+            "warning: SLCAN has no checksum and a 1.0 board no CAN check: corrupted bytes \
+             that stay valid hex arrive as wrong values on both sides; corrupt:P tests that \
+             exposure (with --protocol 1.1 a host that negotiates the check rejects them)"
         );
     }
     let board = VirtualBoard::paper_worm(cfg, &faults).context("cannot build the plant")?;
@@ -285,7 +308,6 @@ pub fn run(args: RigArgs) -> Result<()> {
         inject: faults.injector(),
         transport: args.transport,
         port,
-        node,
         serial: SerialDecoder::new(),
         slcan: LineDecoder::new(),
         can_open: false,
@@ -340,7 +362,6 @@ struct Server {
     inject: FaultInjector,
     transport: Transport,
     port: Port,
-    node: NodeId,
     serial: SerialDecoder,
     slcan: LineDecoder,
     /// SLCAN channel opened by `O` / `L`.
@@ -572,8 +593,8 @@ impl Server {
                 if !self.can_open {
                     return;
                 }
-                // Board messages all have a CAN encoding.
-                if let Ok(frames) = encode_can(msg, self.node) {
+                // Board messages all have a CAN encoding; the board picks the form.
+                if let Ok(frames) = self.board.encode_can_out(msg) {
                     for f in &frames {
                         let mut bytes = Vec::with_capacity(24);
                         encode(&Line::Frame(Frame::from_proto(f)), &mut bytes);
@@ -582,7 +603,7 @@ impl Server {
                 }
             }
             Transport::Socketcan => {
-                if let Ok(frames) = encode_can(msg, self.node) {
+                if let Ok(frames) = self.board.encode_can_out(msg) {
                     for f in &frames {
                         self.write_can(f);
                     }

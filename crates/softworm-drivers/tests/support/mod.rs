@@ -7,7 +7,7 @@ use serialport::{SerialPort, TTYPort};
 use softworm_drivers::conformance::{LimitPolicy, RigHarness};
 use softworm_drivers::slcan;
 use softworm_firmware_proto::{
-    Message, NodeId, SERIAL_FRAME_CAPACITY, SerialDecoder, StatusFlags, encode_can, encode_serial,
+    Message, NodeId, Pressure, SERIAL_FRAME_CAPACITY, SerialDecoder, StatusFlags, encode_serial,
 };
 use softworm_hal::PressureRig;
 use softworm_plant::{Plant, PlantConfig};
@@ -68,6 +68,30 @@ pub struct Counters {
     pub freeze_until: Mutex<Option<Instant>>,
     pub mute_until: Mutex<Option<Instant>>,
     pub last_setpoints: Mutex<Vec<Message>>,
+    /// Every distinct set-point the board applied to the plant (Pa, per board channel;
+    /// `None` = vented), in order.
+    pub applied: Mutex<Vec<[Option<f64>; 4]>>,
+    /// Every sample the board sent: board time (µs) -> channel pressures.
+    pub sent_samples: Mutex<std::collections::HashMap<u32, [Pressure; 4]>>,
+    /// Bytes the corrupt fault changed (both directions).
+    pub corrupted_bytes: AtomicU32,
+}
+
+/// What the board behind the pty is.
+#[derive(Clone, Debug)]
+pub struct BoardOptions {
+    pub cfg: BoardConfig,
+    /// The rig's faults (`corrupt_byte_prob` is applied to the bytes in both directions).
+    pub faults: RigFaults,
+}
+
+impl Default for BoardOptions {
+    fn default() -> Self {
+        BoardOptions {
+            cfg: BoardConfig::default(),
+            faults: RigFaults::default(),
+        }
+    }
 }
 
 /// A VirtualBoard on the master side of a pty; the host opens `link` (a symlink to the
@@ -81,6 +105,10 @@ pub struct PtyBoard {
 
 impl PtyBoard {
     pub fn start(link: &Path, wire: Wire) -> PtyBoard {
+        PtyBoard::start_with(link, wire, BoardOptions::default())
+    }
+
+    pub fn start_with(link: &Path, wire: Wire, opts: BoardOptions) -> PtyBoard {
         let (master, slave) = TTYPort::pair().expect("pty pair");
         let slave_name = slave.name().expect("pty slave has a name");
         // The host opens the slave by path; keeping our own handle would keep the tty's
@@ -95,7 +123,7 @@ impl PtyBoard {
         let thread = {
             let counters = counters.clone();
             let stop = stop.clone();
-            std::thread::spawn(move || serve(master, wire, &counters, &stop))
+            std::thread::spawn(move || serve(master, wire, opts, &counters, &stop))
         };
         PtyBoard {
             link: link.to_owned(),
@@ -130,16 +158,20 @@ impl Drop for PtyBoard {
     }
 }
 
-fn serve(mut master: TTYPort, wire: Wire, counters: &Counters, stop: &AtomicBool) {
+fn serve(
+    mut master: TTYPort,
+    wire: Wire,
+    opts: BoardOptions,
+    counters: &Counters,
+    stop: &AtomicBool,
+) {
     let node = match wire {
         Wire::Slcan(n) => n,
         Wire::Serial => NodeId::from_low_bits(0),
     };
-    let cfg = BoardConfig {
-        node,
-        ..BoardConfig::default()
-    };
-    let mut board = VirtualBoard::paper_worm(cfg, &RigFaults::default()).expect("virtual board");
+    let cfg = BoardConfig { node, ..opts.cfg };
+    let mut inject = opts.faults.injector();
+    let mut board = VirtualBoard::paper_worm(cfg, &opts.faults).expect("virtual board");
     let _ = master.set_timeout(Duration::from_millis(1));
     let start = Instant::now();
     let mut decoder = SerialDecoder::new();
@@ -181,6 +213,10 @@ fn serve(mut master: TTYPort, wire: Wire, counters: &Counters, stop: &AtomicBool
                 0
             }
         };
+        let corrupted = inject.corrupt(&mut buf[..n]);
+        counters
+            .corrupted_bytes
+            .fetch_add(corrupted as u32, Ordering::SeqCst);
         let mut reply_raw = Vec::new();
         let mut incoming = Vec::new();
         match wire {
@@ -212,8 +248,8 @@ fn serve(mut master: TTYPort, wire: Wire, counters: &Counters, stop: &AtomicBool
                         }
                         Some(b't') if slcan_open => {
                             if let Some(f) = slcan::decode_frame(&line) {
-                                if let Ok((_, softworm_firmware_proto::CanDecoded::Message(m))) =
-                                    softworm_firmware_proto::decode_can(&f)
+                                if let Ok((_, softworm_firmware_proto::CanDecoded::Message(m), _)) =
+                                    softworm_firmware_proto::decode_can_any(&f)
                                 {
                                     incoming.push(m);
                                 }
@@ -245,6 +281,16 @@ fn serve(mut master: TTYPort, wire: Wire, counters: &Counters, stop: &AtomicBool
             }
         }
         msgs.extend(board.tick(now_s));
+        {
+            let cmd = board.plant_command();
+            let applied: [Option<f64>; 4] = std::array::from_fn(|c| {
+                (cmd.vent_mask & (1 << c) == 0).then_some(cmd.setpoint_pa[c])
+            });
+            let mut log = counters.applied.lock().unwrap();
+            if log.last() != Some(&applied) {
+                log.push(applied);
+            }
+        }
         out.clear();
         out.extend_from_slice(&reply_raw);
         for m in &msgs {
@@ -255,6 +301,13 @@ fn serve(mut master: TTYPort, wire: Wire, counters: &Counters, stop: &AtomicBool
                 }
                 tripped = t;
             }
+            if let Message::Sample(s) = m {
+                counters
+                    .sent_samples
+                    .lock()
+                    .unwrap()
+                    .insert(s.board_time_us, s.pressures);
+            }
             match wire {
                 Wire::Serial => {
                     let mut f = [0u8; SERIAL_FRAME_CAPACITY];
@@ -262,8 +315,8 @@ fn serve(mut master: TTYPort, wire: Wire, counters: &Counters, stop: &AtomicBool
                         out.extend_from_slice(&f[..k]);
                     }
                 }
-                Wire::Slcan(node) if slcan_open => {
-                    if let Ok(frames) = encode_can(m, node) {
+                Wire::Slcan(_) if slcan_open => {
+                    if let Ok(frames) = board.encode_can_out(m) {
                         for f in frames.as_slice() {
                             slcan::encode_frame(f, &mut out);
                         }
@@ -278,6 +331,10 @@ fn serve(mut master: TTYPort, wire: Wire, counters: &Counters, stop: &AtomicBool
             .unwrap()
             .is_some_and(|t| Instant::now() < t);
         if !out.is_empty() && !muted {
+            let corrupted = inject.corrupt(&mut out);
+            counters
+                .corrupted_bytes
+                .fetch_add(corrupted as u32, Ordering::SeqCst);
             let _ = master.write_all(&out);
         }
     }
