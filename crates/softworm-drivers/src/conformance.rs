@@ -24,7 +24,12 @@
 //! 8. `limit`: per [`RigHarness::limit_policy`]: [`LimitPolicy::Rejects`]: a set-point 10 kPa
 //!    above channel 0's limit is refused with [`RigError::Rejected`] and changes nothing, a
 //!    set-point at the limit is accepted; [`LimitPolicy::Clamps`]: an absurd set-point is
-//!    accepted and the reading never exceeds the ceiling (plus tolerance).
+//!    accepted and the reading never exceeds the ceiling (plus tolerance);
+//! 9. `readings_in_range` (protocol 1.1): where the rig reports its physical range
+//!    ([`RigHarness::pressure_range_pa`]: a 1.1 board's capabilities, the plant's supply),
+//!    every reading of a filling channel, watched for [`Config::stream_s`], lies within it
+//!    (plus the vented tolerance), and the rig's limits do not exceed it; skipped where the
+//!    rig reports no range (a 1.0 board).
 //!
 //! Every check ends by venting everything.
 
@@ -52,6 +57,11 @@ pub trait RigHarness {
     fn limit_policy(&self) -> LimitPolicy;
     /// The channel count the rig must report, if known.
     fn expected_channels(&self) -> Option<usize> {
+        None
+    }
+    /// The lowest and highest pressure (Pa) the rig can physically show on any channel, if
+    /// it reports them (a protocol 1.1 board's vacuum and hardware limits).
+    fn pressure_range_pa(&self) -> Option<(f64, f64)> {
         None
     }
 }
@@ -169,6 +179,8 @@ pub fn run(h: &mut dyn RigHarness, cfg: &Config) -> Report {
     record("vent_overrides_setpoint".into(), r, h);
     let r = check_limit(h, cfg);
     record("limit".into(), r, h);
+    let r = check_readings_in_range(h, cfg);
+    record("readings_in_range".into(), r, h);
     report
 }
 
@@ -318,6 +330,39 @@ fn check_sample_order(h: &mut dyn RigHarness, cfg: &Config) -> Check {
         samples[0].seq,
         samples[samples.len() - 1].seq
     ))
+}
+
+fn check_readings_in_range(h: &mut dyn RigHarness, cfg: &Config) -> Check {
+    let Some((lo, hi)) = h.pressure_range_pa() else {
+        return Ok("skipped: the rig reports no pressure range (a 1.0 board)".into());
+    };
+    if let LimitPolicy::Rejects(limits) = h.limit_policy()
+        && let Some((i, l)) = limits.iter().enumerate().find(|&(_, &l)| l > hi)
+    {
+        return Err(format!(
+            "channel {i}: limit {l} Pa above the rig's own range up to {hi} Pa"
+        ));
+    }
+    send(h, &one_channel(0, cfg.test_pressure_pa))?;
+    let samples = observe(h, cfg.stream_s, cfg.poll_period_s)?;
+    let tol = cfg.vented_tolerance_pa;
+    let mut n = 0;
+    for s in &samples {
+        for (c, p) in s.pressure_pa.iter().take(h.rig().channels()).enumerate() {
+            let Some(p) = *p else { continue };
+            n += 1;
+            if !(p.is_finite() && p >= lo - tol && p <= hi + tol) {
+                return Err(format!(
+                    "channel {c} read {p} Pa (seq {}), outside the rig's range {lo}..={hi} Pa",
+                    s.seq
+                ));
+            }
+        }
+    }
+    if n == 0 {
+        return Err(format!("no reading in {} s", cfg.stream_s));
+    }
+    Ok(format!("{n} readings within {lo}..={hi} Pa"))
 }
 
 fn check_poll_never_blocks(h: &mut dyn RigHarness) -> Check {
@@ -501,5 +546,15 @@ impl RigHarness for DriverHarness {
 
     fn expected_channels(&self) -> Option<usize> {
         Some(self.rig.limits_pa().len())
+    }
+
+    fn pressure_range_pa(&self) -> Option<(f64, f64)> {
+        let caps = self.rig.capabilities()?;
+        let hi = caps
+            .channels
+            .iter()
+            .map(|c| c.max_pressure_pa)
+            .fold(f64::NEG_INFINITY, f64::max);
+        Some((caps.vacuum_limit_pa, hi))
     }
 }

@@ -239,7 +239,7 @@ impl Shared {
         self.state.borrow().clone()
     }
 
-    fn capabilities(&self) -> Option<Capabilities> {
+    pub(crate) fn capabilities(&self) -> Option<Capabilities> {
         self.capabilities
             .lock()
             .unwrap_or_else(|p| p.into_inner())

@@ -24,6 +24,12 @@ pub struct DriverRig {
 }
 
 impl DriverRig {
+    /// What the board reported in answer to `GetCapabilities` (protocol 1.1), `None` for a
+    /// 1.0 board or before the first handshake.
+    pub fn capabilities(&self) -> Option<crate::Capabilities> {
+        self.shared.capabilities()
+    }
+
     pub(crate) fn new(shared: Arc<Shared>) -> DriverRig {
         let mut samples = shared.samples.subscribe();
         samples.mark_unchanged();

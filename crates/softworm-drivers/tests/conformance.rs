@@ -22,6 +22,12 @@ fn plant_passes_conformance() {
 }
 
 fn run_driver(transport: impl Transport, board: &PtyBoard) {
+    run_driver_on(transport, board, true)
+}
+
+/// Runs the suite through the driver; `board_1_1`: the 1.1 check `readings_in_range` must
+/// have run (not been skipped).
+fn run_driver_on(transport: impl Transport, board: &PtyBoard, board_1_1: bool) {
     let rt = runtime();
     let driver = BoardDriver::spawn_on(
         rt.handle(),
@@ -34,6 +40,16 @@ fn run_driver(transport: impl Transport, board: &PtyBoard) {
     let stats = driver.stats();
     eprintln!("{report}\n{stats:#?}");
     report.assert_passed();
+    let in_range = report
+        .checks
+        .iter()
+        .find(|c| c.name == "readings_in_range")
+        .expect("the 1.1 check runs");
+    let skipped = in_range
+        .outcome
+        .as_ref()
+        .is_ok_and(|d| d.starts_with("skipped"));
+    assert_eq!(skipped, !board_1_1, "{in_range:?}");
     assert_eq!(stats.disconnects, 0, "no disconnect expected");
     assert_eq!(
         board.count(|c| &c.watchdog_trips),
@@ -59,6 +75,18 @@ fn slcan_driver_passes_conformance() {
     let board = PtyBoard::start(&dir.path().join("board"), Wire::Slcan(node));
     run_driver(SlcanTransport::new(&board.link, node), &board);
     assert!(board.count(|c| &c.slcan_open) >= 1);
+}
+
+#[test]
+fn slcan_driver_passes_conformance_against_a_1_0_board() {
+    let dir = tempfile::tempdir().unwrap();
+    let node = NodeId::new(3).unwrap();
+    let opts = support::BoardOptions {
+        cfg: softworm_rig::BoardConfig::default().protocol_1_0(),
+        ..support::BoardOptions::default()
+    };
+    let board = PtyBoard::start_with(&dir.path().join("board"), Wire::Slcan(node), opts);
+    run_driver_on(SlcanTransport::new(&board.link, node), &board, false);
 }
 
 #[test]
@@ -194,6 +222,10 @@ impl conformance::RigHarness for BrokenRig {
     fn limit_policy(&self) -> conformance::LimitPolicy {
         conformance::LimitPolicy::Rejects(vec![100e3; 4])
     }
+    /// Claims a range its limits (and readings) exceed.
+    fn pressure_range_pa(&self) -> Option<(f64, f64)> {
+        Some((0.0, 40e3))
+    }
 }
 
 #[test]
@@ -215,4 +247,5 @@ fn suite_catches_a_broken_rig() {
     assert!(failed("poll_never_blocks"), "{report}");
     assert!(failed("vent_overrides_setpoint"), "{report}");
     assert!(failed("limit"), "{report}");
+    assert!(failed("readings_in_range"), "{report}");
 }

@@ -45,6 +45,10 @@ impl RigHarness for PlantHarness {
     fn expected_channels(&self) -> Option<usize> {
         Some(4)
     }
+    /// Gauge pressure from venting (0) up to the supply.
+    fn pressure_range_pa(&self) -> Option<(f64, f64)> {
+        Some((0.0, self.plant.config().supply_pa))
+    }
 }
 
 /// How the board is reached over the pty.
