@@ -84,7 +84,12 @@ fn walk(rig: &mut DriverRig, cycles: u32, limit: Duration) -> Controller {
     ctl
 }
 
-fn gait_through(transport: impl Transport, rig_proc: &mut Rig, cycles: u32, corrupted: bool) {
+fn gait_through(
+    transport: impl Transport,
+    rig_proc: &mut Rig,
+    cycles: u32,
+    corrupted: bool,
+) -> softworm_drivers::DriverStats {
     let sc = Scenario::paper_worm();
     let rt = runtime();
     let driver = BoardDriver::spawn_on(rt.handle(), transport, driver_config(&sc)).unwrap();
@@ -119,7 +124,7 @@ fn gait_through(transport: impl Transport, rig_proc: &mut Rig, cycles: u32, corr
     assert!(st.cycles >= cycles, "{} of {cycles} cycles", st.cycles);
     if corrupted {
         assert!(
-            stats.link.crc_errors + stats.link.framing_errors > 0,
+            stats.link.crc_errors + stats.link.framing_errors + stats.link.check_errors > 0,
             "corrupted frames must be rejected and counted"
         );
     } else {
@@ -132,6 +137,8 @@ fn gait_through(transport: impl Transport, rig_proc: &mut Rig, cycles: u32, corr
         rig_proc.child.try_wait().unwrap().is_none(),
         "the rig must still be running"
     );
+    rt.block_on(driver.shutdown());
+    stats
 }
 
 #[test]
@@ -154,7 +161,7 @@ fn the_gait_completes_over_serial_with_one_percent_corrupted_bytes() {
 
 /// On CAN a corrupted frame is discarded by every receiver's CRC check: the bus-level
 /// equivalent of corruption is a lost frame. (Corrupting the SLCAN ASCII between adapter
-/// and host is not covered: SLCAN has no integrity check of its own; see the README.)
+/// and host is the next test: SLCAN has no check of its own, protocol 1.1's CAN check is.)
 #[test]
 fn the_gait_completes_over_slcan_with_one_percent_lost_frames() {
     let _one = one_at_a_time();
@@ -172,6 +179,60 @@ fn the_gait_completes_over_slcan_with_one_percent_lost_frames() {
     ]);
     let node = softworm_firmware_proto::NodeId::new(0).unwrap();
     gait_through(SlcanTransport::new(&link, node), &mut rig, 1, false);
+}
+
+/// SLCAN hex corrupted in both directions (`--fault corrupt:P`): the driver negotiates the
+/// 1.1 CAN check with the rig, so corrupted lines are rejected and counted, and the gait
+/// completes. (`softworm-drivers/tests/protocol_1_1.rs` checks value by value that nothing
+/// wrong is applied or read, and that a 1.0 board lets it through.)
+#[test]
+fn the_gait_completes_over_slcan_with_corrupted_hex_and_the_can_check() {
+    let _one = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let link = link_in(dir.path());
+    let mut rig = Rig::start(&[
+        "--transport",
+        "slcan",
+        "--link",
+        &link,
+        "--fault",
+        "corrupt:0.003",
+        "--seed",
+        "5",
+    ]);
+    let node = softworm_firmware_proto::NodeId::new(0).unwrap();
+    let stats = gait_through(SlcanTransport::new(&link, node), &mut rig, 1, true);
+    assert!(stats.can_check, "the check must be negotiated");
+    assert_eq!(stats.board_protocol, Some((1, 1)));
+    assert!(stats.link.check_errors > 0, "{:#?}", stats.link);
+}
+
+/// `wormctl rig --protocol 1.0` plays a 1.0 board: the driver reads no capabilities, uses no
+/// check, and drives it as before.
+#[test]
+fn a_1_0_rig_is_driven_without_capabilities() {
+    let _one = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let link = link_in(dir.path());
+    let mut rig = Rig::start(&["--transport", "slcan", "--link", &link, "--protocol", "1.0"]);
+    let node = softworm_firmware_proto::NodeId::new(0).unwrap();
+    let sc = Scenario::paper_worm();
+    let rt = runtime();
+    let driver = BoardDriver::spawn_on(
+        rt.handle(),
+        SlcanTransport::new(&link, node),
+        driver_config(&sc),
+    )
+    .unwrap();
+    rt.block_on(driver.wait_connected(Duration::from_secs(10)))
+        .unwrap();
+    assert_eq!(driver.capabilities(), None);
+    let stats = driver.stats();
+    assert_eq!(stats.board_protocol, Some((1, 0)));
+    assert!(!stats.can_check);
+    assert_eq!(stats.rejections, 0, "{:?}", stats.last_rejection);
+    rt.block_on(driver.shutdown());
+    assert!(rig.child.try_wait().unwrap().is_none());
 }
 
 /// The same gait with the rig on a SocketCAN interface, where the kernel has vcan0
