@@ -101,6 +101,72 @@ proptest! {
         }
     }
 
+    /// The checked CAN form (1.1) decodes to the same message under every policy that
+    /// accepts it, and every frame but sample parts A and B is one byte longer than plain.
+    #[test]
+    fn can_checked_round_trip(msg in message(), node in node()) {
+        let frames = match encode_can_checked(&msg, node) {
+            Err(EncodeError::NotOnCan { .. }) => {
+                prop_assert!(matches!(msg, Message::SetPressures(_)));
+                return Ok(());
+            }
+            Err(EncodeError::NoCheckedForm { msg_type }) => {
+                let channel_too_big = matches!(msg, Message::Configure(c) if c.channel > 15);
+                prop_assert!(
+                    matches!(msg_type, MsgType::GetVersion | MsgType::Version) || channel_too_big
+                );
+                return Ok(());
+            }
+            other => other.unwrap(),
+        };
+        let plain = encode_can(&msg, node).unwrap();
+        prop_assert_eq!(frames.len(), plain.len());
+        for (i, (c, p)) in frames.as_slice().iter().zip(plain.as_slice()).enumerate() {
+            prop_assert!(c.len <= 8);
+            prop_assert_eq!(c.node(), node);
+            let part_ab = matches!(msg, Message::Sample(_)) && i < 2;
+            if part_ab {
+                prop_assert_eq!(c, p);
+            } else if !matches!(msg, Message::Configure(_)) {
+                prop_assert_eq!(c.len, p.len + 1);
+                prop_assert_eq!(&c.payload()[..usize::from(p.len)], p.payload());
+            }
+        }
+        for policy in [CheckPolicy::Either, CheckPolicy::Required] {
+            let mut decoder = CanDecoder::with_policy(policy);
+            let mut out = Vec::new();
+            for f in &frames {
+                if let Some(m) = decoder.push(f).unwrap() {
+                    out.push(m);
+                }
+            }
+            prop_assert_eq!(out, vec![(node, msg)]);
+        }
+        // The 1.0 decoder never takes a checked frame for a message.
+        let mut old = CanDecoder::new();
+        let taken = frames.as_slice().iter().filter(|f| matches!(old.push(f), Ok(Some(_)))).count();
+        prop_assert_eq!(taken, 0);
+    }
+
+    /// A checked frame with one flipped bit (identifier or data) is never accepted as a
+    /// message under `Required`.
+    #[test]
+    fn can_check_catches_single_bit_errors(msg in message(), node in node(), bit in any::<prop::sample::Index>(), which in any::<prop::sample::Index>()) {
+        let Ok(frames) = encode_can_checked(&msg, node) else { return Ok(()) };
+        let mut frames = frames.as_slice().to_vec();
+        let i = which.index(frames.len());
+        let bits = 11 + usize::from(frames[i].len) * 8;
+        let b = bit.index(bits);
+        if b < 11 {
+            frames[i].id ^= 1 << b;
+        } else {
+            frames[i].data[(b - 11) / 8] ^= 1 << ((b - 11) % 8);
+        }
+        let mut decoder = CanDecoder::with_policy(CheckPolicy::Required);
+        let got: Vec<_> = frames.iter().filter_map(|f| decoder.push(f).ok().flatten()).collect();
+        prop_assert!(got.is_empty(), "{:?}", got);
+    }
+
     /// The three parts of a sample assemble in any order.
     #[test]
     fn can_sample_parts_in_any_order(s in sample(), order in Just([0usize, 1, 2]).prop_shuffle()) {

@@ -40,7 +40,7 @@ pub fn sample() -> impl Strategy<Value = Sample> {
         })
 }
 
-/// Any message of protocol 1.0, every field over its whole range.
+/// Any message of protocol 1.1, every field over its whole range.
 pub fn message() -> impl Strategy<Value = Message> {
     let seq = any::<u16>;
     prop_oneof![
@@ -101,6 +101,26 @@ pub fn message() -> impl Strategy<Value = Message> {
             channels: v[5],
         }
         .into()),
+        seq().prop_map(|seq| GetCapabilities { seq }.into()),
+        (seq(), any::<u16>(), pressure(), any::<u8>()).prop_map(
+            |(seq, max_sample_rate_hz, vacuum_limit, features)| BoardCapabilities {
+                seq,
+                max_sample_rate_hz,
+                vacuum_limit,
+                features: BoardFeatures(features)
+            }
+            .into()
+        ),
+        (seq(), any::<u8>(), any::<u8>(), pressure()).prop_map(
+            |(seq, channel, modes, max_pressure)| ChannelCapabilities {
+                seq,
+                channel,
+                modes: ChannelModes(modes),
+                max_pressure
+            }
+            .into()
+        ),
+        (seq(), any::<u16>()).prop_map(|(seq, key)| Reset { seq, key }.into()),
     ]
 }
 
