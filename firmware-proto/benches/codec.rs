@@ -82,9 +82,33 @@ fn can(c: &mut Criterion) {
     g.finish();
 }
 
+/// The checked CAN form of protocol 1.1: what the CRC-8 costs on each side.
+fn can_checked(c: &mut Criterion) {
+    let node = NodeId::new(3).unwrap();
+    let mut g = c.benchmark_group("can_checked");
+    for (name, msg) in [("set_pressure", set_pressure()), ("sample", sample())] {
+        let frames = encode_can_checked(&msg, node).unwrap();
+        g.throughput(Throughput::Elements(frames.len() as u64));
+        g.bench_function(format!("encode/{name}"), |b| {
+            b.iter(|| encode_can_checked(black_box(&msg), node).unwrap())
+        });
+        g.bench_function(format!("decoder_required/{name}"), |b| {
+            let mut d = CanDecoder::with_policy(CheckPolicy::Required);
+            b.iter(|| {
+                let mut out = None;
+                for f in &frames {
+                    out = out.or(d.push(black_box(f)).unwrap());
+                }
+                out.unwrap()
+            })
+        });
+    }
+    g.finish();
+}
+
 #[allow(missing_docs)]
 mod group {
-    criterion::criterion_group!(codec, super::serial, super::can);
+    criterion::criterion_group!(codec, super::serial, super::can, super::can_checked);
 }
 use group::codec;
 criterion_main!(codec);
