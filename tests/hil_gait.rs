@@ -103,7 +103,7 @@ fn gait_through(
     let st = ctl.status();
     let stats = driver.stats();
     eprintln!(
-        "gait over {}: {} cycles, mode {:?}, fault {:?}; frames rx {}, crc errors {}, framing errors {}, retries {}, disconnects {}, samples lost {}, ack p50 {:?} p99 {:?}",
+        "gait over {}: {} cycles, mode {:?}, fault {:?}; frames rx {}, crc errors {}, framing errors {}, CAN check errors {}, retries {}, disconnects {}, samples lost {}, ack p50 {:?} p99 {:?}",
         rig_proc.device.display(),
         st.cycles,
         st.mode,
@@ -111,6 +111,7 @@ fn gait_through(
         stats.link.frames_received,
         stats.link.crc_errors,
         stats.link.framing_errors,
+        stats.link.check_errors,
         stats.retries,
         stats.disconnects,
         stats.samples_lost,

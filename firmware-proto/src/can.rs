@@ -418,9 +418,7 @@ pub fn decode_can_any(frame: &CanFrame) -> Result<(NodeId, CanDecoded, CanForm),
     }
     let plain_len = MsgType::from_code(kind).and_then(MsgType::can_len);
     match plain_len {
-        Some(n) if frame.len == n => {
-            decode_can(frame).map(|(node, d)| (node, d, CanForm::Plain))
-        }
+        Some(n) if frame.len == n => decode_can(frame).map(|(node, d)| (node, d, CanForm::Plain)),
         Some(n)
             if frame.len == n + 1
                 && kind != MsgType::GetVersion.code()
@@ -608,8 +606,6 @@ pub struct CanDecoder {
     policy: CheckPolicy,
     stats: CanDecoderStats,
 }
-
-
 
 impl CanDecoder {
     /// A decoder with nothing pending.

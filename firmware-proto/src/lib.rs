@@ -41,8 +41,8 @@ mod serial;
 mod types;
 
 pub use can::{
-    CAN_MAX_ID, CONFIGURE_CHECKED_KIND, CanDecoded, CanDecoder, CanDecoderStats, CanForm,
-    CanFrame, CanFrames, CheckPolicy, SampleAssembler, SamplePart, can_check, can_id, decode_can,
+    CAN_MAX_ID, CONFIGURE_CHECKED_KIND, CanDecoded, CanDecoder, CanDecoderStats, CanForm, CanFrame,
+    CanFrames, CheckPolicy, SampleAssembler, SamplePart, can_check, can_id, decode_can,
     decode_can_any, encode_can, encode_can_checked, encode_can_sample_part,
 };
 pub use cobs::{CobsError, cobs_decode, cobs_decode_in_place, cobs_encode, cobs_max_encoded_len};
@@ -62,8 +62,7 @@ pub use serial::{
     encode_serial, encode_serial_raw,
 };
 pub use types::{
-    AckStatus, BoardFeatures, ChannelMode, ChannelModes, NodeId, Pressure, SampleFlags,
-    StatusFlags,
+    AckStatus, BoardFeatures, ChannelMode, ChannelModes, NodeId, Pressure, SampleFlags, StatusFlags,
 };
 
 /// Major protocol version. A change here is incompatible: a host must not drive a board whose

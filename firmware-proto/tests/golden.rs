@@ -319,7 +319,10 @@ fn golden_bytes_decode_to_the_message() {
                     bad[i].data[(bit - 11) / 8] ^= 1 << ((bit - 11) % 8);
                 }
                 let mut can = CanDecoder::with_policy(CheckPolicy::Required);
-                let got: Vec<_> = bad.iter().filter_map(|f| can.push(f).ok().flatten()).collect();
+                let got: Vec<_> = bad
+                    .iter()
+                    .filter_map(|f| can.push(f).ok().flatten())
+                    .collect();
                 assert!(
                     got.is_empty(),
                     "{}: bit {bit} of frame {i} flipped still decodes: {got:?}",

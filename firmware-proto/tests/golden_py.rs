@@ -25,7 +25,11 @@ fn python_re_implementation_reproduces_every_vector() {
         }
     };
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let vectors = GOLDEN
         .lines()
         .filter(|l| !l.trim().is_empty() && !l.starts_with('#'))

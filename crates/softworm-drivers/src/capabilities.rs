@@ -274,7 +274,10 @@ mod tests {
         cfg.channels[0].board_channel = 3;
         assert!(matches!(
             cfg.check_capabilities(&caps()),
-            Err(CapabilityError::NotARegulator { board_channel: 3, .. })
+            Err(CapabilityError::NotARegulator {
+                board_channel: 3,
+                ..
+            })
         ));
         let mut small = caps();
         small.channels.truncate(2);

@@ -25,10 +25,9 @@ use crate::rig::DriverRig;
 use crate::stats::{DriverStats, LatencyHistogram};
 use softworm_firmware_proto::{
     ACK_RETRIES, ACK_TIMEOUT_MS, AckStatus, BoardCapabilities, ChannelCapabilities, ChannelMode,
-    ClearFaults, Configure, GetCapabilities, GetStatus, GetVersion, HEARTBEAT_PERIOD_MS,
-    Heartbeat, MAX_SAMPLE_RATE_HZ, Message,
-    PROTOCOL_VERSION_MAJOR, Pressure, Sample as WireSample, SetPressure, SetPressures, StatusFlags,
-    VENT_ALL, Vent, WATCHDOG_TIMEOUT_MS,
+    ClearFaults, Configure, GetCapabilities, GetStatus, GetVersion, HEARTBEAT_PERIOD_MS, Heartbeat,
+    MAX_SAMPLE_RATE_HZ, Message, PROTOCOL_VERSION_MAJOR, Pressure, Sample as WireSample,
+    SetPressure, SetPressures, StatusFlags, VENT_ALL, Vent, WATCHDOG_TIMEOUT_MS,
 };
 use softworm_hal::{Command, Sample};
 use std::collections::VecDeque;

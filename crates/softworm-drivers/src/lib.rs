@@ -6,7 +6,9 @@
 //! [`Link`] pair of traits; the [`BoardDriver`] (a tokio task: acks and retries, heartbeat,
 //! per-channel configuration and mapping, sample streaming, statistics, disconnect detection
 //! and automatic reconnection); [`DriverRig`], its [`softworm_hal::PressureRig`] adapter; and
-//! the [`conformance`] suite every `PressureRig` implementation must pass.
+//! the [`conformance`] suite every `PressureRig` implementation must pass; and protocol 1.1's
+//! host side: version negotiation, [`Capabilities`] and the refusal of a [`DriverConfig`]
+//! beyond them ([`CapabilityError`]), the checked CAN form on CAN links.
 //!
 //! **Must not contain**: gait or physics logic. The driver executes [`softworm_hal::Command`]s
 //! and reports [`softworm_hal::Sample`]s; what to command is the controller's business.

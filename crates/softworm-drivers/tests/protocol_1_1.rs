@@ -49,9 +49,15 @@ fn a_1_1_board_reports_capabilities_and_gets_the_check_on_can_only() {
         )
         .unwrap();
         rt.block_on(driver.wait_connected(LONG)).unwrap();
-        let caps = driver.capabilities().expect("a 1.1 board reports capabilities");
+        let caps = driver
+            .capabilities()
+            .expect("a 1.1 board reports capabilities");
         assert_eq!(caps.channels.len(), 4, "{wire:?}");
-        assert!(caps.channels.iter().all(|c| c.max_pressure_pa == 300e3 && c.regulator));
+        assert!(
+            caps.channels
+                .iter()
+                .all(|c| c.max_pressure_pa == 300e3 && c.regulator)
+        );
         assert_eq!((caps.max_sample_rate_hz, caps.vacuum_limit_pa), (1000, 0.0));
         assert!(caps.can_check);
         let stats = driver.stats();

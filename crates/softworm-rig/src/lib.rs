@@ -1,9 +1,11 @@
 //! The virtual rig: a simulated valve board that speaks the softworm board protocol, so that
 //! the host side (controller, HIL tests, `wormctl`) can be exercised without hardware.
 //!
-//! **Owns**: the board side of `firmware-proto/README.md` section 6 ([`VirtualBoard`]: Acks
-//! and their status codes, Configure, set-points, valves, vents, Status and Version, samples
-//! at the configured rate, the watchdog, the over-pressure rule), its mapping onto a
+//! **Owns**: the board side of `firmware-proto/README.md` section 6, protocol 1.1
+//! ([`VirtualBoard`]: Acks and their status codes, Configure, set-points, valves, vents, Status
+//! and Version, capabilities with its limits, Reset, the checked CAN form and its mode, samples
+//! at the configured rate, the watchdog, the over-pressure rule and the 1.1 clearing rule; and,
+//! with [`BoardConfig::protocol_1_0`], a 1.0 board for testing hosts against), its mapping onto a
 //! [`softworm_plant::Plant`] through [`softworm_hal::Command`], and fault injection
 //! ([`RigFaults`], [`FaultInjector`]).
 //!

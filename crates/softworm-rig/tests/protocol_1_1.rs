@@ -6,8 +6,7 @@ use softworm_firmware_proto::{
     Ack, AckStatus, BoardFeatures, CanDecoded, CanForm, CanFrame, ChannelMode, ChannelModes,
     ClearFaults, Configure, GetCapabilities, GetVersion, Heartbeat, Message, MsgType, NodeId,
     Pressure, RESET_KEY, Reset, SERIAL_FRAME_CAPACITY, SerialDecoder, SetPressure, Status,
-    StatusFlags, cobs_encode, crc16, decode_can_any, encode_can, encode_can_checked,
-    encode_serial,
+    StatusFlags, cobs_encode, crc16, decode_can_any, encode_can, encode_can_checked, encode_serial,
 };
 use softworm_rig::{BoardConfig, RigFaults, VirtualBoard};
 
@@ -54,7 +53,10 @@ fn statuses(out: &[Message]) -> Vec<Status> {
 fn ack_of(b: &mut VirtualBoard, t: f64, msg: &Message) -> AckStatus {
     let a = acks(&b.handle(t, msg));
     assert_eq!(a.len(), 1, "{msg:?}");
-    assert_eq!((a[0].seq, a[0].acked_type), (msg.seq(), msg.msg_type().code()));
+    assert_eq!(
+        (a[0].seq, a[0].acked_type),
+        (msg.seq(), msg.msg_type().code())
+    );
     a[0].status
 }
 
@@ -118,7 +120,10 @@ fn a_1_0_board_does_not_know_the_1_1_messages() {
         panic!("{out:?}")
     };
     assert_eq!((v.protocol_major, v.protocol_minor), (1, 0));
-    assert_eq!(ack_of(&mut b, 0.002, &configure(2, 0, 150_000, 0)), AckStatus::OK);
+    assert_eq!(
+        ack_of(&mut b, 0.002, &configure(2, 0, 150_000, 0)),
+        AckStatus::OK
+    );
     let fed = b.last_host_message_s();
     for (i, m) in [
         Message::GetCapabilities(GetCapabilities { seq: 3 }),
@@ -139,7 +144,9 @@ fn a_1_0_board_does_not_know_the_1_1_messages() {
     assert_eq!(b.last_host_message_s(), fed);
     assert!(!b.status_flags().contains(StatusFlags::UNCONFIGURED));
     // On CAN a checked frame is a wrong length to a 1.0 board.
-    let f = encode_can_checked(&hb(9), b.config().node).unwrap().as_slice()[0];
+    let f = encode_can_checked(&hb(9), b.config().node)
+        .unwrap()
+        .as_slice()[0];
     let a = acks(&b.handle_can_frame(0.02, &f));
     assert_eq!((a[0].seq, a[0].status), (9, AckStatus::BAD_MESSAGE));
     assert!(!b.can_check_active());
@@ -150,8 +157,14 @@ fn a_1_0_board_does_not_know_the_1_1_messages() {
 /// the board time of the trip and the trip's Status.
 fn trip_with_a_dead_sensor(b: &mut VirtualBoard) -> (f64, Status) {
     b.tick(0.0);
-    assert_eq!(ack_of(b, 0.0, &configure(1, 0, 120_000, 100)), AckStatus::OK);
-    assert_eq!(ack_of(b, 0.0, &configure(2, 1, 120_000, 100)), AckStatus::OK);
+    assert_eq!(
+        ack_of(b, 0.0, &configure(1, 0, 120_000, 100)),
+        AckStatus::OK
+    );
+    assert_eq!(
+        ack_of(b, 0.0, &configure(2, 1, 120_000, 100)),
+        AckStatus::OK
+    );
     assert_eq!(ack_of(b, 0.001, &set(3, 0, 110_000)), AckStatus::OK);
     let mut t: f64 = 0.001;
     let mut seq = 10;
@@ -205,7 +218,10 @@ fn gap1_a_dead_sensor_no_longer_blocks_clear_faults() {
     // configured: they do not count.
     ack_of(&mut b, t, &Message::ClearFaults(ClearFaults { seq: 900 }));
     assert!(!b.status_flags().contains(StatusFlags::OVER_PRESSURE));
-    assert_eq!(ack_of(&mut b, t + 0.01, &set(901, 0, 50_000)), AckStatus::OK);
+    assert_eq!(
+        ack_of(&mut b, t + 0.01, &set(901, 0, 50_000)),
+        AckStatus::OK
+    );
 }
 
 #[test]
@@ -218,7 +234,10 @@ fn gap1_a_1_0_board_stays_stuck_and_a_1_1_reset_is_the_way_out() {
     ack_of(&mut old, t, &Message::ClearFaults(ClearFaults { seq: 900 }));
     ack_of(&mut old, t, &configure(901, 0, 120_000, 100));
     assert!(old.status_flags().contains(StatusFlags::OVER_PRESSURE));
-    assert_eq!(ack_of(&mut old, t, &set(902, 0, 50_000)), AckStatus::FAULTED);
+    assert_eq!(
+        ack_of(&mut old, t, &set(902, 0, 50_000)),
+        AckStatus::FAULTED
+    );
 
     // A 1.1 board: a Reset with a wrong key does nothing; with the key, the state after
     // reset, and a Status saying so (seq 0).
@@ -273,7 +292,10 @@ fn raw_frame(content: &[u8]) -> Vec<u8> {
 fn gap2_configure_with_a_bad_channel_and_a_bad_mode_is_a_decode_failure() {
     let mut b = VirtualBoard::paper_worm(BoardConfig::default(), &RigFaults::default()).unwrap();
     b.tick(0.0);
-    assert_eq!(ack_of(&mut b, 0.0, &configure(1, 0, 150_000, 0)), AckStatus::OK);
+    assert_eq!(
+        ack_of(&mut b, 0.0, &configure(1, 0, 150_000, 0)),
+        AckStatus::OK
+    );
     let fed = b.last_host_message_s();
     // Channel 9, mode 7: the mode is checked at decoding, before the channel.
     let bytes = raw_frame(&[0x0B, 0x02, 0x00, 9, 7, 0x98, 0x3A, 0x64, 0x00]);
@@ -286,10 +308,17 @@ fn gap2_configure_with_a_bad_channel_and_a_bad_mode_is_a_decode_failure() {
         (2, 0x0B, AckStatus::BAD_VALUE)
     );
     assert_eq!(b.rx_dropped(), 1);
-    assert_eq!(b.last_host_message_s(), fed, "a decode failure does not feed the watchdog");
+    assert_eq!(
+        b.last_host_message_s(),
+        fed,
+        "a decode failure does not feed the watchdog"
+    );
     // The same on CAN, in both forms.
     let plain = CanFrame::new(0x0B0, &[3, 0, 9, 7, 0x98, 0x3A, 0x64, 0]).unwrap();
-    assert_eq!(acks(&b.handle_can_frame(0.1, &plain))[0].status, AckStatus::BAD_VALUE);
+    assert_eq!(
+        acks(&b.handle_can_frame(0.1, &plain))[0].status,
+        AckStatus::BAD_VALUE
+    );
     // A valid mode with channel 9 is decoded, and answered bad_channel (section 6.3).
     assert_eq!(
         ack_of(&mut b, 0.2, &configure(4, 9, 150_000, 0)),
@@ -374,7 +403,10 @@ fn can_check_mode_follows_the_host() {
     assert!(b.plant_command().vented(0), "nothing was applied");
     // A good checked set-point is applied.
     let good = checked(&set(5, 0, 50_000), node)[0];
-    assert_eq!(acks(&b.handle_can_frame(0.12, &good))[0].status, AckStatus::OK);
+    assert_eq!(
+        acks(&b.handle_can_frame(0.12, &good))[0].status,
+        AckStatus::OK
+    );
     assert_eq!(b.plant_command().setpoint_pa[0], 50_000.0);
     // A plain GetVersion (a new host, maybe 1.0) switches it back off.
     b.handle_can_frame(0.13, &gv.as_slice()[0]);

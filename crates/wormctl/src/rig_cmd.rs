@@ -7,7 +7,10 @@
 //! commands `S0`..`S8`, `O`, `L`, `C`, `V`, `N`, so a host opens it like a CANable). With
 //! `--transport socketcan --interface vcan0` it serves the CAN encoding on that interface
 //! instead and prints the interface name first; a kernel without SocketCAN makes that a
-//! clear error. The protocol logic is `softworm-rig`'s [`VirtualBoard`]; this module owns
+//! clear error. `--protocol 1.0` plays a 1.0 board (no capabilities, no Reset, no CAN check)
+//! so that hosts can be tested against both versions; on CAN the board's replies go out in the
+//! form the board has negotiated ([`VirtualBoard::encode_can_out`]). The protocol logic is
+//! `softworm-rig`'s [`VirtualBoard`]; this module owns
 //! only the port, the clock (seconds since start), the byte- and frame-level faults and the
 //! symlink.
 //!

@@ -82,20 +82,11 @@ pub struct Counters {
 }
 
 /// What the board behind the pty is.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct BoardOptions {
     pub cfg: BoardConfig,
     /// The rig's faults (`corrupt_byte_prob` is applied to the bytes in both directions).
     pub faults: RigFaults,
-}
-
-impl Default for BoardOptions {
-    fn default() -> Self {
-        BoardOptions {
-            cfg: BoardConfig::default(),
-            faults: RigFaults::default(),
-        }
-    }
 }
 
 /// A VirtualBoard on the master side of a pty; the host opens `link` (a symlink to the
