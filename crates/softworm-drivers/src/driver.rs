@@ -26,8 +26,9 @@ use crate::stats::{DriverStats, LatencyHistogram};
 use softworm_firmware_proto::{
     ACK_RETRIES, ACK_TIMEOUT_MS, AckStatus, BoardCapabilities, ChannelCapabilities, ChannelMode,
     ClearFaults, Configure, GetCapabilities, GetStatus, GetVersion, HEARTBEAT_PERIOD_MS, Heartbeat,
-    MAX_SAMPLE_RATE_HZ, Message, PROTOCOL_VERSION_MAJOR, Pressure, Sample as WireSample,
-    SetPressure, SetPressures, StatusFlags, VENT_ALL, Vent, WATCHDOG_TIMEOUT_MS,
+    MAX_SAMPLE_RATE_HZ, Message, PROTOCOL_VERSION_MAJOR, Pressure, RESET_KEY, Reset,
+    Sample as WireSample, SetPressure, SetPressures, StatusFlags, VENT_ALL, Vent,
+    WATCHDOG_TIMEOUT_MS,
 };
 use softworm_hal::{Command, Sample};
 use std::collections::VecDeque;
@@ -218,6 +219,8 @@ pub(crate) struct Shared {
     capabilities: Mutex<Option<Capabilities>>,
     /// Why the driver refused the board for good.
     refusal: Mutex<Option<CapabilityError>>,
+    /// Reset requests (a counter: each increment asks for one `Reset`).
+    reset: watch::Sender<u64>,
 }
 
 impl Shared {
@@ -294,6 +297,7 @@ impl BoardDriver {
             stats: Mutex::new(StatsAcc::default()),
             capabilities: Mutex::new(None),
             refusal: Mutex::new(None),
+            reset: watch::Sender::new(0),
         });
         let (shutdown, shutdown_rx) = watch::channel(false);
         let task = handle.spawn(run(Arc::new(transport), shared.clone(), shutdown_rx));
@@ -330,6 +334,31 @@ impl BoardDriver {
     /// board's capabilities).
     pub fn refusal(&self) -> Option<CapabilityError> {
         self.shared.refusal()
+    }
+
+    /// Asks the board for a protocol 1.1 `Reset`: the way out of a latched fault that
+    /// `ClearFaults` cannot clear (firmware-proto/README.md, sections 6.8 and 6.10). The board
+    /// vents everything and forgets its configuration; the driver sees it reset, reconnects,
+    /// configures it again and resends the current command, as after a board reboot (so the
+    /// caller should command what it wants first, e.g. vent all). Refused for a board that is
+    /// not connected or speaks 1.0 (which has no reset: power-cycle it).
+    pub fn reset_board(&self) -> Result<(), DriverError> {
+        if !self.shared.state().is_connected() {
+            return Err(DriverError::Failed(format!(
+                "cannot reset the board while {}",
+                self.shared.state()
+            )));
+        }
+        match self.shared.stats().board_protocol {
+            Some((1, minor)) if minor >= 1 => {
+                self.shared.reset.send_modify(|n| *n += 1);
+                Ok(())
+            }
+            other => Err(DriverError::Failed(format!(
+                "the board speaks protocol {}, which has no Reset: power-cycle it",
+                other.map_or("unknown".into(), |(a, b)| format!("{a}.{b}"))
+            ))),
+        }
     }
 
     /// Waits until the board is connected, at most `timeout`.
@@ -634,6 +663,7 @@ enum Wake {
     Rx(Result<Message, LinkError>),
     Timer,
     Command,
+    Reset,
 }
 
 struct Session<'a> {
@@ -641,6 +671,7 @@ struct Session<'a> {
     shared: &'a Shared,
     shutdown: watch::Receiver<bool>,
     cmd_rx: watch::Receiver<Command>,
+    reset_rx: watch::Receiver<u64>,
     seq: u16,
     widen: Widen,
     reconnecting: bool,
@@ -683,6 +714,12 @@ impl<'a> Session<'a> {
             shared,
             shutdown,
             cmd_rx: shared.command.subscribe(),
+            reset_rx: {
+                let mut rx = shared.reset.subscribe();
+                // Requests made before this connection are not for it.
+                rx.mark_unchanged();
+                rx
+            },
             seq,
             widen,
             reconnecting,
@@ -1028,6 +1065,9 @@ impl<'a> Session<'a> {
                 }
                 r = std::future::poll_fn(|cx| link.poll_recv(cx)) => Wake::Rx(r),
                 _ = tokio::time::sleep_until(deadline) => Wake::Timer,
+                r = self.reset_rx.changed(), if self.connected => {
+                    if r.is_err() { Wake::Shutdown } else { Wake::Reset }
+                }
                 r = self.cmd_rx.changed(), if want_cmd => {
                     if r.is_err() { Wake::Shutdown } else { Wake::Command }
                 }
@@ -1035,6 +1075,20 @@ impl<'a> Session<'a> {
         };
         let result = match wake {
             Wake::Shutdown => Err(End::Shutdown),
+            Wake::Reset => {
+                self.reset_rx.mark_unchanged();
+                tracing::warn!("resetting the board on request");
+                self.shared.acc().stats.resets += 1;
+                let seq = self.next_seq();
+                self.send_new(
+                    Message::Reset(Reset {
+                        seq,
+                        key: RESET_KEY,
+                    }),
+                    Purpose::Recovery,
+                )
+                .map(|()| None)
+            }
             Wake::Command => {
                 self.cmd_dirty = true;
                 Ok(None)

@@ -153,6 +153,8 @@ pub struct DriverStats {
     pub board_protocol: Option<(u8, u8)>,
     /// Whether the current (or last) connection uses the checked CAN form (1.1).
     pub can_check: bool,
+    /// `Reset`s sent on request ([`BoardDriver::reset_board`](crate::BoardDriver::reset_board)).
+    pub resets: u64,
 }
 
 #[cfg(test)]

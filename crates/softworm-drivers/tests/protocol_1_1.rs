@@ -313,3 +313,75 @@ fn without_the_check_a_1_0_board_lets_corrupted_hex_through() {
         run.examined_samples
     );
 }
+
+#[test]
+fn reset_board_resets_a_1_1_board_and_is_refused_for_a_1_0_one() {
+    let rt = runtime();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("board");
+    let board = PtyBoard::start(&path, Wire::Serial);
+    let driver = BoardDriver::spawn_on(
+        rt.handle(),
+        SerialTransport::new(&path),
+        DriverConfig::uniform(4, 150e3),
+    )
+    .unwrap();
+    rt.block_on(driver.wait_connected(LONG)).unwrap();
+    let mut rig = driver.rig();
+    rig.send(&command(40e3, 0.0)).unwrap();
+    let up = |rig: &mut softworm_drivers::DriverRig| {
+        eventually(LONG, || {
+            rig.poll()
+                .ok()
+                .flatten()
+                .and_then(|s| s.pressure_pa[0])
+                .is_some_and(|p| p > 30e3)
+        })
+    };
+    assert!(up(&mut rig));
+    assert_eq!(board.count(|c| &c.configures), 4);
+    driver.reset_board().unwrap();
+    // The board resets (UNCONFIGURED): the driver reconnects and configures it again.
+    assert!(eventually(LONG, || board.count(|c| &c.configures) == 8
+        && rig.is_connected()));
+    let stats = driver.stats();
+    assert_eq!(stats.resets, 1);
+    assert!(stats.reconnects >= 1, "{stats:#?}");
+    // The board vented at the reset, then got the set-point again.
+    let vented_then_set = || {
+        let log = board.counters.applied.lock().unwrap();
+        let set = |a: &[Option<f64>; 4]| a[0] == Some(40e3);
+        let first = log.iter().position(set);
+        let vent = first.and_then(|i| log[i..].iter().position(|a| a[0].is_none()).map(|j| i + j));
+        vent.is_some_and(|v| log[v..].iter().any(set))
+    };
+    assert!(
+        eventually(LONG, vented_then_set),
+        "{:?}",
+        board.counters.applied.lock().unwrap()
+    );
+    assert!(up(&mut rig));
+    rt.block_on(driver.shutdown());
+
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("board");
+    let _old = PtyBoard::start_with(
+        &path,
+        Wire::Serial,
+        BoardOptions {
+            cfg: BoardConfig::default().protocol_1_0(),
+            ..BoardOptions::default()
+        },
+    );
+    let driver = BoardDriver::spawn_on(
+        rt.handle(),
+        SerialTransport::new(&path),
+        DriverConfig::uniform(4, 150e3),
+    )
+    .unwrap();
+    rt.block_on(driver.wait_connected(LONG)).unwrap();
+    let e = driver.reset_board().unwrap_err().to_string();
+    assert!(e.contains("protocol 1.0, which has no Reset"), "{e}");
+    assert_eq!(driver.stats().resets, 0);
+    rt.block_on(driver.shutdown());
+}
