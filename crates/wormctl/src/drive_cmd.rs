@@ -193,7 +193,30 @@ pub fn run(a: DriveArgs) -> Result<()> {
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos() as u64);
     let mut out = std::io::stdout().lock();
-    writeln!(out, "connected to {}", a.device)?;
+    let st = driver.stats();
+    let protocol = st
+        .board_protocol
+        .map_or("?".into(), |(ma, mi)| format!("{ma}.{mi}"));
+    let check = if st.can_check { ", CAN check on" } else { "" };
+    writeln!(
+        out,
+        "connected to {} (board protocol {protocol}{check})",
+        a.device
+    )?;
+    if let Some(caps) = driver.capabilities() {
+        let limits: Vec<String> = caps
+            .channels
+            .iter()
+            .map(|c| format!("{:.0}", c.max_pressure_pa / 1e3))
+            .collect();
+        writeln!(
+            out,
+            "board capabilities: hardware limits {} kPa, up to {} Hz, vacuum {:.0} kPa",
+            limits.join("/"),
+            caps.max_sample_rate_hz,
+            caps.vacuum_limit_pa / 1e3
+        )?;
+    }
     let mut ctl = Controller::new(&sc.segments, sc.gait.clone());
     let t0 = Instant::now();
     ctl.request(Request::Start, 0.0);

@@ -419,7 +419,7 @@ impl Server {
         eprintln!(
             "rig t={now:.1}s host={} rx_bytes={} rx_bad={} rx_dropped(board)={} \
              rx_lost(fault)={} tx_frames={} tx_lost(fault)={} tx_discarded={} corrupted={} \
-             flags={:?} vented={:#04x}",
+             flags={:?} vented={:#04x} can_check={}",
             if self.host_present { "yes" } else { "no" },
             s.rx_bytes,
             dec_bad,
@@ -431,6 +431,7 @@ impl Server {
             s.corrupted_bytes,
             self.board.status_flags(),
             self.board.vented_mask(),
+            self.board.can_check_active(),
         );
     }
 
