@@ -1,5 +1,6 @@
 //! The classic-CAN encoding: 11-bit identifier `kind << 4 | node`, data `seq u16 LE, body`.
 
+use crate::crc::{CRC16_INIT, crc16_update};
 use crate::crc8::{CRC8_INIT, crc8_finish, crc8_update};
 use crate::error::{DecodeError, EncodeError};
 use crate::message::{Configure, Message, MsgType, Reader, Sample, Writer};
@@ -297,9 +298,10 @@ pub enum CanForm {
     Plain,
     /// The checked form, check byte verified.
     Checked,
-    /// A sample part C in the checked form: its last byte is the CRC-8 over the whole
-    /// sample (parts A, B, C), to be verified once the sample is assembled.
-    SampleCheck(u8),
+    /// A sample part C in the checked form: its last two bytes are the CRC-16 over the whole
+    /// sample (parts A, B, C: [`can_sample_check`]), to be verified once the sample is
+    /// assembled.
+    SampleCheck(u16),
 }
 
 /// The CRC-8 check over `frames`: for each frame, its identifier as two bytes little-endian,
@@ -313,6 +315,19 @@ pub fn can_check(frames: &[CanFrame]) -> u8 {
     crc8_finish(reg)
 }
 
+/// The check of a sample in the checked form: CRC-16/CCITT-FALSE (the serial CRC) over its
+/// three plain frames, each as its identifier (two bytes little-endian) then its data. A
+/// CRC-16 rather than the CRC-8 because the sample covers 216 bits, beyond the 119 up to
+/// which the CRC-8 detects every 3-bit error (README section 5.7).
+pub fn can_sample_check(frames: &[CanFrame]) -> u16 {
+    let mut crc = CRC16_INIT;
+    for f in frames {
+        crc = crc16_update(crc, &f.id.to_le_bytes());
+        crc = crc16_update(crc, f.payload());
+    }
+    crc
+}
+
 /// Appends `check` as one more data byte (the frame has at most 7).
 fn with_check_byte(mut f: CanFrame, check: u8) -> CanFrame {
     let n = usize::from(f.len.min(7));
@@ -322,8 +337,9 @@ fn with_check_byte(mut f: CanFrame, check: u8) -> CanFrame {
 }
 
 /// Encodes `msg` in the checked CAN form of protocol 1.1 (README section 5.7): the 1.0 frame
-/// with one more data byte, the CRC-8 of [`can_check`]; for a sample the check of all three
-/// frames in part C; for `Configure` a frame of kind [`CONFIGURE_CHECKED_KIND`].
+/// with one more data byte, the CRC-8 of [`can_check`]; for a sample the CRC-16 of all three
+/// frames ([`can_sample_check`]) as two more bytes of part C; for `Configure` a frame of kind
+/// [`CONFIGURE_CHECKED_KIND`].
 /// `GetVersion` and `Version` have no checked form ([`EncodeError::NoCheckedForm`]), nor
 /// does `SetPressures` have any CAN form.
 pub fn encode_can_checked(msg: &Message, node: NodeId) -> Result<CanFrames, EncodeError> {
@@ -358,13 +374,21 @@ pub fn encode_can_checked(msg: &Message, node: NodeId) -> Result<CanFrames, Enco
             frames.frames[0] = with_check_byte(plain, check);
             Ok(frames)
         }
+        Message::Sample(_) => {
+            let mut frames = encode_can(msg, node)?;
+            let check = can_sample_check(frames.as_slice());
+            // Part C has 6 data bytes: room for the two of the check.
+            let c = &mut frames.frames[2];
+            c.data[6..8].copy_from_slice(&check.to_le_bytes());
+            c.len = 8;
+            Ok(frames)
+        }
         _ => {
             let mut frames = encode_can(msg, node)?;
-            let n = frames.len();
             let check = can_check(frames.as_slice());
-            // Every remaining message's last frame has at most 7 data bytes (checked in the
-            // tests); the sample's check covers all three frames and goes into part C.
-            frames.frames[n - 1] = with_check_byte(frames.frames[n - 1], check);
+            // Every remaining message is one frame of at most 7 data bytes (checked in the
+            // tests).
+            frames.frames[0] = with_check_byte(frames.frames[0], check);
             Ok(frames)
         }
     }
@@ -372,8 +396,9 @@ pub fn encode_can_checked(msg: &Message, node: NodeId) -> Result<CanFrames, Enco
 
 /// Decodes one CAN frame in either form (README section 5.7): a frame with the 1.0 length is
 /// decoded as [`decode_can`] does; a frame one byte longer is the checked form, whose check
-/// byte is verified (a mismatch is [`DecodeError::CanCheck`]), except for a sample part C,
-/// whose check covers the whole sample ([`CanForm::SampleCheck`]).
+/// byte is verified (a mismatch is [`DecodeError::CanCheck`]); a sample part C two bytes
+/// longer carries the check of the whole sample ([`CanForm::SampleCheck`]), verified by
+/// [`CanDecoder`] once the sample is assembled.
 pub fn decode_can_any(frame: &CanFrame) -> Result<(NodeId, CanDecoded, CanForm), DecodeError> {
     if frame.id > CAN_MAX_ID {
         return Err(DecodeError::BadCanId { id: frame.id });
@@ -419,22 +444,27 @@ pub fn decode_can_any(frame: &CanFrame) -> Result<(NodeId, CanDecoded, CanForm),
     let plain_len = MsgType::from_code(kind).and_then(MsgType::can_len);
     match plain_len {
         Some(n) if frame.len == n => decode_can(frame).map(|(node, d)| (node, d, CanForm::Plain)),
+        Some(n) if kind == MsgType::SampleC.code() && frame.len == n + 2 => {
+            let mut plain = *frame;
+            plain.len = n;
+            let k = usize::from(n);
+            let check = u16::from_le_bytes([frame.data[k], frame.data[k + 1]]);
+            plain.data[k..k + 2].fill(0);
+            let (node, decoded) = decode_can(&plain)?;
+            Ok((node, decoded, CanForm::SampleCheck(check)))
+        }
         Some(n)
             if frame.len == n + 1
                 && kind != MsgType::GetVersion.code()
-                && kind != MsgType::SampleB.code() =>
+                && kind != MsgType::SampleB.code()
+                && kind != MsgType::SampleC.code() =>
         {
             let mut plain = *frame;
             plain.len = n;
             let check = frame.data[usize::from(n)];
             plain.data[usize::from(n)] = 0;
             let (node, decoded) = decode_can_checked_plain(&plain, check)?;
-            let form = if kind == MsgType::SampleC.code() {
-                CanForm::SampleCheck(check)
-            } else {
-                CanForm::Checked
-            };
-            Ok((node, decoded, form))
+            Ok((node, decoded, CanForm::Checked))
         }
         // Unknown kinds and wrong lengths: the 1.0 decoder gives the right error.
         _ => decode_can(frame).map(|(node, d)| (node, d, CanForm::Plain)),
@@ -451,23 +481,24 @@ fn verify(frame: &CanFrame) -> Result<(), DecodeError> {
     if computed == received {
         Ok(())
     } else {
-        Err(DecodeError::CanCheck { computed, received })
+        Err(DecodeError::CanCheck {
+            computed: computed.into(),
+            received: received.into(),
+        })
     }
 }
 
-/// Decodes the 1.0 part of a checked frame, verifying the check first (except for part C).
+/// Decodes the 1.0 part of a checked frame, verifying the check first.
 fn decode_can_checked_plain(
     plain: &CanFrame,
     check: u8,
 ) -> Result<(NodeId, CanDecoded), DecodeError> {
-    if plain.kind() != MsgType::SampleC.code() {
-        let computed = can_check(&[*plain]);
-        if computed != check {
-            return Err(DecodeError::CanCheck {
-                computed,
-                received: check,
-            });
-        }
+    let computed = can_check(&[*plain]);
+    if computed != check {
+        return Err(DecodeError::CanCheck {
+            computed: computed.into(),
+            received: check.into(),
+        });
     }
     decode_can(plain)
 }
@@ -717,10 +748,10 @@ impl CanDecoder {
     }
 }
 
-/// The check byte of `s` from `node` in the checked form: the CRC-8 over its three plain
+/// The check of `s` from `node` in the checked form: the CRC-16 over its three plain
 /// frames (the encoding is one-to-one, so re-encoding the decoded fields gives the bytes
 /// that were sent).
-fn sample_check(s: &Sample, node: NodeId) -> u8 {
+fn sample_check(s: &Sample, node: NodeId) -> u16 {
     let parts = SamplePart::split(s).map(|p| encode_can_sample_part(&p, node));
-    can_check(&parts)
+    can_sample_check(&parts)
 }

@@ -84,13 +84,13 @@ pub enum DecodeError {
         /// The length.
         len: u8,
     },
-    /// CAN, checked encoding (1.1): the check byte does not match the frame (or, for a
-    /// sample, the three frames). Nothing in it can be trusted.
+    /// CAN, checked encoding (1.1): the check does not match the frame (a CRC-8) or, for a
+    /// sample, the three frames (a CRC-16). Nothing in it can be trusted.
     CanCheck {
-        /// The CRC-8 computed over the identifier and data.
-        computed: u8,
-        /// The check byte the frame carried.
-        received: u8,
+        /// The check computed over the identifiers and data.
+        computed: u16,
+        /// The check the frame carried.
+        received: u16,
     },
     /// CAN: a frame in the 1.0 (unchecked) form where the checked form is required (a host
     /// that negotiated the check, a board in checked mode).
@@ -207,7 +207,7 @@ impl fmt::Display for DecodeError {
             DecodeError::BadCanLen { len } => write!(f, "CAN data length {len} is above 8"),
             DecodeError::CanCheck { computed, received } => write!(
                 f,
-                "bad CAN check byte: frame carries {received:#04x}, contents give {computed:#04x}"
+                "bad CAN check: frame carries {received:#x}, contents give {computed:#x}"
             ),
             DecodeError::Unchecked { msg_type } => write!(
                 f,

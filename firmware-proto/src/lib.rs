@@ -42,8 +42,8 @@ mod types;
 
 pub use can::{
     CAN_MAX_ID, CONFIGURE_CHECKED_KIND, CanDecoded, CanDecoder, CanDecoderStats, CanForm, CanFrame,
-    CanFrames, CheckPolicy, SampleAssembler, SamplePart, can_check, can_id, decode_can,
-    decode_can_any, encode_can, encode_can_checked, encode_can_sample_part,
+    CanFrames, CheckPolicy, SampleAssembler, SamplePart, can_check, can_id, can_sample_check,
+    decode_can, decode_can_any, encode_can, encode_can_checked, encode_can_sample_part,
 };
 pub use cobs::{CobsError, cobs_decode, cobs_decode_in_place, cobs_encode, cobs_max_encoded_len};
 pub use crc::{CRC16_CHECK, CRC16_INIT, CRC16_POLY, crc16, crc16_bitwise, crc16_update};

@@ -1,5 +1,6 @@
 """An independent re-implementation of the softworm board protocol's encodings (README.md
 sections 3-5 and 5.7), written from the README alone, checked against tests/golden.txt.
+(CRC-8/AUTOSAR for single frames, CRC-16/CCITT-FALSE over a sample's three frames.)
 
 For every golden line it encodes the message from its text: the serial frame (COBS,
 CRC-16/CCITT-FALSE, delimiter), the plain CAN frames and the checked CAN frames (CRC-8/AUTOSAR),
@@ -127,7 +128,8 @@ def encode(msg):
     if ty == "Sample":
         plain = [frame(0x08, seq + b[0:5]), frame(0x09, seq + b[5:11]),
                  frame(0x0A, seq + b[11:15])]
-        checked = plain[:2] + [(plain[2][0], plain[2][1] + bytes([crc8(covered(plain))]))]
+        check = crc16(covered(plain)).to_bytes(2, "little")
+        checked = plain[:2] + [(plain[2][0], plain[2][1] + check)]
     else:
         plain = [frame(code, seq + b)]
         if ty in ("GetVersion", "Version"):

@@ -83,10 +83,13 @@ fn readme_c_reference_code_checks_every_vector() {
         if cols[4] == "-" {
             continue;
         }
-        // Covered bytes: each frame's id LE + data, the last frame's check byte excluded.
+        // Covered bytes: each frame's id LE + data, the last frame's check excluded (one
+        // CRC-8 byte; two CRC-16 bytes for a sample, whose last frame is part C).
         let frames: Vec<&str> = cols[4].split_whitespace().collect();
+        let sample = frames.len() == 3;
+        let check_len = if sample { 2 } else { 1 };
         let mut covered = Vec::new();
-        let mut check = 0u8;
+        let mut check = Vec::new();
         for (i, f) in frames.iter().enumerate() {
             let (id, data) = f.split_once('#').unwrap();
             let id = u16::from_str_radix(id, 16).unwrap();
@@ -96,16 +99,21 @@ fn readme_c_reference_code_checks_every_vector() {
                 .collect();
             covered.extend_from_slice(&id.to_le_bytes());
             if i + 1 == frames.len() {
-                covered.extend_from_slice(&data[..data.len() - 1]);
-                check = data[data.len() - 1];
+                covered.extend_from_slice(&data[..data.len() - check_len]);
+                check = data[data.len() - check_len..].to_vec();
             } else {
                 covered.extend_from_slice(&data);
             }
         }
+        let call = if sample {
+            let value = u16::from_le_bytes([check[0], check[1]]);
+            format!("crc16_ccitt_false(c, {}) != 0x{value:04X}", covered.len())
+        } else {
+            format!("crc8_autosar(c, {}) != 0x{:02X}", covered.len(), check[0])
+        };
         checks += &format!(
-            "{{ static const uint8_t c[] = {}; if (crc8_autosar(c, {}) != 0x{check:02X}) {{ puts(\"check {}\"); return 1; }} }}\n",
+            "{{ static const uint8_t c[] = {}; if ({call}) {{ puts(\"check {}\"); return 1; }} }}\n",
             c_array(&covered),
-            covered.len(),
             cols[0]
         );
     }

@@ -102,7 +102,7 @@ proptest! {
     }
 
     /// The checked CAN form (1.1) decodes to the same message under every policy that
-    /// accepts it, and every frame but sample parts A and B is one byte longer than plain.
+    /// accepts it; single frames are one byte longer than plain, a sample's part C two.
     #[test]
     fn can_checked_round_trip(msg in message(), node in node()) {
         let frames = match encode_can_checked(&msg, node) {
@@ -127,6 +127,10 @@ proptest! {
             let part_ab = matches!(msg, Message::Sample(_)) && i < 2;
             if part_ab {
                 prop_assert_eq!(c, p);
+            } else if matches!(msg, Message::Sample(_)) {
+                // Part C: the CRC-16 of the sample.
+                prop_assert_eq!(c.len, p.len + 2);
+                prop_assert_eq!(&c.payload()[..usize::from(p.len)], p.payload());
             } else if !matches!(msg, Message::Configure(_)) {
                 prop_assert_eq!(c.len, p.len + 1);
                 prop_assert_eq!(&c.payload()[..usize::from(p.len)], p.payload());

@@ -384,7 +384,7 @@ fn can_check_mode_follows_the_host() {
         decode_can_any(&f.as_slice()[0]),
         Ok((_, CanDecoded::Message(Message::Ack(_)), CanForm::Checked))
     ));
-    // Samples go out checked (the check in part C).
+    // Samples go out checked (the CRC-16 of the sample in part C).
     let samples: Vec<_> = b
         .tick(0.1)
         .into_iter()
@@ -392,7 +392,7 @@ fn can_check_mode_follows_the_host() {
         .collect();
     assert!(!samples.is_empty());
     let frames = b.encode_can_out(&samples[0]).unwrap();
-    assert_eq!(frames.as_slice()[2].len, 7);
+    assert_eq!(frames.as_slice()[2].len, 8);
     // A plain set-point is now dropped silently and counted; so is a bad check byte.
     let plain = encode_can(&set(3, 0, 50_000), node).unwrap().as_slice()[0];
     assert!(acks(&b.handle_can_frame(0.11, &plain)).is_empty());
