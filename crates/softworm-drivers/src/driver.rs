@@ -982,6 +982,17 @@ impl<'a> Session<'a> {
             .check_capabilities(&caps)
             .map_err(End::Refused)?;
         if caps.can_check && self.link.set_can_check(true) {
+            // The first checked frame is a GetStatus, and nothing follows until its (checked)
+            // Ack: a board still plain accepts plain frames, and a flipped identifier bit can
+            // make a checked frame a plain one of another kind; a corrupted GetStatus is
+            // harmless whatever it becomes (README section 5.7).
+            let seq = self.next_seq();
+            let status = self.transact(Message::GetStatus(GetStatus { seq })).await?;
+            if !status.is_ok() {
+                return Err(End::Lost(format!(
+                    "board answered the first checked frame (GetStatus) with {status:?}"
+                )));
+            }
             self.shared.acc().stats.can_check = true;
             tracing::debug!(link = %self.link.describe(), "checked CAN form on");
         }

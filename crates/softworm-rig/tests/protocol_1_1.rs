@@ -415,3 +415,29 @@ fn can_check_mode_follows_the_host() {
     assert_eq!(a[0].status, AckStatus::OK);
     assert_eq!(a[0].acked_type, MsgType::SetPressure.code());
 }
+
+#[test]
+fn a_checked_frame_with_a_flipped_kind_bit_is_dropped_in_the_checked_form() {
+    let node = NodeId::new(3).unwrap();
+    let cfg = BoardConfig {
+        node,
+        ..BoardConfig::default()
+    };
+    let mut b = VirtualBoard::paper_worm(cfg, &RigFaults::default()).unwrap();
+    b.tick(0.0);
+    // A checked Heartbeat (kind 0x02, DLC 5) with bit 6 of its id flipped is a plain SetValves
+    // (kind 0x06, DLC 5) to the frame's length.
+    let mut flipped = checked(&hb(7), node)[0];
+    flipped.id ^= 0x040;
+    assert_eq!(flipped.kind(), MsgType::SetValves.code());
+    // Plain board (before the host's first checked GetStatus): decoded as a SetValves.
+    let a = acks(&b.handle_can_frame(0.001, &flipped));
+    assert_eq!(a[0].acked_type, MsgType::SetValves.code());
+    // After a checked GetStatus the board is checked and drops it, silently.
+    let gs = Message::GetStatus(softworm_firmware_proto::GetStatus { seq: 8 });
+    b.handle_can_frame(0.002, &checked(&gs, node)[0]);
+    assert!(b.can_check_active());
+    let dropped = b.rx_dropped();
+    assert!(acks(&b.handle_can_frame(0.003, &flipped)).is_empty());
+    assert_eq!(b.rx_dropped(), dropped + 1);
+}
