@@ -88,10 +88,24 @@ impl RigBackend for BoardBackend {
             }
         }
         let rig = driver.rig();
+        let capabilities = driver.capabilities().map(|c| {
+            let limits: Vec<String> = c
+                .channels
+                .iter()
+                .map(|ch| format!("{:.0}", ch.max_pressure_pa / 1e3))
+                .collect();
+            format!(
+                "hardware limits {} kPa, up to {} Hz, vacuum {:.0} kPa",
+                limits.join("/"),
+                c.max_sample_rate_hz,
+                c.vacuum_limit_pa / 1e3
+            )
+        });
         self.driver = Some(driver);
         Ok(Box::new(BoardRig {
             rig,
             describe: self.describe.clone(),
+            capabilities,
         }))
     }
 
@@ -116,6 +130,8 @@ impl Drop for BoardBackend {
 struct BoardRig {
     rig: DriverRig,
     describe: String,
+    /// What a 1.1 board reported about itself, in words.
+    capabilities: Option<String>,
 }
 
 impl PressureRig for BoardRig {
@@ -150,6 +166,18 @@ impl PressureRig for BoardRig {
                 ("samples_lost".into(), s.samples_lost.to_string()),
                 ("ack_p50_ms".into(), ms(s.ack_latency.p50)),
                 ("ack_p99_ms".into(), ms(s.ack_latency.p99)),
+                (
+                    "board_protocol".into(),
+                    s.board_protocol
+                        .map_or("?".into(), |(ma, mi)| format!("{ma}.{mi}")),
+                ),
+                ("can_check".into(), s.can_check.to_string()),
+                (
+                    "capabilities".into(),
+                    self.capabilities
+                        .clone()
+                        .unwrap_or_else(|| "not reported (protocol 1.0)".into()),
+                ),
             ],
         }
     }

@@ -6,7 +6,9 @@
 //! [`Link`] pair of traits; the [`BoardDriver`] (a tokio task: acks and retries, heartbeat,
 //! per-channel configuration and mapping, sample streaming, statistics, disconnect detection
 //! and automatic reconnection); [`DriverRig`], its [`softworm_hal::PressureRig`] adapter; and
-//! the [`conformance`] suite every `PressureRig` implementation must pass.
+//! the [`conformance`] suite every `PressureRig` implementation must pass; and protocol 1.1's
+//! host side: version negotiation, [`Capabilities`] and the refusal of a [`DriverConfig`]
+//! beyond them ([`CapabilityError`]), the checked CAN form on CAN links.
 //!
 //! **Must not contain**: gait or physics logic. The driver executes [`softworm_hal::Command`]s
 //! and reports [`softworm_hal::Sample`]s; what to command is the controller's business.
@@ -28,6 +30,7 @@
 
 mod backend;
 mod can;
+mod capabilities;
 pub mod conformance;
 mod driver;
 mod error;
@@ -39,6 +42,7 @@ mod stats;
 
 pub use backend::{BoardBackend, ThreadStart, TransportFactory};
 pub use can::{SlcanTransport, SocketCanTransport};
+pub use capabilities::{Capabilities, CapabilityError, ChannelCapability};
 pub use driver::{BOARD_CHANNELS, BoardDriver, ChannelConfig, ConnectionState, DriverConfig};
 pub use error::{DriverError, LinkError};
 pub use link::{Link, LinkKind, LinkStats, Transport, recv};

@@ -161,7 +161,29 @@ pub fn run(a: DriveArgs) -> Result<()> {
         let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
     }
     let mut out = std::io::stdout().lock();
-    writeln!(out, "connected to {}", a.device)?;
+    // What the board said about itself (protocol 1.1 reports capabilities).
+    let snap = h.snapshot();
+    let stat = |k: &str| {
+        snap.link
+            .stats
+            .iter()
+            .find(|(n, _)| n == k)
+            .map(|(_, v)| v.clone())
+    };
+    writeln!(
+        out,
+        "connected to {} (board protocol {}{})",
+        a.device,
+        stat("board_protocol").unwrap_or_else(|| "?".into()),
+        if stat("can_check").as_deref() == Some("true") {
+            ", CAN check on"
+        } else {
+            ""
+        }
+    )?;
+    if let Some(c) = stat("capabilities") {
+        writeln!(out, "board capabilities: {c}")?;
+    }
     let t0 = Instant::now();
     ask(&h, Request::Lifecycle(Transition::Activate))?;
     let r = ask(
