@@ -34,6 +34,8 @@ use tokio::task::spawn_local;
 
 /// How long the node waits for the loop to answer a request it forwards.
 const REPLY_TIMEOUT: Duration = Duration::from_secs(10);
+/// A lifecycle transition may wait for a board to connect (the driver retries).
+const TRANSITION_TIMEOUT: Duration = Duration::from_secs(60);
 /// How long a finished goal's result waits for the client to ask for it.
 const RESULT_WAIT: Duration = Duration::from_secs(600);
 /// Events queued between the loop and the node (the loop drops and counts beyond this).
@@ -289,16 +291,20 @@ where
 
 /// Forwards a request to the loop and waits for its answer without blocking the executor.
 async fn ask(h: &Handle, r: Request) -> Reply {
+    ask_within(h, r, REPLY_TIMEOUT).await
+}
+
+async fn ask_within(h: &Handle, r: Request, limit: Duration) -> Reply {
     let refuse = |message: String| Reply {
         ok: false,
         message,
         goal_id: None,
     };
     match h.request(r) {
-        Ok(rx) => match tokio::time::timeout(REPLY_TIMEOUT, rx).await {
+        Ok(rx) => match tokio::time::timeout(limit, rx).await {
             Ok(Ok(reply)) => reply,
             Ok(Err(_)) => refuse(RuntimeError::Gone.to_string()),
-            Err(_) => refuse(RuntimeError::Timeout(REPLY_TIMEOUT).to_string()),
+            Err(_) => refuse(RuntimeError::Timeout(limit).to_string()),
         },
         Err(e) => refuse(e.to_string()),
     }
@@ -517,7 +523,7 @@ fn build(
                         return ChangeStateResponse { success: false };
                     }
                 };
-                let r = ask(&h, Request::Lifecycle(t)).await;
+                let r = ask_within(&h, Request::Lifecycle(t), TRANSITION_TIMEOUT).await;
                 if !r.ok {
                     log.warn(&format!(
                         "change_state {} refused: {}",
