@@ -38,6 +38,9 @@ const REPLY_TIMEOUT: Duration = Duration::from_secs(10);
 const TRANSITION_TIMEOUT: Duration = Duration::from_secs(60);
 /// How long a finished goal's result waits for the client to ask for it.
 const RESULT_WAIT: Duration = Duration::from_secs(600);
+/// How often the parameters are brought in line with the runtime's tunables (another
+/// surface may have changed them).
+const PARAMETER_SYNC: Duration = Duration::from_secs(1);
 /// Events queued between the loop and the node (the loop drops and counts beyond this).
 const EVENT_QUEUE: usize = 4096;
 
@@ -89,10 +92,18 @@ impl RosNode {
                 };
                 let local = tokio::task::LocalSet::new();
                 local.block_on(&rt, async move {
+                    let h = handle.clone();
                     match build(handle, &opts, node_name, ev_rx) {
                         Ok(node) => {
                             let _ = ready_tx.send(Ok(()));
-                            let _ = stop_rx.await;
+                            let mut stop_rx = stop_rx;
+                            let mut sync = tokio::time::interval(PARAMETER_SYNC);
+                            loop {
+                                tokio::select! {
+                                    _ = &mut stop_rx => break,
+                                    _ = sync.tick() => sync_parameters(&node, &h),
+                                }
+                            }
                             node.stop_spinner();
                             drop(node);
                         }
@@ -342,6 +353,22 @@ fn apply_parameter(h: &Handle, name: &str, value: &ParameterValue) -> Result<(),
         Ok(r) if r.ok => Ok(()),
         Ok(r) => Err(format!("{name} = {v} refused: {}", r.message)),
         Err(e) => Err(e.to_string()),
+    }
+}
+
+/// Shows tunables changed by another surface as the parameters' values (and on
+/// `/parameter_events`); the set action sees the value in force and does nothing.
+fn sync_parameters(node: &Node, h: &Handle) {
+    let t = h.tunables();
+    for p in PARAMETERS {
+        let Some(v) = translate::tunable(&t, p) else {
+            continue;
+        };
+        if node.get_parameter(p) != Some(ParameterValue::Double(v))
+            && let Err(e) = node.set_parameter(p, ParameterValue::Double(v))
+        {
+            tracing::warn!("parameter {p} not brought in line with the runtime: {e}");
+        }
     }
 }
 

@@ -132,7 +132,17 @@ fn graph_lifecycle_topics_services_and_parameters_from_rclpy() {
     let d = domain(0);
     let n = node(h.clone(), d);
     assert_eq!(n.fully_qualified_name(), "/softworm/wormd");
+    // A tunable changed by another surface shows as the parameter's value.
+    let mut t = h.tunables();
+    t.settle_dwell_s *= 1.5;
+    let dwell = t.settle_dwell_s;
+    assert!(
+        h.request_blocking(Request::SetTunables(t), Duration::from_secs(10))
+            .unwrap()
+            .ok
+    );
     let r = peer(&py, "graph_lifecycle.py", d, &[], Duration::from_secs(150));
+    assert_eq!(r["params_before"]["settle_dwell_s"].as_f64(), Some(dwell));
 
     // The graph.
     assert!(

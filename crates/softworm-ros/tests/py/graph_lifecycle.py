@@ -47,6 +47,10 @@ want_services = [
 
 
 def graph_complete():
+    # Node names come from ros_discovery_info, endpoints from DDS discovery: wait for both.
+    nodes = [f"{ns.rstrip('/')}/{n}" for n, ns in node.get_node_names_and_namespaces()]
+    if NODE not in nodes:
+        return False
     services = dict(node.get_service_names_and_types())
     actions = dict(get_action_names_and_types(node))
     return all(s in services for s in want_services) and f"{NS}/crawl" in actions and f"{NS}/insert" in actions
