@@ -8,6 +8,9 @@ For each item on stdin, this script
 - if a `definition` (the ros2msg schema text the recordings embed) is given, parses it with
   mcap_ros2's and with rosbags' schema parsers and decodes the same bytes with each;
 - returns the class constants asked for.
+With the argument `clients`, it instead creates rclpy action clients for Crawl and Insert, a
+SetSegmentPressure client and a WormState publisher (the type support rclpy loads for them
+is not the one serialisation uses) and prints what it made.
 
 stdin:  [{"type": "softworm_interfaces/action/Crawl.Goal", "cdr": "<hex>", "fields": {...},
           "definition": "<ros2msg text>" (optional), "constants": ["NAME", ...] (optional)}]
@@ -123,7 +126,35 @@ def with_rosbags(type_name, definition, data):
     return plain(msg), {f.name: f.default for f in rosbags_fields(msg, constants=True)}
 
 
+def clients():
+    """rclpy loads the package's type support for entities, not only for serialisation: an
+    action client per action, a service client and a state publisher. Prints their types."""
+    import rclpy
+    from rclpy.action import ActionClient
+    from softworm_interfaces.action import Crawl, Insert
+    from softworm_interfaces.msg import WormState
+    from softworm_interfaces.srv import SetSegmentPressure
+
+    rclpy.init()
+    try:
+        node = rclpy.create_node("softworm_interfaces_probe")
+        made = [
+            ActionClient(node, Crawl, "crawl"),
+            ActionClient(node, Insert, "insert"),
+            node.create_client(SetSegmentPressure, "set_segment_pressure"),
+            node.create_publisher(WormState, "state", 10),
+        ]
+        names = [type(m).__name__ for m in made]
+        print(json.dumps({"created": names, "topics": dict(node.get_topic_names_and_types())}))
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()
+
+
 def main():
+    if sys.argv[1:] == ["clients"]:
+        clients()
+        return
     out = []
     for item in json.load(sys.stdin):
         type_name = item["type"]

@@ -282,3 +282,49 @@ fn rclpy_reads_the_interface_types_this_crate_writes_and_back() {
     assert_eq!(replies[0]["constants"], want);
     assert_eq!(replies[0]["rosbags_constants"], want);
 }
+
+/// rclpy loads the package's type support for entities too (not the one serialisation
+/// uses): action clients for Crawl and Insert, a SetSegmentPressure client and a WormState
+/// publisher, whose topics carry the type names this crate records under.
+#[test]
+fn rclpy_makes_clients_and_publishers_of_the_interface_types() {
+    let Some(py) = python_with_interfaces() else {
+        println!("skipped: no softworm_interfaces for rclpy (tests/setup-python builds it)");
+        return;
+    };
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../tests/py/interfaces_cdr.py"
+    );
+    // Loopback only, and a domain of its own (the other peer tests use theirs).
+    let out = Command::new(&py)
+        .args([script, "clients"])
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .env("ROS_DOMAIN_ID", "213")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        v["created"],
+        serde_json::json!(["ActionClient", "ActionClient", "Client", "Publisher"])
+    );
+    let topics = &v["topics"];
+    assert_eq!(topics["/state"], serde_json::json!([WormState::TYPE_NAME]));
+    assert_eq!(
+        topics["/crawl/_action/feedback"],
+        serde_json::json!(["softworm_interfaces/action/Crawl_FeedbackMessage"])
+    );
+    assert_eq!(
+        topics["/insert/_action/feedback"],
+        serde_json::json!(["softworm_interfaces/action/Insert_FeedbackMessage"])
+    );
+    assert_eq!(
+        topics["/crawl/_action/status"],
+        serde_json::json!(["action_msgs/msg/GoalStatusArray"])
+    );
+}
