@@ -13,14 +13,10 @@ use softworm_runtime::{
     DistanceSource, GoalKind, GoalProgress, GoalResult, Lifecycle, Snapshot, Transition, Tunables,
 };
 
-/// The `lifecycle_msgs/msg/State` id. The runtime's own `ros_id()` gives 14 for
-/// `ErrorProcessing`, which lifecycle_msgs calls `TRANSITION_STATE_DEACTIVATING`; the error
-/// state is 15 (`TRANSITION_STATE_ERRORPROCESSING`), so the node maps it itself.
+/// The `lifecycle_msgs/msg/State` id (the error state is 15,
+/// `TRANSITION_STATE_ERRORPROCESSING`).
 pub fn state_id(l: Lifecycle) -> u8 {
-    match l {
-        Lifecycle::ErrorProcessing => 15,
-        other => other.ros_id(),
-    }
+    l.ros_id()
 }
 
 /// `lifecycle_msgs/msg/State` of a lifecycle state.

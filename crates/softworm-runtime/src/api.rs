@@ -28,7 +28,7 @@ impl Lifecycle {
             Lifecycle::Inactive => 2,
             Lifecycle::Active => 3,
             Lifecycle::Finalized => 4,
-            Lifecycle::ErrorProcessing => 14,
+            Lifecycle::ErrorProcessing => 15,
         }
     }
 
