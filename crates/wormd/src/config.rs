@@ -133,6 +133,16 @@ impl std::fmt::Display for ConfigError {
 
 impl std::error::Error for ConfigError {}
 
+/// Letters, digits, '_' and '/', no empty component, no component starting with a digit.
+fn ros_name(s: &str) -> bool {
+    !s.is_empty()
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '/')
+        && !s.contains("//")
+        && s.split('/')
+            .all(|c| !c.chars().next().is_some_and(|c| c.is_ascii_digit()))
+}
+
 /// Where a byte offset falls: "line L, column C".
 fn at(text: &str, offset: usize) -> String {
     let before = &text[..offset.min(text.len())];
@@ -188,6 +198,20 @@ impl DaemonConfig {
         Ok(c)
     }
 
+    /// `ros.namespace` is an absolute ROS name.
+    pub fn check_namespace(&self, text: &str) -> Result<(), String> {
+        let ns = &self.ros.namespace;
+        if ns.starts_with('/') && ns.len() > 1 && !ns.ends_with('/') && ros_name(ns) {
+            Ok(())
+        } else {
+            Err(format!(
+                "{}: ros.namespace must be an absolute ROS name such as \"/softworm\", got {:?}",
+                line_of(text, "ros", "namespace"),
+                ns
+            ))
+        }
+    }
+
     fn check(&self, text: &str) -> Result<(), String> {
         let range = |table: &str, key: &str, v: f64, lo: f64, hi: f64, unit: &str| {
             if v.is_finite() && v >= lo && v <= hi {
@@ -234,20 +258,7 @@ impl DaemonConfig {
         range("ros", "pressure_hz", r.pressure_hz, 0.1, 1000.0, "Hz")?;
         range("ros", "state_hz", r.state_hz, 0.1, 1000.0, "Hz")?;
         range("ros", "diagnostics_hz", r.diagnostics_hz, 0.01, 100.0, "Hz")?;
-        let ros_name = |s: &str| {
-            !s.is_empty()
-                && s.chars()
-                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '/')
-                && !s.contains("//")
-                && !s.chars().next().is_some_and(|c| c.is_ascii_digit())
-        };
-        if !(self.ros.namespace.starts_with('/') && ros_name(&self.ros.namespace)) {
-            return Err(format!(
-                "{}: ros.namespace must be an absolute ROS name such as \"/softworm\", got {:?}",
-                line_of(text, "ros", "namespace"),
-                self.ros.namespace
-            ));
-        }
+        self.check_namespace(text)?;
         if !ros_name(&self.ros.node_name) || self.ros.node_name.contains('/') {
             return Err(format!(
                 "{}: ros.node_name must be letters, digits and '_', got {:?}",

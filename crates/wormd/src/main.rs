@@ -45,6 +45,9 @@ struct Args {
     /// Do not record.
     #[arg(long)]
     no_record: bool,
+    /// Override `ros.namespace` (an absolute ROS name, e.g. /worm2).
+    #[arg(long)]
+    namespace: Option<String>,
     /// Configure and activate at start (without a ROS 2 user to do it).
     #[arg(long)]
     autostart: bool,
@@ -229,6 +232,17 @@ fn run(args: Args) -> Result<()> {
     if args.no_record {
         prep.cfg.recording.enabled = false;
     }
+    if let Some(ns) = &args.namespace {
+        // The same check as the file's key.
+        let mut c = prep.cfg.clone();
+        c.ros.namespace = ns.clone();
+        c.check_namespace("").map_err(|_| {
+            bad(format!(
+                "--namespace must be an absolute ROS name such as /softworm, got {ns:?}"
+            ))
+        })?;
+        prep.cfg.ros.namespace = ns.clone();
+    }
     let names: Vec<String> = prep
         .scenario
         .segments
@@ -292,11 +306,24 @@ fn run(args: Args) -> Result<()> {
         std::thread::sleep(Duration::from_millis(20));
     }
     tracing::info!("stopping: venting, flushing the recording");
+    let before = runtime.handle().snapshot();
     if let Some(node) = ros {
         node.stop();
     }
     runtime.shutdown();
-    say("wormd: stopped, everything vented");
+    let linked = matches!(
+        before.lifecycle,
+        softworm_runtime::Lifecycle::Inactive | softworm_runtime::Lifecycle::Active
+    );
+    if !linked || before.link.connected {
+        say("wormd: stopped, everything vented");
+    } else {
+        // The vent went out on a link that was down: only the board's watchdog vents now.
+        say(&format!(
+            "wormd: stopped; the vent was sent but the board link was down ({}): the board's watchdog vents it 300 ms after the last heartbeat",
+            before.link.status
+        ));
+    }
     Ok(())
 }
 
