@@ -335,15 +335,29 @@ mod tests {
 
     #[test]
     fn unknown_keys_and_bad_values_name_line_and_key() {
+        let line_of = |prefix: &str| {
+            let n = DEFAULT
+                .lines()
+                .position(|l| l.starts_with(prefix))
+                .expect("in the default config");
+            format!("line {}", n + 1)
+        };
         let e =
             DaemonConfig::parse(&DEFAULT.replace("[ros]\n", "[ros]\ncolour = 1\n")).unwrap_err();
-        assert!(e.contains("line 15") && e.contains("colour"), "{e}");
+        // "colour" lands on the line right after "[ros]", where "enabled" was.
+        assert!(
+            e.contains(&line_of("enabled = true")) && e.contains("colour"),
+            "{e}"
+        );
         let e =
             DaemonConfig::parse(&DEFAULT.replace("rate_hz = 1000.0", "rate_hz = 1e9")).unwrap_err();
-        assert!(e.contains("loop.rate_hz") && e.contains("line 23"), "{e}");
+        assert!(
+            e.contains("loop.rate_hz") && e.contains(&line_of("rate_hz")),
+            "{e}"
+        );
         let e =
             DaemonConfig::parse(&DEFAULT.replace("kind = \"sim\"", "kind = \"usb\"")).unwrap_err();
-        assert!(e.contains("line 5") && e.contains("usb"), "{e}");
+        assert!(e.contains(&line_of("kind")) && e.contains("usb"), "{e}");
         let e = DaemonConfig::parse(&DEFAULT.replace("kind = \"sim\"", "kind = \"serial\""))
             .unwrap_err();
         assert!(e.contains("backend.device is required"), "{e}");
