@@ -28,7 +28,8 @@ pub mod solver;
 pub use characteristic::{Characteristic, Interpolated, InverseError, Target};
 pub use material::{Elastomer, Gent, MooneyRivlin, NeoHookean, StrainEnergy};
 pub use params::{
-    ActuatorParams, FiberFamily, FitParameter, Geometry, MAX_FIBER_FAMILIES, Numerics, ParamError,
-    Tube,
+    ActuatorParams, Ends, FiberFamily, FitParameter, Geometry, MAX_FIBER_FAMILIES,
+    MAX_SEGMENT_ELEMENTS, Numerics, ParamError, Tube,
 };
+pub use solver::resolved::ProfilePoint;
 pub use solver::{Actuator, Instability, Response, Sensitivity, SolveError, State};

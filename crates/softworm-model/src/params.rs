@@ -95,6 +95,29 @@ pub struct Tube {
     pub inner_radius_m: f64,
 }
 
+/// How the segment's ends are held (format section 1, `[ends]`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Ends {
+    /// No end effects: the middle section of an infinitely long tube, solved as one uniform
+    /// section (3 unknowns). The long-segment limit of [`Ends::Plugged`].
+    #[default]
+    Uniform,
+    /// Both ends bonded to rigid plugs of the outer radius that cannot expand; one end fixed,
+    /// the other sliding axially as a rigid body and carrying the cap load. Solved resolved
+    /// along the segment (see [`crate::solver::resolved`]).
+    Plugged,
+}
+
+impl Ends {
+    /// The name as written in an actuator description.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Uniform => "uniform",
+            Self::Plugged => "plugged",
+        }
+    }
+}
+
 /// All physical parameters of one segment.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ActuatorParams {
@@ -107,9 +130,12 @@ pub struct ActuatorParams {
     /// Optional surrounding tube.
     pub tube: Option<Tube>,
     /// Fraction of the deformed length in contact with the tube once the uniform middle
-    /// section touches it. The plugged ends do not expand; the paper's FE shows uniform
-    /// deformation over the middle two-thirds, so 2/3 is the conservative default.
+    /// section touches it; used only with [`Ends::Uniform`] (with plugged ends the contact
+    /// length comes out of the resolved solution).
     pub contact_length_fraction: f64,
+    /// How the ends are held: [`Ends::Uniform`] (one uniform section) or [`Ends::Plugged`]
+    /// (resolved along the segment).
+    pub ends: Ends,
 }
 
 impl ActuatorParams {
@@ -121,7 +147,14 @@ impl ActuatorParams {
             fibers: angles_deg.iter().map(|&a| FiberFamily::kevlar(a)).collect(),
             tube: None,
             contact_length_fraction: 2.0 / 3.0,
+            ends: Ends::Uniform,
         }
+    }
+
+    /// The same parameters with the given end conditions.
+    pub fn with_ends(mut self, ends: Ends) -> Self {
+        self.ends = ends;
+        self
     }
 
     /// Checks every parameter; the error names the first offending field.
@@ -232,7 +265,13 @@ pub struct Numerics {
     /// Radial stretch `b/B` above which inflation counts as run-away (the elastomer would
     /// have burst long before in practice).
     pub max_radial_stretch: f64,
+    /// Elements along the segment for [`Ends::Plugged`] (even, 4 to
+    /// [`MAX_SEGMENT_ELEMENTS`]); unused with uniform ends.
+    pub segment_elements: usize,
 }
+
+/// Upper bound on [`Numerics::segment_elements`].
+pub const MAX_SEGMENT_ELEMENTS: usize = 48;
 
 impl Default for Numerics {
     fn default() -> Self {
@@ -241,6 +280,7 @@ impl Default for Numerics {
             step_tolerance: 1e-11,
             max_newton_iterations: 30,
             max_radial_stretch: 5.0,
+            segment_elements: 32,
         }
     }
 }
@@ -262,6 +302,13 @@ impl Numerics {
             return Err(ParamError::Invalid {
                 field: "numerics.max_newton_iterations",
                 reason: "must be at least 1",
+            });
+        }
+        let n = self.segment_elements;
+        if !(4..=MAX_SEGMENT_ELEMENTS).contains(&n) || n % 2 != 0 {
+            return Err(ParamError::Invalid {
+                field: "numerics.segment_elements",
+                reason: "must be an even number between 4 and 48",
             });
         }
         if !(self.max_radial_stretch.is_finite() && self.max_radial_stretch > 1.0) {

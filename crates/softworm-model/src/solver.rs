@@ -40,6 +40,8 @@ use nalgebra::{Matrix2, Matrix3, SVector, Vector2, Vector3};
 use num_dual::{Dual2SVec64, DualNum, hessian};
 use std::f64::consts::PI;
 
+pub mod resolved;
+
 const MAX_QP: usize = 3 * MAX_WALL_LAYERS;
 /// Largest Newton step on any scaled unknown before the step counts as damped.
 const MAX_NEWTON_STEP: f64 = 0.2;
@@ -65,6 +67,8 @@ pub struct State {
     dxdp: [f64; 3],
     /// Whether the outer surface is on the tube.
     in_contact: bool,
+    /// The nodal field of the resolved model (unused with uniform ends).
+    field: resolved::Field,
 }
 
 impl State {
@@ -281,8 +285,13 @@ impl Actuator {
                 x: [1.0, 1.0, 0.0],
                 dxdp: [0.0; 3],
                 in_contact: false,
+                field: resolved::Field::ZERO,
             },
         };
+        if act.params.ends == crate::params::Ends::Plugged {
+            act.rest = act.resolved_rest()?;
+            return Ok(act);
+        }
         let (_, _, h) = act.eval(&act.rest.x, 0.0);
         let dx = h
             .cholesky()
@@ -317,7 +326,24 @@ impl Actuator {
     /// Scaled potential energy `Pi / (mu_ref B^2)` per unit reference length, generic over
     /// the number type so duals give exact derivatives.
     fn energy<D: DualNum<Primitive = f64> + Copy>(&self, x: [D; 3], p_scaled: f64) -> D {
-        let [b, lam, g] = x;
+        self.section_energy(x[0], x[1], x[2], None, p_scaled)
+    }
+
+    /// The energy density of one cross-section per unit reference length (scaled by
+    /// `mu_ref B^2`): the through-wall incompressible map at outer radius `b` (scaled by `B`),
+    /// axial stretch `lam` and twist rate `g` (times `B`). `slope`, for the resolved model,
+    /// is `(db/dZ, dlam/dZ)`: planes `Z = const` stay planes, so the wall gains the entry
+    /// `dr/dZ` of the deformation gradient, with `r dr/dZ = b b' + (B^2 - R^2) lam' / (2 lam^2)`
+    /// from the same map, and the fibers the meridional slope `b'`. `None` is the uniform
+    /// section. Shared by both solvers so they integrate the same energy.
+    fn section_energy<D: DualNum<Primitive = f64> + Copy>(
+        &self,
+        b: D,
+        lam: D,
+        g: D,
+        slope: Option<(D, D)>,
+        p_scaled: f64,
+    ) -> D {
         let inv_lam = lam.recip();
         let inv_lam2 = inv_lam * inv_lam;
         let lam2 = lam * lam;
@@ -330,18 +356,34 @@ impl Actuator {
             let r2 = self.q_r2[q];
             let s = b2 - inv_lam * self.q_c[q]; // (r/B)^2
             let inv_s = s.recip();
-            let i1 = inv_s * inv_lam2 * r2 + s * (1.0 / r2) + s * g2 + lam2;
-            let i2 = if uses_i2 {
+            let mut i1 = inv_s * inv_lam2 * r2 + s * (1.0 / r2) + s * g2 + lam2;
+            let mut i2 = if uses_i2 {
                 lam2 * s * (1.0 / r2) + inv_s * r2 + g2 * inv_lam2 * r2 + inv_lam2
             } else {
                 D::from(3.0)
             };
+            if let Some((db, dlam)) = slope {
+                // (r dr/dZ)^2; F_rZ^2 = t^2 / s adds to I1, F_rZ^2 (r/R)^2 to I2.
+                let t = b * db + dlam * inv_lam2 * (0.5 * self.q_c[q]);
+                let t2 = t * t;
+                i1 += t2 * inv_s;
+                if uses_i2 {
+                    i2 += t2 * (1.0 / r2);
+                }
+            }
             u += mat.energy_density(i1, i2) * self.q_w[q];
         }
         for f in 0..self.nf {
             let hoop = b * (g * self.f_sin[f] + self.f_cos[f]);
-            let axial = lam * self.f_sin[f];
-            let lf = (hoop * hoop + axial * axial).sqrt();
+            // Along the meridian the outer surface stretches by sqrt(lam^2 + b'^2).
+            let axial2 = match slope {
+                Some((db, _)) => (lam2 + db * db) * (self.f_sin[f] * self.f_sin[f]),
+                None => {
+                    let axial = lam * self.f_sin[f];
+                    axial * axial
+                }
+            };
+            let lf = (hoop * hoop + axial2).sqrt();
             let e = lf - 1.0;
             u += e * e * self.f_kappa[f];
         }
@@ -478,6 +520,9 @@ impl Actuator {
     }
 
     fn continuation(&self, start: &State, pressure_pa: f64) -> Result<Response, SolveError> {
+        if self.params.ends == crate::params::Ends::Plugged {
+            return self.resolved_continuation(start, pressure_pa);
+        }
         let mu = self.mu_ref_pa;
         let target = pressure_pa / mu;
         let mut cur_p = start.pressure_pa / mu;
@@ -627,6 +672,7 @@ impl Actuator {
                 x: c.x,
                 dxdp,
                 in_contact: contact,
+                field: resolved::Field::ZERO,
             },
         })
     }
@@ -688,6 +734,9 @@ impl Actuator {
         r: &Response,
         param: crate::FitParameter,
     ) -> Result<Sensitivity, ParamError> {
+        if self.params.ends == crate::params::Ends::Plugged {
+            return self.resolved_parameter_sensitivity(r, param);
+        }
         let theta = self.params.get(param);
         let h = 1e-6
             * theta.abs().max(1.0)

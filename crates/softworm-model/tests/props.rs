@@ -44,6 +44,7 @@ fn valid_params() -> impl Strategy<Value = ActuatorParams> {
                     inner_radius_m: k * geometry.outer_radius_m(),
                 }),
                 contact_length_fraction: 2.0 / 3.0,
+                ends: softworm_model::Ends::Uniform,
             }
         })
 }

@@ -1,0 +1,919 @@
+//! The model resolved along the segment, for plugged ends ([`crate::Ends::Plugged`]).
+//!
+//! # Kinematics
+//! Planes `Z = const` stay planes `z = z(Z)` and rotate rigidly by `phi(Z)`; within each
+//! plane the wall keeps the uniform model's exact incompressible through-wall map
+//! `r(R, Z)^2 = b(Z)^2 - (B^2 - R^2) / lambda(Z)`, with `lambda = dz/dZ` and twist rate
+//! `gamma = dphi/dZ`. The deformation gradient gains one entry, `dr/dZ` (the wall's
+//! meridional slope and its transverse shear near the plugs), and the fibers on the outer
+//! surface the meridional slope `db/dZ`; [`Actuator`]'s section energy takes both, so the
+//! uniform and the resolved model integrate the same energy density.
+//!
+//! # Discretisation
+//! `N` elements along `Z` (`Numerics::segment_elements`): `b` and `lambda` linear between
+//! nodes, `gamma` constant per element (the derivative of a linear twist angle), the energy
+//! integrated at each element's midpoint. The unknowns `[b_0, lambda_0, gamma_0, b_1, ...,
+//! b_N, lambda_N]` couple only within an element, so the Hessian is banded (half-bandwidth 4)
+//! and a banded Cholesky solve keeps the cost linear in `N`. Derivatives of the element
+//! energy come from dual numbers (exact Newton tangent, as in the uniform model).
+//!
+//! # Ends, load and contact
+//! Bonded to rigid plugs, the wall keeps `r = R` at both end faces: `b = B` and
+//! `lambda = 1` (the map then gives `a = A`). Rigid-body axial motion and rotation do not
+//! enter the energy, so one end is fixed and the other slides and turns freely; the
+//! pressure's work `p * cavity volume` includes the cap load `p pi A^2` on the sliding plug.
+//! A tube of radius `R_t` is a unilateral constraint `b_i <= R_t` at every node, solved by an
+//! active set: the nodal reaction `-dPi/db_i` of a node on the tube must be non-negative,
+//! a free node must not penetrate. The normal force is the sum of the reactions, which for
+//! consistent nodal forces is `int 2 pi b p_c dz`; the nodal contact pressure divides each
+//! reaction by its tributary ring area.
+//!
+//! # Neglected
+//! The wall's normal does not rotate relative to the plane `Z = const` (no meridional
+//! bending of the director: the wall resists the slope near the plugs in shear, which makes
+//! the boundary layer somewhat stiffer than a shell's); friction with the tube during
+//! inflation; the fibers' own bending; the plugs' own deformation.
+
+use super::*;
+use crate::params::MAX_SEGMENT_ELEMENTS;
+use nalgebra::{Matrix5, Vector5};
+
+/// Largest number of unknowns of the resolved model.
+pub(crate) const MAX_DOF: usize = 3 * MAX_SEGMENT_ELEMENTS + 2;
+const MAX_NODES: usize = MAX_SEGMENT_ELEMENTS + 1;
+/// Half-bandwidth of the Hessian.
+const HB: usize = 4;
+/// Active-set passes per corrector before giving up.
+const MAX_ACTIVE_SET_PASSES: usize = 2 * MAX_SEGMENT_ELEMENTS;
+/// Inverse-iteration steps for the stability margin.
+const MARGIN_ITERATIONS: usize = 6;
+
+/// The resolved model's unknowns and their pressure derivative (scaled as the uniform
+/// model's: `b/B`, `lambda`, `gamma B`; per scaled pressure `p / mu_ref`... stored per Pa).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Field {
+    x: [f64; MAX_DOF],
+    dxdp: [f64; MAX_DOF],
+}
+
+impl Field {
+    pub(crate) const ZERO: Self = Self {
+        x: [0.0; MAX_DOF],
+        dxdp: [0.0; MAX_DOF],
+    };
+}
+
+/// One node of a resolved state, for profiles along the segment.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ProfilePoint {
+    /// Reference position from the fixed end (m).
+    pub reference_z_m: f64,
+    /// Deformed position from the fixed end (m).
+    pub z_m: f64,
+    /// Deformed outer diameter (m).
+    pub outer_diameter_m: f64,
+    /// Pressure of the tube on the segment at this node (Pa); 0 off the tube.
+    pub contact_pressure_pa: f64,
+}
+
+/// Symmetric banded matrix, upper band: `a[i][k] = H[i][i + k]`.
+#[derive(Clone, Copy)]
+struct Band {
+    n: usize,
+    a: [[f64; HB + 1]; MAX_DOF],
+}
+
+impl Band {
+    fn zero(n: usize) -> Self {
+        Self {
+            n,
+            a: [[0.0; HB + 1]; MAX_DOF],
+        }
+    }
+
+    fn get(&self, i: usize, j: usize) -> f64 {
+        let (i, j) = if i <= j { (i, j) } else { (j, i) };
+        if j - i > HB { 0.0 } else { self.a[i][j - i] }
+    }
+
+    /// `y = H x`.
+    fn mul(&self, x: &[f64], y: &mut [f64]) {
+        for i in 0..self.n {
+            let lo = i.saturating_sub(HB);
+            let hi = (i + HB).min(self.n - 1);
+            y[i] = (lo..=hi).map(|j| self.get(i, j) * x[j]).sum();
+        }
+    }
+
+    /// Pins unknown `i`: identity row and column.
+    fn pin(&mut self, i: usize) {
+        for k in 1..=HB {
+            if i >= k {
+                self.a[i - k][k] = 0.0;
+            }
+            self.a[i][k] = 0.0;
+        }
+        self.a[i][0] = 1.0;
+    }
+
+    /// In-place banded Cholesky `H = U^T U`; `None` unless positive definite.
+    fn cholesky(mut self) -> Option<Self> {
+        let n = self.n;
+        for i in 0..n {
+            let mut d = self.a[i][0];
+            for k in 1..=HB.min(i) {
+                d -= self.a[i - k][k] * self.a[i - k][k];
+            }
+            if !(d > 0.0 && d.is_finite()) {
+                return None;
+            }
+            let d = d.sqrt();
+            self.a[i][0] = d;
+            for j in 1..=HB {
+                if i + j >= n {
+                    self.a[i][j] = 0.0;
+                    continue;
+                }
+                let mut s = self.a[i][j];
+                for k in 1..=(HB - j).min(i) {
+                    s -= self.a[i - k][k] * self.a[i - k][k + j];
+                }
+                self.a[i][j] = s / d;
+            }
+        }
+        Some(self)
+    }
+
+    /// Solves `U^T U x = rhs` in place with a factor from [`Band::cholesky`].
+    fn solve(&self, x: &mut [f64]) {
+        let n = self.n;
+        for i in 0..n {
+            let mut s = x[i];
+            for k in 1..=HB.min(i) {
+                s -= self.a[i - k][k] * x[i - k];
+            }
+            x[i] = s / self.a[i][0];
+        }
+        for i in (0..n).rev() {
+            let mut s = x[i];
+            for j in 1..=HB {
+                if i + j < n {
+                    s -= self.a[i][j] * x[i + j];
+                }
+            }
+            x[i] = s / self.a[i][0];
+        }
+    }
+}
+
+/// A converged resolved equilibrium.
+struct FieldCorrected {
+    x: [f64; MAX_DOF],
+    /// Gradient of the scaled energy at `x` (first-order updated to the final step).
+    g: [f64; MAX_DOF],
+    /// Unconstrained Hessian at the last iterate.
+    h: Band,
+    /// Factor of the constrained Hessian at the last iterate.
+    factor: Band,
+    active: [bool; MAX_NODES],
+    iterations: usize,
+    damped: bool,
+}
+
+const fn b_dof(i: usize) -> usize {
+    3 * i
+}
+const fn l_dof(i: usize) -> usize {
+    3 * i + 1
+}
+
+/// Midpoint values `[b, lambda, gamma, b', lambda']` from the element's five unknowns
+/// `[b_i, lambda_i, gamma, b_j, lambda_j]`.
+fn element_map(h: f64) -> Matrix5<f64> {
+    let mut t = Matrix5::zeros();
+    t[(0, 0)] = 0.5;
+    t[(0, 3)] = 0.5;
+    t[(1, 1)] = 0.5;
+    t[(1, 4)] = 0.5;
+    t[(2, 2)] = 1.0;
+    t[(3, 0)] = -1.0 / h;
+    t[(3, 3)] = 1.0 / h;
+    t[(4, 1)] = -1.0 / h;
+    t[(4, 4)] = 1.0 / h;
+    t
+}
+
+impl Actuator {
+    fn n_el(&self) -> usize {
+        self.numerics.segment_elements
+    }
+
+    fn n_dof(&self) -> usize {
+        3 * self.n_el() + 2
+    }
+
+    /// Element length, scaled by `B`.
+    fn el_h(&self) -> f64 {
+        self.params.geometry.length_m / self.outer_radius_m / self.n_el() as f64
+    }
+
+    /// Whether unknown `i` is held: the plugs' `b` and `lambda`, or `b` of a node on the tube.
+    fn pinned(&self, i: usize, active: &[bool; MAX_NODES]) -> bool {
+        let n = self.n_el();
+        if i % 3 == 2 {
+            return false;
+        }
+        let node = i / 3;
+        node == 0 || node == n || (i % 3 == 0 && active[node])
+    }
+
+    /// Midpoint values of element `e`.
+    fn element_values(&self, x: &[f64], e: usize) -> [f64; 5] {
+        let h = self.el_h();
+        let (bi, li, g, bj, lj) = (x[3 * e], x[3 * e + 1], x[3 * e + 2], x[3 * e + 3], x[3 * e + 4]);
+        [
+            0.5 * (bi + bj),
+            0.5 * (li + lj),
+            g,
+            (bj - bi) / h,
+            (lj - li) / h,
+        ]
+    }
+
+    fn field_admissible(&self, x: &[f64]) -> bool {
+        let n = self.n_el();
+        let ok = |b: f64, l: f64| {
+            b.is_finite() && l.is_finite() && l > 1e-3 && b > 0.0 && b * b - self.wall_c / l > 1e-9
+        };
+        (0..=n).all(|i| ok(x[b_dof(i)], x[l_dof(i)]))
+            && (0..n).all(|e| {
+                let v = self.element_values(x, e);
+                ok(v[0], v[1]) && v[2].is_finite()
+            })
+    }
+
+    /// Scaled total energy `Pi / (mu_ref B^3)` only.
+    fn field_energy(&self, x: &[f64], p_scaled: f64) -> f64 {
+        let h = self.el_h();
+        (0..self.n_el())
+            .map(|e| {
+                let v = self.element_values(x, e);
+                h * self.section_energy(v[0], v[1], v[2], Some((v[3], v[4])), p_scaled)
+            })
+            .sum()
+    }
+
+    /// Scaled total energy, gradient and (unconstrained) banded Hessian.
+    fn field_eval(&self, x: &[f64], p_scaled: f64, g: &mut [f64]) -> Option<(f64, Band)> {
+        let h = self.el_h();
+        let t = element_map(h);
+        let mut band = Band::zero(self.n_dof());
+        g[..self.n_dof()].iter_mut().for_each(|v| *v = 0.0);
+        let mut energy = 0.0;
+        for e in 0..self.n_el() {
+            let v = Vector5::from(self.element_values(x, e));
+            let (ev, gv, hv) = hessian(
+                |y: SVector<Dual2SVec64<5>, 5>| {
+                    self.section_energy(y[0], y[1], y[2], Some((y[3], y[4])), p_scaled)
+                },
+                &v,
+            );
+            let gu = t.transpose() * gv * h;
+            let hu = t.transpose() * hv * t * h;
+            energy += ev * h;
+            let o = 3 * e;
+            for i in 0..5 {
+                g[o + i] += gu[i];
+                for j in i..5 {
+                    band.a[o + i][j - i] += hu[(i, j)];
+                }
+            }
+        }
+        let finite = energy.is_finite()
+            && g[..self.n_dof()].iter().all(|v| v.is_finite())
+            && band.a[..self.n_dof()].iter().flatten().all(|v| v.is_finite());
+        finite.then_some((energy, band))
+    }
+
+    /// Gradient of the scaled cavity volume `sum_e h pi (b^2 lambda - (1 - A^2/B^2))`.
+    fn field_dvolume(&self, x: &[f64], dv: &mut [f64]) {
+        let h = self.el_h();
+        let t = element_map(h);
+        dv[..self.n_dof()].iter_mut().for_each(|v| *v = 0.0);
+        for e in 0..self.n_el() {
+            let v = self.element_values(x, e);
+            let dvv = Vector5::new(2.0 * PI * v[0] * v[1], PI * v[0] * v[0], 0.0, 0.0, 0.0);
+            let du = t.transpose() * dvv * h;
+            for i in 0..5 {
+                dv[3 * e + i] += du[i];
+            }
+        }
+    }
+
+    /// The constrained Hessian's factor.
+    fn constrained_factor(&self, h: &Band, active: &[bool; MAX_NODES]) -> Option<Band> {
+        let mut c = *h;
+        for i in 0..self.n_dof() {
+            if self.pinned(i, active) {
+                c.pin(i);
+            }
+        }
+        c.cholesky()
+    }
+
+    /// Newton corrector at a fixed active set.
+    fn field_correct(
+        &self,
+        x0: &[f64; MAX_DOF],
+        p_scaled: f64,
+        active: &[bool; MAX_NODES],
+    ) -> Option<FieldCorrected> {
+        let n = self.n_dof();
+        let rt = self.tube_rb.unwrap_or(f64::INFINITY);
+        let mut x = *x0;
+        for node in 0..=self.n_el() {
+            if node == 0 || node == self.n_el() {
+                x[b_dof(node)] = 1.0;
+                x[l_dof(node)] = 1.0;
+            } else if active[node] {
+                x[b_dof(node)] = rt;
+            }
+        }
+        let mut g = [0.0; MAX_DOF];
+        let mut damped = false;
+        for it in 0..self.numerics.max_newton_iterations {
+            if !self.field_admissible(&x) {
+                return None;
+            }
+            let (_, hband) = self.field_eval(&x, p_scaled, &mut g)?;
+            let factor = self.constrained_factor(&hband, active)?;
+            let mut step = [0.0; MAX_DOF];
+            for i in 0..n {
+                step[i] = if self.pinned(i, active) { 0.0 } else { -g[i] };
+            }
+            factor.solve(&mut step[..n]);
+            let nmax = step[..n].iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            if !nmax.is_finite() {
+                return None;
+            }
+            if nmax > MAX_NEWTON_STEP {
+                let s = MAX_NEWTON_STEP / nmax;
+                step[..n].iter_mut().for_each(|v| *v *= s);
+                damped = true;
+            }
+            let mut t = 1.0;
+            let mut xt;
+            loop {
+                xt = x;
+                for i in 0..n {
+                    xt[i] += t * step[i];
+                }
+                if self.field_admissible(&xt) && self.field_energy(&xt, p_scaled).is_finite() {
+                    break;
+                }
+                t *= 0.5;
+                damped = true;
+                if t < 1e-6 {
+                    return None;
+                }
+            }
+            x = xt;
+            let moved = t * nmax.min(MAX_NEWTON_STEP);
+            if moved <= self.numerics.step_tolerance {
+                // First-order update of the gradient to the final point (it gives the
+                // contact reactions).
+                let mut hs = [0.0; MAX_DOF];
+                let ts = step.map(|v| v * t);
+                hband.mul(&ts[..n], &mut hs[..n]);
+                for i in 0..n {
+                    g[i] += hs[i];
+                }
+                return Some(FieldCorrected {
+                    x,
+                    g,
+                    h: hband,
+                    factor,
+                    active: *active,
+                    iterations: it + 1,
+                    damped,
+                });
+            }
+        }
+        None
+    }
+
+    /// Equilibrium near `pred` with the contact active set found by passes of the corrector.
+    fn field_equilibrium(&self, p_scaled: f64, pred: &[f64; MAX_DOF]) -> Option<FieldCorrected> {
+        let n = self.n_el();
+        let mut active = [false; MAX_NODES];
+        let Some(rt) = self.tube_rb else {
+            return self.field_correct(pred, p_scaled, &active);
+        };
+        for (node, a) in active.iter_mut().enumerate().take(n).skip(1) {
+            *a = pred[b_dof(node)] >= rt;
+        }
+        for _ in 0..MAX_ACTIVE_SET_PASSES {
+            let c = self.field_correct(pred, p_scaled, &active)?;
+            let mut changed = false;
+            // Take on every node inside the tube; otherwise release the node pulling
+            // hardest on it (one at a time, so the set does not oscillate).
+            let mut worst_pull = (0.0, 0);
+            for node in 1..n {
+                let b = c.x[b_dof(node)];
+                if active[node] {
+                    let reaction = -c.g[b_dof(node)];
+                    if reaction < worst_pull.0 {
+                        worst_pull = (reaction, node);
+                    }
+                } else if b > rt {
+                    active[node] = true;
+                    changed = true;
+                }
+            }
+            if !changed && worst_pull.1 != 0 {
+                active[worst_pull.1] = false;
+                changed = true;
+            }
+            if !changed {
+                return Some(c);
+            }
+        }
+        None
+    }
+
+    /// The unloaded resolved state.
+    pub(super) fn resolved_rest(&self) -> Result<State, ParamError> {
+        let mut x = [0.0; MAX_DOF];
+        for node in 0..=self.n_el() {
+            x[b_dof(node)] = 1.0;
+            x[l_dof(node)] = 1.0;
+        }
+        let mut active = [false; MAX_NODES];
+        if let Some(rt) = self.tube_rb {
+            for a in active.iter_mut().take(self.n_el()).skip(1) {
+                *a = rt <= 1.0;
+            }
+        }
+        let mut g = [0.0; MAX_DOF];
+        let bad = ParamError::Invalid {
+            field: "params",
+            reason: "give an unloaded state that is not stable (check moduli)",
+        };
+        let (_, h) = self.field_eval(&x, 0.0, &mut g).ok_or(bad.clone())?;
+        let factor = self.constrained_factor(&h, &active).ok_or(bad)?;
+        let dxdp = self.field_tangent(&x, &factor, &active);
+        let mut field = Field::ZERO;
+        field.x = x;
+        field.dxdp = dxdp;
+        Ok(State {
+            pressure_pa: 0.0,
+            x: [1.0, 1.0, 0.0],
+            dxdp: [0.0; 3],
+            in_contact: active.iter().any(|a| *a),
+            field,
+        })
+    }
+
+    /// `dx/dp` (per Pa) at a factorised equilibrium: `H dx = dV / mu_ref` on the free unknowns.
+    fn field_tangent(
+        &self,
+        x: &[f64; MAX_DOF],
+        factor: &Band,
+        active: &[bool; MAX_NODES],
+    ) -> [f64; MAX_DOF] {
+        let n = self.n_dof();
+        let mut dv = [0.0; MAX_DOF];
+        self.field_dvolume(x, &mut dv);
+        for (i, v) in dv.iter_mut().enumerate().take(n) {
+            if self.pinned(i, active) {
+                *v = 0.0;
+            }
+        }
+        factor.solve(&mut dv[..n]);
+        dv.map(|v| v / self.mu_ref_pa)
+    }
+
+    /// Pressure continuation of the resolved model (same acceptance rules as the uniform one).
+    pub(super) fn resolved_continuation(
+        &self,
+        start: &State,
+        pressure_pa: f64,
+    ) -> Result<Response, SolveError> {
+        let mu = self.mu_ref_pa;
+        let n = self.n_dof();
+        let target = pressure_pa / mu;
+        let mut cur_p = start.pressure_pa / mu;
+        let mut cur_x = start.field.x;
+        let mut cur_dx = start.field.dxdp.map(|v| v * mu);
+        if !self.field_admissible(&cur_x) {
+            return Err(SolveError::NotConverged { pressure_pa });
+        }
+        let mut h = target - cur_p;
+        let unstable = |kind, last: f64| SolveError::Unstable {
+            kind,
+            last_stable_pressure_pa: last * mu,
+            requested_pa: pressure_pa,
+        };
+        for _ in 0..MAX_CONTINUATION_STEPS {
+            let remaining = target - cur_p;
+            let mut step = if remaining.abs() <= h.abs() {
+                remaining
+            } else {
+                h
+            };
+            let move_max = cur_dx[..n].iter().fold(0.0f64, |m, v| m.max(v.abs())) * step.abs();
+            if move_max > MAX_PREDICTOR_STEP {
+                step *= MAX_PREDICTOR_STEP / move_max;
+            }
+            let pt = cur_p + step;
+            let mut pred = cur_x;
+            for i in 0..n {
+                pred[i] += cur_dx[i] * step;
+            }
+            let accepted = self.field_equilibrium(pt, &pred).and_then(|c| {
+                let jump = (0..n).fold(0.0f64, |m, i| m.max((c.x[i] - pred[i]).abs()));
+                let ok =
+                    !c.damped && c.iterations <= ACCEPT_ITERATIONS && jump <= MAX_CORRECTOR_JUMP;
+                if !ok {
+                    return None;
+                }
+                self.field_response(pt * mu, &c)
+            });
+            match accepted {
+                Some(r) => {
+                    let bmax = (0..=self.n_el())
+                        .map(|i| r.state.field.x[b_dof(i)])
+                        .fold(0.0f64, f64::max);
+                    if bmax > self.numerics.max_radial_stretch {
+                        return Err(unstable(Instability::RunAway, cur_p));
+                    }
+                    cur_p = pt;
+                    cur_x = r.state.field.x;
+                    cur_dx = r.state.field.dxdp.map(|v| v * mu);
+                    if pt == target {
+                        let mut r = r;
+                        r.pressure_pa = pressure_pa;
+                        r.state.pressure_pa = pressure_pa;
+                        return Ok(r);
+                    }
+                    h = step * 2.0;
+                }
+                None => {
+                    h = step * 0.5;
+                    if h.abs() < MIN_STEP_SCALED {
+                        return if step > 0.0 {
+                            Err(unstable(Instability::LimitPoint, cur_p))
+                        } else {
+                            Err(SolveError::NotConverged {
+                                pressure_pa: pt * mu,
+                            })
+                        };
+                    }
+                }
+            }
+        }
+        Err(SolveError::NotConverged { pressure_pa })
+    }
+
+    /// Smallest eigenvalue of the constrained Hessian on the free unknowns, by inverse
+    /// iteration with its factor.
+    fn field_margin(&self, factor: &Band, active: &[bool; MAX_NODES]) -> f64 {
+        let n = self.n_dof();
+        let mut v = [0.0; MAX_DOF];
+        for (i, vi) in v.iter_mut().enumerate().take(n) {
+            if !self.pinned(i, active) {
+                // A smooth start with every sign pattern's component.
+                *vi = 1.0 + 0.1 * (i as f64).sin();
+            }
+        }
+        let mut est = f64::INFINITY;
+        for _ in 0..MARGIN_ITERATIONS {
+            let norm = v[..n].iter().map(|a| a * a).sum::<f64>().sqrt();
+            if norm == 0.0 || !norm.is_finite() {
+                return est;
+            }
+            v[..n].iter_mut().for_each(|a| *a /= norm);
+            factor.solve(&mut v[..n]);
+            let grow = v[..n].iter().map(|a| a * a).sum::<f64>().sqrt();
+            est = 1.0 / grow;
+        }
+        est
+    }
+
+    /// Closed-form outputs of a field (no solve): middle-two-thirds averages and ends.
+    fn field_outputs(&self, x: &[f64]) -> [f64; 8] {
+        let n = self.n_el();
+        let big_b = self.outer_radius_m;
+        let h = self.el_h();
+        let total = h * n as f64;
+        let (za, zb) = (total / 6.0, 5.0 * total / 6.0);
+        // Integrals over [za, zb] of b and lambda (midpoint values per element, as the
+        // energy uses) and of gamma.
+        let (mut ib, mut il, mut ig) = (0.0, 0.0, 0.0);
+        let (mut len, mut phi, mut vol) = (0.0, 0.0, 0.0);
+        for e in 0..n {
+            let v = self.element_values(x, e);
+            let (z0, z1) = (h * e as f64, h * (e + 1) as f64);
+            let w = (z1.min(zb) - z0.max(za)).max(0.0);
+            // b is linear in the element: its mean over the overlap.
+            let zm = 0.5 * (z0.max(za) + z1.min(zb));
+            let bz = v[0] + v[3] * (zm - 0.5 * (z0 + z1));
+            ib += w * bz;
+            il += w * v[1];
+            ig += w * v[2];
+            len += h * v[1];
+            phi += h * v[2];
+            vol += h * PI * (v[0] * v[0] * v[1] - self.wall_c);
+        }
+        let mid = n / 2;
+        let (bm, lm) = (x[b_dof(mid)], x[l_dof(mid)]);
+        let span = zb - za;
+        [
+            il / span,
+            ib / span,
+            ig / il / big_b,
+            phi,
+            2.0 * bm * big_b,
+            (bm * bm - self.wall_c / lm).max(0.0).sqrt() * big_b,
+            len * big_b,
+            vol * big_b.powi(3),
+        ]
+    }
+
+    fn field_sensitivity(&self, x: &[f64; MAX_DOF], dx: &[f64; MAX_DOF]) -> Sensitivity {
+        // The outputs are closed-form maps of the unknowns (linear or rational): their
+        // directional derivative along the exact tangent, by a central difference of the map.
+        let amax = dx.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        if amax == 0.0 {
+            return Sensitivity::default();
+        }
+        let eps = 1e-6 / amax;
+        let (mut xp, mut xm) = (*x, *x);
+        for i in 0..self.n_dof() {
+            xp[i] += eps * dx[i];
+            xm[i] -= eps * dx[i];
+        }
+        let (op, om) = (self.field_outputs(&xp), self.field_outputs(&xm));
+        let d = |k: usize| (op[k] - om[k]) / (2.0 * eps);
+        Sensitivity {
+            axial_stretch: d(0),
+            radial_stretch: d(1),
+            twist_rad_per_m: d(2),
+            twist_angle_rad: d(3),
+            outer_diameter_m: d(4),
+            cavity_volume_m3: d(7),
+            contact_pressure_pa: 0.0,
+            contact_normal_force_n: 0.0,
+        }
+    }
+
+    /// Tributary deformed length of node `i` (scaled by `B`), and its derivative along `dx`.
+    fn tributary(&self, x: &[f64], dx: &[f64], node: usize) -> (f64, f64) {
+        let h = self.el_h();
+        let mut l = 0.0;
+        let mut dl = 0.0;
+        for e in [node.wrapping_sub(1), node] {
+            if e < self.n_el() {
+                l += 0.25 * h * (x[l_dof(e)] + x[l_dof(e + 1)]);
+                dl += 0.25 * h * (dx[l_dof(e)] + dx[l_dof(e + 1)]);
+            }
+        }
+        (l, dl)
+    }
+
+    /// Contact outputs `(peak pressure Pa, length m, normal force N)` and their derivatives
+    /// from the nodal reactions `-g` (scaled) and their derivatives `dr` along `dx`.
+    fn field_contact(
+        &self,
+        x: &[f64],
+        dx: &[f64],
+        g: &[f64],
+        dr: &[f64],
+        active: &[bool; MAX_NODES],
+    ) -> ([f64; 3], [f64; 3]) {
+        let big_b = self.outer_radius_m;
+        let force = self.mu_ref_pa * big_b * big_b;
+        let mut out = [0.0; 3];
+        let mut d = [0.0; 3];
+        for node in 1..self.n_el() {
+            if !active[node] {
+                continue;
+            }
+            let reaction = -g[b_dof(node)] * force;
+            let d_reaction = dr[b_dof(node)] * force;
+            let (l, dl) = self.tributary(x, dx, node);
+            let ring = 2.0 * PI * x[b_dof(node)] * big_b * l * big_b;
+            let pc = reaction / ring;
+            let dpc = d_reaction / ring - pc * dl / l;
+            if pc > out[0] {
+                out[0] = pc;
+                d[0] = dpc;
+            }
+            out[1] += l * big_b;
+            d[1] += dl * big_b;
+            out[2] += reaction;
+            d[2] += d_reaction;
+        }
+        (out, d)
+    }
+
+    /// Outputs at a converged resolved point; `None` if it is not stable.
+    fn field_response(&self, pressure_pa: f64, c: &FieldCorrected) -> Option<Response> {
+        let n = self.n_dof();
+        let mu = self.mu_ref_pa;
+        let big_b = self.outer_radius_m;
+        let margin = self.field_margin(&c.factor, &c.active);
+        if !(margin > 0.0) {
+            return None;
+        }
+        let dxdp = self.field_tangent(&c.x, &c.factor, &c.active);
+        // Reactions' pressure derivative: d(-g)/dp' = dV - H dx/dp' (per scaled pressure).
+        let dxs = dxdp.map(|v| v * mu);
+        let mut hdx = [0.0; MAX_DOF];
+        c.h.mul(&dxs[..n], &mut hdx[..n]);
+        let mut dv = [0.0; MAX_DOF];
+        self.field_dvolume(&c.x, &mut dv);
+        let mut dr = [0.0; MAX_DOF];
+        for i in 0..n {
+            // Per Pa: divide the scaled-pressure derivative by mu.
+            dr[i] = (dv[i] - hdx[i]) / mu;
+        }
+        let (contact, d_contact) = self.field_contact(&c.x, &dxdp, &c.g, &dr, &c.active);
+        let in_contact = c.active.iter().any(|a| *a);
+        let o = self.field_outputs(&c.x);
+        let mid = self.n_el() / 2;
+        // Fibers at mid-length, where they are stretched most.
+        let v = self.element_values(&c.x, mid.min(self.n_el() - 1));
+        let mut fiber_stretch = [0.0; MAX_FIBER_FAMILIES];
+        let mut fiber_tension_n = [0.0; MAX_FIBER_FAMILIES];
+        for (i, f) in self.params.fibers.iter().enumerate() {
+            let hoop = v[0] * (self.f_cos[i] + v[2] * self.f_sin[i]);
+            let axial2 = (v[1] * v[1] + v[3] * v[3]) * self.f_sin[i] * self.f_sin[i];
+            fiber_stretch[i] = (hoop * hoop + axial2).sqrt();
+            fiber_tension_n[i] = f.modulus_pa * f.strand_area_m2() * (fiber_stretch[i] - 1.0);
+        }
+        let mut field = Field::ZERO;
+        field.x = c.x;
+        field.dxdp = dxdp;
+        let summary = [c.x[b_dof(mid)], o[0], o[2] * big_b * o[0]];
+        Some(Response {
+            pressure_pa,
+            axial_stretch: o[0],
+            radial_stretch: o[1],
+            twist_rad_per_m: o[2],
+            twist_angle_rad: o[3],
+            outer_diameter_m: o[4],
+            inner_radius_m: o[5],
+            length_m: o[6],
+            cavity_volume_m3: o[7],
+            fiber_count: self.nf,
+            fiber_stretch,
+            fiber_tension_n,
+            contact_pressure_pa: contact[0],
+            contact_length_m: contact[1],
+            contact_normal_force_n: contact[2],
+            d_dp: Sensitivity {
+                contact_pressure_pa: d_contact[0],
+                contact_normal_force_n: d_contact[2],
+                ..self.field_sensitivity(&c.x, &dxdp)
+            },
+            stability_margin: margin,
+            state: State {
+                pressure_pa,
+                x: summary,
+                dxdp: [0.0; 3],
+                in_contact,
+                field,
+            },
+        })
+    }
+
+    /// Implicit differentiation of a resolved equilibrium with respect to a fit parameter
+    /// (see [`Actuator::parameter_sensitivity`]): `dx/dtheta = -H^-1 dG/dtheta` on the free
+    /// unknowns, the reactions move by `-(dG/dtheta + H dx)`.
+    pub(super) fn resolved_parameter_sensitivity(
+        &self,
+        r: &Response,
+        param: crate::FitParameter,
+    ) -> Result<Sensitivity, ParamError> {
+        let n = self.n_dof();
+        let theta = self.params.get(param);
+        let step = 1e-6
+            * theta.abs().max(1.0)
+            * if matches!(param, crate::FitParameter::FiberAngleOffsetRad) {
+                1e-3
+            } else {
+                1.0
+            };
+        let side = |v: f64| Actuator::new(self.params.with(param, v), self.numerics);
+        let (plus, minus) = (side(theta + step)?, side(theta - step)?);
+        let x = r.state.field.x;
+        let p = r.pressure_pa;
+        let big_b3 = self.outer_radius_m.powi(3);
+        // Physical energy gradients `dPi/dx` (J per scaled unknown).
+        let phys = |a: &Actuator, g: &mut [f64; MAX_DOF]| {
+            a.field_eval(&x, p / a.mu_ref_pa, g).map(|(_, h)| {
+                g.iter_mut().for_each(|v| *v *= a.mu_ref_pa * big_b3);
+                h
+            })
+        };
+        let (mut gp, mut gm, mut g0) = ([0.0; MAX_DOF], [0.0; MAX_DOF], [0.0; MAX_DOF]);
+        let fail = ParamError::Invalid {
+            field: "params",
+            reason: "give a perturbed model whose energy is not finite at this state",
+        };
+        phys(&plus, &mut gp).ok_or(fail.clone())?;
+        phys(&minus, &mut gm).ok_or(fail.clone())?;
+        let h = phys(self, &mut g0).ok_or(fail.clone())?;
+        let scale = self.mu_ref_pa * big_b3;
+        let mut dg = [0.0; MAX_DOF];
+        for i in 0..n {
+            dg[i] = (gp[i] - gm[i]) / (2.0 * step);
+        }
+        let mut active = [false; MAX_NODES];
+        if r.state.in_contact
+            && let Some(rt) = self.tube_rb
+        {
+            for (node, a) in active.iter_mut().enumerate().take(self.n_el()).skip(1) {
+                *a = x[b_dof(node)] >= rt;
+            }
+        }
+        let factor = self.constrained_factor(&h, &active).ok_or(fail)?;
+        let mut dx = [0.0; MAX_DOF];
+        for i in 0..n {
+            dx[i] = if self.pinned(i, &active) {
+                0.0
+            } else {
+                -dg[i] / scale
+            };
+        }
+        factor.solve(&mut dx[..n]);
+        let mut kin = self.field_sensitivity(&x, &dx);
+        if r.state.in_contact {
+            // Reactions -G/B per node: d(-G) = -(dG/dtheta + H_phys dx), in the scaled
+            // gradient's units for field_contact.
+            let mut hdx = [0.0; MAX_DOF];
+            h.mul(&dx[..n], &mut hdx[..n]);
+            let mut dr = [0.0; MAX_DOF];
+            let mut gs = [0.0; MAX_DOF];
+            for i in 0..n {
+                dr[i] = -(dg[i] / scale + hdx[i]);
+                gs[i] = g0[i] / scale;
+            }
+            // field_contact scales reactions by mu_ref B^2; a modulus change alters the
+            // scale itself, so express both in this model's scale.
+            let (_, d) = self.field_contact(&x, &dx, &gs, &dr, &active);
+            kin.contact_pressure_pa = d[0];
+            kin.contact_normal_force_n = d[2];
+        }
+        Ok(kin)
+    }
+
+    /// The state along the segment: one point per node (plugged ends), or the uniform
+    /// section at both ends and mid-length (uniform ends). Allocates: for reports.
+    pub fn profile(&self, r: &Response) -> Vec<ProfilePoint> {
+        let big_b = self.outer_radius_m;
+        if self.params.ends != crate::params::Ends::Plugged {
+            let len = self.params.geometry.length_m;
+            return [0.0, 0.5, 1.0]
+                .iter()
+                .map(|f| ProfilePoint {
+                    reference_z_m: f * len,
+                    z_m: f * r.length_m,
+                    outer_diameter_m: r.outer_diameter_m,
+                    contact_pressure_pa: r.contact_pressure_pa,
+                })
+                .collect();
+        }
+        let x = r.state.field.x;
+        let mut g = [0.0; MAX_DOF];
+        let ok = self
+            .field_eval(&x, r.pressure_pa / self.mu_ref_pa, &mut g)
+            .is_some();
+        let h = self.el_h();
+        let rt = self.tube_rb.unwrap_or(f64::INFINITY);
+        let force = self.mu_ref_pa * big_b * big_b;
+        let mut z = 0.0;
+        let mut out = Vec::with_capacity(self.n_el() + 1);
+        for node in 0..=self.n_el() {
+            if node > 0 {
+                z += h * self.element_values(&x, node - 1)[1];
+            }
+            let b = x[b_dof(node)];
+            let on_tube = ok && node > 0 && node < self.n_el() && r.state.in_contact && b >= rt;
+            let pc = if on_tube {
+                let (l, _) = self.tributary(&x, &x, node);
+                (-g[b_dof(node)] * force / (2.0 * PI * b * big_b * l * big_b)).max(0.0)
+            } else {
+                0.0
+            };
+            out.push(ProfilePoint {
+                reference_z_m: h * node as f64 * big_b,
+                z_m: z * big_b,
+                outer_diameter_m: 2.0 * b * big_b,
+                contact_pressure_pa: pc,
+            });
+        }
+        out
+    }
+}
