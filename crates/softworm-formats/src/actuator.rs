@@ -11,8 +11,8 @@
 
 use serde::{Deserialize, Serialize};
 use softworm_model::{
-    ActuatorParams, Elastomer, FiberFamily, Gent, Geometry, MooneyRivlin, NeoHookean, ParamError,
-    Tube,
+    ActuatorParams, Elastomer, Ends, FiberFamily, Gent, Geometry, MooneyRivlin, NeoHookean,
+    ParamError, Tube,
 };
 use std::fmt;
 
@@ -49,6 +49,26 @@ pub struct ActuatorFile {
     /// `[tube]`: an optional surrounding tube.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tube: Option<TubeSection>,
+    /// `[ends]`: how the ends are held; missing means `uniform`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ends: Option<EndsSection>,
+}
+
+/// The values `ends.kind` may take.
+pub const KNOWN_END_KINDS: [&str; 2] = ["uniform", "plugged"];
+
+/// `[ends]` of an actuator description.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EndsSection {
+    /// One of [`KNOWN_END_KINDS`]: `uniform` (no end effects) or `plugged` (both ends bonded
+    /// to rigid plugs). Kept as text so an unknown kind gets a message listing the allowed
+    /// ones.
+    #[serde(default = "default_end_kind")]
+    pub kind: String,
+}
+
+fn default_end_kind() -> String {
+    "uniform".into()
 }
 
 /// `[geometry]` of an actuator description.
@@ -392,12 +412,26 @@ impl ActuatorFile {
                 })
             }
         };
+        let ends = match self.ends.as_ref().map(|e| e.kind.as_str()) {
+            None | Some("uniform") => Ends::Uniform,
+            Some("plugged") => Ends::Plugged,
+            Some(other) => {
+                return Err(ActuatorError::field(
+                    "ends.kind",
+                    format!(
+                        "must be one of \"uniform\" (the default) or \"plugged\", got \"{}\"",
+                        other.escape_debug()
+                    ),
+                ));
+            }
+        };
         let params = ActuatorParams {
             geometry,
             elastomer,
             fibers,
             tube,
             contact_length_fraction: DEFAULT_CONTACT_LENGTH_FRACTION,
+            ends,
         };
         params.validate().map_err(ActuatorError::Model)?;
         Ok(params)
@@ -451,6 +485,10 @@ impl ActuatorFile {
                 .collect(),
             tube: params.tube.map(|t| TubeSection {
                 inner_radius_mm: tidy(t.inner_radius_m * 1e3),
+            }),
+            // The default is left implicit, so uniform files stay as they were.
+            ends: (params.ends != Ends::Uniform).then(|| EndsSection {
+                kind: params.ends.name().into(),
             }),
         }
     }
@@ -768,6 +806,43 @@ inner_radius_mm = 9.0
         assert_eq!(again.file, p.file);
         assert_eq!(again.params, p.params);
         assert!(again.warnings.is_empty());
+    }
+
+    #[test]
+    fn ends_default_to_uniform_and_plugged_is_read() {
+        assert_eq!(parse_actuator(PAPER).unwrap().params.ends, Ends::Uniform);
+        let with = |kind: &str| format!("{PAPER}\n[ends]\nkind = \"{kind}\"\n");
+        assert_eq!(
+            parse_actuator(&with("uniform")).unwrap().params.ends,
+            Ends::Uniform
+        );
+        let plugged = parse_actuator(&with("plugged")).unwrap();
+        assert_eq!(plugged.params.ends, Ends::Plugged);
+        assert!(plugged.warnings.is_empty(), "{:?}", plugged.warnings);
+        // Written back, read again: the same.
+        let back = ActuatorFile::from_params(&plugged.params);
+        assert_eq!(back.ends.as_ref().map(|e| e.kind.as_str()), Some("plugged"));
+        assert_eq!(
+            parse_actuator(&to_toml(&back)).unwrap().params,
+            plugged.params
+        );
+        // An empty [ends] table is the default.
+        let empty = parse_actuator(&format!("{PAPER}\n[ends]\n")).unwrap();
+        assert_eq!(empty.params.ends, Ends::Uniform);
+    }
+
+    #[test]
+    fn unknown_end_kinds_are_refused_with_the_allowed_ones() {
+        let e = parse_actuator(&format!("{PAPER}\n[ends]\nkind = \"clamped\"\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("ends.kind")
+                && e.contains("\"uniform\"")
+                && e.contains("\"plugged\"")
+                && e.contains("\"clamped\""),
+            "{e}"
+        );
     }
 
     #[test]
@@ -1166,6 +1241,7 @@ inner_radius_mm = 9.0
                 material: MaterialSection { model: "neo-hookean".into(), shear_modulus_kpa: mu, jm: None, c01_kpa: None },
                 fibers: vec![FiberSection::kevlar(angle)],
                 tube: Some(TubeSection { inner_radius_mm: ir + wall + tube_gap }),
+                ends: None,
             };
             let parsed = parse_actuator(&to_toml(&file));
             prop_assert!(parsed.is_ok(), "{:?}", parsed);

@@ -47,7 +47,9 @@ pub mod calibration;
 pub mod rig_data;
 pub mod sweep;
 
-pub use actuator::{ActuatorError, ActuatorFile, ActuatorWarning, ParsedActuator, parse_actuator};
+pub use actuator::{
+    ActuatorError, ActuatorFile, ActuatorWarning, EndsSection, ParsedActuator, parse_actuator,
+};
 pub use calibration::{CalibrationReport, Candidate, Effect, ReportError, RmsByOutput};
 pub use rig_data::{
     RigData, RigDataError, RigSample, SamplesCsvWriter, parse_rig_data, parse_samples_csv,
