@@ -280,7 +280,7 @@ impl Default for Numerics {
             step_tolerance: 1e-11,
             max_newton_iterations: 30,
             max_radial_stretch: 5.0,
-            segment_elements: 32,
+            segment_elements: 24,
         }
     }
 }

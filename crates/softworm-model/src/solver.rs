@@ -40,6 +40,7 @@ use nalgebra::{Matrix2, Matrix3, SVector, Vector2, Vector3};
 use num_dual::{Dual2SVec64, DualNum, hessian};
 use std::f64::consts::PI;
 
+mod jet;
 pub mod resolved;
 
 const MAX_QP: usize = 3 * MAX_WALL_LAYERS;
@@ -373,11 +374,25 @@ impl Actuator {
             }
             u += mat.energy_density(i1, i2) * self.q_w[q];
         }
+        let u = self.add_fibers(u, b, lam, g, slope.map(|s| s.0));
+        u - (b2 * lam - self.wall_c) * (PI * p_scaled)
+    }
+
+    /// `u` plus the fibers' membrane energy per unit reference length (scaled), with the
+    /// meridional slope `db` of the resolved model (the outer surface then stretches by
+    /// `sqrt(lam^2 + db^2)` along the meridian).
+    fn add_fibers<D: DualNum<Primitive = f64> + Copy>(
+        &self,
+        mut u: D,
+        b: D,
+        lam: D,
+        g: D,
+        db: Option<D>,
+    ) -> D {
         for f in 0..self.nf {
             let hoop = b * (g * self.f_sin[f] + self.f_cos[f]);
-            // Along the meridian the outer surface stretches by sqrt(lam^2 + b'^2).
-            let axial2 = match slope {
-                Some((db, _)) => (lam2 + db * db) * (self.f_sin[f] * self.f_sin[f]),
+            let axial2 = match db {
+                Some(db) => (lam * lam + db * db) * (self.f_sin[f] * self.f_sin[f]),
                 None => {
                     let axial = lam * self.f_sin[f];
                     axial * axial
@@ -387,7 +402,7 @@ impl Actuator {
             let e = lf - 1.0;
             u += e * e * self.f_kappa[f];
         }
-        u - (b2 * lam - self.wall_c) * (PI * p_scaled)
+        u
     }
 
     /// Scaled energy, gradient and Hessian at `x`.

@@ -1,7 +1,7 @@
 //! The plant's configuration: plain SI structs, checked by [`PlantConfig::validate`].
 
 use softworm_hal::MAX_CHANNELS;
-use softworm_model::{ActuatorParams, Geometry, Tube};
+use softworm_model::{ActuatorParams, Ends, Geometry, Tube};
 use std::f64::consts::PI;
 
 /// Everything the simulated plant needs, in SI units. Pressures are gauge unless the name
@@ -288,7 +288,9 @@ impl PlantConfig {
         };
         let seg = |name: &str, length_m: f64, angles: &[f64]| SegmentConfig {
             name: name.to_owned(),
-            actuator: ActuatorParams::with_kevlar(section(length_m), angles),
+            // Bonded to the rigid couplings at both ends.
+            actuator: ActuatorParams::with_kevlar(section(length_m), angles)
+                .with_ends(Ends::Plugged),
             connector_length_m: 4e-3,
             valve,
             vent_conductance_m3_per_s_pa: 0.05 * DM3_PER_S_BAR,

@@ -36,6 +36,8 @@
 
 use super::*;
 use crate::params::MAX_SEGMENT_ELEMENTS;
+use super::jet::Jet;
+use crate::material::Elastomer;
 use nalgebra::{Matrix5, Vector5};
 
 /// Largest number of unknowns of the resolved model.
@@ -116,8 +118,19 @@ impl Band {
         self.a[i][0] = 1.0;
     }
 
-    /// In-place banded Cholesky `H = U^T U`; `None` unless positive definite.
+    /// Zeroes the first `n` rows and makes the matrix `n x n`.
+    fn reset(&mut self, n: usize) {
+        self.n = n;
+        self.a[..n].iter_mut().for_each(|r| *r = [0.0; HB + 1]);
+    }
+
+    /// A factor of a copy (see [`Band::factor_in_place`]).
     fn cholesky(mut self) -> Option<Self> {
+        self.factor_in_place().then_some(self)
+    }
+
+    /// In-place banded Cholesky `H = U^T U`; false unless positive definite.
+    fn factor_in_place(&mut self) -> bool {
         let n = self.n;
         for i in 0..n {
             let mut d = self.a[i][0];
@@ -125,7 +138,7 @@ impl Band {
                 d -= self.a[i - k][k] * self.a[i - k][k];
             }
             if !(d > 0.0 && d.is_finite()) {
-                return None;
+                return false;
             }
             let d = d.sqrt();
             self.a[i][0] = d;
@@ -141,7 +154,7 @@ impl Band {
                 self.a[i][j] = s / d;
             }
         }
-        Some(self)
+        true
     }
 
     /// Solves `U^T U x = rhs` in place with a factor from [`Band::cholesky`].
@@ -204,6 +217,106 @@ fn element_map(h: f64) -> Matrix5<f64> {
 }
 
 impl Actuator {
+    /// Energy density of an element's midpoint section, its gradient and Hessian in the
+    /// five midpoint values `[b, lambda, gamma, b', lambda']`.
+    ///
+    /// For a neo-Hookean wall `W = mu/2 (I1 - 3)` is linear in `I1`, so the through-wall
+    /// sum of [`Actuator::section_energy`] collapses to four sums `sum_q alpha_q / s_q` over
+    /// the quadrature points (`s = (r/B)^2 = b^2 - c/lambda`), functions of `(b, lambda)`
+    /// alone whose derivatives are closed-form; only the few terms around them need the
+    /// five-variable duals. Other laws take the general path (the same energy, tested).
+    fn element_eval(&self, v: &Vector5<f64>, p_scaled: f64) -> (f64, Vector5<f64>, Matrix5<f64>) {
+        let Elastomer::NeoHookean(m) = self.params.elastomer else {
+            return self.element_eval_general(v, p_scaled);
+        };
+        let (b, lam) = (v[0], v[1]);
+        let half_mu = 0.5 * m.shear_modulus_pa;
+        // [A = sum w r2/s, S0 = sum w/s, S1 = sum w c/s, S2 = sum w c^2/s], each with
+        // value, d/db, d/dlam, d2/db2, d2/db dlam, d2/dlam2.
+        let mut sums = [[0.0; 6]; 4];
+        let (mut k_r, mut k_cr, mut w0, mut k_c) = (0.0, 0.0, 0.0, 0.0);
+        let inv_l = 1.0 / lam;
+        for q in 0..self.nq {
+            let (r2, c) = (self.q_r2[q], self.q_c[q]);
+            let w = self.q_w[q] * half_mu;
+            let s = b * b - c * inv_l;
+            let f = 1.0 / s;
+            let (sb, sl, sll) = (2.0 * b, c * inv_l * inv_l, -2.0 * c * inv_l * inv_l * inv_l);
+            let f2 = f * f;
+            let f3 = f2 * f;
+            let d = [
+                f,
+                -sb * f2,
+                -sl * f2,
+                2.0 * sb * sb * f3 - 2.0 * f2,
+                2.0 * sb * sl * f3,
+                2.0 * sl * sl * f3 - sll * f2,
+            ];
+            for (k, alpha) in [w * r2, w, w * c, w * c * c].into_iter().enumerate() {
+                for j in 0..6 {
+                    sums[k][j] += alpha * d[j];
+                }
+            }
+            k_r += w / r2;
+            k_cr += w * c / r2;
+            w0 += w;
+            k_c += w * c;
+        }
+        let [bd, ld, gd, dbd, dld] = std::array::from_fn(|i| Jet::var(i, v[i]));
+        let [a, s0, s1, s2] = sums.map(|t| Jet::of_first_two(&t));
+        let inv_ld = ld.recip();
+        let inv_l2 = inv_ld * inv_ld;
+        let b2 = bd * bd;
+        let kappa = dld * inv_l2.scale(0.5);
+        let bbp = bd * dbd;
+        // sum_q w (I1 - 3), I1 = r2/(s lam^2) + s/r2 + s gamma^2 + lam^2 + t^2/s.
+        let mut e = a * inv_l2 + b2.scale(k_r) - inv_ld.scale(k_cr)
+            + gd * gd * (b2.scale(w0) - inv_ld.scale(k_c))
+            + (ld * ld).scale(w0).plus(-3.0 * w0)
+            + bbp * bbp * s0
+            + (bbp * kappa * s1).scale(2.0)
+            + kappa * kappa * s2;
+        // The fibers as in `add_fibers` (slope form), and the pressure's work.
+        let merid2 = ld * ld + dbd * dbd;
+        for f in 0..self.nf {
+            let hoop = bd * (gd.scale(self.f_sin[f]).plus(self.f_cos[f]));
+            let lf = (hoop * hoop + merid2.scale(self.f_sin[f] * self.f_sin[f])).sqrt();
+            let ext = lf.plus(-1.0);
+            e = e + (ext * ext).scale(self.f_kappa[f]);
+        }
+        e = e - (b2 * ld).plus(-self.wall_c).scale(PI * p_scaled);
+        (e.v, Vector5::from(e.g), Matrix5::from_fn(|i, j| e.h[i][j]))
+    }
+
+    /// [`Actuator::element_eval`] through the section energy with five-variable duals.
+    fn element_eval_general(
+        &self,
+        v: &Vector5<f64>,
+        p_scaled: f64,
+    ) -> (f64, Vector5<f64>, Matrix5<f64>) {
+        hessian(
+            |y: SVector<Dual2SVec64<5>, 5>| {
+                self.section_energy(y[0], y[1], y[2], Some((y[3], y[4])), p_scaled)
+            },
+            v,
+        )
+    }
+
+    /// Both element evaluations at the same point (for the test that they agree).
+    #[doc(hidden)]
+    pub fn debug_element_evals(
+        &self,
+        v: [f64; 5],
+        pressure_pa: f64,
+    ) -> [(f64, [f64; 5], [[f64; 5]; 5]); 2] {
+        let v = Vector5::from(v);
+        let p = pressure_pa / self.mu_ref_pa;
+        let pack = |(e, g, h): (f64, Vector5<f64>, Matrix5<f64>)| {
+            (e, [0, 1, 2, 3, 4].map(|i| g[i]), [0, 1, 2, 3, 4].map(|i| [0, 1, 2, 3, 4].map(|j| h[(i, j)])))
+        };
+        [pack(self.element_eval(&v, p)), pack(self.element_eval_general(&v, p))]
+    }
+
     fn n_el(&self) -> usize {
         self.numerics.segment_elements
     }
@@ -265,21 +378,30 @@ impl Actuator {
 
     /// Scaled total energy, gradient and (unconstrained) banded Hessian.
     fn field_eval(&self, x: &[f64], p_scaled: f64, g: &mut [f64]) -> Option<(f64, Band)> {
+        let mut band = Band::zero(self.n_dof());
+        let e = self.field_eval_into(x, p_scaled, g, &mut band)?;
+        Some((e, band))
+    }
+
+    /// [`Actuator::field_eval`] into a given matrix (no copies of it).
+    fn field_eval_into(
+        &self,
+        x: &[f64],
+        p_scaled: f64,
+        g: &mut [f64],
+        band: &mut Band,
+    ) -> Option<f64> {
         let h = self.el_h();
         let t = element_map(h);
-        let mut band = Band::zero(self.n_dof());
+        let tt = t.transpose();
+        band.reset(self.n_dof());
         g[..self.n_dof()].iter_mut().for_each(|v| *v = 0.0);
         let mut energy = 0.0;
         for e in 0..self.n_el() {
             let v = Vector5::from(self.element_values(x, e));
-            let (ev, gv, hv) = hessian(
-                |y: SVector<Dual2SVec64<5>, 5>| {
-                    self.section_energy(y[0], y[1], y[2], Some((y[3], y[4])), p_scaled)
-                },
-                &v,
-            );
-            let gu = t.transpose() * gv * h;
-            let hu = t.transpose() * hv * t * h;
+            let (ev, gv, hv) = self.element_eval(&v, p_scaled);
+            let gu = tt * gv * h;
+            let hu = tt * hv * t * h;
             energy += ev * h;
             let o = 3 * e;
             for i in 0..5 {
@@ -292,7 +414,7 @@ impl Actuator {
         let finite = energy.is_finite()
             && g[..self.n_dof()].iter().all(|v| v.is_finite())
             && band.a[..self.n_dof()].iter().flatten().all(|v| v.is_finite());
-        finite.then_some((energy, band))
+        finite.then_some(energy)
     }
 
     /// Gradient of the scaled cavity volume `sum_e h pi (b^2 lambda - (1 - A^2/B^2))`.
@@ -340,13 +462,25 @@ impl Actuator {
             }
         }
         let mut g = [0.0; MAX_DOF];
+        let mut hband = Band::zero(n);
+        let mut factor = Band::zero(n);
         let mut damped = false;
+        let mut prev_step = f64::INFINITY;
         for it in 0..self.numerics.max_newton_iterations {
             if !self.field_admissible(&x) {
                 return None;
             }
-            let (_, hband) = self.field_eval(&x, p_scaled, &mut g)?;
-            let factor = self.constrained_factor(&hband, active)?;
+            self.field_eval_into(&x, p_scaled, &mut g, &mut hband)?;
+            factor.n = n;
+            factor.a[..n].copy_from_slice(&hband.a[..n]);
+            for i in 0..n {
+                if self.pinned(i, active) {
+                    factor.pin(i);
+                }
+            }
+            if !factor.factor_in_place() {
+                return None;
+            }
             let mut step = [0.0; MAX_DOF];
             for i in 0..n {
                 step[i] = if self.pinned(i, active) { 0.0 } else { -g[i] };
@@ -356,12 +490,12 @@ impl Actuator {
             if !nmax.is_finite() {
                 return None;
             }
+            let mut scale = 1.0;
             if nmax > MAX_NEWTON_STEP {
-                let s = MAX_NEWTON_STEP / nmax;
-                step[..n].iter_mut().for_each(|v| *v *= s);
+                scale = MAX_NEWTON_STEP / nmax;
                 damped = true;
             }
-            let mut t = 1.0;
+            let mut t = scale;
             let mut xt;
             loop {
                 xt = x;
@@ -373,13 +507,20 @@ impl Actuator {
                 }
                 t *= 0.5;
                 damped = true;
-                if t < 1e-6 {
+                if t < 1e-6 * scale {
                     return None;
                 }
             }
             x = xt;
-            let moved = t * nmax.min(MAX_NEWTON_STEP);
-            if moved <= self.numerics.step_tolerance {
+            let moved = t * nmax;
+            // Converged when the step is below the tolerance, or when, converging
+            // quadratically, what remains after it (about step^2 / previous step) is: the
+            // same accuracy one Hessian earlier.
+            let quadratic = t == 1.0 && prev_step.is_finite() && moved < 1e-3 * prev_step;
+            let converged = moved <= self.numerics.step_tolerance
+                || (quadratic && moved * moved / prev_step <= self.numerics.step_tolerance);
+            prev_step = moved;
+            if converged {
                 // First-order update of the gradient to the final point (it gives the
                 // contact reactions).
                 let mut hs = [0.0; MAX_DOF];
