@@ -71,9 +71,11 @@ pub enum PlanError {
         /// The inverse's answer.
         source: InverseError,
     },
-    /// An anchor cannot hold the push: usually the tube is too wide.
+    /// An anchor cannot hold the push: usually the tube is too wide. With plugged ends the
+    /// holding force is the resolved model's: contact only where the wall reaches the tube
+    /// between the plugs.
     #[error(
-        "{segment} cannot hold {force_n:.2} N (extender push {push_n:.2} N x safety {safety}) in a {tube_mm:.1} mm tube below its {limit_kpa:.0} kPa limit: the tube is too wide for this anchor or its pressure limit too low (holding the {push_n:.2} N push at friction / {safety}: {source})"
+        "{segment} cannot hold {force_n:.2} N (extender push {push_n:.2} N x safety {safety}) in a {tube_mm:.1} mm tube below its {limit_kpa:.0} kPa limit: the tube is too wide for this anchor, the anchor too short or its pressure limit too low (`wormctl model design --hold-n` gives the length needed; holding the {push_n:.2} N push at friction / {safety}: {source})"
     )]
     CannotAnchor {
         /// Segment name.

@@ -3,7 +3,7 @@
 use criterion::{Criterion, criterion_main};
 use softworm_model::design::{Bound, DesignQuery, Goal, Quantity, search};
 use softworm_model::{
-    Actuator, ActuatorParams, Characteristic, Geometry, Numerics, SolveError, Target, Tube,
+    Actuator, ActuatorParams, Characteristic, Ends, Geometry, Numerics, SolveError, Target, Tube,
 };
 use std::hint::black_box;
 
@@ -81,6 +81,47 @@ fn benches(c: &mut Criterion) {
             threads: 0,
         };
         b.iter(|| search(&q, &|_| {}).unwrap())
+    });
+    g.finish();
+    resolved(c);
+}
+
+/// The model resolved along the segment (plugged ends): the worm's 25 mm anchor in its
+/// 13 mm tube.
+fn resolved(c: &mut Criterion) {
+    let plugged = |n: usize| {
+        let mut p = ActuatorParams::with_kevlar(Geometry::worm_section(25e-3), &[70.0, -70.0])
+            .with_ends(Ends::Plugged);
+        p.tube = Some(Tube {
+            inner_radius_m: 6.5e-3,
+        });
+        Actuator::new(
+            p,
+            Numerics {
+                segment_elements: n,
+                ..Numerics::default()
+            },
+        )
+        .unwrap()
+    };
+    let mut g = c.benchmark_group("resolved");
+    for n in [12, 24, 48] {
+        let act = plugged(n);
+        let free = act.solve(80e3).unwrap().state;
+        g.bench_function(format!("warm solve +1 kPa, free, {n} elements"), |b| {
+            b.iter(|| act.solve_from(black_box(&free), black_box(81e3)).unwrap())
+        });
+        let touching = act.solve(110e3).unwrap().state;
+        g.bench_function(format!("warm solve +1 kPa, in contact, {n} elements"), |b| {
+            b.iter(|| act.solve_from(black_box(&touching), black_box(111e3)).unwrap())
+        });
+    }
+    let act = plugged(24);
+    let pressures: Vec<f64> = (0..=12).map(|i| i as f64 * 120e3 / 12.0).collect();
+    let mut out = vec![Err(SolveError::NotConverged { pressure_pa: 0.0 }); pressures.len()];
+    g.sample_size(20);
+    g.bench_function("sweep 0-120 kPa, 12 steps, from rest, 24 elements", |b| {
+        b.iter(|| act.sweep_into(black_box(&pressures), &mut out))
     });
     g.finish();
 }

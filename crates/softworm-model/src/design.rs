@@ -284,3 +284,119 @@ fn insert_top(best: &mut Vec<Design>, d: Design, top: usize) {
         best.truncate(top);
     }
 }
+
+/// The answer to "how long must an anchor be to hold this force below this pressure in
+/// this tube" ([`anchor_length_for_hold`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AnchorLength {
+    /// Shortest length between the plugs that holds the force (m), to the tolerance asked.
+    pub length_m: f64,
+    /// Friction force it then holds at the pressure limit (N): at least the force asked.
+    pub holding_force_n: f64,
+    /// Normal force on the tube at the pressure limit (N).
+    pub normal_force_n: f64,
+    /// Pressure at which it first touches the tube at that length (Pa).
+    pub first_contact_pa: Option<f64>,
+}
+
+/// Why no anchor length answers the question.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum AnchorLengthError {
+    /// The template has no surrounding tube to grip.
+    #[error("anchor length: the actuator has no [tube] to grip; give the tube's diameter")]
+    NoTube,
+    /// A request value that is not a positive finite number.
+    #[error("anchor length: {0} must be a positive finite number")]
+    Invalid(&'static str),
+    /// Even the longest length searched does not hold the force.
+    #[error(
+        "no anchor up to {max_length_m_mm:.1} mm holds {force_n:.3} N below {max_pressure_kpa:.1} kPa: at that length it holds {holding_n:.3} N (raise the pressure limit, the friction or lower the force)"
+    )]
+    TooWeak {
+        /// Force asked (N).
+        force_n: f64,
+        /// Pressure limit (kPa).
+        max_pressure_kpa: f64,
+        /// Longest length searched (mm).
+        max_length_m_mm: f64,
+        /// What that length holds (N).
+        holding_n: f64,
+    },
+    /// The model rejects a candidate.
+    #[error("anchor length: {0}")]
+    Param(#[from] crate::ParamError),
+    /// A candidate has no equilibrium at the pressure limit.
+    #[error("anchor length: {0}")]
+    Solve(#[from] SolveError),
+}
+
+/// The shortest segment like `template` (its section, material, fibers, ends and tube; the
+/// length is what is searched) that holds `force_n` by Coulomb friction
+/// `friction_coefficient` times its normal force at `max_pressure_pa`, between
+/// `min_length_m` and `max_length_m`, to `tolerance_m`. Holding force grows with length at
+/// a given pressure (more of the wall reaches the tube), so bisection finds the boundary.
+pub fn anchor_length_for_hold(
+    template: &ActuatorParams,
+    numerics: Numerics,
+    force_n: f64,
+    friction_coefficient: f64,
+    max_pressure_pa: f64,
+    (min_length_m, max_length_m): (f64, f64),
+    tolerance_m: f64,
+) -> Result<AnchorLength, AnchorLengthError> {
+    let checks = [
+        ("force", force_n),
+        ("friction coefficient", friction_coefficient),
+        ("pressure limit", max_pressure_pa),
+        ("shortest length", min_length_m),
+        ("length tolerance", tolerance_m),
+    ];
+    for (what, v) in checks {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(AnchorLengthError::Invalid(what));
+        }
+    }
+    if !(max_length_m.is_finite() && max_length_m > min_length_m) {
+        return Err(AnchorLengthError::Invalid("longest length (above the shortest)"));
+    }
+    if template.tube.is_none() {
+        return Err(AnchorLengthError::NoTube);
+    }
+    let at = |len: f64| -> Result<(f64, Actuator), AnchorLengthError> {
+        let mut p = template.clone();
+        p.geometry.length_m = len;
+        let act = Actuator::new(p, numerics)?;
+        let r = act.solve(max_pressure_pa)?;
+        Ok((r.anchoring_force_n(friction_coefficient), act))
+    };
+    let (hold_hi, _) = at(max_length_m)?;
+    if hold_hi < force_n {
+        return Err(AnchorLengthError::TooWeak {
+            force_n,
+            max_pressure_kpa: max_pressure_pa / 1e3,
+            max_length_m_mm: max_length_m * 1e3,
+            holding_n: hold_hi,
+        });
+    }
+    let (mut lo, mut hi) = (min_length_m, max_length_m);
+    if at(lo)?.0 >= force_n {
+        hi = lo;
+    }
+    while hi - lo > tolerance_m {
+        let mid = 0.5 * (lo + hi);
+        if at(mid)?.0 >= force_n {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    let (holding_force_n, act) = at(hi)?;
+    let first_contact_pa = crate::Characteristic::new(act.clone(), max_pressure_pa)?
+        .contact_onset_pa();
+    Ok(AnchorLength {
+        length_m: hi,
+        holding_force_n,
+        normal_force_n: holding_force_n / friction_coefficient,
+        first_contact_pa,
+    })
+}

@@ -34,6 +34,12 @@ fn solves_do_not_allocate() {
     });
     let act = Actuator::new(params, Numerics::default()).unwrap();
     let c = Characteristic::new(act.clone(), 150e3).unwrap();
+    let plugged = Actuator::new(
+        act.params().clone().with_ends(softworm_model::Ends::Plugged),
+        Numerics::default(),
+    )
+    .unwrap();
+    let pc = Characteristic::new(plugged.clone(), 150e3).unwrap();
     let pressures: Vec<f64> = (0..=9).map(|i| i as f64 * 15e3).collect();
     let mut out = vec![Err(SolveError::NotConverged { pressure_pa: 0.0 }); pressures.len()];
     let before = ALLOCS.load(Ordering::SeqCst);
@@ -52,6 +58,18 @@ fn solves_do_not_allocate() {
         .unwrap();
     let inv2 = c.inverse(Target::AxialStretch(0.9), 150e3).unwrap();
     let unreachable = c.inverse(Target::OuterDiameterM(20e-3), 150e3);
+    // The resolved model (plugged ends), free and in contact, cold and warm.
+    let pr = plugged.solve(140e3).unwrap();
+    let pw = plugged.solve_from(&pr.state, 141e3).unwrap();
+    let pi = pc
+        .inverse(
+            Target::AnchoringForceN {
+                force_n: 1.0,
+                friction_coefficient: 0.5,
+            },
+            150e3,
+        )
+        .unwrap();
     let after = ALLOCS.load(Ordering::SeqCst);
     assert!(
         out.iter().all(|r| r.is_ok())
@@ -60,6 +78,8 @@ fn solves_do_not_allocate() {
             && inv2.pressure_pa > 0.0
     );
     assert!(unreachable.is_err());
+    assert!(pw.state.in_contact() && pw.contact_normal_force_n > pr.contact_normal_force_n);
+    assert!(pi.pressure_pa > 0.0);
     assert_eq!(after - before, 0, "heap allocations inside solves");
     // The counter works: a Vec allocates.
     let v: Vec<u8> = Vec::with_capacity(16);

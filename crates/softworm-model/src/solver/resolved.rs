@@ -302,6 +302,19 @@ impl Actuator {
         )
     }
 
+    /// Total potential energy (J) of the state of `r`: strain energy minus the pressure's
+    /// work on the cavity (for tests of the contact force as the tube's work-conjugate).
+    #[doc(hidden)]
+    pub fn debug_potential_energy_j(&self, r: &Response) -> f64 {
+        let b = self.outer_radius_m;
+        let p = r.pressure_pa / self.mu_ref_pa;
+        if self.params.ends == crate::params::Ends::Plugged {
+            self.field_energy(&r.state.field.x, p) * self.mu_ref_pa * b * b * b
+        } else {
+            self.energy(r.state.x, p) * self.mu_ref_pa * b * b * self.params.geometry.length_m
+        }
+    }
+
     /// Both element evaluations at the same point (for the test that they agree).
     #[doc(hidden)]
     pub fn debug_element_evals(

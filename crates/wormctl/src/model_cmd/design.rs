@@ -44,6 +44,83 @@ pub struct DesignArgs {
     /// Also write the best designs as CSV.
     #[arg(long)]
     csv: Option<PathBuf>,
+    /// Instead of the angle search, answer "how long must an anchor be to hold this force
+    /// (N) below --pressure-kpa in this tube": the shortest segment like --actuator (its
+    /// section, fibers, ends; the length is searched) whose friction at that pressure holds it.
+    #[arg(long, value_name = "N", conflicts_with_all = ["maximize", "minimize"])]
+    hold_n: Option<f64>,
+    /// Friction coefficient for --hold-n (already divided by any safety factor: the
+    /// default worm's 0.6 / 1.5 = 0.4).
+    #[arg(long, default_value_t = 0.4, requires = "hold_n")]
+    friction: f64,
+    /// Tube inner diameter for --hold-n (mm), when the actuator file has no [tube].
+    #[arg(long, value_name = "MM", requires = "hold_n")]
+    tube_mm: Option<f64>,
+    /// Longest anchor --hold-n searches (mm).
+    #[arg(long, default_value_t = 120.0, requires = "hold_n")]
+    max_length_mm: f64,
+}
+
+/// `--hold-n`: the shortest anchor that holds the force below the pressure.
+fn run_anchor_length(a: &DesignArgs, force_n: f64) -> Result<()> {
+    let Some(path) = &a.actuator else {
+        return Err(bad_input(
+            "--hold-n needs --actuator (the anchor's section, fibers and ends)",
+        ));
+    };
+    let mut template = load_actuator(path)?.params;
+    if let Some(d) = a.tube_mm {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(bad_input(format!("--tube-mm must be positive, got {d}")));
+        }
+        template.tube = Some(softworm_model::Tube {
+            inner_radius_m: d / 2e3,
+        });
+    }
+    let Some(tube) = template.tube else {
+        return Err(bad_input(format!(
+            "{}: no [tube] to grip; give --tube-mm",
+            path.display()
+        )));
+    };
+    if !(a.max_length_mm.is_finite() && a.max_length_mm > 2.0) {
+        return Err(bad_input("--max-length-mm must be above 2 mm"));
+    }
+    let t0 = Instant::now();
+    let answer = softworm_model::design::anchor_length_for_hold(
+        &template,
+        Numerics::default(),
+        force_n,
+        a.friction,
+        a.pressure_kpa * 1e3,
+        (1e-3, a.max_length_mm / 1e3),
+        0.05e-3,
+    )
+    .map_err(|e| bad_input(e.to_string()))?;
+    let mut out = std::io::stdout().lock();
+    writeln!(
+        out,
+        "an anchor like {} ({} ends) must be at least {} mm long to hold {} N below {} kPa in a {} mm tube (friction {}):",
+        path.display(),
+        template.ends.name(),
+        fixed(answer.length_m * 1e3, 2),
+        fixed(force_n, 3),
+        fixed(a.pressure_kpa, 1),
+        fixed(tube.inner_radius_m * 2e3, 2),
+        fixed(a.friction, 3)
+    )?;
+    writeln!(
+        out,
+        "  at that length and {} kPa: normal force {} N, holding {} N; first contact at {} kPa ({:.2} s)",
+        fixed(a.pressure_kpa, 1),
+        fixed(answer.normal_force_n, 3),
+        fixed(answer.holding_force_n, 3),
+        answer
+            .first_contact_pa
+            .map_or("-".to_owned(), |p| fixed(p / 1e3, 2)),
+        t0.elapsed().as_secs_f64()
+    )?;
+    Ok(())
 }
 
 fn quantity(s: &str) -> Result<Quantity> {
@@ -98,6 +175,12 @@ fn parse_bound(s: &str) -> Result<Bound> {
 
 /// Runs the search and prints the best designs.
 pub fn run(a: DesignArgs) -> Result<()> {
+    if let Some(force_n) = a.hold_n {
+        if !(force_n.is_finite() && force_n > 0.0) {
+            return Err(bad_input(format!("--hold-n must be positive, got {force_n}")));
+        }
+        return run_anchor_length(&a, force_n);
+    }
     let goal = match (&a.maximize, &a.minimize) {
         (Some(q), None) => Goal::Maximize(quantity(q)?),
         (None, Some(q)) => Goal::Minimize(quantity(q)?),

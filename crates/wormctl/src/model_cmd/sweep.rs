@@ -8,7 +8,7 @@ use crate::plot::{self, Figure, Panel, Series};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use softworm_formats::{SweepCsvWriter, SweepStatus};
-use softworm_model::{Actuator, Numerics, Response, SolveError};
+use softworm_model::{Actuator, Characteristic, Numerics, Response, SolveError};
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -30,6 +30,12 @@ pub struct SweepArgs {
     /// Plot axial stretch, radial stretch and twist against pressure to a PNG.
     #[arg(long, value_name = "OUT.png")]
     plot: Option<PathBuf>,
+    /// Write the outer diameter and contact pressure along the segment at every pressure
+    /// of the sweep as CSV (`pressure_kpa,reference_z_mm,z_mm,outer_diameter_mm,
+    /// contact_pressure_kpa`; one row per node of the resolved model with plugged ends,
+    /// the ends and middle of the uniform section otherwise).
+    #[arg(long, value_name = "OUT.csv")]
+    profile: Option<PathBuf>,
 }
 
 /// Runs the sweep.
@@ -55,6 +61,7 @@ pub fn run(args: SweepArgs) -> Result<()> {
     })?;
     // Outputs are opened before solving so a bad path fails before anything is printed.
     let csv_out = args.csv.as_deref().map(create_output).transpose()?;
+    let profile_out = args.profile.as_deref().map(create_output).transpose()?;
     let pressures_pa = pressure_ramp_pa(args.max_kpa * 1e3, args.steps);
     let started = std::time::Instant::now();
     let results = actuator.sweep(&pressures_pa);
@@ -64,18 +71,63 @@ pub fn run(args: SweepArgs) -> Result<()> {
         "sweep solved"
     );
 
-    print_table(&pressures_pa, &results).context("cannot write to stdout")?;
+    // Where contact starts (a tabulated path to the maximum, then bisection): a column of
+    // its own, since no sweep point need fall on it.
+    let tube = actuator.params().tube.is_some();
+    let first_contact_pa = if tube {
+        Characteristic::new(actuator.clone(), (args.max_kpa * 1e3).max(1.0))
+            .ok()
+            .and_then(|c| c.contact_onset_pa())
+    } else {
+        None
+    };
+    print_table(&pressures_pa, &results, tube).context("cannot write to stdout")?;
+    if tube {
+        let line = match first_contact_pa {
+            Some(p) => format!("first contact with the tube at {} kPa", fixed(p / 1e3, 2)),
+            None => format!(
+                "no contact with the tube up to {} kPa",
+                fixed(args.max_kpa, 2)
+            ),
+        };
+        writeln!(std::io::stdout(), "{line}").context("cannot write to stdout")?;
+    }
     let instability = first_instability(&results);
     if let Some(text) = &instability {
         writeln!(std::io::stdout(), "{text}").context("cannot write to stdout")?;
     }
 
     if let (Some(path), Some(out)) = (&args.csv, csv_out) {
-        let mut csv = SweepCsvWriter::new(out, fiber_count)?;
-        csv.write_sweep(&pressures_pa, &results, &[])
+        let mut csv = SweepCsvWriter::with_extra_columns(out, fiber_count, &["first_contact_kpa"])?;
+        let onset_kpa = first_contact_pa.map_or(f64::NAN, |p| p / 1e3);
+        csv.write_sweep(&pressures_pa, &results, &[onset_kpa])
             .with_context(|| format!("cannot write {}", path.display()))?;
         csv.into_inner()
             .with_context(|| format!("cannot write {}", path.display()))?;
+        writeln!(std::io::stdout(), "wrote {}", path.display())?;
+    }
+    if let (Some(path), Some(mut out)) = (&args.profile, profile_out) {
+        let write = |out: &mut dyn Write| -> std::io::Result<()> {
+            writeln!(
+                out,
+                "pressure_kpa,reference_z_mm,z_mm,outer_diameter_mm,contact_pressure_kpa"
+            )?;
+            for r in results.iter().filter_map(|r| r.as_ref().ok()) {
+                for q in actuator.profile(r) {
+                    writeln!(
+                        out,
+                        "{},{},{},{},{}",
+                        r.pressure_pa / 1e3,
+                        q.reference_z_m * 1e3,
+                        q.z_m * 1e3,
+                        q.outer_diameter_m * 1e3,
+                        q.contact_pressure_pa / 1e3
+                    )?;
+                }
+            }
+            out.flush()
+        };
+        write(&mut out).with_context(|| format!("cannot write {}", path.display()))?;
         writeln!(std::io::stdout(), "wrote {}", path.display())?;
     }
     if let Some(path) = &args.plot {
@@ -105,37 +157,61 @@ pub fn run(args: SweepArgs) -> Result<()> {
 fn print_table(
     pressures_pa: &[f64],
     results: &[Result<Response, SolveError>],
+    tube: bool,
 ) -> std::io::Result<()> {
     let mut out = std::io::stdout().lock();
+    let contact_head = if tube {
+        format!(" {:>9} {:>12}", "N [N]", "contact [mm]")
+    } else {
+        String::new()
+    };
     writeln!(
         out,
-        "{:>9} {:>9} {:>9} {:>13} {:>9} {:>14}  status",
+        "{:>9} {:>9} {:>9} {:>13} {:>9} {:>14}{contact_head}  status",
         "p [kPa]", "lambda_z", "b/B", "twist [rad/m]", "OD [mm]", "volume [mm^3]"
     )?;
     for (p, r) in pressures_pa.iter().zip(results) {
         match r {
-            Ok(r) => writeln!(
-                out,
-                "{:>9} {:>9} {:>9} {:>13} {:>9} {:>14}  {}",
-                fixed(p / 1e3, 3),
-                fixed(r.axial_stretch, 5),
-                fixed(r.radial_stretch, 5),
-                fixed(r.twist_rad_per_m, 4),
-                fixed(r.outer_diameter_m * 1e3, 3),
-                fixed(r.cavity_volume_m3 * 1e9, 1),
-                SweepStatus::Stable
-            )?,
-            Err(_) => writeln!(
-                out,
-                "{:>9} {:>9} {:>9} {:>13} {:>9} {:>14}  {}",
-                fixed(p / 1e3, 3),
-                "-",
-                "-",
-                "-",
-                "-",
-                "-",
-                SweepStatus::of(r)
-            )?,
+            Ok(r) => {
+                let contact = if tube {
+                    format!(
+                        " {:>9} {:>12}",
+                        fixed(r.contact_normal_force_n, 3),
+                        fixed(r.contact_length_m * 1e3, 2)
+                    )
+                } else {
+                    String::new()
+                };
+                writeln!(
+                    out,
+                    "{:>9} {:>9} {:>9} {:>13} {:>9} {:>14}{contact}  {}",
+                    fixed(p / 1e3, 3),
+                    fixed(r.axial_stretch, 5),
+                    fixed(r.radial_stretch, 5),
+                    fixed(r.twist_rad_per_m, 4),
+                    fixed(r.outer_diameter_m * 1e3, 3),
+                    fixed(r.cavity_volume_m3 * 1e9, 1),
+                    SweepStatus::Stable
+                )?
+            }
+            Err(_) => {
+                let contact = if tube {
+                    format!(" {:>9} {:>12}", "-", "-")
+                } else {
+                    String::new()
+                };
+                writeln!(
+                    out,
+                    "{:>9} {:>9} {:>9} {:>13} {:>9} {:>14}{contact}  {}",
+                    fixed(p / 1e3, 3),
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    SweepStatus::of(r)
+                )?
+            }
         }
     }
     out.flush()
