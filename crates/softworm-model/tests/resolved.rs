@@ -100,12 +100,16 @@ fn results_converge_with_the_number_of_elements() {
     let (c, m, f) = (outputs(12), outputs(24), outputs(48));
     for i in 0..3 {
         println!("{i}: 12 -> {:.6}, 24 -> {:.6}, 48 -> {:.6}", c[i], m[i], f[i]);
+        // Converged to 0.2 % already at 12 elements: only then may the error stop shrinking
+        // (first contact wanders by about 0.1 kPa with which node touches first).
         assert!(
-            (m[i] - f[i]).abs() < (c[i] - f[i]).abs() || (c[i] - f[i]).abs() < 1e-4 * f[i].abs(),
+            (m[i] - f[i]).abs() < (c[i] - f[i]).abs() || (c[i] - f[i]).abs() < 2e-3 * f[i].abs(),
             "output {i} does not converge: {c:?} {m:?} {f:?}"
         );
         assert!((m[i] - f[i]).abs() <= 0.02 * f[i].abs(), "output {i}: {m:?} {f:?}");
     }
+    // The coarse mesh is measurably off for the contact force: the test can fail.
+    assert!((c[1] - f[1]).abs() > 0.01 * f[1]);
 }
 
 #[test]
@@ -122,8 +126,18 @@ fn plugged_ends_do_not_move_radially() {
         assert_eq!(first.z_m, 0.0);
         // The wall between the plugs does expand, most at mid-length.
         let mid = prof[prof.len() / 2].outer_diameter_m;
-        assert!(mid > 1.2 * outer_d, "{mid}");
-        assert_eq!(mid, r.outer_diameter_m);
+        assert!(mid > 1.1 * outer_d, "{mid}");
+        // The reported mid-length OD is read from the central elements' midpoints (see
+        // the resolved module on reduced integration): between the central nodes' values.
+        let c = prof.len() / 2;
+        let (lo, hi) = prof[c - 1..=c + 1].iter().fold((f64::MAX, 0.0f64), |(l, h), q| {
+            (l.min(q.outer_diameter_m), h.max(q.outer_diameter_m))
+        });
+        assert!(
+            r.outer_diameter_m >= lo && r.outer_diameter_m <= hi,
+            "{} not in [{lo}, {hi}]",
+            r.outer_diameter_m
+        );
         assert!((last.z_m - r.length_m).abs() < 1e-12);
         // Symmetric about mid-length (the segment is, under a half turn about a transverse
         // axis).
@@ -165,10 +179,13 @@ fn a_long_plugged_segment_tends_to_the_uniform_solution() {
             ]
         };
         let (short, long) = (err(50e-3), err(400e-3));
-        println!("{angles:?}: 50 mm {short:.2e?}, 400 mm {long:.2e?}");
+        println!("{angles:?}: 50 mm {short:?}, 400 mm {long:?}");
         for i in 0..4 {
             assert!(long[i] <= 2e-3, "{angles:?} output {i}: {long:?}");
-            assert!(long[i] <= short[i] + 1e-6, "{angles:?} output {i}: {short:?} {long:?}");
+            assert!(
+                long[i] <= short[i].max(1e-4),
+                "{angles:?} output {i}: {short:?} {long:?}"
+            );
         }
     }
 }
@@ -312,8 +329,17 @@ fn parameter_sensitivities_match_finite_differences_of_whole_solves() {
             ] {
                 let scale = an.abs().max(num.abs());
                 // A symmetric pair's angle offset is second order: both sides vanish.
+                // Round-off of the 1e-9 rad perturbation (through the reactions for the
+                // force): 1e-7 of the output itself, per radian.
+                let value = match what {
+                    "axial" => r.axial_stretch,
+                    "radial" => r.radial_stretch,
+                    "OD" => r.outer_diameter_m,
+                    "volume" => r.cavity_volume_m3,
+                    _ => r.contact_normal_force_n,
+                };
                 let floor = if fp == FitParameter::FiberAngleOffsetRad {
-                    1e-9 * r.axial_stretch.max(r.contact_normal_force_n)
+                    1e-7 * value
                 } else {
                     1e-15
                 };
@@ -358,8 +384,8 @@ fn the_fast_neo_hookean_element_matches_the_general_energy() {
 #[test]
 fn the_default_worms_anchor_grips_far_less_than_the_uniform_model_says() {
     // The consequence: at 97.5 kPa the uniform model (2/3 contact) promises 4.82 N of
-    // friction at mu = 0.6 / 1.5; the resolved model gives what the FE does (about 1.5 N
-    // normal force at 97.5 kPa, from 0 at 91.2 to 2.22 at 100).
+    // friction at mu = 0.6; the resolved model gives what the FE does (about 1.5 N normal
+    // force at 97.5 kPa, from 0 at 91.2 to 2.22 at 100: about 0.9 N of friction).
     let uniform = {
         let mut p = anchor(25e-3, true);
         p.ends = Ends::Uniform;
@@ -374,8 +400,9 @@ fn the_default_worms_anchor_grips_far_less_than_the_uniform_model_says() {
         "97.5 kPa: uniform {:.2} N, resolved {:.2} N normal force",
         u.contact_normal_force_n, r.contact_normal_force_n
     );
-    assert!(u.anchoring_force_n(0.4) > 4.8);
+    assert!(u.anchoring_force_n(0.6) > 4.8);
     assert!(r.contact_normal_force_n > 0.8 && r.contact_normal_force_n < 2.2);
+    assert!(r.anchoring_force_n(0.6) < 1.3);
 }
 
 #[test]

@@ -200,14 +200,25 @@ const fn l_dof(i: usize) -> usize {
     3 * i + 1
 }
 
-/// Midpoint values `[b, lambda, gamma, b', lambda']` from the element's five unknowns
-/// `[b_i, lambda_i, gamma, b_j, lambda_j]`.
-fn element_map(h: f64) -> Matrix5<f64> {
+/// Integration points along an element, in `[-1, 1]`, equally weighted: the midpoint alone
+/// (reduced integration). Two Gauss points lock in the plugs' boundary layer (the wall's
+/// shear through `dr/dZ` cannot vanish in a linear element): measured on the 25 mm anchor,
+/// first contact at 95.4, 92.1 and 91.6 kPa with 24, 96 and 192 elements, against 91.15,
+/// 91.06 and 91.16 kPa with 12, 24 and 48 at the midpoint. The price is a nearly free
+/// alternating mode of the nodal values where the boundary layer is under-resolved (long
+/// segments, few elements): the midpoint values stay right, so mid-length outputs are read
+/// from the two central elements' midpoints.
+const GAUSS_Z: [f64; 1] = [0.0];
+
+/// Values `[b, lambda, gamma, b', lambda']` at `xi` in `[-1, 1]` from the element's five
+/// unknowns `[b_i, lambda_i, gamma, b_j, lambda_j]`.
+fn element_map(h: f64, xi: f64) -> Matrix5<f64> {
+    let (ni, nj) = (0.5 * (1.0 - xi), 0.5 * (1.0 + xi));
     let mut t = Matrix5::zeros();
-    t[(0, 0)] = 0.5;
-    t[(0, 3)] = 0.5;
-    t[(1, 1)] = 0.5;
-    t[(1, 4)] = 0.5;
+    t[(0, 0)] = ni;
+    t[(0, 3)] = nj;
+    t[(1, 1)] = ni;
+    t[(1, 4)] = nj;
     t[(2, 2)] = 1.0;
     t[(3, 0)] = -1.0 / h;
     t[(3, 3)] = 1.0 / h;
@@ -355,11 +366,17 @@ impl Actuator {
 
     /// Midpoint values of element `e`.
     fn element_values(&self, x: &[f64], e: usize) -> [f64; 5] {
+        self.element_point(x, e, 0.0)
+    }
+
+    /// Values of element `e` at `xi` in `[-1, 1]`.
+    fn element_point(&self, x: &[f64], e: usize, xi: f64) -> [f64; 5] {
         let h = self.el_h();
+        let (ni, nj) = (0.5 * (1.0 - xi), 0.5 * (1.0 + xi));
         let (bi, li, g, bj, lj) = (x[3 * e], x[3 * e + 1], x[3 * e + 2], x[3 * e + 3], x[3 * e + 4]);
         [
-            0.5 * (bi + bj),
-            0.5 * (li + lj),
+            ni * bi + nj * bj,
+            ni * li + nj * lj,
             g,
             (bj - bi) / h,
             (lj - li) / h,
@@ -373,18 +390,21 @@ impl Actuator {
         };
         (0..=n).all(|i| ok(x[b_dof(i)], x[l_dof(i)]))
             && (0..n).all(|e| {
-                let v = self.element_values(x, e);
-                ok(v[0], v[1]) && v[2].is_finite()
+                GAUSS_Z.iter().all(|&xi| {
+                    let v = self.element_point(x, e, xi);
+                    ok(v[0], v[1]) && v[2].is_finite()
+                })
             })
     }
 
     /// Scaled total energy `Pi / (mu_ref B^3)` only.
     fn field_energy(&self, x: &[f64], p_scaled: f64) -> f64 {
-        let h = self.el_h();
+        let w = self.el_h() / GAUSS_Z.len() as f64;
         (0..self.n_el())
-            .map(|e| {
-                let v = self.element_values(x, e);
-                h * self.section_energy(v[0], v[1], v[2], Some((v[3], v[4])), p_scaled)
+            .flat_map(|e| GAUSS_Z.map(|xi| (e, xi)))
+            .map(|(e, xi)| {
+                let v = self.element_point(x, e, xi);
+                w * self.section_energy(v[0], v[1], v[2], Some((v[3], v[4])), p_scaled)
             })
             .sum()
     }
@@ -405,22 +425,25 @@ impl Actuator {
         band: &mut Band,
     ) -> Option<f64> {
         let h = self.el_h();
-        let t = element_map(h);
-        let tt = t.transpose();
+        let maps = GAUSS_Z.map(|xi| (xi, element_map(h, xi)));
+        let w = h / GAUSS_Z.len() as f64;
         band.reset(self.n_dof());
         g[..self.n_dof()].iter_mut().for_each(|v| *v = 0.0);
         let mut energy = 0.0;
         for e in 0..self.n_el() {
-            let v = Vector5::from(self.element_values(x, e));
-            let (ev, gv, hv) = self.element_eval(&v, p_scaled);
-            let gu = tt * gv * h;
-            let hu = tt * hv * t * h;
-            energy += ev * h;
             let o = 3 * e;
-            for i in 0..5 {
-                g[o + i] += gu[i];
-                for j in i..5 {
-                    band.a[o + i][j - i] += hu[(i, j)];
+            for (xi, t) in &maps {
+                let v = Vector5::from(self.element_point(x, e, *xi));
+                let (ev, gv, hv) = self.element_eval(&v, p_scaled);
+                let tt = t.transpose();
+                let gu = tt * gv * w;
+                let hu = tt * hv * t * w;
+                energy += ev * w;
+                for i in 0..5 {
+                    g[o + i] += gu[i];
+                    for j in i..5 {
+                        band.a[o + i][j - i] += hu[(i, j)];
+                    }
                 }
             }
         }
@@ -430,17 +453,19 @@ impl Actuator {
         finite.then_some(energy)
     }
 
-    /// Gradient of the scaled cavity volume `sum_e h pi (b^2 lambda - (1 - A^2/B^2))`.
+    /// Gradient of the scaled cavity volume `int pi (b^2 lambda - (1 - A^2/B^2)) dZ`.
     fn field_dvolume(&self, x: &[f64], dv: &mut [f64]) {
         let h = self.el_h();
-        let t = element_map(h);
         dv[..self.n_dof()].iter_mut().for_each(|v| *v = 0.0);
         for e in 0..self.n_el() {
-            let v = self.element_values(x, e);
-            let dvv = Vector5::new(2.0 * PI * v[0] * v[1], PI * v[0] * v[0], 0.0, 0.0, 0.0);
-            let du = t.transpose() * dvv * h;
-            for i in 0..5 {
-                dv[3 * e + i] += du[i];
+            for xi in GAUSS_Z {
+                let t = element_map(h, xi);
+                let v = self.element_point(x, e, xi);
+                let dvv = Vector5::new(2.0 * PI * v[0] * v[1], PI * v[0] * v[0], 0.0, 0.0, 0.0);
+                let du = t.transpose() * dvv * (h / GAUSS_Z.len() as f64);
+                for i in 0..5 {
+                    dv[3 * e + i] += du[i];
+                }
             }
         }
     }
@@ -761,26 +786,29 @@ impl Actuator {
         let h = self.el_h();
         let total = h * n as f64;
         let (za, zb) = (total / 6.0, 5.0 * total / 6.0);
-        // Integrals over [za, zb] of b and lambda (midpoint values per element, as the
-        // energy uses) and of gamma.
+        // Integrals over [za, zb] of b, lambda (linear in each element) and gamma.
         let (mut ib, mut il, mut ig) = (0.0, 0.0, 0.0);
         let (mut len, mut phi, mut vol) = (0.0, 0.0, 0.0);
         for e in 0..n {
             let v = self.element_values(x, e);
             let (z0, z1) = (h * e as f64, h * (e + 1) as f64);
             let w = (z1.min(zb) - z0.max(za)).max(0.0);
-            // b is linear in the element: its mean over the overlap.
-            let zm = 0.5 * (z0.max(za) + z1.min(zb));
-            let bz = v[0] + v[3] * (zm - 0.5 * (z0 + z1));
-            ib += w * bz;
-            il += w * v[1];
+            // Linear in the element: the mean over the overlap is the value at its middle.
+            let zm = 0.5 * (z0.max(za) + z1.min(zb)) - 0.5 * (z0 + z1);
+            ib += w * (v[0] + v[3] * zm);
+            il += w * (v[1] + v[4] * zm);
             ig += w * v[2];
             len += h * v[1];
             phi += h * v[2];
-            vol += h * PI * (v[0] * v[0] * v[1] - self.wall_c);
+            for xi in GAUSS_Z {
+                let q = self.element_point(x, e, xi);
+                vol += h / GAUSS_Z.len() as f64 * PI * (q[0] * q[0] * q[1] - self.wall_c);
+            }
         }
+        // Mid-length: the mean of the two central elements' midpoint values.
         let mid = n / 2;
-        let (bm, lm) = (x[b_dof(mid)], x[l_dof(mid)]);
+        let (left, right) = (self.element_values(x, mid - 1), self.element_values(x, mid));
+        let (bm, lm) = (0.5 * (left[0] + right[0]), 0.5 * (left[1] + right[1]));
         let span = zb - za;
         [
             il / span,
