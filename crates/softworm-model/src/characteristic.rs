@@ -88,8 +88,13 @@ pub struct Interpolated {
     pub pressure_pa: f64,
     /// `l/L`.
     pub axial_stretch: f64,
+    /// Deformed length end to end (m); `axial_stretch * L` with uniform ends, less with
+    /// plugged ends (the wall at the plugs does not stretch).
+    pub length_m: f64,
     /// `b/B`.
     pub radial_stretch: f64,
+    /// Outer diameter (m): of the uniform section, or at mid-length with plugged ends.
+    pub outer_diameter_m: f64,
     /// End twist angle (rad).
     pub twist_angle_rad: f64,
     /// Cavity volume (m^3).
@@ -277,7 +282,9 @@ impl Characteristic {
             return Some(Interpolated {
                 pressure_pa: p,
                 axial_stretch: a.axial_stretch,
+                length_m: a.length_m,
                 radial_stretch: a.radial_stretch,
+                outer_diameter_m: a.outer_diameter_m,
                 twist_angle_rad: a.twist_angle_rad,
                 cavity_volume_m3: a.cavity_volume_m3,
                 compliance_m3_per_pa: a.d_dp.cavity_volume_m3,
@@ -292,7 +299,9 @@ impl Characteristic {
             return Some(Interpolated {
                 pressure_pa: p,
                 axial_stretch: lin(a.axial_stretch, b.axial_stretch),
+                length_m: lin(a.length_m, b.length_m),
                 radial_stretch: lin(a.radial_stretch, b.radial_stretch),
+                outer_diameter_m: lin(a.outer_diameter_m, b.outer_diameter_m),
                 twist_angle_rad: lin(a.twist_angle_rad, b.twist_angle_rad),
                 cavity_volume_m3: lin(a.cavity_volume_m3, b.cavity_volume_m3),
                 compliance_m3_per_pa: (b.cavity_volume_m3 - a.cavity_volume_m3) / h,
@@ -335,11 +344,18 @@ impl Characteristic {
                 b.axial_stretch,
                 b.d_dp.axial_stretch,
             ),
+            length_m: herm(a.length_m, a.d_dp.length_m, b.length_m, b.d_dp.length_m),
             radial_stretch: herm(
                 a.radial_stretch,
                 a.d_dp.radial_stretch,
                 b.radial_stretch,
                 b.d_dp.radial_stretch,
+            ),
+            outer_diameter_m: herm(
+                a.outer_diameter_m,
+                a.d_dp.outer_diameter_m,
+                b.outer_diameter_m,
+                b.d_dp.outer_diameter_m,
             ),
             twist_angle_rad: herm(
                 a.twist_angle_rad,

@@ -92,6 +92,8 @@ pub struct Sensitivity {
     pub twist_angle_rad: f64,
     /// d(outer diameter)/dp (m/Pa).
     pub outer_diameter_m: f64,
+    /// d(deformed length, end to end)/dp (m/Pa).
+    pub length_m: f64,
     /// d(cavity volume)/dp (m^3/Pa): the segment's pneumatic compliance.
     pub cavity_volume_m3: f64,
     /// d(contact pressure)/dp (dimensionless).
@@ -814,6 +816,7 @@ impl Actuator {
             twist_rad_per_m: (dx[2] * lam - g * dx[1]) / (big_b * lam * lam),
             twist_angle_rad: dx[2] * len / big_b,
             outer_diameter_m: 2.0 * big_b * dx[0],
+            length_m: dx[1] * len,
             cavity_volume_m3: (dv[0] * dx[0] + dv[1] * dx[1]) * big_b * big_b * len,
             contact_pressure_pa: 0.0,
             contact_normal_force_n: 0.0,

@@ -25,18 +25,13 @@ pub struct Shape {
 #[derive(Clone, Debug)]
 pub struct ShapeTable {
     characteristic: Characteristic,
-    length0_m: f64,
-    diameter0_m: f64,
 }
 
 impl ShapeTable {
     /// Wraps a characteristic (the table and its contact onset are already computed).
     pub fn new(c: &Characteristic) -> Result<Self, SolveError> {
-        let g = c.actuator().params().geometry;
         Ok(Self {
             characteristic: c.clone(),
-            length0_m: g.length_m,
-            diameter0_m: 2.0 * g.outer_radius_m(),
         })
     }
 
@@ -66,8 +61,8 @@ impl ShapeTable {
         Shape {
             volume_m3: i.cavity_volume_m3,
             compliance_m3_per_pa: i.compliance_m3_per_pa,
-            length_m: i.axial_stretch * self.length0_m,
-            outer_diameter_m: i.radial_stretch * self.diameter0_m,
+            length_m: i.length_m,
+            outer_diameter_m: i.outer_diameter_m,
             twist_angle_rad: i.twist_angle_rad,
             contact_force_n: i.contact_normal_force_n,
         }

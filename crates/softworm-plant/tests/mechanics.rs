@@ -8,6 +8,10 @@ use softworm_model::Target;
 use softworm_plant::{Plant, PlantConfig};
 
 const KPA: f64 = 1e3;
+/// Anchor pressure that holds the extender's push at 100 kPa with margin: 130 kPa presses
+/// the plugged 25 mm anchor on the tube with about 11 N (110 kPa: 5.2 N, 0.6 x 5.2 N about
+/// the extender's 3 N end-cap force, too close).
+const ANCHOR_KPA: f64 = 130.0;
 const UM: f64 = 1e-6;
 
 /// Free length of segment `i` at its present cavity pressure, from the exact model.
@@ -44,9 +48,9 @@ fn anchor_grips_above_contact_onset() {
     let s = &p.truth().segments[REAR];
     assert!(s.gripping);
     assert!((s.outer_diameter_m - 13e-3).abs() < 1e-9);
-    // ~0.47 N/kPa above onset at ~80 kPa.
+    // Resolved between the plugs: 5.17 N at 110 kPa (onset 91.1 kPa; the 3D FE: 5.30 N).
     assert!(
-        s.contact_force_n > 10.0 && s.contact_force_n < 18.0,
+        s.contact_force_n > 4.5 && s.contact_force_n < 6.0,
         "{}",
         s.contact_force_n
     );
@@ -55,10 +59,10 @@ fn anchor_grips_above_contact_onset() {
 #[test]
 fn extender_pushes_the_front_forward_while_the_rear_anchor_holds() {
     let mut p = plant(PlantConfig::paper_worm());
-    hold(&mut p, &[(REAR, 110.0 * KPA)], 1.5);
+    hold(&mut p, &[(REAR, ANCHOR_KPA * KPA)], 1.5);
     assert!(p.truth().segments[REAR].gripping);
     let (rear0, tip0) = (p.truth().rear_m, p.truth().tip_m);
-    hold(&mut p, &[(REAR, 110.0 * KPA), (EXTENDER, 100.0 * KPA)], 1.5);
+    hold(&mut p, &[(REAR, ANCHOR_KPA * KPA), (EXTENDER, 100.0 * KPA)], 1.5);
     let t = p.truth();
     let stroke = exact_length_m(&p, EXTENDER) - rest_length_m(&p, EXTENDER);
     assert!(stroke > 8e-3, "stroke {stroke}");
@@ -82,9 +86,9 @@ fn extender_pushes_the_front_forward_while_the_rear_anchor_holds() {
 #[test]
 fn one_gait_cycle_moves_the_rear_forward_by_the_stroke() {
     let mut p = plant(PlantConfig::paper_worm());
-    let ra = (REAR, 110.0 * KPA);
+    let ra = (REAR, ANCHOR_KPA * KPA);
     let ex = (EXTENDER, 100.0 * KPA);
-    let fa = (FRONT, 110.0 * KPA);
+    let fa = (FRONT, ANCHOR_KPA * KPA);
     hold(&mut p, &[ra], 1.5);
     hold(&mut p, &[ra, ex], 1.5);
     let stroke = exact_length_m(&p, EXTENDER) - rest_length_m(&p, EXTENDER);
@@ -118,13 +122,13 @@ fn one_gait_cycle_moves_the_rear_forward_by_the_stroke() {
 #[test]
 fn gait_crawls_through_the_bend_to_the_plate() {
     let mut p = plant(PlantConfig::paper_worm());
-    let ra = (REAR, 110.0 * KPA);
+    let ra = (REAR, ANCHOR_KPA * KPA);
     let ex = (EXTENDER, 100.0 * KPA);
-    let fa = (FRONT, 110.0 * KPA);
+    let fa = (FRONT, ANCHOR_KPA * KPA);
     let route = p.config().route;
     let mut cycles = 0;
     let mut in_bend = false;
-    while !p.truth().tip_contact && cycles < 60 {
+    while !p.truth().tip_contact && cycles < 80 {
         hold(&mut p, &[ra], 0.4);
         hold(&mut p, &[ra, ex], 0.4);
         hold(&mut p, &[ra, ex, fa], 0.4);
@@ -158,9 +162,9 @@ fn short_tube() -> PlantConfig {
 fn misaligned_prongs_stop_at_the_plate() {
     let mut p = plant(short_tube());
     let end = p.config().route.end_m();
-    hold(&mut p, &[(REAR, 110.0 * KPA)], 1.5);
+    hold(&mut p, &[(REAR, ANCHOR_KPA * KPA)], 1.5);
     assert!(!p.truth().tip_contact);
-    hold(&mut p, &[(REAR, 110.0 * KPA), (EXTENDER, 100.0 * KPA)], 1.5);
+    hold(&mut p, &[(REAR, ANCHOR_KPA * KPA), (EXTENDER, 100.0 * KPA)], 1.5);
     let t = p.truth();
     assert!(!t.aligned, "twist {} rad", t.twist_angle_rad);
     assert!(
@@ -177,7 +181,7 @@ fn misaligned_prongs_stop_at_the_plate() {
     let s = p.poll().unwrap().unwrap();
     assert!(s.tip_contact, "the contact switch reports it");
     // Backing off opens the switch again.
-    hold(&mut p, &[(REAR, 110.0 * KPA)], 1.5);
+    hold(&mut p, &[(REAR, ANCHOR_KPA * KPA)], 1.5);
     assert!(!p.truth().tip_contact);
 }
 
@@ -193,13 +197,13 @@ fn aligned_prongs_go_into_the_holes() {
         .unwrap()
         .pressure_pa;
     assert!(tw > 10e3 && tw < 60e3, "{tw}");
-    hold(&mut p, &[(REAR, 110.0 * KPA), (TWISTER, tw)], 1.5);
+    hold(&mut p, &[(REAR, ANCHOR_KPA * KPA), (TWISTER, tw)], 1.5);
     let t = p.truth();
     assert!(t.aligned, "twist {} rad", t.twist_angle_rad);
     assert!(t.tip_m < end && !t.tip_contact);
     hold(
         &mut p,
-        &[(REAR, 110.0 * KPA), (TWISTER, tw), (EXTENDER, 100.0 * KPA)],
+        &[(REAR, ANCHOR_KPA * KPA), (TWISTER, tw), (EXTENDER, 100.0 * KPA)],
         1.5,
     );
     let t = p.truth();
@@ -210,7 +214,7 @@ fn aligned_prongs_go_into_the_holes() {
     hold(
         &mut p,
         &[
-            (REAR, 110.0 * KPA),
+            (REAR, ANCHOR_KPA * KPA),
             (TWISTER, tw + 15e3),
             (EXTENDER, 100.0 * KPA),
         ],
@@ -248,13 +252,13 @@ fn twist_outside_the_tolerance_is_not_aligned() {
 #[test]
 fn an_extender_blocked_on_both_sides_stalls() {
     let mut p = plant(PlantConfig::paper_worm());
-    hold(&mut p, &[(REAR, 110.0 * KPA), (FRONT, 110.0 * KPA)], 1.5);
+    hold(&mut p, &[(REAR, ANCHOR_KPA * KPA), (FRONT, ANCHOR_KPA * KPA)], 1.5);
     let before = p.truth().clone();
     hold(
         &mut p,
         &[
-            (REAR, 110.0 * KPA),
-            (FRONT, 110.0 * KPA),
+            (REAR, ANCHOR_KPA * KPA),
+            (FRONT, ANCHOR_KPA * KPA),
             (EXTENDER, 40.0 * KPA),
         ],
         1.5,
@@ -276,10 +280,10 @@ fn a_weak_anchor_slips() {
     cfg.mechanics.segment_drag_n = 0.5;
     let mut q = plant(cfg);
     for (p, slips) in [(&mut p, false), (&mut q, true)] {
-        hold(p, &[(REAR, 82.0 * KPA)], 1.5);
+        hold(p, &[(REAR, 93.0 * KPA)], 1.5);
         assert!(p.truth().segments[REAR].gripping);
         let rear0 = p.truth().rear_m;
-        hold(p, &[(REAR, 82.0 * KPA), (EXTENDER, 100.0 * KPA)], 1.5);
+        hold(p, &[(REAR, 93.0 * KPA), (EXTENDER, 100.0 * KPA)], 1.5);
         let t = p.truth();
         assert_eq!(t.segments[REAR].slips > 0, slips);
         assert_eq!(t.rear_m < rear0 - 1e-3, slips);

@@ -843,6 +843,7 @@ impl Actuator {
             twist_rad_per_m: d(2),
             twist_angle_rad: d(3),
             outer_diameter_m: d(4),
+            length_m: d(6),
             cavity_volume_m3: d(7),
             contact_pressure_pa: 0.0,
             contact_normal_force_n: 0.0,
