@@ -25,6 +25,7 @@ pub struct Shape {
 #[derive(Clone, Debug)]
 pub struct ShapeTable {
     characteristic: Characteristic,
+    length0_m: f64,
 }
 
 impl ShapeTable {
@@ -32,6 +33,7 @@ impl ShapeTable {
     pub fn new(c: &Characteristic) -> Result<Self, SolveError> {
         Ok(Self {
             characteristic: c.clone(),
+            length0_m: c.actuator().params().geometry.length_m,
         })
     }
 
@@ -61,7 +63,11 @@ impl ShapeTable {
         Shape {
             volume_m3: i.cavity_volume_m3,
             compliance_m3_per_pa: i.compliance_m3_per_pa,
-            length_m: i.length_m,
+            // The controller (softworm-control's gait) reads lengths as `axial_stretch * L`;
+            // with plugged ends that is the middle two-thirds' stretch, within 0.5 % of the
+            // end-to-end `i.length_m` on the default worm. The plant uses the same so the
+            // two agree; switch both to `length_m` together.
+            length_m: i.axial_stretch * self.length0_m,
             outer_diameter_m: i.outer_diameter_m,
             twist_angle_rad: i.twist_angle_rad,
             contact_force_n: i.contact_normal_force_n,

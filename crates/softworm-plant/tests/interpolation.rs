@@ -66,7 +66,9 @@ fn hermite_interpolation_matches_the_exact_model() {
             let cr = r.d_dp.cavity_volume_m3;
             let errs = [
                 rel(s.volume_m3, r.cavity_volume_m3),
-                rel(s.length_m, r.length_m),
+                // The plant's length is `axial_stretch * L`, as the controller reads it (see
+                // ShapeTable::shape).
+                rel(s.length_m, r.axial_stretch * c.actuator().params().geometry.length_m),
                 (s.compliance_m3_per_pa - cr).abs() / cr.max(1e-13),
                 (s.outer_diameter_m - r.outer_diameter_m).abs(),
                 (s.twist_angle_rad - r.twist_angle_rad).abs(),

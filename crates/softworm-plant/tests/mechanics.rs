@@ -131,7 +131,7 @@ fn gait_crawls_through_the_bend_to_the_plate() {
     // The gait's order, with phases long enough for an anchor to fill to 130 kPa and to
     // vent below its contact onset (91 kPa) before the extender retracts: otherwise the
     // venting rear anchor still grips, and with the tether behind it out-pulls the front.
-    while !p.truth().tip_contact && cycles < 30 {
+    while !p.truth().tip_contact && cycles < 40 {
         hold(&mut p, &[ra], 0.8);
         hold(&mut p, &[ra, ex], 0.4);
         hold(&mut p, &[ra, ex, fa], 0.8);
@@ -142,12 +142,12 @@ fn gait_crawls_through_the_bend_to_the_plate() {
     }
     let t = p.truth();
     assert!(in_bend, "the whole body went into the bend");
-    // With the plugged anchors this open-loop gait ends 0.105 mm short of the plate: the
-    // vented extender cannot recoil its last 0.45 mm against the tether (its force
-    // capacity p V / l vanishes as it vents), so the switch stays open. The closed-loop
-    // controller does reach the plate (softworm-sim's tube runs).
+    // With the plugged anchors this open-loop gait ends 0.016 mm short of the plate: the
+    // venting extender cannot recoil its last fraction of a millimetre against the tether
+    // (its force capacity p V / l vanishes as it vents), so the switch stays open. The
+    // closed-loop controller does reach the plate (softworm-sim's tube runs).
     assert!(
-        t.tip_contact || (route.end_m() - t.tip_m) < 0.2e-3,
+        t.tip_contact || (route.end_m() - t.tip_m) < 0.1e-3,
         "tips at {} after {cycles} cycles",
         t.tip_m
     );
