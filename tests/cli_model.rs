@@ -568,3 +568,117 @@ fn compare_refuses_bad_rig_data_naming_the_line() {
         text(&out.stderr)
     );
 }
+
+/// The worm's rear anchor (plugged ends) in the 13 mm tube, as a file.
+fn plugged_anchor_in_tube(dir: &Path) -> PathBuf {
+    let base = std::fs::read_to_string(config("worm-rear-anchor.toml")).unwrap();
+    assert!(base.contains("kind = \"plugged\""), "the worm's anchor is plugged");
+    let path = dir.join("anchor-in-tube.toml");
+    std::fs::write(&path, format!("{base}\n[tube]\ninner_radius_mm = 6.5\n")).unwrap();
+    path
+}
+
+#[test]
+fn sweep_of_a_plugged_anchor_reports_first_contact_contact_columns_and_the_profile() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = plugged_anchor_in_tube(dir.path());
+    let (csv, prof) = (dir.path().join("a.csv"), dir.path().join("p.csv"));
+    let out = wormctl(&[
+        "model",
+        "sweep",
+        "--actuator",
+        path_str(&file),
+        "--max-kpa",
+        "120",
+        "--steps",
+        "12",
+        "--csv",
+        path_str(&csv),
+        "--profile",
+        path_str(&prof),
+    ]);
+    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    assert!(stdout.contains("N [N]") && stdout.contains("contact [mm]"), "{stdout}");
+    assert!(stdout.contains("first contact with the tube at 91."), "{stdout}");
+
+    let body = std::fs::read_to_string(&csv).unwrap();
+    let header: Vec<&str> = body.lines().next().unwrap().split(',').collect();
+    assert_eq!(header.last(), Some(&"first_contact_kpa"));
+    for col in ["contact_length_mm", "contact_force_n", "contact_pressure_kpa"] {
+        assert!(header.contains(&col), "{col}");
+    }
+    let rows = read_sweep_csv(&body).unwrap();
+    assert_eq!(rows.len(), 13);
+    let cell = |line: &str, col: &str| -> f64 {
+        let i = header.iter().position(|h| *h == col).unwrap();
+        line.split(',').nth(i).unwrap().parse().unwrap()
+    };
+    let lines: Vec<&str> = body.lines().skip(1).collect();
+    // The 3D FE: first contact 91.2 kPa, 8.68 N at 120 kPa, nothing at 90 kPa.
+    assert!((cell(lines[12], "first_contact_kpa") - 91.2).abs() < 3.0);
+    assert!((cell(lines[12], "contact_force_n") - 8.68).abs() < 0.2 * 8.68);
+    assert_eq!(cell(lines[9], "contact_force_n"), 0.0);
+    assert!(cell(lines[12], "contact_length_mm") > 4.0);
+
+    // The profile: every node at every pressure; the plugs never move radially.
+    let p = std::fs::read_to_string(&prof).unwrap();
+    let mut it = p.lines();
+    assert_eq!(
+        it.next(),
+        Some("pressure_kpa,reference_z_mm,z_mm,outer_diameter_mm,contact_pressure_kpa")
+    );
+    let pts: Vec<Vec<f64>> = it
+        .map(|l| l.split(',').map(|c| c.parse().unwrap()).collect())
+        .collect();
+    let nodes = Numerics::default().segment_elements + 1;
+    assert_eq!(pts.len(), 13 * nodes);
+    for at_p in pts.chunks(nodes) {
+        assert!((at_p[0][3] - 8.0).abs() < 1e-9 && (at_p[nodes - 1][3] - 8.0).abs() < 1e-9);
+        assert_eq!(at_p[0][1], 0.0);
+        assert!((at_p[nodes - 1][1] - 25.0).abs() < 1e-9);
+    }
+    let last = &pts[12 * nodes..];
+    assert!(last.iter().any(|q| q[4] > 0.0), "contact pressure somewhere at 120 kPa");
+    assert!(last.iter().all(|q| q[3] <= 13.0 + 1e-9), "never through the tube");
+}
+
+#[test]
+fn design_answers_how_long_an_anchor_must_be() {
+    let anchor = config("worm-rear-anchor.toml");
+    let out = wormctl(&[
+        "model",
+        "design",
+        "--actuator",
+        path_str(&anchor),
+        "--hold-n",
+        "3.21",
+        "--pressure-kpa",
+        "100",
+        "--tube-mm",
+        "13",
+    ]);
+    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    let mm: f64 = stdout
+        .split("at least ")
+        .nth(1)
+        .and_then(|s| s.split(" mm").next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("{stdout}"));
+    // Longer than the 25 mm anchor (which needs 119 kPa), and it does hold.
+    assert!(mm > 25.0 && mm < 60.0, "{stdout}");
+    assert!(stdout.contains("plugged ends"), "{stdout}");
+    // No tube to grip: said so.
+    assert_bad_input(
+        &[
+            "model",
+            "design",
+            "--actuator",
+            path_str(&anchor),
+            "--hold-n",
+            "3.21",
+        ],
+        &["no [tube]", "--tube-mm"],
+    );
+}

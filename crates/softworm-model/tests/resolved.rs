@@ -2,6 +2,10 @@
 //! anchor, convergence with the elements, end conditions, the long-segment limit, contact
 //! force and derivatives.
 
+// Index loops over parallel fixed-size arrays (unknowns, gradient, band rows) read
+// clearer than zipped iterators here.
+#![allow(clippy::needless_range_loop)]
+
 use softworm_model::{
     Actuator, ActuatorParams, Characteristic, Ends, FitParameter, Geometry, Numerics, Response,
     Tube,

@@ -1,6 +1,10 @@
 //! The Hermite interpolation of the segment characteristics against the exact model, and
 //! the stability-limit clamp.
 
+// Index loops over parallel fixed-size arrays (unknowns, gradient, band rows) read
+// clearer than zipped iterators here.
+#![allow(clippy::needless_range_loop)]
+
 mod common;
 
 use common::*;

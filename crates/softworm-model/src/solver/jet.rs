@@ -3,6 +3,10 @@
 //! element energy uses it instead of num-dual's general duals, whose derivative parts are
 //! optional matrices cloned at every operation (most of the solve's time went there).
 
+// Index loops over parallel fixed-size arrays (unknowns, gradient, band rows) read
+// clearer than zipped iterators here.
+#![allow(clippy::needless_range_loop)]
+
 use std::ops::{Add, Mul, Sub};
 
 /// Number of variables.

@@ -34,6 +34,10 @@
 //! the boundary layer somewhat stiffer than a shell's); friction with the tube during
 //! inflation; the fibers' own bending; the plugs' own deformation.
 
+// Index loops over parallel fixed-size arrays (unknowns, gradient, band rows) read
+// clearer than zipped iterators here.
+#![allow(clippy::needless_range_loop)]
+
 use super::*;
 use crate::params::MAX_SEGMENT_ELEMENTS;
 use super::jet::Jet;
@@ -906,7 +910,7 @@ impl Actuator {
         let mu = self.mu_ref_pa;
         let big_b = self.outer_radius_m;
         let margin = self.field_margin(&c.factor, &c.active);
-        if !(margin > 0.0) {
+        if margin.is_nan() || margin <= 0.0 {
             return None;
         }
         let dxdp = self.field_tangent(&c.x, &c.factor, &c.active);
