@@ -572,7 +572,10 @@ fn compare_refuses_bad_rig_data_naming_the_line() {
 /// The worm's rear anchor (plugged ends) in the 13 mm tube, as a file.
 fn plugged_anchor_in_tube(dir: &Path) -> PathBuf {
     let base = std::fs::read_to_string(config("worm-rear-anchor.toml")).unwrap();
-    assert!(base.contains("kind = \"plugged\""), "the worm's anchor is plugged");
+    assert!(
+        base.contains("kind = \"plugged\""),
+        "the worm's anchor is plugged"
+    );
     let path = dir.join("anchor-in-tube.toml");
     std::fs::write(&path, format!("{base}\n[tube]\ninner_radius_mm = 6.5\n")).unwrap();
     path
@@ -599,13 +602,23 @@ fn sweep_of_a_plugged_anchor_reports_first_contact_contact_columns_and_the_profi
     ]);
     assert!(out.status.success(), "stderr: {}", text(&out.stderr));
     let stdout = text(&out.stdout);
-    assert!(stdout.contains("N [N]") && stdout.contains("contact [mm]"), "{stdout}");
-    assert!(stdout.contains("first contact with the tube at 91."), "{stdout}");
+    assert!(
+        stdout.contains("N [N]") && stdout.contains("contact [mm]"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("first contact with the tube at 91."),
+        "{stdout}"
+    );
 
     let body = std::fs::read_to_string(&csv).unwrap();
     let header: Vec<&str> = body.lines().next().unwrap().split(',').collect();
     assert_eq!(header.last(), Some(&"first_contact_kpa"));
-    for col in ["contact_length_mm", "contact_force_n", "contact_pressure_kpa"] {
+    for col in [
+        "contact_length_mm",
+        "contact_force_n",
+        "contact_pressure_kpa",
+    ] {
         assert!(header.contains(&col), "{col}");
     }
     let rows = read_sweep_csv(&body).unwrap();
@@ -639,8 +652,14 @@ fn sweep_of_a_plugged_anchor_reports_first_contact_contact_columns_and_the_profi
         assert!((at_p[nodes - 1][1] - 25.0).abs() < 1e-9);
     }
     let last = &pts[12 * nodes..];
-    assert!(last.iter().any(|q| q[4] > 0.0), "contact pressure somewhere at 120 kPa");
-    assert!(last.iter().all(|q| q[3] <= 13.0 + 1e-9), "never through the tube");
+    assert!(
+        last.iter().any(|q| q[4] > 0.0),
+        "contact pressure somewhere at 120 kPa"
+    );
+    assert!(
+        last.iter().all(|q| q[3] <= 13.0 + 1e-9),
+        "never through the tube"
+    );
 }
 
 #[test]

@@ -112,9 +112,15 @@ fn resolved(c: &mut Criterion) {
             b.iter(|| act.solve_from(black_box(&free), black_box(81e3)).unwrap())
         });
         let touching = act.solve(110e3).unwrap().state;
-        g.bench_function(format!("warm solve +1 kPa, in contact, {n} elements"), |b| {
-            b.iter(|| act.solve_from(black_box(&touching), black_box(111e3)).unwrap())
-        });
+        g.bench_function(
+            format!("warm solve +1 kPa, in contact, {n} elements"),
+            |b| {
+                b.iter(|| {
+                    act.solve_from(black_box(&touching), black_box(111e3))
+                        .unwrap()
+                })
+            },
+        );
     }
     let act = plugged(24);
     let pressures: Vec<f64> = (0..=12).map(|i| i as f64 * 120e3 / 12.0).collect();

@@ -357,7 +357,9 @@ pub fn anchor_length_for_hold(
         }
     }
     if !(max_length_m.is_finite() && max_length_m > min_length_m) {
-        return Err(AnchorLengthError::Invalid("longest length (above the shortest)"));
+        return Err(AnchorLengthError::Invalid(
+            "longest length (above the shortest)",
+        ));
     }
     if template.tube.is_none() {
         return Err(AnchorLengthError::NoTube);
@@ -391,8 +393,8 @@ pub fn anchor_length_for_hold(
         }
     }
     let (holding_force_n, act) = at(hi)?;
-    let first_contact_pa = crate::Characteristic::new(act.clone(), max_pressure_pa)?
-        .contact_onset_pa();
+    let first_contact_pa =
+        crate::Characteristic::new(act.clone(), max_pressure_pa)?.contact_onset_pa();
     Ok(AnchorLength {
         length_m: hi,
         holding_force_n,

@@ -305,7 +305,7 @@ impl Numerics {
             });
         }
         let n = self.segment_elements;
-        if !(4..=MAX_SEGMENT_ELEMENTS).contains(&n) || n % 2 != 0 {
+        if !(4..=MAX_SEGMENT_ELEMENTS).contains(&n) || !n.is_multiple_of(2) {
             return Err(ParamError::Invalid {
                 field: "numerics.segment_elements",
                 reason: "must be an even number between 4 and 48",

@@ -35,7 +35,9 @@ fn solves_do_not_allocate() {
     let act = Actuator::new(params, Numerics::default()).unwrap();
     let c = Characteristic::new(act.clone(), 150e3).unwrap();
     let plugged = Actuator::new(
-        act.params().clone().with_ends(softworm_model::Ends::Plugged),
+        act.params()
+            .clone()
+            .with_ends(softworm_model::Ends::Plugged),
         Numerics::default(),
     )
     .unwrap();

@@ -103,14 +103,20 @@ fn results_converge_with_the_number_of_elements() {
     };
     let (c, m, f) = (outputs(12), outputs(24), outputs(48));
     for i in 0..3 {
-        println!("{i}: 12 -> {:.6}, 24 -> {:.6}, 48 -> {:.6}", c[i], m[i], f[i]);
+        println!(
+            "{i}: 12 -> {:.6}, 24 -> {:.6}, 48 -> {:.6}",
+            c[i], m[i], f[i]
+        );
         // Converged to 0.2 % already at 12 elements: only then may the error stop shrinking
         // (first contact wanders by about 0.1 kPa with which node touches first).
         assert!(
             (m[i] - f[i]).abs() < (c[i] - f[i]).abs() || (c[i] - f[i]).abs() < 2e-3 * f[i].abs(),
             "output {i} does not converge: {c:?} {m:?} {f:?}"
         );
-        assert!((m[i] - f[i]).abs() <= 0.02 * f[i].abs(), "output {i}: {m:?} {f:?}");
+        assert!(
+            (m[i] - f[i]).abs() <= 0.02 * f[i].abs(),
+            "output {i}: {m:?} {f:?}"
+        );
     }
     // The coarse mesh is measurably off for the contact force: the test can fail.
     assert!((c[1] - f[1]).abs() > 0.01 * f[1]);
@@ -134,9 +140,11 @@ fn plugged_ends_do_not_move_radially() {
         // The reported mid-length OD is read from the central elements' midpoints (see
         // the resolved module on reduced integration): between the central nodes' values.
         let c = prof.len() / 2;
-        let (lo, hi) = prof[c - 1..=c + 1].iter().fold((f64::MAX, 0.0f64), |(l, h), q| {
-            (l.min(q.outer_diameter_m), h.max(q.outer_diameter_m))
-        });
+        let (lo, hi) = prof[c - 1..=c + 1]
+            .iter()
+            .fold((f64::MAX, 0.0f64), |(l, h), q| {
+                (l.min(q.outer_diameter_m), h.max(q.outer_diameter_m))
+            });
         assert!(
             r.outer_diameter_m >= lo && r.outer_diameter_m <= hi,
             "{} not in [{lo}, {hi}]",
@@ -220,8 +228,14 @@ fn the_normal_force_is_the_integral_of_the_contact_pressure_and_the_tubes_work()
         );
         // The contact patch is where the profile touches the tube, and contact pressure is
         // zero off it.
-        let on: Vec<_> = prof.iter().filter(|q| q.contact_pressure_pa > 0.0).collect();
-        assert!(on.iter().all(|q| (q.outer_diameter_m - 13e-3).abs() < 1e-12));
+        let on: Vec<_> = prof
+            .iter()
+            .filter(|q| q.contact_pressure_pa > 0.0)
+            .collect();
+        assert!(
+            on.iter()
+                .all(|q| (q.outer_diameter_m - 13e-3).abs() < 1e-12)
+        );
         assert!(
             prof.iter()
                 .filter(|q| q.outer_diameter_m < 13e-3 - 1e-12)
@@ -274,7 +288,11 @@ fn pressure_derivatives_match_finite_differences_of_whole_solves() {
             (r.d_dp.twist_rad_per_m, fd(|r| r.twist_rad_per_m), "twist"),
             (r.d_dp.twist_angle_rad, fd(|r| r.twist_angle_rad), "angle"),
             (r.d_dp.outer_diameter_m, fd(|r| r.outer_diameter_m), "OD"),
-            (r.d_dp.cavity_volume_m3, fd(|r| r.cavity_volume_m3), "volume"),
+            (
+                r.d_dp.cavity_volume_m3,
+                fd(|r| r.cavity_volume_m3),
+                "volume",
+            ),
             (
                 r.d_dp.contact_pressure_pa,
                 fd(|r| r.contact_pressure_pa),

@@ -72,7 +72,10 @@ fn hermite_interpolation_matches_the_exact_model() {
                 rel(s.volume_m3, r.cavity_volume_m3),
                 // The plant's length is `axial_stretch * L`, as the controller reads it (see
                 // ShapeTable::shape).
-                rel(s.length_m, r.axial_stretch * c.actuator().params().geometry.length_m),
+                rel(
+                    s.length_m,
+                    r.axial_stretch * c.actuator().params().geometry.length_m,
+                ),
                 (s.compliance_m3_per_pa - cr).abs() / cr.max(1e-13),
                 (s.outer_diameter_m - r.outer_diameter_m).abs(),
                 (s.twist_angle_rad - r.twist_angle_rad).abs(),
@@ -101,13 +104,26 @@ fn hermite_interpolation_matches_the_exact_model() {
             FORCE_N,
         ];
         for k in 0..6 {
-            assert!(worst[k] < bounds[k], "segment {i}: quantity {k} errs {}", worst[k]);
+            assert!(
+                worst[k] < bounds[k],
+                "segment {i}: quantity {k} errs {}",
+                worst[k]
+            );
         }
-        assert!(worst_working[0] < VOLUME_REL_WORKING, "segment {i}: {worst_working:?}");
-        assert!(worst_working[1] < COMPLIANCE_REL_WORKING, "segment {i}: {worst_working:?}");
+        assert!(
+            worst_working[0] < VOLUME_REL_WORKING,
+            "segment {i}: {worst_working:?}"
+        );
+        assert!(
+            worst_working[1] < COMPLIANCE_REL_WORKING,
+            "segment {i}: {worst_working:?}"
+        );
         for k in 0..6 {
             // Not vacuous: the interpolant is not the model itself.
-            assert!(i == 1 || k == 4 || worst[k] > 0.0, "segment {i}: quantity {k}");
+            assert!(
+                i == 1 || k == 4 || worst[k] > 0.0,
+                "segment {i}: quantity {k}"
+            );
         }
     }
 }

@@ -62,7 +62,11 @@ fn extender_pushes_the_front_forward_while_the_rear_anchor_holds() {
     hold(&mut p, &[(REAR, ANCHOR_KPA * KPA)], 1.5);
     assert!(p.truth().segments[REAR].gripping);
     let (rear0, tip0) = (p.truth().rear_m, p.truth().tip_m);
-    hold(&mut p, &[(REAR, ANCHOR_KPA * KPA), (EXTENDER, 100.0 * KPA)], 1.5);
+    hold(
+        &mut p,
+        &[(REAR, ANCHOR_KPA * KPA), (EXTENDER, 100.0 * KPA)],
+        1.5,
+    );
     let t = p.truth();
     let stroke = exact_length_m(&p, EXTENDER) - rest_length_m(&p, EXTENDER);
     assert!(stroke > 8e-3, "stroke {stroke}");
@@ -176,7 +180,11 @@ fn misaligned_prongs_stop_at_the_plate() {
     let end = p.config().route.end_m();
     hold(&mut p, &[(REAR, ANCHOR_KPA * KPA)], 1.5);
     assert!(!p.truth().tip_contact);
-    hold(&mut p, &[(REAR, ANCHOR_KPA * KPA), (EXTENDER, 100.0 * KPA)], 1.5);
+    hold(
+        &mut p,
+        &[(REAR, ANCHOR_KPA * KPA), (EXTENDER, 100.0 * KPA)],
+        1.5,
+    );
     let t = p.truth();
     assert!(!t.aligned, "twist {} rad", t.twist_angle_rad);
     assert!(
@@ -215,7 +223,11 @@ fn aligned_prongs_go_into_the_holes() {
     assert!(t.tip_m < end && !t.tip_contact);
     hold(
         &mut p,
-        &[(REAR, ANCHOR_KPA * KPA), (TWISTER, tw), (EXTENDER, 100.0 * KPA)],
+        &[
+            (REAR, ANCHOR_KPA * KPA),
+            (TWISTER, tw),
+            (EXTENDER, 100.0 * KPA),
+        ],
         1.5,
     );
     let t = p.truth();
@@ -264,7 +276,11 @@ fn twist_outside_the_tolerance_is_not_aligned() {
 #[test]
 fn an_extender_blocked_on_both_sides_stalls() {
     let mut p = plant(PlantConfig::paper_worm());
-    hold(&mut p, &[(REAR, ANCHOR_KPA * KPA), (FRONT, ANCHOR_KPA * KPA)], 1.5);
+    hold(
+        &mut p,
+        &[(REAR, ANCHOR_KPA * KPA), (FRONT, ANCHOR_KPA * KPA)],
+        1.5,
+    );
     let before = p.truth().clone();
     hold(
         &mut p,

@@ -38,10 +38,10 @@
 // clearer than zipped iterators here.
 #![allow(clippy::needless_range_loop)]
 
-use super::*;
-use crate::params::MAX_SEGMENT_ELEMENTS;
 use super::jet::Jet;
+use super::*;
 use crate::material::Elastomer;
+use crate::params::MAX_SEGMENT_ELEMENTS;
 use nalgebra::{Matrix5, Vector5};
 
 /// Largest number of unknowns of the resolved model.
@@ -340,9 +340,16 @@ impl Actuator {
         let v = Vector5::from(v);
         let p = pressure_pa / self.mu_ref_pa;
         let pack = |(e, g, h): (f64, Vector5<f64>, Matrix5<f64>)| {
-            (e, [0, 1, 2, 3, 4].map(|i| g[i]), [0, 1, 2, 3, 4].map(|i| [0, 1, 2, 3, 4].map(|j| h[(i, j)])))
+            (
+                e,
+                [0, 1, 2, 3, 4].map(|i| g[i]),
+                [0, 1, 2, 3, 4].map(|i| [0, 1, 2, 3, 4].map(|j| h[(i, j)])),
+            )
         };
-        [pack(self.element_eval(&v, p)), pack(self.element_eval_general(&v, p))]
+        [
+            pack(self.element_eval(&v, p)),
+            pack(self.element_eval_general(&v, p)),
+        ]
     }
 
     fn n_el(&self) -> usize {
@@ -365,7 +372,7 @@ impl Actuator {
             return false;
         }
         let node = i / 3;
-        node == 0 || node == n || (i % 3 == 0 && active[node])
+        node == 0 || node == n || (i.is_multiple_of(3) && active[node])
     }
 
     /// Midpoint values of element `e`.
@@ -377,7 +384,13 @@ impl Actuator {
     fn element_point(&self, x: &[f64], e: usize, xi: f64) -> [f64; 5] {
         let h = self.el_h();
         let (ni, nj) = (0.5 * (1.0 - xi), 0.5 * (1.0 + xi));
-        let (bi, li, g, bj, lj) = (x[3 * e], x[3 * e + 1], x[3 * e + 2], x[3 * e + 3], x[3 * e + 4]);
+        let (bi, li, g, bj, lj) = (
+            x[3 * e],
+            x[3 * e + 1],
+            x[3 * e + 2],
+            x[3 * e + 3],
+            x[3 * e + 4],
+        );
         [
             ni * bi + nj * bj,
             ni * li + nj * lj,
@@ -453,7 +466,10 @@ impl Actuator {
         }
         let finite = energy.is_finite()
             && g[..self.n_dof()].iter().all(|v| v.is_finite())
-            && band.a[..self.n_dof()].iter().flatten().all(|v| v.is_finite());
+            && band.a[..self.n_dof()]
+                .iter()
+                .flatten()
+                .all(|v| v.is_finite());
         finite.then_some(energy)
     }
 

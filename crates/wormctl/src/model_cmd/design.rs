@@ -177,7 +177,9 @@ fn parse_bound(s: &str) -> Result<Bound> {
 pub fn run(a: DesignArgs) -> Result<()> {
     if let Some(force_n) = a.hold_n {
         if !(force_n.is_finite() && force_n > 0.0) {
-            return Err(bad_input(format!("--hold-n must be positive, got {force_n}")));
+            return Err(bad_input(format!(
+                "--hold-n must be positive, got {force_n}"
+            )));
         }
         return run_anchor_length(&a, force_n);
     }
