@@ -4,7 +4,9 @@
 //! surface, pressurised, free and torque-free at one end, optionally inside a tube): the
 //! forward map pressure -> stretch, expansion, twist, volume, fiber tension, contact, with
 //! exact derivatives; the inverse map wanted motion or anchoring force -> pressure; and the
-//! fiber-angle design search. See [`solver`] for the formulation.
+//! fiber-angle and anchor-length design searches. Uniform ends solve one section (see
+//! [`solver`]); plugged ends resolve the segment along its axis, with the plugs' boundary
+//! layer, the cap load and contact with the tube at every node (see [`solver::resolved`]).
 //!
 //! **Must not touch**: files, clocks, threads beyond [`design`]'s scoped workers, logging.
 //! Units are SI throughout (m, Pa, rad, N); conversion to mm/kPa happens at the edges
