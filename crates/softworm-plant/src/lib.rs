@@ -83,16 +83,23 @@
 //!
 //! Contact onset is a kink (the compliance drops by ~700x, the normal force starts from 0).
 //! The plant locates every onset by bisection on the exact model to 1e-9 relative and puts
-//! knots on both sides of it, so no interval straddles a kink; the force is exactly 0 on
-//! free intervals and `max(0, interpolant)` on contact intervals. Against
-//! `Characteristic::solve` on the default worm (interval midpoints and quarter points,
-//! plus a 10 Pa sweep across each onset; checked by the `interpolation` test with 10x
-//! margin) the largest errors are: volume 1e-5 relative, length 1e-6 relative, compliance
-//! 3e-4 relative, outer diameter 3e-8 m, twist 3e-5 rad, contact force 2e-7 N, and the
-//! contact state is right at every probe. (Without the onset knots the volume errs by
-//! 0.3 % and the compliance by a factor of 150 next to the onset.) Documented bounds:
-//! volume and length 1e-4 relative, compliance 2e-3 relative, diameter 1 um, twist
-//! 2e-4 rad, force 1e-3 of the segment's largest tabulated force.
+//! knots on both sides of it, so no interval straddles it; the force is exactly 0 on free
+//! intervals and `max(0, interpolant)` on contact intervals. With plugged ends (the default
+//! worm) the resolved model's contact then grows node by node, a smaller kink at every node
+//! that reaches the tube, and those fall inside table intervals. Against
+//! `Characteristic::solve` on the default worm (interval midpoints and quarter points, plus
+//! a 10 Pa sweep across each onset; the `interpolation` test, about 2x margin) the largest
+//! errors are: volume 2e-4 relative below the 200 kPa supply (2e-3 above it, where the
+//! twister balloons and touches the tube at 255 kPa), length 5e-4 relative, compliance 17 %
+//! below the supply in the anchors' contact intervals (42 % above it), outer diameter 5 um,
+//! twist 0.02 rad (the twister above 240 kPa), contact force 2.7e-2 of the segment's largest
+//! tabulated force (2e-4 for the anchors); the contact state is right at every probe.
+//! Documented bounds: volume 4e-4 relative below the supply and 5e-3 above, length 1e-3
+//! relative, compliance 0.35 relative below the supply and 0.9 above, diameter 10 um, twist
+//! 0.05 rad, force 0.06 of the largest. (With uniform ends the errors were 1e-5 to 3e-4
+//! relative; knots at every active-set change would restore that for plugged ends.) The
+//! length is `axial_stretch * L` as the controller reads it (with plugged ends the middle
+//! two-thirds' stretch: within 0.5 % of the end-to-end length).
 //!
 //! Below 0 Pa the geometry reads as at rest. If the stable branch ends below the table's
 //! maximum, its last stable state is the final knot: above it the geometry (and
