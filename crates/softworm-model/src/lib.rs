@@ -4,7 +4,9 @@
 //! surface, pressurised, free and torque-free at one end, optionally inside a tube): the
 //! forward map pressure -> stretch, expansion, twist, volume, fiber tension, contact, with
 //! exact derivatives; the inverse map wanted motion or anchoring force -> pressure; and the
-//! fiber-angle design search. See [`solver`] for the formulation.
+//! fiber-angle and anchor-length design searches. Uniform ends solve one section (see
+//! [`solver`]); plugged ends resolve the segment along its axis, with the plugs' boundary
+//! layer, the cap load and contact with the tube at every node (see [`solver::resolved`]).
 //!
 //! **Must not touch**: files, clocks, threads beyond [`design`]'s scoped workers, logging.
 //! Units are SI throughout (m, Pa, rad, N); conversion to mm/kPa happens at the edges
@@ -28,7 +30,8 @@ pub mod solver;
 pub use characteristic::{Characteristic, Interpolated, InverseError, Target};
 pub use material::{Elastomer, Gent, MooneyRivlin, NeoHookean, StrainEnergy};
 pub use params::{
-    ActuatorParams, FiberFamily, FitParameter, Geometry, MAX_FIBER_FAMILIES, Numerics, ParamError,
-    Tube,
+    ActuatorParams, Ends, FiberFamily, FitParameter, Geometry, MAX_FIBER_FAMILIES,
+    MAX_SEGMENT_ELEMENTS, Numerics, ParamError, Tube,
 };
+pub use solver::resolved::ProfilePoint;
 pub use solver::{Actuator, Instability, Response, Sensitivity, SolveError, State};
