@@ -93,7 +93,10 @@ fn spawn_recorder(
     (tx, h)
 }
 
-type Connecting = JoinHandle<Result<Box<dyn PressureRig + Send>, RigError>>;
+/// The connecting thread's result: the rig, and a controller planned off the loop's thread
+/// (planning the resolved model's tables takes a good part of a second).
+type Connected = (Box<dyn PressureRig + Send>, Controller, Vec<SegmentSpec>);
+type Connecting = JoinHandle<Result<Connected, RigError>>;
 
 struct Loop {
     speed: f64,
@@ -290,12 +293,9 @@ impl Loop {
         });
     }
 
-    fn fresh_controller(&mut self) {
-        let (segments, gait) = {
-            let c = self.shared.config.lock().unwrap_or_else(|p| p.into_inner());
-            (c.0.clone(), c.1.clone())
-        };
-        self.ctl = Controller::new(&segments, gait);
+    /// A controller planned on the connecting thread, for the freshly configured rig.
+    fn adopt_controller(&mut self, ctl: Controller, segments: Vec<SegmentSpec>) {
+        self.ctl = ctl;
         self.segments = segments;
         self.goal = None;
         self.tip0_m = None;
@@ -314,9 +314,15 @@ impl Loop {
             return;
         }
         let backend = self.backend.clone();
+        let shared = self.shared.clone();
         let h = std::thread::spawn(move || {
+            let (segments, gait) = {
+                let c = shared.config.lock().unwrap_or_else(|p| p.into_inner());
+                (c.0.clone(), c.1.clone())
+            };
+            let ctl = Controller::new(&segments, gait);
             let mut b = backend.lock().unwrap_or_else(|p| p.into_inner());
-            b.connect()
+            b.connect().map(|rig| (rig, ctl, segments))
         });
         self.link.status = "connecting".into();
         self.connecting = Some((h, reply.into_iter().collect()));
@@ -339,10 +345,10 @@ impl Loop {
             ))
         });
         let reply = match result {
-            Ok(mut rig) => {
+            Ok((mut rig, ctl, segments)) => {
                 let _ = rig.send(&Command::VENT_ALL);
                 self.rig = Some(rig);
-                self.fresh_controller();
+                self.adopt_controller(ctl, segments);
                 self.latched.clear();
                 self.set_lifecycle(Lifecycle::Inactive, "configure");
                 self.refresh_link();
