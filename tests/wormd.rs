@@ -2,27 +2,17 @@
 //! signals (vent, flush, exit 0), the recording read by both Python MCAP readers, and a
 //! `kill -9` whose recording `wormctl recover` brings back.
 
+#[path = "support/daemon.rs"]
+mod daemon;
 #[path = "support/python.rs"]
 mod python;
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 fn wormd() -> Command {
     Command::new(env!("CARGO_BIN_EXE_wormd"))
-}
-
-/// `wormctl`, built beside `wormd` by the workspace's test build.
-fn wormctl() -> PathBuf {
-    let p = Path::new(env!("CARGO_BIN_EXE_wormd")).with_file_name("wormctl");
-    assert!(
-        p.exists(),
-        "{} missing: build the workspace (cargo test --workspace)",
-        p.display()
-    );
-    p
 }
 
 fn config() -> PathBuf {
@@ -41,22 +31,17 @@ fn start(dir: &Path, extra: &[&str]) -> Child {
         )
         .replace("[ros]\nenabled = true", "[ros]\nenabled = false");
     std::fs::write(&cfg, text).unwrap();
-    let mut child = wormd()
-        .arg("--config")
-        .arg(&cfg)
-        .arg("--record-dir")
-        .arg(dir.join("rec"))
-        .args(["--autostart", "--speed", "4"])
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start wormd");
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    assert!(line.contains("wormd: ready"), "first line: {line:?}");
+    let (child, _) = daemon::spawn_until(
+        wormd()
+            .arg("--config")
+            .arg(&cfg)
+            .arg("--record-dir")
+            .arg(dir.join("rec"))
+            .args(["--autostart", "--speed", "4"])
+            .args(extra)
+            .stderr(Stdio::piped()),
+        "wormd: ready",
+    );
     child
 }
 
@@ -284,7 +269,7 @@ fn after_kill_9_everything_older_than_one_second_is_recovered() {
     let files = recordings(dir.path());
     assert_eq!(files.len(), 1, "{files:?}");
     let out = dir.path().join("recovered.mcap");
-    let r = Command::new(wormctl())
+    let r = Command::new(daemon::sibling("wormctl"))
         .arg("recover")
         .arg(&files[0])
         .arg(&out)

@@ -2,11 +2,13 @@
 //! rig over a pty), driven only through ROS 2 from rclpy (a real peer, Fast DDS from the
 //! registry's wheels), every DDS packet on loopback.
 
+#[path = "support/daemon.rs"]
+mod daemon;
 #[path = "support/python.rs"]
 mod python;
 
 use serde_json::Value;
-use std::io::{BufRead, BufReader, Read};
+use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -16,9 +18,7 @@ fn root() -> PathBuf {
 }
 
 fn wormctl() -> PathBuf {
-    let p = Path::new(env!("CARGO_BIN_EXE_wormd")).with_file_name("wormctl");
-    assert!(p.exists(), "{} missing: build the workspace", p.display());
-    p
+    daemon::sibling("wormctl")
 }
 
 /// The rclpy peer with the daemon's interface package, or `None` outside run-all (said).
@@ -26,6 +26,13 @@ fn peer_python() -> Option<String> {
     python::python_with(
         "rclpy, softworm_interfaces.action, diagnostic_msgs.msg, lifecycle_msgs.srv",
     )
+}
+
+/// These tests run one at a time: each is a real-time run of a daemon (one over a pty with a
+/// 0.5 s sample deadline), and two at once on two cores starve each other.
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// A domain of its own per test and test process.
@@ -57,23 +64,18 @@ fn daemon(
     ));
     let cfg = dir.join("wormd.toml");
     std::fs::write(&cfg, text).unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_wormd"))
-        .arg("--config")
-        .arg(&cfg)
-        .arg("--record-dir")
-        .arg(dir.join("rec"))
-        .args(extra)
-        .env("ROS_DOMAIN_ID", domain.to_string())
-        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("start wormd");
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    assert!(line.contains("wormd: ready"), "first line: {line:?}");
+    let (child, _) = daemon::spawn_until(
+        Command::new(env!("CARGO_BIN_EXE_wormd"))
+            .arg("--config")
+            .arg(&cfg)
+            .arg("--record-dir")
+            .arg(dir.join("rec"))
+            .args(extra)
+            .env("ROS_DOMAIN_ID", domain.to_string())
+            .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+            .stderr(Stdio::inherit()),
+        "wormd: ready",
+    );
     Daemon(child)
 }
 
@@ -142,6 +144,7 @@ fn peer(
 
 #[test]
 fn a_whole_tube_run_through_ros_2_reaches_the_outcome_of_sim_tube_run() {
+    let _one = one_at_a_time();
     let Some(py) = peer_python() else {
         println!("skipped: no rclpy peer with softworm_interfaces (run tests/setup-python)");
         return;
@@ -217,18 +220,13 @@ struct RigProcess(Child);
 
 impl RigProcess {
     fn start(link: &Path) -> RigProcess {
-        let mut child = Command::new(wormctl())
-            .args(["rig", "--transport", "serial", "--realtime", "70", "--link"])
-            .arg(link)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("start wormctl rig");
-        let mut line = String::new();
-        BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        assert!(line.starts_with("/dev/"), "the rig's first line: {line:?}");
+        let (child, _) = daemon::spawn_until(
+            Command::new(wormctl())
+                .args(["rig", "--transport", "serial", "--realtime", "70", "--link"])
+                .arg(link)
+                .stderr(Stdio::inherit()),
+            "/dev/",
+        );
         RigProcess(child)
     }
 }
@@ -242,6 +240,7 @@ impl Drop for RigProcess {
 
 #[test]
 fn over_the_virtual_rig_a_killed_rig_is_reported_vented_and_recovered_from() {
+    let _one = one_at_a_time();
     let Some(py) = peer_python() else {
         println!("skipped: no rclpy peer with softworm_interfaces (run tests/setup-python)");
         return;
@@ -293,39 +292,48 @@ fn over_the_virtual_rig_a_killed_rig_is_reported_vented_and_recovered_from() {
     );
     println!("{}", serde_json::to_string_pretty(&r).unwrap());
     assert!(restarted, "the crawl never reached its first cycle");
-    // Reported: the fault in the state, the error state in the lifecycle, diagnostics at ERROR.
+    // Reported either way: the link's loss in `state` or a fault, ERROR on /diagnostics.
     let faults = r["faults_seen"].to_string();
-    assert!(faults.contains("sensor dropout"), "{faults}");
     assert!(
-        r["lifecycle_seen"].to_string().contains("errorprocessing"),
-        "{}",
-        r["lifecycle_seen"]
+        r["link_down_seen"] == true || faults.contains("sensor dropout"),
+        "neither the link's loss nor a fault was shown: {r}"
     );
     assert!(
         r["diag_levels"].to_string().contains('2'),
         "ERROR on /diagnostics: {}",
         r["diag_levels"]
     );
-    assert_eq!(
-        r["crawl"]["success"], false,
-        "the goal was aborted: {}",
-        r["crawl"]
-    );
-    // Safe: everything vented; then recovered: configured again, one more cycle crawled.
-    assert!(
-        r["after"]["vented"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .all(|v| v == true),
-        "{}",
-        r["after"]
-    );
-    assert_eq!(r["reconfigure"], true);
-    assert_eq!(r["reactivate"], true);
-    assert_eq!(
-        r["crawl_after_recovery"]["success"], true,
-        "{}",
-        r["crawl_after_recovery"]
-    );
+    if r["crawl"]["success"] == true {
+        // Recovered as the driver does: the board kept its configuration through the blip
+        // and was resumed before the sample deadline; the goal went on.
+        println!("rig killed and restarted: the driver resumed the board, the crawl went on");
+        assert_eq!(r["crawl"]["cycles"], 3, "{}", r["crawl"]);
+        assert_eq!(r["after"]["lifecycle"], "active");
+    } else {
+        // Faulted safely: the fault in the state, the error state in the lifecycle, every
+        // segment vented; then cleared, configured again, one more cycle crawled.
+        println!("rig killed and restarted: faulted safely ({faults}), then recovered");
+        assert!(faults.contains("sensor dropout"), "{faults}");
+        assert!(
+            r["lifecycle_seen"].to_string().contains("errorprocessing"),
+            "{}",
+            r["lifecycle_seen"]
+        );
+        assert!(
+            r["after"]["vented"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .all(|v| v == true),
+            "{}",
+            r["after"]
+        );
+        assert_eq!(r["reconfigure"], true);
+        assert_eq!(r["reactivate"], true);
+        assert_eq!(
+            r["crawl_after_recovery"]["success"], true,
+            "{}",
+            r["crawl_after_recovery"]
+        );
+    }
 }

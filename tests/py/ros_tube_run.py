@@ -96,7 +96,8 @@ def on_crawl_feedback(f):
 
 
 t0 = time.monotonic()
-c = goal(crawl, Crawl.Goal(distance_m=0.0, cycles=0), 400, on_crawl_feedback)
+# With a rig to kill, three cycles (the run is in real time); else to the end plate.
+c = goal(crawl, Crawl.Goal(distance_m=0.0, cycles=3 if kill_file else 0), 400, on_crawl_feedback)
 out["crawl"] = {"accepted": c["accepted"], "status": c.get("status"), "success": c["result"].success,
                 "cycles": c["result"].cycles, "distance_m": c["result"].distance_m,
                 "message": c["result"].message, "first_feedback_ms": c["first_feedback_ms"],

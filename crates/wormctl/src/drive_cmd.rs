@@ -205,30 +205,26 @@ pub fn run(a: DriveArgs) -> Result<()> {
             break;
         }
         while let Ok(e) = events.try_recv() {
+            // A crawl's cycle count, from its feedback or its result: one line per new cycle.
+            let crawled = match &e {
+                Event::GoalProgress(p) if p.kind == GoalKind::Crawl => Some(p.cycles),
+                Event::GoalResult(r) if r.kind == GoalKind::Crawl => Some(r.cycles),
+                _ => None,
+            };
+            if let Some(c) = crawled.filter(|&c| c > cycles_done) {
+                cycles_done = c;
+                writeln!(
+                    out,
+                    "  cycle {c} done at {:.1} s",
+                    t0.elapsed().as_secs_f64()
+                )?;
+            }
             match e {
-                Event::GoalProgress(p) if p.kind == GoalKind::Crawl && p.cycles > cycles_done => {
-                    cycles_done = p.cycles;
-                    writeln!(
-                        out,
-                        "  cycle {} done at {:.1} s",
-                        p.cycles,
-                        t0.elapsed().as_secs_f64()
-                    )?;
-                }
                 Event::Fault { kind, message } => {
                     fault = Some((kind, message));
                     break 'run;
                 }
                 Event::GoalResult(r) => {
-                    if r.kind == GoalKind::Crawl && r.cycles > cycles_done {
-                        cycles_done = r.cycles;
-                        writeln!(
-                            out,
-                            "  cycle {} done at {:.1} s",
-                            r.cycles,
-                            t0.elapsed().as_secs_f64()
-                        )?;
-                    }
                     let at_plate = h.snapshot().at_plate;
                     if r.kind == GoalKind::Crawl && r.success && at_plate {
                         writeln!(out, "  {}", r.message)?;

@@ -373,7 +373,10 @@ fn main() {
     let log = tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+                // DDS discovery chatter (RustDDS, ros2-client) only when it is an error.
+                .unwrap_or_else(|_| {
+                    tracing_subscriber::EnvFilter::new("info,rustdds=error,ros2_client=error")
+                }),
         )
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()));
