@@ -42,6 +42,23 @@ fn domain(test: u16) -> u16 {
 
 struct Daemon(Child);
 
+impl Daemon {
+    /// SIGTERM, then the exit status (the daemon vents and flushes first).
+    fn terminate(&mut self) -> std::process::ExitStatus {
+        let _ = Command::new("kill")
+            .args(["-TERM", &self.0.id().to_string()])
+            .status();
+        let t0 = Instant::now();
+        loop {
+            if let Some(s) = self.0.try_wait().unwrap() {
+                return s;
+            }
+            assert!(t0.elapsed() < Duration::from_secs(15), "wormd did not stop");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
 impl Drop for Daemon {
     fn drop(&mut self) {
         let _ = self.0.kill();
@@ -164,7 +181,7 @@ fn a_whole_tube_run_through_ros_2_reaches_the_outcome_of_sim_tube_run() {
     );
     let sim: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let d = domain(0);
-    let _wormd = daemon(dir.path(), "wormd.toml", |t| t, d, &["--speed", "6"]);
+    let mut wormd = daemon(dir.path(), "wormd.toml", |t| t, d, &["--speed", "6"]);
     let r = peer(
         &py,
         "ros_tube_run.py",
@@ -201,6 +218,62 @@ fn a_whole_tube_run_through_ros_2_reaches_the_outcome_of_sim_tube_run() {
     );
     assert_eq!(r["final_state"]["inserted"], true);
     assert_eq!(r["final_state"]["distance_source"], 1, "sim truth");
+    // The daemon's recording of the run: both readers decode every message and agree.
+    assert!(wormd.terminate().success(), "SIGTERM: exit 0");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir.path().join("rec"))
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
+    files.sort();
+    assert!(!files.is_empty(), "no recording");
+    let read = Command::new(&py)
+        .arg(root().join("tests/py/mcap_messages.py"))
+        .args(&files)
+        .output()
+        .unwrap();
+    assert!(
+        read.status.success(),
+        "{}",
+        String::from_utf8_lossy(&read.stderr)
+    );
+    let v: Value = serde_json::from_slice(&read.stdout).unwrap();
+    let mut by_reader = [
+        std::collections::BTreeMap::new(),
+        std::collections::BTreeMap::new(),
+    ];
+    for f in &files {
+        for (k, reader) in ["mcap", "rosbags"].iter().enumerate() {
+            for m in v[f.to_str().unwrap()][reader]["messages"]
+                .as_array()
+                .unwrap()
+            {
+                *by_reader[k]
+                    .entry(m[0].as_str().unwrap().to_string())
+                    .or_insert(0u64) += 1;
+            }
+        }
+    }
+    assert_eq!(by_reader[0], by_reader[1], "the readers agree");
+    let c = &by_reader[0];
+    println!("recording of the ROS-driven run: {c:?}");
+    for topic in [
+        "/softworm/state",
+        "/softworm/extender/pressure",
+        "/softworm/twister/setpoint",
+        "/softworm/gait/stage",
+        "/softworm/events/lifecycle",
+        "/softworm/events/service_calls",
+        "/softworm/events/action_results",
+    ] {
+        assert!(
+            c.get(topic).copied().unwrap_or(0) > 0,
+            "{topic} missing: {c:?}"
+        );
+    }
+    assert!(
+        c["/softworm/events/action_results"] >= 2,
+        "crawl and insert results: {c:?}"
+    );
     println!(
         "tube run through ROS 2: {ros_cycles} cycles, {ros_mm:.1} mm, inserted after {} attempts \
          (sim tube-run: {sim_cycles} cycles, {sim_mm:.1} mm, {} attempts); get_state p50 {:.2} ms p99 {:.2} ms; \
