@@ -145,6 +145,12 @@ pub(crate) fn run(
         None => (None, None),
     };
     let period = Duration::from_secs_f64(1.0 / config.rate_hz);
+    // Spinning only pays (and only is fair to the rest of the machine) at real-time priority.
+    let spin = if fifo {
+        Duration::from_micros(u64::from(config.realtime.spin_us)).min(period / 2)
+    } else {
+        Duration::ZERO
+    };
     let mut lp = Loop {
         speed: config.speed,
         backend: Arc::new(Mutex::new(backend)),
@@ -237,7 +243,18 @@ pub(crate) fn run(
         next += period;
         let now = Instant::now();
         match next.checked_duration_since(now) {
-            Some(d) => std::thread::sleep(d),
+            Some(d) => {
+                if spin > Duration::ZERO {
+                    if let Some(sleep) = d.checked_sub(spin) {
+                        std::thread::sleep(sleep);
+                    }
+                    while Instant::now() < next {
+                        std::hint::spin_loop();
+                    }
+                } else {
+                    std::thread::sleep(d);
+                }
+            }
             // Far behind (a stall): start afresh rather than run a burst of iterations.
             None if now - next > period * 10 => next = now,
             None => {}

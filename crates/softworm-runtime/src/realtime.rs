@@ -7,6 +7,11 @@ pub struct RealtimePolicy {
     pub fifo_priority: u8,
     /// Lock the process's memory (no page faults in the loop).
     pub lock_memory: bool,
+    /// With SCHED_FIFO granted, sleep until this long before each period starts and spin
+    /// the rest (us): a sleeping thread's wake-up on a virtual machine is late by tens of
+    /// microseconds, which the jitter budget cannot afford. Costs about this fraction of a
+    /// core (100 us of 1 ms: 10 %). 0 = sleep only.
+    pub spin_us: u32,
 }
 
 impl Default for RealtimePolicy {
@@ -14,6 +19,7 @@ impl Default for RealtimePolicy {
         Self {
             fifo_priority: 80,
             lock_memory: true,
+            spin_us: 100,
         }
     }
 }
@@ -23,6 +29,7 @@ impl RealtimePolicy {
     pub const OFF: RealtimePolicy = RealtimePolicy {
         fifo_priority: 0,
         lock_memory: false,
+        spin_us: 0,
     };
 }
 

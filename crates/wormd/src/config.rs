@@ -96,6 +96,13 @@ pub struct Loop {
     pub realtime_priority: u8,
     /// mlockall.
     pub lock_memory: bool,
+    /// With SCHED_FIFO, spin this long before each period instead of sleeping (us).
+    #[serde(default = "spin_default")]
+    pub spin_us: u32,
+}
+
+fn spin_default() -> u32 {
+    100
 }
 
 /// `[recording]`.
@@ -274,6 +281,13 @@ impl DaemonConfig {
             10_000.0,
             "Hz",
         )?;
+        if self.control.spin_us > 500 {
+            return Err(format!(
+                "{}: loop.spin_us must be 0 to 500 us, got {}",
+                line_of(text, "loop", "spin_us"),
+                self.control.spin_us
+            ));
+        }
         if self.control.realtime_priority > 99 {
             return Err(format!(
                 "{}: loop.realtime_priority must be 0 to 99, got {}",

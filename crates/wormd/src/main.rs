@@ -277,6 +277,7 @@ fn run(args: Args) -> Result<()> {
             realtime: RealtimePolicy {
                 fifo_priority: prep.cfg.control.realtime_priority,
                 lock_memory: prep.cfg.control.lock_memory,
+                spin_us: prep.cfg.control.spin_us,
             },
             recorder,
             autostart: args.autostart,
