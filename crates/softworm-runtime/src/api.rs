@@ -124,6 +124,17 @@ pub enum Request {
     CancelGoal,
     /// Change the gait's tunables; validated by planning with the model first.
     SetTunables(Tunables),
+    /// Hold every set-point where it is and stop the gait's phase clocks (a running goal
+    /// stays running, paused). Refused when nothing runs.
+    Pause,
+    /// Continue a paused gait. Refused when not paused.
+    Resume,
+    /// Vent one segment by hand (only while no gait goal runs; venting everything,
+    /// [`Request::Vent`], always works).
+    VentSegment {
+        /// The segment's name (as in `worm.toml`, or its ROS form `rear_anchor`).
+        segment: String,
+    },
 }
 
 /// The loop's answer to a [`Request`].

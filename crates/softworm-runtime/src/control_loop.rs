@@ -573,6 +573,34 @@ impl Loop {
                     now_s,
                 )
             }
+            Request::Pause | Request::Resume => {
+                if let Err(r) = self.need_active() {
+                    return r;
+                }
+                let (ctl, done) = if request == Request::Pause {
+                    (Ctl::Pause, "paused: set-points held, phase clocks stopped")
+                } else {
+                    (Ctl::Resume, "resumed")
+                };
+                match self.ctl.try_request(ctl, now_s) {
+                    Ok(()) => Self::accept(done),
+                    Err(e) => Self::refuse(e.0),
+                }
+            }
+            Request::VentSegment { segment } => {
+                let names: Vec<String> = self.segments.iter().map(|s| s.name.clone()).collect();
+                let Some(i) = find_segment(&names, &segment) else {
+                    return Self::refuse(format!(
+                        "unknown segment {:?}; the worm has: {}",
+                        sanitize(&segment),
+                        names.join(", ")
+                    ));
+                };
+                match self.ctl.try_request(Ctl::VentSegment(self.roles[i]), now_s) {
+                    Ok(()) => Self::accept(format!("{} vented", names[i])),
+                    Err(e) => Self::refuse(e.0),
+                }
+            }
             Request::CancelGoal => match self.ctl.try_request(Ctl::Cancel, now_s) {
                 Ok(()) => Self::accept("cancelling: ending at a safe state"),
                 Err(e) => Self::refuse(e.0),
@@ -890,6 +918,7 @@ fn describe_request(r: &Request) -> String {
             hole_angle_rad.to_degrees(),
             tolerance_rad.to_degrees()
         ),
+        Request::VentSegment { segment } => format!("vent_segment {}", sanitize(segment)),
         other => format!("{other:?}").to_lowercase(),
     }
 }

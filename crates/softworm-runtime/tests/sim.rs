@@ -179,3 +179,71 @@ fn lifecycle_goals_and_refusals_on_the_simulated_worm() {
     );
     rt.shutdown();
 }
+
+/// The operator's requests (teleop): vent one segment, pause and resume a goal.
+#[test]
+fn vent_one_segment_pause_and_resume() {
+    let rt = runtime(8.0);
+    let h = rt.handle();
+    let r = ask(&h, Request::Pause);
+    assert!(!r.ok && r.message.contains("unconfigured"), "{r:?}");
+    assert!(ask(&h, Request::Lifecycle(Transition::Configure)).ok);
+    assert!(ask(&h, Request::Lifecycle(Transition::Activate)).ok);
+    for seg in ["rear anchor", "extender"] {
+        let r = ask(
+            &h,
+            Request::SetSegmentPressure {
+                segment: seg.into(),
+                pressure_pa: 30e3,
+            },
+        );
+        assert!(r.ok, "{r:?}");
+    }
+    wait_for(&h, "both at 30 kPa", Duration::from_secs(10), |s| {
+        (s.segments[0].pressure_pa - 30e3).abs() < 3e3 && (s.segments[1].pressure_pa - 30e3).abs() < 3e3
+    });
+    let r = ask(
+        &h,
+        Request::VentSegment {
+            segment: "extender".into(),
+        },
+    );
+    assert!(r.ok, "{r:?}");
+    let s = wait_for(&h, "extender vented", Duration::from_secs(10), |s| {
+        s.segments[1].pressure_pa < 3e3
+    });
+    assert!(
+        (s.segments[0].pressure_pa - 30e3).abs() < 3e3 && s.mode == "manual",
+        "the rear anchor keeps its pressure: {s:?}"
+    );
+    let r = ask(&h, Request::VentSegment { segment: "nose".into() });
+    assert!(!r.ok && r.message.contains("unknown segment"), "{r:?}");
+    assert!(ask(&h, Request::Vent).ok);
+    let r = ask(&h, Request::Resume);
+    assert!(!r.ok, "nothing paused: {r:?}");
+    assert!(
+        ask(
+            &h,
+            Request::Crawl {
+                distance_m: 0.0,
+                cycles: 0
+            }
+        )
+        .ok
+    );
+    let r = ask(&h, Request::Pause);
+    assert!(r.ok, "{r:?}");
+    let s = wait_for(&h, "paused", Duration::from_secs(5), |s| s.mode == "paused");
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(h.snapshot().stage, s.stage, "the stage does not move while paused");
+    let r = ask(
+        &h,
+        Request::VentSegment {
+            segment: "extender".into(),
+        },
+    );
+    assert!(!r.ok && r.message.contains("goal is running"), "{r:?}");
+    assert!(ask(&h, Request::Resume).ok);
+    wait_for(&h, "running again", Duration::from_secs(5), |s| s.mode == "running");
+    assert!(ask(&h, Request::Stop).ok);
+}
