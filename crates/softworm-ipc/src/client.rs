@@ -1,0 +1,134 @@
+//! The other side: what `wormctl` (plain subcommands, teleop) uses to read the state and
+//! command a running `wormd`.
+
+use crate::payload::{Command, EventWire, Reply, WormState};
+use crate::{IpcError, ServiceNames, iox};
+use iceoryx2::port::client::Client as IoxClient;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::time::{Duration, Instant};
+
+/// A connection to a running daemon's services.
+pub struct Client {
+    _node: Node<iox>,
+    state: Subscriber<iox, WormState, ()>,
+    events: Subscriber<iox, EventWire, ()>,
+    client: IoxClient<iox, Command, (), Reply, ()>,
+    command_service:
+        iceoryx2::service::port_factory::request_response::PortFactory<iox, Command, (), Reply, ()>,
+    last: Option<WormState>,
+}
+
+impl Client {
+    /// Opens the services under `prefix`; [`IpcError::Absent`] when no daemon serves them.
+    pub fn connect(prefix: &str) -> Result<Client, IpcError> {
+        let names = ServiceNames::new(prefix)?;
+        crate::prepare()?;
+        let node = crate::node("wormctl")?;
+        let absent = |what: &str| IpcError::Absent(format!(
+            "no wormd serves {what} (is it running, with [ipc] enabled = true and service_prefix = {prefix:?}, as this user?)"
+        ));
+        let state = node
+            .service_builder(&names.state)
+            .publish_subscribe::<WormState>()
+            .open()
+            .map_err(|_| absent(&format!("{:?}", names.state)))?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| IpcError::Port(format!("state subscriber: {e:?}")))?;
+        let events = node
+            .service_builder(&names.events)
+            .publish_subscribe::<EventWire>()
+            .open()
+            .map_err(|_| absent(&format!("{:?}", names.events)))?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| IpcError::Port(format!("event subscriber: {e:?}")))?;
+        let command_service = node
+            .service_builder(&names.command)
+            .request_response::<Command, Reply>()
+            .open()
+            .map_err(|_| absent(&format!("{:?}", names.command)))?;
+        // A service whose server is gone is what a killed daemon leaves until the next start.
+        if command_service.dynamic_config().number_of_servers() == 0 {
+            return Err(absent(&format!("{:?}", names.command)));
+        }
+        let client = command_service
+            .client_builder()
+            .create()
+            .map_err(|e| IpcError::Port(format!("command client: {e:?}")))?;
+        Ok(Client {
+            _node: node,
+            state,
+            events,
+            client,
+            command_service,
+            last: None,
+        })
+    }
+
+    /// The newest state received so far (drains the queue), if any.
+    pub fn latest(&mut self) -> Option<WormState> {
+        while let Ok(Some(s)) = self.state.receive() {
+            self.last = Some(*s);
+        }
+        self.last
+    }
+
+    /// Waits up to `timeout` for a state newer than the last one seen.
+    pub fn next_state(&mut self, timeout: Duration) -> Result<WormState, IpcError> {
+        let before = self.last.map_or(0, |s| s.sequence);
+        let t0 = Instant::now();
+        loop {
+            if let Some(s) = self.latest()
+                && s.sequence != before
+            {
+                return Ok(s);
+            }
+            if t0.elapsed() > timeout {
+                return Err(IpcError::Absent(format!(
+                    "no state from wormd within {} ms: the daemon is stopped or stuck",
+                    timeout.as_millis()
+                )));
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+
+    /// Events received since the last call.
+    pub fn events(&mut self) -> Vec<EventWire> {
+        let mut out = Vec::new();
+        while let Ok(Some(e)) = self.events.receive() {
+            out.push(*e);
+        }
+        out
+    }
+
+    /// Sends a command and waits for the answer (at most `timeout`).
+    pub fn command(&mut self, cmd: Command, timeout: Duration) -> Result<Reply, IpcError> {
+        if self.command_service.dynamic_config().number_of_servers() == 0 {
+            return Err(IpcError::Absent(
+                "wormd stopped serving commands (is it still running?)".into(),
+            ));
+        }
+        let pending = self
+            .client
+            .send_copy(cmd)
+            .map_err(|e| IpcError::Port(format!("sending the command: {e:?}")))?;
+        let t0 = Instant::now();
+        loop {
+            match pending.receive() {
+                Ok(Some(r)) => return Ok(*r),
+                Ok(None) => {}
+                Err(e) => return Err(IpcError::Port(format!("receiving the reply: {e:?}"))),
+            }
+            if t0.elapsed() > timeout {
+                return Err(IpcError::Absent(format!(
+                    "wormd did not answer within {} ms",
+                    timeout.as_millis()
+                )));
+            }
+            std::thread::sleep(Duration::from_micros(50));
+        }
+    }
+}
