@@ -39,7 +39,8 @@ fn start(dir: &Path, extra: &[&str]) -> Child {
             "worm = \"worm.toml\"",
             &format!("worm = {:?}", config().with_file_name("worm.toml")),
         )
-        .replace("[ros]\nenabled = true", "[ros]\nenabled = false");
+        .replace("[ros]\nenabled = true", "[ros]\nenabled = false")
+        .replace("[ipc]\nenabled = true", "[ipc]\nenabled = false");
     std::fs::write(&cfg, text).unwrap();
     let mut child = wormd()
         .arg("--config")

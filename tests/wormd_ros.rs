@@ -51,10 +51,14 @@ fn daemon(
     extra: &[&str],
 ) -> Daemon {
     let text = std::fs::read_to_string(root().join("config").join(base)).unwrap();
-    let text = edit(text.replace(
-        "worm = \"worm.toml\"",
-        &format!("worm = {:?}", root().join("config/worm.toml")),
-    ));
+    // These tests talk ROS 2 only; their daemons run side by side, so no iceoryx2 services.
+    let text = edit(
+        text.replace(
+            "worm = \"worm.toml\"",
+            &format!("worm = {:?}", root().join("config/worm.toml")),
+        )
+        .replace("[ipc]\nenabled = true", "[ipc]\nenabled = false"),
+    );
     let cfg = dir.join("wormd.toml");
     std::fs::write(&cfg, text).unwrap();
     let mut child = Command::new(env!("CARGO_BIN_EXE_wormd"))

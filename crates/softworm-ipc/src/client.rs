@@ -32,7 +32,7 @@ impl Client {
             .service_builder(&names.state)
             .publish_subscribe::<WormState>()
             .open()
-            .map_err(|_| absent(&format!("{:?}", names.state)))?
+            .map_err(|_| absent(&format!("{prefix}/state")))?
             .subscriber_builder()
             .create()
             .map_err(|e| IpcError::Port(format!("state subscriber: {e:?}")))?;
@@ -40,7 +40,7 @@ impl Client {
             .service_builder(&names.events)
             .publish_subscribe::<EventWire>()
             .open()
-            .map_err(|_| absent(&format!("{:?}", names.events)))?
+            .map_err(|_| absent(&format!("{prefix}/events")))?
             .subscriber_builder()
             .create()
             .map_err(|e| IpcError::Port(format!("event subscriber: {e:?}")))?;
@@ -48,10 +48,10 @@ impl Client {
             .service_builder(&names.command)
             .request_response::<Command, Reply>()
             .open()
-            .map_err(|_| absent(&format!("{:?}", names.command)))?;
+            .map_err(|_| absent(&format!("{prefix}/command")))?;
         // A service whose server is gone is what a killed daemon leaves until the next start.
         if command_service.dynamic_config().number_of_servers() == 0 {
-            return Err(absent(&format!("{:?}", names.command)));
+            return Err(absent(&format!("{prefix}/command")));
         }
         let client = command_service
             .client_builder()

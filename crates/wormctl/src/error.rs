@@ -14,8 +14,28 @@ use std::fmt;
 pub const EXIT_BAD_INPUT: u8 = 2;
 /// Exit code for any other failure.
 pub const EXIT_FAILURE: u8 = 1;
-/// Exit code for a run that ended without doing its job (faulted, not inserted).
+/// Exit code for a run that ended without doing its job (faulted, not inserted), or a
+/// request the daemon refused.
 pub const EXIT_RUN_FAILED: u8 = 3;
+/// Exit code when no daemon answers (not running, another prefix, another user).
+pub const EXIT_DAEMON_ABSENT: u8 = 4;
+
+/// Marker error: no daemon answered.
+#[derive(Debug)]
+pub struct DaemonAbsent(pub String);
+
+impl fmt::Display for DaemonAbsent {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for DaemonAbsent {}
+
+/// An [`anyhow::Error`] marked as "no daemon answered".
+pub fn daemon_absent(message: impl Into<String>) -> anyhow::Error {
+    anyhow::Error::new(DaemonAbsent(message.into()))
+}
 
 /// Marker error: the run completed as a program but the robot did not do its job.
 #[derive(Debug)]
@@ -57,6 +77,8 @@ pub fn exit_code(error: &anyhow::Error) -> u8 {
         EXIT_BAD_INPUT
     } else if error.chain().any(|e| e.is::<RunFailed>()) {
         EXIT_RUN_FAILED
+    } else if error.chain().any(|e| e.is::<DaemonAbsent>()) {
+        EXIT_DAEMON_ABSENT
     } else {
         EXIT_FAILURE
     }

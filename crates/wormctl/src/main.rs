@@ -8,7 +8,8 @@
 //! (change those in their crates, not by post-processing here). Inside the process
 //! everything is SI; kPa and mm appear only in arguments, tables and files.
 //!
-//! Exit codes: 0 success, 2 bad input or configuration, 1 any other failure. Errors are
+//! Exit codes: 0 success, 2 bad input or configuration, 3 a run that failed or a request
+//! the daemon refused, 4 no daemon answered, 1 any other failure. Errors are
 //! printed to stderr as one line, `error: <message>`.
 //!
 //! Adding a command: a new top-level group is a variant of [`Command`] with its own
@@ -18,10 +19,12 @@
 mod drive_cmd;
 mod error;
 mod model_cmd;
+mod ops_cmd;
 mod plot;
 mod recover_cmd;
 mod rig_cmd;
 mod sim_cmd;
+mod teleop_cmd;
 
 use clap::{Parser, Subcommand};
 use std::io::Write;
@@ -50,6 +53,20 @@ enum Command {
     /// Make an unfinished or damaged MCAP recording (e.g. of a killed daemon) into a valid,
     /// indexed file: every complete message, schema, channel, metadata record and attachment.
     Recover(recover_cmd::RecoverArgs),
+    /// Show a running wormd's state (over iceoryx2).
+    Status(ops_cmd::StatusArgs),
+    /// Vent every segment of a running wormd (always accepted).
+    Vent(ops_cmd::PlainArgs),
+    /// End any goal of a running wormd and vent.
+    Stop(ops_cmd::PlainArgs),
+    /// Start a crawl goal on a running wormd.
+    Crawl(ops_cmd::CrawlArgs),
+    /// Start the twist-and-insert goal on a running wormd (at the end plate).
+    Insert(ops_cmd::InsertArgs),
+    /// Hold one segment of a running wormd at a pressure (kPa).
+    SetPressure(ops_cmd::SetPressureArgs),
+    /// Drive a running wormd by hand in a terminal UI (manual mode, heartbeat-guarded).
+    Teleop(teleop_cmd::TeleopArgs),
 }
 
 fn main() -> ExitCode {
@@ -64,6 +81,13 @@ fn main() -> ExitCode {
         Command::Drive(args) => drive_cmd::run(args),
         Command::Rig(args) => rig_cmd::run(args),
         Command::Recover(args) => recover_cmd::run(args),
+        Command::Status(args) => ops_cmd::status(args),
+        Command::Vent(args) => ops_cmd::vent(args),
+        Command::Stop(args) => ops_cmd::stop(args),
+        Command::Crawl(args) => ops_cmd::crawl(args),
+        Command::Insert(args) => ops_cmd::insert(args),
+        Command::SetPressure(args) => ops_cmd::set_pressure(args),
+        Command::Teleop(args) => teleop_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

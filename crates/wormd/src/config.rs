@@ -18,6 +18,10 @@ pub struct DaemonConfig {
     pub control: Loop,
     /// MCAP recording.
     pub recording: Recording,
+    /// The iceoryx2 local fast path.
+    pub ipc: Ipc,
+    /// The Foxglove live view.
+    pub foxglove: Foxglove,
 }
 
 /// `[backend]`.
@@ -107,6 +111,32 @@ pub struct Recording {
     pub max_file_s: f64,
     /// Flush at least this often (s).
     pub flush_interval_s: f64,
+}
+
+/// `[ipc]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ipc {
+    /// Offer the iceoryx2 services.
+    pub enabled: bool,
+    /// Service-name prefix (`<prefix>/state`, `/command`, `/events`).
+    pub service_prefix: String,
+    /// A guarded teleop session silent this long has everything vented (s).
+    pub heartbeat_timeout_s: f64,
+}
+
+/// `[foxglove]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Foxglove {
+    /// Serve the Foxglove WebSocket protocol.
+    pub enabled: bool,
+    /// Address to bind (loopback unless you mean otherwise).
+    pub bind: String,
+    /// TCP port (0 = any free port, printed at start).
+    pub port: u16,
+    /// Messages per second per topic.
+    pub rate_hz: f64,
 }
 
 fn one() -> f64 {
@@ -276,6 +306,37 @@ impl DaemonConfig {
             1.0,
             "s",
         )?;
+        let ipc = &self.ipc;
+        let prefix_ok = !ipc.service_prefix.is_empty()
+            && ipc.service_prefix.len() <= 64
+            && ipc
+                .service_prefix
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '/'));
+        if !prefix_ok {
+            return Err(format!(
+                "{}: ipc.service_prefix must be 1 to 64 letters, digits, '_', '-' or '/', got {:?}",
+                line_of(text, "ipc", "service_prefix"),
+                ipc.service_prefix
+            ));
+        }
+        range(
+            "ipc",
+            "heartbeat_timeout_s",
+            ipc.heartbeat_timeout_s,
+            0.05,
+            10.0,
+            "s",
+        )?;
+        let fx = &self.foxglove;
+        if fx.bind.parse::<std::net::IpAddr>().is_err() {
+            return Err(format!(
+                "{}: foxglove.bind must be an IP address such as \"127.0.0.1\" (loopback) or \"0.0.0.0\" (every interface), got {:?}",
+                line_of(text, "foxglove", "bind"),
+                fx.bind
+            ));
+        }
+        range("foxglove", "rate_hz", fx.rate_hz, 0.1, 1000.0, "Hz")?;
         if rec.enabled && rec.folder.as_os_str().is_empty() {
             return Err(format!(
                 "{}: recording.folder is required when recording is enabled",
@@ -310,6 +371,8 @@ mod tests {
         let c = DaemonConfig::parse(DEFAULT).unwrap();
         assert_eq!(c.backend.kind, BackendKind::Sim);
         assert_eq!(c.ros.namespace, "/softworm");
+        assert!(c.ipc.enabled && c.ipc.service_prefix == "softworm");
+        assert!(!c.foxglove.enabled && c.foxglove.bind == "127.0.0.1");
     }
 
     #[test]
@@ -335,6 +398,23 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.contains("ros.namespace"), "{e}");
+        let e = DaemonConfig::parse(&DEFAULT.replace(
+            "service_prefix = \"softworm\"",
+            "service_prefix = \"a b\"",
+        ))
+        .unwrap_err();
+        assert!(e.contains("ipc.service_prefix") && e.contains("line 36"), "{e}");
+        let e = DaemonConfig::parse(
+            &DEFAULT.replace("heartbeat_timeout_s = 0.5", "heartbeat_timeout_s = 0"),
+        )
+        .unwrap_err();
+        assert!(e.contains("ipc.heartbeat_timeout_s") && e.contains("line 37"), "{e}");
+        let e = DaemonConfig::parse(&DEFAULT.replace("bind = \"127.0.0.1\"", "bind = \"robot\""))
+            .unwrap_err();
+        assert!(e.contains("foxglove.bind") && e.contains("line 41"), "{e}");
+        let e = DaemonConfig::parse(&DEFAULT.replace("[foxglove]\n", "[foxglove]\nport_x = 1\n"))
+            .unwrap_err();
+        assert!(e.contains("port_x") && e.contains("line 40"), "{e}");
         let e = DaemonConfig::parse("[backend]\nkind = \"sim\"\n").unwrap_err();
         assert!(e.contains("missing"), "{e}");
     }

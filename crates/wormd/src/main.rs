@@ -2,7 +2,8 @@
 //!
 //! Owns the process: argument parsing, the config file, the backend (the simulated worm or a
 //! valve board), the recording folder, signals and exit codes. The control loop is
-//! `softworm-runtime`'s; the ROS 2 node is `softworm-ros`'s. Nothing here decides a pressure.
+//! `softworm-runtime`'s; the ROS 2 node is `softworm-ros`'s, the iceoryx2 services are
+//! `softworm-ipc`'s. Nothing here decides a pressure.
 //!
 //! Exit codes: 0 after SIGINT/SIGTERM (everything vented, the recording flushed); 2 for a bad
 //! config or argument (nothing actuated); 1 for anything else.
@@ -168,11 +169,12 @@ fn run(args: Args) -> Result<()> {
     if let Some(p) = &args.check_config {
         let prep = prepare(p)?;
         println!(
-            "{}: valid ({:?} backend, {} segments, ROS 2 {}, recording {})",
+            "{}: valid ({:?} backend, {} segments, ROS 2 {}, iceoryx2 {}, recording {})",
             p.display(),
             prep.cfg.backend.kind,
             prep.scenario.segments.len(),
             if prep.cfg.ros.enabled { "on" } else { "off" },
+            if prep.cfg.ipc.enabled { "on" } else { "off" },
             if prep.cfg.recording.enabled {
                 "on"
             } else {
@@ -249,6 +251,7 @@ fn run(args: Args) -> Result<()> {
             .context("installing the SIGINT/SIGTERM handler")?;
     }
     let ros = start_ros(&prep, runtime.handle())?;
+    let ipc = start_ipc(&prep, runtime.handle())?;
     tracing::info!(
         "wormd running: {:?} backend, speed {}, namespace {}",
         prep.cfg.backend.kind,
@@ -265,6 +268,9 @@ fn run(args: Args) -> Result<()> {
     tracing::info!("stopping: venting, flushing the recording");
     if let Some(node) = ros {
         node.stop();
+    }
+    if let Some(ipc) = ipc {
+        ipc.stop();
     }
     runtime.shutdown();
     say("wormd: stopped, everything vented");
@@ -311,6 +317,28 @@ fn start_ros(p: &Prepared, h: softworm_runtime::Handle) -> Result<Option<softwor
     );
     let node = softworm_ros::RosNode::start(h, o).context("starting the ROS 2 node")?;
     Ok(Some(node))
+}
+
+/// The iceoryx2 services, if enabled.
+fn start_ipc(p: &Prepared, h: softworm_runtime::Handle) -> Result<Option<softworm_ipc::IpcServer>> {
+    if !p.cfg.ipc.enabled {
+        return Ok(None);
+    }
+    let gait = &p.scenario.gait;
+    let mut o = softworm_ipc::IpcOptions::new(
+        p.scenario.segments.iter().map(|s| s.max_pressure_pa).collect(),
+        (gait.hole_offset_estimate_rad, gait.hole_offset_tolerance_rad),
+    );
+    o.prefix = p.cfg.ipc.service_prefix.clone();
+    o.publish_hz = p.cfg.control.rate_hz;
+    o.heartbeat_timeout_s = p.cfg.ipc.heartbeat_timeout_s;
+    let server = softworm_ipc::IpcServer::start(h, o).context("starting the iceoryx2 services")?;
+    tracing::info!(
+        "iceoryx2 services {0}/state, {0}/command, {0}/events (heartbeat {1} ms)",
+        p.cfg.ipc.service_prefix,
+        p.cfg.ipc.heartbeat_timeout_s * 1e3
+    );
+    Ok(Some(server))
 }
 
 fn main() {
