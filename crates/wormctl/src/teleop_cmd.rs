@@ -40,6 +40,9 @@ struct App {
     /// The last answer: accepted, and in words.
     last: (bool, String),
     events: VecDeque<String>,
+    /// Per segment: the target this session asked for, and when (the state's set-point ramps
+    /// towards it, so it cannot serve as the base of the next step).
+    targets: Vec<Option<(f64, Instant)>>,
     link_ok: bool,
     quit: bool,
 }
@@ -66,12 +69,13 @@ pub fn run(a: TeleopArgs) -> Result<()> {
     // Unique per process and start; never 0 (0 means "unguarded").
     let session = ((std::process::id() as u64) << 32) ^ (started & 0xffff_ffff) | 1;
     let mut app = App {
-        names,
+        names: names.clone(),
         selected: 0,
         step_pa: a.step_kpa * 1e3,
         session,
         last: (true, "connected".into()),
         events: VecDeque::new(),
+        targets: vec![None; names.len()],
         link_ok: true,
         quit: false,
     };
@@ -100,6 +104,7 @@ fn ui_loop(
             app.events.truncate(EVENTS_KEPT);
         }
         let state = client.latest();
+        forget_vented(app, state.as_ref());
         if Instant::now() >= next_draw {
             next_draw = Instant::now() + frame;
             term.draw(|f| draw(f, app, state.as_ref()))?;
@@ -116,9 +121,22 @@ fn ui_loop(
     Ok(())
 }
 
-fn send(client: &mut Client, app: &mut App, cmd: Command) {
+/// A segment the daemon shows vented (by us, a fault, the guard) has no target any more,
+/// unless we asked for one a moment ago and the state has not caught up.
+fn forget_vented(app: &mut App, s: Option<&WormState>) {
+    let Some(s) = s else { return };
+    for (t, g) in app.targets.iter_mut().zip(s.segments()) {
+        if g.vented != 0 && t.is_some_and(|(_, at)| at.elapsed() > Duration::from_millis(300)) {
+            *t = None;
+        }
+    }
+}
+
+/// Sends a command; true when accepted.
+fn send(client: &mut Client, app: &mut App, cmd: Command) -> bool {
     match client.command(cmd.in_session(app.session), REPLY_TIMEOUT) {
         Ok(r) => {
+            let ok = r.is_ok();
             app.last = (
                 r.is_ok(),
                 if r.is_ok() {
@@ -127,8 +145,12 @@ fn send(client: &mut Client, app: &mut App, cmd: Command) {
                     format!("refused: {}", r.message())
                 },
             );
+            ok
         }
-        Err(e) => app.last = (false, ipc_error(e).to_string()),
+        Err(e) => {
+            app.last = (false, ipc_error(e).to_string());
+            false
+        }
     }
 }
 
@@ -150,41 +172,56 @@ fn on_key(client: &mut Client, app: &mut App, s: Option<&WormState>, key: KeyCod
         KeyCode::BackTab | KeyCode::Left => app.selected = (app.selected + n - 1) % n,
         KeyCode::Up | KeyCode::Char('+') | KeyCode::Char('=') | KeyCode::Down | KeyCode::Char('-') => {
             let up = matches!(key, KeyCode::Up | KeyCode::Char('+') | KeyCode::Char('='));
-            let now = s
-                .and_then(|s| s.segments().get(app.selected).copied())
-                .map_or(0.0, |g| if g.vented != 0 { 0.0 } else { g.setpoint_pa });
+            let i = app.selected;
+            let now = app.targets.get(i).copied().flatten().map_or_else(
+                || {
+                    s.and_then(|s| s.segments().get(i).copied())
+                        .map_or(0.0, |g| if g.vented != 0 { 0.0 } else { g.setpoint_pa })
+                },
+                |(t, _)| t,
+            );
             // Steps land on multiples of the step, so a press always means "one notch".
             let notch = (now / app.step_pa).round();
             let target = ((if up { notch + 1.0 } else { notch - 1.0 }) * app.step_pa).max(0.0);
             let cmd = if target <= 0.0 {
                 Command {
-                    segment: app.selected as u32,
+                    segment: i as u32,
                     ..Command::new(CommandKind::VentSegment)
                 }
             } else {
-                Command::set_pressure(app.selected as u32, target)
+                Command::set_pressure(i as u32, target)
             };
-            send(client, app, cmd);
+            if send(client, app, cmd)
+                && let Some(t) = app.targets.get_mut(i)
+            {
+                *t = (target > 0.0).then(|| (target, Instant::now()));
+            }
         }
-        KeyCode::Char('v') => send(
-            client,
-            app,
-            Command {
-                segment: app.selected as u32,
-                ..Command::new(CommandKind::VentSegment)
-            },
-        ),
-        KeyCode::Char(' ') => send(client, app, Command::new(CommandKind::Vent)),
-        KeyCode::Char('n') => send(client, app, Command::new(CommandKind::Step)),
-        KeyCode::Char('c') => send(
-            client,
-            app,
-            Command {
-                value: 0.0,
-                count: 0,
-                ..Command::new(CommandKind::Crawl)
-            },
-        ),
+        KeyCode::Char('v') => {
+            let i = app.selected;
+            if send(
+                client,
+                app,
+                Command {
+                    segment: i as u32,
+                    ..Command::new(CommandKind::VentSegment)
+                },
+            ) && let Some(t) = app.targets.get_mut(i)
+            {
+                *t = None;
+            }
+        }
+        KeyCode::Char(' ') => {
+            if send(client, app, Command::new(CommandKind::Vent)) {
+                app.targets.iter_mut().for_each(|t| *t = None);
+            }
+        }
+        KeyCode::Char('n') => {
+            send(client, app, Command::new(CommandKind::Step));
+        }
+        KeyCode::Char('c') => {
+            send(client, app, Command::new(CommandKind::Crawl));
+        }
         KeyCode::Char('p') => {
             let paused = s.is_some_and(|s| s.mode() == "paused");
             let kind = if paused {
@@ -194,18 +231,23 @@ fn on_key(client: &mut Client, app: &mut App, s: Option<&WormState>, key: KeyCod
             };
             send(client, app, Command::new(kind));
         }
-        KeyCode::Char('s') => send(client, app, Command::new(CommandKind::Stop)),
-        KeyCode::Char('x') => send(client, app, Command::new(CommandKind::Cancel)),
-        KeyCode::Char('i') => send(
-            client,
-            app,
-            Command {
+        KeyCode::Char('s') => {
+            send(client, app, Command::new(CommandKind::Stop));
+        }
+        KeyCode::Char('x') => {
+            send(client, app, Command::new(CommandKind::Cancel));
+        }
+        KeyCode::Char('i') => {
+            let cmd = Command {
                 value: f64::NAN,
                 value2: f64::NAN,
                 ..Command::new(CommandKind::Insert)
-            },
-        ),
-        KeyCode::Char('f') => send(client, app, Command::new(CommandKind::ClearFaults)),
+            };
+            send(client, app, cmd);
+        }
+        KeyCode::Char('f') => {
+            send(client, app, Command::new(CommandKind::ClearFaults));
+        }
         KeyCode::Char('a') => {
             // Configure (if needed) and activate: the bench's first step.
             for id in [1, 3] {
@@ -318,7 +360,7 @@ fn draw(f: &mut ratatui::Frame, app: &App, s: Option<&WormState>) {
     }
     f.render_widget(
         Paragraph::new(format!(
-            "stage {} | distance {:.1} mm | cycles {} | goal {} | contact {} | inserted {}",
+            "stage {} | dist {:.1} mm | cycles {} | goal {} | tip {} | in {}",
             s.stage(),
             s.distance_m * 1e3,
             s.cycles,
@@ -327,7 +369,7 @@ fn draw(f: &mut ratatui::Frame, app: &App, s: Option<&WormState>) {
             } else {
                 "-".into()
             },
-            if s.has(flags::TIP_CONTACT) { "yes" } else { "no" },
+            if s.has(flags::TIP_CONTACT) { "touch" } else { "free" },
             if s.has(flags::INSERTED) { "yes" } else { "no" },
         )),
         gait,
