@@ -249,3 +249,51 @@ fn a_killed_daemon_is_cleaned_up_by_the_next_start() {
     let o = ctl(&p, &["status"]);
     assert!(o.status.success(), "{}", out(&o));
 }
+
+#[test]
+fn a_websocket_client_subscribes_to_a_live_topic_and_decodes_it() {
+    let Some(py) = python::python_with("websockets, rclpy.serialization, sensor_msgs.msg") else {
+        println!("skipped: no python with websockets and rclpy (run tests/setup-python)");
+        return;
+    };
+    let p = prefix("foxglove");
+    let (_d, ready) = daemon::start_with(&p, &["--autostart", "--speed", "4"], |t| {
+        t.replace("[foxglove]\nenabled = false", "[foxglove]\nenabled = true")
+            .replace("port = 8765", "port = 0")
+    });
+    let url = ready
+        .split("foxglove ")
+        .nth(1)
+        .and_then(|r| r.trim().strip_suffix(')'))
+        .unwrap_or_else(|| panic!("no foxglove address in {ready:?}"))
+        .to_string();
+    assert!(url.starts_with("ws://127.0.0.1:"), "loopback by default: {url}");
+    let o = ctl(&p, &["set-pressure", "rear_anchor", "35"]);
+    assert!(o.status.success(), "{}", out(&o));
+    std::thread::sleep(Duration::from_millis(500));
+    let o = std::process::Command::new(&py)
+        .arg(daemon::root().join("tests/py/foxglove_client.py"))
+        .args([&url, "/softworm/rear_anchor/setpoint", "20"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "client: {}", out(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["subprotocol"], "foxglove.sdk.v1");
+    assert_eq!(v["encoding"], "cdr");
+    assert_eq!(v["schema_name"], "sensor_msgs/msg/FluidPressure");
+    assert_eq!(v["schema_encoding"], "ros2msg");
+    let msgs = v["messages"].as_array().unwrap();
+    assert_eq!(msgs.len(), 20);
+    for m in msgs {
+        assert_eq!(m["subscription"], 7);
+        assert_eq!(m["frame_id"], "rear anchor");
+        assert_eq!(m["fluid_pressure"], 35e3, "{m}");
+    }
+    let stamps: Vec<u64> = msgs.iter().map(|m| m["stamp_ns"].as_u64().unwrap()).collect();
+    assert!(stamps.windows(2).all(|w| w[1] > w[0]), "live: stamps rise {stamps:?}");
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64;
+    assert!(now - stamps[19] < 5_000_000_000, "stamped now, not replayed");
+}

@@ -50,6 +50,15 @@ impl Drop for Daemon {
 
 /// Starts `wormd` with `extra` arguments and waits for "wormd: ready".
 pub fn start(prefix: &str, extra: &[&str]) -> Daemon {
+    start_with(prefix, extra, |t| t).0
+}
+
+/// The same, with the config text edited by `edit`; also returns the ready line.
+pub fn start_with(
+    prefix: &str,
+    extra: &[&str],
+    edit: impl Fn(String) -> String,
+) -> (Daemon, String) {
     let dir = tempfile::tempdir().unwrap();
     let text = std::fs::read_to_string(root().join("config/wormd.toml"))
         .unwrap()
@@ -64,6 +73,7 @@ pub fn start(prefix: &str, extra: &[&str]) -> Daemon {
         )
         // Tests share two cores with other work: normal scheduling.
         .replace("realtime_priority = 80", "realtime_priority = 0");
+    let text = edit(text);
     let cfg = dir.path().join("wormd.toml");
     std::fs::write(&cfg, text).unwrap();
     let mut child = Command::new(wormd_bin())
@@ -80,11 +90,14 @@ pub fn start(prefix: &str, extra: &[&str]) -> Daemon {
         .read_line(&mut line)
         .unwrap();
     assert!(line.contains("wormd: ready"), "first line: {line:?}");
-    Daemon {
-        child,
-        prefix: prefix.to_string(),
-        _dir: dir,
-    }
+    (
+        Daemon {
+            child,
+            prefix: prefix.to_string(),
+            _dir: dir,
+        },
+        line,
+    )
 }
 
 /// Runs `wormctl ARGS --prefix P`.

@@ -3,7 +3,8 @@
 //! Owns the process: argument parsing, the config file, the backend (the simulated worm or a
 //! valve board), the recording folder, signals and exit codes. The control loop is
 //! `softworm-runtime`'s; the ROS 2 node is `softworm-ros`'s, the iceoryx2 services are
-//! `softworm-ipc`'s. Nothing here decides a pressure.
+//! `softworm-ipc`'s, the Foxglove live view `softworm-foxglove`'s. Nothing here decides a
+//! pressure.
 //!
 //! Exit codes: 0 after SIGINT/SIGTERM (everything vented, the recording flushed); 2 for a bad
 //! config or argument (nothing actuated); 1 for anything else.
@@ -252,6 +253,7 @@ fn run(args: Args) -> Result<()> {
     }
     let ros = start_ros(&prep, runtime.handle())?;
     let ipc = start_ipc(&prep, runtime.handle())?;
+    let live = start_live_view(&prep, runtime.handle())?;
     tracing::info!(
         "wormd running: {:?} backend, speed {}, namespace {}",
         prep.cfg.backend.kind,
@@ -259,8 +261,13 @@ fn run(args: Args) -> Result<()> {
         prep.cfg.ros.namespace
     );
     say(&format!(
-        "wormd: ready ({} backend)",
-        format!("{:?}", prep.cfg.backend.kind).to_lowercase()
+        "wormd: ready ({} backend{})",
+        format!("{:?}", prep.cfg.backend.kind).to_lowercase(),
+        live.as_ref().map_or(String::new(), |l| format!(
+            ", foxglove ws://{}:{}",
+            prep.cfg.foxglove.bind,
+            l.port()
+        ))
     ));
     while !stop.load(Ordering::SeqCst) && !runtime.finished() {
         std::thread::sleep(Duration::from_millis(20));
@@ -271,6 +278,9 @@ fn run(args: Args) -> Result<()> {
     }
     if let Some(ipc) = ipc {
         ipc.stop();
+    }
+    if let Some(live) = live {
+        live.stop();
     }
     runtime.shutdown();
     say("wormd: stopped, everything vented");
@@ -339,6 +349,36 @@ fn start_ipc(p: &Prepared, h: softworm_runtime::Handle) -> Result<Option<softwor
         p.cfg.ipc.heartbeat_timeout_s * 1e3
     );
     Ok(Some(server))
+}
+
+/// The Foxglove live view, if enabled (loopback unless the config says otherwise).
+fn start_live_view(
+    p: &Prepared,
+    h: softworm_runtime::Handle,
+) -> Result<Option<softworm_foxglove::LiveView>> {
+    let f = &p.cfg.foxglove;
+    if !f.enabled {
+        return Ok(None);
+    }
+    let live = softworm_foxglove::LiveView::start(
+        h,
+        softworm_foxglove::LiveViewOptions {
+            bind: f.bind.clone(),
+            port: f.port,
+            rate_hz: f.rate_hz,
+        },
+    )?;
+    let loopback = f.bind.parse::<std::net::IpAddr>().is_ok_and(|a| a.is_loopback());
+    if loopback {
+        tracing::info!("foxglove live view on ws://{}:{}", f.bind, live.port());
+    } else {
+        tracing::warn!(
+            "foxglove live view on ws://{}:{}: reachable from the network (foxglove.bind)",
+            f.bind,
+            live.port()
+        );
+    }
+    Ok(Some(live))
 }
 
 fn main() {
