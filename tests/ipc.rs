@@ -35,7 +35,10 @@ fn plain_subcommands_and_their_refusals() {
     let o = ctl(&p, &["status"]);
     assert!(o.status.success(), "{}", out(&o));
     let text = String::from_utf8_lossy(&o.stdout);
-    assert!(text.contains("wormd: active") && text.contains("rear anchor"), "{text}");
+    assert!(
+        text.contains("wormd: active") && text.contains("rear anchor"),
+        "{text}"
+    );
     let s = json_status(&p);
     assert_eq!(s["lifecycle"], "active");
     assert_eq!(s["segments"].as_array().unwrap().len(), 4);
@@ -52,7 +55,10 @@ fn plain_subcommands_and_their_refusals() {
     let o = ctl(&p, &["set-pressure", "extender", "130"]);
     assert_eq!(o.status.code(), Some(3), "{}", out(&o));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("refused") && err.contains("120.0 kPa"), "{err}");
+    assert!(
+        err.contains("refused") && err.contains("120.0 kPa"),
+        "{err}"
+    );
     assert_eq!(json_status(&p)["segments"][1]["setpoint_pa"], 0.0);
     // Bad arguments: exit 2.
     let o = ctl(&p, &["set-pressure", "nose", "10"]);
@@ -95,7 +101,11 @@ fn plain_subcommands_and_their_refusals() {
     assert_eq!(o.status.code(), Some(3), "{}", out(&o));
 
     // What iceoryx2 made: the runtime folder 0750, this daemon's shared memory owner-only.
-    let mode = std::fs::metadata("/tmp/iceoryx2").unwrap().permissions().mode() & 0o777;
+    let mode = std::fs::metadata("/tmp/iceoryx2")
+        .unwrap()
+        .permissions()
+        .mode()
+        & 0o777;
     assert_eq!(mode, 0o750, "runtime folder mode {mode:o}");
     let mut checked = 0;
     for e in std::fs::read_dir("/dev/shm").unwrap().flatten() {
@@ -109,7 +119,10 @@ fn plain_subcommands_and_their_refusals() {
             checked += 1;
         }
     }
-    assert!(checked >= 3, "found {checked} iceoryx2 port files in /dev/shm");
+    assert!(
+        checked >= 3,
+        "found {checked} iceoryx2 port files in /dev/shm"
+    );
 }
 
 #[test]
@@ -134,7 +147,10 @@ fn refusals_when_not_active_and_when_no_daemon_runs() {
         let o = ctl(&p, &args);
         assert_eq!(o.status.code(), Some(3), "{args:?}: {}", out(&o));
         let err = String::from_utf8_lossy(&o.stderr);
-        assert!(err.contains("unconfigured") && err.contains("active"), "{err}");
+        assert!(
+            err.contains("unconfigured") && err.contains("active"),
+            "{err}"
+        );
     }
     // Venting is always accepted.
     let o = ctl(&p, &["vent"]);
@@ -163,14 +179,21 @@ fn a_silent_session_has_what_it_held_vented() {
     }
     let s = c.next_state(t).unwrap();
     assert!(s.has(flags::GUARDED), "guard armed");
-    assert_eq!(s.segments()[0].setpoint_pa, 30e3, "still held after 1.5 s of heartbeats");
+    assert_eq!(
+        s.segments()[0].setpoint_pa,
+        30e3,
+        "still held after 1.5 s of heartbeats"
+    );
     // Silence: vented within the timeout (0.5 s) plus a little.
     let silent = Instant::now();
     let vented = wait_until("the guard vents", Duration::from_secs(3), || {
         let s = c.next_state(t).ok()?;
         (s.segments()[0].vented != 0).then(|| silent.elapsed())
     });
-    println!("guard: vented {:.0} ms after the last heartbeat", vented.as_secs_f64() * 1e3);
+    println!(
+        "guard: vented {:.0} ms after the last heartbeat",
+        vented.as_secs_f64() * 1e3
+    );
     assert!(
         vented >= Duration::from_millis(400) && vented < Duration::from_millis(800),
         "vented after {vented:?} (timeout 500 ms)"
@@ -220,8 +243,14 @@ fn a_python_iceoryx2_peer_reads_the_state_and_vents() {
     assert_eq!(last["lifecycle"], 3, "active");
     assert_eq!(last["setpoint_pa"][2], 25e3, "{last}");
     assert_eq!(last["max_pressure_pa"][3], 100e3);
-    let seqs: Vec<u64> = states.iter().map(|s| s["sequence"].as_u64().unwrap()).collect();
-    assert!(seqs.windows(2).all(|w| w[1] > w[0]), "sequences rise: {seqs:?}");
+    let seqs: Vec<u64> = states
+        .iter()
+        .map(|s| s["sequence"].as_u64().unwrap())
+        .collect();
+    assert!(
+        seqs.windows(2).all(|w| w[1] > w[0]),
+        "sequences rise: {seqs:?}"
+    );
     let reply = &run(&["vent"])[0];
     assert_eq!(reply["ok"], true, "{reply}");
     assert!(reply["message"].as_str().unwrap().contains("vented"));
@@ -267,7 +296,10 @@ fn a_websocket_client_subscribes_to_a_live_topic_and_decodes_it() {
         .and_then(|r| r.trim().strip_suffix(')'))
         .unwrap_or_else(|| panic!("no foxglove address in {ready:?}"))
         .to_string();
-    assert!(url.starts_with("ws://127.0.0.1:"), "loopback by default: {url}");
+    assert!(
+        url.starts_with("ws://127.0.0.1:"),
+        "loopback by default: {url}"
+    );
     let o = ctl(&p, &["set-pressure", "rear_anchor", "35"]);
     assert!(o.status.success(), "{}", out(&o));
     std::thread::sleep(Duration::from_millis(500));
@@ -289,11 +321,20 @@ fn a_websocket_client_subscribes_to_a_live_topic_and_decodes_it() {
         assert_eq!(m["frame_id"], "rear anchor");
         assert_eq!(m["fluid_pressure"], 35e3, "{m}");
     }
-    let stamps: Vec<u64> = msgs.iter().map(|m| m["stamp_ns"].as_u64().unwrap()).collect();
-    assert!(stamps.windows(2).all(|w| w[1] > w[0]), "live: stamps rise {stamps:?}");
+    let stamps: Vec<u64> = msgs
+        .iter()
+        .map(|m| m["stamp_ns"].as_u64().unwrap())
+        .collect();
+    assert!(
+        stamps.windows(2).all(|w| w[1] > w[0]),
+        "live: stamps rise {stamps:?}"
+    );
     let now = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap()
         .as_nanos() as u64;
-    assert!(now - stamps[19] < 5_000_000_000, "stamped now, not replayed");
+    assert!(
+        now - stamps[19] < 5_000_000_000,
+        "stamped now, not replayed"
+    );
 }

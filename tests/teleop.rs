@@ -43,7 +43,10 @@ impl Tmux {
             if let Some(v) = f(&s) {
                 return v;
             }
-            assert!(t0.elapsed() < limit, "{what}: not within {limit:?}; screen:\n{s}");
+            assert!(
+                t0.elapsed() < limit,
+                "{what}: not within {limit:?}; screen:\n{s}"
+            );
             std::thread::sleep(Duration::from_millis(20));
         }
     }
@@ -57,7 +60,9 @@ impl Drop for Tmux {
 
 /// The measured pressure (kPa) shown on segment `n`'s line (`>1 rear anchor  12.3 / 15.0`).
 fn measured_kpa(screen: &str, name: &str) -> Option<f64> {
-    let line = screen.lines().find(|l| l.contains(name) && l.contains(" / "))?;
+    let line = screen
+        .lines()
+        .find(|l| l.contains(name) && l.contains(" / "))?;
     let after = &line[line.find(name)? + name.len()..];
     after.split_whitespace().next()?.parse().ok()
 }
@@ -117,14 +122,27 @@ fn teleop_in_tmux_drives_the_daemon() {
     };
     let cmd = format!("{} teleop --prefix {p}", daemon::wormctl().display());
     let ok = t
-        .run(&["new-session", "-d", "-s", "tui", "-x", "80", "-y", "24", &cmd])
+        .run(&[
+            "new-session",
+            "-d",
+            "-s",
+            "tui",
+            "-x",
+            "80",
+            "-y",
+            "24",
+            &cmd,
+        ])
         .status
         .success();
     assert!(ok, "tmux new-session");
     let s = t.wait("the TUI shows the daemon", Duration::from_secs(10), |s| {
         s.contains("softworm teleop active").then(|| s.to_string())
     });
-    assert!(s.contains("rear anchor") && s.contains("twister") && s.contains("SPACE:vent all"), "{s}");
+    assert!(
+        s.contains("rear anchor") && s.contains("twister") && s.contains("SPACE:vent all"),
+        "{s}"
+    );
     assert!(s.lines().count() <= 24 && s.lines().all(|l| l.chars().count() <= 80));
 
     // Raise the rear anchor four notches (5 kPa each): its gauge rises.
@@ -158,7 +176,11 @@ fn teleop_in_tmux_drives_the_daemon() {
         (s.contains("mode paused") && st != before).then(|| st.to_string())
     });
     std::thread::sleep(Duration::from_millis(500));
-    assert_eq!(field(&t.screen(), "stage ").unwrap(), first, "paused stays put");
+    assert_eq!(
+        field(&t.screen(), "stage ").unwrap(),
+        first,
+        "paused stays put"
+    );
     t.keys(&["n"]);
     let second = t.wait("the next phase", Duration::from_secs(20), |s| {
         let st = field(s, "stage ")?;
@@ -200,7 +222,10 @@ fn teleop_in_tmux_drives_the_daemon() {
     std::thread::sleep(Duration::from_secs(3));
     let (c1, w1) = (cpu_ticks(pid).unwrap(), w0.elapsed());
     let share = (c1 - c0) as f64 / hz / w1.as_secs_f64() * 100.0;
-    println!("teleop CPU share at 50 Hz redraw: {share:.1} % of one core (over {:.1} s)", w1.as_secs_f64());
+    println!(
+        "teleop CPU share at 50 Hz redraw: {share:.1} % of one core (over {:.1} s)",
+        w1.as_secs_f64()
+    );
 
     // Hold a pressure, then kill the TUI without a goodbye: the daemon vents.
     t.keys(&["Up", "Up"]);
@@ -220,6 +245,9 @@ fn teleop_in_tmux_drives_the_daemon() {
         let s = c.next_state(Duration::from_secs(2)).ok()?;
         (s.segments()[0].vented != 0).then(|| killed.elapsed())
     });
-    println!("TUI killed: everything vented {:.0} ms later (guard 500 ms)", after.as_secs_f64() * 1e3);
+    println!(
+        "TUI killed: everything vented {:.0} ms later (guard 500 ms)",
+        after.as_secs_f64() * 1e3
+    );
     assert!(after < Duration::from_millis(900), "{after:?}");
 }

@@ -15,7 +15,9 @@
 //! Stamps are Unix time. **Must not touch**: the control loop (it reads
 //! [`Handle::snapshot`] only; it sends no request), the other surfaces, files.
 
-use foxglove::{Context, PartialMetadata, RawChannel, Schema, WebSocketServer, WebSocketServerHandle};
+use foxglove::{
+    Context, PartialMetadata, RawChannel, Schema, WebSocketServer, WebSocketServerHandle,
+};
 use softworm_record::msgs::{self, Bool, FluidPressure, Header, RosMessage, RosString, Time};
 use softworm_record::topics;
 use softworm_runtime::{Handle, Snapshot};
@@ -80,10 +82,17 @@ struct Channels {
     tip_contact: Arc<RawChannel>,
 }
 
-fn channel<M: RosMessage>(ctx: &Arc<Context>, topic: &str) -> Result<Arc<RawChannel>, LiveViewError> {
+fn channel<M: RosMessage>(
+    ctx: &Arc<Context>,
+    topic: &str,
+) -> Result<Arc<RawChannel>, LiveViewError> {
     ctx.channel_builder(topic)
         .message_encoding("cdr")
-        .schema(Schema::new(M::TYPE_NAME, "ros2msg", M::DEFINITION.as_bytes()))
+        .schema(Schema::new(
+            M::TYPE_NAME,
+            "ros2msg",
+            M::DEFINITION.as_bytes(),
+        ))
         .build_raw()
         .map_err(|e| LiveViewError::Config(format!("channel {topic}: {e}")))
 }
@@ -345,7 +354,10 @@ mod tests {
             ]
         );
         let p: FluidPressure = msgs::decode(&m[0].1).unwrap();
-        assert_eq!((p.fluid_pressure, p.header.frame_id.as_str()), (40e3, "rear anchor"));
+        assert_eq!(
+            (p.fluid_pressure, p.header.frame_id.as_str()),
+            (40e3, "rear anchor")
+        );
         assert_eq!(p.header.stamp.as_nanos(), 1_500_000_000);
         let vented: FluidPressure = msgs::decode(&m[2].1).unwrap();
         assert_eq!(vented.fluid_pressure, 0.0);

@@ -25,9 +25,11 @@ impl Client {
         let names = ServiceNames::new(prefix)?;
         crate::prepare()?;
         let node = crate::node("wormctl")?;
-        let absent = |what: &str| IpcError::Absent(format!(
-            "no wormd serves {what} (is it running, with [ipc] enabled = true and service_prefix = {prefix:?}, as this user?)"
-        ));
+        let absent = |what: &str| {
+            IpcError::Absent(format!(
+                "no wormd serves {what} (is it running, with [ipc] enabled = true and service_prefix = {prefix:?}, as this user?)"
+            ))
+        };
         let state = node
             .service_builder(&names.state)
             .publish_subscribe::<WormState>()

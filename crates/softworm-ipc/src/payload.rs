@@ -481,10 +481,7 @@ impl EventWire {
                     p.distance_m * 1e3
                 ),
             ),
-            E::GoalResult(r) => (
-                !r.success,
-                format!("goal {} ended: {}", r.id, r.message),
-            ),
+            E::GoalResult(r) => (!r.success, format!("goal {} ended: {}", r.id, r.message)),
             E::Handled { request, reply } => (
                 !reply.ok,
                 format!(
@@ -549,7 +546,11 @@ mod tests {
     fn text_fields_cut_at_char_boundaries_and_round_trip() {
         let mut f = [0u8; 4];
         put_text(&mut f, "aéé");
-        assert_eq!(text(&f), "aé", "a 2-byte char that does not fit is left out");
+        assert_eq!(
+            text(&f),
+            "aé",
+            "a 2-byte char that does not fit is left out"
+        );
         put_text(&mut f, "ab");
         assert_eq!(text(&f), "ab");
         assert_eq!(text(&[0xff, 0xfe, 0]), "\u{fffd}\u{fffd}");

@@ -71,7 +71,11 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
         let file = std::env::temp_dir().join(format!("softworm-ipc-file-{}", std::process::id()));
         std::fs::write(&file, "x").unwrap();
-        assert!(prepare_runtime_folder(&file).unwrap_err().contains("not a folder"));
+        assert!(
+            prepare_runtime_folder(&file)
+                .unwrap_err()
+                .contains("not a folder")
+        );
         std::fs::remove_file(&file).unwrap();
     }
 }

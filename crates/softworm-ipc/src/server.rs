@@ -58,8 +58,7 @@ impl IpcServer {
                 o.publish_hz
             )));
         }
-        if !(o.heartbeat_timeout_s.is_finite() && (0.05..=10.0).contains(&o.heartbeat_timeout_s))
-        {
+        if !(o.heartbeat_timeout_s.is_finite() && (0.05..=10.0).contains(&o.heartbeat_timeout_s)) {
             return Err(IpcError::Config(format!(
                 "heartbeat timeout must be 0.05 to 10 s, got {}",
                 o.heartbeat_timeout_s
@@ -280,8 +279,8 @@ impl Surface {
         let now = self.now_s();
         self.guard.heard(cmd.session, false, now);
         match translate(&cmd, snap, &self.o, &mut self.stepper) {
-            Translated::Now(r) => {
-                let _ = active.send_copy(r);
+            Translated::Now(ok, words) => {
+                let _ = active.send_copy(Reply::new(ok, &words, None));
             }
             Translated::Ask {
                 request,
@@ -344,8 +343,8 @@ impl Surface {
 /// What a command becomes.
 #[derive(Debug, PartialEq)]
 pub enum Translated {
-    /// Answered by the surface itself.
-    Now(Reply),
+    /// Answered by the surface itself: accepted, and in words.
+    Now(bool, String),
     /// A runtime request.
     Ask {
         /// The request.
@@ -360,7 +359,12 @@ pub enum Translated {
 }
 
 /// Maps a wire command to a runtime request (pure).
-pub fn translate(cmd: &Command, snap: &Snapshot, o: &IpcOptions, stepper: &mut Stepper) -> Translated {
+pub fn translate(
+    cmd: &Command,
+    snap: &Snapshot,
+    o: &IpcOptions,
+    stepper: &mut Stepper,
+) -> Translated {
     let ask = |request, arms| Translated::Ask {
         request,
         arms,
@@ -368,38 +372,33 @@ pub fn translate(cmd: &Command, snap: &Snapshot, o: &IpcOptions, stepper: &mut S
         step: false,
     };
     let Some(kind) = CommandKind::from_u32(cmd.kind) else {
-        return Translated::Now(Reply::new(
+        return Translated::Now(
             false,
-            &format!(
+            format!(
                 "unknown command kind {}: this wormd knows 0 to 13 (see softworm-ipc's payload doc)",
                 cmd.kind
             ),
-            None,
-        ));
+        );
     };
     let names = &snap.segment_names;
-    let segment = || -> Result<String, Reply> {
+    let segment = || -> Result<String, String> {
         names.get(cmd.segment as usize).cloned().ok_or_else(|| {
-            Reply::new(
-                false,
-                &format!(
-                    "segment index {} out of range: the worm has {} segments ({})",
-                    cmd.segment,
-                    names.len(),
-                    names
-                        .iter()
-                        .enumerate()
-                        .map(|(i, n)| format!("{i} {n}"))
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                ),
-                None,
+            format!(
+                "segment index {} out of range: the worm has {} segments ({})",
+                cmd.segment,
+                names.len(),
+                names
+                    .iter()
+                    .enumerate()
+                    .map(|(i, n)| format!("{i} {n}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
             )
         })
     };
     match kind {
-        CommandKind::Heartbeat => Translated::Now(Reply::new(true, "alive", None)),
-        CommandKind::Describe => Translated::Now(Reply::new(true, &names.join(","), None)),
+        CommandKind::Heartbeat => Translated::Now(true, "alive".into()),
+        CommandKind::Describe => Translated::Now(true, names.join(",")),
         CommandKind::Vent | CommandKind::Stop => Translated::Ask {
             request: if kind == CommandKind::Vent {
                 Request::Vent
@@ -418,11 +417,11 @@ pub fn translate(cmd: &Command, snap: &Snapshot, o: &IpcOptions, stepper: &mut S
                 },
                 true,
             ),
-            Err(r) => Translated::Now(r),
+            Err(why) => Translated::Now(false, why),
         },
         CommandKind::VentSegment => match segment() {
             Ok(segment) => ask(Request::VentSegment { segment }, false),
-            Err(r) => Translated::Now(r),
+            Err(why) => Translated::Now(false, why),
         },
         CommandKind::Crawl => ask(
             Request::Crawl {
@@ -456,14 +455,13 @@ pub fn translate(cmd: &Command, snap: &Snapshot, o: &IpcOptions, stepper: &mut S
             .and_then(Transition::from_ros_id)
         {
             Some(t) => ask(Request::Lifecycle(t), false),
-            None => Translated::Now(Reply::new(
+            None => Translated::Now(
                 false,
-                &format!(
+                format!(
                     "unknown transition id {}: 1 configure, 2 cleanup, 3 activate, 4 deactivate, 5-7 shutdown",
                     cmd.count
                 ),
-                None,
-            )),
+            ),
         },
         CommandKind::Step => {
             let request = match stepper.step(snap.mode, snap.stage) {

@@ -200,7 +200,8 @@ fn vent_one_segment_pause_and_resume() {
         assert!(r.ok, "{r:?}");
     }
     wait_for(&h, "both at 30 kPa", Duration::from_secs(10), |s| {
-        (s.segments[0].pressure_pa - 30e3).abs() < 3e3 && (s.segments[1].pressure_pa - 30e3).abs() < 3e3
+        (s.segments[0].pressure_pa - 30e3).abs() < 3e3
+            && (s.segments[1].pressure_pa - 30e3).abs() < 3e3
     });
     let r = ask(
         &h,
@@ -216,7 +217,12 @@ fn vent_one_segment_pause_and_resume() {
         (s.segments[0].pressure_pa - 30e3).abs() < 3e3 && s.mode == "manual",
         "the rear anchor keeps its pressure: {s:?}"
     );
-    let r = ask(&h, Request::VentSegment { segment: "nose".into() });
+    let r = ask(
+        &h,
+        Request::VentSegment {
+            segment: "nose".into(),
+        },
+    );
     assert!(!r.ok && r.message.contains("unknown segment"), "{r:?}");
     assert!(ask(&h, Request::Vent).ok);
     let r = ask(&h, Request::Resume);
@@ -235,7 +241,11 @@ fn vent_one_segment_pause_and_resume() {
     assert!(r.ok, "{r:?}");
     let s = wait_for(&h, "paused", Duration::from_secs(5), |s| s.mode == "paused");
     std::thread::sleep(Duration::from_millis(300));
-    assert_eq!(h.snapshot().stage, s.stage, "the stage does not move while paused");
+    assert_eq!(
+        h.snapshot().stage,
+        s.stage,
+        "the stage does not move while paused"
+    );
     let r = ask(
         &h,
         Request::VentSegment {
@@ -244,6 +254,8 @@ fn vent_one_segment_pause_and_resume() {
     );
     assert!(!r.ok && r.message.contains("goal is running"), "{r:?}");
     assert!(ask(&h, Request::Resume).ok);
-    wait_for(&h, "running again", Duration::from_secs(5), |s| s.mode == "running");
+    wait_for(&h, "running again", Duration::from_secs(5), |s| {
+        s.mode == "running"
+    });
     assert!(ask(&h, Request::Stop).ok);
 }

@@ -112,21 +112,30 @@ pub fn segment_names(c: &mut Client) -> Result<Vec<String>> {
 /// `vent`.
 pub fn vent(a: PlainArgs) -> Result<()> {
     let mut c = connect(&a.target)?;
-    println!("{}", send(&mut c, Command::new(CommandKind::Vent))?.message());
+    println!(
+        "{}",
+        send(&mut c, Command::new(CommandKind::Vent))?.message()
+    );
     Ok(())
 }
 
 /// `stop`.
 pub fn stop(a: PlainArgs) -> Result<()> {
     let mut c = connect(&a.target)?;
-    println!("{}", send(&mut c, Command::new(CommandKind::Stop))?.message());
+    println!(
+        "{}",
+        send(&mut c, Command::new(CommandKind::Stop))?.message()
+    );
     Ok(())
 }
 
 /// `set-pressure`.
 pub fn set_pressure(a: SetPressureArgs) -> Result<()> {
     if !a.kpa.is_finite() {
-        return Err(bad_input(format!("pressure must be a number of kPa, got {}", a.kpa)));
+        return Err(bad_input(format!(
+            "pressure must be a number of kPa, got {}",
+            a.kpa
+        )));
     }
     let mut c = connect(&a.target)?;
     let names = segment_names(&mut c)?;
@@ -194,9 +203,7 @@ pub fn insert(a: InsertArgs) -> Result<()> {
 /// Follows the state until goal `id` is no longer running.
 fn wait_goal(c: &mut Client, id: u64, insert: bool) -> Result<()> {
     loop {
-        let s = c
-            .next_state(Duration::from_secs(2))
-            .map_err(ipc_error)?;
+        let s = c.next_state(Duration::from_secs(2)).map_err(ipc_error)?;
         if !(s.has(flags::GOAL_RUNNING) && s.goal_id == id) {
             let fault = s.fault();
             println!(
@@ -221,9 +228,7 @@ fn wait_goal(c: &mut Client, id: u64, insert: bool) -> Result<()> {
 pub fn status(a: StatusArgs) -> Result<()> {
     let mut c = connect(&a.target)?;
     let names = segment_names(&mut c)?;
-    let s = c
-        .next_state(Duration::from_secs(2))
-        .map_err(ipc_error)?;
+    let s = c.next_state(Duration::from_secs(2)).map_err(ipc_error)?;
     if a.json {
         println!("{}", status_json(&s, &names));
     } else {

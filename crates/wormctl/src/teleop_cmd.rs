@@ -80,7 +80,12 @@ pub fn run(a: TeleopArgs) -> Result<()> {
         quit: false,
     };
     let mut term = ratatui::init();
-    let r = ui_loop(&mut term, &mut client, &mut app, Duration::from_secs_f64(1.0 / a.fps));
+    let r = ui_loop(
+        &mut term,
+        &mut client,
+        &mut app,
+        Duration::from_secs_f64(1.0 / a.fps),
+    );
     ratatui::restore();
     r
 }
@@ -114,8 +119,14 @@ fn ui_loop(
             && let Event::Key(k) = event::read()?
             && k.kind == KeyEventKind::Press
         {
-            let ctrl_c = k.modifiers.contains(KeyModifiers::CONTROL) && k.code == KeyCode::Char('c');
-            on_key(client, app, state.as_ref(), if ctrl_c { KeyCode::Char('q') } else { k.code });
+            let ctrl_c =
+                k.modifiers.contains(KeyModifiers::CONTROL) && k.code == KeyCode::Char('c');
+            on_key(
+                client,
+                app,
+                state.as_ref(),
+                if ctrl_c { KeyCode::Char('q') } else { k.code },
+            );
         }
     }
     Ok(())
@@ -170,7 +181,11 @@ fn on_key(client: &mut Client, app: &mut App, s: Option<&WormState>, key: KeyCod
         }
         KeyCode::Tab | KeyCode::Right => app.selected = (app.selected + 1) % n,
         KeyCode::BackTab | KeyCode::Left => app.selected = (app.selected + n - 1) % n,
-        KeyCode::Up | KeyCode::Char('+') | KeyCode::Char('=') | KeyCode::Down | KeyCode::Char('-') => {
+        KeyCode::Up
+        | KeyCode::Char('+')
+        | KeyCode::Char('=')
+        | KeyCode::Down
+        | KeyCode::Char('-') => {
             let up = matches!(key, KeyCode::Up | KeyCode::Char('+') | KeyCode::Char('='));
             let i = app.selected;
             let now = app.targets.get(i).copied().flatten().map_or_else(
@@ -212,7 +227,8 @@ fn on_key(client: &mut Client, app: &mut App, s: Option<&WormState>, key: KeyCod
             }
         }
         KeyCode::Char(' ') => {
-            if send(client, app, Command::new(CommandKind::Vent)) {
+            let vented = send(client, app, Command::new(CommandKind::Vent));
+            if vented {
                 app.targets.iter_mut().for_each(|t| *t = None);
             }
         }
@@ -303,12 +319,17 @@ fn draw(f: &mut ratatui::Frame, app: &App, s: Option<&WormState>) {
     };
     f.render_widget(
         Paragraph::new(Line::from(vec![
-            Span::styled("softworm teleop ", Style::new().add_modifier(Modifier::BOLD)),
+            Span::styled(
+                "softworm teleop ",
+                Style::new().add_modifier(Modifier::BOLD),
+            ),
             Span::raw(format!("{life} | mode {} | {link}", s.mode())),
         ])),
         head,
     );
-    let block = Block::default().borders(Borders::ALL).title(" segments (measured / target kPa) ");
+    let block = Block::default()
+        .borders(Borders::ALL)
+        .title(" segments (measured / target kPa) ");
     let inner = block.inner(seg_area);
     f.render_widget(block, seg_area);
     for (i, g) in s.segments().iter().enumerate() {
@@ -351,10 +372,7 @@ fn draw(f: &mut ratatui::Frame, app: &App, s: Option<&WormState>) {
                     Color::Cyan
                 }))
                 .ratio(ratio)
-                .label(format!(
-                    "{:.0}% of limit",
-                    ratio * 100.0
-                )),
+                .label(format!("{:.0}% of limit", ratio * 100.0)),
             Rect::new(inner.x + 3, y + 1, inner.width.saturating_sub(3), 1),
         );
     }
@@ -369,7 +387,11 @@ fn draw(f: &mut ratatui::Frame, app: &App, s: Option<&WormState>) {
             } else {
                 "-".into()
             },
-            if s.has(flags::TIP_CONTACT) { "touch" } else { "free" },
+            if s.has(flags::TIP_CONTACT) {
+                "touch"
+            } else {
+                "free"
+            },
             if s.has(flags::INSERTED) { "yes" } else { "no" },
         )),
         gait,
@@ -407,7 +429,9 @@ fn draw(f: &mut ratatui::Frame, app: &App, s: Option<&WormState>) {
                 app.names.len(),
                 app.step_pa / 1e3
             )),
-            Line::raw("n:step c:crawl p:pause/resume s:stop x:cancel i:insert a:activate f:clear q:quit"),
+            Line::raw(
+                "n:step c:crawl p:pause/resume s:stop x:cancel i:insert a:activate f:clear q:quit",
+            ),
         ]),
         keys,
     );

@@ -398,17 +398,22 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.contains("ros.namespace"), "{e}");
-        let e = DaemonConfig::parse(&DEFAULT.replace(
-            "service_prefix = \"softworm\"",
-            "service_prefix = \"a b\"",
-        ))
+        let e = DaemonConfig::parse(
+            &DEFAULT.replace("service_prefix = \"softworm\"", "service_prefix = \"a b\""),
+        )
         .unwrap_err();
-        assert!(e.contains("ipc.service_prefix") && e.contains("line 36"), "{e}");
+        assert!(
+            e.contains("ipc.service_prefix") && e.contains("line 36"),
+            "{e}"
+        );
         let e = DaemonConfig::parse(
             &DEFAULT.replace("heartbeat_timeout_s = 0.5", "heartbeat_timeout_s = 0"),
         )
         .unwrap_err();
-        assert!(e.contains("ipc.heartbeat_timeout_s") && e.contains("line 37"), "{e}");
+        assert!(
+            e.contains("ipc.heartbeat_timeout_s") && e.contains("line 37"),
+            "{e}"
+        );
         let e = DaemonConfig::parse(&DEFAULT.replace("bind = \"127.0.0.1\"", "bind = \"robot\""))
             .unwrap_err();
         assert!(e.contains("foxglove.bind") && e.contains("line 41"), "{e}");

@@ -336,8 +336,15 @@ fn start_ipc(p: &Prepared, h: softworm_runtime::Handle) -> Result<Option<softwor
     }
     let gait = &p.scenario.gait;
     let mut o = softworm_ipc::IpcOptions::new(
-        p.scenario.segments.iter().map(|s| s.max_pressure_pa).collect(),
-        (gait.hole_offset_estimate_rad, gait.hole_offset_tolerance_rad),
+        p.scenario
+            .segments
+            .iter()
+            .map(|s| s.max_pressure_pa)
+            .collect(),
+        (
+            gait.hole_offset_estimate_rad,
+            gait.hole_offset_tolerance_rad,
+        ),
     );
     o.prefix = p.cfg.ipc.service_prefix.clone();
     o.publish_hz = p.cfg.control.rate_hz;
@@ -368,7 +375,10 @@ fn start_live_view(
             rate_hz: f.rate_hz,
         },
     )?;
-    let loopback = f.bind.parse::<std::net::IpAddr>().is_ok_and(|a| a.is_loopback());
+    let loopback = f
+        .bind
+        .parse::<std::net::IpAddr>()
+        .is_ok_and(|a| a.is_loopback());
     if loopback {
         tracing::info!("foxglove live view on ws://{}:{}", f.bind, live.port());
     } else {
