@@ -170,10 +170,12 @@ fn a_silent_session_has_what_it_held_vented() {
     assert!(r.is_ok(), "{}", r.message());
     // Heartbeats keep it held well past the timeout.
     let t0 = Instant::now();
+    let mut last_beat = Instant::now();
     while t0.elapsed() < Duration::from_millis(1500) {
         let r = c
             .command(Command::new(CommandKind::Heartbeat).in_session(session), t)
             .unwrap();
+        last_beat = Instant::now();
         assert!(r.is_ok());
         std::thread::sleep(Duration::from_millis(100));
     }
@@ -185,17 +187,16 @@ fn a_silent_session_has_what_it_held_vented() {
         "still held after 1.5 s of heartbeats"
     );
     // Silence: vented within the timeout (0.5 s) plus a little.
-    let silent = Instant::now();
     let vented = wait_until("the guard vents", Duration::from_secs(3), || {
         let s = c.next_state(t).ok()?;
-        (s.segments()[0].vented != 0).then(|| silent.elapsed())
+        (s.segments()[0].vented != 0).then(|| last_beat.elapsed())
     });
     println!(
         "guard: vented {:.0} ms after the last heartbeat",
         vented.as_secs_f64() * 1e3
     );
     assert!(
-        vented >= Duration::from_millis(400) && vented < Duration::from_millis(800),
+        vented >= Duration::from_millis(480) && vented < Duration::from_millis(900),
         "vented after {vented:?} (timeout 500 ms)"
     );
     let warned = c

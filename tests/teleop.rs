@@ -136,13 +136,14 @@ fn teleop_in_tmux_drives_the_daemon() {
         .status
         .success();
     assert!(ok, "tmux new-session");
+    // A capture can catch a frame half drawn: wait for all of it.
     let s = t.wait("the TUI shows the daemon", Duration::from_secs(10), |s| {
-        s.contains("softworm teleop active").then(|| s.to_string())
+        let whole = s.contains("softworm teleop active")
+            && s.contains("rear anchor")
+            && s.contains("twister")
+            && s.contains("SPACE:vent all");
+        whole.then(|| s.to_string())
     });
-    assert!(
-        s.contains("rear anchor") && s.contains("twister") && s.contains("SPACE:vent all"),
-        "{s}"
-    );
     assert!(s.lines().count() <= 24 && s.lines().all(|l| l.chars().count() <= 80));
 
     // Raise the rear anchor four notches (5 kPa each): its gauge rises.
