@@ -28,6 +28,10 @@ fn run_driver(transport: impl Transport, board: &PtyBoard) {
 /// Runs the suite through the driver; `board_1_1`: the 1.1 check `readings_in_range` must
 /// have run (not been skipped).
 fn run_driver_on(transport: impl Transport, board: &PtyBoard, board_1_1: bool) {
+    // One driver run at a time: three real-time pty links at once on two cores can starve a
+    // board past the driver's 250 ms silence limit, which is load, not conformance.
+    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let rt = runtime();
     let driver = BoardDriver::spawn_on(
         rt.handle(),
