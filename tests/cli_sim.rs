@@ -223,8 +223,10 @@ fn the_mcap_recording_opens_in_python_mcap_and_rosbags_and_matches_the_trace() {
     assert_eq!(m["metadata"]["softworm.run"]["seed"], "2");
 }
 
+/// An output that cannot be written is found before the run (issue 11: outputs are
+/// checked before any work), so no run is wasted and no other output is half-made.
 #[test]
-fn an_unwritable_output_loses_no_other_output() {
+fn an_unwritable_output_is_refused_before_the_run() {
     let dir = tempfile::tempdir().unwrap();
     let (j, csv) = (dir.path().join("run.json"), dir.path().join("trace.csv"));
     let bad = dir.path().join("no-such-folder").join("run.mcap");
@@ -238,8 +240,9 @@ fn an_unwritable_output_loses_no_other_output() {
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("run.mcap"), "names the output: {stderr}");
-    assert_eq!(json(&j)["peg_inserted"], true);
-    assert!(std::fs::read_to_string(&csv).unwrap().lines().count() > 1000);
+    assert!(stderr.contains("no-such-folder"), "names the folder: {stderr}");
+    assert!(!j.exists() && !csv.exists(), "nothing written");
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0, "no temp");
 }

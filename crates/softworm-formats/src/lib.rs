@@ -11,7 +11,8 @@
 //!
 //! - [`rig_data`]: the rig data folder (section 2): `actuator.toml` and `samples.csv`, read
 //!   with line-and-column errors, and a writer for exporting samples in that form;
-//! - [`calibration`]: the calibration report JSON (section 4), written and read back.
+//! - [`calibration`]: the calibration report JSON (section 4), written and read back;
+//! - [`limits`]: input size caps every shell applies, and a capped reader over any `Read`.
 //!
 //! **Must not touch**: files, the clock, logging, the physics. Everything parses from a
 //! `&str` and writes to an [`std::io::Write`]; the caller (the CLI) owns paths and I/O.
@@ -44,6 +45,7 @@
 
 pub mod actuator;
 pub mod calibration;
+pub mod limits;
 pub mod rig_data;
 pub mod sweep;
 

@@ -103,6 +103,14 @@ pub enum RigDataError {
         /// What is wrong.
         problem: String,
     },
+    /// More rows than [`crate::limits::MAX_RIG_SAMPLES`].
+    #[error(
+        "samples.csv has more than {limit} samples (the limit); split the recording or decimate it"
+    )]
+    TooManySamples {
+        /// The limit.
+        limit: usize,
+    },
     /// Time that does not increase.
     #[error(
         "samples.csv line {line}: time_s {got} does not increase (previous row {previous}); rows must be in time order"
@@ -151,6 +159,11 @@ pub fn parse_samples_csv(text: &str) -> Result<(Vec<RigSample>, Vec<String>), Ri
     for (line, row) in lines {
         if row.trim().is_empty() {
             continue;
+        }
+        if samples.len() >= crate::limits::MAX_RIG_SAMPLES {
+            return Err(RigDataError::TooManySamples {
+                limit: crate::limits::MAX_RIG_SAMPLES,
+            });
         }
         let cells: Vec<&str> = row.split(',').collect();
         if cells.len() != names.len() {

@@ -149,19 +149,80 @@ pub enum DesignError {
     /// Bad query.
     #[error("design query: {0}")]
     Invalid(&'static str),
+    /// The grid is larger than [`MAX_DESIGN_CANDIDATES`].
+    #[error(
+        "design query: {count} candidate designs is more than the limit of {limit}; use a coarser angle step (at least {min_step_deg:.3} deg for this many families)"
+    )]
+    TooMany {
+        /// Candidates the query would evaluate (saturating).
+        count: u64,
+        /// The limit.
+        limit: u64,
+        /// Smallest angle step within the limit.
+        min_step_deg: f64,
+    },
     /// The template actuator is invalid.
     #[error(transparent)]
     Params(#[from] crate::ParamError),
 }
 
+/// Most candidate designs one search evaluates: 200,000 (two families at a 0.29 deg step,
+/// 12 times the default grid). Work is sized by the user's step, so it is estimated and
+/// refused before anything is allocated.
+pub const MAX_DESIGN_CANDIDATES: u64 = 200_000;
+
+/// Candidates on a grid of `step_deg` over [-90, 90] with `families` families, computed
+/// without building the grid (saturating; `None` for a step or family count that
+/// [`DesignQuery::candidates`] refuses anyway).
+pub fn candidate_count(families: usize, step_deg: f64) -> Option<u64> {
+    if !(step_deg.is_finite() && step_deg > 0.0 && step_deg <= 90.0) {
+        return None;
+    }
+    // In f64 first: 180 / 1e-300 does not fit any integer.
+    let points = (180.0 / step_deg).floor() + 1.0;
+    let count = match families {
+        1 => points,
+        2 => points * (points + 1.0) / 2.0,
+        _ => return None,
+    };
+    Some(if count >= u64::MAX as f64 {
+        u64::MAX
+    } else {
+        count as u64
+    })
+}
+
+/// Smallest angle step whose grid stays within [`MAX_DESIGN_CANDIDATES`].
+fn min_step_deg(families: usize) -> f64 {
+    let points = match families {
+        1 => MAX_DESIGN_CANDIDATES as f64,
+        // points (points + 1) / 2 <= limit
+        _ => ((8.0 * MAX_DESIGN_CANDIDATES as f64 + 1.0).sqrt() - 1.0) / 2.0,
+    };
+    180.0 / (points.floor() - 1.0)
+}
+
 impl DesignQuery {
-    /// All candidate angle sets: single angles, or unordered pairs (a1 <= a2).
+    /// All candidate angle sets: single angles, or unordered pairs (a1 <= a2). A grid
+    /// over [`MAX_DESIGN_CANDIDATES`] is refused before it is built.
     pub fn candidates(&self) -> Result<Vec<Vec<f64>>, DesignError> {
         let step = self.angle_step_deg;
         if !(step.is_finite() && step > 0.0 && step <= 90.0) {
             return Err(DesignError::Invalid(
                 "angle step must be in (0, 90] degrees",
             ));
+        }
+        if self.families != 1 && self.families != 2 {
+            return Err(DesignError::Invalid("families must be 1 or 2"));
+        }
+        if let Some(count) = candidate_count(self.families, step)
+            && count > MAX_DESIGN_CANDIDATES
+        {
+            return Err(DesignError::TooMany {
+                count,
+                limit: MAX_DESIGN_CANDIDATES,
+                min_step_deg: min_step_deg(self.families),
+            });
         }
         let n = (180.0 / step).floor() as usize;
         let grid: Vec<f64> = (0..=n).map(|i| -90.0 + step * i as f64).collect();

@@ -77,3 +77,33 @@ fn bad_queries_are_errors() {
     q.pressure_pa = f64::NAN;
     assert!(search(&q, &|_| {}).is_err());
 }
+
+#[test]
+fn grids_beyond_the_limit_are_refused_before_they_are_built() {
+    use softworm_model::design::{DesignError, MAX_DESIGN_CANDIDATES, candidate_count};
+    assert_eq!(candidate_count(1, 1.0), Some(181));
+    assert_eq!(candidate_count(2, 1.0), Some(181 * 182 / 2));
+    assert_eq!(candidate_count(2, 1e-300), Some(u64::MAX));
+    assert_eq!(candidate_count(3, 1.0), None);
+    for (families, step) in [(2, 1e-300), (2, 0.001), (2, 0.2), (1, 1e-4)] {
+        let mut q = query(families, Goal::Maximize(Quantity::AbsTwist), vec![]);
+        q.angle_step_deg = step;
+        match q.candidates() {
+            Err(DesignError::TooMany {
+                count,
+                limit,
+                min_step_deg,
+            }) => {
+                assert!(count > limit && limit == MAX_DESIGN_CANDIDATES);
+                // The step the message suggests is within the limit, and only just.
+                let ok = candidate_count(families, min_step_deg).unwrap();
+                assert!(ok <= MAX_DESIGN_CANDIDATES, "{ok}");
+                assert!(ok > MAX_DESIGN_CANDIDATES * 9 / 10, "{ok}");
+            }
+            other => panic!("{families} families at {step} deg: {other:?}"),
+        }
+    }
+    let mut q = query(2, Goal::Maximize(Quantity::AbsTwist), vec![]);
+    q.angle_step_deg = 0.3;
+    assert!(q.candidates().unwrap().len() as u64 <= MAX_DESIGN_CANDIDATES);
+}

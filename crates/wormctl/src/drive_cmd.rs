@@ -64,6 +64,12 @@ pub fn run(a: DriveArgs) -> Result<()> {
         Event, GoalKind, Handle, McapSink, RealtimePolicy, ReportSlot, Request, Runtime,
         RuntimeConfig, Transition,
     };
+    // The recording streams while the gait runs (a killed drive leaves a file `wormctl
+    // recover` can repair), so it is not staged; its path is still checked first.
+    if let Some(p) = &a.mcap {
+        let inputs: Vec<&std::path::Path> = a.config.as_deref().into_iter().collect();
+        crate::output::check_outputs(&[("--mcap", p)], &inputs)?;
+    }
     if !(a.rate_hz.is_finite() && (10.0..=10_000.0).contains(&a.rate_hz)) {
         return Err(bad_input(format!(
             "--rate-hz must be 10 to 10000, got {}",

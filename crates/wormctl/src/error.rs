@@ -5,7 +5,8 @@
 //! robot (a simulated or driven gait that faulted, a tube run that did not insert the
 //! prongs) exits with 3, after writing all its outputs, so a script can tell it from
 //! success. Every other failure (the solver, writing outputs, a missing system font) exits
-//! with 1. Code wraps the message with [`bad_input`] or [`run_failed`]; `main` looks for the
+//! with 1. A search that ran and found nothing (no design meets the bounds) exits with 4
+//! and writes no file. Code wraps the message with [`bad_input`] or [`run_failed`]; `main` looks for the
 //! marker anywhere in the error chain.
 
 use std::fmt;
@@ -34,6 +35,27 @@ pub fn run_failed(message: impl Into<String>) -> anyhow::Error {
     anyhow::Error::new(RunFailed(message.into()))
 }
 
+/// Exit code for a command that ran correctly and found nothing (no design meets the
+/// bounds): no output file is written, and an existing one is left as it was.
+pub const EXIT_NO_RESULT: u8 = 4;
+
+/// Marker error: the search found nothing; not a failure of the program or the input.
+#[derive(Debug)]
+pub struct NoResult(pub String);
+
+impl fmt::Display for NoResult {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for NoResult {}
+
+/// An [`anyhow::Error`] marked as "no result".
+pub fn no_result(message: impl Into<String>) -> anyhow::Error {
+    anyhow::Error::new(NoResult(message.into()))
+}
+
 /// Marker error: the user's input or configuration is wrong.
 #[derive(Debug)]
 pub struct BadInput(pub String);
@@ -57,8 +79,25 @@ pub fn exit_code(error: &anyhow::Error) -> u8 {
         EXIT_BAD_INPUT
     } else if error.chain().any(|e| e.is::<RunFailed>()) {
         EXIT_RUN_FAILED
+    } else if error.chain().any(|e| e.is::<NoResult>()) {
+        EXIT_NO_RESULT
     } else {
         EXIT_FAILURE
+    }
+}
+
+/// A number from the user, rounded for a message: `1e308` as `1.000e308`, not 309 digits.
+pub fn short_num(x: f64) -> String {
+    if x == 0.0 || !x.is_finite() || (1e-3..1e6).contains(&x.abs()) {
+        let s = format!("{x:.4}");
+        let s = if s.contains('.') {
+            s.trim_end_matches('0').trim_end_matches('.').to_owned()
+        } else {
+            s
+        };
+        if s == "-0" { "0".to_owned() } else { s }
+    } else {
+        format!("{x:.3e}")
     }
 }
 
@@ -86,6 +125,18 @@ mod tests {
         assert_eq!(exit_code(&e), EXIT_BAD_INPUT);
         assert_eq!(one_line(&e), "in x.toml: geometry.wall_mm must be positive");
         assert_eq!(exit_code(&anyhow::anyhow!("solver failed")), EXIT_FAILURE);
+        assert_eq!(exit_code(&no_result("nothing")), EXIT_NO_RESULT);
+        assert_eq!(exit_code(&run_failed("faulted")), EXIT_RUN_FAILED);
         assert_eq!(one_line(&anyhow::anyhow!("a\n\n  b")), "a; b");
+    }
+
+    #[test]
+    fn numbers_in_messages_are_short() {
+        assert_eq!(short_num(1e308), "1.000e308");
+        assert_eq!(short_num(1e-300), "1.000e-300");
+        assert_eq!(short_num(2.5), "2.5");
+        assert_eq!(short_num(0.0025), "0.0025");
+        assert_eq!(short_num(-3.0), "-3");
+        assert_eq!(short_num(f64::NAN), "NaN");
     }
 }

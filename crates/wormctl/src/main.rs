@@ -8,8 +8,11 @@
 //! (change those in their crates, not by post-processing here). Inside the process
 //! everything is SI; kPa and mm appear only in arguments, tables and files.
 //!
-//! Exit codes: 0 success, 2 bad input or configuration, 1 any other failure. Errors are
-//! printed to stderr as one line, `error: <message>`.
+//! Exit codes (see [`error`]): 0 success, 1 a failure of the program (solver, writing an
+//! output), 2 bad input or configuration, 3 a run that completed but did not do its job,
+//! 4 no result (a search found nothing; no file written). Errors are printed to stderr as
+//! one line, `error: <message>`. Outputs go through [`output`]: checked before any work,
+//! written atomically.
 //!
 //! Adding a command: a new top-level group is a variant of [`Command`] with its own
 //! module; a new model command is a variant of [`model_cmd::ModelCommand`] with a file
@@ -18,6 +21,7 @@
 mod drive_cmd;
 mod error;
 mod model_cmd;
+mod output;
 mod plot;
 mod recover_cmd;
 mod rig_cmd;
@@ -29,7 +33,13 @@ use std::process::ExitCode;
 
 /// Command line of the softworm soft-actuator controller.
 #[derive(Debug, Parser)]
-#[command(name = "wormctl", version, about, propagate_version = true)]
+#[command(
+    name = "wormctl",
+    version,
+    about,
+    propagate_version = true,
+    after_help = "Exit codes: 0 ok; 1 program failure (solver, writing an output); 2 bad input or configuration; 3 run completed but failed (faulted, not inserted); 4 no result (nothing met the bounds; no file written).\nLimits: input files 1 MiB (samples.csv 64 MiB, 500,000 rows); design grid 200,000 candidates; see each command's --help."
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -10,11 +10,11 @@ mod fig2a;
 mod sweep;
 
 use crate::error::bad_input;
-use anyhow::{Context, Result};
+use crate::output::AtomicOutput;
+use anyhow::Result;
 use clap::{Args, Subcommand};
 use softworm_formats::ParsedActuator;
-use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::Path;
 
 /// Arguments of `wormctl model`.
@@ -54,8 +54,8 @@ pub fn run(args: ModelArgs) -> Result<()> {
 /// Reads and checks an actuator description, printing its warnings to stderr. Errors
 /// name the file; all of them count as bad input.
 pub(crate) fn load_actuator(path: &Path) -> Result<ParsedActuator> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| bad_input(format!("cannot read actuator file {}: {e}", path.display())))?;
+    let text =
+        crate::output::read_input(path, crate::output::MAX_TEXT_INPUT_BYTES, "actuator file")?;
     let parsed = softworm_formats::parse_actuator(&text)
         .map_err(|e| bad_input(format!("{}: {e}", path.display())))?;
     let mut err = std::io::stderr().lock();
@@ -78,10 +78,10 @@ pub(crate) fn pressure_ramp_pa(max_pa: f64, steps: usize) -> Vec<f64> {
         .collect()
 }
 
-/// Creates an output file for buffered writing; failure names the path.
-pub(crate) fn create_output(path: &Path) -> Result<BufWriter<File>> {
-    let f = File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-    Ok(BufWriter::new(f))
+/// Starts an output file (atomic: the destination changes only on commit); failure
+/// names the path.
+pub(crate) fn create_output(path: &Path) -> Result<AtomicOutput> {
+    AtomicOutput::create(path)
 }
 
 /// `x` with `decimals` decimals for a table, without the "-0.0000" of a tiny negative.

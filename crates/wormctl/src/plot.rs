@@ -210,8 +210,12 @@ pub fn render_png(figure: &Figure, path: &Path) -> Result<()> {
         })
     };
 
+    // Drawn to a temporary file beside the destination, which replaces it only when
+    // complete (crate::output).
+    let staged = crate::output::AtomicOutput::create(path)?;
+    let tmp = staged.temp_path_for_writer().to_path_buf();
     let draw = || -> Result<(), Box<dyn std::error::Error>> {
-        let root = BitMapBackend::new(path, size).into_drawing_area();
+        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
         root.fill(&WHITE)?;
         let body = root.titled(&figure.title, (FAMILY, 26))?;
         let (charts, legend) = body.split_horizontally(size.0 - legend_w);
@@ -227,7 +231,8 @@ pub fn render_png(figure: &Figure, path: &Path) -> Result<()> {
     };
     draw()
         .map_err(|e| anyhow!("{e}"))
-        .with_context(|| format!("cannot write plot {}", path.display()))
+        .with_context(|| format!("cannot write plot {}", path.display()))?;
+    staged.commit()
 }
 
 /// Unique labels in order of first appearance, with the colour of their first curve.

@@ -31,6 +31,8 @@ pub fn run(a: RecoverArgs) -> Result<()> {
             a.output.display()
         )));
     }
+    // A folder, a device or a missing folder at the output is refused before any work.
+    crate::output::check_outputs(&[("the output", &a.output)], &[&a.input])?;
     let dir = match a.output.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),

@@ -90,8 +90,9 @@ pub struct RigArgs {
     /// The SocketCAN interface to serve on (with --transport socketcan).
     #[arg(long, value_name = "IFACE", default_value = "vcan0")]
     interface: String,
-    /// Also create a symlink at PATH to the slave device (replaced if it exists, removed on
-    /// a clean exit), so that a host can reconnect to one path after the rig restarts.
+    /// Also create a symlink at PATH to the slave device (removed on a clean exit), so that
+    /// a host can reconnect to one path after the rig restarts. Only a rig's earlier link
+    /// (a symlink into /dev/pts/) is replaced; any other file at PATH is refused.
     #[arg(long, value_name = "PATH")]
     link: Option<PathBuf>,
     /// The highest sample rate the board sustains (Hz, 1..=1000): a Configure asking more
@@ -346,21 +347,35 @@ enum Port {
     Can(socketcan::CanSocket),
 }
 
-/// Creates `link` -> `target`, replacing a file or symlink already there.
+/// Creates `link` -> `target`. Only a link a rig made (a symlink into `/dev/pts/`, e.g.
+/// left by a rig that was killed) is replaced, in one rename; a regular file, a folder or
+/// any other symlink there is refused, so `--link` never loses what it did not make.
 fn make_link(link: &Path, target: &Path) -> Result<()> {
-    match std::fs::symlink_metadata(link) {
-        Ok(m) if m.is_dir() => {
+    if let Ok(m) = std::fs::symlink_metadata(link) {
+        let ours = m.file_type().is_symlink()
+            && std::fs::read_link(link).is_ok_and(|t| t.starts_with("/dev/pts/"));
+        if !ours {
             return Err(bad_input(format!(
-                "--link {} is a directory",
+                "--link {} already exists and is not a rig's pty link; remove it or choose another path",
                 link.display()
             )));
         }
-        Ok(_) => std::fs::remove_file(link)
-            .with_context(|| format!("cannot replace {}", link.display()))?,
-        Err(_) => {}
     }
-    std::os::unix::fs::symlink(target, link)
-        .with_context(|| format!("cannot create the symlink {}", link.display()))
+    let name = link
+        .file_name()
+        .ok_or_else(|| bad_input(format!("--link {}: names no file", link.display())))?;
+    let tmp = link.with_file_name(format!(
+        ".{}.{}.link-tmp",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    let _ = std::fs::remove_file(&tmp);
+    std::os::unix::fs::symlink(target, &tmp)
+        .with_context(|| format!("cannot create the symlink {}", link.display()))?;
+    std::fs::rename(&tmp, link).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        anyhow::anyhow!("cannot create the symlink {}: {e}", link.display())
+    })
 }
 
 /// Removes `link` if it still points to `target` (another rig may have taken it over).

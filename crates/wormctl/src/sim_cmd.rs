@@ -1,6 +1,7 @@
 //! `wormctl sim ...`: simulated runs of the whole worm.
 
 use crate::error::bad_input;
+use crate::output::{AtomicOutput, MAX_TEXT_INPUT_BYTES, check_outputs, read_input};
 use crate::plot::{Figure, Panel, Series, categorical_color, ensure_font, render_png};
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
@@ -79,12 +80,10 @@ pub(crate) fn load_scenario_file(path: Option<&Path>) -> Result<Scenario> {
     let Some(path) = path else {
         return Ok(Scenario::paper_worm());
     };
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| bad_input(format!("cannot read config {}: {e}", path.display())))?;
+    let text = read_input(path, MAX_TEXT_INPUT_BYTES, "config")?;
     let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
     load_scenario(&text, &|p| {
-        std::fs::read_to_string(dir.join(p))
-            .map_err(|e| format!("cannot read {}: {e}", dir.join(p).display()))
+        read_input(&dir.join(p), MAX_TEXT_INPUT_BYTES, "").map_err(|e| e.to_string())
     })
     .map_err(|e| bad_input(format!("{}: {e}", path.display())))
 }
@@ -176,6 +175,17 @@ fn scenario(a: &TubeRunArgs) -> Result<Scenario> {
 }
 
 fn tube_run(a: TubeRunArgs) -> Result<()> {
+    let outputs: Vec<(&str, &Path)> = [
+        ("--json", &a.json),
+        ("--plot", &a.plot),
+        ("--csv", &a.csv),
+        ("--mcap", &a.mcap),
+    ]
+    .into_iter()
+    .filter_map(|(f, p)| p.as_deref().map(|p| (f, p)))
+    .collect();
+    let inputs: Vec<&Path> = a.config.as_deref().into_iter().collect();
+    check_outputs(&outputs, &inputs)?;
     let sc = scenario(&a)?;
     if a.plot.is_some() {
         ensure_font()?;
@@ -281,10 +291,7 @@ fn tube_run(a: TubeRunArgs) -> Result<()> {
     if let Some(p) = &a.json {
         let r = serde_json::to_string_pretty(&report)
             .context("serialising the report")
-            .and_then(|text| {
-                std::fs::write(p, text + "\n")
-                    .with_context(|| format!("cannot write {}", p.display()))
-            });
+            .and_then(|text| AtomicOutput::write_all_and_commit(p, (text + "\n").as_bytes()));
         done(p, r)?;
     }
     if let Some(p) = &a.mcap {
@@ -323,9 +330,7 @@ fn tube_run(a: TubeRunArgs) -> Result<()> {
 /// JSON text at the end. Stamps are simulated time since the start.
 fn write_mcap(out: &Outcome, sc: &Scenario, report: &serde_json::Value, path: &Path) -> Result<()> {
     use softworm_record::{WormFrame, WormRecorder, secs_to_nanos};
-    let file = std::io::BufWriter::new(
-        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?,
-    );
+    let file = AtomicOutput::create(path)?;
     let names: Vec<&str> = sc.segments.iter().map(|s| s.name.as_str()).collect();
     let meta = [
         ("source".to_string(), "wormctl sim tube-run".to_string()),
@@ -348,16 +353,13 @@ fn write_mcap(out: &Outcome, sc: &Scenario, report: &serde_json::Value, path: &P
             tip_contact: Some(row.tip_contact),
         })?;
     }
-    rec.finish(&report.to_string())?
-        .flush()
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
+    rec.finish(&report.to_string())
+        .with_context(|| format!("cannot write {}", path.display()))?
+        .commit()
 }
 
 fn write_trace_csv(out: &Outcome, path: &Path) -> Result<()> {
-    let mut w = std::io::BufWriter::new(
-        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?,
-    );
+    let mut w = AtomicOutput::create(path)?;
     writeln!(
         w,
         "time_s,rear_mm,tip_mm,cavity1_kpa,cavity2_kpa,cavity3_kpa,cavity4_kpa,measured1_kpa,measured2_kpa,measured3_kpa,measured4_kpa,commanded1_kpa,commanded2_kpa,commanded3_kpa,commanded4_kpa,stage,tip_contact,stage_name"
@@ -389,7 +391,7 @@ fn write_trace_csv(out: &Outcome, path: &Path) -> Result<()> {
         )?;
     }
     w.flush()?;
-    Ok(())
+    w.commit()
 }
 
 fn plot(out: &Outcome, sc: &Scenario, path: &Path) -> Result<()> {

@@ -6,6 +6,9 @@
 
 use super::{create_output, fixed};
 use crate::error::bad_input;
+use crate::output::{
+    AtomicOutput, MAX_SAMPLES_BYTES, MAX_TEXT_INPUT_BYTES, check_outputs, read_input,
+};
 use crate::plot::{self, Figure, Panel, Series};
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
@@ -80,10 +83,25 @@ impl Stats {
 
 /// Runs the comparison.
 pub fn run(a: CompareArgs) -> Result<()> {
+    let actuator_path = a.rig_data.join("actuator.toml");
+    let samples_path = a.rig_data.join("samples.csv");
+    let outputs: Vec<(&str, &std::path::Path)> =
+        [("--csv", &a.csv), ("--plot", &a.plot), ("--json", &a.json)]
+            .into_iter()
+            .filter_map(|(f, p)| p.as_deref().map(|p| (f, p)))
+            .collect();
+    check_outputs(&outputs, &[&actuator_path, &samples_path])?;
     let read = |name: &str| {
         let p = a.rig_data.join(name);
-        std::fs::read_to_string(&p)
-            .map_err(|e| bad_input(format!("cannot read {}: {e}", p.display())))
+        read_input(
+            &p,
+            if name == "samples.csv" {
+                MAX_SAMPLES_BYTES
+            } else {
+                MAX_TEXT_INPUT_BYTES
+            },
+            "",
+        )
     };
     let data = parse_rig_data(&read("actuator.toml")?, &read("samples.csv")?)
         .map_err(|e| bad_input(format!("{}: {e}", a.rig_data.display())))?;
@@ -103,15 +121,20 @@ pub fn run(a: CompareArgs) -> Result<()> {
         PressureSource::Measured => s.pressure_pa.unwrap_or(s.pressure_cmd_pa),
         PressureSource::Commanded => s.pressure_cmd_pa,
     };
-    // The model is for inflation: a slightly negative reading (sensor noise at rest) is 0.
-    let pressures: Vec<f64> = data
-        .samples
+    // The measured pressures as measured: what goes into the CSV and plot.
+    let pressures: Vec<f64> = data.samples.iter().map(pressure_of).collect();
+    // The model is for inflation: a slightly negative reading (sensor noise at rest) is
+    // solved at 0, but counted and reported; a gauge reading below vacuum no sensor can
+    // give, so it is counted separately (the value itself is kept in every output).
+    let below_zero = pressures.iter().filter(|p| **p < 0.0).count();
+    let below_vacuum = pressures
         .iter()
-        .map(|s| pressure_of(s).max(0.0))
-        .collect();
+        .filter(|p| **p < -softworm_formats::limits::ATMOSPHERE_PA)
+        .count();
+    let solve_pressures: Vec<f64> = pressures.iter().map(|p| p.max(0.0)).collect();
     let mut order: Vec<usize> = (0..pressures.len()).collect();
-    order.sort_by(|&i, &j| pressures[i].total_cmp(&pressures[j]));
-    let sorted: Vec<f64> = order.iter().map(|&i| pressures[i]).collect();
+    order.sort_by(|&i, &j| solve_pressures[i].total_cmp(&solve_pressures[j]));
+    let sorted: Vec<f64> = order.iter().map(|&i| solve_pressures[i]).collect();
     let solved = actuator.sweep(&sorted);
     let mut results: Vec<Option<Result<Response, SolveError>>> = vec![None; pressures.len()];
     for (k, &i) in order.iter().enumerate() {
@@ -172,6 +195,27 @@ pub fn run(a: CompareArgs) -> Result<()> {
             show((st.n > 0).then_some(st.max_abs))
         )?;
     }
+    if below_zero > 0 {
+        writeln!(
+            out,
+            "{below_zero} samples with a pressure below 0 kPa gauge (solved at 0; kept as measured in the outputs)"
+        )?;
+    }
+    if below_vacuum > 0 {
+        eprintln!(
+            "warning: {below_vacuum} samples read below vacuum (< -{} kPa gauge), which no pressure sensor can measure: check the sensor and its offset",
+            softworm_formats::limits::ATMOSPHERE_PA / 1e3
+        );
+    }
+    if stats
+        .iter()
+        .any(|s| s.rms().is_some_and(|v| !v.is_finite()))
+    {
+        return Err(bad_input(format!(
+            "{}: the residuals are not finite (a measured value too large to square); nothing written",
+            samples_path.display()
+        )));
+    }
     if no_equilibrium > 0 {
         writeln!(
             out,
@@ -202,6 +246,7 @@ pub fn run(a: CompareArgs) -> Result<()> {
             w.flush()
         })()
         .with_context(|| format!("cannot write {}", path.display()))?;
+        w.commit()?;
         writeln!(out, "wrote {}", path.display())?;
     }
     if let Some(path) = &a.json {
@@ -221,9 +266,13 @@ pub fn run(a: CompareArgs) -> Result<()> {
             "bias": per(&|s| s.bias()),
             "max_abs": per(&|s| (s.n > 0).then_some(s.max_abs)),
             "samples_without_equilibrium": no_equilibrium,
+            "samples_below_zero_gauge": below_zero,
+            "samples_below_vacuum": below_vacuum,
         });
-        std::fs::write(path, serde_json::to_string_pretty(&v)? + "\n")
-            .with_context(|| format!("cannot write {}", path.display()))?;
+        AtomicOutput::write_all_and_commit(
+            path,
+            (serde_json::to_string_pretty(&v)? + "\n").as_bytes(),
+        )?;
         writeln!(out, "wrote {}", path.display())?;
     }
     if let Some(path) = &a.plot {

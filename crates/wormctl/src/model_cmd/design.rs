@@ -1,7 +1,8 @@
 //! `wormctl model design`: search fiber angles for a wanted motion at one pressure.
 
 use super::{create_output, fixed, load_actuator, parse_positive_kpa};
-use crate::error::bad_input;
+use crate::error::{bad_input, no_result, short_num};
+use crate::output::check_outputs;
 use anyhow::Result;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -35,7 +36,8 @@ pub struct DesignArgs {
     /// e.g. `radial-change<=0.02` for |b/B - 1| < 2 %.
     #[arg(long = "bound")]
     bounds: Vec<String>,
-    /// Angle grid spacing (degrees).
+    /// Angle grid spacing (degrees). The grid may hold at most 200,000 designs: two
+    /// families need a step of at least 0.29 deg, one family 0.0009 deg.
     #[arg(long, default_value_t = 1.0)]
     step_deg: f64,
     /// How many designs to print.
@@ -197,11 +199,15 @@ pub fn run(a: DesignArgs) -> Result<()> {
     if !(a.step_deg.is_finite() && a.step_deg > 0.0 && a.step_deg <= 90.0) {
         return Err(bad_input(format!(
             "--step-deg must be in (0, 90], got {}",
-            a.step_deg
+            short_num(a.step_deg)
         )));
     }
     if a.top == 0 || a.top > 10_000 {
         return Err(bad_input("--top must be between 1 and 10000"));
+    }
+    if let Some(csv) = &a.csv {
+        let inputs: Vec<&std::path::Path> = a.actuator.as_deref().into_iter().collect();
+        check_outputs(&[("--csv", csv)], &inputs)?;
     }
     let bounds = a
         .bounds
@@ -213,6 +219,17 @@ pub fn run(a: DesignArgs) -> Result<()> {
         None => ActuatorParams::with_kevlar(Geometry::paper_characterisation(), &[0.0]),
     };
     let mut csv = a.csv.as_deref().map(create_output).transpose()?;
+    // Counted before the grid is built: a tiny step must not allocate first.
+    if let Some(n) = softworm_model::design::candidate_count(a.families, a.step_deg)
+        && n > softworm_model::design::MAX_DESIGN_CANDIDATES
+    {
+        return Err(bad_input(format!(
+            "--step-deg {}: {} designs is more than the limit of {}; two families need a step of at least 0.29 deg, one family 0.0009 deg",
+            short_num(a.step_deg),
+            short_num(n as f64),
+            softworm_model::design::MAX_DESIGN_CANDIDATES
+        )));
+    }
     let query = DesignQuery {
         template,
         families: a.families,
@@ -250,8 +267,17 @@ pub fn run(a: DesignArgs) -> Result<()> {
         report.unstable
     )?;
     if report.best.is_empty() {
-        writeln!(out, "no design meets the bounds")?;
-        return Ok(());
+        // Nothing to write: an existing CSV stays as it was (the staged one is dropped).
+        return Err(no_result(format!(
+            "no design meets the bounds ({} evaluated, {} without a stable equilibrium){}",
+            report.evaluated,
+            report.unstable,
+            if a.csv.is_some() {
+                "; no CSV written"
+            } else {
+                ""
+            }
+        )));
     }
     writeln!(
         out,
@@ -277,7 +303,7 @@ pub fn run(a: DesignArgs) -> Result<()> {
             fixed(r.outer_diameter_m * 1e3, 3)
         )?;
     }
-    if let (Some(w), Some(path)) = (csv.as_mut(), a.csv.as_ref()) {
+    if let (Some(mut w), Some(path)) = (csv.take(), a.csv.as_ref()) {
         writeln!(
             w,
             "rank,angle1_deg,angle2_deg,pressure_kpa,axial_stretch,radial_stretch,twist_rad_per_m,outer_diameter_mm"
@@ -299,6 +325,7 @@ pub fn run(a: DesignArgs) -> Result<()> {
             )?;
         }
         w.flush()?;
+        w.commit()?;
         writeln!(out, "wrote {}", path.display())?;
     }
     Ok(())

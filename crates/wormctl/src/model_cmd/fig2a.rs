@@ -1,6 +1,7 @@
 //! `wormctl model fig2a`: the paper's Fig. 2a, single-family actuators at 0 to 90 degrees.
 
 use super::{create_output, fixed, pressure_ramp_pa};
+use crate::output::check_outputs;
 use crate::plot::{self, Figure, Panel, Series};
 use anyhow::{Context, Result};
 use clap::Args;
@@ -43,6 +44,7 @@ pub fn run(args: Fig2aArgs) -> Result<()> {
         .with_context(|| format!("cannot create folder {}", args.out.display()))?;
     let csv_path = args.out.join("fig2a.csv");
     let png_path = args.out.join("fig2a.png");
+    check_outputs(&[("fig2a.csv", &csv_path), ("fig2a.png", &png_path)], &[])?;
     let csv_out = create_output(&csv_path)?;
     let pressures_pa = pressure_ramp_pa(MAX_PRESSURE_PA, STEPS);
 
@@ -78,10 +80,12 @@ pub fn run(args: Fig2aArgs) -> Result<()> {
         csv.write_sweep(&pressures_pa, &c.results, &[c.alpha_deg])
             .with_context(|| format!("cannot write {}", csv_path.display()))?;
     }
-    csv.into_inner()
+    let csv_out = csv
+        .into_inner()
         .with_context(|| format!("cannot write {}", csv_path.display()))?;
 
     plot::render_png(&figure(&curves), &png_path)?;
+    csv_out.commit()?;
 
     print_summary(&curves).context("cannot write to stdout")?;
     let mut out = std::io::stdout().lock();

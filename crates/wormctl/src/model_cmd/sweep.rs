@@ -4,6 +4,7 @@ use super::{
     create_output, fixed, load_actuator, parse_positive_kpa, parse_steps, pressure_ramp_pa,
 };
 use crate::error::bad_input;
+use crate::output::check_outputs;
 use crate::plot::{self, Figure, Panel, Series};
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -40,6 +41,15 @@ pub struct SweepArgs {
 
 /// Runs the sweep.
 pub fn run(args: SweepArgs) -> Result<()> {
+    let outputs: Vec<(&str, &std::path::Path)> = [
+        ("--csv", &args.csv),
+        ("--profile", &args.profile),
+        ("--plot", &args.plot),
+    ]
+    .into_iter()
+    .filter_map(|(f, p)| p.as_deref().map(|p| (f, p)))
+    .collect();
+    check_outputs(&outputs, &[&args.actuator])?;
     let actuator_file = load_actuator(&args.actuator)?;
     if args.plot.is_some() {
         // Before any work, so a missing font does not leave a CSV without its plot.
@@ -103,7 +113,8 @@ pub fn run(args: SweepArgs) -> Result<()> {
         csv.write_sweep(&pressures_pa, &results, &[onset_kpa])
             .with_context(|| format!("cannot write {}", path.display()))?;
         csv.into_inner()
-            .with_context(|| format!("cannot write {}", path.display()))?;
+            .with_context(|| format!("cannot write {}", path.display()))?
+            .commit()?;
         writeln!(std::io::stdout(), "wrote {}", path.display())?;
     }
     if let (Some(path), Some(mut out)) = (&args.profile, profile_out) {
@@ -128,6 +139,7 @@ pub fn run(args: SweepArgs) -> Result<()> {
             out.flush()
         };
         write(&mut out).with_context(|| format!("cannot write {}", path.display()))?;
+        out.commit()?;
         writeln!(std::io::stdout(), "wrote {}", path.display())?;
     }
     if let Some(path) = &args.plot {

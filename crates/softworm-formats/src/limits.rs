@@ -1,0 +1,62 @@
+//! Size limits on what crosses the boundary, shared by every shell (`wormctl`, `wormd`).
+//!
+//! A file read is capped before it is parsed, so `--actuator /dev/zero` or a runaway log
+//! is refused with the limit instead of reading until memory runs out; a rig-data file is
+//! capped in rows, so what a comparison holds in memory is bounded. The reader here works
+//! on any [`std::io::Read`]; opening files stays with the caller.
+
+use std::io::Read;
+
+/// Largest configuration or actuator file read (bytes): 1 MiB, far above any real one.
+pub const MAX_TEXT_INPUT_BYTES: u64 = 1 << 20;
+/// Largest `samples.csv` read (bytes): 64 MiB.
+pub const MAX_SAMPLES_BYTES: u64 = 64 << 20;
+/// Most samples in one `samples.csv`: 500,000 rows (a rig at 100 Hz for about 80 minutes).
+pub const MAX_RIG_SAMPLES: usize = 500_000;
+/// Standard atmosphere (Pa): a gauge pressure below `-ATMOSPHERE_PA` is below vacuum,
+/// which no pressure sensor can report.
+pub const ATMOSPHERE_PA: f64 = 101_325.0;
+
+/// An input larger than its cap, or unreadable.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    /// Over the cap.
+    #[error("is larger than the limit of {limit} bytes ({} MiB); is it the right file?", limit / (1 << 20))]
+    TooLarge {
+        /// The cap (bytes).
+        limit: u64,
+    },
+    /// Not UTF-8 text.
+    #[error("is not UTF-8 text (a binary file?)")]
+    NotText,
+    /// An I/O error while reading.
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// Reads all of `r` as UTF-8 text, refusing more than `limit` bytes (reading stops at
+/// `limit + 1`, so an endless source ends too).
+pub fn read_text_capped(r: impl Read, limit: u64) -> Result<String, ReadError> {
+    let mut bytes = Vec::new();
+    r.take(limit.saturating_add(1)).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > limit {
+        return Err(ReadError::TooLarge { limit });
+    }
+    String::from_utf8(bytes).map_err(|_| ReadError::NotText)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn endless_input_stops_at_the_cap() {
+        let e = read_text_capped(std::io::repeat(0), 1000).unwrap_err();
+        assert!(matches!(e, ReadError::TooLarge { limit: 1000 }), "{e}");
+        assert_eq!(read_text_capped(&b"abc"[..], 3).unwrap(), "abc");
+        assert!(matches!(
+            read_text_capped(&[0xff_u8, 0xfe][..], 10),
+            Err(ReadError::NotText)
+        ));
+    }
+}
