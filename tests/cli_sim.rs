@@ -242,7 +242,10 @@ fn an_unwritable_output_is_refused_before_the_run() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("run.mcap"), "names the output: {stderr}");
-    assert!(stderr.contains("no-such-folder"), "names the folder: {stderr}");
+    assert!(
+        stderr.contains("no-such-folder"),
+        "names the folder: {stderr}"
+    );
     assert!(!j.exists() && !csv.exists(), "nothing written");
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0, "no temp");
 }

@@ -17,6 +17,36 @@ pub const MAX_RIG_SAMPLES: usize = 500_000;
 /// which no pressure sensor can report.
 pub const ATMOSPHERE_PA: f64 = 101_325.0;
 
+/// A number for a message: rounded to 4 decimals in the everyday range, 4 significant
+/// digits in exponent form outside it (`1e308` is `1.000e308`, not 309 digits).
+pub fn short_num(x: f64) -> String {
+    if x == 0.0 || !x.is_finite() || (1e-3..1e6).contains(&x.abs()) {
+        let s = format!("{x:.4}");
+        let s = if s.contains('.') {
+            s.trim_end_matches('0').trim_end_matches('.').to_owned()
+        } else {
+            s
+        };
+        if s == "-0" { "0".to_owned() } else { s }
+    } else {
+        format!("{x:.3e}")
+    }
+}
+
+/// A name from a file made safe to print: control characters (terminal escape codes,
+/// line breaks) become `?`, and it is cut to 64 characters.
+pub fn printable(name: &str) -> String {
+    let mut s: String = name
+        .chars()
+        .take(64)
+        .map(|c| if c.is_control() { '?' } else { c })
+        .collect();
+    if name.chars().count() > 64 {
+        s.push_str("...");
+    }
+    s
+}
+
 /// An input larger than its cap, or unreadable.
 #[derive(Debug, thiserror::Error)]
 pub enum ReadError {
@@ -48,6 +78,18 @@ pub fn read_text_capped(r: impl Read, limit: u64) -> Result<String, ReadError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn numbers_and_names_for_messages() {
+        assert_eq!(short_num(1e308), "1.000e308");
+        assert_eq!(short_num(1e-300), "1.000e-300");
+        assert_eq!(short_num(2.5), "2.5");
+        assert_eq!(short_num(0.0025), "0.0025");
+        assert_eq!(short_num(-3.0), "-3");
+        assert_eq!(short_num(f64::NAN), "NaN");
+        assert_eq!(printable("a\u{1b}[31mb\n"), "a?[31mb?");
+        assert_eq!(printable(&"x".repeat(70)), format!("{}...", "x".repeat(64)));
+    }
 
     #[test]
     fn endless_input_stops_at_the_cap() {

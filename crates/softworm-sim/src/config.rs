@@ -9,6 +9,7 @@
 use crate::scenario::Scenario;
 use serde::Deserialize;
 use softworm_control::Role;
+use softworm_formats::limits::{printable, short_num};
 use softworm_plant::{DM3_PER_S_BAR, FaultKind, FaultSpec, ValveConfig};
 
 /// A `worm.toml` the loader cannot use; the message names the field.
@@ -186,12 +187,36 @@ pub fn segment_index(sc: &Scenario, key: &str) -> Option<usize> {
     })
 }
 
+/// Most control steps one run may take (`sim.max_time_s` x `control.rate_hz`): 20 million,
+/// 22 times the default run's 900 s at 1 kHz. Work is sized by these numbers, so it is
+/// checked before the run.
+pub const MAX_CONTROL_STEPS: f64 = 2e7;
+/// Most trace rows one run may keep in memory (`sim.max_time_s` x `sim.trace_rate_hz`).
+pub const MAX_TRACE_ROWS: f64 = 1e6;
+/// Highest sensor sample rate (Hz) a config may ask for.
+pub const MAX_SENSOR_RATE_HZ: f64 = 10e3;
+/// Highest supply or segment pressure (kPa) a config may ask for: 10 bar, far above what
+/// an elastomer actuator survives; above it the pneumatics are not a soft robot's.
+pub const MAX_PRESSURE_KPA: f64 = 1000.0;
+
 /// Builds a scenario from `worm.toml` text. `read(path)` returns the text of a file the
 /// config refers to (actuator descriptions), relative paths resolved by the caller.
+/// Warnings about the actuator files (unknown keys) are dropped; shells should use
+/// [`load_scenario_with_warnings`] and print them.
 pub fn load_scenario(
     text: &str,
     read: &dyn Fn(&str) -> Result<String, String>,
 ) -> Result<Scenario, ConfigError> {
+    load_scenario_with_warnings(text, read).map(|(sc, _)| sc)
+}
+
+/// [`load_scenario`], also returning the warnings of the actuator files it read (e.g. a
+/// typo'd key, ignored), each naming the segment and file, for the shell to print.
+pub fn load_scenario_with_warnings(
+    text: &str,
+    read: &dyn Fn(&str) -> Result<String, String>,
+) -> Result<(Scenario, Vec<String>), ConfigError> {
+    let mut warnings = Vec::new();
     let de = toml::Deserializer::parse(text).map_err(|e| ConfigError(one_line_toml(text, &e)))?;
     let f: WormFile = serde_path_to_error::deserialize(de).map_err(|e| {
         let path = e.path().to_string();
@@ -208,22 +233,40 @@ pub fn load_scenario(
             match v {
                 None => Ok(None),
                 Some(x) if x.is_finite() && x >= min && x <= max => Ok(Some(x)),
-                // Open-ended bounds read as words, not as 300-digit numbers.
+                // Open-ended bounds read as words, and numbers rounded, not 300 digits.
                 Some(x) => Err(bad(
                     field,
                     if min == f64::MIN_POSITIVE && max == f64::MAX {
-                        format!("must be a number > 0, got {x}")
+                        format!("must be a number > 0, got {}", short_num(x))
                     } else if max == f64::MAX {
-                        format!("must be a number >= {min}, got {x}")
+                        format!(
+                            "must be a number >= {}, got {}",
+                            short_num(min),
+                            short_num(x)
+                        )
+                    } else if min == f64::MIN_POSITIVE {
+                        format!(
+                            "must be a number in (0, {}], got {}",
+                            short_num(max),
+                            short_num(x)
+                        )
                     } else {
-                        format!("must be a number in [{min}, {max}], got {x}")
+                        format!(
+                            "must be a number in [{}, {}], got {}",
+                            short_num(min),
+                            short_num(max),
+                            short_num(x)
+                        )
                     },
                 )),
             }
         };
-    let pos = |field: &str, v: Option<f64>| num(field, v, f64::MIN_POSITIVE, f64::MAX);
+    // Positive and at most a million in the file's unit (1 km, 1 GPa, 11 days): nothing
+    // in a worm is larger, and the bound keeps every product finite.
+    let pos = |field: &str, v: Option<f64>| num(field, v, f64::MIN_POSITIVE, 1e6);
+    let upto = |field: &str, v: Option<f64>, max: f64| num(field, v, f64::MIN_POSITIVE, max);
 
-    if let Some(r) = pos("control.rate_hz", f.control.rate_hz)? {
+    if let Some(r) = num("control.rate_hz", f.control.rate_hz, 10.0, 100e3)? {
         sc.control_rate_hz = r;
     }
     if let Some(segs) = &f.segments {
@@ -260,13 +303,40 @@ pub fn load_scenario(
                     ),
                 ));
             }
+            check_name(&field("name"), &s.name)?;
+            if let Some(j) = segs[..i].iter().position(|o| o.name == s.name) {
+                return Err(bad(
+                    &field("name"),
+                    format!(
+                        "{:?} is also segments[{j}]'s name; every segment needs its own",
+                        s.name
+                    ),
+                ));
+            }
             let text = read(&s.actuator).map_err(|e| bad(&field("actuator"), e))?;
             let parsed = softworm_formats::parse_actuator(&text)
                 .map_err(|e| bad(&field("actuator"), format!("{}: {e}", s.actuator)))?;
-            let max =
-                pos(&field("max_pressure_kpa"), Some(s.max_pressure_kpa))?.unwrap_or(0.0) * 1e3;
-            let rate =
-                pos(&field("max_rate_kpa_per_s"), Some(s.max_rate_kpa_per_s))?.unwrap_or(0.0) * 1e3;
+            for w in &parsed.warnings {
+                warnings.push(format!(
+                    "{} ({}): {w}",
+                    field("actuator"),
+                    printable(&s.actuator)
+                ));
+            }
+            let max = upto(
+                &field("max_pressure_kpa"),
+                Some(s.max_pressure_kpa),
+                MAX_PRESSURE_KPA,
+            )?
+            .unwrap_or(0.0)
+                * 1e3;
+            let rate = upto(
+                &field("max_rate_kpa_per_s"),
+                Some(s.max_rate_kpa_per_s),
+                1e5,
+            )?
+            .unwrap_or(0.0)
+                * 1e3;
             if s.channel >= 4 {
                 return Err(bad(
                     &field("channel"),
@@ -402,7 +472,7 @@ pub fn load_scenario(
 
     let t = &f.tube;
     let r = &mut sc.plant.route;
-    if let Some(d) = pos("tube.inner_diameter_mm", t.inner_diameter_mm)? {
+    if let Some(d) = upto("tube.inner_diameter_mm", t.inner_diameter_mm, 1e3)? {
         r.inner_radius_m = d / 2e3;
     }
     set(
@@ -444,7 +514,7 @@ pub fn load_scenario(
     let p = &f.pneumatics;
     set(
         &mut sc.plant.supply_pa,
-        pos("pneumatics.supply_kpa", p.supply_kpa)?,
+        upto("pneumatics.supply_kpa", p.supply_kpa, MAX_PRESSURE_KPA)?,
         Unit::Kilo,
     );
     let cr = num("pneumatics.critical_ratio", p.critical_ratio, 0.0, 0.99)?;
@@ -537,7 +607,7 @@ pub fn load_scenario(
     );
     set(
         &mut sc.plant.sensor.rate_hz,
-        pos("sensor.rate_hz", s.rate_hz)?,
+        upto("sensor.rate_hz", s.rate_hz, MAX_SENSOR_RATE_HZ)?,
         Unit::One,
     );
     if let Some(b) = s.supply_sensor {
@@ -640,20 +710,147 @@ pub fn load_scenario(
     }
     set(
         &mut sc.max_sim_time_s,
-        pos("sim.max_time_s", f.sim.max_time_s)?,
+        upto("sim.max_time_s", f.sim.max_time_s, 86_400.0)?,
         Unit::One,
     );
     set(
         &mut sc.trace_rate_hz,
-        pos("sim.trace_rate_hz", f.sim.trace_rate_hz)?,
+        upto("sim.trace_rate_hz", f.sim.trace_rate_hz, 10e3)?,
         Unit::One,
     );
     sc.sync_gait_with_route();
+    check_physical(&sc)?;
+    // Possible but likely a mistake: the gait's pressure can then not be reached.
+    for (i, seg) in sc.segments.iter().enumerate() {
+        if seg.max_pressure_pa > sc.plant.supply_pa {
+            warnings.push(format!(
+                "segments[{i}].max_pressure_kpa {} kPa is above the supply (pneumatics.supply_kpa = {} kPa), which cannot reach it",
+                short_num(seg.max_pressure_pa / 1e3),
+                short_num(sc.plant.supply_pa / 1e3)
+            ));
+        }
+    }
     sc.plant
         .validate()
         .map_err(|e| ConfigError(e.to_string()))?;
     sc.gait.validate().map_err(|e| ConfigError(e.to_string()))?;
-    Ok(sc)
+    Ok((sc, warnings))
+}
+
+/// A segment name: printed in reports and terminals and used as a topic name, so no
+/// control characters (escape codes) and not empty.
+fn check_name(field: &str, name: &str) -> Result<(), ConfigError> {
+    if name.trim().is_empty() {
+        return Err(bad(field, "must not be empty"));
+    }
+    if name.chars().any(char::is_control) || name.chars().count() > 64 {
+        return Err(bad(
+            field,
+            format!(
+                "{:?} has control characters or is over 64 characters; use letters, digits, - and _",
+                printable(name)
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The checks that need several keys at once, in the file's keys and units, before the
+/// plant's own checks (which speak SI field names) or the run see the scenario: what
+/// cannot exist is refused, and work sized by the numbers is bounded.
+pub fn check_physical(sc: &Scenario) -> Result<(), ConfigError> {
+    let mm = |m: f64| short_num(m * 1e3);
+    let r = &sc.plant.route;
+    let (widest_m, widest) = sc
+        .segments
+        .iter()
+        .map(|s| {
+            (
+                s.actuator.geometry.inner_radius_m + s.actuator.geometry.wall_m,
+                &s.name,
+            )
+        })
+        .fold(
+            (0.0, None),
+            |(w, n), (x, name)| {
+                if x > w { (x, Some(name)) } else { (w, n) }
+            },
+        );
+    if r.inner_radius_m < widest_m {
+        return Err(bad(
+            "tube.inner_diameter_mm",
+            format!(
+                "{} mm is narrower than the worm ({} mm outer diameter of segment {:?}), which could not enter it",
+                mm(2.0 * r.inner_radius_m),
+                mm(2.0 * widest_m),
+                printable(widest.map_or("", |s| s.as_str()))
+            ),
+        ));
+    }
+    if r.bend_angle_rad > 0.0 && r.bend_radius_m < r.inner_radius_m {
+        return Err(bad(
+            "tube.bend_radius_mm",
+            format!(
+                "{} mm (of the centre line) is smaller than the tube's radius ({} mm): the inside of the bend would fold over itself",
+                mm(r.bend_radius_m),
+                mm(r.inner_radius_m)
+            ),
+        ));
+    }
+    let body_m = sc.plant.rest_body_length_m();
+    let tip0 = sc.plant.mechanics.start_rear_m + body_m;
+    if !(tip0.is_finite() && tip0 <= r.end_m()) {
+        return Err(bad(
+            "tube",
+            format!(
+                "the route is {} mm long (straight_in_mm + the bend + straight_out_mm), but the worm ({} mm, starting at mechanics.start_rear_mm = {}) needs {} mm: lengthen the tube sections or shorten the worm",
+                mm(r.end_m()),
+                mm(body_m),
+                mm(sc.plant.mechanics.start_rear_m),
+                mm(tip0)
+            ),
+        ));
+    }
+    let steps = sc.max_sim_time_s * sc.control_rate_hz;
+    if steps > MAX_CONTROL_STEPS {
+        return Err(bad(
+            "sim.max_time_s",
+            format!(
+                "{} s at control.rate_hz {} is {} control steps, more than the limit of {}: shorten the run or lower the rate",
+                short_num(sc.max_sim_time_s),
+                short_num(sc.control_rate_hz),
+                short_num(steps),
+                short_num(MAX_CONTROL_STEPS)
+            ),
+        ));
+    }
+    let sensor = sc.max_sim_time_s * sc.plant.sensor.rate_hz;
+    if sensor > MAX_CONTROL_STEPS {
+        return Err(bad(
+            "sensor.rate_hz",
+            format!(
+                "{} Hz for sim.max_time_s {} s is {} samples, more than the limit of {}",
+                short_num(sc.plant.sensor.rate_hz),
+                short_num(sc.max_sim_time_s),
+                short_num(sensor),
+                short_num(MAX_CONTROL_STEPS)
+            ),
+        ));
+    }
+    let rows = sc.max_sim_time_s * sc.trace_rate_hz.min(sc.control_rate_hz);
+    if rows > MAX_TRACE_ROWS {
+        return Err(bad(
+            "sim.trace_rate_hz",
+            format!(
+                "{} Hz for sim.max_time_s {} s is {} trace rows, more than the limit of {}",
+                short_num(sc.trace_rate_hz),
+                short_num(sc.max_sim_time_s),
+                short_num(rows),
+                short_num(MAX_TRACE_ROWS)
+            ),
+        ));
+    }
+    Ok(())
 }
 
 #[derive(Clone, Copy)]

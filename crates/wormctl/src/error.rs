@@ -86,20 +86,7 @@ pub fn exit_code(error: &anyhow::Error) -> u8 {
     }
 }
 
-/// A number from the user, rounded for a message: `1e308` as `1.000e308`, not 309 digits.
-pub fn short_num(x: f64) -> String {
-    if x == 0.0 || !x.is_finite() || (1e-3..1e6).contains(&x.abs()) {
-        let s = format!("{x:.4}");
-        let s = if s.contains('.') {
-            s.trim_end_matches('0').trim_end_matches('.').to_owned()
-        } else {
-            s
-        };
-        if s == "-0" { "0".to_owned() } else { s }
-    } else {
-        format!("{x:.3e}")
-    }
-}
+pub use softworm_formats::limits::short_num;
 
 /// An error as one line: the context chain joined by `: `, and any line breaks a library
 /// message may contain folded in.
@@ -133,10 +120,5 @@ mod tests {
     #[test]
     fn numbers_in_messages_are_short() {
         assert_eq!(short_num(1e308), "1.000e308");
-        assert_eq!(short_num(1e-300), "1.000e-300");
-        assert_eq!(short_num(2.5), "2.5");
-        assert_eq!(short_num(0.0025), "0.0025");
-        assert_eq!(short_num(-3.0), "-3");
-        assert_eq!(short_num(f64::NAN), "NaN");
     }
 }

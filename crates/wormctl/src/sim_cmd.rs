@@ -8,7 +8,7 @@ use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use softworm_plant::FaultSpec;
 use softworm_sim::config::{DEFAULT_LEAK_DM3_PER_S_BAR, FAULT_NAMES, fault_kind, segment_index};
-use softworm_sim::{Outcome, Scenario, load_scenario, run};
+use softworm_sim::{Outcome, Scenario, load_scenario_with_warnings, run};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -82,10 +82,15 @@ pub(crate) fn load_scenario_file(path: Option<&Path>) -> Result<Scenario> {
     };
     let text = read_input(path, MAX_TEXT_INPUT_BYTES, "config")?;
     let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-    load_scenario(&text, &|p| {
+    let (sc, warnings) = load_scenario_with_warnings(&text, &|p| {
         read_input(&dir.join(p), MAX_TEXT_INPUT_BYTES, "").map_err(|e| e.to_string())
     })
-    .map_err(|e| bad_input(format!("{}: {e}", path.display())))
+    .map_err(|e| bad_input(format!("{}: {e}", path.display())))?;
+    // The same warnings `model sweep` prints for an actuator file, for every segment's.
+    for w in warnings {
+        eprintln!("warning: {}: {w}", path.display());
+    }
+    Ok(sc)
 }
 
 fn scenario(a: &TubeRunArgs) -> Result<Scenario> {
@@ -170,6 +175,7 @@ fn scenario(a: &TubeRunArgs) -> Result<Scenario> {
         });
     }
     sc.sync_gait_with_route();
+    softworm_sim::config::check_physical(&sc).map_err(|e| bad_input(e.to_string()))?;
     sc.plant.validate().map_err(|e| bad_input(e.to_string()))?;
     Ok(sc)
 }

@@ -171,11 +171,10 @@ pub fn run(a: CompareArgs) -> Result<()> {
             PressureSource::Measured => "measured",
             PressureSource::Commanded => "commanded",
         },
-        data.actuator
-            .file
-            .name
-            .as_deref()
-            .unwrap_or("the declared actuator")
+        data.actuator.file.name.as_deref().map_or(
+            "the declared actuator".to_owned(),
+            softworm_formats::limits::printable
+        )
     )?;
     writeln!(out, "residual = measured - model")?;
     writeln!(

@@ -55,11 +55,10 @@ pub fn run(args: SweepArgs) -> Result<()> {
         // Before any work, so a missing font does not leave a CSV without its plot.
         plot::ensure_font()?;
     }
-    let name = actuator_file
-        .file
-        .name
-        .clone()
-        .unwrap_or_else(|| args.actuator.display().to_string());
+    let name = actuator_file.file.name.as_deref().map_or_else(
+        || args.actuator.display().to_string(),
+        softworm_formats::limits::printable,
+    );
     let fiber_count = actuator_file.params.fibers.len();
     // The file passed its own checks, but the model may still refuse it (e.g. moduli so
     // far apart that the unloaded state is not stable): that is still the file's fault.
