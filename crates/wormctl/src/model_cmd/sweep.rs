@@ -80,6 +80,27 @@ pub fn run(args: SweepArgs) -> Result<()> {
         "sweep solved"
     );
 
+    // A "stable" answer with an infinite or NaN number is no answer: refuse it before
+    // anything is written, naming the first pressure (absurd but valid-looking inputs,
+    // e.g. a kilometre-long segment, get there).
+    if let Some(r) = results.iter().filter_map(|r| r.as_ref().ok()).find(|r| {
+        ![
+            r.axial_stretch,
+            r.radial_stretch,
+            r.twist_rad_per_m,
+            r.outer_diameter_m,
+            r.cavity_volume_m3,
+        ]
+        .iter()
+        .all(|x| x.is_finite())
+    }) {
+        return Err(bad_input(format!(
+            "{}: the model's answer at {} kPa is not finite (volume {} mm^3); check the actuator's sizes and moduli",
+            args.actuator.display(),
+            fixed(r.pressure_pa / 1e3, 3),
+            crate::error::short_num(r.cavity_volume_m3 * 1e9)
+        )));
+    }
     // Where contact starts (a tabulated path to the maximum, then bisection): a column of
     // its own, since no sweep point need fall on it.
     let tube = actuator.params().tube.is_some();
