@@ -316,6 +316,7 @@ fn an_empty_search_exits_4_and_writes_nothing() {
     );
     assert_eq!(r.code, 4, "{}", r.stderr);
     assert!(r.stderr.contains("no CSV written"), "{}", r.stderr);
+    assert!(r.stdout.contains("0 meet the bounds"), "{}", r.stdout);
 }
 
 #[test]
