@@ -31,8 +31,11 @@ pub enum SimCommand {
 /// Arguments of `wormctl sim tube-run`.
 #[derive(Debug, Args)]
 pub struct TubeRunArgs {
-    /// Scenario file (`worm.toml`); default: the built-in worm and tube, which
-    /// `config/worm.toml` spells out.
+    /// Scenario file (`worm.toml`, at most 1 MiB); default: the built-in worm and tube,
+    /// which `config/worm.toml` spells out. Limits: control.rate_hz 10 to 100000,
+    /// sensor.rate_hz and sim.trace_rate_hz at most 10000, sim.max_time_s at most 86400,
+    /// 20 million control steps and 1 million trace rows per run, pressures at most
+    /// 1000 kPa.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Sensor-noise seed (overrides the config).

@@ -30,6 +30,7 @@ pub enum PressureSource {
 #[derive(Debug, Args)]
 pub struct CompareArgs {
     /// Rig-data folder: `actuator.toml` and `samples.csv` (docs/formats.md section 2).
+    /// Limits: actuator.toml 1 MiB, samples.csv 64 MiB and 500,000 rows.
     #[arg(long, value_name = "DIR")]
     rig_data: PathBuf,
     /// The pressure the model is solved at.

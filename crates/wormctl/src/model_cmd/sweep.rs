@@ -16,13 +16,14 @@ use std::path::PathBuf;
 /// Arguments of `wormctl model sweep`.
 #[derive(Debug, Args)]
 pub struct SweepArgs {
-    /// Actuator description (TOML, see docs/formats.md section 1).
+    /// Actuator description (TOML, see docs/formats.md section 1; at most 1 MiB).
     #[arg(long, value_name = "FILE.toml")]
     actuator: PathBuf,
-    /// Highest gauge pressure (kPa). The paper went to 62.05 kPa (9 psi).
+    /// Highest gauge pressure (kPa, at most 10000). The paper went to 62.05 kPa (9 psi).
     #[arg(long, value_name = "KPA", default_value = "62", value_parser = parse_positive_kpa, allow_negative_numbers = true)]
     max_kpa: f64,
-    /// Number of pressure increments: the sweep has STEPS + 1 points from 0 to the maximum.
+    /// Number of pressure increments (1 to 10000): the sweep has STEPS + 1 points from 0 to
+    /// the maximum.
     #[arg(long, value_name = "STEPS", default_value = "9", value_parser = parse_steps, allow_negative_numbers = true)]
     steps: usize,
     /// Write the sweep as CSV (docs/formats.md section 3).
