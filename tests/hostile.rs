@@ -296,6 +296,29 @@ fn endless_and_oversized_inputs_are_refused_with_the_limit() {
 }
 
 #[test]
+fn rig_data_over_the_row_limit_is_refused_with_the_limit() {
+    let d = scratch();
+    let mut text = String::from(
+        "time_s,pressure_cmd_kpa,pressure_kpa,axial_stretch,radial_stretch,twist_rad_per_m\n",
+    );
+    for i in 0..=softworm_formats::limits::MAX_RIG_SAMPLES {
+        text.push_str(&format!("{i},10,10,1,1,0\n"));
+    }
+    std::fs::write(d.path().join("rig/samples.csv"), text).unwrap();
+    let r = run_with_outputs(
+        d.path(),
+        &s(&["model", "compare", "--rig-data", "rig", "--csv", "o.csv"]),
+        &["o.csv"],
+    );
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("more than 500000 samples"),
+        "{}",
+        r.stderr
+    );
+}
+
+#[test]
 fn an_empty_search_exits_4_and_writes_nothing() {
     let d = scratch();
     let r = run_with_outputs(

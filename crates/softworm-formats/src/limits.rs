@@ -33,6 +33,30 @@ pub fn short_num(x: f64) -> String {
     }
 }
 
+/// `message` with every number of more than 16 characters (a library's rendering of
+/// `1e308` as 309 digits) rounded by [`short_num`].
+pub fn shorten_numbers(message: &str) -> String {
+    let mut out = String::with_capacity(message.len());
+    let mut run = String::new();
+    let flush = |run: &mut String, out: &mut String| {
+        match run.parse::<f64>() {
+            Ok(x) if run.len() > 16 => out.push_str(&short_num(x)),
+            _ => out.push_str(run),
+        }
+        run.clear();
+    };
+    for c in message.chars() {
+        if c.is_ascii_digit() || (c == '.' && !run.is_empty()) {
+            run.push(c);
+        } else {
+            flush(&mut run, &mut out);
+            out.push(c);
+        }
+    }
+    flush(&mut run, &mut out);
+    out
+}
+
 /// A name from a file made safe to print: control characters (terminal escape codes,
 /// line breaks) become `?`, and it is cut to 64 characters.
 pub fn printable(name: &str) -> String {
@@ -87,6 +111,12 @@ mod tests {
         assert_eq!(short_num(0.0025), "0.0025");
         assert_eq!(short_num(-3.0), "-3");
         assert_eq!(short_num(f64::NAN), "NaN");
+        let long = format!("got `1{}.0`, expected usize", "0".repeat(308));
+        assert_eq!(shorten_numbers(&long), "got `1.000e308`, expected usize");
+        assert_eq!(
+            shorten_numbers("line 3, column 12: 2.5"),
+            "line 3, column 12: 2.5"
+        );
         assert_eq!(printable("a\u{1b}[31mb\n"), "a?[31mb?");
         assert_eq!(printable(&"x".repeat(70)), format!("{}...", "x".repeat(64)));
     }

@@ -9,7 +9,7 @@
 use crate::scenario::Scenario;
 use serde::Deserialize;
 use softworm_control::Role;
-use softworm_formats::limits::{printable, short_num};
+use softworm_formats::limits::{printable, short_num, shorten_numbers};
 use softworm_plant::{DM3_PER_S_BAR, FaultKind, FaultSpec, ValveConfig};
 
 /// A `worm.toml` the loader cannot use; the message names the field.
@@ -223,7 +223,7 @@ pub fn load_scenario_with_warnings(
         let inner = e.into_inner();
         ConfigError(format!(
             "{path}: {}",
-            inner.message().lines().next().unwrap_or("invalid")
+            shorten_numbers(inner.message().lines().next().unwrap_or("invalid"))
         ))
     })?;
     let mut sc = Scenario::paper_worm();
@@ -759,7 +759,8 @@ fn check_name(field: &str, name: &str) -> Result<(), ConfigError> {
 /// plant's own checks (which speak SI field names) or the run see the scenario: what
 /// cannot exist is refused, and work sized by the numbers is bounded.
 pub fn check_physical(sc: &Scenario) -> Result<(), ConfigError> {
-    let mm = |m: f64| short_num(m * 1e3);
+    // Lengths to 0.1 mm: what a drawing shows.
+    let mm = |m: f64| short_num((m * 1e4).round() / 10.0);
     let r = &sc.plant.route;
     let (widest_m, widest) = sc
         .segments

@@ -91,7 +91,8 @@ pub use softworm_formats::limits::short_num;
 /// An error as one line: the context chain joined by `: `, and any line breaks a library
 /// message may contain folded in.
 pub fn one_line(error: &anyhow::Error) -> String {
-    format!("{error:#}")
+    // Numbers rounded wherever a library spelled one out in hundreds of digits.
+    softworm_formats::limits::shorten_numbers(&format!("{error:#}"))
         .lines()
         .map(str::trim)
         .filter(|l| !l.is_empty())

@@ -102,15 +102,19 @@ fn scenario(a: &TubeRunArgs) -> Result<Scenario> {
         sc.plant.seed = s;
     }
     if let Some(h) = a.hole_offset_deg {
-        if !h.is_finite() {
-            return Err(bad_input("--hole-offset-deg must be finite"));
+        if !(h.is_finite() && h.abs() <= 360.0) {
+            return Err(bad_input(format!(
+                "--hole-offset-deg must be a number in [-360, 360] deg, got {}",
+                crate::error::short_num(h)
+            )));
         }
         sc.plant.route.plate.hole_offset_rad = h.to_radians();
     }
     if let Some(d) = a.tube_diameter_mm {
-        if !(d.is_finite() && d > 0.0) {
+        if !(d.is_finite() && d > 0.0 && d <= 1e3) {
             return Err(bad_input(format!(
-                "--tube-diameter-mm must be a positive number, got {d}"
+                "--tube-diameter-mm must be a number in (0, 1000] mm, got {}",
+                crate::error::short_num(d)
             )));
         }
         let widest_m = sc

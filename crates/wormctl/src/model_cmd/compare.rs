@@ -135,25 +135,42 @@ pub fn run(a: CompareArgs) -> Result<()> {
     let solve_pressures: Vec<f64> = pressures.iter().map(|p| p.max(0.0)).collect();
     let mut order: Vec<usize> = (0..pressures.len()).collect();
     order.sort_by(|&i, &j| solve_pressures[i].total_cmp(&solve_pressures[j]));
-    let sorted: Vec<f64> = order.iter().map(|&i| solve_pressures[i]).collect();
-    let solved = actuator.sweep(&sorted);
-    let mut results: Vec<Option<Result<Response, SolveError>>> = vec![None; pressures.len()];
-    for (k, &i) in order.iter().enumerate() {
-        results[i] = Some(solved[k]);
+    // Along the ascending path, keeping only the three outputs per sample: a full
+    // `Response` is kilobytes, so a long recording would need gigabytes (issue 11). The
+    // loop is `Actuator::sweep_into`'s continuation: each solve starts from the previous
+    // equilibrium, and above a stability limit there is none.
+    let mut modelled_out: Vec<Option<[f64; 3]>> = vec![None; pressures.len()];
+    let mut state = actuator.rest_state();
+    let mut limit_pa: Option<f64> = None;
+    for &i in &order {
+        let p = solve_pressures[i];
+        if limit_pa.is_some_and(|l| p > l) {
+            continue;
+        }
+        match actuator.solve_from(&state, p) {
+            Ok(r) => {
+                modelled_out[i] = Some([0, 1, 2].map(|k| modelled(&r, k)));
+                state = r.state;
+            }
+            Err(SolveError::Unstable {
+                last_stable_pressure_pa,
+                ..
+            }) => limit_pa = Some(last_stable_pressure_pa),
+            Err(_) => {}
+        }
     }
 
     let mut stats = [Stats::default(); 3];
     let mut no_equilibrium = 0usize;
     let mut rows = Vec::with_capacity(pressures.len());
-    for (s, r) in data.samples.iter().zip(&results) {
-        let r = r.as_ref().and_then(|r| r.as_ref().ok());
+    for (s, r) in data.samples.iter().zip(&modelled_out) {
         if r.is_none() {
             no_equilibrium += 1;
         }
         let mut cells = [(None, None); 3];
         for (k, cell) in cells.iter_mut().enumerate() {
             let m = measured(s, k);
-            let model = r.map(|r| modelled(r, k));
+            let model = r.map(|r| r[k]);
             if let (Some(m), Some(model)) = (m, model) {
                 stats[k].add(m - model);
             }
@@ -161,6 +178,7 @@ pub fn run(a: CompareArgs) -> Result<()> {
         }
         rows.push(cells);
     }
+    drop(modelled_out);
 
     let mut out = std::io::stdout().lock();
     writeln!(

@@ -40,8 +40,12 @@ struct Curve {
 /// Runs the figure.
 pub fn run(args: Fig2aArgs) -> Result<()> {
     plot::ensure_font()?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create folder {}", args.out.display()))?;
+    std::fs::create_dir_all(&args.out).map_err(|e| {
+        crate::error::bad_input(format!(
+            "--out {}: cannot create the folder: {e}",
+            args.out.display()
+        ))
+    })?;
     let csv_path = args.out.join("fig2a.csv");
     let png_path = args.out.join("fig2a.png");
     check_outputs(&[("fig2a.csv", &csv_path), ("fig2a.png", &png_path)], &[])?;

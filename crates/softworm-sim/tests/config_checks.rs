@@ -1,0 +1,123 @@
+//! `worm.toml` checks of issue 11: what cannot exist is refused in the file's keys and
+//! units with rounded numbers; work sized by the file is bounded; actuator-file warnings
+//! reach the shell.
+
+use softworm_sim::load_scenario_with_warnings;
+use std::path::PathBuf;
+
+fn config_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config")
+}
+
+fn shipped() -> String {
+    std::fs::read_to_string(config_dir().join("worm.toml")).unwrap()
+}
+
+/// Loads the shipped file with `from` replaced by `to` (which must occur).
+fn load_with(from: &str, to: &str) -> Result<Vec<String>, String> {
+    let text = shipped();
+    assert!(text.contains(from), "{from:?} not in worm.toml");
+    let dir = config_dir();
+    load_scenario_with_warnings(&text.replacen(from, to, 1), &|p| {
+        if p == "typo.toml" {
+            let t = std::fs::read_to_string(dir.join("actuators/worm-rear-anchor.toml")).unwrap();
+            return Ok(t.replacen("[geometry]", "[geometry]\nlenght_mm = 3.0", 1));
+        }
+        std::fs::read_to_string(dir.join(p)).map_err(|e| format!("cannot read {p}: {e}"))
+    })
+    .map(|(_, w)| w)
+    .map_err(|e| e.to_string())
+}
+
+fn refused(from: &str, to: &str, needles: &[&str]) {
+    let e = load_with(from, to).expect_err(to);
+    for n in needles {
+        assert!(e.contains(n), "{to}: {e:?} lacks {n:?}");
+    }
+    assert!(e.len() < 300, "short: {e}");
+}
+
+#[test]
+fn impossible_geometry_is_refused_in_the_files_terms() {
+    refused(
+        "inner_diameter_mm = 13.0",
+        "inner_diameter_mm = 5.0",
+        &["tube.inner_diameter_mm: 5 mm is narrower than the worm"],
+    );
+    refused(
+        "bend_radius_mm = 40.0",
+        "bend_radius_mm = 3.0",
+        &["tube.bend_radius_mm: 3 mm", "tube's radius (6.5 mm)"],
+    );
+    refused(
+        "start_rear_mm = 5.0",
+        "start_rear_mm = 1e5",
+        &[
+            "the route is",
+            "mm long",
+            "start_rear_mm = 100000)",
+            "382.8 mm long",
+            "lengthen the tube",
+        ],
+    );
+}
+
+#[test]
+fn absurd_numbers_are_refused_with_the_range_and_rounded() {
+    refused(
+        "supply_kpa = 200.0",
+        "supply_kpa = 1e7",
+        &["pneumatics.supply_kpa", "(0, 1000]", "1.000e7"],
+    );
+    refused(
+        "max_rate_kpa_per_s = 200.0",
+        "max_rate_kpa_per_s = 1e308",
+        &["segments[0].max_rate_kpa_per_s", "1.000e308"],
+    );
+    refused(
+        "channel = 3",
+        "channel = 1e308",
+        &["segments[3].channel", "1.000e308"],
+    );
+}
+
+#[test]
+fn work_sized_by_the_file_is_bounded() {
+    let text = shipped();
+    let sensor = text
+        .lines()
+        .find(|l| l.starts_with("rate_hz = 500.0"))
+        .unwrap();
+    refused(sensor, "rate_hz = 1e9", &["sensor.rate_hz", "(0, 10000]"]);
+    refused(
+        "max_time_s = 900.0",
+        "max_time_s = 86400.0",
+        &[
+            "sim.max_time_s",
+            "control steps, more than the limit of 2.000e7",
+        ],
+    );
+}
+
+#[test]
+fn segment_names_are_unique_and_printable() {
+    refused(
+        "name = \"extender\"",
+        "name = \"rear anchor\"",
+        &["segments[1].name", "also segments[0]'s name"],
+    );
+    let e = load_with("name = \"extender\"", "name = \"ext\\u001b[2J\"").unwrap_err();
+    assert!(e.contains("control characters"), "{e}");
+    assert!(!e.contains('\u{1b}'), "escape code printed: {e:?}");
+}
+
+#[test]
+fn actuator_file_typos_are_warned_about() {
+    assert_eq!(load_with("", ""), Ok(vec![]));
+    let w = load_with("actuators/worm-rear-anchor.toml", "typo.toml").unwrap();
+    assert_eq!(w.len(), 1, "{w:?}");
+    assert!(
+        w[0].contains("segments[0].actuator") && w[0].contains("lenght_mm"),
+        "{w:?}"
+    );
+}
