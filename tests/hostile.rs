@@ -293,6 +293,13 @@ fn endless_and_oversized_inputs_are_refused_with_the_limit() {
         &[],
     );
     assert_eq!(r.code, 2, "{}", r.stderr);
+    let r = run_with_outputs(
+        d.path(),
+        &s(&["recover", "/dev/zero", "o.mcap"]),
+        &["o.mcap"],
+    );
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("not a regular file"), "{}", r.stderr);
 }
 
 #[test]

@@ -171,8 +171,9 @@ fn scenario(a: &TubeRunArgs) -> Result<Scenario> {
         };
         if at_s > sc.max_sim_time_s {
             eprintln!(
-                "warning: --fault {f}: {at_s} s is after the run's {} s time limit; it will not happen",
-                sc.max_sim_time_s
+                "warning: --fault {f}: {} s is after the run's {} s time limit; it will not happen",
+                crate::error::short_num(at_s),
+                crate::error::short_num(sc.max_sim_time_s)
             );
         }
         sc.plant.faults.push(FaultSpec {
