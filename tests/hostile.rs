@@ -300,6 +300,20 @@ fn endless_and_oversized_inputs_are_refused_with_the_limit() {
     );
     assert_eq!(r.code, 2, "{}", r.stderr);
     assert!(r.stderr.contains("not a regular file"), "{}", r.stderr);
+    // The plot font from the environment is an input too.
+    std::fs::write(d.path().join("o.png"), SENTINEL).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_wormctl"))
+        .args(["model", "sweep", "--actuator", "a.toml", "--plot", "o.png"])
+        .current_dir(d.path())
+        .env("SOFTWORM_FONT", "/dev/zero")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("too large for a font"));
+    assert_eq!(
+        std::fs::read_to_string(d.path().join("o.png")).unwrap(),
+        SENTINEL
+    );
 }
 
 #[test]

@@ -13,6 +13,7 @@ use crate::error::bad_input;
 use anyhow::{Context, Result, anyhow};
 use plotters::prelude::*;
 use plotters::style::FontStyle;
+use std::io::Read;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -120,8 +121,20 @@ fn register_font() -> Result<PathBuf, (bool, String)> {
     } else {
         path.display().to_string()
     };
-    let bytes =
-        std::fs::read(&path).map_err(|e| (from_env, format!("cannot read font {source}: {e}")))?;
+    // Capped: SOFTWORM_FONT=/dev/zero must not read until memory runs out.
+    let mut bytes = Vec::new();
+    std::fs::File::open(&path)
+        .and_then(|f| f.take(MAX_FONT_BYTES + 1).read_to_end(&mut bytes))
+        .map_err(|e| (from_env, format!("cannot read font {source}: {e}")))?;
+    if bytes.len() as u64 > MAX_FONT_BYTES {
+        return Err((
+            from_env,
+            format!(
+                "{source} is larger than {} MiB, too large for a font",
+                MAX_FONT_BYTES >> 20
+            ),
+        ));
+    }
     // plotters keeps registered fonts for the life of the process and wants them
     // 'static; this happens once per process, so leaking the bytes is the honest way.
     let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
@@ -133,6 +146,9 @@ fn register_font() -> Result<PathBuf, (bool, String)> {
     })?;
     Ok(path)
 }
+
+/// Largest font file read (bytes): 64 MiB, above any TrueType font with CJK glyphs.
+const MAX_FONT_BYTES: u64 = 64 << 20;
 
 /// Categorical palette (Tableau 10), for curves that are not an ordered family.
 pub fn categorical_color(index: usize) -> RGBColor {
