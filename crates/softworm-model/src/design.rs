@@ -149,7 +149,7 @@ pub enum DesignError {
     /// Bad query.
     #[error("design query: {0}")]
     Invalid(&'static str),
-    /// The grid is larger than [`MAX_DESIGN_CANDIDATES`].
+    /// The grid is larger than [`max_candidates`].
     #[error(
         "design query: {count} candidate designs is more than the limit of {limit}; use a coarser angle step (at least {min_step_deg:.3} deg for this many families)"
     )]
@@ -170,6 +170,20 @@ pub enum DesignError {
 /// 12 times the default grid). Work is sized by the user's step, so it is estimated and
 /// refused before anything is allocated.
 pub const MAX_DESIGN_CANDIDATES: u64 = 200_000;
+
+/// Most candidates for a template with plugged ends: 20,000 (the default two-family 1 deg
+/// grid fits). A resolved design costs about 40 times a uniform one, so the same wall-time
+/// budget holds a tenth of the designs.
+pub const MAX_RESOLVED_DESIGN_CANDIDATES: u64 = 20_000;
+
+/// The candidate limit for designs like `template`: [`MAX_RESOLVED_DESIGN_CANDIDATES`] with
+/// plugged ends, [`MAX_DESIGN_CANDIDATES`] otherwise.
+pub fn max_candidates(template: &ActuatorParams) -> u64 {
+    match template.ends {
+        crate::Ends::Uniform => MAX_DESIGN_CANDIDATES,
+        crate::Ends::Plugged => MAX_RESOLVED_DESIGN_CANDIDATES,
+    }
+}
 
 /// Candidates on a grid of `step_deg` over [-90, 90] with `families` families, computed
 /// without building the grid (saturating; `None` for a step or family count that
@@ -192,19 +206,19 @@ pub fn candidate_count(families: usize, step_deg: f64) -> Option<u64> {
     })
 }
 
-/// Smallest angle step whose grid stays within [`MAX_DESIGN_CANDIDATES`].
-fn min_step_deg(families: usize) -> f64 {
+/// Smallest angle step whose grid stays within `limit` candidates.
+pub fn min_step_deg(families: usize, limit: u64) -> f64 {
     let points = match families {
-        1 => MAX_DESIGN_CANDIDATES as f64,
+        1 => limit as f64,
         // points (points + 1) / 2 <= limit
-        _ => ((8.0 * MAX_DESIGN_CANDIDATES as f64 + 1.0).sqrt() - 1.0) / 2.0,
+        _ => ((8.0 * limit as f64 + 1.0).sqrt() - 1.0) / 2.0,
     };
     180.0 / (points.floor() - 1.0)
 }
 
 impl DesignQuery {
     /// All candidate angle sets: single angles, or unordered pairs (a1 <= a2). A grid
-    /// over [`MAX_DESIGN_CANDIDATES`] is refused before it is built.
+    /// over [`max_candidates`] is refused before it is built.
     pub fn candidates(&self) -> Result<Vec<Vec<f64>>, DesignError> {
         let step = self.angle_step_deg;
         if !(step.is_finite() && step > 0.0 && step <= 90.0) {
@@ -215,13 +229,14 @@ impl DesignQuery {
         if self.families != 1 && self.families != 2 {
             return Err(DesignError::Invalid("families must be 1 or 2"));
         }
+        let limit = max_candidates(&self.template);
         if let Some(count) = candidate_count(self.families, step)
-            && count > MAX_DESIGN_CANDIDATES
+            && count > limit
         {
             return Err(DesignError::TooMany {
                 count,
-                limit: MAX_DESIGN_CANDIDATES,
-                min_step_deg: min_step_deg(self.families),
+                limit,
+                min_step_deg: min_step_deg(self.families, limit),
             });
         }
         let n = (180.0 / step).floor() as usize;

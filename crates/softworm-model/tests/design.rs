@@ -106,4 +106,12 @@ fn grids_beyond_the_limit_are_refused_before_they_are_built() {
     let mut q = query(2, Goal::Maximize(Quantity::AbsTwist), vec![]);
     q.angle_step_deg = 0.3;
     assert!(q.candidates().unwrap().len() as u64 <= MAX_DESIGN_CANDIDATES);
+    // Resolved designs cost more each: a tighter limit, which the default grid meets.
+    q.template.ends = softworm_model::Ends::Plugged;
+    assert!(matches!(
+        q.candidates(),
+        Err(DesignError::TooMany { limit: 20_000, .. })
+    ));
+    q.angle_step_deg = 1.0;
+    assert_eq!(q.candidates().unwrap().len(), 181 * 182 / 2);
 }

@@ -36,8 +36,9 @@ pub struct DesignArgs {
     /// e.g. `radial-change<=0.02` for |b/B - 1| < 2 %.
     #[arg(long = "bound")]
     bounds: Vec<String>,
-    /// Angle grid spacing (degrees). The grid may hold at most 200,000 designs: two
-    /// families need a step of at least 0.29 deg, one family 0.0009 deg.
+    /// Angle grid spacing (degrees). The grid may hold at most 200,000 designs (two
+    /// families: a step of at least 0.29 deg; one: 0.0009 deg), or 20,000 for an actuator
+    /// with plugged ends (two families: 0.9 deg; one: 0.009 deg).
     #[arg(long, default_value_t = 1.0)]
     step_deg: f64,
     /// How many designs to print.
@@ -220,14 +221,20 @@ pub fn run(a: DesignArgs) -> Result<()> {
     };
     let mut csv = a.csv.as_deref().map(create_output).transpose()?;
     // Counted before the grid is built: a tiny step must not allocate first.
+    let limit = softworm_model::design::max_candidates(&template);
     if let Some(n) = softworm_model::design::candidate_count(a.families, a.step_deg)
-        && n > softworm_model::design::MAX_DESIGN_CANDIDATES
+        && n > limit
     {
         return Err(bad_input(format!(
-            "--step-deg {}: {} designs is more than the limit of {}; two families need a step of at least 0.29 deg, one family 0.0009 deg",
+            "--step-deg {}: {} designs is more than the limit of {limit}{}; use --step-deg {} or more",
             short_num(a.step_deg),
             short_num(n as f64),
-            softworm_model::design::MAX_DESIGN_CANDIDATES
+            if limit < softworm_model::design::MAX_DESIGN_CANDIDATES {
+                " for an actuator with plugged ends"
+            } else {
+                ""
+            },
+            short_num((softworm_model::design::min_step_deg(a.families, limit) * 1e4).ceil() / 1e4)
         )));
     }
     let query = DesignQuery {
