@@ -472,3 +472,29 @@ fn a_killed_write_leaves_the_old_file_or_the_whole_new_one() {
     assert_eq!(old + new, 12);
     println!("killed 12 times: {old} old, {new} complete new");
 }
+
+#[test]
+fn a_comparison_with_nothing_to_compare_is_no_result() {
+    let d = scratch();
+    std::fs::write(
+        d.path().join("rig/samples.csv"),
+        "time_s,pressure_cmd_kpa,pressure_kpa,axial_stretch,radial_stretch,twist_rad_per_m\n0,10,,,,\n1,20,,,,\n",
+    )
+    .unwrap();
+    let r = run_with_outputs(
+        d.path(),
+        &s(&[
+            "model",
+            "compare",
+            "--rig-data",
+            "rig",
+            "--csv",
+            "o.csv",
+            "--json",
+            "o.json",
+        ]),
+        &["o.csv", "o.json"],
+    );
+    assert_eq!(r.code, 4, "{}", r.stderr);
+    assert!(r.stderr.contains("nothing written"), "{}", r.stderr);
+}

@@ -502,7 +502,8 @@ pub fn load_scenario_with_warnings(
     );
     set(
         &mut r.plate.align_tolerance_rad,
-        num("tube.align_tolerance_deg", t.align_tolerance_deg, 0.0, 90.0)?,
+        // Above 0: the insertion search steps by it (a zero step never ends), and below 90.
+        num("tube.align_tolerance_deg", t.align_tolerance_deg, 0.1, 89.0)?,
         Unit::Degree,
     );
     set(

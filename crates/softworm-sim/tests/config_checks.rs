@@ -83,6 +83,17 @@ fn absurd_numbers_are_refused_with_the_range_and_rounded() {
 
 #[test]
 fn work_sized_by_the_file_is_bounded() {
+    // A zero alignment tolerance made the insertion search's step zero (an overflow panic).
+    let text = shipped();
+    let align = text
+        .lines()
+        .find(|l| l.starts_with("align_tolerance_deg"))
+        .unwrap();
+    refused(
+        align,
+        "align_tolerance_deg = 0.0",
+        &["tube.align_tolerance_deg", "[0.1, 89]"],
+    );
     let text = shipped();
     let sensor = text
         .lines()

@@ -36,7 +36,8 @@ pub fn run_failed(message: impl Into<String>) -> anyhow::Error {
 }
 
 /// Exit code for a command that ran correctly and found nothing (no design meets the
-/// bounds): no output file is written, and an existing one is left as it was.
+/// bounds, no sample could be compared): no output file is written, and an existing one
+/// is left as it was.
 pub const EXIT_NO_RESULT: u8 = 4;
 
 /// Marker error: the search found nothing; not a failure of the program or the input.

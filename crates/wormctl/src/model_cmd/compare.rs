@@ -5,7 +5,7 @@
 //! (measured minus model), the bias and the largest miss. This is the "before" of a calibration, with no effect added.
 
 use super::{create_output, fixed};
-use crate::error::bad_input;
+use crate::error::{bad_input, no_result};
 use crate::output::{
     AtomicOutput, MAX_SAMPLES_BYTES, MAX_TEXT_INPUT_BYTES, check_outputs, read_input,
 };
@@ -241,6 +241,13 @@ pub fn run(a: CompareArgs) -> Result<()> {
         )?;
     }
 
+    if stats.iter().all(|s| s.n == 0) {
+        // Nothing measured could be compared: no result, and no file that looks like one.
+        return Err(no_result(format!(
+            "no sample of {} has both a measured output and a model equilibrium; nothing written",
+            samples_path.display()
+        )));
+    }
     if let (Some(path), Some(mut w)) = (&a.csv, csv_out) {
         let opt = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
         (|| -> std::io::Result<()> {
