@@ -190,6 +190,19 @@ proptest! {
         }
     }
 
+    /// `sim tube-run` over hostile numbers in its flags.
+    #[test]
+    fn sim_flags(which in 0usize..4, value in hostile_number()) {
+        let d = scratch();
+        let args = match which {
+            0 => s(&["sim", "tube-run", "--quiet", "--hole-offset-deg", &value, "--json", "o.json"]),
+            1 => s(&["sim", "tube-run", "--quiet", "--tube-diameter-mm", &value, "--json", "o.json"]),
+            2 => s(&["sim", "tube-run", "--quiet", "--fault", &format!("leak:extender:{value}"), "--json", "o.json"]),
+            _ => s(&["sim", "tube-run", "--quiet", "--seed", &value, "--json", "o.json"]),
+        };
+        run_with_outputs(d.path(), &args, &["o.json"]);
+    }
+
     /// `worm.toml` with one value replaced by a hostile one: refused before anything runs
     /// (exit 2, outputs untouched), or a complete run.
     #[test]
