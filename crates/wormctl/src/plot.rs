@@ -246,9 +246,18 @@ pub fn render_png(figure: &Figure, path: &Path) -> Result<()> {
         Ok(())
     };
     draw()
-        .map_err(|e| anyhow!("{e}"))
+        .map_err(|e| anyhow!("{}", plain_error(&e.to_string())))
         .with_context(|| format!("cannot write plot {}", path.display()))?;
     staged.commit()
+}
+
+/// plotters renders its bitmap errors with `Debug` (`IOError(Os { code: 28, kind:
+/// StorageFull, message: "No space left on device" })`): the OS message alone, if there
+/// is one.
+fn plain_error(text: &str) -> String {
+    text.split_once("message: \"")
+        .and_then(|(_, rest)| rest.split_once('"'))
+        .map_or_else(|| text.to_owned(), |(m, _)| m.to_owned())
 }
 
 /// Unique labels in order of first appearance, with the colour of their first curve.
@@ -401,6 +410,17 @@ fn tick_label(v: f64, span: f64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn plot_errors_read_as_messages() {
+        assert_eq!(
+            plain_error(
+                "Drawing backend error: IOError(Os { code: 28, kind: StorageFull, message: \"No space left on device\" })"
+            ),
+            "No space left on device"
+        );
+        assert_eq!(plain_error("font missing"), "font missing");
+    }
 
     #[test]
     fn ranges_are_never_empty() {
