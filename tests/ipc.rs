@@ -128,11 +128,11 @@ fn plain_subcommands_and_their_refusals() {
 #[test]
 fn refusals_when_not_active_and_when_no_daemon_runs() {
     let o = ctl(&prefix("nobody"), &["status"]);
-    assert_eq!(o.status.code(), Some(4), "{}", out(&o));
+    assert_eq!(o.status.code(), Some(5), "{}", out(&o));
     assert!(String::from_utf8_lossy(&o.stderr).contains("no wormd serves"));
     for args in [vec!["vent"], vec!["set-pressure", "extender", "10"]] {
         let o = ctl(&prefix("nobody"), &args);
-        assert_eq!(o.status.code(), Some(4), "{args:?}: {}", out(&o));
+        assert_eq!(o.status.code(), Some(5), "{args:?}: {}", out(&o));
     }
 
     let p = prefix("inactive");
@@ -274,7 +274,7 @@ fn a_killed_daemon_is_cleaned_up_by_the_next_start() {
     d.child.wait().unwrap();
     // Its services are left behind, unserved: absent, not a hang.
     let o = ctl(&p, &["status"]);
-    assert_eq!(o.status.code(), Some(4), "{}", out(&o));
+    assert_eq!(o.status.code(), Some(5), "{}", out(&o));
     let _d2 = start(&p, &["--autostart"]);
     let o = ctl(&p, &["status"]);
     assert!(o.status.success(), "{}", out(&o));

@@ -5,7 +5,8 @@
 //! robot (a simulated or driven gait that faulted, a tube run that did not insert the
 //! prongs) exits with 3, after writing all its outputs, so a script can tell it from
 //! success. Every other failure (the solver, writing outputs, a missing system font) exits
-//! with 1. Code wraps the message with [`bad_input`] or [`run_failed`]; `main` looks for the
+//! with 1. A search that ran and found nothing (no design meets the bounds) exits with 4
+//! and writes no file. Code wraps the message with [`bad_input`] or [`run_failed`]; `main` looks for the
 //! marker anywhere in the error chain.
 
 use std::fmt;
@@ -18,7 +19,7 @@ pub const EXIT_FAILURE: u8 = 1;
 /// request the daemon refused.
 pub const EXIT_RUN_FAILED: u8 = 3;
 /// Exit code when no daemon answers (not running, another prefix, another user).
-pub const EXIT_DAEMON_ABSENT: u8 = 4;
+pub const EXIT_DAEMON_ABSENT: u8 = 5;
 
 /// Marker error: no daemon answered.
 #[derive(Debug)]
@@ -54,6 +55,28 @@ pub fn run_failed(message: impl Into<String>) -> anyhow::Error {
     anyhow::Error::new(RunFailed(message.into()))
 }
 
+/// Exit code for a command that ran correctly and found nothing (no design meets the
+/// bounds, no sample could be compared): no output file is written, and an existing one
+/// is left as it was.
+pub const EXIT_NO_RESULT: u8 = 4;
+
+/// Marker error: the search found nothing; not a failure of the program or the input.
+#[derive(Debug)]
+pub struct NoResult(pub String);
+
+impl fmt::Display for NoResult {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for NoResult {}
+
+/// An [`anyhow::Error`] marked as "no result".
+pub fn no_result(message: impl Into<String>) -> anyhow::Error {
+    anyhow::Error::new(NoResult(message.into()))
+}
+
 /// Marker error: the user's input or configuration is wrong.
 #[derive(Debug)]
 pub struct BadInput(pub String);
@@ -79,15 +102,20 @@ pub fn exit_code(error: &anyhow::Error) -> u8 {
         EXIT_RUN_FAILED
     } else if error.chain().any(|e| e.is::<DaemonAbsent>()) {
         EXIT_DAEMON_ABSENT
+    } else if error.chain().any(|e| e.is::<NoResult>()) {
+        EXIT_NO_RESULT
     } else {
         EXIT_FAILURE
     }
 }
 
+pub use softworm_formats::limits::short_num;
+
 /// An error as one line: the context chain joined by `: `, and any line breaks a library
 /// message may contain folded in.
 pub fn one_line(error: &anyhow::Error) -> String {
-    format!("{error:#}")
+    // Numbers rounded wherever a library spelled one out in hundreds of digits.
+    softworm_formats::limits::shorten_numbers(&format!("{error:#}"))
         .lines()
         .map(str::trim)
         .filter(|l| !l.is_empty())
@@ -108,6 +136,13 @@ mod tests {
         assert_eq!(exit_code(&e), EXIT_BAD_INPUT);
         assert_eq!(one_line(&e), "in x.toml: geometry.wall_mm must be positive");
         assert_eq!(exit_code(&anyhow::anyhow!("solver failed")), EXIT_FAILURE);
+        assert_eq!(exit_code(&no_result("nothing")), EXIT_NO_RESULT);
+        assert_eq!(exit_code(&run_failed("faulted")), EXIT_RUN_FAILED);
         assert_eq!(one_line(&anyhow::anyhow!("a\n\n  b")), "a; b");
+    }
+
+    #[test]
+    fn numbers_in_messages_are_short() {
+        assert_eq!(short_num(1e308), "1.000e308");
     }
 }

@@ -13,6 +13,7 @@ use crate::error::bad_input;
 use anyhow::{Context, Result, anyhow};
 use plotters::prelude::*;
 use plotters::style::FontStyle;
+use std::io::Read;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -120,8 +121,20 @@ fn register_font() -> Result<PathBuf, (bool, String)> {
     } else {
         path.display().to_string()
     };
-    let bytes =
-        std::fs::read(&path).map_err(|e| (from_env, format!("cannot read font {source}: {e}")))?;
+    // Capped: SOFTWORM_FONT=/dev/zero must not read until memory runs out.
+    let mut bytes = Vec::new();
+    std::fs::File::open(&path)
+        .and_then(|f| f.take(MAX_FONT_BYTES + 1).read_to_end(&mut bytes))
+        .map_err(|e| (from_env, format!("cannot read font {source}: {e}")))?;
+    if bytes.len() as u64 > MAX_FONT_BYTES {
+        return Err((
+            from_env,
+            format!(
+                "{source} is larger than {} MiB, too large for a font",
+                MAX_FONT_BYTES >> 20
+            ),
+        ));
+    }
     // plotters keeps registered fonts for the life of the process and wants them
     // 'static; this happens once per process, so leaking the bytes is the honest way.
     let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
@@ -133,6 +146,9 @@ fn register_font() -> Result<PathBuf, (bool, String)> {
     })?;
     Ok(path)
 }
+
+/// Largest font file read (bytes): 64 MiB, above any TrueType font with CJK glyphs.
+const MAX_FONT_BYTES: u64 = 64 << 20;
 
 /// Categorical palette (Tableau 10), for curves that are not an ordered family.
 pub fn categorical_color(index: usize) -> RGBColor {
@@ -210,8 +226,12 @@ pub fn render_png(figure: &Figure, path: &Path) -> Result<()> {
         })
     };
 
+    // Drawn to a temporary file beside the destination, which replaces it only when
+    // complete (crate::output).
+    let staged = crate::output::AtomicOutput::create(path)?;
+    let tmp = staged.temp_path_for_writer().to_path_buf();
     let draw = || -> Result<(), Box<dyn std::error::Error>> {
-        let root = BitMapBackend::new(path, size).into_drawing_area();
+        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
         root.fill(&WHITE)?;
         let body = root.titled(&figure.title, (FAMILY, 26))?;
         let (charts, legend) = body.split_horizontally(size.0 - legend_w);
@@ -226,8 +246,18 @@ pub fn render_png(figure: &Figure, path: &Path) -> Result<()> {
         Ok(())
     };
     draw()
-        .map_err(|e| anyhow!("{e}"))
-        .with_context(|| format!("cannot write plot {}", path.display()))
+        .map_err(|e| anyhow!("{}", plain_error(&e.to_string())))
+        .with_context(|| format!("cannot write plot {}", path.display()))?;
+    staged.commit()
+}
+
+/// plotters renders its bitmap errors with `Debug` (`IOError(Os { code: 28, kind:
+/// StorageFull, message: "No space left on device" })`): the OS message alone, if there
+/// is one.
+fn plain_error(text: &str) -> String {
+    text.split_once("message: \"")
+        .and_then(|(_, rest)| rest.split_once('"'))
+        .map_or_else(|| text.to_owned(), |(m, _)| m.to_owned())
 }
 
 /// Unique labels in order of first appearance, with the colour of their first curve.
@@ -380,6 +410,17 @@ fn tick_label(v: f64, span: f64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn plot_errors_read_as_messages() {
+        assert_eq!(
+            plain_error(
+                "Drawing backend error: IOError(Os { code: 28, kind: StorageFull, message: \"No space left on device\" })"
+            ),
+            "No space left on device"
+        );
+        assert_eq!(plain_error("font missing"), "font missing");
+    }
 
     #[test]
     fn ranges_are_never_empty() {

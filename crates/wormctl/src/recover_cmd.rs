@@ -24,6 +24,13 @@ pub struct RecoverArgs {
 pub fn run(a: RecoverArgs) -> Result<()> {
     let input = File::open(&a.input)
         .map_err(|e| bad_input(format!("cannot open {}: {e}", a.input.display())))?;
+    // A recording is a file; a device or a pipe (/dev/zero) could be read for ever.
+    if !input.metadata().is_ok_and(|m| m.is_file()) {
+        return Err(bad_input(format!(
+            "{} is not a regular file; give the recording's file",
+            a.input.display()
+        )));
+    }
     if same_file(&a.input, &a.output) {
         return Err(bad_input(format!(
             "the output {} is the input: recover writes a new file and never touches the \
@@ -31,6 +38,8 @@ pub fn run(a: RecoverArgs) -> Result<()> {
             a.output.display()
         )));
     }
+    // A folder, a device or a missing folder at the output is refused before any work.
+    crate::output::check_outputs(&[("the output", &a.output)], &[&a.input])?;
     let dir = match a.output.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),

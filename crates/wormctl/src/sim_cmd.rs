@@ -1,13 +1,14 @@
 //! `wormctl sim ...`: simulated runs of the whole worm.
 
 use crate::error::bad_input;
+use crate::output::{AtomicOutput, MAX_TEXT_INPUT_BYTES, check_outputs, read_input};
 use crate::plot::{Figure, Panel, Series, categorical_color, ensure_font, render_png};
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use softworm_plant::FaultSpec;
 use softworm_sim::config::{DEFAULT_LEAK_DM3_PER_S_BAR, FAULT_NAMES, fault_kind, segment_index};
-use softworm_sim::{Outcome, Scenario, load_scenario, run};
+use softworm_sim::{Outcome, Scenario, load_scenario_with_warnings, run};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -30,8 +31,11 @@ pub enum SimCommand {
 /// Arguments of `wormctl sim tube-run`.
 #[derive(Debug, Args)]
 pub struct TubeRunArgs {
-    /// Scenario file (`worm.toml`); default: the built-in worm and tube, which
-    /// `config/worm.toml` spells out.
+    /// Scenario file (`worm.toml`, at most 1 MiB); default: the built-in worm and tube,
+    /// which `config/worm.toml` spells out. Limits: control.rate_hz 10 to 100000,
+    /// sensor.rate_hz and sim.trace_rate_hz at most 10000, sim.max_time_s at most 86400,
+    /// 20 million control steps and 1 million trace rows per run, pressures at most
+    /// 1000 kPa.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Sensor-noise seed (overrides the config).
@@ -79,14 +83,17 @@ pub(crate) fn load_scenario_file(path: Option<&Path>) -> Result<Scenario> {
     let Some(path) = path else {
         return Ok(Scenario::paper_worm());
     };
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| bad_input(format!("cannot read config {}: {e}", path.display())))?;
+    let text = read_input(path, MAX_TEXT_INPUT_BYTES, "config")?;
     let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-    load_scenario(&text, &|p| {
-        std::fs::read_to_string(dir.join(p))
-            .map_err(|e| format!("cannot read {}: {e}", dir.join(p).display()))
+    let (sc, warnings) = load_scenario_with_warnings(&text, &|p| {
+        read_input(&dir.join(p), MAX_TEXT_INPUT_BYTES, "").map_err(|e| e.to_string())
     })
-    .map_err(|e| bad_input(format!("{}: {e}", path.display())))
+    .map_err(|e| bad_input(format!("{}: {e}", path.display())))?;
+    // The same warnings `model sweep` prints for an actuator file, for every segment's.
+    for w in warnings {
+        eprintln!("warning: {}: {w}", path.display());
+    }
+    Ok(sc)
 }
 
 fn scenario(a: &TubeRunArgs) -> Result<Scenario> {
@@ -95,15 +102,19 @@ fn scenario(a: &TubeRunArgs) -> Result<Scenario> {
         sc.plant.seed = s;
     }
     if let Some(h) = a.hole_offset_deg {
-        if !h.is_finite() {
-            return Err(bad_input("--hole-offset-deg must be finite"));
+        if !(h.is_finite() && h.abs() <= 360.0) {
+            return Err(bad_input(format!(
+                "--hole-offset-deg must be a number in [-360, 360] deg, got {}",
+                crate::error::short_num(h)
+            )));
         }
         sc.plant.route.plate.hole_offset_rad = h.to_radians();
     }
     if let Some(d) = a.tube_diameter_mm {
-        if !(d.is_finite() && d > 0.0) {
+        if !(d.is_finite() && d > 0.0 && d <= 1e3) {
             return Err(bad_input(format!(
-                "--tube-diameter-mm must be a positive number, got {d}"
+                "--tube-diameter-mm must be a number in (0, 1000] mm, got {}",
+                crate::error::short_num(d)
             )));
         }
         let widest_m = sc
@@ -160,8 +171,9 @@ fn scenario(a: &TubeRunArgs) -> Result<Scenario> {
         };
         if at_s > sc.max_sim_time_s {
             eprintln!(
-                "warning: --fault {f}: {at_s} s is after the run's {} s time limit; it will not happen",
-                sc.max_sim_time_s
+                "warning: --fault {f}: {} s is after the run's {} s time limit; it will not happen",
+                crate::error::short_num(at_s),
+                crate::error::short_num(sc.max_sim_time_s)
             );
         }
         sc.plant.faults.push(FaultSpec {
@@ -171,11 +183,23 @@ fn scenario(a: &TubeRunArgs) -> Result<Scenario> {
         });
     }
     sc.sync_gait_with_route();
+    softworm_sim::config::check_physical(&sc).map_err(|e| bad_input(e.to_string()))?;
     sc.plant.validate().map_err(|e| bad_input(e.to_string()))?;
     Ok(sc)
 }
 
 fn tube_run(a: TubeRunArgs) -> Result<()> {
+    let outputs: Vec<(&str, &Path)> = [
+        ("--json", &a.json),
+        ("--plot", &a.plot),
+        ("--csv", &a.csv),
+        ("--mcap", &a.mcap),
+    ]
+    .into_iter()
+    .filter_map(|(f, p)| p.as_deref().map(|p| (f, p)))
+    .collect();
+    let inputs: Vec<&Path> = a.config.as_deref().into_iter().collect();
+    check_outputs(&outputs, &inputs)?;
     let sc = scenario(&a)?;
     if a.plot.is_some() {
         ensure_font()?;
@@ -281,10 +305,7 @@ fn tube_run(a: TubeRunArgs) -> Result<()> {
     if let Some(p) = &a.json {
         let r = serde_json::to_string_pretty(&report)
             .context("serialising the report")
-            .and_then(|text| {
-                std::fs::write(p, text + "\n")
-                    .with_context(|| format!("cannot write {}", p.display()))
-            });
+            .and_then(|text| AtomicOutput::write_all_and_commit(p, (text + "\n").as_bytes()));
         done(p, r)?;
     }
     if let Some(p) = &a.mcap {
@@ -323,9 +344,7 @@ fn tube_run(a: TubeRunArgs) -> Result<()> {
 /// JSON text at the end. Stamps are simulated time since the start.
 fn write_mcap(out: &Outcome, sc: &Scenario, report: &serde_json::Value, path: &Path) -> Result<()> {
     use softworm_record::{WormFrame, WormRecorder, secs_to_nanos};
-    let file = std::io::BufWriter::new(
-        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?,
-    );
+    let file = AtomicOutput::create(path)?;
     let names: Vec<&str> = sc.segments.iter().map(|s| s.name.as_str()).collect();
     let meta = [
         ("source".to_string(), "wormctl sim tube-run".to_string()),
@@ -348,16 +367,13 @@ fn write_mcap(out: &Outcome, sc: &Scenario, report: &serde_json::Value, path: &P
             tip_contact: Some(row.tip_contact),
         })?;
     }
-    rec.finish(&report.to_string())?
-        .flush()
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
+    rec.finish(&report.to_string())
+        .with_context(|| format!("cannot write {}", path.display()))?
+        .commit()
 }
 
 fn write_trace_csv(out: &Outcome, path: &Path) -> Result<()> {
-    let mut w = std::io::BufWriter::new(
-        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?,
-    );
+    let mut w = AtomicOutput::create(path)?;
     writeln!(
         w,
         "time_s,rear_mm,tip_mm,cavity1_kpa,cavity2_kpa,cavity3_kpa,cavity4_kpa,measured1_kpa,measured2_kpa,measured3_kpa,measured4_kpa,commanded1_kpa,commanded2_kpa,commanded3_kpa,commanded4_kpa,stage,tip_contact,stage_name"
@@ -389,7 +405,7 @@ fn write_trace_csv(out: &Outcome, path: &Path) -> Result<()> {
         )?;
     }
     w.flush()?;
-    Ok(())
+    w.commit()
 }
 
 fn plot(out: &Outcome, sc: &Scenario, path: &Path) -> Result<()> {

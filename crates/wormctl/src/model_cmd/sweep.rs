@@ -4,6 +4,7 @@ use super::{
     create_output, fixed, load_actuator, parse_positive_kpa, parse_steps, pressure_ramp_pa,
 };
 use crate::error::bad_input;
+use crate::output::check_outputs;
 use crate::plot::{self, Figure, Panel, Series};
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -15,13 +16,14 @@ use std::path::PathBuf;
 /// Arguments of `wormctl model sweep`.
 #[derive(Debug, Args)]
 pub struct SweepArgs {
-    /// Actuator description (TOML, see docs/formats.md section 1).
+    /// Actuator description (TOML, see docs/formats.md section 1; at most 1 MiB).
     #[arg(long, value_name = "FILE.toml")]
     actuator: PathBuf,
-    /// Highest gauge pressure (kPa). The paper went to 62.05 kPa (9 psi).
+    /// Highest gauge pressure (kPa, at most 10000). The paper went to 62.05 kPa (9 psi).
     #[arg(long, value_name = "KPA", default_value = "62", value_parser = parse_positive_kpa, allow_negative_numbers = true)]
     max_kpa: f64,
-    /// Number of pressure increments: the sweep has STEPS + 1 points from 0 to the maximum.
+    /// Number of pressure increments (1 to 10000): the sweep has STEPS + 1 points from 0 to
+    /// the maximum.
     #[arg(long, value_name = "STEPS", default_value = "9", value_parser = parse_steps, allow_negative_numbers = true)]
     steps: usize,
     /// Write the sweep as CSV (docs/formats.md section 3).
@@ -40,16 +42,24 @@ pub struct SweepArgs {
 
 /// Runs the sweep.
 pub fn run(args: SweepArgs) -> Result<()> {
+    let outputs: Vec<(&str, &std::path::Path)> = [
+        ("--csv", &args.csv),
+        ("--profile", &args.profile),
+        ("--plot", &args.plot),
+    ]
+    .into_iter()
+    .filter_map(|(f, p)| p.as_deref().map(|p| (f, p)))
+    .collect();
+    check_outputs(&outputs, &[&args.actuator])?;
     let actuator_file = load_actuator(&args.actuator)?;
     if args.plot.is_some() {
         // Before any work, so a missing font does not leave a CSV without its plot.
         plot::ensure_font()?;
     }
-    let name = actuator_file
-        .file
-        .name
-        .clone()
-        .unwrap_or_else(|| args.actuator.display().to_string());
+    let name = actuator_file.file.name.as_deref().map_or_else(
+        || args.actuator.display().to_string(),
+        softworm_formats::limits::printable,
+    );
     let fiber_count = actuator_file.params.fibers.len();
     // The file passed its own checks, but the model may still refuse it (e.g. moduli so
     // far apart that the unloaded state is not stable): that is still the file's fault.
@@ -71,6 +81,27 @@ pub fn run(args: SweepArgs) -> Result<()> {
         "sweep solved"
     );
 
+    // A "stable" answer with an infinite or NaN number is no answer: refuse it before
+    // anything is written, naming the first pressure (absurd but valid-looking inputs,
+    // e.g. a kilometre-long segment, get there).
+    if let Some(r) = results.iter().filter_map(|r| r.as_ref().ok()).find(|r| {
+        ![
+            r.axial_stretch,
+            r.radial_stretch,
+            r.twist_rad_per_m,
+            r.outer_diameter_m,
+            r.cavity_volume_m3,
+        ]
+        .iter()
+        .all(|x| x.is_finite())
+    }) {
+        return Err(bad_input(format!(
+            "{}: the model's answer at {} kPa is not finite (volume {} mm^3); check the actuator's sizes and moduli",
+            args.actuator.display(),
+            fixed(r.pressure_pa / 1e3, 3),
+            crate::error::short_num(r.cavity_volume_m3 * 1e9)
+        )));
+    }
     // Where contact starts (a tabulated path to the maximum, then bisection): a column of
     // its own, since no sweep point need fall on it.
     let tube = actuator.params().tube.is_some();
@@ -103,7 +134,8 @@ pub fn run(args: SweepArgs) -> Result<()> {
         csv.write_sweep(&pressures_pa, &results, &[onset_kpa])
             .with_context(|| format!("cannot write {}", path.display()))?;
         csv.into_inner()
-            .with_context(|| format!("cannot write {}", path.display()))?;
+            .with_context(|| format!("cannot write {}", path.display()))?
+            .commit()?;
         writeln!(std::io::stdout(), "wrote {}", path.display())?;
     }
     if let (Some(path), Some(mut out)) = (&args.profile, profile_out) {
@@ -128,6 +160,7 @@ pub fn run(args: SweepArgs) -> Result<()> {
             out.flush()
         };
         write(&mut out).with_context(|| format!("cannot write {}", path.display()))?;
+        out.commit()?;
         writeln!(std::io::stdout(), "wrote {}", path.display())?;
     }
     if let Some(path) = &args.plot {
