@@ -52,6 +52,89 @@ pub struct ActuatorFile {
     /// `[ends]`: how the ends are held; missing means `uniform`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ends: Option<EndsSection>,
+    /// `[effects]`: an extension of the format (extra keys are allowed): effects a
+    /// calibration found, with their parameters. Missing means the nominal model.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub effects: Option<EffectsSection>,
+}
+
+/// `[effects]` of an actuator description: what a calibration added to the declared
+/// actuator (`wormctl calibrate --out-actuator`). Every key is optional; a missing key is
+/// the effect's neutral value.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EffectsSection {
+    /// The name of the identified effect (the calibration report's), for people reading.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub identified: Option<crate::calibration::Effect>,
+    /// What the pressure gauge reads at zero pressure (kPa).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensor_offset_kpa: Option<f64>,
+    /// Reading per true pressure (1 = exact).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensor_gain: Option<f64>,
+    /// Added to every fiber family's angle (degrees).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fiber_angle_offset_deg: Option<f64>,
+    /// Gent locking parameter: the elastomer stiffens as `I1 - 3` nears it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gent_jm: Option<f64>,
+    /// Relative change of the shear modulus per second of the run (1/s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub modulus_drift_per_s: Option<f64>,
+    /// Prony relaxation fraction of the shear modulus (0 to 0.9).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub relaxation_fraction: Option<f64>,
+    /// Prony relaxation time (s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub relaxation_time_s: Option<f64>,
+    /// First-order lag of the actuator's pressure behind the manifold (s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lag_time_s: Option<f64>,
+    /// Decay rate of the actuator's pressure while the regulator holds (1/s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub leak_rate_per_s: Option<f64>,
+}
+
+impl EffectsSection {
+    /// The model's effect parameters (SI), neutral where a key is missing.
+    pub fn to_effects(&self) -> softworm_model::Effects {
+        let d = softworm_model::Effects::default();
+        softworm_model::Effects {
+            sensor_offset_pa: self
+                .sensor_offset_kpa
+                .map_or(d.sensor_offset_pa, |v| v * 1e3),
+            sensor_gain: self.sensor_gain.unwrap_or(d.sensor_gain),
+            fiber_angle_offset_rad: self
+                .fiber_angle_offset_deg
+                .map_or(d.fiber_angle_offset_rad, f64::to_radians),
+            gent_locking_jm: self.gent_jm,
+            modulus_drift_per_s: self.modulus_drift_per_s.unwrap_or(d.modulus_drift_per_s),
+            relaxation_fraction: self.relaxation_fraction.unwrap_or(d.relaxation_fraction),
+            relaxation_time_s: self.relaxation_time_s.unwrap_or(d.relaxation_time_s),
+            lag_time_s: self.lag_time_s.unwrap_or(d.lag_time_s),
+            leak_rate_per_s: self.leak_rate_per_s.unwrap_or(d.leak_rate_per_s),
+        }
+    }
+
+    /// The section for given effects (only the keys that differ from neutral); `None` for
+    /// the nominal model.
+    pub fn from_effects(e: &softworm_model::Effects) -> Option<Self> {
+        let d = softworm_model::Effects::default();
+        let differs = |a: f64, b: f64| (a != b).then_some(tidy(a));
+        let out = Self {
+            identified: None,
+            sensor_offset_kpa: differs(e.sensor_offset_pa / 1e3, 0.0),
+            sensor_gain: differs(e.sensor_gain, d.sensor_gain),
+            fiber_angle_offset_deg: differs(e.fiber_angle_offset_rad.to_degrees(), 0.0),
+            gent_jm: e.gent_locking_jm.map(tidy),
+            modulus_drift_per_s: differs(e.modulus_drift_per_s, d.modulus_drift_per_s),
+            relaxation_fraction: differs(e.relaxation_fraction, d.relaxation_fraction),
+            relaxation_time_s: (e.relaxation_fraction != 0.0).then(|| tidy(e.relaxation_time_s)),
+            lag_time_s: differs(e.lag_time_s, d.lag_time_s),
+            leak_rate_per_s: differs(e.leak_rate_per_s, d.leak_rate_per_s),
+        };
+        (out != Self::default()).then_some(out)
+    }
 }
 
 /// The values `ends.kind` may take.
@@ -432,8 +515,21 @@ impl ActuatorFile {
             tube,
             contact_length_fraction: DEFAULT_CONTACT_LENGTH_FRACTION,
             ends,
+            effects: self
+                .effects
+                .as_ref()
+                .map(EffectsSection::to_effects)
+                .unwrap_or_default(),
         };
-        params.validate().map_err(ActuatorError::Model)?;
+        params.validate().map_err(|e| match e {
+            ParamError::Invalid { field, reason } if field.starts_with("effects.") => {
+                ActuatorError::field(field, reason)
+            }
+            ParamError::NotPositive { field, value } if field.starts_with("effects.") => {
+                ActuatorError::field(field, format!("must be a positive number, got {value}"))
+            }
+            other => ActuatorError::Model(other),
+        })?;
         Ok(params)
     }
 
@@ -490,6 +586,7 @@ impl ActuatorFile {
             ends: (params.ends != Ends::Uniform).then(|| EndsSection {
                 kind: params.ends.name().into(),
             }),
+            effects: EffectsSection::from_effects(&params.effects),
         }
     }
 }
@@ -1194,6 +1291,24 @@ inner_radius_mm = 9.0
         ]
     }
 
+    #[test]
+    fn effects_table_round_trips_and_reaches_the_model() {
+        let text = PAPER.to_owned()
+            + "[effects]\nidentified = \"sensor_offset\"\nsensor_offset_kpa = 2.5\nfiber_angle_offset_deg = 5.0\n";
+        let p = parse_actuator(&text).unwrap();
+        assert!(p.warnings.is_empty(), "{:?}", p.warnings);
+        assert!((p.params.effects.sensor_offset_pa - 2500.0).abs() < 1e-9);
+        assert!((p.params.effects.fiber_angle_offset_rad - 5f64.to_radians()).abs() < 1e-12);
+        let back = parse_actuator(&to_toml(&ActuatorFile::from_params(&p.params))).unwrap();
+        assert_eq!(back.params.effects, p.params.effects);
+        // Without the table nothing is added.
+        assert!(parse_actuator(PAPER).unwrap().params.effects.is_nominal());
+        let e = err(&(PAPER.to_owned() + "[effects]\nrelaxation_fraction = 1.5\n"));
+        assert!(e.contains("effects.relaxation_fraction"), "{e}");
+        let p = parse_actuator(&(PAPER.to_owned() + "[effects]\nlag_tme_s = 0.1\n")).unwrap();
+        assert_eq!(p.warnings.len(), 1, "a typo in [effects] is reported");
+    }
+
     proptest! {
         #[test]
         fn arbitrary_text_never_panics(text in any::<String>()) {
@@ -1242,6 +1357,7 @@ inner_radius_mm = 9.0
                 fibers: vec![FiberSection::kevlar(angle)],
                 tube: Some(TubeSection { inner_radius_mm: ir + wall + tube_gap }),
                 ends: None,
+                effects: None,
             };
             let parsed = parse_actuator(&to_toml(&file));
             prop_assert!(parsed.is_ok(), "{:?}", parsed);

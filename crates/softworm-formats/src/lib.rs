@@ -48,7 +48,8 @@ pub mod rig_data;
 pub mod sweep;
 
 pub use actuator::{
-    ActuatorError, ActuatorFile, ActuatorWarning, EndsSection, ParsedActuator, parse_actuator,
+    ActuatorError, ActuatorFile, ActuatorWarning, EffectsSection, EndsSection, ParsedActuator,
+    parse_actuator, to_toml,
 };
 pub use calibration::{CalibrationReport, Candidate, Effect, ReportError, RmsByOutput};
 pub use rig_data::{

@@ -97,6 +97,8 @@ pub struct Interpolated {
     pub outer_diameter_m: f64,
     /// End twist angle (rad).
     pub twist_angle_rad: f64,
+    /// Twist per deformed length (rad/m), as [`crate::Response::twist_rad_per_m`].
+    pub twist_rad_per_m: f64,
     /// Cavity volume (m^3).
     pub cavity_volume_m3: f64,
     /// `dV/dp` (m^3/Pa).
@@ -286,6 +288,7 @@ impl Characteristic {
                 radial_stretch: a.radial_stretch,
                 outer_diameter_m: a.outer_diameter_m,
                 twist_angle_rad: a.twist_angle_rad,
+                twist_rad_per_m: a.twist_rad_per_m,
                 cavity_volume_m3: a.cavity_volume_m3,
                 compliance_m3_per_pa: a.d_dp.cavity_volume_m3,
                 contact_normal_force_n: a.contact_normal_force_n,
@@ -303,6 +306,7 @@ impl Characteristic {
                 radial_stretch: lin(a.radial_stretch, b.radial_stretch),
                 outer_diameter_m: lin(a.outer_diameter_m, b.outer_diameter_m),
                 twist_angle_rad: lin(a.twist_angle_rad, b.twist_angle_rad),
+                twist_rad_per_m: lin(a.twist_rad_per_m, b.twist_rad_per_m),
                 cavity_volume_m3: lin(a.cavity_volume_m3, b.cavity_volume_m3),
                 compliance_m3_per_pa: (b.cavity_volume_m3 - a.cavity_volume_m3) / h,
                 contact_normal_force_n: lin(a.contact_normal_force_n, b.contact_normal_force_n)
@@ -362,6 +366,12 @@ impl Characteristic {
                 a.d_dp.twist_angle_rad,
                 b.twist_angle_rad,
                 b.d_dp.twist_angle_rad,
+            ),
+            twist_rad_per_m: herm(
+                a.twist_rad_per_m,
+                a.d_dp.twist_rad_per_m,
+                b.twist_rad_per_m,
+                b.d_dp.twist_rad_per_m,
             ),
             cavity_volume_m3: herm(
                 a.cavity_volume_m3,

@@ -23,11 +23,13 @@
 
 pub mod characteristic;
 pub mod design;
+pub mod effects;
 pub mod material;
 pub mod params;
 pub mod solver;
 
 pub use characteristic::{Characteristic, Interpolated, InverseError, Target};
+pub use effects::{EffectiveLoad, Effects, LoadSample};
 pub use material::{Elastomer, Gent, MooneyRivlin, NeoHookean, StrainEnergy};
 pub use params::{
     ActuatorParams, Ends, FiberFamily, FitParameter, Geometry, MAX_FIBER_FAMILIES,

@@ -3,6 +3,7 @@
 //! A calibration fitter varies these through [`FitParameter`] rather than reaching into
 //! the solver.
 
+use crate::effects::Effects;
 use crate::material::Elastomer;
 
 /// Largest number of fiber families one segment may carry.
@@ -136,6 +137,10 @@ pub struct ActuatorParams {
     /// How the ends are held: [`Ends::Uniform`] (one uniform section) or [`Ends::Plugged`]
     /// (resolved along the segment).
     pub ends: Ends,
+    /// Effects the nominal model lacks (default: none). Static ones are folded into the
+    /// solved parameters by [`crate::Actuator::new`]; time-dependent ones are a pre-step on
+    /// the load history ([`Effects::effective_loads`]).
+    pub effects: Effects,
 }
 
 impl ActuatorParams {
@@ -148,6 +153,7 @@ impl ActuatorParams {
             tube: None,
             contact_length_fraction: 2.0 / 3.0,
             ends: Ends::Uniform,
+            effects: Effects::default(),
         }
     }
 
@@ -191,6 +197,7 @@ impl ActuatorParams {
                 });
             }
         }
+        self.effects.validate()?;
         let c = self.contact_length_fraction;
         if !(c.is_finite() && c > 0.0 && c <= 1.0) {
             return Err(ParamError::Invalid {

@@ -238,7 +238,13 @@ const GL3_W: [f64; 3] = [5.0 / 9.0, 8.0 / 9.0, 5.0 / 9.0];
 
 impl Actuator {
     /// Builds the model; fails with the first invalid parameter.
+    ///
+    /// Static effects in `params.effects` (fiber-angle offset, Gent law) are folded into the
+    /// parameters solved (see [`crate::effects::Effects::fold_static`]); [`Actuator::params`]
+    /// returns the folded set.
     pub fn new(params: ActuatorParams, numerics: Numerics) -> Result<Self, ParamError> {
+        params.validate()?;
+        let params = crate::effects::Effects::fold_static(&params);
         params.validate()?;
         numerics.validate()?;
         let mu = params.elastomer.initial_shear_modulus_pa();
@@ -311,7 +317,7 @@ impl Actuator {
         Ok(act)
     }
 
-    /// The parameters this model was built from.
+    /// The parameters this model solves (as given, with static effects folded in).
     pub fn params(&self) -> &ActuatorParams {
         &self.params
     }

@@ -45,6 +45,7 @@ fn valid_params() -> impl Strategy<Value = ActuatorParams> {
                 }),
                 contact_length_fraction: 2.0 / 3.0,
                 ends: softworm_model::Ends::Uniform,
+                effects: softworm_model::Effects::default(),
             }
         })
 }

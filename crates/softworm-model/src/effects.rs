@@ -1,0 +1,397 @@
+//! Effects the nominal model lacks, as physics with their parameters in [`Effects`]
+//! (a field of [`crate::ActuatorParams`]).
+//!
+//! Static effects change the segment itself and are folded into the parameters the solver
+//! sees ([`Effects::fold_static`], done by [`crate::Actuator::new`]): a fiber-angle error
+//! added to every family, a Gent elastomer (strain stiffening) in place of the declared law.
+//!
+//! Time-dependent effects need the load history. They are a pure pre-step
+//! ([`Effects::effective_loads`]) that maps the measured pressure history to what the
+//! actuator's wall feels at each sample (an effective pressure and a modulus scale), after
+//! which the static model is solved at each sample. Time comes in with the samples; nothing
+//! here reads a clock. The chain, in order:
+//!
+//! 1. sensor: the gauge reads `gain * p_manifold + offset`, so `p_manifold = (p_read -
+//!    offset) / gain`;
+//! 2. pneumatic lag: the actuator's pressure follows the manifold's through the supply line
+//!    as a first-order lag, `dp_a/dt = (p_m - p_a) / tau`;
+//! 3. leak: while the regulator holds (its command unchanged), a deficit grows,
+//!    `dd/dt = k (p_a - d)`; a new command refills the actuator and resets it;
+//! 4. hysteresis: one Prony term `G(t) = G0 [1 - g (1 - exp(-t/tau_r))]` of the shear
+//!    modulus. In the response's linear range a relaxing modulus under a load history is the
+//!    instantaneous response to an effective load `p + g/(1-g) q`, with `q` the load
+//!    retarded by `dq/dt = (p - q) / tau_c` and the creep time `tau_c = tau_r / (1 - g)`:
+//!    loading and unloading differ and the response creeps during a hold;
+//! 5. modulus drift: the shear modulus scales by `1 + r t` over the run (e.g. temperature).
+//!
+//! Not implemented: fiber slack (the fibers carrying load only past a slack strain) needs a
+//! change to the fiber energy inside both solvers and is not here.
+
+use crate::material::{Elastomer, Gent, StrainEnergy};
+use crate::params::{ActuatorParams, ParamError};
+
+/// Parameters of every effect; [`Effects::default`] is the nominal model (none of them).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Effects {
+    /// Sensor offset: what the gauge reads at zero pressure (Pa).
+    pub sensor_offset_pa: f64,
+    /// Sensor gain: reading per true manifold pressure (1 = exact).
+    pub sensor_gain: f64,
+    /// Added to every fiber family's angle (rad): a winding error.
+    pub fiber_angle_offset_rad: f64,
+    /// Gent locking parameter `Jm`: when set, the elastomer is Gent with the declared
+    /// initial shear modulus (strain stiffening) instead of the declared law.
+    pub gent_locking_jm: Option<f64>,
+    /// Relative change of the shear modulus per second of the run (1/s).
+    pub modulus_drift_per_s: f64,
+    /// Prony relaxation fraction `g` of the shear modulus (0 = elastic, below 0.9).
+    pub relaxation_fraction: f64,
+    /// Prony relaxation time `tau_r` (s).
+    pub relaxation_time_s: f64,
+    /// First-order lag time of the actuator's pressure behind the manifold (s); 0 = none.
+    pub lag_time_s: f64,
+    /// Rate at which the actuator's pressure falls while the regulator holds (1/s).
+    pub leak_rate_per_s: f64,
+}
+
+impl Default for Effects {
+    fn default() -> Self {
+        Self {
+            sensor_offset_pa: 0.0,
+            sensor_gain: 1.0,
+            fiber_angle_offset_rad: 0.0,
+            gent_locking_jm: None,
+            modulus_drift_per_s: 0.0,
+            relaxation_fraction: 0.0,
+            relaxation_time_s: 1.0,
+            lag_time_s: 0.0,
+            leak_rate_per_s: 0.0,
+        }
+    }
+}
+
+/// One sample of the load history as a rig records it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LoadSample {
+    /// Time since the start of the run (s), increasing.
+    pub time_s: f64,
+    /// Pressure as read at the manifold (Pa, gauge).
+    pub measured_pa: f64,
+    /// Pressure the regulator was commanded to (Pa, gauge).
+    pub commanded_pa: f64,
+}
+
+/// What the actuator's wall feels at one sample.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EffectiveLoad {
+    /// Effective pressure in the cavity (Pa, clamped at 0: the model is for inflation).
+    pub pressure_pa: f64,
+    /// Factor on the shear modulus at this sample (drift).
+    pub modulus_scale: f64,
+}
+
+/// Commands closer than this count as one hold (Pa).
+const HOLD_TOLERANCE_PA: f64 = 1.0;
+
+impl Effects {
+    /// Whether every effect is off.
+    pub fn is_nominal(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// Whether any time-dependent effect is on (then [`Effects::effective_loads`] matters).
+    pub fn is_time_dependent(&self) -> bool {
+        self.sensor_offset_pa != 0.0
+            || self.sensor_gain != 1.0
+            || self.modulus_drift_per_s != 0.0
+            || self.relaxation_fraction != 0.0
+            || self.lag_time_s != 0.0
+            || self.leak_rate_per_s != 0.0
+    }
+
+    /// Checks every parameter; the error names the offending field.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        let finite = |field: &'static str, v: f64| {
+            if v.is_finite() {
+                Ok(())
+            } else {
+                Err(ParamError::Invalid {
+                    field,
+                    reason: "must be a finite number",
+                })
+            }
+        };
+        finite("effects.sensor_offset_pa", self.sensor_offset_pa)?;
+        finite(
+            "effects.fiber_angle_offset_rad",
+            self.fiber_angle_offset_rad,
+        )?;
+        finite("effects.modulus_drift_per_s", self.modulus_drift_per_s)?;
+        if !(self.sensor_gain.is_finite() && self.sensor_gain > 0.1 && self.sensor_gain < 10.0) {
+            return Err(ParamError::Invalid {
+                field: "effects.sensor_gain",
+                reason: "must lie between 0.1 and 10",
+            });
+        }
+        if let Some(jm) = self.gent_locking_jm
+            && !(jm.is_finite() && jm > 0.0)
+        {
+            return Err(ParamError::NotPositive {
+                field: "effects.gent_locking_jm",
+                value: jm,
+            });
+        }
+        if !(self.relaxation_fraction.is_finite() && (0.0..0.9).contains(&self.relaxation_fraction))
+        {
+            return Err(ParamError::Invalid {
+                field: "effects.relaxation_fraction",
+                reason: "must lie in [0, 0.9)",
+            });
+        }
+        if !(self.relaxation_time_s.is_finite() && self.relaxation_time_s > 0.0) {
+            return Err(ParamError::NotPositive {
+                field: "effects.relaxation_time_s",
+                value: self.relaxation_time_s,
+            });
+        }
+        for (field, v) in [
+            ("effects.lag_time_s", self.lag_time_s),
+            ("effects.leak_rate_per_s", self.leak_rate_per_s),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(ParamError::Invalid {
+                    field,
+                    reason: "must be a finite number, zero or more",
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The parameters the static solver sees: the fiber-angle offset added to every family
+    /// and the Gent law in place of the declared one, these two then cleared in the
+    /// returned `effects` (so folding twice changes nothing); time-dependent effects are kept.
+    pub fn fold_static(params: &ActuatorParams) -> ActuatorParams {
+        let mut out = params.clone();
+        let e = &mut out.effects;
+        for f in &mut out.fibers {
+            f.angle_rad += e.fiber_angle_offset_rad;
+        }
+        e.fiber_angle_offset_rad = 0.0;
+        if let Some(jm) = e.gent_locking_jm.take() {
+            out.elastomer = Elastomer::Gent(Gent {
+                shear_modulus_pa: out.elastomer.initial_shear_modulus_pa(),
+                locking_jm: jm,
+            });
+        }
+        out
+    }
+
+    /// Maps a measured load history to the effective load at each sample (same length and
+    /// order as `history`, written into `out`, which is cleared first). Pure: the samples
+    /// carry the time. Samples whose time does not increase are taken as simultaneous
+    /// (zero step).
+    pub fn effective_loads(&self, history: &[LoadSample], out: &mut Vec<EffectiveLoad>) {
+        out.clear();
+        out.reserve(history.len());
+        let g = self.relaxation_fraction;
+        let creep_time_s = self.relaxation_time_s / (1.0 - g).max(0.1);
+        let (mut p_act, mut deficit, mut retarded) = (0.0, 0.0, 0.0);
+        let mut prev: Option<LoadSample> = None;
+        for s in history {
+            let p_manifold = (s.measured_pa - self.sensor_offset_pa) / self.sensor_gain;
+            let dt = prev.map_or(0.0, |q| (s.time_s - q.time_s).max(0.0));
+            match prev {
+                None => {
+                    // The run starts at rest with the actuator at the manifold's pressure.
+                    p_act = p_manifold;
+                    retarded = p_manifold.max(0.0);
+                }
+                Some(q) => {
+                    // Exact exponential step with the input held over the step.
+                    p_act = if self.lag_time_s > 0.0 {
+                        p_manifold + (p_act - p_manifold) * (-dt / self.lag_time_s).exp()
+                    } else {
+                        p_manifold
+                    };
+                    if (s.commanded_pa - q.commanded_pa).abs() > HOLD_TOLERANCE_PA {
+                        deficit = 0.0;
+                    } else if self.leak_rate_per_s > 0.0 {
+                        let target = p_act.max(0.0);
+                        deficit = target + (deficit - target) * (-self.leak_rate_per_s * dt).exp();
+                    }
+                }
+            }
+            let p_wall = (p_act - deficit).max(0.0);
+            if prev.is_some() && g > 0.0 {
+                retarded = p_wall + (retarded - p_wall) * (-dt / creep_time_s).exp();
+            }
+            let p_eff = if g > 0.0 {
+                p_wall + g / (1.0 - g) * retarded
+            } else {
+                p_wall
+            };
+            out.push(EffectiveLoad {
+                pressure_pa: p_eff.max(0.0),
+                modulus_scale: (1.0 + self.modulus_drift_per_s * s.time_s).max(0.05),
+            });
+            prev = Some(*s);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Actuator, Geometry, Numerics};
+
+    fn steps() -> Vec<LoadSample> {
+        // 0 for 1 s, 50 kPa for 4 s, 0 for 4 s, at 100 Hz.
+        (0..900)
+            .map(|i| {
+                let t = i as f64 * 0.01;
+                let p = if (1.0..5.0).contains(&t) { 50e3 } else { 0.0 };
+                LoadSample {
+                    time_s: t,
+                    measured_pa: p,
+                    commanded_pa: p,
+                }
+            })
+            .collect()
+    }
+
+    fn loads(e: Effects) -> Vec<EffectiveLoad> {
+        let mut out = Vec::new();
+        e.effective_loads(&steps(), &mut out);
+        out
+    }
+
+    #[test]
+    fn nominal_effects_pass_the_pressure_through() {
+        for (l, s) in loads(Effects::default()).iter().zip(steps()) {
+            assert_eq!(l.pressure_pa, s.measured_pa);
+            assert_eq!(l.modulus_scale, 1.0);
+        }
+    }
+
+    #[test]
+    fn sensor_offset_and_gain_invert_the_reading() {
+        let e = Effects {
+            sensor_offset_pa: 2e3,
+            sensor_gain: 1.1,
+            ..Effects::default()
+        };
+        let l = loads(e);
+        assert!((l[200].pressure_pa - (50e3 - 2e3) / 1.1).abs() < 1e-9);
+        // Below the offset the cavity is at (clamped) zero.
+        assert_eq!(l[0].pressure_pa, 0.0);
+    }
+
+    #[test]
+    fn lag_reaches_63_percent_after_one_time_constant() {
+        let e = Effects {
+            lag_time_s: 0.2,
+            ..Effects::default()
+        };
+        let l = loads(e);
+        // The step reaches the manifold at sample 100 (one 10 ms step of lag already);
+        // one time constant after it is sample 119.
+        let f = l[119].pressure_pa / 50e3;
+        assert!((f - (1.0 - (-1.0f64).exp())).abs() < 1e-9, "{f}");
+        assert!(l[499].pressure_pa > 0.999 * 50e3);
+    }
+
+    #[test]
+    fn leak_grows_a_deficit_during_the_hold_only() {
+        let e = Effects {
+            leak_rate_per_s: 0.01,
+            ..Effects::default()
+        };
+        let l = loads(e);
+        // The new command refills (no deficit at the step), then 3 s of hold.
+        assert!((l[100].pressure_pa - 50e3).abs() < 1e-6);
+        let after_3s = 50e3 * (-0.01f64 * 3.0).exp();
+        assert!(
+            (l[400].pressure_pa - after_3s).abs() < 1.0,
+            "{}",
+            l[400].pressure_pa
+        );
+        // Back at zero the deficit is gone.
+        assert_eq!(l[600].pressure_pa, 0.0);
+    }
+
+    #[test]
+    fn relaxation_creeps_during_a_hold_and_recovers_after() {
+        let e = Effects {
+            relaxation_fraction: 0.2,
+            relaxation_time_s: 0.5,
+            ..Effects::default()
+        };
+        let l = loads(e);
+        // Instantaneous response at the step, the relaxed one (p / (1 - g)) long after.
+        assert!((l[100].pressure_pa - 50e3).abs() < 50e3 * 0.01);
+        assert!((l[499].pressure_pa - 50e3 / 0.8).abs() < 50.0);
+        // After unloading the wall still carries a recovering load.
+        assert!(l[510].pressure_pa > 1e3 && l[899].pressure_pa < l[510].pressure_pa);
+    }
+
+    #[test]
+    fn drift_scales_the_modulus_linearly_in_time() {
+        let e = Effects {
+            modulus_drift_per_s: -0.01,
+            ..Effects::default()
+        };
+        let l = loads(e);
+        assert!((l[500].modulus_scale - 0.95).abs() < 1e-12);
+    }
+
+    #[test]
+    fn static_effects_fold_into_the_solved_parameters() {
+        let mut p = ActuatorParams::with_kevlar(Geometry::paper_characterisation(), &[30.0]);
+        p.effects.fiber_angle_offset_rad = 5f64.to_radians();
+        p.effects.gent_locking_jm = Some(3.0);
+        let folded = Effects::fold_static(&p);
+        assert!((folded.fibers[0].angle_rad - 35f64.to_radians()).abs() < 1e-12);
+        assert!(matches!(folded.elastomer, Elastomer::Gent(g) if g.locking_jm == 3.0));
+        assert!(folded.effects.is_nominal());
+        assert_eq!(Effects::fold_static(&folded), folded);
+        // The solver uses them: a 35 deg tube at 30 kPa twists differently from a 30 deg one.
+        let nominal = ActuatorParams::with_kevlar(Geometry::paper_characterisation(), &[30.0]);
+        let mut offset = nominal.clone();
+        offset.effects.fiber_angle_offset_rad = 5f64.to_radians();
+        let thirty_five = ActuatorParams::with_kevlar(Geometry::paper_characterisation(), &[35.0]);
+        let solve = |p: ActuatorParams| {
+            Actuator::new(p, Numerics::default())
+                .unwrap()
+                .solve(30e3)
+                .unwrap()
+        };
+        let (a, b, c) = (solve(nominal), solve(offset), solve(thirty_five));
+        assert!((a.twist_rad_per_m - b.twist_rad_per_m).abs() > 0.1);
+        assert!((b.twist_rad_per_m - c.twist_rad_per_m).abs() < 1e-9);
+    }
+
+    #[test]
+    fn bad_effect_parameters_name_their_field() {
+        let e = Effects {
+            relaxation_fraction: 0.95,
+            ..Effects::default()
+        };
+        assert!(
+            e.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("relaxation_fraction")
+        );
+        let e = Effects {
+            gent_locking_jm: Some(-1.0),
+            ..Effects::default()
+        };
+        assert!(
+            e.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("gent_locking_jm")
+        );
+    }
+}
