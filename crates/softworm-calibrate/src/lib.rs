@@ -1,0 +1,650 @@
+//! Calibration against measured data: where the nominal model and the rig disagree, which
+//! physical effect the model lacks, that effect fitted, and the error before and after.
+//!
+//! **Owns**: the nominal model's residual per output ([`calibrate`]), the noise it is judged
+//! against (estimated from the data: sample-to-sample scatter within holds, with the pressure
+//! sensor's noise propagated through the model's slope, so steep responses are not mistaken
+//! for misfit), the diagnosis of the residual's structure in words ([`diagnosis`]), fitting
+//! each candidate effect of [`softworm_model::Effects`] by Levenberg-Marquardt ([`lm`]),
+//! choosing among them on held-out cycles with a BIC-style penalty, the report
+//! (format section 4, [`softworm_formats::CalibrationReport`]) and its Markdown form
+//! ([`markdown`]), and a generator of labelled data sets for tests ([`synth`]).
+//!
+//! **Must not touch**: files, clocks, terminals, threads (the CLI reads the folder, shows
+//! progress and writes the outputs), and the model's physics (it uses
+//! [`softworm_model::Effects`], it does not redefine them).
+//!
+//! Fiber slack is not a candidate: the model does not implement it yet (see
+//! [`softworm_model::effects`]), so data with slack in it come out `unexplained` at best.
+
+pub mod diagnosis;
+pub mod eval;
+pub mod lm;
+pub mod markdown;
+pub mod synth;
+
+use eval::{OUTPUTS, StaticModel, predict};
+use softworm_formats::{CalibrationReport, Candidate, Effect, RigSample, RmsByOutput};
+use softworm_model::{ActuatorParams, EffectiveLoad, Effects, LoadSample};
+use std::collections::BTreeMap;
+
+/// Fewest samples an analysis accepts.
+pub const MIN_SAMPLES: usize = 60;
+/// Nominal held-out RMS, in units of the noise, below which the data need no effect.
+pub const NONE_BELOW_NOISE_RATIO: f64 = 1.5;
+/// Held-out RMS, in units of the noise, above which the best candidate has not explained
+/// the data (the answer is then `unexplained`).
+pub const EXPLAINED_BELOW_NOISE_RATIO: f64 = 2.0;
+/// Normalized residual given to a sample the model has no equilibrium for.
+const NO_EQUILIBRIUM_RESIDUAL: f64 = 30.0;
+
+/// Why an analysis could not be made. Messages name the sample's line in `samples.csv`
+/// (the header is line 1) or the field.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum CalibrateError {
+    /// Too few samples to fit and hold out.
+    #[error("too few samples to fit: {got}, at least {MIN_SAMPLES} are needed")]
+    TooFewSamples {
+        /// Samples given.
+        got: usize,
+    },
+    /// Fewer than two loading cycles: nothing to hold out.
+    #[error(
+        "the data hold {got} loading cycle(s) (the command rising from zero); at least 2 are needed to fit on some and test on others"
+    )]
+    TooFewCycles {
+        /// Cycles found.
+        got: usize,
+    },
+    /// A value that is not a finite number.
+    #[error("samples.csv line {line}: {column} is not a finite number ({value})")]
+    NotFinite {
+        /// Line in `samples.csv`.
+        line: usize,
+        /// Column name.
+        column: &'static str,
+        /// The value.
+        value: f64,
+    },
+    /// Time that does not increase.
+    #[error("samples.csv line {line}: time_s does not increase")]
+    TimeOrder {
+        /// Line in `samples.csv`.
+        line: usize,
+    },
+    /// No output measured at all.
+    #[error("samples.csv: no axial_stretch, radial_stretch or twist_rad_per_m was measured")]
+    NothingMeasured,
+    /// The declared actuator cannot be modelled.
+    #[error("the model rejects the declared actuator: {0}")]
+    Model(String),
+}
+
+/// Where the analysis is, for a progress display.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    /// The nominal model's residual and the noise.
+    Nominal,
+    /// Fitting one candidate.
+    Fitting(Effect),
+}
+
+/// The candidate effects, in the order they are fitted.
+pub const CANDIDATES: [Effect; 7] = [
+    Effect::SensorOffset,
+    Effect::PneumaticLag,
+    Effect::Leak,
+    Effect::Hysteresis,
+    Effect::ModulusDrift,
+    Effect::FiberAngleOffset,
+    Effect::Gent,
+];
+
+/// Estimated measurement noise.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Noise {
+    /// Of the pressure reading (Pa).
+    pub pressure_pa: f64,
+    /// Of each output, in its unit.
+    pub outputs: [f64; OUTPUTS],
+}
+
+/// One candidate's fit.
+#[derive(Clone, Debug)]
+pub struct CandidateFit {
+    /// The effect.
+    pub effect: Effect,
+    /// Its parameters, by report name, with one-sigma uncertainty.
+    pub parameters: Vec<(&'static str, f64, f64)>,
+    /// The model's effects with these parameters.
+    pub effects: Effects,
+    /// Held-out RMS in units of the noise.
+    pub heldout_rms_normalized: f64,
+    /// BIC-style score on the held-out cycles (lower is better).
+    pub score: f64,
+    /// Per-sample predictions (all samples).
+    pub predictions: Vec<Option<[f64; OUTPUTS]>>,
+}
+
+/// The result of an analysis.
+#[derive(Clone, Debug)]
+pub struct Calibration {
+    /// The report (format section 4), with the diagnosis, noise, uncertainties and ranking
+    /// as extra keys.
+    pub report: CalibrationReport,
+    /// The effects to add to the declared actuator (default for `none` / `unexplained`).
+    pub effects: Effects,
+    /// The diagnosis, sentence by sentence.
+    pub diagnosis: Vec<String>,
+    /// The noise the residuals were judged against.
+    pub noise: Noise,
+    /// Nominal held-out RMS in units of the noise.
+    pub heldout_rms_normalized_before: f64,
+    /// Whether each sample was held out (not fitted).
+    pub heldout: Vec<bool>,
+    /// Nominal predictions per sample.
+    pub before: Vec<Option<[f64; OUTPUTS]>>,
+    /// Predictions with the identified effect (the nominal ones for `none`/`unexplained`).
+    pub after: Vec<Option<[f64; OUTPUTS]>>,
+    /// Every candidate fitted, best first.
+    pub candidates: Vec<CandidateFit>,
+}
+
+fn measured(s: &RigSample) -> [Option<f64>; OUTPUTS] {
+    [s.axial_stretch, s.radial_stretch, s.twist_rad_per_m]
+}
+
+fn check(samples: &[RigSample]) -> Result<(), CalibrateError> {
+    if samples.len() < MIN_SAMPLES {
+        return Err(CalibrateError::TooFewSamples { got: samples.len() });
+    }
+    let mut any = false;
+    for (i, s) in samples.iter().enumerate() {
+        let line = i + 2;
+        let cols: [(&'static str, Option<f64>); 6] = [
+            ("time_s", Some(s.time_s)),
+            ("pressure_cmd_kpa", Some(s.pressure_cmd_pa)),
+            ("pressure_kpa", s.pressure_pa),
+            ("axial_stretch", s.axial_stretch),
+            ("radial_stretch", s.radial_stretch),
+            ("twist_rad_per_m", s.twist_rad_per_m),
+        ];
+        for (column, v) in cols {
+            if let Some(v) = v
+                && !v.is_finite()
+            {
+                return Err(CalibrateError::NotFinite {
+                    line,
+                    column,
+                    value: v,
+                });
+            }
+        }
+        any |= measured(s).iter().any(Option::is_some);
+        if i > 0 && s.time_s <= samples[i - 1].time_s {
+            return Err(CalibrateError::TimeOrder { line });
+        }
+    }
+    if any {
+        Ok(())
+    } else {
+        Err(CalibrateError::NothingMeasured)
+    }
+}
+
+/// Cycle index of every sample: a cycle starts where the command rises from (near) zero.
+pub fn cycles(samples: &[RigSample]) -> (Vec<usize>, usize) {
+    const ZERO_PA: f64 = 1e3;
+    let mut out = Vec::with_capacity(samples.len());
+    let (mut c, mut started, mut at_zero) = (0usize, false, true);
+    for s in samples {
+        if s.pressure_cmd_pa > ZERO_PA {
+            if at_zero {
+                if started {
+                    c += 1;
+                }
+                started = true;
+            }
+            at_zero = false;
+        } else {
+            at_zero = true;
+        }
+        out.push(c);
+    }
+    (out, if started { c + 1 } else { 0 })
+}
+
+/// Robust standard deviation of sample-to-sample differences within holds.
+fn scatter(samples: &[RigSample], value: impl Fn(&RigSample) -> Option<f64>) -> Option<f64> {
+    let mut d: Vec<f64> = samples
+        .windows(2)
+        .filter(|w| (w[1].pressure_cmd_pa - w[0].pressure_cmd_pa).abs() < 1.0)
+        .filter_map(|w| Some(value(&w[1])? - value(&w[0])?))
+        .collect();
+    if d.len() < 10 {
+        return None;
+    }
+    let med = median(&mut d);
+    let mut dev: Vec<f64> = d.iter().map(|x| (x - med).abs()).collect();
+    Some(1.4826 * median(&mut dev) / std::f64::consts::SQRT_2)
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// Smallest noise assumed per output: the model's own interpolation error is far below.
+const NOISE_FLOOR: [f64; OUTPUTS] = [2e-5, 2e-5, 2e-4];
+
+/// Everything the residual needs, fixed before fitting.
+struct Problem<'a> {
+    samples: &'a [RigSample],
+    history: Vec<LoadSample>,
+    /// Per sample and output, 1/sigma (0 where not measured).
+    weights: Vec<[f64; OUTPUTS]>,
+    heldout: Vec<bool>,
+    declared: ActuatorParams,
+    max_pressure_pa: f64,
+    nominal: StaticModel,
+    run_s: f64,
+}
+
+impl Problem<'_> {
+    /// Normalized residuals of `pred` on the fit (`heldout = false`) or held-out samples.
+    fn residuals(&self, pred: &[Option<[f64; OUTPUTS]>], heldout: bool, out: &mut Vec<f64>) {
+        out.clear();
+        for (i, s) in self.samples.iter().enumerate() {
+            if self.heldout[i] != heldout {
+                continue;
+            }
+            let m = measured(s);
+            for k in 0..OUTPUTS {
+                if let Some(y) = m[k] {
+                    out.push(match pred[i] {
+                        Some(p) => (y - p[k]) * self.weights[i][k],
+                        None => NO_EQUILIBRIUM_RESIDUAL,
+                    });
+                }
+            }
+        }
+    }
+
+    fn rms_by_output(&self, pred: &[Option<[f64; OUTPUTS]>], heldout: bool) -> RmsByOutput {
+        let mut sum = [0.0; OUTPUTS];
+        let mut n = [0usize; OUTPUTS];
+        for (i, s) in self.samples.iter().enumerate() {
+            if self.heldout[i] != heldout {
+                continue;
+            }
+            let Some(p) = pred[i] else { continue };
+            for (k, y) in measured(s).iter().enumerate() {
+                if let Some(y) = y {
+                    sum[k] += (y - p[k]).powi(2);
+                    n[k] += 1;
+                }
+            }
+        }
+        let rms = |k: usize| (n[k] > 0).then(|| (sum[k] / n[k] as f64).sqrt());
+        RmsByOutput {
+            axial_stretch: rms(0),
+            radial_stretch: rms(1),
+            twist_rad_per_m: rms(2),
+        }
+    }
+
+    /// Predictions with a candidate's effects (rebuilding the table for static ones).
+    fn predict(&self, e: &Effects) -> Option<Vec<Option<[f64; OUTPUTS]>>> {
+        let static_on = e.fiber_angle_offset_rad != 0.0 || e.gent_locking_jm.is_some();
+        let drift = e.modulus_drift_per_s != 0.0;
+        let built;
+        let model = if static_on || drift {
+            let mut p = self.declared.clone();
+            p.effects = *e;
+            built = StaticModel::new(&p, self.max_pressure_pa, drift).ok()?;
+            &built
+        } else {
+            &self.nominal
+        };
+        let mut scratch: Vec<EffectiveLoad> = Vec::new();
+        let mut out = Vec::new();
+        predict(model, e, &self.history, &mut scratch, &mut out);
+        Some(out)
+    }
+}
+
+/// How one candidate's parameters map to the model's effects.
+struct Spec {
+    effect: Effect,
+    starts: Vec<Vec<f64>>,
+    bounds: Vec<lm::Bound>,
+}
+
+fn bound(lo: f64, hi: f64, step: f64) -> lm::Bound {
+    lm::Bound { lo, hi, step }
+}
+
+fn spec(effect: Effect, run_s: f64) -> Spec {
+    let (starts, bounds) = match effect {
+        Effect::SensorOffset => (
+            vec![vec![0.0, 1.0]],
+            vec![bound(-30e3, 30e3, 5.0), bound(0.6, 1.6, 1e-4)],
+        ),
+        Effect::PneumaticLag => (
+            vec![vec![-1.5], vec![-0.5], vec![0.3]],
+            vec![bound(-2.5, 1.5, 1e-3)],
+        ),
+        Effect::Leak => (
+            vec![vec![-3.0], vec![-2.0], vec![-1.0]],
+            vec![bound(-5.0, 0.5, 1e-3)],
+        ),
+        Effect::Hysteresis => (
+            vec![vec![0.1, -0.5], vec![0.1, 0.5], vec![0.1, 1.5]],
+            vec![bound(0.0, 0.6, 1e-4), bound(-1.5, 2.5, 1e-3)],
+        ),
+        Effect::ModulusDrift => (
+            vec![vec![0.0]],
+            vec![bound(-0.18 / run_s, 0.22 / run_s, 1e-4 / run_s)],
+        ),
+        Effect::FiberAngleOffset => (vec![vec![0.0]], vec![bound(-15.0, 15.0, 1e-3)]),
+        Effect::Gent => (vec![vec![0.03], vec![0.3]], vec![bound(1e-3, 2.0, 1e-5)]),
+        _ => (vec![], vec![]),
+    };
+    Spec {
+        effect,
+        starts,
+        bounds,
+    }
+}
+
+/// The model's effects for a candidate's parameter vector.
+fn effects_of(effect: Effect, t: &[f64]) -> Effects {
+    let d = Effects::default();
+    match effect {
+        Effect::SensorOffset => Effects {
+            sensor_offset_pa: t[0],
+            sensor_gain: t[1],
+            ..d
+        },
+        Effect::PneumaticLag => Effects {
+            lag_time_s: 10f64.powf(t[0]),
+            ..d
+        },
+        Effect::Leak => Effects {
+            leak_rate_per_s: 10f64.powf(t[0]),
+            ..d
+        },
+        Effect::Hysteresis => Effects {
+            relaxation_fraction: t[0],
+            relaxation_time_s: 10f64.powf(t[1]),
+            ..d
+        },
+        Effect::ModulusDrift => Effects {
+            modulus_drift_per_s: t[0],
+            ..d
+        },
+        Effect::FiberAngleOffset => Effects {
+            fiber_angle_offset_rad: t[0].to_radians(),
+            ..d
+        },
+        Effect::Gent => Effects {
+            gent_locking_jm: Some(1.0 / t[0]),
+            ..d
+        },
+        _ => d,
+    }
+}
+
+/// The report's parameters (name, value, one-sigma) from a fitted vector.
+fn report_parameters(effect: Effect, t: &[f64], s: &[f64]) -> Vec<(&'static str, f64, f64)> {
+    let ln10 = std::f64::consts::LN_10;
+    match effect {
+        Effect::SensorOffset => vec![
+            ("sensor_offset_kpa", t[0] / 1e3, s[0] / 1e3),
+            ("sensor_gain", t[1], s[1]),
+        ],
+        Effect::PneumaticLag => {
+            let v = 10f64.powf(t[0]);
+            vec![("lag_time_s", v, v * ln10 * s[0])]
+        }
+        Effect::Leak => {
+            let v = 10f64.powf(t[0]);
+            vec![("leak_rate_per_s", v, v * ln10 * s[0])]
+        }
+        Effect::Hysteresis => {
+            let v = 10f64.powf(t[1]);
+            vec![
+                ("relaxation_fraction", t[0], s[0]),
+                ("relaxation_time_s", v, v * ln10 * s[1]),
+            ]
+        }
+        Effect::ModulusDrift => vec![("modulus_drift_per_s", t[0], s[0])],
+        Effect::FiberAngleOffset => vec![("fiber_angle_offset_deg", t[0], s[0])],
+        Effect::Gent => vec![("gent_jm", 1.0 / t[0], s[0] / (t[0] * t[0]))],
+        _ => vec![],
+    }
+}
+
+fn bic(rss: f64, n: usize, k: usize) -> f64 {
+    let n = n.max(1) as f64;
+    n * (rss.max(1e-300) / n).ln() + k as f64 * n.ln()
+}
+
+/// Analyses one data set of the declared actuator: the nominal residual, its diagnosis,
+/// every candidate fitted on the even cycles and judged on the odd ones, the choice.
+/// `progress` is called before each stage.
+pub fn calibrate(
+    declared: &ActuatorParams,
+    samples: &[RigSample],
+    progress: &mut dyn FnMut(Stage),
+) -> Result<Calibration, CalibrateError> {
+    check(samples)?;
+    let (cycle, n_cycles) = cycles(samples);
+    if n_cycles < 2 {
+        return Err(CalibrateError::TooFewCycles { got: n_cycles });
+    }
+    progress(Stage::Nominal);
+    let history: Vec<LoadSample> = samples
+        .iter()
+        .map(|s| LoadSample {
+            time_s: s.time_s,
+            measured_pa: s.pressure_pa.unwrap_or(s.pressure_cmd_pa),
+            commanded_pa: s.pressure_cmd_pa,
+        })
+        .collect();
+    let p_top = history
+        .iter()
+        .map(|h| h.measured_pa.max(h.commanded_pa))
+        .fold(0.0, f64::max);
+    // Effects can put more load on the wall than was measured (a relaxing modulus, a sensor
+    // that reads high): tabulate beyond the data.
+    let max_pressure_pa = (p_top * 1.6).max(10e3);
+    let mut declared = declared.clone();
+    declared.effects = Effects::default();
+    let nominal = StaticModel::new(&declared, max_pressure_pa, false)?;
+
+    let pressure_noise = scatter(samples, |s| s.pressure_pa).unwrap_or(0.0);
+    let mut output_noise = [0.0; OUTPUTS];
+    for (k, n) in output_noise.iter_mut().enumerate() {
+        *n = scatter(samples, |s| measured(s)[k])
+            .unwrap_or(0.0)
+            .max(NOISE_FLOOR[k]);
+    }
+    let noise = Noise {
+        pressure_pa: pressure_noise,
+        outputs: output_noise,
+    };
+    let weights: Vec<[f64; OUTPUTS]> = history
+        .iter()
+        .map(|h| {
+            let slope = nominal.slopes(h.measured_pa.max(0.0));
+            let mut w = [0.0; OUTPUTS];
+            for k in 0..OUTPUTS {
+                let var = output_noise[k].powi(2) + (slope[k] * pressure_noise).powi(2);
+                w[k] = 1.0 / var.sqrt();
+            }
+            w
+        })
+        .collect();
+    let run_s = (samples[samples.len() - 1].time_s - samples[0].time_s).max(1e-3);
+    let problem = Problem {
+        samples,
+        history,
+        weights,
+        heldout: cycle.iter().map(|c| c % 2 == 1).collect(),
+        declared,
+        max_pressure_pa,
+        nominal,
+        run_s,
+    };
+
+    let before = problem
+        .predict(&Effects::default())
+        .ok_or_else(|| CalibrateError::Model("the nominal model cannot be evaluated".into()))?;
+    let mut r = Vec::new();
+    problem.residuals(&before, true, &mut r);
+    let n_ho = r.len();
+    let rss0_ho: f64 = r.iter().map(|x| x * x).sum();
+    let r0 = (rss0_ho / n_ho.max(1) as f64).sqrt();
+    let diagnosis = diagnosis::describe(samples, &before, &problem.weights);
+
+    let mut fits: Vec<CandidateFit> = Vec::new();
+    for effect in CANDIDATES {
+        progress(Stage::Fitting(effect));
+        if let Some(f) = fit_candidate(&problem, effect) {
+            fits.push(f);
+        }
+    }
+    fits.sort_by(|a, b| a.score.total_cmp(&b.score));
+    let none_score = bic(rss0_ho, n_ho, 0);
+
+    let best = fits.first();
+    let (identified, chosen) = if r0 < NONE_BELOW_NOISE_RATIO {
+        (Effect::None, None)
+    } else {
+        match best {
+            Some(b)
+                if b.score < none_score
+                    && b.heldout_rms_normalized <= EXPLAINED_BELOW_NOISE_RATIO =>
+            {
+                (b.effect, Some(b))
+            }
+            _ => (Effect::Unexplained, None),
+        }
+    };
+    let after = chosen.map_or_else(|| before.clone(), |c| c.predictions.clone());
+
+    let mut report = CalibrationReport::new(identified);
+    if let Some(c) = chosen {
+        for (name, v, _) in &c.parameters {
+            report.parameters.insert((*name).to_string(), *v);
+        }
+        let unc: serde_json::Map<String, serde_json::Value> = c
+            .parameters
+            .iter()
+            .filter(|(_, _, s)| s.is_finite())
+            .map(|(n, _, s)| ((*n).to_string(), serde_json::json!(s)))
+            .collect();
+        report
+            .extra
+            .insert("parameter_uncertainty".into(), unc.into());
+    }
+    report.rms_before = problem.rms_by_output(&before, false);
+    report.rms_after = problem.rms_by_output(&after, false);
+    report.heldout_rms_before = problem.rms_by_output(&before, true);
+    report.heldout_rms_after = problem.rms_by_output(&after, true);
+    report.candidates = fits
+        .iter()
+        .map(|f| {
+            let mut extra = BTreeMap::new();
+            let params: serde_json::Map<String, serde_json::Value> = f
+                .parameters
+                .iter()
+                .map(|(n, v, _)| ((*n).to_string(), serde_json::json!(v)))
+                .collect();
+            extra.insert("parameters".into(), params.into());
+            extra.insert(
+                "heldout_rms_noise_ratio".into(),
+                serde_json::json!(f.heldout_rms_normalized),
+            );
+            Candidate {
+                effect: f.effect,
+                heldout_rms_normalized: f.heldout_rms_normalized / r0.max(1e-12),
+                bic: f.score,
+                extra,
+            }
+        })
+        .collect();
+    report.extra.insert(
+        "noise".into(),
+        serde_json::json!({
+            "pressure_kpa": noise.pressure_pa / 1e3,
+            "axial_stretch": noise.outputs[0],
+            "radial_stretch": noise.outputs[1],
+            "twist_rad_per_m": noise.outputs[2],
+        }),
+    );
+    report.extra.insert(
+        "heldout_rms_noise_ratio_before".into(),
+        serde_json::json!(r0),
+    );
+    report
+        .extra
+        .insert("none_bic".into(), serde_json::json!(none_score));
+    report
+        .extra
+        .insert("diagnosis".into(), serde_json::json!(diagnosis));
+    report.extra.insert(
+        "cycles".into(),
+        serde_json::json!({ "total": n_cycles, "fitted": "even (0, 2, ...)", "held_out": "odd (1, 3, ...)" }),
+    );
+    Ok(Calibration {
+        report,
+        effects: chosen.map_or_else(Effects::default, |c| c.effects),
+        diagnosis,
+        noise,
+        heldout_rms_normalized_before: r0,
+        heldout: problem.heldout.clone(),
+        before,
+        after,
+        candidates: fits,
+    })
+}
+
+fn fit_candidate(problem: &Problem<'_>, effect: Effect) -> Option<CandidateFit> {
+    let spec = spec(effect, problem.run_s);
+    let mut best: Option<lm::Fit> = None;
+    let mut scratch = Vec::new();
+    for start in &spec.starts {
+        let fit = lm::minimise(start, &spec.bounds, 30, |t| {
+            let pred = problem.predict(&effects_of(effect, t))?;
+            problem.residuals(&pred, false, &mut scratch);
+            Some(scratch.clone())
+        });
+        if let Some(f) = fit
+            && best.as_ref().is_none_or(|b| f.cost < b.cost)
+        {
+            best = Some(f);
+        }
+    }
+    let fit = best?;
+    let effects = effects_of(spec.effect, &fit.theta);
+    let predictions = problem.predict(&effects)?;
+    problem.residuals(&predictions, true, &mut scratch);
+    let n = scratch.len();
+    let rss: f64 = scratch.iter().map(|x| x * x).sum();
+    Some(CandidateFit {
+        effect,
+        parameters: report_parameters(effect, &fit.theta, &fit.sigma),
+        effects,
+        heldout_rms_normalized: (rss / n.max(1) as f64).sqrt(),
+        score: bic(rss, n, spec.starts[0].len()),
+        predictions,
+    })
+}

@@ -1,0 +1,142 @@
+//! Levenberg-Marquardt on a residual function of a few bounded parameters, with a
+//! forward-difference Jacobian (the effects' parameters act through the load history, where
+//! no closed-form derivative exists).
+
+use nalgebra::{DMatrix, DVector};
+
+/// A fitted parameter vector.
+#[derive(Clone, Debug)]
+pub struct Fit {
+    /// Parameter values.
+    pub theta: Vec<f64>,
+    /// One-sigma uncertainty of each (from the Gauss-Newton covariance scaled by the
+    /// residual variance); NaN where the Jacobian is singular.
+    pub sigma: Vec<f64>,
+    /// Sum of squared residuals at the optimum.
+    pub cost: f64,
+}
+
+/// Bounds and step of one parameter.
+#[derive(Clone, Copy, Debug)]
+pub struct Bound {
+    /// Lowest value.
+    pub lo: f64,
+    /// Highest value.
+    pub hi: f64,
+    /// Finite-difference step.
+    pub step: f64,
+}
+
+/// Minimises `sum r(theta)^2` from `start`; `residuals` returns `None` where the model has
+/// no answer (the step is then rejected).
+pub fn minimise(
+    start: &[f64],
+    bounds: &[Bound],
+    max_iterations: usize,
+    mut residuals: impl FnMut(&[f64]) -> Option<Vec<f64>>,
+) -> Option<Fit> {
+    let n = start.len();
+    let clamp = |t: &mut [f64]| {
+        for (v, b) in t.iter_mut().zip(bounds) {
+            *v = v.clamp(b.lo, b.hi);
+        }
+    };
+    let mut theta = start.to_vec();
+    clamp(&mut theta);
+    let mut r = residuals(&theta)?;
+    let cost_of = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>();
+    let mut cost = cost_of(&r);
+    let mut lambda = 1e-3;
+    let mut jac = DMatrix::<f64>::zeros(r.len(), n);
+    for _ in 0..max_iterations {
+        for j in 0..n {
+            let mut t = theta.clone();
+            // Step away from a bound rather than across it.
+            let h = if t[j] + bounds[j].step > bounds[j].hi {
+                -bounds[j].step
+            } else {
+                bounds[j].step
+            };
+            t[j] += h;
+            let rj = residuals(&t)?;
+            for i in 0..r.len() {
+                jac[(i, j)] = (rj[i] - r[i]) / h;
+            }
+        }
+        let jt = jac.transpose();
+        let jtj = &jt * &jac;
+        let g = &jt * DVector::from_column_slice(&r);
+        let mut improved = false;
+        for _ in 0..10 {
+            let mut a = jtj.clone();
+            for j in 0..n {
+                a[(j, j)] += lambda * jtj[(j, j)].max(1e-12);
+            }
+            let Some(step) = a.lu().solve(&(-&g)) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let mut t: Vec<f64> = theta.iter().zip(step.iter()).map(|(a, b)| a + b).collect();
+            clamp(&mut t);
+            if let Some(rt) = residuals(&t) {
+                let c = cost_of(&rt);
+                if c < cost {
+                    let gain = (cost - c) / cost.max(1e-300);
+                    theta = t;
+                    r = rt;
+                    cost = c;
+                    lambda = (lambda / 3.0).max(1e-9);
+                    improved = gain > 1e-6;
+                    break;
+                }
+            }
+            lambda *= 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    let m = r.len().saturating_sub(n).max(1) as f64;
+    let jtj = jac.transpose() * &jac;
+    let sigma = match jtj.try_inverse() {
+        Some(cov) => (0..n)
+            .map(|j| (cov[(j, j)] * cost / m).max(0.0).sqrt())
+            .collect(),
+        None => vec![f64::NAN; n],
+    };
+    Some(Fit { theta, sigma, cost })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fits_an_exponential_decay() {
+        let ts: Vec<f64> = (0..50).map(|i| i as f64 * 0.1).collect();
+        let data: Vec<f64> = ts.iter().map(|t| 3.0 * (-t / 1.7f64).exp()).collect();
+        let b = [
+            Bound {
+                lo: 0.0,
+                hi: 10.0,
+                step: 1e-6,
+            },
+            Bound {
+                lo: 0.1,
+                hi: 10.0,
+                step: 1e-6,
+            },
+        ];
+        let fit = minimise(&[1.0, 0.5], &b, 100, |p| {
+            Some(
+                ts.iter()
+                    .zip(&data)
+                    .map(|(t, y)| p[0] * (-t / p[1]).exp() - y)
+                    .collect(),
+            )
+        })
+        .unwrap();
+        assert!((fit.theta[0] - 3.0).abs() < 1e-5, "{:?}", fit.theta);
+        assert!((fit.theta[1] - 1.7).abs() < 1e-5, "{:?}", fit.theta);
+    }
+}

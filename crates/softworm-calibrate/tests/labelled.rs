@@ -1,0 +1,117 @@
+//! Calibration over generated labelled sets: every effect, `none`, random magnitudes,
+//! several actuators, random seeds.
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use softworm_calibrate::synth::{LABELS, Protocol, SynthNoise, generate, random_truth};
+use softworm_calibrate::{EXPLAINED_BELOW_NOISE_RATIO, calibrate};
+use softworm_formats::{Effect, parse_actuator};
+
+/// The actuators of the sets and the highest pressure of their protocol (kPa).
+const ACTUATORS: [(&str, &str, f64); 5] = [
+    (
+        "paper 30 deg",
+        include_str!("../../../config/actuators/paper-alpha-30.toml"),
+        50.0,
+    ),
+    (
+        "paper 70 deg",
+        include_str!("../../../config/actuators/paper-alpha-70.toml"),
+        50.0,
+    ),
+    (
+        "anchor",
+        include_str!("../../../config/actuators/worm-rear-anchor.toml"),
+        110.0,
+    ),
+    (
+        "extender",
+        include_str!("../../../config/actuators/worm-extender.toml"),
+        60.0,
+    ),
+    (
+        "twister",
+        include_str!("../../../config/actuators/worm-twister.toml"),
+        80.0,
+    ),
+];
+
+struct Outcome {
+    truth: Effect,
+    found: Effect,
+    gain: f64,
+    after_noise_ratio: f64,
+}
+
+fn run_one(i: usize, rng: &mut ChaCha8Rng) -> Outcome {
+    let truth = LABELS[i % LABELS.len()];
+    let (name, text, max_kpa) = ACTUATORS[(i / LABELS.len() + i) % ACTUATORS.len()];
+    let declared = parse_actuator(text).unwrap().params;
+    let protocol = Protocol::stepped(max_kpa * 1e3);
+    let run_s = protocol.commands().last().unwrap().0;
+    let effects = random_truth(truth, run_s, rng);
+    let seed: u64 = rng.random();
+    let samples = generate(&declared, &effects, &protocol, &SynthNoise::default(), seed).unwrap();
+    let c = calibrate(&declared, &samples, &mut |_| {}).unwrap();
+    let found = c.report.identified_effect;
+    let after = c
+        .candidates
+        .iter()
+        .find(|f| f.effect == found)
+        .map_or(c.heldout_rms_normalized_before, |f| {
+            f.heldout_rms_normalized
+        });
+    println!(
+        "set {i:2}: {name:12} truth {:18} found {:18} nominal {:6.2} x noise, after {:5.2}; {:?}",
+        truth.as_str(),
+        found.as_str(),
+        c.heldout_rms_normalized_before,
+        after,
+        effects
+    );
+    Outcome {
+        truth,
+        found,
+        gain: c.heldout_rms_normalized_before / after.max(1e-12),
+        after_noise_ratio: after,
+    }
+}
+
+#[test]
+fn fifty_six_labelled_sets_are_identified() {
+    let mut rng = ChaCha8Rng::seed_from_u64(2026);
+    let outcomes: Vec<Outcome> = (0..56).map(|i| run_one(i, &mut rng)).collect();
+    let effects: Vec<&Outcome> = outcomes
+        .iter()
+        .filter(|o| o.truth != Effect::None)
+        .collect();
+    let nones: Vec<&Outcome> = outcomes
+        .iter()
+        .filter(|o| o.truth == Effect::None)
+        .collect();
+    let right = outcomes.iter().filter(|o| o.found == o.truth).count();
+    let none_mistaken = nones.iter().filter(|o| o.found != Effect::None).count();
+    println!(
+        "right {right}/{}, none mistaken {none_mistaken}/{}",
+        outcomes.len(),
+        nones.len()
+    );
+    assert!(
+        right as f64 >= 0.9 * outcomes.len() as f64,
+        "right {right}/{}",
+        outcomes.len()
+    );
+    assert!(none_mistaken as f64 <= 0.1 * nones.len() as f64);
+    for o in effects
+        .iter()
+        .filter(|o| o.found != Effect::None && o.found != Effect::Unexplained)
+    {
+        assert!(
+            o.gain >= 3.0 || o.after_noise_ratio <= 3.0,
+            "named {} with a gain of only {:.2}",
+            o.found.as_str(),
+            o.gain
+        );
+        assert!(o.after_noise_ratio <= EXPLAINED_BELOW_NOISE_RATIO);
+    }
+}
