@@ -62,6 +62,7 @@ pub struct ActuatorFile {
 /// actuator (`wormctl calibrate --out-actuator`). Every key is optional; a missing key is
 /// the effect's neutral value.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct EffectsSection {
     /// The name of the identified effect (the calibration report's), for people reading.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -1305,8 +1306,9 @@ inner_radius_mm = 9.0
         assert!(parse_actuator(PAPER).unwrap().params.effects.is_nominal());
         let e = err(&(PAPER.to_owned() + "[effects]\nrelaxation_fraction = 1.5\n"));
         assert!(e.contains("effects.relaxation_fraction"), "{e}");
-        let p = parse_actuator(&(PAPER.to_owned() + "[effects]\nlag_tme_s = 0.1\n")).unwrap();
-        assert_eq!(p.warnings.len(), 1, "a typo in [effects] is reported");
+        // A typo in [effects] would silently drop an effect: refused, naming the key.
+        let e = err(&(PAPER.to_owned() + "[effects]\nlag_tme_s = 0.1\n"));
+        assert!(e.contains("lag_tme_s"), "{e}");
     }
 
     proptest! {

@@ -323,8 +323,14 @@ impl Plant {
         while self.sensors.due(self.time_s) {
             let atm = self.config.atmosphere_pa;
             let tip = self.body.tip_contact();
+            let segs = &self.config.segments;
+            // A sensor effect in the plant's truth (offset and gain of the gauge); the
+            // actuator parameters the controller holds never carry it.
             self.sensors.take(
-                self.channels.iter().map(|c| c.p_m - atm),
+                self.channels.iter().enumerate().map(|(i, c)| {
+                    let e = segs.get(i).map(|s| s.actuator.effects).unwrap_or_default();
+                    e.sensor_gain * (c.p_m - atm) + e.sensor_offset_pa
+                }),
                 self.supply_gauge_pa,
                 tip,
             );

@@ -41,6 +41,10 @@ struct WormFile {
     faults: Vec<FaultSection>,
     #[serde(default)]
     sim: SimSection,
+    /// `[plant_truth.<segment name or role>]`: effects the simulated plant has and the
+    /// controller is not told (the keys of an actuator file's `[effects]` table).
+    #[serde(default)]
+    plant_truth: std::collections::BTreeMap<String, softworm_formats::EffectsSection>,
 }
 
 #[derive(Deserialize, Default)]
@@ -633,6 +637,16 @@ pub fn load_scenario(
             channel,
             kind,
         });
+    }
+
+    for (key, section) in &f.plant_truth {
+        let field = format!("plant_truth.{key}");
+        let i = segment_index(&sc, key)
+            .ok_or_else(|| bad(&field, format!("no segment named {key:?}")))?;
+        let effects = section.to_effects();
+        effects.validate().map_err(|e| bad(&field, e))?;
+        // Only the plant's copy: the controller's segment specs keep the declared actuator.
+        sc.plant.segments[i].actuator.effects = effects;
     }
 
     if let Some(seed) = f.sim.seed {

@@ -14,6 +14,6 @@ pub mod config;
 pub mod run;
 pub mod scenario;
 
-pub use config::{ConfigError, load_scenario};
+pub use config::{ConfigError, load_scenario, segment_index};
 pub use run::{Outcome, RunReport, SimError, TraceRow, run};
 pub use scenario::Scenario;

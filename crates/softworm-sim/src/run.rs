@@ -179,7 +179,18 @@ pub fn run(sc: &Scenario, progress: &mut dyn FnMut(f64, f64)) -> Result<Outcome,
     let mut k: u64 = 0;
     loop {
         let t = k as f64 * dt;
-        let sample = plant.poll().ok().flatten();
+        let mut sample = plant.poll().ok().flatten();
+        // The controller's belief about each sensor (a calibrated `[effects]` offset and
+        // gain; none by default) turns readings back into manifold pressures. The plant's
+        // own sensor truth is not consulted.
+        if let Some(s) = &mut sample {
+            for (i, &c) in chan.iter().enumerate() {
+                let e = &sc.segments[i].actuator.effects;
+                if let Some(p) = &mut s.pressure_pa[c] {
+                    *p = (*p - e.sensor_offset_pa) / e.sensor_gain;
+                }
+            }
+        }
         if let Some(s) = &sample {
             for (i, &c) in chan.iter().enumerate() {
                 measured[i] = s.pressure_pa[c].unwrap_or(f64::NAN);

@@ -15,6 +15,8 @@
 //! module; a new model command is a variant of [`model_cmd::ModelCommand`] with a file
 //! under `src/model_cmd/`.
 
+mod calibrate_cmd;
+mod characterize_cmd;
 mod drive_cmd;
 mod error;
 mod model_cmd;
@@ -50,6 +52,9 @@ enum Command {
     /// Make an unfinished or damaged MCAP recording (e.g. of a killed daemon) into a valid,
     /// indexed file: every complete message, schema, channel, metadata record and attachment.
     Recover(recover_cmd::RecoverArgs),
+    /// Find the effect the nominal model lacks in a rig-data folder, fit it and report the
+    /// error before and after (docs/formats.md sections 2 and 4).
+    Calibrate(calibrate_cmd::CalibrateArgs),
 }
 
 fn main() -> ExitCode {
@@ -64,6 +69,7 @@ fn main() -> ExitCode {
         Command::Drive(args) => drive_cmd::run(args),
         Command::Rig(args) => rig_cmd::run(args),
         Command::Recover(args) => recover_cmd::run(args),
+        Command::Calibrate(args) => calibrate_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -25,6 +25,9 @@ pub enum SimCommand {
     /// Crawl the worm through the tube and insert the prongs at the end, against the
     /// simulated plant, with the same controller that drives real valves.
     TubeRun(TubeRunArgs),
+    /// Run the stepped characterisation protocol on one segment of the simulated plant
+    /// (its hidden `[plant_truth]` included) and write a rig-data folder.
+    Characterize(crate::characterize_cmd::CharacterizeArgs),
 }
 
 /// Arguments of `wormctl sim tube-run`.
@@ -61,6 +64,11 @@ pub struct TubeRunArgs {
     /// more; opens in Foxglove, `ros2 bag`, Python mcap and rosbags).
     #[arg(long)]
     mcap: Option<PathBuf>,
+    /// The controller's belief about one segment, repeatable: SEGMENT=FILE, an actuator
+    /// description (e.g. written by `wormctl calibrate --out-actuator`); the plant keeps
+    /// its own truth.
+    #[arg(long = "actuator", value_name = "SEGMENT=FILE")]
+    actuators: Vec<String>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -70,6 +78,7 @@ pub struct TubeRunArgs {
 pub fn run_cmd(args: SimArgs) -> Result<()> {
     match args.command {
         SimCommand::TubeRun(a) => tube_run(a),
+        SimCommand::Characterize(a) => crate::characterize_cmd::run(a),
     }
 }
 
@@ -91,6 +100,20 @@ pub(crate) fn load_scenario_file(path: Option<&Path>) -> Result<Scenario> {
 
 fn scenario(a: &TubeRunArgs) -> Result<Scenario> {
     let mut sc = load_scenario_file(a.config.as_deref())?;
+    for spec in &a.actuators {
+        let (seg, file) = spec
+            .split_once('=')
+            .ok_or_else(|| bad_input(format!("--actuator {spec:?}: write SEGMENT=FILE")))?;
+        let i = softworm_sim::segment_index(&sc, seg)
+            .ok_or_else(|| bad_input(format!("--actuator {spec:?}: no segment named {seg:?}")))?;
+        let text = std::fs::read_to_string(file)
+            .map_err(|e| bad_input(format!("--actuator: cannot read {file}: {e}")))?;
+        let parsed = softworm_formats::parse_actuator(&text)
+            .map_err(|e| bad_input(format!("--actuator {file}: {e}")))?;
+        let tube = sc.segments[i].actuator.tube;
+        sc.segments[i].actuator = parsed.params;
+        sc.segments[i].actuator.tube = tube;
+    }
     if let Some(s) = a.seed {
         sc.plant.seed = s;
     }

@@ -62,6 +62,7 @@ pub fn run(args: Fig2aArgs) -> Result<()> {
             contact_length_fraction: DEFAULT_CONTACT_LENGTH_FRACTION,
             // The paper's characterisation: the middle of a long actuator.
             ends: softworm_model::Ends::Uniform,
+            effects: softworm_model::Effects::default(),
         };
         let actuator = Actuator::new(params, Numerics::default())
             .with_context(|| format!("the model rejects the alpha = {alpha_deg} deg actuator"))?;

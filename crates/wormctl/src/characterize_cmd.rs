@@ -1,0 +1,127 @@
+//! `wormctl sim characterize --segment S --out DIR`: the paper's stepped protocol on one
+//! segment of the simulated plant, written as a rig-data folder (docs/formats.md section 2).
+//!
+//! `actuator.toml` is the declared actuator (what the controller is told); the plant's
+//! hidden `[plant_truth]` for the segment acts in the samples and is written nowhere. The
+//! samples come from `softworm_calibrate::synth` with the plant's truth and its pressure
+//! sensor's noise and quantum: the segment free (out of the tube, as on the paper's rig), a
+//! first-order regulator, the model's equilibria at the effective load, tracking noise on
+//! the geometry. The tube run's pneumatics (supply line, ISO 6358 flow) are not simulated
+//! here.
+
+use crate::error::bad_input;
+use crate::sim_cmd::load_scenario_file;
+use anyhow::{Context, Result};
+use clap::Args;
+use softworm_calibrate::synth::{Protocol, SynthNoise, generate};
+use softworm_formats::{ActuatorFile, SamplesCsvWriter, to_toml};
+use softworm_model::Effects;
+use std::io::Write;
+use std::path::PathBuf;
+
+/// Arguments of `wormctl sim characterize`.
+#[derive(Debug, Args)]
+pub struct CharacterizeArgs {
+    /// The segment (name or role, e.g. `twister`).
+    #[arg(long)]
+    segment: String,
+    /// Scenario file (`worm.toml`, with its `[plant_truth]`); default: the built-in worm.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Output folder (created).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Noise seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Highest pressure of the protocol (kPa); default 80 % of the segment's limit.
+    #[arg(long)]
+    max_kpa: Option<f64>,
+    /// Loading cycles (at least 2: the calibration holds out every other one).
+    #[arg(long, default_value_t = 4)]
+    cycles: usize,
+    /// Steps from zero to the maximum.
+    #[arg(long, default_value_t = 5)]
+    steps: usize,
+    /// Hold at each step (s).
+    #[arg(long, default_value_t = 3.0)]
+    hold_s: f64,
+    /// Sampling rate (Hz).
+    #[arg(long, default_value_t = 20.0)]
+    rate_hz: f64,
+}
+
+/// Runs the characterisation.
+pub fn run(a: CharacterizeArgs) -> Result<()> {
+    let sc = load_scenario_file(a.config.as_deref())?;
+    let i = softworm_sim::segment_index(&sc, &a.segment)
+        .ok_or_else(|| bad_input(format!("--segment: no segment named {:?}", a.segment)))?;
+    let spec = &sc.segments[i];
+    let max_kpa = a.max_kpa.unwrap_or(0.8 * spec.max_pressure_pa / 1e3);
+    if !(max_kpa.is_finite() && max_kpa > 0.0 && max_kpa * 1e3 <= spec.max_pressure_pa) {
+        return Err(bad_input(format!(
+            "--max-kpa must be in (0, {:.1}] (the segment's limit), got {max_kpa}",
+            spec.max_pressure_pa / 1e3
+        )));
+    }
+    let positive = |x: f64| x.is_finite() && x > 0.0;
+    if a.cycles < 2 || a.steps == 0 || !positive(a.hold_s) || !positive(a.rate_hz) {
+        return Err(bad_input(
+            "--cycles >= 2, --steps >= 1, --hold-s > 0 and --rate-hz > 0 are needed",
+        ));
+    }
+    // On the rig the segment is free: no tube around it.
+    let mut declared = spec.actuator.clone();
+    declared.tube = None;
+    let mut truth_params = sc.plant.segments[i].actuator.clone();
+    truth_params.tube = None;
+    let truth = truth_params.effects;
+    truth_params.effects = Effects::default();
+    let protocol = Protocol {
+        max_pressure_pa: max_kpa * 1e3,
+        steps: a.steps,
+        cycles: a.cycles,
+        hold_s: a.hold_s,
+        sample_hz: a.rate_hz,
+        regulator_s: 0.03,
+    };
+    let noise = SynthNoise {
+        pressure_pa: sc.plant.sensor.noise_pa,
+        pressure_quantum_pa: sc.plant.sensor.quantum_pa,
+        ..SynthNoise::default()
+    };
+    let samples = generate(&truth_params, &truth, &protocol, &noise, a.seed)
+        .map_err(|e| anyhow::anyhow!("segment {}: {e}", spec.name))?;
+
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))?;
+    let mut file = ActuatorFile::from_params(&declared);
+    file.name = Some(spec.name.clone());
+    let toml = format!(
+        "# Declared actuator of segment {:?}, characterised by `wormctl sim characterize`.\n{}",
+        spec.name,
+        to_toml(&file)
+    );
+    let mut csv = SamplesCsvWriter::new(Vec::new())?;
+    for s in &samples {
+        csv.write(s)?;
+    }
+    let csv = csv.into_inner()?;
+    // The folder is whole only once both files are in place: samples last, renamed.
+    std::fs::write(a.out.join("actuator.toml"), toml)
+        .with_context(|| format!("cannot write {}", a.out.display()))?;
+    let tmp = a.out.join("samples.csv.partial");
+    std::fs::write(&tmp, csv).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, a.out.join("samples.csv"))
+        .with_context(|| format!("cannot write {}", a.out.display()))?;
+    writeln!(
+        std::io::stdout(),
+        "{}: {} samples of {} ({} cycles to {max_kpa:.1} kPa) written to {}",
+        spec.name,
+        samples.len(),
+        a.segment,
+        a.cycles,
+        a.out.display()
+    )?;
+    Ok(())
+}
