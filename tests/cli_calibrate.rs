@@ -1,0 +1,207 @@
+//! End-to-end tests of `wormctl sim characterize` and `wormctl calibrate`: a hidden plant
+//! effect found, its calibrated actuator loaded by `model sweep` and `sim tube-run`, and bad
+//! rig data refused with the line or field named and no report written.
+
+use softworm_formats::{CalibrationReport, Effect};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn repo(p: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(p)
+}
+
+fn wormctl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_wormctl"))
+        .args(args)
+        .env_remove("RUST_LOG")
+        .output()
+        .expect("wormctl runs")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn characterize(config: &str, segment: &str, out: &Path, seed: &str) {
+    let o = wormctl(&[
+        "sim",
+        "characterize",
+        "--segment",
+        segment,
+        "--config",
+        s(&repo(config)),
+        "--out",
+        s(out),
+        "--seed",
+        seed,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn a_hidden_sensor_offset_is_found_and_the_calibrated_anchor_closes_the_loop() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = dir.path().join("rig");
+    characterize("config/worm-hidden-anchor.toml", "rear-anchor", &rig, "5");
+    // The folder declares only the nominal actuator.
+    let declared = std::fs::read_to_string(rig.join("actuator.toml")).unwrap();
+    assert!(!declared.contains("effects"), "{declared}");
+    let (json, md, cal) = (
+        dir.path().join("r.json"),
+        dir.path().join("r.md"),
+        dir.path().join("cal.toml"),
+    );
+    let o = wormctl(&[
+        "calibrate",
+        s(&rig),
+        "--json",
+        s(&json),
+        "--report",
+        s(&md),
+        "--out-actuator",
+        s(&cal),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r = CalibrationReport::parse(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(r.identified_effect, Effect::SensorOffset);
+    let offset = r.parameters["sensor_offset_kpa"];
+    assert!((offset - 8.0).abs() < 0.5, "offset {offset} kPa, hidden 8");
+    let (before, after) = (
+        r.heldout_rms_before.radial_stretch.unwrap(),
+        r.heldout_rms_after.radial_stretch.unwrap(),
+    );
+    assert!(
+        before > 3.0 * after,
+        "held-out radial RMS {before} -> {after}"
+    );
+    assert!(
+        std::fs::read_to_string(&md)
+            .unwrap()
+            .contains("sensor_offset")
+    );
+
+    // `model sweep` loads the calibrated actuator.
+    let o = wormctl(&[
+        "model",
+        "sweep",
+        "--actuator",
+        s(&cal),
+        "--max-kpa",
+        "50",
+        "--steps",
+        "5",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    // The loop: the nominal controller faults (the anchor's gauge reads 8 kPa high), the
+    // calibrated one inserts.
+    let run = |extra: &[&str]| {
+        let mut args = vec!["sim", "tube-run", "--quiet", "--config"];
+        let cfg = repo("config/worm-hidden-anchor.toml");
+        args.push(s(&cfg));
+        args.extend_from_slice(extra);
+        wormctl(&args).status.code()
+    };
+    assert_eq!(run(&[]), Some(3), "the nominal controller should miss");
+    let belief = format!("rear-anchor={}", s(&cal));
+    assert_eq!(run(&["--actuator", &belief]), Some(0));
+}
+
+#[test]
+fn a_clean_segment_needs_no_effect() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = dir.path().join("rig");
+    characterize("config/worm.toml", "extender", &rig, "2");
+    let json = dir.path().join("r.json");
+    let o = wormctl(&["calibrate", s(&rig), "--json", s(&json)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r = CalibrationReport::parse(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(r.identified_effect, Effect::None);
+    assert!(r.parameters.is_empty());
+}
+
+#[test]
+fn bad_rig_data_is_refused_naming_the_place_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = dir.path().join("rig");
+    characterize("config/worm.toml", "twister", &rig, "1");
+    let good_csv = std::fs::read_to_string(rig.join("samples.csv")).unwrap();
+    let good_toml = std::fs::read_to_string(rig.join("actuator.toml")).unwrap();
+    let lines: Vec<&str> = good_csv.lines().collect();
+    let with_line = |n: usize, text: &str| {
+        let mut l: Vec<String> = lines.iter().map(|x| x.to_string()).collect();
+        l[n - 1] = text.to_string();
+        l.join("\n") + "\n"
+    };
+    let row10: Vec<&str> = lines[9].split(',').collect();
+    let nan_row = format!(
+        "{},{},nan,{},{},{}",
+        row10[0], row10[1], row10[3], row10[4], row10[5]
+    );
+    let cases: Vec<(&str, String, String, &str)> = vec![
+        (
+            "malformed row",
+            with_line(10, "1.0,2.0,oops"),
+            good_toml.clone(),
+            "line 10",
+        ),
+        (
+            "missing column",
+            with_line(
+                1,
+                "time_s,pressure_cmd_kpa,pressure_kpa,axial_stretch,radial_stretch",
+            ),
+            good_toml.clone(),
+            "header",
+        ),
+        (
+            "time not increasing",
+            with_line(10, lines[8]),
+            good_toml.clone(),
+            "line 10",
+        ),
+        ("nan", with_line(10, &nan_row), good_toml.clone(), "line 10"),
+        (
+            "unknown toml key",
+            good_csv.clone(),
+            good_toml.replace("[geometry]", "[geometry]\nlenght_mm = 3.0"),
+            "geometry.lenght_mm",
+        ),
+        (
+            "too few samples",
+            lines[..40].join("\n") + "\n",
+            good_toml.clone(),
+            "too few samples",
+        ),
+    ];
+    for (what, csv, toml, needle) in cases {
+        let bad = dir.path().join(what.replace(' ', "-"));
+        std::fs::create_dir_all(&bad).unwrap();
+        std::fs::write(bad.join("samples.csv"), csv).unwrap();
+        std::fs::write(bad.join("actuator.toml"), toml).unwrap();
+        let json = bad.join("r.json");
+        let o = wormctl(&[
+            "calibrate",
+            s(&bad),
+            "--json",
+            s(&json),
+            "--report",
+            s(&bad.join("r.md")),
+        ]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{what}: {err}");
+        assert_eq!(err.lines().count(), 1, "{what}: one line: {err}");
+        assert!(
+            err.contains(needle),
+            "{what}: {err:?} should name {needle:?}"
+        );
+        assert!(
+            !json.exists() && !bad.join("r.md").exists(),
+            "{what}: nothing written"
+        );
+    }
+}
