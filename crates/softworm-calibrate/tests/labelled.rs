@@ -115,3 +115,47 @@ fn fifty_six_labelled_sets_are_identified() {
         assert!(o.after_noise_ratio <= EXPLAINED_BELOW_NOISE_RATIO);
     }
 }
+
+/// Two effects at once are outside the single-effect library: no candidate explains the
+/// data, and the answer must be `unexplained`, not one name said with confidence.
+#[test]
+fn two_effects_at_once_are_unexplained() {
+    let combos = [
+        (
+            "twister",
+            include_str!("../../../config/actuators/worm-twister.toml"),
+            80.0,
+            softworm_model::Effects {
+                relaxation_fraction: 0.2,
+                relaxation_time_s: 1.5,
+                fiber_angle_offset_rad: 4f64.to_radians(),
+                ..Default::default()
+            },
+        ),
+        (
+            "paper 30 deg",
+            include_str!("../../../config/actuators/paper-alpha-30.toml"),
+            50.0,
+            softworm_model::Effects {
+                sensor_offset_pa: 4e3,
+                lag_time_s: 0.8,
+                ..Default::default()
+            },
+        ),
+    ];
+    for (name, text, max_kpa, truth) in combos {
+        let declared = parse_actuator(text).unwrap().params;
+        let protocol = Protocol::stepped(max_kpa * 1e3);
+        let samples = generate(&declared, &truth, &protocol, &SynthNoise::default(), 9).unwrap();
+        let c = calibrate(&declared, &samples, &mut |_| {}).unwrap();
+        let best = &c.candidates[0];
+        println!(
+            "{name}: found {}, best {} at {:.2} x noise (nominal {:.2})",
+            c.report.identified_effect.as_str(),
+            best.effect.as_str(),
+            best.heldout_rms_normalized,
+            c.heldout_rms_normalized_before
+        );
+        assert_eq!(c.report.identified_effect, Effect::Unexplained, "{name}");
+    }
+}

@@ -26,7 +26,8 @@ pub struct CalibrateArgs {
     /// Write the report as Markdown.
     #[arg(long, value_name = "OUT.md")]
     report: Option<PathBuf>,
-    /// Write residual plots (against pressure and against time, before and after) here.
+    /// Write residual plots (against pressure and against time, before and after, one
+    /// point per hold) here.
     #[arg(long, value_name = "DIR")]
     plots: Option<PathBuf>,
     /// Write the calibrated actuator: the declared one plus an `[effects]` table.
@@ -178,22 +179,35 @@ fn figure(c: &Calibration, samples: &[RigSample], by_time: bool, dir: &Path) -> 
         .iter()
         .enumerate()
         .map(|(k, (title, y))| {
-            let series = |label: &str, pred: &[Option<[f64; 3]>]| Series {
-                label: label.to_string(),
-                points: samples
-                    .iter()
-                    .zip(pred)
-                    .filter_map(|(s, p)| {
-                        let m = [s.axial_stretch, s.radial_stretch, s.twist_rad_per_m][k]?;
-                        let x = if by_time {
+            // One point per hold (the mean over samples with one command): the raw samples'
+            // noise would hide the residual's structure.
+            let series = |label: &str, pred: &[Option<[f64; 3]>]| {
+                let mut points = Vec::new();
+                let (mut sx, mut sy, mut n) = (0.0, 0.0, 0usize);
+                for (i, (s, p)) in samples.iter().zip(pred).enumerate() {
+                    let m = [s.axial_stretch, s.radial_stretch, s.twist_rad_per_m][k];
+                    if let (Some(m), Some(p)) = (m, p) {
+                        sx += if by_time {
                             s.time_s
                         } else {
                             s.pressure_pa.unwrap_or(s.pressure_cmd_pa) / 1e3
                         };
-                        Some((x, m - (*p)?[k]))
-                    })
-                    .collect(),
-                color: None,
+                        sy += m - p[k];
+                        n += 1;
+                    }
+                    let hold_ends = samples
+                        .get(i + 1)
+                        .is_none_or(|q| (q.pressure_cmd_pa - s.pressure_cmd_pa).abs() > 1.0);
+                    if hold_ends && n > 0 {
+                        points.push((sx / n as f64, sy / n as f64));
+                        (sx, sy, n) = (0.0, 0.0, 0);
+                    }
+                }
+                Series {
+                    label: label.to_string(),
+                    points,
+                    color: None,
+                }
             };
             Panel {
                 title: (*title).to_string(),
