@@ -159,3 +159,28 @@ fn two_effects_at_once_are_unexplained() {
         assert_eq!(c.report.identified_effect, Effect::Unexplained, "{name}");
     }
 }
+
+/// One cycle leaves nothing to hold out: refused with the reason, not fitted blind.
+#[test]
+fn a_single_cycle_is_refused() {
+    let declared = parse_actuator(ACTUATORS[0].1).unwrap().params;
+    let protocol = Protocol {
+        cycles: 1,
+        ..Protocol::stepped(50e3)
+    };
+    let samples = generate(
+        &declared,
+        &softworm_model::Effects::default(),
+        &protocol,
+        &SynthNoise::default(),
+        1,
+    )
+    .unwrap();
+    let e = calibrate(&declared, &samples, &mut |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("1 loading cycle") && e.contains("at least 2"),
+        "{e}"
+    );
+}
