@@ -621,7 +621,24 @@ fn fit_candidate(problem: &Problem<'_>, effect: Effect) -> Option<CandidateFit> 
     let spec = spec(effect, problem.run_s);
     let mut best: Option<lm::Fit> = None;
     let mut scratch = Vec::new();
-    for start in &spec.starts {
+    // Static candidates rebuild the model's table at every evaluation: start them only from
+    // the best of their starting points (one evaluation each).
+    let is_static = matches!(effect, Effect::FiberAngleOffset | Effect::Gent);
+    let mut starts = spec.starts.clone();
+    if is_static && starts.len() > 1 {
+        let cost = |t: &[f64]| {
+            let mut r = Vec::new();
+            problem
+                .predict(&effects_of(effect, t))
+                .map_or(f64::INFINITY, |pred| {
+                    problem.residuals(&pred, false, &mut r);
+                    r.iter().map(|x| x * x).sum()
+                })
+        };
+        starts.sort_by(|a, b| cost(a).total_cmp(&cost(b)));
+        starts.truncate(1);
+    }
+    for start in &starts {
         let fit = lm::minimise(start, &spec.bounds, 30, |t| {
             let pred = problem.predict(&effects_of(effect, t))?;
             problem.residuals(&pred, false, &mut scratch);
