@@ -18,6 +18,8 @@
 //! module; a new model command is a variant of [`model_cmd::ModelCommand`] with a file
 //! under `src/model_cmd/`.
 
+mod calibrate_cmd;
+mod characterize_cmd;
 mod drive_cmd;
 mod error;
 mod model_cmd;
@@ -76,6 +78,9 @@ enum Command {
     SetPressure(ops_cmd::SetPressureArgs),
     /// Drive a running wormd by hand in a terminal UI (manual mode, heartbeat-guarded).
     Teleop(teleop_cmd::TeleopArgs),
+    /// Find the effect the nominal model lacks in a rig-data folder, fit it and report the
+    /// error before and after (docs/formats.md sections 2 and 4).
+    Calibrate(calibrate_cmd::CalibrateArgs),
 }
 
 fn main() -> ExitCode {
@@ -97,6 +102,7 @@ fn main() -> ExitCode {
         Command::Insert(args) => ops_cmd::insert(args),
         Command::SetPressure(args) => ops_cmd::set_pressure(args),
         Command::Teleop(args) => teleop_cmd::run(args),
+        Command::Calibrate(args) => calibrate_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
