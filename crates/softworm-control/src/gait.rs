@@ -1271,7 +1271,14 @@ impl Controller {
         self.cal_twist_pa = to_pa(est + miss).or_else(|| to_pa(est - miss)).ok_or(
             "the twister cannot reach an angle clear of the holes for the calibration push",
         )?;
-        let n_side = (tol / step).ceil() as i32;
+        if !(step.is_finite() && step > 0.0) {
+            return Err(format!(
+                "the alignment tolerance must be positive, got {:.3} deg",
+                g.align_tolerance_rad.to_degrees()
+            ));
+        }
+        // Candidates beyond MAX_CANDIDATES are never tried: bound the loop, not just the list.
+        let n_side = (tol / step).ceil().min(MAX_CANDIDATES as f64) as i32;
         self.n_candidates = 0;
         for j in 0..=(2 * n_side) {
             // 0, +1, -1, +2, -2, ...: nearest to the estimate first.

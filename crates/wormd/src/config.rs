@@ -452,7 +452,7 @@ mod tests {
         )
         .unwrap_err();
         assert!(
-            e.contains("ipc.service_prefix") && e.contains("line 36"),
+            e.contains("ipc.service_prefix") && e.contains(&line_of("service_prefix")),
             "{e}"
         );
         let e = DaemonConfig::parse(
@@ -460,15 +460,27 @@ mod tests {
         )
         .unwrap_err();
         assert!(
-            e.contains("ipc.heartbeat_timeout_s") && e.contains("line 37"),
+            e.contains("ipc.heartbeat_timeout_s") && e.contains(&line_of("heartbeat_timeout_s")),
             "{e}"
         );
         let e = DaemonConfig::parse(&DEFAULT.replace("bind = \"127.0.0.1\"", "bind = \"robot\""))
             .unwrap_err();
-        assert!(e.contains("foxglove.bind") && e.contains("line 41"), "{e}");
+        assert!(
+            e.contains("foxglove.bind") && e.contains(&line_of("bind")),
+            "{e}"
+        );
         let e = DaemonConfig::parse(&DEFAULT.replace("[foxglove]\n", "[foxglove]\nport_x = 1\n"))
             .unwrap_err();
-        assert!(e.contains("port_x") && e.contains("line 40"), "{e}");
+        // "port_x" lands on the line right after "[foxglove]".
+        let after = DEFAULT
+            .lines()
+            .position(|l| l.starts_with("[foxglove]"))
+            .unwrap()
+            + 2;
+        assert!(
+            e.contains("port_x") && e.contains(&format!("line {after}")),
+            "{e}"
+        );
         let e = DaemonConfig::parse("[backend]\nkind = \"sim\"\n").unwrap_err();
         assert!(e.contains("missing"), "{e}");
     }

@@ -88,6 +88,13 @@ struct Prepared {
     robot_text: Option<(String, String)>,
 }
 
+/// A configuration file's text, refused past the formats' input cap (1 MiB) with the path.
+fn read_capped(p: &Path) -> Result<String, String> {
+    let f = std::fs::File::open(p).map_err(|e| format!("cannot read {}: {e}", p.display()))?;
+    softworm_formats::limits::read_text_capped(f, softworm_formats::limits::MAX_TEXT_INPUT_BYTES)
+        .map_err(|e| format!("{}: {e}", p.display()))
+}
+
 fn prepare(path: &Path) -> Result<Prepared> {
     let cfg = DaemonConfig::load(path).map_err(|e| bad(e.0))?;
     let config_text = std::fs::read_to_string(path).unwrap_or_default();
@@ -95,19 +102,15 @@ fn prepare(path: &Path) -> Result<Prepared> {
     let (scenario, robot_text) = match &robot {
         None => (softworm_sim::Scenario::paper_worm(), None),
         Some(p) => {
-            let text = std::fs::read_to_string(p).map_err(|e| {
-                bad(format!(
-                    "{}: robot.worm: cannot read {}: {e}",
-                    path.display(),
-                    p.display()
-                ))
-            })?;
+            let text =
+                read_capped(p).map_err(|e| bad(format!("{}: robot.worm: {e}", path.display())))?;
             let dir = p.parent().map(Path::to_path_buf).unwrap_or_default();
-            let sc = softworm_sim::load_scenario(&text, &|f| {
-                std::fs::read_to_string(dir.join(f))
-                    .map_err(|e| format!("cannot read {}: {e}", dir.join(f).display()))
-            })
-            .map_err(|e| bad(format!("{}: {e}", p.display())))?;
+            let (sc, warnings) =
+                softworm_sim::load_scenario_with_warnings(&text, &|f| read_capped(&dir.join(f)))
+                    .map_err(|e| bad(format!("{}: {e}", p.display())))?;
+            for w in warnings {
+                tracing::warn!("{}: {w}", p.display());
+            }
             let name = p
                 .file_name()
                 .map_or("worm.toml".to_string(), |n| n.to_string_lossy().to_string());
@@ -125,11 +128,10 @@ fn prepare(path: &Path) -> Result<Prepared> {
             ))
         })?;
         let p = config::relative_to(path, file);
-        let text = std::fs::read_to_string(&p).map_err(|e| {
+        let text = read_capped(&p).map_err(|e| {
             bad(format!(
-                "{}: robot.calibrated.{segment}: cannot read {}: {e}",
-                path.display(),
-                p.display()
+                "{}: robot.calibrated.{segment}: {e}",
+                path.display()
             ))
         })?;
         let parsed = softworm_formats::parse_actuator(&text)
