@@ -291,6 +291,10 @@ fn run(args: Args) -> Result<()> {
     )
     .map_err(|e| bad(e.to_string()))?;
     let _ = handle_slot.set(runtime.handle());
+    if args.autostart {
+        // "ready" means ready: configured (the gait planned, the board answered) and active.
+        wait_active(&runtime.handle(), prep.cfg.backend.connect_timeout_s + 60.0)?;
+    }
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = stop.clone();
@@ -344,6 +348,28 @@ fn run(args: Args) -> Result<()> {
         ));
     }
     Ok(())
+}
+
+/// Waits for `--autostart`'s configure and activate; a configure that failed is an error.
+fn wait_active(h: &softworm_runtime::Handle, limit_s: f64) -> Result<()> {
+    let t0 = std::time::Instant::now();
+    loop {
+        let s = h.snapshot();
+        if s.lifecycle == softworm_runtime::Lifecycle::Active {
+            return Ok(());
+        }
+        if s.link.status.starts_with("configure failed") {
+            anyhow::bail!("{}", s.link.status);
+        }
+        if t0.elapsed().as_secs_f64() > limit_s {
+            anyhow::bail!(
+                "not active {limit_s:.0} s after start (lifecycle {}, link {})",
+                s.lifecycle.label(),
+                s.link.status
+            );
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
 }
 
 /// A line on stdout for whoever started the daemon; a closed stdout is no reason to fail.
