@@ -1,63 +1,17 @@
 //! The virtual board against the rules of firmware-proto/README.md section 6.
 
 use softworm_firmware_proto::{
-    Ack, AckStatus, CanFrame, ChannelMode, ClearFaults, Configure, GetStatus, GetVersion,
-    Heartbeat, Message, MsgType, NodeId, Pressure, SERIAL_FRAME_CAPACITY, SerialDecoder,
-    SetPressure, SetPressures, SetValves, Status, StatusFlags, Vent, encode_can, encode_serial,
+    Ack, AckStatus, CanFrame, ChannelMode, ClearFaults, Configure, GetStatus, GetVersion, Message,
+    MsgType, NodeId, Pressure, SERIAL_FRAME_CAPACITY, SerialDecoder, SetPressure, SetPressures,
+    SetValves, Status, StatusFlags, Vent, encode_can, encode_serial,
 };
 use softworm_rig::{BoardConfig, RigFaults, VirtualBoard};
 
+mod common;
+use common::{ack_of, acks, configure, hb, set, statuses};
+
 fn board() -> VirtualBoard {
     VirtualBoard::paper_worm(BoardConfig::default(), &RigFaults::default()).unwrap()
-}
-
-fn configure(seq: u16, channel: u8, max_pa: i32, rate: u16) -> Message {
-    Message::Configure(Configure {
-        seq,
-        channel,
-        mode: ChannelMode::Regulator,
-        max_pressure: Pressure::from_pa(max_pa),
-        sample_rate_hz: rate,
-    })
-}
-
-fn set(seq: u16, channel: u8, pa: i32) -> Message {
-    Message::SetPressure(SetPressure {
-        seq,
-        channel,
-        setpoint: Pressure::from_pa(pa),
-    })
-}
-
-fn hb(seq: u16) -> Message {
-    Message::Heartbeat(Heartbeat { seq, counter: seq })
-}
-
-fn acks(out: &[Message]) -> Vec<Ack> {
-    out.iter()
-        .filter_map(|m| match m {
-            Message::Ack(a) => Some(*a),
-            _ => None,
-        })
-        .collect()
-}
-
-fn statuses(out: &[Message]) -> Vec<Status> {
-    out.iter()
-        .filter_map(|m| match m {
-            Message::Status(s) => Some(*s),
-            _ => None,
-        })
-        .collect()
-}
-
-/// The one Ack of `msg` handled at `t`, checked for seq and type.
-fn ack_of(b: &mut VirtualBoard, t: f64, msg: &Message) -> AckStatus {
-    let a = acks(&b.handle(t, msg));
-    assert_eq!(a.len(), 1, "{msg:?}");
-    assert_eq!(a[0].seq, msg.seq());
-    assert_eq!(a[0].acked_type, msg.msg_type().code());
-    a[0].status
 }
 
 #[test]

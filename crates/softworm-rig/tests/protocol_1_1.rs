@@ -3,62 +3,15 @@
 //! injected (board seconds), so every run is the same.
 
 use softworm_firmware_proto::{
-    Ack, AckStatus, BoardFeatures, CanDecoded, CanForm, CanFrame, ChannelMode, ChannelModes,
-    ClearFaults, Configure, GetCapabilities, GetVersion, Heartbeat, Message, MsgType, NodeId,
-    Pressure, RESET_KEY, Reset, SERIAL_FRAME_CAPACITY, SerialDecoder, SetPressure, Status,
-    StatusFlags, cobs_encode, crc16, decode_can_any, encode_can, encode_can_checked, encode_serial,
+    AckStatus, BoardFeatures, CanDecoded, CanForm, CanFrame, ChannelModes, ClearFaults,
+    GetCapabilities, GetVersion, Message, MsgType, NodeId, Pressure, RESET_KEY, Reset,
+    SERIAL_FRAME_CAPACITY, SerialDecoder, Status, StatusFlags, cobs_encode, crc16, decode_can_any,
+    encode_can, encode_can_checked, encode_serial,
 };
 use softworm_rig::{BoardConfig, RigFaults, VirtualBoard};
 
-fn configure(seq: u16, channel: u8, max_pa: i32, rate: u16) -> Message {
-    Message::Configure(Configure {
-        seq,
-        channel,
-        mode: ChannelMode::Regulator,
-        max_pressure: Pressure::from_pa(max_pa),
-        sample_rate_hz: rate,
-    })
-}
-
-fn set(seq: u16, channel: u8, pa: i32) -> Message {
-    Message::SetPressure(SetPressure {
-        seq,
-        channel,
-        setpoint: Pressure::from_pa(pa),
-    })
-}
-
-fn hb(seq: u16) -> Message {
-    Message::Heartbeat(Heartbeat { seq, counter: seq })
-}
-
-fn acks(out: &[Message]) -> Vec<Ack> {
-    out.iter()
-        .filter_map(|m| match m {
-            Message::Ack(a) => Some(*a),
-            _ => None,
-        })
-        .collect()
-}
-
-fn statuses(out: &[Message]) -> Vec<Status> {
-    out.iter()
-        .filter_map(|m| match m {
-            Message::Status(s) => Some(*s),
-            _ => None,
-        })
-        .collect()
-}
-
-fn ack_of(b: &mut VirtualBoard, t: f64, msg: &Message) -> AckStatus {
-    let a = acks(&b.handle(t, msg));
-    assert_eq!(a.len(), 1, "{msg:?}");
-    assert_eq!(
-        (a[0].seq, a[0].acked_type),
-        (msg.seq(), msg.msg_type().code())
-    );
-    a[0].status
-}
+mod common;
+use common::{ack_of, acks, configure, hb, set, statuses};
 
 #[test]
 fn capabilities_answer_with_the_boards_limits() {
