@@ -94,6 +94,10 @@ pub struct EffectsSection {
     /// Decay rate of the actuator's pressure while the regulator holds (1/s).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub leak_rate_per_s: Option<f64>,
+    /// Fiber slack strain (dimensionless, 0 to below 0.1): every family carries load only
+    /// once stretched past `1 + slack`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fiber_slack_strain: Option<f64>,
 }
 
 impl EffectsSection {
@@ -114,6 +118,7 @@ impl EffectsSection {
             relaxation_time_s: self.relaxation_time_s.unwrap_or(d.relaxation_time_s),
             lag_time_s: self.lag_time_s.unwrap_or(d.lag_time_s),
             leak_rate_per_s: self.leak_rate_per_s.unwrap_or(d.leak_rate_per_s),
+            fiber_slack_strain: self.fiber_slack_strain.unwrap_or(d.fiber_slack_strain),
         }
     }
 
@@ -133,6 +138,7 @@ impl EffectsSection {
             relaxation_time_s: (e.relaxation_fraction != 0.0).then(|| tidy(e.relaxation_time_s)),
             lag_time_s: differs(e.lag_time_s, d.lag_time_s),
             leak_rate_per_s: differs(e.leak_rate_per_s, d.leak_rate_per_s),
+            fiber_slack_strain: differs(e.fiber_slack_strain, d.fiber_slack_strain),
         };
         (out != Self::default()).then_some(out)
     }
@@ -465,6 +471,8 @@ impl ActuatorFile {
                     density_per_mm,
                     density_per_mm * 1e3,
                 )?,
+                // Slack comes from `[effects]`, folded in by the model.
+                slack_strain: 0.0,
             });
         }
         let geometry = Geometry {
@@ -537,11 +545,24 @@ impl ActuatorFile {
     /// The description of given SI parameters, in file units, with no name.
     ///
     /// `contact_length_fraction` has no key in the format and is not kept (reading the
-    /// file back gives [`DEFAULT_CONTACT_LENGTH_FRACTION`]). Values are rounded to 13
+    /// file back gives [`DEFAULT_CONTACT_LENGTH_FRACTION`]), nor is a fiber slack that
+    /// differs between families (the smallest is written, as `[effects]
+    /// fiber_slack_strain`). Values are rounded to 13
     /// significant digits so that unit conversion noise (6.3500000000000005 mm) does not
     /// end up in files people read.
     pub fn from_params(params: &ActuatorParams) -> Self {
         let g = &params.geometry;
+        // The format has fiber slack only in `[effects]`, for every family: a slack already
+        // folded into the families (the same in all of them) goes back there.
+        let mut effects = params.effects;
+        if let Some(s) = params
+            .fibers
+            .iter()
+            .map(|f| f.slack_strain)
+            .reduce(f64::min)
+        {
+            effects.fiber_slack_strain += s;
+        }
         let material = match params.elastomer {
             Elastomer::NeoHookean(m) => MaterialSection {
                 model: "neo-hookean".into(),
@@ -587,7 +608,7 @@ impl ActuatorFile {
             ends: (params.ends != Ends::Uniform).then(|| EndsSection {
                 kind: params.ends.name().into(),
             }),
-            effects: EffectsSection::from_effects(&params.effects),
+            effects: EffectsSection::from_effects(&effects),
         }
     }
 }
@@ -1309,6 +1330,29 @@ inner_radius_mm = 9.0
         // A typo in [effects] would silently drop an effect: refused, naming the key.
         let e = err(&(PAPER.to_owned() + "[effects]\nlag_tme_s = 0.1\n"));
         assert!(e.contains("lag_tme_s"), "{e}");
+    }
+
+    #[test]
+    fn fiber_slack_is_read_checked_and_written_back() {
+        let text = PAPER.to_owned() + "[effects]\nfiber_slack_strain = 0.02\n";
+        let p = parse_actuator(&text).unwrap();
+        assert_eq!(p.params.effects.fiber_slack_strain, 0.02);
+        let file = ActuatorFile::from_params(&p.params);
+        assert!(to_toml(&file).contains("fiber_slack_strain = 0.02"));
+        let back = parse_actuator(&to_toml(&file)).unwrap();
+        assert_eq!(back.params.effects, p.params.effects);
+        // Folded into the families (as the model solves it), it is written back the same.
+        let folded = softworm_model::Effects::fold_static(&p.params);
+        assert_eq!(folded.effects.fiber_slack_strain, 0.0);
+        let refolded = parse_actuator(&to_toml(&ActuatorFile::from_params(&folded))).unwrap();
+        assert_eq!(refolded.params.effects.fiber_slack_strain, 0.02);
+        for bad in ["0.1", "-0.01", "nan", "5.0"] {
+            let e = err(&(PAPER.to_owned() + "[effects]\nfiber_slack_strain = " + bad + "\n"));
+            assert!(e.contains("effects.fiber_slack_strain"), "{bad}: {e}");
+        }
+        // A misspelt key is still refused.
+        let e = err(&(PAPER.to_owned() + "[effects]\nfiber_slack = 0.02\n"));
+        assert!(e.contains("fiber_slack"), "{e}");
     }
 
     proptest! {

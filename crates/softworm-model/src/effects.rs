@@ -3,7 +3,10 @@
 //!
 //! Static effects change the segment itself and are folded into the parameters the solver
 //! sees ([`Effects::fold_static`], done by [`crate::Actuator::new`]): a fiber-angle error
-//! added to every family, a Gent elastomer (strain stiffening) in place of the declared law.
+//! added to every family, a Gent elastomer (strain stiffening) in place of the declared law,
+//! fiber slack (the fibers carry load only past a slack strain, added to every family's
+//! [`crate::FiberFamily::slack_strain`]; both solvers' fiber energy then has a smooth onset,
+//! [`crate::solver::slack_ramp`]).
 //!
 //! Time-dependent effects need the load history. They are a pure pre-step
 //! ([`Effects::effective_loads`]) that maps the measured pressure history to what the
@@ -23,9 +26,6 @@
 //!    retarded by `dq/dt = (p - q) / tau_c` and the creep time `tau_c = tau_r / (1 - g)`:
 //!    loading and unloading differ and the response creeps during a hold;
 //! 5. modulus drift: the shear modulus scales by `1 + r t` over the run (e.g. temperature).
-//!
-//! Not implemented: fiber slack (the fibers carrying load only past a slack strain) needs a
-//! change to the fiber energy inside both solvers and is not here.
 
 use crate::material::{Elastomer, Gent, StrainEnergy};
 use crate::params::{ActuatorParams, ParamError};
@@ -52,6 +52,9 @@ pub struct Effects {
     pub lag_time_s: f64,
     /// Rate at which the actuator's pressure falls while the regulator holds (1/s).
     pub leak_rate_per_s: f64,
+    /// Fiber slack strain: the fibers carry load only once stretched past `1 + slack`
+    /// (0 = taut, nominal; below 0.1). Added to every family.
+    pub fiber_slack_strain: f64,
 }
 
 impl Default for Effects {
@@ -66,6 +69,7 @@ impl Default for Effects {
             relaxation_time_s: 1.0,
             lag_time_s: 0.0,
             leak_rate_per_s: 0.0,
+            fiber_slack_strain: 0.0,
         }
     }
 }
@@ -154,6 +158,14 @@ impl Effects {
                 value: self.relaxation_time_s,
             });
         }
+        if !(self.fiber_slack_strain.is_finite()
+            && (0.0..crate::params::MAX_SLACK_STRAIN).contains(&self.fiber_slack_strain))
+        {
+            return Err(ParamError::Invalid {
+                field: "effects.fiber_slack_strain",
+                reason: "must lie in [0, 0.1) (a strain: 0.02 is 2 %)",
+            });
+        }
         for (field, v) in [
             ("effects.lag_time_s", self.lag_time_s),
             ("effects.leak_rate_per_s", self.leak_rate_per_s),
@@ -168,16 +180,19 @@ impl Effects {
         Ok(())
     }
 
-    /// The parameters the static solver sees: the fiber-angle offset added to every family
-    /// and the Gent law in place of the declared one, these two then cleared in the
-    /// returned `effects` (so folding twice changes nothing); time-dependent effects are kept.
+    /// The parameters the static solver sees: the fiber-angle offset and the fiber slack
+    /// added to every family and the Gent law in place of the declared one, these three then
+    /// cleared in the returned `effects` (so folding twice changes nothing); time-dependent
+    /// effects are kept.
     pub fn fold_static(params: &ActuatorParams) -> ActuatorParams {
         let mut out = params.clone();
         let e = &mut out.effects;
         for f in &mut out.fibers {
             f.angle_rad += e.fiber_angle_offset_rad;
+            f.slack_strain += e.fiber_slack_strain;
         }
         e.fiber_angle_offset_rad = 0.0;
+        e.fiber_slack_strain = 0.0;
         if let Some(jm) = e.gent_locking_jm.take() {
             out.elastomer = Elastomer::Gent(Gent {
                 shear_modulus_pa: out.elastomer.initial_shear_modulus_pa(),
@@ -369,6 +384,27 @@ mod tests {
         let (a, b, c) = (solve(nominal), solve(offset), solve(thirty_five));
         assert!((a.twist_rad_per_m - b.twist_rad_per_m).abs() > 0.1);
         assert!((b.twist_rad_per_m - c.twist_rad_per_m).abs() < 1e-9);
+    }
+
+    #[test]
+    fn fiber_slack_folds_into_every_family_once() {
+        let mut p = ActuatorParams::with_kevlar(Geometry::paper_characterisation(), &[30.0, -50.0]);
+        p.effects.fiber_slack_strain = 0.02;
+        assert!(!p.effects.is_time_dependent());
+        let folded = Effects::fold_static(&p);
+        assert!(folded.fibers.iter().all(|f| f.slack_strain == 0.02));
+        assert!(folded.effects.is_nominal());
+        assert_eq!(Effects::fold_static(&folded), folded);
+        let e = Effects {
+            fiber_slack_strain: 0.1,
+            ..Effects::default()
+        };
+        assert!(
+            e.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("effects.fiber_slack_strain")
+        );
     }
 
     #[test]

@@ -53,7 +53,9 @@ impl Geometry {
 /// cross-section `A_f = pi d^2 / 4` and modulus `E`, the stored energy per unit reference
 /// area is `rho * E * A_f * (lambda_f - 1)^2 / 2`, so the membrane stiffness along the fibers
 /// is `k = rho * E * A_f` (N/m). Fibers are linear-elastic in tension and compression, as
-/// the beam elements tied to the elastomer in the paper's Abaqus model are.
+/// the beam elements tied to the elastomer in the paper's Abaqus model are, unless they
+/// have slack ([`FiberFamily::slack_strain`]): then they carry load only once stretched
+/// past `1 + slack`, through a smooth (C2) onset (see [`crate::solver::slack_ramp`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FiberFamily {
     /// Angle from the hoop direction (rad); 0 = hoop, pi/2 = axial. Positive angles make a
@@ -65,6 +67,10 @@ pub struct FiberFamily {
     pub diameter_m: f64,
     /// Fiber length per unit reference surface area (1/m).
     pub density_per_m: f64,
+    /// Slack strain: the fibers carry no load until their stretch exceeds `1 + slack`
+    /// (0 = taut, the nominal model; below 0.1). Usually set through
+    /// [`crate::Effects::fiber_slack_strain`], which [`crate::Effects::fold_static`] adds here.
+    pub slack_strain: f64,
 }
 
 impl FiberFamily {
@@ -75,6 +81,7 @@ impl FiberFamily {
             modulus_pa: 31.067e9,
             diameter_m: 0.1778e-3,
             density_per_m: 360.0,
+            slack_strain: 0.0,
         }
     }
 
@@ -187,6 +194,12 @@ impl ActuatorParams {
             positive("fibers.modulus_pa", f.modulus_pa)?;
             positive("fibers.diameter_m", f.diameter_m)?;
             positive("fibers.density_per_m", f.density_per_m)?;
+            if !(f.slack_strain.is_finite() && (0.0..MAX_SLACK_STRAIN).contains(&f.slack_strain)) {
+                return Err(ParamError::Invalid {
+                    field: "fibers.slack_strain",
+                    reason: "must lie in [0, 0.1) (a strain, not a percentage)",
+                });
+            }
         }
         if let Some(t) = self.tube {
             positive("tube.inner_radius_m", t.inner_radius_m)?;
@@ -218,6 +231,27 @@ impl ActuatorParams {
             },
             FitParameter::FiberAngleOffsetRad => 0.0,
             FitParameter::FiberModulusScale => 1.0,
+            FitParameter::FiberSlackStrain => self.min_slack_strain(),
+        }
+    }
+
+    /// Smallest slack strain of any family (0 without fibers).
+    fn min_slack_strain(&self) -> f64 {
+        self.fibers
+            .iter()
+            .map(|f| f.slack_strain)
+            .reduce(f64::min)
+            .unwrap_or(0.0)
+    }
+
+    /// The two values of `p` around its current one at which a central difference of step
+    /// `step` is taken, kept inside the parameter's domain (slack cannot go below 0, so
+    /// there it becomes a forward difference): `(lower, upper)`.
+    pub fn difference_points(&self, p: FitParameter, step: f64) -> (f64, f64) {
+        let theta = self.get(p);
+        match p {
+            FitParameter::FiberSlackStrain if theta - step < 0.0 => (theta, theta + step),
+            _ => (theta - step, theta + step),
         }
     }
 
@@ -244,6 +278,13 @@ impl ActuatorParams {
                     f.modulus_pa *= value;
                 }
             }
+            FitParameter::FiberSlackStrain => {
+                // Shifts every family so that the smallest slack becomes `value`.
+                let shift = value - self.min_slack_strain();
+                for f in &mut out.fibers {
+                    f.slack_strain += shift;
+                }
+            }
         }
         out
     }
@@ -258,7 +299,14 @@ pub enum FitParameter {
     FiberAngleOffsetRad,
     /// Factor on every fiber modulus.
     FiberModulusScale,
+    /// Fiber slack strain (dimensionless): the smallest family's, every family shifted
+    /// with it. Its domain starts at 0, where derivatives are one-sided.
+    FiberSlackStrain,
 }
+
+/// Upper bound (exclusive) on a fiber slack strain: beyond 10 % the fibers would hardly
+/// engage before the elastomer's own limit, and the model was not built for that.
+pub const MAX_SLACK_STRAIN: f64 = 0.1;
 
 /// Numerical settings of the solver.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -56,6 +56,64 @@ const ACCEPT_ITERATIONS: usize = 10;
 const MAX_CONTINUATION_STEPS: usize = 400;
 /// Smallest continuation step, as a fraction of the shear modulus.
 const MIN_STEP_SCALED: f64 = 1e-9;
+/// Width of the slack fibers' onset as a fraction of the slack strain. The fibers' working
+/// strain is small (Kevlar: about 1e-3 at the protocols' highest pressures), so the onset must
+/// be narrower than that for the response to become the taut one shifted (at 2 % slack the
+/// onset spans 1e-3); Newton and the continuation's step control take the sharper
+/// stiffening (a thousandfold, fibers against elastomer) without failing on any of the
+/// labelled sets' actuators from 0.2 % to 9 % slack.
+pub const SLACK_ONSET_FRACTION: f64 = 0.05;
+
+/// The effective extension `R(e)` of a fiber of extension `e = lambda_f - 1` and slack strain
+/// `slack`, with `R'` and `R''`: the fiber stores `k R(e)^2 / 2` per reference area.
+///
+/// `slack = 0` is the taut fiber, `R = e` (linear in tension and compression, the nominal
+/// model, returned exactly). Otherwise the fiber is loose below the slack (no load, and none
+/// in compression: a loose fiber cannot push) and taut beyond it, `R = e - slack`, joined
+/// over `e` in `slack (1 -+ w/2)` (`w` = [`SLACK_ONSET_FRACTION`]) by the C2 blend
+/// `R = w s (t^3 - t^4/2)`, `t` going from 0 to 1 across the onset: `R'` rises as the
+/// smoothstep `3t^2 - 2t^3`, so the energy and its Hessian are continuous and Newton
+/// sees no kink.
+pub fn slack_ramp(extension: f64, slack: f64) -> [f64; 3] {
+    if slack == 0.0 {
+        return [extension, 1.0, 0.0];
+    }
+    let width = SLACK_ONSET_FRACTION * slack;
+    let x = extension - (slack - 0.5 * width);
+    if x <= 0.0 {
+        [0.0, 0.0, 0.0]
+    } else if x >= width {
+        [extension - slack, 1.0, 0.0]
+    } else {
+        let t = x / width;
+        let t2 = t * t;
+        [
+            width * t2 * t * (1.0 - 0.5 * t),
+            t2 * (3.0 - 2.0 * t),
+            6.0 * t * (1.0 - t) / width,
+        ]
+    }
+}
+
+/// [`slack_ramp`]'s value for any dual number (the branch chosen on the real part; the
+/// polynomial carries the derivatives).
+fn slack_ramp_dual<D: DualNum<Primitive = f64> + Copy>(extension: D, slack: f64) -> D {
+    if slack == 0.0 {
+        return extension;
+    }
+    let width = SLACK_ONSET_FRACTION * slack;
+    let x = extension - (slack - 0.5 * width);
+    let xr = x.re();
+    if xr <= 0.0 {
+        D::zero()
+    } else if xr >= width {
+        extension - slack
+    } else {
+        let t = x * (1.0 / width);
+        let t3 = t * t * t;
+        (t3 - t3 * t * 0.5) * width
+    }
+}
 
 /// A converged equilibrium in the solver's own scaled unknowns; pass it back to warm-start.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -228,6 +286,8 @@ pub struct Actuator {
     f_sin: [f64; MAX_FIBER_FAMILIES],
     /// `2 pi k / (mu_ref B) / 2`.
     f_kappa: [f64; MAX_FIBER_FAMILIES],
+    /// Slack strain of each family (0 = taut).
+    f_slack: [f64; MAX_FIBER_FAMILIES],
     tube_rb: Option<f64>,
     rest: State,
 }
@@ -269,7 +329,9 @@ impl Actuator {
         let mut f_cos = [0.0; MAX_FIBER_FAMILIES];
         let mut f_sin = [0.0; MAX_FIBER_FAMILIES];
         let mut f_kappa = [0.0; MAX_FIBER_FAMILIES];
+        let mut f_slack = [0.0; MAX_FIBER_FAMILIES];
         for (i, f) in params.fibers.iter().enumerate() {
+            f_slack[i] = f.slack_strain;
             f_cos[i] = f.angle_rad.cos();
             f_sin[i] = f.angle_rad.sin();
             f_kappa[i] = PI * f.membrane_stiffness_n_per_m() / (mu * big_b);
@@ -289,6 +351,7 @@ impl Actuator {
             f_cos,
             f_sin,
             f_kappa,
+            f_slack,
             rest: State {
                 pressure_pa: 0.0,
                 x: [1.0, 1.0, 0.0],
@@ -407,7 +470,7 @@ impl Actuator {
                 }
             };
             let lf = (hoop * hoop + axial2).sqrt();
-            let e = lf - 1.0;
+            let e = slack_ramp_dual(lf - 1.0, self.f_slack[f]);
             u += e * e * self.f_kappa[f];
         }
         u
@@ -657,7 +720,7 @@ impl Actuator {
             let hoop = b * (self.f_cos[i] + g * self.f_sin[i]);
             let axial = lam * self.f_sin[i];
             fiber_stretch[i] = (hoop * hoop + axial * axial).sqrt();
-            fiber_tension_n[i] = f.modulus_pa * f.strand_area_m2() * (fiber_stretch[i] - 1.0);
+            fiber_tension_n[i] = strand_tension_n(f, fiber_stretch[i]);
         }
         let frac = self.params.contact_length_fraction;
         let (pc, lc) = if contact {
@@ -769,7 +832,8 @@ impl Actuator {
                 1.0
             };
         let side = |v: f64| Actuator::new(self.params.with(param, v), self.numerics);
-        let (plus, minus) = (side(theta + h)?, side(theta - h)?);
+        let (lo, hi) = self.params.difference_points(param, h);
+        let (plus, minus) = (side(hi)?, side(lo)?);
         let x = r.state.x;
         let p = r.pressure_pa;
         // Physical energy gradients (the scaled ones differ by mu_ref B^2, which a shear
@@ -779,7 +843,7 @@ impl Actuator {
             let (_, g, _) = a.eval(&x, p / a.mu_ref_pa);
             g * (a.mu_ref_pa * b2)
         };
-        let dg = (phys(&plus) - phys(&minus)) / (2.0 * h);
+        let dg = (phys(&plus) - phys(&minus)) / (hi - lo);
         let (_, gs, hs) = self.eval(&x, p / self.mu_ref_pa);
         let hp = hs * (self.mu_ref_pa * b2);
         if !r.state.in_contact {
@@ -853,6 +917,13 @@ impl Actuator {
     pub fn unknowns(state: &State) -> [f64; 3] {
         state.x
     }
+}
+
+/// Tension in one strand (N) of family `f` at fiber stretch `stretch`: `E A_f R R'` from
+/// the stored `E A_f R^2 / 2` per strand length ([`slack_ramp`]).
+pub(crate) fn strand_tension_n(f: &crate::params::FiberFamily, stretch: f64) -> f64 {
+    let [r, dr, _] = slack_ramp(stretch - 1.0, f.slack_strain);
+    f.modulus_pa * f.strand_area_m2() * r * dr
 }
 
 /// Solves a symmetric 3x3 system, preferring Cholesky and falling back to LU when the

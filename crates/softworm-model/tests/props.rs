@@ -38,6 +38,7 @@ fn valid_params() -> impl Strategy<Value = ActuatorParams> {
                         modulus_pa: e,
                         diameter_m: d,
                         density_per_m: rho,
+                        slack_strain: 0.0,
                     })
                     .collect(),
                 tube: tube.map(|k| Tube {

@@ -50,7 +50,7 @@ impl Jet {
     }
 
     /// `phi(self)` from `phi`, `phi'`, `phi''` at `self.v`.
-    fn chain(&self, f: f64, d1: f64, d2: f64) -> Self {
+    pub(crate) fn chain(&self, f: f64, d1: f64, d2: f64) -> Self {
         let mut out = Self::constant(f);
         for i in 0..N {
             out.g[i] = d1 * self.g[i];

@@ -296,7 +296,11 @@ impl Actuator {
         for f in 0..self.nf {
             let hoop = bd * (gd.scale(self.f_sin[f]).plus(self.f_cos[f]));
             let lf = (hoop * hoop + merid2.scale(self.f_sin[f] * self.f_sin[f])).sqrt();
-            let ext = lf.plus(-1.0);
+            let mut ext = lf.plus(-1.0);
+            if self.f_slack[f] != 0.0 {
+                let [r, dr, ddr] = super::slack_ramp(ext.v, self.f_slack[f]);
+                ext = ext.chain(r, dr, ddr);
+            }
             e = e + (ext * ext).scale(self.f_kappa[f]);
         }
         e = e - (b2 * ld).plus(-self.wall_c).scale(PI * p_scaled);
@@ -953,7 +957,7 @@ impl Actuator {
             let hoop = v[0] * (self.f_cos[i] + v[2] * self.f_sin[i]);
             let axial2 = (v[1] * v[1] + v[3] * v[3]) * self.f_sin[i] * self.f_sin[i];
             fiber_stretch[i] = (hoop * hoop + axial2).sqrt();
-            fiber_tension_n[i] = f.modulus_pa * f.strand_area_m2() * (fiber_stretch[i] - 1.0);
+            fiber_tension_n[i] = super::strand_tension_n(f, fiber_stretch[i]);
         }
         let mut field = Field::ZERO;
         field.x = c.x;
@@ -1009,7 +1013,8 @@ impl Actuator {
                 1.0
             };
         let side = |v: f64| Actuator::new(self.params.with(param, v), self.numerics);
-        let (plus, minus) = (side(theta + step)?, side(theta - step)?);
+        let (lo, hi) = self.params.difference_points(param, step);
+        let (plus, minus) = (side(hi)?, side(lo)?);
         let x = r.state.field.x;
         let p = r.pressure_pa;
         let big_b3 = self.outer_radius_m.powi(3);
@@ -1031,7 +1036,7 @@ impl Actuator {
         let scale = self.mu_ref_pa * big_b3;
         let mut dg = [0.0; MAX_DOF];
         for i in 0..n {
-            dg[i] = (gp[i] - gm[i]) / (2.0 * step);
+            dg[i] = (gp[i] - gm[i]) / (hi - lo);
         }
         let mut active = [false; MAX_NODES];
         if r.state.in_contact
