@@ -35,6 +35,7 @@ impl StaticModel {
             p.effects = Effects {
                 fiber_angle_offset_rad: p.effects.fiber_angle_offset_rad,
                 gent_locking_jm: p.effects.gent_locking_jm,
+                fiber_slack_strain: p.effects.fiber_slack_strain,
                 ..Effects::default()
             };
             let act = softworm_model::Actuator::new(p, Numerics::default())

@@ -13,9 +13,6 @@
 //! **Must not touch**: files, clocks, terminals, threads (the CLI reads the folder, shows
 //! progress and writes the outputs), and the model's physics (it uses
 //! [`softworm_model::Effects`], it does not redefine them).
-//!
-//! Fiber slack is not a candidate: the model does not implement it yet (see
-//! [`softworm_model::effects`]), so data with slack in it come out `unexplained` at best.
 
 pub mod diagnosis;
 pub mod eval;
@@ -91,7 +88,7 @@ pub enum Stage {
 }
 
 /// The candidate effects, in the order they are fitted.
-pub const CANDIDATES: [Effect; 7] = [
+pub const CANDIDATES: [Effect; 8] = [
     Effect::SensorOffset,
     Effect::PneumaticLag,
     Effect::Leak,
@@ -99,6 +96,7 @@ pub const CANDIDATES: [Effect; 7] = [
     Effect::ModulusDrift,
     Effect::FiberAngleOffset,
     Effect::Gent,
+    Effect::FiberSlack,
 ];
 
 /// Estimated measurement noise.
@@ -301,7 +299,9 @@ impl Problem<'_> {
 
     /// Predictions with a candidate's effects (rebuilding the table for static ones).
     fn predict(&self, e: &Effects) -> Option<Vec<Option<[f64; OUTPUTS]>>> {
-        let static_on = e.fiber_angle_offset_rad != 0.0 || e.gent_locking_jm.is_some();
+        let static_on = e.fiber_angle_offset_rad != 0.0
+            || e.gent_locking_jm.is_some()
+            || e.fiber_slack_strain != 0.0;
         let drift = e.modulus_drift_per_s != 0.0;
         let built;
         let model = if static_on || drift {
@@ -354,6 +354,11 @@ fn spec(effect: Effect, run_s: f64) -> Spec {
         ),
         Effect::FiberAngleOffset => (vec![vec![0.0]], vec![bound(-15.0, 15.0, 1e-3)]),
         Effect::Gent => (vec![vec![0.03], vec![0.3]], vec![bound(1e-3, 2.0, 1e-5)]),
+        // Slack strain in percent (the model takes up to 10 %).
+        Effect::FiberSlack => (
+            vec![vec![0.3], vec![1.0], vec![3.0]],
+            vec![bound(0.0, 9.0, 1e-3)],
+        ),
         _ => (vec![], vec![]),
     };
     Spec {
@@ -397,6 +402,10 @@ fn effects_of(effect: Effect, t: &[f64]) -> Effects {
             gent_locking_jm: Some(1.0 / t[0]),
             ..d
         },
+        Effect::FiberSlack => Effects {
+            fiber_slack_strain: t[0] / 100.0,
+            ..d
+        },
         _ => d,
     }
 }
@@ -427,6 +436,7 @@ fn report_parameters(effect: Effect, t: &[f64], s: &[f64]) -> Vec<(&'static str,
         Effect::ModulusDrift => vec![("modulus_drift_per_s", t[0], s[0])],
         Effect::FiberAngleOffset => vec![("fiber_angle_offset_deg", t[0], s[0])],
         Effect::Gent => vec![("gent_jm", 1.0 / t[0], s[0] / (t[0] * t[0]))],
+        Effect::FiberSlack => vec![("fiber_slack_strain", t[0] / 100.0, s[0] / 100.0)],
         _ => vec![],
     }
 }
@@ -623,7 +633,10 @@ fn fit_candidate(problem: &Problem<'_>, effect: Effect) -> Option<CandidateFit> 
     let mut scratch = Vec::new();
     // Static candidates rebuild the model's table at every evaluation: start them only from
     // the best of their starting points (one evaluation each).
-    let is_static = matches!(effect, Effect::FiberAngleOffset | Effect::Gent);
+    let is_static = matches!(
+        effect,
+        Effect::FiberAngleOffset | Effect::Gent | Effect::FiberSlack
+    );
     let mut starts = spec.starts.clone();
     if is_static && starts.len() > 1 {
         let cost = |t: &[f64]| {

@@ -130,6 +130,7 @@ pub fn generate(
     statics.effects = Effects {
         fiber_angle_offset_rad: truth.fiber_angle_offset_rad,
         gent_locking_jm: truth.gent_locking_jm,
+        fiber_slack_strain: truth.fiber_slack_strain,
         ..Effects::default()
     };
     let mu = statics.get(FitParameter::ShearModulusPa);
@@ -161,7 +162,7 @@ pub fn generate(
 }
 
 /// The effects a labelled set may hide (every candidate, and `none`).
-pub const LABELS: [Effect; 8] = [
+pub const LABELS: [Effect; 9] = [
     Effect::None,
     Effect::SensorOffset,
     Effect::PneumaticLag,
@@ -170,6 +171,7 @@ pub const LABELS: [Effect; 8] = [
     Effect::ModulusDrift,
     Effect::FiberAngleOffset,
     Effect::Gent,
+    Effect::FiberSlack,
 ];
 
 /// A random magnitude of `effect` for a run of `run_s` seconds, in ranges a rig of the
@@ -208,6 +210,13 @@ pub fn random_truth(effect: Effect, run_s: f64, rng: &mut impl Rng) -> Effects {
         },
         Effect::Gent => Effects {
             gent_locking_jm: Some(1.5 + 3.5 * u),
+            ..d
+        },
+        // 0.5 to 2 %: the fibers engage a slack later, so every stretch they hold shifts by
+        // about the slack; at 0.5 % that is 0.003 to 0.01 in the stretches (6 to 20 times
+        // the 5e-4 tracking noise per sample) on the paper's tubes and the worm's segments.
+        Effect::FiberSlack => Effects {
+            fiber_slack_strain: 0.005 + 0.015 * u,
             ..d
         },
         _ => d,

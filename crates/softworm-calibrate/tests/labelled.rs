@@ -37,6 +37,7 @@ const ACTUATORS: [(&str, &str, f64); 5] = [
 ];
 
 struct Outcome {
+    actuator: &'static str,
     truth: Effect,
     found: Effect,
     gain: f64,
@@ -45,7 +46,9 @@ struct Outcome {
 
 fn run_one(i: usize, rng: &mut ChaCha8Rng) -> Outcome {
     let truth = LABELS[i % LABELS.len()];
-    let (name, text, max_kpa) = ACTUATORS[(i / LABELS.len() + i) % ACTUATORS.len()];
+    // Each round of labels moves every label on to the next actuator, so over five rounds
+    // every effect meets every actuator.
+    let (name, text, max_kpa) = ACTUATORS[(i / LABELS.len() + i % LABELS.len()) % ACTUATORS.len()];
     let declared = parse_actuator(text).unwrap().params;
     let protocol = Protocol::stepped(max_kpa * 1e3);
     let run_s = protocol.commands().last().unwrap().0;
@@ -70,6 +73,7 @@ fn run_one(i: usize, rng: &mut ChaCha8Rng) -> Outcome {
         effects
     );
     Outcome {
+        actuator: name,
         truth,
         found,
         gain: c.heldout_rms_normalized_before / after.max(1e-12),
@@ -77,10 +81,25 @@ fn run_one(i: usize, rng: &mut ChaCha8Rng) -> Outcome {
     }
 }
 
+/// Rounds of every label: 7 x 9 = 63 sets, every effect on every actuator.
+const ROUNDS: usize = 7;
+
 #[test]
-fn fifty_six_labelled_sets_are_identified() {
+fn sixty_three_labelled_sets_are_identified() {
     let mut rng = ChaCha8Rng::seed_from_u64(2026);
-    let outcomes: Vec<Outcome> = (0..56).map(|i| run_one(i, &mut rng)).collect();
+    let n = ROUNDS * LABELS.len();
+    let outcomes: Vec<Outcome> = (0..n).map(|i| run_one(i, &mut rng)).collect();
+    // Every effect met every actuator.
+    for label in LABELS {
+        let mut seen: Vec<&str> = outcomes
+            .iter()
+            .filter(|o| o.truth == label)
+            .map(|o| o.actuator)
+            .collect();
+        seen.sort_unstable();
+        seen.dedup();
+        assert_eq!(seen.len(), ACTUATORS.len(), "{}: {seen:?}", label.as_str());
+    }
     let effects: Vec<&Outcome> = outcomes
         .iter()
         .filter(|o| o.truth != Effect::None)
