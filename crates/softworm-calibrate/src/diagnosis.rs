@@ -109,6 +109,22 @@ pub fn describe(
                 "{name}: the residual grows with the pressure level (correlation {cp:+.2}): points to gent, fiber_angle_offset or a sensor gain (sensor_offset)"
             ));
         }
+        // Slack acts at low pressure (the fibers engage late: a step in the response right
+        // above zero, then a shift), Gent at high: compare the lowest and highest levels.
+        let p_top = p.iter().copied().fold(0.0, f64::max);
+        let level = |lo: f64, hi: f64| -> Vec<f64> {
+            p.iter()
+                .zip(&e)
+                .filter(|(pr, _)| (lo * p_top..=hi * p_top).contains(*pr))
+                .map(|(_, r)| *r)
+                .collect()
+        };
+        let (low, high) = (mean(&level(0.0, 0.3)), mean(&level(0.7, 1.0)));
+        if low.abs() > OFFSET && z.abs() <= OFFSET && low.abs() >= 0.5 * high.abs() {
+            say(format!(
+                "{name}: at the lowest pressures the residual is already {low:+.1} x noise (at the highest {high:+.1}) and none at rest, a step right above zero: points to fiber_slack (the fibers engage late), or a sensor_offset that reads low (zero at rest is then clamped)"
+            ));
+        }
         let dl = mean(&up) - mean(&down);
         if dl.abs() > OFFSET && !up.is_empty() && !down.is_empty() {
             say(format!(

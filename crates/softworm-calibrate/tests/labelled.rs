@@ -64,14 +64,33 @@ fn run_one(i: usize, rng: &mut ChaCha8Rng) -> Outcome {
         .map_or(c.heldout_rms_normalized_before, |f| {
             f.heldout_rms_normalized
         });
+    // The closest other candidate, to see which effects the data could be mistaken for.
+    let runner_up = c
+        .candidates
+        .iter()
+        .find(|f| f.effect != found)
+        .map_or(("-", f64::NAN), |f| {
+            (f.effect.as_str(), f.heldout_rms_normalized)
+        });
     println!(
-        "set {i:2}: {name:12} truth {:18} found {:18} nominal {:6.2} x noise, after {:5.2}; {:?}",
+        "set {i:2}: {name:12} truth {:18} found {:18} nominal {:6.2} x noise, after {:5.2}; next {} {:.2}; {:?}",
         truth.as_str(),
         found.as_str(),
         c.heldout_rms_normalized_before,
         after,
+        runner_up.0,
+        runner_up.1,
         effects
     );
+    if truth == Effect::FiberSlack {
+        println!("        diagnosis: {:?}", c.diagnosis);
+        // Slack's signature is a residual already there at the lowest pressures.
+        assert!(
+            c.diagnosis.iter().any(|d| d.contains("fiber_slack")),
+            "set {i}: the diagnosis does not point to fiber_slack: {:?}",
+            c.diagnosis
+        );
+    }
     Outcome {
         actuator: name,
         truth,

@@ -37,6 +37,15 @@ fn benches(c: &mut Criterion) {
     c.bench_function("sweep 0-62 kPa, 10 points, from rest", |b| {
         b.iter(|| twister.sweep_into(black_box(&pressures), &mut out))
     });
+    let slack = Actuator::new(
+        with_slack(twister.params().clone(), 0.01),
+        Numerics::default(),
+    )
+    .unwrap();
+    c.bench_function(
+        "sweep 0-62 kPa, 10 points, from rest, 1 % fiber slack",
+        |b| b.iter(|| slack.sweep_into(black_box(&pressures), &mut out)),
+    );
     let ch = Characteristic::new(twister.clone(), 100e3).unwrap();
     c.bench_function("inverse: twist angle", |b| {
         b.iter(|| {
@@ -129,7 +138,18 @@ fn resolved(c: &mut Criterion) {
     g.bench_function("sweep 0-120 kPa, 12 steps, from rest, 24 elements", |b| {
         b.iter(|| act.sweep_into(black_box(&pressures), &mut out))
     });
+    // The same sweep with 1 % fiber slack (the fibers engage late: a sharper path).
+    let slack = Actuator::new(with_slack(act.params().clone(), 0.01), *act.numerics()).unwrap();
+    g.bench_function(
+        "sweep 0-120 kPa, 12 steps, from rest, 24 elements, 1 % fiber slack",
+        |b| b.iter(|| slack.sweep_into(black_box(&pressures), &mut out)),
+    );
     g.finish();
+}
+
+fn with_slack(mut p: ActuatorParams, slack: f64) -> ActuatorParams {
+    p.effects.fiber_slack_strain = slack;
+    p
 }
 
 #[allow(missing_docs)]
