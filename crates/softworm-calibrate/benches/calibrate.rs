@@ -24,20 +24,30 @@ fn bench(c: &mut Criterion) {
         ),
     ] {
         let declared = parse_actuator(text).unwrap().params;
-        for (hz, cycles) in [(20.0, 4), (75.0, 4)] {
+        let hysteresis = Effects {
+            relaxation_fraction: 0.15,
+            relaxation_time_s: 1.5,
+            ..Effects::default()
+        };
+        // A static truth makes the static candidates (which rebuild the model's table at
+        // every evaluation) iterate longest.
+        let slack = Effects {
+            fiber_slack_strain: 0.01,
+            ..Effects::default()
+        };
+        for (hz, cycles, truth, label) in [
+            (20.0, 4, hysteresis, ""),
+            (75.0, 4, hysteresis, ""),
+            (75.0, 4, slack, ", 1 % fiber slack"),
+        ] {
             let protocol = Protocol {
                 sample_hz: hz,
                 cycles,
                 ..Protocol::stepped(max_kpa * 1e3)
             };
-            let truth = Effects {
-                relaxation_fraction: 0.15,
-                relaxation_time_s: 1.5,
-                ..Effects::default()
-            };
             let samples =
                 generate(&declared, &truth, &protocol, &SynthNoise::default(), 1).unwrap();
-            let id = format!("{name}/{}-samples", samples.len());
+            let id = format!("{name}/{}-samples{label}", samples.len());
             g.bench_function(id, |b| {
                 b.iter(|| {
                     calibrate(black_box(&declared), black_box(&samples), &mut |_| {}).unwrap()
