@@ -83,7 +83,10 @@ fn run_one(i: usize, rng: &mut ChaCha8Rng) -> Outcome {
         effects
     );
     if truth == Effect::FiberSlack {
-        println!("        diagnosis: {:?}", c.diagnosis);
+        println!(
+            "        fitted {:?}; diagnosis: {:?}",
+            c.report.parameters, c.diagnosis
+        );
         // Slack's signature is a residual already there at the lowest pressures.
         assert!(
             c.diagnosis.iter().any(|d| d.contains("fiber_slack")),
