@@ -60,8 +60,8 @@ const MIN_STEP_SCALED: f64 = 1e-9;
 /// strain is small (Kevlar: about 1e-3 at the protocols' highest pressures), so the onset must
 /// be narrower than that for the response to become the taut one shifted (at 2 % slack the
 /// onset spans 1e-3); Newton and the continuation's step control take the sharper
-/// stiffening (a thousandfold, fibers against elastomer) without failing on any of the
-/// labelled sets' actuators from 0.2 % to 9 % slack.
+/// stiffening (a thousandfold, fibers against elastomer) without failing on sweeps of any
+/// of the labelled sets' actuators to their protocol's top pressure, 0.2 % to 9 % slack.
 pub const SLACK_ONSET_FRACTION: f64 = 0.05;
 
 /// The effective extension `R(e)` of a fiber of extension `e = lambda_f - 1` and slack strain

@@ -171,7 +171,7 @@ fn slack_softens_the_low_pressure_response_and_shifts_the_high_pressure_one() {
         assert_eq!(s_lo.fiber_tension_n[0], 0.0, "{name}");
         assert!(n_lo.fiber_tension_n[0] > 0.0, "{name}");
         assert!(s_lo.fiber_stretch[0] - 1.0 < s, "{name}");
-        assert!(along(&slack, 0) > 5.0 * along(&nominal, 0), "{name}");
+        assert!(along(&slack, 0) > 20.0 * along(&nominal, 0), "{name}");
         assert!(
             s_lo.d_dp.cavity_volume_m3 >= n_lo.d_dp.cavity_volume_m3,
             "{name}: {} vs {}",
@@ -185,7 +185,7 @@ fn slack_softens_the_low_pressure_response_and_shifts_the_high_pressure_one() {
         let t = s_hi.fiber_tension_n[0] / n_hi.fiber_tension_n[0];
         assert!((t - 1.0).abs() < 0.2, "{name}: tension ratio {t}");
         let c = along(&slack, 2) / along(&nominal, 2);
-        assert!((c - 1.0).abs() < 0.35, "{name}: compliance ratio {c}");
+        assert!((c - 1.0).abs() < 0.15, "{name}: compliance ratio {c}");
     }
 }
 
