@@ -300,13 +300,32 @@ fn the_resolved_elements_fast_energy_with_slack_matches_the_general_one() {
         inner_radius_m: 6.5e-3,
     });
     let act = Actuator::new(params, Numerics::default()).unwrap();
+    // With b = lambda = 1 and no twist the fiber stretch is sqrt(1 + b'^2 sin^2 70 deg):
+    // b' = 0.2128 puts both families at 1.9797 %, inside the onset (1.95-2.05 %).
     for v in [
         [1.0, 1.0, 0.0, 0.0, 0.0],
         [1.005, 1.0, 0.0, 0.05, 0.0],
+        [1.0, 1.0, 0.0, 0.2128, 0.0],
+        [1.0, 1.0, 0.003, 0.2128, 0.002],
         [1.02, 1.02, 0.01, 0.1, -0.01],
         [1.6, 0.9, 0.05, 0.4, -0.03],
     ] {
         let [(e1, g1, h1), (e2, g2, h2)] = act.debug_element_evals(v, 60e3);
+        // The fast element's gradient against central differences of its own energy.
+        let h = 1e-7;
+        for i in 0..5 {
+            let (mut vp, mut vm) = (v, v);
+            vp[i] += h;
+            vm[i] -= h;
+            let fd = (act.debug_element_evals(vp, 60e3)[0].0
+                - act.debug_element_evals(vm, 60e3)[0].0)
+                / (2.0 * h);
+            assert!(
+                (fd - g1[i]).abs() <= 1e-6 * g1[i].abs().max(1e-2),
+                "{v:?} g{i}: {} vs {fd}",
+                g1[i]
+            );
+        }
         assert!((e1 - e2).abs() <= 1e-12 * e2.abs().max(1.0), "{e1} vs {e2}");
         for i in 0..5 {
             assert!((g1[i] - g2[i]).abs() <= 1e-11 * g2[i].abs().max(1.0));
