@@ -112,6 +112,44 @@ fn a_hidden_sensor_offset_is_found_and_the_calibrated_anchor_closes_the_loop() {
 }
 
 #[test]
+fn a_hidden_fiber_slack_is_found_and_the_calibrated_extender_closes_the_loop() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = dir.path().join("rig");
+    let config = "config/worm-hidden-extender.toml";
+    characterize(config, "extender", &rig, "3");
+    let (json, cal) = (dir.path().join("r.json"), dir.path().join("cal.toml"));
+    let o = wormctl(&[
+        "calibrate",
+        s(&rig),
+        "--json",
+        s(&json),
+        "--out-actuator",
+        s(&cal),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r = CalibrationReport::parse(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(r.identified_effect, Effect::FiberSlack);
+    let slack = r.parameters["fiber_slack_strain"];
+    assert!((slack - 0.01).abs() < 5e-4, "slack {slack}, hidden 0.01");
+    assert!(
+        std::fs::read_to_string(&cal)
+            .unwrap()
+            .contains("fiber_slack_strain")
+    );
+    // The nominal controller plans the extender's stroke with taut fibers: it falls short
+    // and the prongs miss the holes; with the calibrated extender they go in.
+    let run = |extra: &[&str]| {
+        let cfg = repo(config);
+        let mut args = vec!["sim", "tube-run", "--quiet", "--config", s(&cfg)];
+        args.extend_from_slice(extra);
+        wormctl(&args).status.code()
+    };
+    assert_eq!(run(&[]), Some(3), "the nominal controller should miss");
+    let belief = format!("extender={}", s(&cal));
+    assert_eq!(run(&["--actuator", &belief]), Some(0));
+}
+
+#[test]
 fn a_clean_segment_needs_no_effect() {
     let dir = tempfile::tempdir().unwrap();
     let rig = dir.path().join("rig");
