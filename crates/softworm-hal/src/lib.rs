@@ -88,6 +88,11 @@ pub trait PressureRig {
     fn sim_truth(&self) -> Option<SimTruth> {
         None
     }
+    /// The newest frame of a geometry tracker (a camera or encoder on a characterisation
+    /// rig; the simulated plant's truth with tracking noise), if the rig has one.
+    fn tracked_geometry(&self) -> Option<TrackedGeometry> {
+        None
+    }
     /// The link's state and statistics, for diagnostics (a simulated rig has none).
     fn link(&self) -> LinkInfo {
         LinkInfo {
@@ -96,6 +101,28 @@ pub trait PressureRig {
             stats: Vec::new(),
         }
     }
+}
+
+/// One segment's shape as a tracker measures it (the conventions of docs/formats.md:
+/// stretches over the middle two-thirds, twist per deformed length).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SegmentGeometry {
+    /// `l / L`.
+    pub axial_stretch: f64,
+    /// `b / B` of the outer surface.
+    pub radial_stretch: f64,
+    /// Twist per deformed length (rad/m).
+    pub twist_rad_per_m: f64,
+}
+
+/// One tracker frame: the geometry of every tracked segment at one instant (fixed size:
+/// read every control step).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TrackedGeometry {
+    /// Counts the tracker's frames; a recorder writes a frame once, when this changes.
+    pub frame: u64,
+    /// Per segment (in the rig's segment order); `None` = not tracked.
+    pub segments: [Option<SegmentGeometry>; MAX_CHANNELS],
 }
 
 /// Simulation truth a simulated rig reports (fixed size: read every control step).

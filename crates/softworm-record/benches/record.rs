@@ -18,6 +18,7 @@ const MESSAGES_PER_FRAME: u64 = 8;
 fn frame(rec: &mut WormRecorder<Recorder<Cursor<Vec<u8>>>>, t: u64) {
     let p = (t % 1_000_000_000) as f64 * 1e-4;
     rec.write(&WormFrame {
+        geometry: None,
         time_ns: t,
         measured_pa: &[Some(p), Some(p + 1.0), Some(p + 2.0), Some(p + 3.0)],
         commanded_pa: &[p, p, 0.0, p],

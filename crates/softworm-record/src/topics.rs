@@ -19,6 +19,22 @@ pub const SETPOINT: &str = "setpoint";
 /// `sensor_msgs/FluidPressure`, Pa.
 pub const CAVITY_PRESSURE: &str = "cavity_pressure";
 
+/// Tracked axial stretch `l / L` of a segment (a camera or encoder; the simulated plant's
+/// truth with tracking noise): `std_msgs/Float64`, at the tracker's frame rate.
+pub const AXIAL_STRETCH: &str = "axial_stretch";
+/// Tracked radial stretch `b / B` of a segment's outer surface: `std_msgs/Float64`.
+pub const RADIAL_STRETCH: &str = "radial_stretch";
+/// Tracked twist per deformed length of a segment (rad/m): `std_msgs/Float64`.
+pub const TWIST_RATE: &str = "twist_rad_per_m";
+/// The geometry topics' names in the order of a tracker sample `[axial, radial, twist]`.
+pub const GEOMETRY: [&str; 3] = [AXIAL_STRETCH, RADIAL_STRETCH, TWIST_RATE];
+/// Metadata record with every segment's declared actuator: segment name (as configured)
+/// -> the actuator file's TOML text (docs/formats.md section 1), so a recording says what
+/// was declared without the files it was made from.
+pub const ACTUATORS_METADATA: &str = "softworm.actuators";
+/// Metadata record describing the run (`source`, `segments`, versions, ...).
+pub const RUN_METADATA: &str = "softworm.run";
+
 /// The gait stage, on change: `std_msgs/String`.
 pub const GAIT_STAGE: &str = "/softworm/gait/stage";
 /// The prong contact switch, on change: `std_msgs/Bool`.

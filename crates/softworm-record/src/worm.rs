@@ -28,6 +28,11 @@ pub struct WormFrame<'a> {
     pub stage: &'a str,
     /// The prong contact switch (recorded on change), where known.
     pub tip_contact: Option<bool>,
+    /// A new geometry-tracker sample per segment, `[axial stretch, radial stretch, twist
+    /// rate rad/m]` (see [`topics::GEOMETRY`]); `None` when the tracker has nothing new (or
+    /// there is no tracker), a segment's `None` when it is not tracked. Non-finite values
+    /// are not recorded.
+    pub geometry: Option<&'a [Option<[f64; 3]>]>,
 }
 
 struct SegmentChannels {
@@ -35,6 +40,7 @@ struct SegmentChannels {
     measured: Channel<FluidPressure>,
     commanded: Channel<FluidPressure>,
     cavity: Option<Channel<FluidPressure>>,
+    geometry: Option<[Channel<Float64>; 3]>,
 }
 
 /// Records frames of a worm run (see [`crate::topics`] for the topics) into one MCAP file
@@ -95,7 +101,7 @@ impl<R: RecordTarget> WormRecorder<R> {
     ) -> Result<WormRecorder<R>, RecordError> {
         let mut meta = metadata;
         meta.insert("segments".into(), segment_names.join(","));
-        rec.metadata("softworm.run", meta)?;
+        rec.metadata(topics::RUN_METADATA, meta)?;
         let mut segments = Vec::with_capacity(segment_names.len());
         for name in segment_names {
             segments.push(SegmentChannels {
@@ -103,6 +109,7 @@ impl<R: RecordTarget> WormRecorder<R> {
                 measured: rec.channel(&topics::segment(name, topics::PRESSURE))?,
                 commanded: rec.channel(&topics::segment(name, topics::SETPOINT))?,
                 cavity: None,
+                geometry: None,
             });
         }
         let stage = rec.channel(topics::GAIT_STAGE)?;
@@ -117,6 +124,15 @@ impl<R: RecordTarget> WormRecorder<R> {
             last_contact: None,
             last_time_ns: 0,
         })
+    }
+
+    /// Records every segment's declared actuator (segment name -> the actuator file's TOML
+    /// text) as the metadata record [`topics::ACTUATORS_METADATA`].
+    pub fn declare_actuators(
+        &mut self,
+        actuators: BTreeMap<String, String>,
+    ) -> Result<(), RecordError> {
+        self.rec.metadata(topics::ACTUATORS_METADATA, actuators)
     }
 
     /// Records one frame.
@@ -152,6 +168,28 @@ impl<R: RecordTarget> WormRecorder<R> {
                     }
                 };
                 self.rec.write(ch, t, &msg(*pa))?;
+            }
+            if let Some(g) = f.geometry.and_then(|g| g.get(i).copied().flatten()) {
+                let chans = match seg.geometry {
+                    Some(c) => c,
+                    None => {
+                        let c = [
+                            self.rec
+                                .channel(&topics::segment(&seg.name, topics::GEOMETRY[0]))?,
+                            self.rec
+                                .channel(&topics::segment(&seg.name, topics::GEOMETRY[1]))?,
+                            self.rec
+                                .channel(&topics::segment(&seg.name, topics::GEOMETRY[2]))?,
+                        ];
+                        seg.geometry = Some(c);
+                        c
+                    }
+                };
+                for (ch, v) in chans.into_iter().zip(g) {
+                    if v.is_finite() {
+                        self.rec.write(ch, t, &Float64 { data: v })?;
+                    }
+                }
             }
         }
         if let Some((tip_m, rear_m)) = f.positions_m {

@@ -329,6 +329,7 @@ fn the_worm_frames_go_into_rotating_files_with_their_topics_in_each() {
     for i in 0..3000u64 {
         let p = i as f64;
         rec.write(&WormFrame {
+            geometry: None,
             time_ns: i * MS,
             measured_pa: &[Some(p), Some(p), None, Some(p)],
             commanded_pa: &[p, p, p, p],

@@ -4,7 +4,9 @@ use crate::api::*;
 use crate::timing::PeriodStats;
 use crate::{Envelope, RuntimeConfig, Shared};
 use softworm_control::{Controller, Mode, Request as Ctl, Role, SegmentSpec};
-use softworm_hal::{Command, MAX_CHANNELS, PressureRig, RigBackend, RigError, SimTruth};
+use softworm_hal::{
+    Command, MAX_CHANNELS, PressureRig, RigBackend, RigError, SimTruth, TrackedGeometry,
+};
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
 use std::sync::{Arc, Mutex};
@@ -37,6 +39,9 @@ pub struct Frame {
     pub tip_contact: bool,
     /// Simulation truth (sim backend only).
     pub truth: Option<SimTruth>,
+    /// The rig's newest geometry-tracker frame, if it has a tracker (recorded once per
+    /// [`TrackedGeometry::frame`]).
+    pub geometry: Option<TrackedGeometry>,
 }
 
 /// Where the recorder thread puts frames and events (an MCAP writer, in the shells).
@@ -753,6 +758,7 @@ impl Loop {
             }
         }
         let truth = rig.sim_truth();
+        let geometry = rig.tracked_geometry();
         // Goal bookkeeping.
         if self.goal.is_some() {
             let st = self.ctl.status();
@@ -810,6 +816,7 @@ impl Loop {
                 fresh_sample: sample.is_some(),
                 tip_contact: self.tip_contact,
                 truth,
+                geometry,
             };
             for (i, seg) in self.segments.iter().take(n).enumerate() {
                 if let Some(s) = &sample {

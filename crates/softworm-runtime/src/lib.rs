@@ -22,7 +22,7 @@ mod timing;
 pub use api::*;
 pub use control_loop::{Frame, FrameSink};
 pub use realtime::{RealtimePolicy, promote_current_thread};
-pub use record_sink::{McapSink, ReportSlot};
+pub use record_sink::{McapSink, ReportSlot, fresh_geometry};
 pub use sim::SimBackend;
 pub use timing::PeriodStats;
 

@@ -21,6 +21,8 @@ pub struct McapSink<W: Write + Seek + Send> {
     report: ReportSlot,
     error: Option<String>,
     written: u64,
+    /// The tracker frame recorded last.
+    last_geometry_frame: Option<u64>,
 }
 
 impl<W: Write + Seek + Send> McapSink<W> {
@@ -41,8 +43,36 @@ impl<W: Write + Seek + Send> McapSink<W> {
             report,
             error: None,
             written: 0,
+            last_geometry_frame: None,
         })
     }
+
+    /// Records every segment's declared actuator (segment name -> actuator TOML text), so
+    /// the recording describes itself (`softworm_record::topics::ACTUATORS_METADATA`).
+    pub fn declare_actuators(mut self, actuators: BTreeMap<String, String>) -> Result<Self, String> {
+        if let Some(rec) = &mut self.rec {
+            rec.declare_actuators(actuators)
+                .map_err(|e| e.to_string())?;
+        }
+        Ok(self)
+    }
+}
+
+/// The per-segment `[axial, radial, twist]` of `f`'s tracker frame if it is newer than
+/// `last_frame` (which it then becomes): what a recorder writes once per tracker frame.
+pub fn fresh_geometry(
+    f: &Frame,
+    last_frame: &mut Option<u64>,
+) -> Option<[Option<[f64; 3]>; MAX_CHANNELS]> {
+    let g = f.geometry?;
+    if *last_frame == Some(g.frame) {
+        return None;
+    }
+    *last_frame = Some(g.frame);
+    Some(
+        g.segments
+            .map(|s| s.map(|s| [s.axial_stretch, s.radial_stretch, s.twist_rad_per_m])),
+    )
 }
 
 impl<W: Write + Seek + Send> FrameSink for McapSink<W> {
@@ -53,6 +83,7 @@ impl<W: Write + Seek + Send> FrameSink for McapSink<W> {
         let Some(rec) = &mut self.rec else { return };
         let n = f.segments.min(MAX_CHANNELS);
         let cavity = f.truth.map(|t| t.cavity_pa);
+        let geometry = fresh_geometry(f, &mut self.last_geometry_frame);
         let wf = WormFrame {
             time_ns: f.unix_ns,
             measured_pa: &f.measured_pa[..n],
@@ -61,6 +92,7 @@ impl<W: Write + Seek + Send> FrameSink for McapSink<W> {
             positions_m: f.truth.map(|t| (t.tip_m, t.rear_m)),
             stage: f.stage,
             tip_contact: Some(f.tip_contact),
+            geometry: geometry.as_ref().map(|g| &g[..n]),
         };
         match rec.write(&wf) {
             Ok(()) => self.written += 1,

@@ -1,7 +1,12 @@
 //! The simulated plant as a rig that keeps up with the loop's clock.
 
+use rand::SeedableRng;
+use rand::distr::Distribution;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 use softworm_hal::{
-    Command, LinkInfo, MAX_CHANNELS, PressureRig, RigBackend, RigError, Sample, SimTruth,
+    Command, LinkInfo, MAX_CHANNELS, PressureRig, RigBackend, RigError, Sample, SegmentGeometry,
+    SimTruth, TrackedGeometry,
 };
 use softworm_plant::{Plant, PlantConfig};
 
@@ -22,9 +27,14 @@ impl RigBackend for SimBackend {
     fn connect(&mut self) -> Result<Box<dyn PressureRig + Send>, RigError> {
         let plant = Plant::new(self.config.clone())
             .map_err(|e| RigError::Disconnected(format!("simulated plant: {e}")))?;
+        // Its own stream (not the sensors'): the tracker is another instrument.
+        let rng = ChaCha8Rng::seed_from_u64(self.config.seed ^ TRACKER_SEED_SALT);
         Ok(Box::new(SimRig {
             plant,
             origin_s: None,
+            rng,
+            tracked: None,
+            next_track_s: 0.0,
         }))
     }
 
@@ -41,10 +51,50 @@ const PLANT_STEP_S: f64 = 1e-3;
 /// run for ever to catch up.
 const MAX_CATCH_UP_S: f64 = 0.1;
 
+/// Frame rate of the simulated geometry tracker (Hz): a camera's, as on the paper's rig.
+pub const TRACKER_RATE_HZ: f64 = 50.0;
+/// Tracking noise of each stretch (standard deviation), as `wormctl sim characterize`.
+pub const TRACKER_STRETCH_NOISE: f64 = 5e-4;
+/// Tracking noise of the twist rate (rad/m, standard deviation), as `sim characterize`.
+pub const TRACKER_TWIST_NOISE_RAD_PER_M: f64 = 0.03;
+const TRACKER_SEED_SALT: u64 = 0x7472_6163_6b65_72;
+
 struct SimRig {
     plant: Plant,
     /// Loop time at which the plant's clock started.
     origin_s: Option<f64>,
+    rng: ChaCha8Rng,
+    tracked: Option<TrackedGeometry>,
+    /// Plant time of the tracker's next frame (s).
+    next_track_s: f64,
+}
+
+impl SimRig {
+    /// A tracker frame from the plant's truth: the measured length over the declared one
+    /// (so a stalled segment reads short, as a camera would see it), the outer radius and
+    /// twist rate from the plant's own model at the cavity pressure, plus tracking noise.
+    fn track(&mut self) {
+        let truth = self.plant.truth();
+        let mut segments = [None; MAX_CHANNELS];
+        for (i, (slot, s)) in segments.iter_mut().zip(&truth.segments).enumerate() {
+            let Some(shape) = self.plant.characteristic(i).interpolate(s.cavity_pa.max(0.0))
+            else {
+                continue;
+            };
+            let length0_m = self.plant.config().segments[i].actuator.geometry.length_m;
+            let mut noise = |sd: f64| {
+                let n: f64 = StandardNormal.sample(&mut self.rng);
+                sd * n
+            };
+            *slot = Some(SegmentGeometry {
+                axial_stretch: s.length_m / length0_m + noise(TRACKER_STRETCH_NOISE),
+                radial_stretch: shape.radial_stretch + noise(TRACKER_STRETCH_NOISE),
+                twist_rad_per_m: shape.twist_rad_per_m + noise(TRACKER_TWIST_NOISE_RAD_PER_M),
+            });
+        }
+        let frame = self.tracked.map_or(0, |t| t.frame + 1);
+        self.tracked = Some(TrackedGeometry { frame, segments });
+    }
 }
 
 impl PressureRig for SimRig {
@@ -73,7 +123,15 @@ impl PressureRig for SimRig {
             let dt = behind.min(PLANT_STEP_S);
             self.plant.advance(dt);
             behind -= dt;
+            if self.plant.time_s() + 1e-9 >= self.next_track_s {
+                self.track();
+                self.next_track_s += 1.0 / TRACKER_RATE_HZ;
+            }
         }
+    }
+
+    fn tracked_geometry(&self) -> Option<TrackedGeometry> {
+        self.tracked
     }
 
     fn sim_truth(&self) -> Option<SimTruth> {

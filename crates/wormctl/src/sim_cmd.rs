@@ -381,6 +381,7 @@ fn write_mcap(out: &Outcome, sc: &Scenario, report: &serde_json::Value, path: &P
     for row in &out.trace {
         let measured = row.measured_pa.map(|p| p.is_finite().then_some(p));
         rec.write(&WormFrame {
+            geometry: None,
             time_ns: secs_to_nanos(row.time_s),
             measured_pa: &measured,
             commanded_pa: &row.commanded_pa,

@@ -160,6 +160,21 @@ fn prepare(path: &Path) -> Result<Prepared> {
     })
 }
 
+/// Every segment's declared actuator (the controller's, in the tube it works in) as actuator
+/// TOML text, for the recording's `softworm.actuators` record.
+fn declared_actuators(
+    segments: &[softworm_control::SegmentSpec],
+) -> std::collections::BTreeMap<String, String> {
+    segments
+        .iter()
+        .map(|s| {
+            let mut file = softworm_formats::ActuatorFile::from_params(&s.actuator);
+            file.name = Some(s.name.clone());
+            (s.name.clone(), softworm_formats::to_toml(&file))
+        })
+        .collect()
+}
+
 fn backend(p: &Prepared) -> Result<Box<dyn RigBackend>> {
     let b = &p.cfg.backend;
     if b.kind == BackendKind::Sim {
@@ -265,6 +280,7 @@ fn run(args: Args) -> Result<()> {
             &names,
             prep.cfg.ros.state_hz,
             att,
+            declared_actuators(&prep.scenario.segments),
             handle_slot.clone(),
         )?;
         tracing::info!("recording into {}", sink.folder.display());

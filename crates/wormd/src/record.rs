@@ -5,7 +5,7 @@
 use crate::config::Recording;
 use softworm_record::events::Event as RecEvent;
 use softworm_record::interfaces::WormState;
-use softworm_record::msgs::{FluidPressure, Header, RosString, Time};
+use softworm_record::msgs::{Float64, FluidPressure, Header, RosString, Time};
 use softworm_record::{Attachment, Channel, RotatingRecorder, RotationPolicy, topics};
 use softworm_runtime::{Event, Frame, FrameSink, GoalKind, Handle};
 use std::collections::BTreeMap;
@@ -22,6 +22,9 @@ pub struct DaemonSink {
     node: String,
     names: Vec<String>,
     pressure: Vec<(Channel<FluidPressure>, Channel<FluidPressure>)>,
+    /// Per segment, its tracked-geometry topics once a tracker frame arrived.
+    geometry: Vec<Option<[Channel<Float64>; 3]>>,
+    last_geometry_frame: Option<u64>,
     state: Channel<WormState>,
     stage: Channel<RosString>,
     last_stage: &'static str,
@@ -65,6 +68,7 @@ impl DaemonSink {
         segment_names: &[String],
         state_hz: f64,
         attachments: Vec<(String, String)>,
+        actuators: BTreeMap<String, String>,
         handle: Arc<OnceLock<Handle>>,
     ) -> anyhow::Result<DaemonSink> {
         use anyhow::Context;
@@ -105,7 +109,9 @@ impl DaemonSink {
         meta.insert("wormd".to_string(), env!("CARGO_PKG_VERSION").to_string());
         meta.insert("segments".to_string(), segment_names.join(","));
         meta.insert("namespace".to_string(), namespace.to_string());
-        rec.metadata("softworm.run", meta)
+        rec.metadata(topics::RUN_METADATA, meta)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        rec.metadata(topics::ACTUATORS_METADATA, actuators)
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         for (name, text) in attachments {
             rec.attach(Attachment::toml(&name, &text, t))
@@ -135,6 +141,8 @@ impl DaemonSink {
             node: node.to_string(),
             names: segment_names.iter().map(|n| topics::component(n)).collect(),
             pressure,
+            geometry: vec![None; segment_names.len()],
+            last_geometry_frame: None,
             state,
             stage,
             last_stage: "",
@@ -177,6 +185,39 @@ impl FrameSink for DaemonSink {
                     result = result.and(rec.write(*p, t, &msg(pa)));
                 }
                 result = result.and(rec.write(*s, t, &msg(f.commanded_pa[i])));
+            }
+            let fresh = softworm_runtime::fresh_geometry(f, &mut self.last_geometry_frame);
+            for (i, g) in fresh.iter().flatten().enumerate().take(f.segments) {
+                let (Some(g), Some(slot)) = (g, self.geometry.get_mut(i)) else {
+                    continue;
+                };
+                let chans = match slot {
+                    Some(c) => *c,
+                    None => {
+                        let mut make = |what: &str| {
+                            rec.channel::<Float64>(&format!(
+                                "{}/{}/{what}",
+                                self.namespace, self.names[i]
+                            ))
+                        };
+                        match (
+                            make(topics::GEOMETRY[0]),
+                            make(topics::GEOMETRY[1]),
+                            make(topics::GEOMETRY[2]),
+                        ) {
+                            (Ok(a), Ok(b), Ok(c)) => *slot.insert([a, b, c]),
+                            (Err(e), _, _) | (_, Err(e), _) | (_, _, Err(e)) => {
+                                result = Err(e);
+                                break;
+                            }
+                        }
+                    }
+                };
+                for (ch, v) in chans.into_iter().zip(g) {
+                    if v.is_finite() {
+                        result = result.and(rec.write(ch, t, &Float64 { data: *v }));
+                    }
+                }
             }
         }
         if f.stage != self.last_stage {
