@@ -7,7 +7,8 @@
 //! profile that `ros2 bag`, Foxglove, Python `mcap` + `mcap-ros2-support` and `rosbags` open,
 //! with flushing on the caller's clock, metadata and [`Attachment`]s; [`RotatingRecorder`],
 //! which decides when a recording moves to its next file; and [`recover`], which makes an
-//! unfinished or damaged file (a killed daemon's) valid again. What it must not touch:
+//! unfinished or damaged file (a killed daemon's) valid again; [`read`], which reads
+//! recordings back (scalar series, a segment's calibration samples). What it must not touch:
 //! opening files, clocks, threads or ROS itself. The caller hands in any `Write + Seek` sink
 //! (or a [`SinkFactory`] that makes file N) and every time stamp, so a simulated run, a
 //! replay and the live daemon record the same way.
@@ -19,6 +20,7 @@ mod attachment;
 pub mod events;
 pub mod interfaces;
 pub mod msgs;
+pub mod read;
 mod recorder;
 mod recover;
 mod rotate;

@@ -1,0 +1,395 @@
+//! Reading recordings back: the scalar series of one or more MCAP files (one run, e.g. a
+//! daemon's rotated files in order) and, from them, one segment's calibration samples.
+//!
+//! Pure: the caller hands in the files' bytes. A file without its footer (a killed run) or
+//! that the reader rejects is first made whole by [`crate::recover`], exactly as `wormctl
+//! recover` would, and the caller is told so ([`ScalarRecording::recovered`]).
+
+use crate::msgs::{Float64, FluidPressure, RosMessage, decode};
+use crate::{recover, topics};
+use std::collections::BTreeMap;
+use std::io::Cursor;
+
+/// Why recordings could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    /// A file is not MCAP at all (or so damaged that nothing of it survives).
+    #[error("file {file}: not an MCAP recording: {why}")]
+    NotMcap {
+        /// Index of the file among those given.
+        file: usize,
+        /// What was found instead.
+        why: String,
+    },
+    /// A message on a pressure or geometry topic does not decode as its declared type.
+    #[error("file {file}: a message on {topic} does not decode: {why}")]
+    Decode {
+        /// Index of the file.
+        file: usize,
+        /// The topic.
+        topic: String,
+        /// The decoder's reason.
+        why: String,
+    },
+}
+
+/// What was done to a file that did not read as a whole.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecoveredFile {
+    /// Index of the file among those given.
+    pub file: usize,
+    /// The file ended properly (only a damaged middle was skipped).
+    pub had_footer: bool,
+    /// Messages kept.
+    pub messages: u64,
+    /// Chunks left out (torn, failing their CRC).
+    pub chunks_discarded: u64,
+    /// Bytes left out.
+    pub bytes_discarded: u64,
+}
+
+/// The scalar messages of a recording (`sensor_msgs/FluidPressure` and `std_msgs/Float64`
+/// topics), with its metadata.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ScalarRecording {
+    /// Metadata records by name; a name repeated in later files (rotation repeats them) keeps
+    /// its first entries.
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// Per topic, `(log time ns, value)` sorted by time: the pressure of a `FluidPressure`
+    /// (Pa), the `data` of a `Float64`.
+    pub series: BTreeMap<String, Vec<(u64, f64)>>,
+    /// Every topic with a message, with its schema name.
+    pub topics: BTreeMap<String, String>,
+    /// Files that had to be recovered first.
+    pub recovered: Vec<RecoveredFile>,
+}
+
+/// Reads the files of one run, in the order given, into one [`ScalarRecording`].
+pub fn read_scalars(files: &[&[u8]]) -> Result<ScalarRecording, ReadError> {
+    let mut out = ScalarRecording::default();
+    for (i, bytes) in files.iter().enumerate() {
+        let mut part = ScalarRecording::default();
+        let whole = bytes.ends_with(mcap::MAGIC) && read_one(i, bytes, &mut part).is_ok();
+        if !whole {
+            part = ScalarRecording::default();
+            let mut fixed = Cursor::new(Vec::new());
+            let report = recover(*bytes, &mut fixed).map_err(|e| ReadError::NotMcap {
+                file: i,
+                why: e.to_string(),
+            })?;
+            out.recovered.push(RecoveredFile {
+                file: i,
+                had_footer: report.had_footer,
+                messages: report.messages,
+                chunks_discarded: report.chunks_discarded,
+                bytes_discarded: report.bytes_discarded,
+            });
+            read_one(i, fixed.get_ref(), &mut part)?;
+        }
+        for (name, m) in part.metadata {
+            out.metadata.entry(name).or_insert(m);
+        }
+        for (topic, schema) in part.topics {
+            out.topics.entry(topic).or_insert(schema);
+        }
+        for (topic, mut s) in part.series {
+            out.series.entry(topic).or_default().append(&mut s);
+        }
+    }
+    for s in out.series.values_mut() {
+        // Stable: equal stamps keep file order.
+        s.sort_by_key(|(t, _)| *t);
+    }
+    Ok(out)
+}
+
+fn read_one(file: usize, bytes: &[u8], out: &mut ScalarRecording) -> Result<(), ReadError> {
+    let not_mcap = |e: mcap::McapError| ReadError::NotMcap {
+        file,
+        why: e.to_string(),
+    };
+    for r in mcap::read::LinearReader::new(bytes).map_err(not_mcap)? {
+        if let mcap::records::Record::Metadata(m) = r.map_err(not_mcap)? {
+            out.metadata.entry(m.name).or_insert(m.metadata);
+        }
+    }
+    for m in mcap::MessageStream::new(bytes).map_err(not_mcap)? {
+        let m = m.map_err(not_mcap)?;
+        let schema = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
+        let value = if schema == FluidPressure::TYPE_NAME {
+            decode::<FluidPressure>(&m.data).map(|p| p.fluid_pressure)
+        } else if schema == Float64::TYPE_NAME {
+            decode::<Float64>(&m.data).map(|p| p.data)
+        } else {
+            if !out.topics.contains_key(&m.channel.topic) {
+                out.topics
+                    .insert(m.channel.topic.clone(), schema.to_string());
+            }
+            continue;
+        };
+        let value = value.map_err(|e| ReadError::Decode {
+            file,
+            topic: m.channel.topic.clone(),
+            why: e.to_string(),
+        })?;
+        if !out.topics.contains_key(&m.channel.topic) {
+            out.topics
+                .insert(m.channel.topic.clone(), schema.to_string());
+        }
+        out.series
+            .entry(m.channel.topic.clone())
+            .or_default()
+            .push((m.log_time, value));
+    }
+    Ok(())
+}
+
+/// One sample of a segment for calibration: at a tracker frame, the set-point in force and
+/// the newest measured pressure.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackedSample {
+    /// The tracker frame's log time (ns since the run's epoch).
+    pub time_ns: u64,
+    /// The set-point in force (Pa; 0 when vented).
+    pub command_pa: f64,
+    /// The newest measured pressure no older than [`MAX_PRESSURE_AGE_NS`] (Pa); `None` when
+    /// the sensor gave none.
+    pub measured_pa: Option<f64>,
+    /// `[axial stretch, radial stretch, twist rate rad/m]`; `None` for an output the tracker
+    /// did not give in this frame.
+    pub geometry: [Option<f64>; 3],
+}
+
+/// A measured pressure older than this at a tracker frame is not paired with it (ns): at a
+/// board's 1 kHz a reading is never more than a millisecond old, so this means no sensor.
+pub const MAX_PRESSURE_AGE_NS: u64 = 100_000_000;
+
+/// Why a segment's samples could not be assembled.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum SegmentError {
+    /// A topic calibration needs is not in the recording.
+    #[error(
+        "the recording has no {topic} ({what}); its topics for this segment: {present}"
+    )]
+    MissingTopic {
+        /// The topic looked for.
+        topic: String,
+        /// What it would have carried.
+        what: &'static str,
+        /// The segment's topics that are there (or `none`).
+        present: String,
+    },
+    /// Geometry was tracked but never while a set-point was recorded.
+    #[error("no tracker frame of {segment} falls after its first set-point")]
+    NoOverlap {
+        /// The segment's ROS name.
+        segment: String,
+    },
+}
+
+impl ScalarRecording {
+    /// The topic namespace: the `namespace` of the run's metadata (the daemon's), else
+    /// `/softworm`.
+    pub fn namespace(&self) -> String {
+        self.metadata
+            .get(topics::RUN_METADATA)
+            .and_then(|m| m.get("namespace"))
+            .map_or(topics::NAMESPACE.to_string(), |n| {
+                n.trim_end_matches('/').to_string()
+            })
+    }
+
+    /// The segments' configured names: those of the declared actuators, else the run's
+    /// `segments` entry.
+    pub fn segment_names(&self) -> Vec<String> {
+        if let Some(a) = self.metadata.get(topics::ACTUATORS_METADATA)
+            && !a.is_empty()
+        {
+            return a.keys().cloned().collect();
+        }
+        self.metadata
+            .get(topics::RUN_METADATA)
+            .and_then(|m| m.get("segments"))
+            .map(|s| {
+                s.split(',')
+                    .filter(|n| !n.is_empty())
+                    .map(str::to_string)
+                    .collect()
+            })
+            .unwrap_or_default()
+    }
+
+    /// The declared actuator's TOML text of a segment (by configured name).
+    pub fn declared_actuator(&self, segment: &str) -> Option<&str> {
+        self.metadata
+            .get(topics::ACTUATORS_METADATA)
+            .and_then(|m| m.get(segment))
+            .map(String::as_str)
+    }
+
+    /// The samples of one segment (by configured name): one per tracker frame (the stamps of
+    /// its geometry topics) after its first set-point, with the set-point in force and the
+    /// newest measured pressure.
+    pub fn segment_samples(&self, segment: &str) -> Result<Vec<TrackedSample>, SegmentError> {
+        let base = format!("{}/{}", self.namespace(), topics::component(segment));
+        let topic = |what: &str| format!("{base}/{what}");
+        let missing = |t: String, what: &'static str| {
+            let prefix = format!("{base}/");
+            let present: Vec<&str> = self
+                .topics
+                .keys()
+                .filter(|k| k.starts_with(&prefix))
+                .map(String::as_str)
+                .collect();
+            SegmentError::MissingTopic {
+                topic: t,
+                what,
+                present: if present.is_empty() {
+                    "none".into()
+                } else {
+                    present.join(", ")
+                },
+            }
+        };
+        let setpoint = self
+            .series
+            .get(&topic(topics::SETPOINT))
+            .ok_or_else(|| missing(topic(topics::SETPOINT), "the commanded pressure"))?;
+        let empty = Vec::new();
+        let pressure = self.series.get(&topic(topics::PRESSURE)).unwrap_or(&empty);
+        let geometry: Vec<&Vec<(u64, f64)>> = topics::GEOMETRY
+            .iter()
+            .map(|w| self.series.get(&topic(w)).unwrap_or(&empty))
+            .collect();
+        if geometry.iter().all(|g| g.is_empty()) {
+            return Err(missing(
+                topic("{axial_stretch,radial_stretch,twist_rad_per_m}"),
+                "tracked geometry: a tracker's, or the simulated plant's with `drive --transport sim` or wormd's sim backend",
+            ));
+        }
+        // Tracker frames: the union of the three topics' stamps.
+        let mut frames: Vec<u64> = geometry.iter().flat_map(|g| g.iter().map(|x| x.0)).collect();
+        frames.sort_unstable();
+        frames.dedup();
+        let mut cursors = [0usize; 3];
+        let (mut si, mut pi) = (0usize, 0usize);
+        let mut out = Vec::with_capacity(frames.len());
+        for t in frames {
+            while si < setpoint.len() && setpoint[si].0 <= t {
+                si += 1;
+            }
+            while pi < pressure.len() && pressure[pi].0 <= t {
+                pi += 1;
+            }
+            let mut g = [None; 3];
+            for k in 0..3 {
+                let s = geometry[k];
+                while cursors[k] < s.len() && s[cursors[k]].0 < t {
+                    cursors[k] += 1;
+                }
+                if let Some(&(tk, v)) = s.get(cursors[k])
+                    && tk == t
+                {
+                    g[k] = Some(v);
+                }
+            }
+            let Some(&(_, command_pa)) = si.checked_sub(1).and_then(|i| setpoint.get(i)) else {
+                continue;
+            };
+            let measured_pa = pi
+                .checked_sub(1)
+                .and_then(|i| pressure.get(i))
+                .filter(|(tp, _)| t - tp <= MAX_PRESSURE_AGE_NS)
+                .map(|p| p.1);
+            out.push(TrackedSample {
+                time_ns: t,
+                command_pa,
+                measured_pa,
+                geometry: g,
+            });
+        }
+        if out.is_empty() {
+            return Err(SegmentError::NoOverlap {
+                segment: topics::component(segment),
+            });
+        }
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{WormFrame, WormRecorder};
+
+    fn recording(with_geometry: bool) -> Vec<u8> {
+        let mut rec = WormRecorder::new(
+            Cursor::new(Vec::new()),
+            &["rear anchor", "twister"],
+            BTreeMap::new(),
+        )
+        .unwrap();
+        let mut actuators = BTreeMap::new();
+        actuators.insert("rear anchor".to_string(), "# toml".to_string());
+        actuators.insert("twister".to_string(), "# other".to_string());
+        rec.declare_actuators(actuators).unwrap();
+        for k in 0..100u64 {
+            let t = 1_000_000_000 + k * 1_000_000;
+            let g = [Some([1.0 + k as f64 * 1e-3, 1.1, f64::NAN]), None];
+            rec.write(&WormFrame {
+                time_ns: t,
+                measured_pa: &[Some(k as f64), None],
+                commanded_pa: &[10.0 * k as f64, 0.0],
+                cavity_pa: None,
+                positions_m: None,
+                stage: "idle",
+                tip_contact: None,
+                geometry: (with_geometry && k % 20 == 5).then_some(&g[..]),
+            })
+            .unwrap();
+        }
+        rec.finish("{}").unwrap().into_inner()
+    }
+
+    #[test]
+    fn pairs_each_tracker_frame_with_the_command_and_pressure_in_force() {
+        let bytes = recording(true);
+        let r = read_scalars(&[&bytes]).unwrap();
+        assert!(r.recovered.is_empty());
+        assert_eq!(r.segment_names(), ["rear anchor", "twister"]);
+        assert_eq!(r.declared_actuator("twister"), Some("# other"));
+        let s = r.segment_samples("rear anchor").unwrap();
+        assert_eq!(s.len(), 5);
+        for (j, x) in s.iter().enumerate() {
+            let k = (20 * j + 5) as f64;
+            assert_eq!(x.command_pa, 10.0 * k);
+            assert_eq!(x.measured_pa, Some(k));
+            assert_eq!(x.geometry[0], Some(1.0 + k * 1e-3));
+            assert_eq!(x.geometry[1], Some(1.1));
+            // Not finite: not recorded, so not measured.
+            assert_eq!(x.geometry[2], None);
+        }
+        let e = r.segment_samples("twister").unwrap_err();
+        assert!(e.to_string().contains("tracked geometry"), "{e}");
+        assert!(e.to_string().contains("/softworm/twister/setpoint"), "{e}");
+    }
+
+    #[test]
+    fn a_truncated_file_is_recovered_and_said_so() {
+        let bytes = recording(true);
+        let r = read_scalars(&[&bytes[..bytes.len() - 100]]).unwrap();
+        assert_eq!(r.recovered.len(), 1);
+        assert!(!r.recovered[0].had_footer);
+        let e = read_scalars(&[b"not an mcap file at all"]).unwrap_err();
+        assert!(matches!(e, ReadError::NotMcap { file: 0, .. }), "{e}");
+    }
+
+    #[test]
+    fn without_geometry_the_missing_topics_are_named() {
+        let bytes = recording(false);
+        let r = read_scalars(&[&bytes]).unwrap();
+        let e = r.segment_samples("rear anchor").unwrap_err().to_string();
+        assert!(e.contains("/softworm/rear_anchor/pressure"), "{e}");
+        assert!(e.contains("axial_stretch"), "{e}");
+    }
+}
