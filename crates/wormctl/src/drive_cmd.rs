@@ -1,5 +1,8 @@
 //! `wormctl drive`: the gait controller on a valve board (real, or `wormctl rig`), through
 //! the driver, in real time. The same controller and configuration as `sim tube-run`.
+//! `--transport sim` runs it on the simulated plant in-process instead (the daemon's sim
+//! backend, with its geometry tracker); `--protocol stepped --segment S` replaces the gait
+//! by the stepped characterisation protocol on one segment, for `wormctl calibrate`.
 
 use crate::error::bad_input;
 use anyhow::{Context, Result};
@@ -24,6 +27,20 @@ pub enum Link {
     Slcan,
     /// A SocketCAN interface (`can0`, `vcan0`).
     Socketcan,
+    /// No board: the simulated plant of the configuration (its `[plant_truth]` included) in
+    /// this process, in real time, with a simulated geometry tracker (recorded with
+    /// `--mcap`).
+    Sim,
+}
+
+/// What the run does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum DriveProtocol {
+    /// The gait: crawl (then insert at the end plate).
+    Crawl,
+    /// The stepped characterisation protocol on `--segment` (steps up to `--max-kpa` and
+    /// back, a hold at each, `--cycles` cycles, 4 if 0); the other segments stay vented.
+    Stepped,
 }
 
 /// Arguments of `wormctl drive`.
@@ -32,18 +49,34 @@ pub struct DriveArgs {
     /// Link to the board.
     #[arg(long, value_enum)]
     transport: Link,
-    /// Serial device (serial, slcan) or interface name (socketcan).
+    /// Serial device (serial, slcan) or interface name (socketcan); not used with sim.
     #[arg(long)]
-    device: String,
+    device: Option<String>,
     /// CAN node id of the board (slcan, socketcan).
     #[arg(long, default_value_t = 0)]
     node: u8,
     /// Robot and gait (`worm.toml`); default: the built-in worm.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Stop after this many crawl cycles (0 = until the end plate, a fault, or Ctrl-C).
+    /// Stop after this many crawl cycles (0 = until the end plate, a fault, or Ctrl-C); with
+    /// `--protocol stepped` the protocol's loading cycles (0 = 4).
     #[arg(long, default_value_t = 0)]
     cycles: u32,
+    /// The gait, or the stepped characterisation protocol on one segment.
+    #[arg(long, value_enum, default_value = "crawl")]
+    protocol: DriveProtocol,
+    /// The segment the stepped protocol pressurises (its name in `worm.toml`).
+    #[arg(long, value_name = "NAME")]
+    segment: Option<String>,
+    /// Stepped protocol: the highest step (kPa); default 80 % of the segment's limit.
+    #[arg(long, value_name = "KPA")]
+    max_kpa: Option<f64>,
+    /// Stepped protocol: steps from zero to the maximum (the way back takes as many).
+    #[arg(long, default_value_t = 5)]
+    steps: usize,
+    /// Stepped protocol: the hold at each step (s).
+    #[arg(long, default_value_t = 3.0)]
+    hold_s: f64,
     /// Control rate (Hz).
     #[arg(long, default_value_t = 1000.0)]
     rate_hz: f64,
@@ -77,14 +110,35 @@ pub fn run(a: DriveArgs) -> Result<()> {
         )));
     }
     let sc = crate::sim_cmd::load_scenario_file(a.config.as_deref())?;
+    let stepped = match a.protocol {
+        DriveProtocol::Stepped => Some(stepped_schedule(&a, &sc)?),
+        DriveProtocol::Crawl => {
+            if a.segment.is_some() || a.max_kpa.is_some() {
+                return Err(bad_input(
+                    "--segment and --max-kpa belong to --protocol stepped".to_string(),
+                ));
+            }
+            None
+        }
+    };
     let node = NodeId::new(a.node)
         .ok_or_else(|| bad_input(format!("--node must be 0 to 15, got {}", a.node)))?;
-    let (kind, device) = (a.transport, a.device.clone());
+    let device = match (a.transport, &a.device) {
+        (Link::Sim, _) => "simulated plant".to_string(),
+        (_, Some(d)) => d.clone(),
+        (_, None) => {
+            return Err(bad_input(
+                "--device is needed with --transport serial, slcan or socketcan".to_string(),
+            ));
+        }
+    };
+    let (kind, device_name) = (a.transport, device.clone());
+    let device = device_name.clone();
     let make: TransportFactory = Box::new(move || -> Box<dyn Transport> {
         match kind {
             Link::Serial => Box::new(SerialTransport::new(&device)),
             Link::Slcan => Box::new(SlcanTransport::new(&device, node)),
-            Link::Socketcan => Box::new(SocketCanTransport::new(&device, node)),
+            Link::Socketcan | Link::Sim => Box::new(SocketCanTransport::new(&device, node)),
         }
     });
     let cfg = DriverConfig::new(
@@ -103,7 +157,7 @@ pub fn run(a: DriveArgs) -> Result<()> {
         RealtimePolicy::default()
     };
     let mut backend = BoardBackend::new(make, cfg, Duration::from_secs(5));
-    if realtime.fifo_priority > 0 {
+    if realtime.fifo_priority > 0 && !matches!(a.transport, Link::Sim) {
         // The driver's heartbeat and reader must not starve either (the board vents after
         // 300 ms of silence): just below the control loop. Refusal is said by the loop.
         let prio = realtime.fifo_priority.saturating_sub(10).max(1);
@@ -121,13 +175,18 @@ pub fn run(a: DriveArgs) -> Result<()> {
             );
             let meta = [
                 ("source".to_string(), "wormctl drive".to_string()),
-                ("device".to_string(), a.device.clone()),
+                ("device".to_string(), device_name.clone()),
+                (
+                    "protocol".to_string(),
+                    format!("{:?}", a.protocol).to_lowercase(),
+                ),
                 ("wormctl".to_string(), env!("CARGO_PKG_VERSION").to_string()),
             ]
             .into_iter()
             .collect();
             Some(Box::new(
                 McapSink::new(file, &names, meta, report_slot.clone())
+                    .and_then(|s| s.declare_actuators(declared_actuators(&sc.segments)))
                     .map_err(|e| anyhow::anyhow!("cannot start {}: {e}", p.display()))?,
             ))
         }
@@ -143,7 +202,10 @@ pub fn run(a: DriveArgs) -> Result<()> {
             recorder,
             autostart: false,
         },
-        Box::new(backend),
+        match a.transport {
+            Link::Sim => Box::new(softworm_runtime::SimBackend::new(sc.plant.clone())),
+            _ => Box::new(backend),
+        },
     )
     .map_err(|e| bad_input(e.to_string()))?;
     let h = runtime.handle();
@@ -156,7 +218,7 @@ pub fn run(a: DriveArgs) -> Result<()> {
     if !r.ok {
         // A transport this machine cannot have (e.g. no SocketCAN) is refused at once.
         if r.message.contains("rejected") || r.message.contains("driver stopped") {
-            return Err(bad_input(format!("{}: {}", a.device, r.message)));
+            return Err(bad_input(format!("{device_name}: {}", r.message)));
         }
         anyhow::bail!("{}", r.message);
     }
@@ -179,7 +241,7 @@ pub fn run(a: DriveArgs) -> Result<()> {
     writeln!(
         out,
         "connected to {} (board protocol {}{})",
-        a.device,
+        device_name,
         stat("board_protocol").unwrap_or_else(|| "?".into()),
         if stat("can_check").as_deref() == Some("true") {
             ", CAN check on"
@@ -192,74 +254,81 @@ pub fn run(a: DriveArgs) -> Result<()> {
     }
     let t0 = Instant::now();
     ask(&h, Request::Lifecycle(Transition::Activate))?;
-    let r = ask(
-        &h,
-        Request::Crawl {
-            distance_m: 0.0,
-            cycles: a.cycles,
-        },
-    )?;
-    if !r.ok {
-        anyhow::bail!("the crawl was refused: {}", r.message);
-    }
     let mut fault: Option<(String, String)> = None;
-    let mut cycles_done = 0u32;
     let mut last_result = None;
-    'run: loop {
-        if stop.load(Ordering::SeqCst) {
-            let _ = ask(&h, Request::Stop);
-            break;
+    let mut stepped_done = None;
+    if let Some((segment, schedule)) = &stepped {
+        let (f, done) = run_stepped(&h, &events, &stop, segment, schedule, &mut out)?;
+        fault = f;
+        stepped_done = Some(done);
+    } else {
+        let r = ask(
+            &h,
+            Request::Crawl {
+                distance_m: 0.0,
+                cycles: a.cycles,
+            },
+        )?;
+        if !r.ok {
+            anyhow::bail!("the crawl was refused: {}", r.message);
         }
-        while let Ok(e) = events.try_recv() {
-            // A crawl's cycle count, from its feedback or its result: one line per new cycle.
-            let crawled = match &e {
-                Event::GoalProgress(p) if p.kind == GoalKind::Crawl => Some(p.cycles),
-                Event::GoalResult(r) if r.kind == GoalKind::Crawl => Some(r.cycles),
-                _ => None,
-            };
-            if let Some(c) = crawled.filter(|&c| c > cycles_done) {
-                cycles_done = c;
-                writeln!(
-                    out,
-                    "  cycle {c} done at {:.1} s",
-                    t0.elapsed().as_secs_f64()
-                )?;
+        let mut cycles_done = 0u32;
+        'run: loop {
+            if stop.load(Ordering::SeqCst) {
+                let _ = ask(&h, Request::Stop);
+                break;
             }
-            match e {
-                Event::Fault { kind, message } => {
-                    fault = Some((kind, message));
-                    break 'run;
+            while let Ok(e) = events.try_recv() {
+                // A crawl's cycle count, from its feedback or its result: one line per new cycle.
+                let crawled = match &e {
+                    Event::GoalProgress(p) if p.kind == GoalKind::Crawl => Some(p.cycles),
+                    Event::GoalResult(r) if r.kind == GoalKind::Crawl => Some(r.cycles),
+                    _ => None,
+                };
+                if let Some(c) = crawled.filter(|&c| c > cycles_done) {
+                    cycles_done = c;
+                    writeln!(
+                        out,
+                        "  cycle {c} done at {:.1} s",
+                        t0.elapsed().as_secs_f64()
+                    )?;
                 }
-                Event::GoalResult(r) => {
-                    let at_plate = h.snapshot().at_plate;
-                    if r.kind == GoalKind::Crawl && r.success && at_plate {
-                        writeln!(out, "  {}", r.message)?;
-                        let g = &sc.gait;
-                        let ins = ask(
-                            &h,
-                            Request::Insert {
-                                hole_angle_rad: g.hole_offset_estimate_rad,
-                                tolerance_rad: g.hole_offset_tolerance_rad,
-                            },
-                        )?;
-                        if !ins.ok {
-                            writeln!(out, "  insert refused: {}", ins.message)?;
-                            last_result = Some(r);
-                            break 'run;
+                match e {
+                    Event::Fault { kind, message } => {
+                        fault = Some((kind, message));
+                        break 'run;
+                    }
+                    Event::GoalResult(r) => {
+                        let at_plate = h.snapshot().at_plate;
+                        if r.kind == GoalKind::Crawl && r.success && at_plate {
+                            writeln!(out, "  {}", r.message)?;
+                            let g = &sc.gait;
+                            let ins = ask(
+                                &h,
+                                Request::Insert {
+                                    hole_angle_rad: g.hole_offset_estimate_rad,
+                                    tolerance_rad: g.hole_offset_tolerance_rad,
+                                },
+                            )?;
+                            if !ins.ok {
+                                writeln!(out, "  insert refused: {}", ins.message)?;
+                                last_result = Some(r);
+                                break 'run;
+                            }
+                            continue;
                         }
-                        continue;
+                        let inserted = r.kind == GoalKind::Insert && r.success;
+                        last_result = Some(r);
+                        if !inserted {
+                            let _ = ask(&h, Request::Stop);
+                        }
+                        break 'run;
                     }
-                    let inserted = r.kind == GoalKind::Insert && r.success;
-                    last_result = Some(r);
-                    if !inserted {
-                        let _ = ask(&h, Request::Stop);
-                    }
-                    break 'run;
+                    _ => {}
                 }
-                _ => {}
             }
+            std::thread::sleep(Duration::from_millis(10));
         }
-        std::thread::sleep(Duration::from_millis(10));
     }
     let snap = h.snapshot();
     let mode = if fault.is_some() {
@@ -318,7 +387,9 @@ pub fn run(a: DriveArgs) -> Result<()> {
         "cycles": snap.cycles,
         "stage": snap.stage,
         "fault": fault.as_ref().map(|f| f.1.clone()),
-        "result": last_result.as_ref().map(|r| r.message.clone()),
+        "result": last_result.as_ref().map(|r| r.message.clone()).or_else(|| {
+            stepped_done.map(|(n, total)| format!("stepped protocol: {n} of {total} steps"))
+        }),
         "duration_s": t0.elapsed().as_secs_f64(),
         "frames_dropped": snap.dropped_frames,
         "loop": {
@@ -348,4 +419,143 @@ pub fn run(a: DriveArgs) -> Result<()> {
         Some((_, f)) => Err(crate::error::run_failed(format!("the gait faulted: {f}"))),
         None => Ok(()),
     }
+}
+
+/// Every segment's declared actuator (the controller's, in the tube it works in) as actuator
+/// TOML text, for the recording's `softworm.actuators` record.
+fn declared_actuators(
+    segments: &[softworm_control::SegmentSpec],
+) -> std::collections::BTreeMap<String, String> {
+    segments
+        .iter()
+        .map(|s| {
+            let mut file = softworm_formats::ActuatorFile::from_params(&s.actuator);
+            file.name = Some(s.name.clone());
+            (s.name.clone(), softworm_formats::to_toml(&file))
+        })
+        .collect()
+}
+
+/// The stepped protocol's segment (its configured name) and its command changes
+/// `(time s, pressure Pa)`, from the calibration's own protocol (`synth::Protocol`).
+fn stepped_schedule(
+    a: &DriveArgs,
+    sc: &softworm_sim::Scenario,
+) -> Result<(String, Vec<(f64, f64)>)> {
+    let names: Vec<&str> = sc.segments.iter().map(|s| s.name.as_str()).collect();
+    let Some(name) = &a.segment else {
+        return Err(bad_input(format!(
+            "--protocol stepped needs --segment (one of: {})",
+            names.join(", ")
+        )));
+    };
+    let seg = sc
+        .segments
+        .iter()
+        .find(|s| s.name == *name || softworm_record::topics::component(&s.name) == *name)
+        .ok_or_else(|| {
+            bad_input(format!(
+                "--segment {name:?}: the worm has {}",
+                names.join(", ")
+            ))
+        })?;
+    let limit_kpa = seg.max_pressure_pa / 1e3;
+    let max_kpa = a.max_kpa.unwrap_or(0.8 * limit_kpa);
+    if !(max_kpa.is_finite() && max_kpa > 0.0 && max_kpa <= limit_kpa) {
+        return Err(bad_input(format!(
+            "--max-kpa must be above 0 and at most {}'s limit {limit_kpa:.1} kPa, got {max_kpa}",
+            seg.name
+        )));
+    }
+    if !(1..=50).contains(&a.steps) {
+        return Err(bad_input(format!("--steps must be 1 to 50, got {}", a.steps)));
+    }
+    if !(a.hold_s.is_finite() && (0.2..=600.0).contains(&a.hold_s)) {
+        return Err(bad_input(format!(
+            "--hold-s must be 0.2 to 600 s, got {}",
+            a.hold_s
+        )));
+    }
+    let cycles = if a.cycles == 0 { 4 } else { a.cycles as usize };
+    if cycles > 100 {
+        return Err(bad_input(format!(
+            "--cycles must be at most 100 with --protocol stepped, got {cycles}"
+        )));
+    }
+    let p = softworm_calibrate::synth::Protocol {
+        max_pressure_pa: max_kpa * 1e3,
+        steps: a.steps,
+        cycles,
+        hold_s: a.hold_s,
+        // Only the command changes are used: one point per hold is enough.
+        sample_hz: 1.0 / a.hold_s,
+        ..softworm_calibrate::synth::Protocol::stepped(max_kpa * 1e3)
+    };
+    let mut changes: Vec<(f64, f64)> = Vec::new();
+    for (t, cmd) in p.commands() {
+        if changes.last().is_none_or(|(_, c)| *c != cmd) {
+            changes.push((t, cmd));
+        }
+    }
+    // The last hold ends one hold after its start.
+    let end = changes.last().map_or(0.0, |(t, _)| t + a.hold_s);
+    changes.push((end, f64::NAN));
+    Ok((seg.name.clone(), changes))
+}
+
+/// Runs the stepped schedule on the loop's wall clock: each change a `SetSegmentPressure`,
+/// vent at the end or on Ctrl-C. Returns a fault if one came, and the steps done of all.
+fn run_stepped(
+    h: &softworm_runtime::Handle,
+    events: &std::sync::mpsc::Receiver<softworm_runtime::Event>,
+    stop: &AtomicBool,
+    segment: &str,
+    schedule: &[(f64, f64)],
+    out: &mut impl Write,
+) -> Result<(Option<(String, String)>, (usize, usize))> {
+    use softworm_runtime::{Event, Request};
+    let ask = |r: Request| {
+        h.request_blocking(r, Duration::from_secs(15))
+            .map_err(|e| anyhow::anyhow!("{e}"))
+    };
+    let total = schedule.len().saturating_sub(1);
+    writeln!(
+        out,
+        "stepped protocol on {segment}: {total} steps, {:.1} s",
+        schedule.last().map_or(0.0, |s| s.0)
+    )?;
+    let t0 = Instant::now();
+    let mut done = 0usize;
+    let mut fault = None;
+    'run: for &(at_s, pressure_pa) in schedule {
+        loop {
+            if stop.load(Ordering::SeqCst) {
+                break 'run;
+            }
+            while let Ok(e) = events.try_recv() {
+                if let Event::Fault { kind, message } = e {
+                    fault = Some((kind, message));
+                    break 'run;
+                }
+            }
+            let left = at_s - t0.elapsed().as_secs_f64();
+            if left <= 0.0 {
+                break;
+            }
+            std::thread::sleep(Duration::from_secs_f64(left.min(0.01)));
+        }
+        if pressure_pa.is_nan() {
+            break;
+        }
+        let r = ask(Request::SetSegmentPressure {
+            segment: segment.to_string(),
+            pressure_pa,
+        })?;
+        if !r.ok {
+            anyhow::bail!("the step to {:.1} kPa was refused: {}", pressure_pa / 1e3, r.message);
+        }
+        done += 1;
+    }
+    let _ = ask(Request::Vent);
+    Ok((fault, (done, total)))
 }
