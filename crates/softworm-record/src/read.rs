@@ -168,9 +168,7 @@ pub const MAX_PRESSURE_AGE_NS: u64 = 100_000_000;
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum SegmentError {
     /// A topic calibration needs is not in the recording.
-    #[error(
-        "the recording has no {topic} ({what}); its topics for this segment: {present}"
-    )]
+    #[error("the recording has no {topic} ({what}); its topics for this segment: {present}")]
     MissingTopic {
         /// The topic looked for.
         topic: String,
@@ -268,7 +266,10 @@ impl ScalarRecording {
             ));
         }
         // Tracker frames: the union of the three topics' stamps.
-        let mut frames: Vec<u64> = geometry.iter().flat_map(|g| g.iter().map(|x| x.0)).collect();
+        let mut frames: Vec<u64> = geometry
+            .iter()
+            .flat_map(|g| g.iter().map(|x| x.0))
+            .collect();
         frames.sort_unstable();
         frames.dedup();
         let mut cursors = [0usize; 3];

@@ -49,7 +49,10 @@ impl<W: Write + Seek + Send> McapSink<W> {
 
     /// Records every segment's declared actuator (segment name -> actuator TOML text), so
     /// the recording describes itself (`softworm_record::topics::ACTUATORS_METADATA`).
-    pub fn declare_actuators(mut self, actuators: BTreeMap<String, String>) -> Result<Self, String> {
+    pub fn declare_actuators(
+        mut self,
+        actuators: BTreeMap<String, String>,
+    ) -> Result<Self, String> {
         if let Some(rec) = &mut self.rec {
             rec.declare_actuators(actuators)
                 .map_err(|e| e.to_string())?;

@@ -77,7 +77,10 @@ impl SimRig {
         let truth = self.plant.truth();
         let mut segments = [None; MAX_CHANNELS];
         for (i, (slot, s)) in segments.iter_mut().zip(&truth.segments).enumerate() {
-            let Some(shape) = self.plant.characteristic(i).interpolate(s.cavity_pa.max(0.0))
+            let Some(shape) = self
+                .plant
+                .characteristic(i)
+                .interpolate(s.cavity_pa.max(0.0))
             else {
                 continue;
             };

@@ -1,25 +1,39 @@
-//! `wormctl calibrate DIR`: find the effect the nominal model lacks in a rig-data folder,
-//! fit it, report the error before and after (`softworm-calibrate` does the analysis; this
-//! file reads the folder, shows progress and writes the outputs).
+//! `wormctl calibrate SOURCE`: find the effect the nominal model lacks in a rig-data folder or
+//! a recording (one `.mcap`, or a folder of a daemon's rotated files; read by
+//! [`crate::calibrate_source`]), fit it, report the error before and after
+//! (`softworm-calibrate` does the analysis; this file shows progress and writes the outputs).
 //!
-//! Every output is written only after the whole analysis succeeded, each to a temporary
-//! file renamed into place, so a failed run leaves no report that looks whole.
+//! Every output is checked before any work and written only after the whole analysis
+//! succeeded, each through [`AtomicOutput`], so a failed run leaves no report that looks
+//! whole.
 
+use crate::calibrate_source::{self, Source, SourceKind};
 use crate::error::bad_input;
+use crate::output::{AtomicOutput, check_outputs};
 use crate::plot::{self, Figure, Panel, Series};
 use anyhow::{Context, Result};
 use clap::Args;
 use softworm_calibrate::{CANDIDATES, Calibration, Stage, calibrate, markdown};
-use softworm_formats::{ActuatorWarning, EffectsSection, RigSample, parse_rig_data, to_toml};
+use softworm_formats::{ActuatorWarning, EffectsSection, RigSample, SamplesCsvWriter, to_toml};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `wormctl calibrate`.
 #[derive(Debug, Args)]
 pub struct CalibrateArgs {
-    /// Rig-data folder: `actuator.toml` and `samples.csv` (docs/formats.md section 2).
-    #[arg(value_name = "DIR")]
+    /// A rig-data folder (`actuator.toml` and `samples.csv`, docs/formats.md section 2), an
+    /// MCAP recording (`wormctl drive --mcap`), or a folder of `.mcap` files (a daemon's
+    /// rotated recording, read in name order; an unfinished file is read as `wormctl
+    /// recover` would).
+    #[arg(value_name = "SOURCE")]
     dir: PathBuf,
+    /// The recorded segment to calibrate (its name in `worm.toml`, or its ROS form);
+    /// needed when the recording has several.
+    #[arg(long, value_name = "NAME")]
+    segment: Option<String>,
+    /// Use this actuator description as the declared one instead of the source's.
+    #[arg(long, value_name = "FILE.toml")]
+    actuator: Option<PathBuf>,
     /// Write the calibration report (docs/formats.md section 4) as JSON.
     #[arg(long, value_name = "OUT.json")]
     json: Option<PathBuf>,
@@ -33,52 +47,89 @@ pub struct CalibrateArgs {
     /// Write the calibrated actuator: the declared one plus an `[effects]` table.
     #[arg(long, value_name = "FILE.toml")]
     out_actuator: Option<PathBuf>,
+    /// Also write the data analysed as a rig-data folder (`actuator.toml`, `samples.csv`),
+    /// e.g. a recording's segment for other tools; the folder is created if missing.
+    #[arg(long, value_name = "DIR")]
+    export_rig_data: Option<PathBuf>,
 }
 
-/// Writes `text` to `path` through a temporary file beside it.
-fn write_whole(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("partial");
-    std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
-}
+const PLOT_NAMES: [(&str, bool); 2] = [
+    ("residual-vs-pressure.png", false),
+    ("residual-vs-time.png", true),
+];
 
 /// Runs the calibration.
 pub fn run(a: CalibrateArgs) -> Result<()> {
-    let read = |name: &str| {
-        let p = a.dir.join(name);
-        std::fs::read_to_string(&p)
-            .map_err(|e| bad_input(format!("cannot read {}: {e}", p.display())))
-    };
-    let data = parse_rig_data(&read("actuator.toml")?, &read("samples.csv")?)
-        .map_err(|e| bad_input(format!("{}: {e}", a.dir.display())))?;
+    // Every output, checked against each other and the inputs before any work. Files in
+    // folders that do not exist yet (--plots, --export-rig-data) are checked once the
+    // folder's parent is known to exist.
+    let inputs = calibrate_source::input_files(&a.dir, a.actuator.as_deref());
+    let input_refs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
+    let mut outputs: Vec<(&str, PathBuf)> = Vec::new();
+    for (flag, p) in [
+        ("--json", &a.json),
+        ("--report", &a.report),
+        ("--out-actuator", &a.out_actuator),
+    ] {
+        if let Some(p) = p {
+            outputs.push((flag, p.clone()));
+        }
+    }
+    for (flag, dir, names) in [
+        (
+            "--plots",
+            &a.plots,
+            PLOT_NAMES.iter().map(|n| n.0).collect::<Vec<_>>(),
+        ),
+        (
+            "--export-rig-data",
+            &a.export_rig_data,
+            vec!["actuator.toml", "samples.csv"],
+        ),
+    ] {
+        if let Some(d) = dir {
+            check_folder(flag, d)?;
+            if d.is_dir() {
+                outputs.extend(names.iter().map(|n| (flag, d.join(n))));
+            }
+        }
+    }
+    let out_refs: Vec<(&str, &Path)> = outputs.iter().map(|(f, p)| (*f, p.as_path())).collect();
+    check_outputs(&out_refs, &input_refs)?;
+
+    let src = calibrate_source::load(&a.dir, a.segment.as_deref(), a.actuator.as_deref())?;
     // An unknown key is most likely a typo that would silently change what is analysed.
-    if let Some(w) = data
+    if let Some(w) = src
         .actuator
         .warnings
         .iter()
         .find(|w| matches!(w, ActuatorWarning::UnknownKey { .. }))
     {
         return Err(bad_input(format!(
-            "{}: actuator.toml: {w} (fix or remove the key)",
-            a.dir.display()
+            "{}: {w} (fix or remove the key)",
+            src.actuator_origin
         )));
     }
-    for w in &data.actuator.warnings {
-        eprintln!("warning: actuator.toml: {w}");
+    for w in &src.actuator.warnings {
+        eprintln!("warning: {}: {w}", src.actuator_origin);
     }
-    for c in &data.extra_columns {
+    for c in &src.extra_columns {
         eprintln!("warning: samples.csv: extra column `{c}` not read");
+    }
+    for n in &src.notes {
+        eprintln!("warning: {n}");
     }
     if a.plots.is_some() {
         plot::ensure_font()?;
     }
+    let label = source_label(&a.dir, &src);
     let bar = indicatif::ProgressBar::new(1 + CANDIDATES.len() as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let mut first = true;
-    let c = calibrate(&data.actuator.params, &data.samples, &mut |stage| {
+    let c = calibrate(&src.actuator.params, &src.samples, &mut |stage| {
         if !first {
             bar.inc(1);
         }
@@ -88,60 +139,69 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
             Stage::Fitting(e) => format!("fitting {}", e.as_str()),
         });
     })
-    .map_err(|e| bad_input(format!("{}: {e}", a.dir.display())))?;
+    .map_err(|e| bad_input(format!("{label}: {e}")))?;
     bar.finish_and_clear();
 
-    // Build every output in memory first.
+    // Build every output in memory (plots in their temporary files) first.
     let json = match &a.json {
         Some(_) => Some(c.report.to_json().context("the report")?),
         None => None,
     };
-    let mut plot_names = Vec::new();
+    let mut plots = Vec::new();
     if let Some(dir) = &a.plots {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        for (name, by_time) in [
-            ("residual-vs-pressure.png", false),
-            ("residual-vs-time.png", true),
-        ] {
+        for (name, by_time) in PLOT_NAMES {
             let path = dir.join(name);
-            let tmp = dir.join(format!("{name}.partial.png"));
-            plot::render_png(&figure(&c, &data.samples, by_time, &a.dir), &tmp)?;
-            std::fs::rename(&tmp, &path)
-                .with_context(|| format!("cannot write {}", path.display()))?;
-            plot_names.push(path.display().to_string());
+            let o = AtomicOutput::create(&path)?;
+            plot::render_png(
+                &figure(&c, &src.samples, by_time, &label),
+                o.temp_path_for_writer(),
+            )?;
+            plots.push((o, path.display().to_string()));
         }
     }
+    let plot_names: Vec<String> = plots.iter().map(|p| p.1.clone()).collect();
     let md = a
         .report
         .as_ref()
-        .map(|_| markdown::render(&c, &a.dir.display().to_string(), &plot_names));
+        .map(|_| markdown::render(&c, &label, &plot_names));
     let actuator = a.out_actuator.as_ref().map(|_| {
-        let mut file = data.actuator.file.clone();
+        let mut file = src.actuator.file.clone();
         let mut section = EffectsSection::from_effects(&c.effects).unwrap_or_default();
         section.identified = Some(c.report.identified_effect);
         file.effects = Some(section);
         format!(
-            "# Calibrated by `wormctl calibrate {}`: the declared actuator plus the identified effect.\n{}",
-            a.dir.display(),
+            "# Calibrated by `wormctl calibrate {label}`: the declared actuator plus the identified effect.\n{}",
             to_toml(&file)
         )
     });
+    let export = match &a.export_rig_data {
+        Some(_) => Some(rig_data_text(&src)?),
+        None => None,
+    };
     if let (Some(p), Some(j)) = (&a.json, &json) {
-        write_whole(p, j.as_bytes())?;
+        AtomicOutput::write_all_and_commit(p, j.as_bytes())?;
     }
     if let (Some(p), Some(m)) = (&a.report, &md) {
-        write_whole(p, m.as_bytes())?;
+        AtomicOutput::write_all_and_commit(p, m.as_bytes())?;
     }
     if let (Some(p), Some(t)) = (&a.out_actuator, &actuator) {
-        write_whole(p, t.as_bytes())?;
+        AtomicOutput::write_all_and_commit(p, t.as_bytes())?;
+    }
+    for (o, _) in plots {
+        o.commit()?;
+    }
+    if let (Some(d), Some((toml, csv))) = (&a.export_rig_data, &export) {
+        std::fs::create_dir_all(d).with_context(|| format!("cannot create {}", d.display()))?;
+        AtomicOutput::write_all_and_commit(&d.join("actuator.toml"), toml.as_bytes())?;
+        AtomicOutput::write_all_and_commit(&d.join("samples.csv"), csv)?;
     }
 
     let mut out = std::io::stdout().lock();
     let r = &c.report;
     writeln!(
         out,
-        "{}: identified effect `{}`",
-        a.dir.display(),
+        "{label}: identified effect `{}`",
         r.identified_effect.as_str()
     )?;
     for (k, v) in &r.parameters {
@@ -166,10 +226,60 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
     for p in &plot_names {
         writeln!(out, "wrote {p}")?;
     }
+    if let Some(d) = &a.export_rig_data {
+        writeln!(out, "wrote {}", d.display())?;
+    }
     Ok(())
 }
 
-fn figure(c: &Calibration, samples: &[RigSample], by_time: bool, dir: &Path) -> Figure {
+/// How the source is named in the report: the path, and for a recording the segment.
+fn source_label(path: &Path, src: &Source) -> String {
+    match (&src.kind, &src.segment) {
+        (SourceKind::RigData, _) | (_, None) => path.display().to_string(),
+        (SourceKind::Recording, Some(s)) => format!("{} [{s}]", path.display()),
+        (SourceKind::Recordings(n), Some(s)) => {
+            format!("{} ({n} files) [{s}]", path.display())
+        }
+    }
+}
+
+/// An output folder: an existing folder, or one whose parent exists (it is created when the
+/// outputs are written).
+fn check_folder(flag: &str, dir: &Path) -> Result<()> {
+    if dir.exists() {
+        if !dir.is_dir() {
+            return Err(bad_input(format!(
+                "{flag} {}: exists and is not a folder",
+                dir.display()
+            )));
+        }
+        return Ok(());
+    }
+    let parent = match dir.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    if !parent.is_dir() {
+        return Err(bad_input(format!(
+            "{flag} {}: the folder {} does not exist",
+            dir.display(),
+            parent.display()
+        )));
+    }
+    Ok(())
+}
+
+/// The source as a rig-data folder: the declared actuator's TOML and `samples.csv`.
+fn rig_data_text(src: &Source) -> Result<(String, Vec<u8>)> {
+    let mut w = SamplesCsvWriter::new(Vec::new()).context("samples.csv")?;
+    for s in &src.samples {
+        w.write(s).context("samples.csv")?;
+    }
+    let csv = w.into_inner().context("samples.csv")?;
+    Ok((to_toml(&src.actuator.file), csv))
+}
+
+fn figure(c: &Calibration, samples: &[RigSample], by_time: bool, label: &str) -> Figure {
     let names = [
         ("axial stretch", "residual [-]"),
         ("radial stretch", "residual [-]"),
@@ -233,7 +343,7 @@ fn figure(c: &Calibration, samples: &[RigSample], by_time: bool, dir: &Path) -> 
     Figure {
         title: format!(
             "{}: residual against {}",
-            dir.display(),
+            label,
             if by_time { "time" } else { "pressure" }
         ),
         panels,

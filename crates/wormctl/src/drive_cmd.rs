@@ -468,7 +468,10 @@ fn stepped_schedule(
         )));
     }
     if !(1..=50).contains(&a.steps) {
-        return Err(bad_input(format!("--steps must be 1 to 50, got {}", a.steps)));
+        return Err(bad_input(format!(
+            "--steps must be 1 to 50, got {}",
+            a.steps
+        )));
     }
     if !(a.hold_s.is_finite() && (0.2..=600.0).contains(&a.hold_s)) {
         return Err(bad_input(format!(
@@ -552,7 +555,11 @@ fn run_stepped(
             pressure_pa,
         })?;
         if !r.ok {
-            anyhow::bail!("the step to {:.1} kPa was refused: {}", pressure_pa / 1e3, r.message);
+            anyhow::bail!(
+                "the step to {:.1} kPa was refused: {}",
+                pressure_pa / 1e3,
+                r.message
+            );
         }
         done += 1;
     }

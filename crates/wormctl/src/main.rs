@@ -19,6 +19,7 @@
 //! under `src/model_cmd/`.
 
 mod calibrate_cmd;
+mod calibrate_source;
 mod characterize_cmd;
 mod drive_cmd;
 mod error;
@@ -78,8 +79,9 @@ enum Command {
     SetPressure(ops_cmd::SetPressureArgs),
     /// Drive a running wormd by hand in a terminal UI (manual mode, heartbeat-guarded).
     Teleop(teleop_cmd::TeleopArgs),
-    /// Find the effect the nominal model lacks in a rig-data folder, fit it and report the
-    /// error before and after (docs/formats.md sections 2 and 4).
+    /// Find the effect the nominal model lacks in a rig-data folder or an MCAP recording
+    /// (`drive --mcap`, a daemon's folder), fit it and report the error before and after
+    /// (docs/formats.md sections 2 and 4).
     Calibrate(calibrate_cmd::CalibrateArgs),
 }
 

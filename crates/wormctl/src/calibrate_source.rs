@@ -1,0 +1,298 @@
+//! The one loader of `wormctl calibrate`: a rig-data folder (docs/formats.md section 2), an
+//! MCAP recording (`wormctl drive --mcap`), or a folder of a daemon's rotated `.mcap` files,
+//! all made into the same declared actuator and `RigSample`s, so the analysis does not care
+//! where the data came from.
+//!
+//! Owns: finding the files, caps on what is read, choosing the segment, turning a
+//! recording's samples into `RigSample`s. Must not touch: the analysis, the formats
+//! (`softworm-formats`) and how recordings are decoded (`softworm_record::read`).
+
+use crate::error::bad_input;
+use crate::output::{MAX_SAMPLES_BYTES, MAX_TEXT_INPUT_BYTES, read_input};
+use anyhow::Result;
+use softworm_formats::{ParsedActuator, RigSample, parse_actuator, parse_rig_data};
+use softworm_record::read::{ScalarRecording, read_scalars};
+use softworm_record::topics;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+/// The most bytes of MCAP read for one calibration (all files together).
+pub const MAX_RECORDING_BYTES: u64 = 1 << 30;
+/// The most samples taken from a recording (as for `samples.csv`).
+pub const MAX_RECORDING_SAMPLES: usize = softworm_formats::limits::MAX_RIG_SAMPLES;
+
+/// What the data came from.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum SourceKind {
+    /// A rig-data folder.
+    RigData,
+    /// One MCAP file.
+    Recording,
+    /// A folder of MCAP files (a daemon's rotated recording), in name order.
+    Recordings(usize),
+}
+
+/// Calibration input, wherever it came from.
+#[derive(Debug)]
+pub struct Source {
+    /// What it is.
+    pub kind: SourceKind,
+    /// The declared actuator (or `--actuator`'s).
+    pub actuator: ParsedActuator,
+    /// Where the declared actuator came from, for messages.
+    pub actuator_origin: String,
+    /// The samples, time increasing.
+    pub samples: Vec<RigSample>,
+    /// Extra columns of a rig-data `samples.csv` (not read).
+    pub extra_columns: Vec<String>,
+    /// The segment taken from a recording (configured name).
+    pub segment: Option<String>,
+    /// Things the user should know (a recovered file).
+    pub notes: Vec<String>,
+}
+
+/// The files `load` would read from `source` (for checking outputs before any work);
+/// missing ones are simply not listed.
+pub fn input_files(source: &Path, actuator: Option<&Path>) -> Vec<PathBuf> {
+    let mut out: Vec<PathBuf> = actuator.map(Path::to_path_buf).into_iter().collect();
+    if source.is_dir() {
+        out.push(source.join("actuator.toml"));
+        out.push(source.join("samples.csv"));
+        out.extend(mcap_files(source).unwrap_or_default());
+    } else {
+        out.push(source.to_path_buf());
+    }
+    out
+}
+
+fn mcap_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let rd = std::fs::read_dir(dir)
+        .map_err(|e| bad_input(format!("cannot read the folder {}: {e}", dir.display())))?;
+    let mut files: Vec<PathBuf> = rd
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.is_file()
+                && p.extension().is_some_and(|x| x == "mcap")
+                // A hidden temporary file of an output being written.
+                && !p
+                    .file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with('.'))
+        })
+        .collect();
+    // The daemon numbers its files `...-000.mcap`, `...-001.mcap`: name order is time order.
+    files.sort();
+    Ok(files)
+}
+
+/// Reads `source`: a rig-data folder, an `.mcap` file or a folder of `.mcap` files.
+/// `segment` picks the segment of a recording (needed when it has several); `actuator`
+/// replaces the declared actuator.
+pub fn load(source: &Path, segment: Option<&str>, actuator: Option<&Path>) -> Result<Source> {
+    let meta = std::fs::metadata(source)
+        .map_err(|e| bad_input(format!("cannot read {}: {e}", source.display())))?;
+    let override_actuator = match actuator {
+        Some(p) => {
+            let text = read_input(p, MAX_TEXT_INPUT_BYTES, "--actuator")?;
+            let parsed = parse_actuator(&text)
+                .map_err(|e| bad_input(format!("--actuator {}: {e}", p.display())))?;
+            Some((parsed, p.display().to_string()))
+        }
+        None => None,
+    };
+    if meta.is_dir() && source.join("samples.csv").exists() {
+        if segment.is_some() {
+            return Err(bad_input(format!(
+                "--segment is for recordings; {} is a rig-data folder of one actuator",
+                source.display()
+            )));
+        }
+        return load_rig_data(source, override_actuator);
+    }
+    let (files, kind) = if meta.is_dir() {
+        let files = mcap_files(source)?;
+        if files.is_empty() {
+            return Err(bad_input(format!(
+                "{}: neither a rig-data folder (actuator.toml and samples.csv) nor a folder of .mcap recordings",
+                source.display()
+            )));
+        }
+        let n = files.len();
+        (files, SourceKind::Recordings(n))
+    } else {
+        (vec![source.to_path_buf()], SourceKind::Recording)
+    };
+    let mut bytes = Vec::with_capacity(files.len());
+    let mut total = 0u64;
+    for f in &files {
+        let b = read_capped(f, MAX_RECORDING_BYTES - total)?;
+        total += b.len() as u64;
+        bytes.push(b);
+    }
+    let slices: Vec<&[u8]> = bytes.iter().map(Vec::as_slice).collect();
+    let rec = read_scalars(&slices).map_err(|e| {
+        let which = match &e {
+            softworm_record::read::ReadError::NotMcap { file, .. }
+            | softworm_record::read::ReadError::Decode { file, .. } => *file,
+        };
+        let path = files.get(which).map_or(source, PathBuf::as_path);
+        // The error names the file by index; the path says it better.
+        let msg = e.to_string();
+        let msg = msg.split_once(": ").map_or(msg.as_str(), |(_, m)| m);
+        bad_input(format!("{}: {msg}", path.display()))
+    })?;
+    let mut notes = Vec::new();
+    for r in &rec.recovered {
+        notes.push(format!(
+            "{}: {} (read as `wormctl recover` would: {} messages kept, {} chunks and {} bytes left out)",
+            files[r.file].display(),
+            if r.had_footer {
+                "damaged"
+            } else {
+                "unfinished, no footer"
+            },
+            r.messages,
+            r.chunks_discarded,
+            r.bytes_discarded
+        ));
+    }
+    let name = choose_segment(&rec, segment, source)?;
+    let (actuator, actuator_origin) = match override_actuator {
+        Some(a) => a,
+        None => {
+            let text = rec.declared_actuator(&name).ok_or_else(|| {
+                bad_input(format!(
+                    "{}: the recording declares no actuator for segment {name:?} (no `{}` metadata record): give --actuator FILE",
+                    source.display(),
+                    topics::ACTUATORS_METADATA
+                ))
+            })?;
+            let parsed = parse_actuator(text).map_err(|e| {
+                bad_input(format!(
+                    "{}: the declared actuator of {name:?}: {e}",
+                    source.display()
+                ))
+            })?;
+            (
+                parsed,
+                format!("{} (declared for {name:?})", source.display()),
+            )
+        }
+    };
+    let tracked = rec
+        .segment_samples(&name)
+        .map_err(|e| bad_input(format!("{}: segment {name:?}: {e}", source.display())))?;
+    if tracked.len() > MAX_RECORDING_SAMPLES {
+        return Err(bad_input(format!(
+            "{}: {} tracker frames of {name:?}, more than the limit of {MAX_RECORDING_SAMPLES} samples",
+            source.display(),
+            tracked.len()
+        )));
+    }
+    let t0 = tracked.first().map_or(0, |s| s.time_ns);
+    let samples = tracked
+        .iter()
+        .map(|s| RigSample {
+            // Relative first, so Unix-time stamps keep their nanoseconds in an f64.
+            time_s: (s.time_ns - t0) as f64 * 1e-9,
+            pressure_cmd_pa: s.command_pa,
+            pressure_pa: s.measured_pa,
+            axial_stretch: s.geometry[0],
+            radial_stretch: s.geometry[1],
+            twist_rad_per_m: s.geometry[2],
+        })
+        .collect();
+    Ok(Source {
+        kind,
+        actuator,
+        actuator_origin,
+        samples,
+        extra_columns: Vec::new(),
+        segment: Some(name),
+        notes,
+    })
+}
+
+fn load_rig_data(
+    dir: &Path,
+    override_actuator: Option<(ParsedActuator, String)>,
+) -> Result<Source> {
+    let actuator_path = dir.join("actuator.toml");
+    let samples_path = dir.join("samples.csv");
+    // The folder's actuator is read (and must be valid) even when replaced, so a broken
+    // folder is not silently half-used.
+    let toml = read_input(&actuator_path, MAX_TEXT_INPUT_BYTES, "")?;
+    let csv = read_input(&samples_path, MAX_SAMPLES_BYTES, "")?;
+    let data =
+        parse_rig_data(&toml, &csv).map_err(|e| bad_input(format!("{}: {e}", dir.display())))?;
+    let (actuator, actuator_origin) = match override_actuator {
+        Some(a) => a,
+        None => (data.actuator, actuator_path.display().to_string()),
+    };
+    Ok(Source {
+        kind: SourceKind::RigData,
+        actuator,
+        actuator_origin,
+        samples: data.samples,
+        extra_columns: data.extra_columns,
+        segment: None,
+        notes: Vec::new(),
+    })
+}
+
+/// The segment to calibrate: `wanted` (its configured or ROS name), or the only one.
+fn choose_segment(rec: &ScalarRecording, wanted: Option<&str>, source: &Path) -> Result<String> {
+    let names = rec.segment_names();
+    if names.is_empty() {
+        return Err(bad_input(format!(
+            "{}: not a softworm recording: no `{}` or `{}` metadata record names its segments",
+            source.display(),
+            topics::ACTUATORS_METADATA,
+            topics::RUN_METADATA
+        )));
+    }
+    let list = || {
+        names
+            .iter()
+            .map(|n| format!("{n:?}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    match wanted {
+        Some(w) => names
+            .iter()
+            .find(|n| n.as_str() == w || topics::component(n) == w)
+            .cloned()
+            .ok_or_else(|| {
+                bad_input(format!(
+                    "--segment {w:?} is not in {}; its segments: {}",
+                    source.display(),
+                    list()
+                ))
+            }),
+        None if names.len() == 1 => Ok(names[0].clone()),
+        None => Err(bad_input(format!(
+            "{} records {} segments: choose one with --segment (one of {})",
+            source.display(),
+            names.len(),
+            list()
+        ))),
+    }
+}
+
+/// A whole file, refused (bad input) beyond `limit` bytes.
+fn read_capped(path: &Path, limit: u64) -> Result<Vec<u8>> {
+    let f = std::fs::File::open(path)
+        .map_err(|e| bad_input(format!("cannot read {}: {e}", path.display())))?;
+    let mut buf = Vec::new();
+    f.take(limit.saturating_add(1))
+        .read_to_end(&mut buf)
+        .map_err(|e| bad_input(format!("cannot read {}: {e}", path.display())))?;
+    if buf.len() as u64 > limit {
+        return Err(bad_input(format!(
+            "{}: the recording is larger than the limit of {} MiB for one calibration",
+            path.display(),
+            MAX_RECORDING_BYTES >> 20
+        )));
+    }
+    Ok(buf)
+}
