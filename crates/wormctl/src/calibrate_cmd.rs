@@ -47,7 +47,12 @@ pub struct CalibrateArgs {
     /// Write the calibrated actuator: the declared one plus an `[effects]` table.
     #[arg(long, value_name = "FILE.toml")]
     out_actuator: Option<PathBuf>,
-    /// Also write the data analysed as a rig-data folder (`actuator.toml`, `samples.csv`),
+    /// Analyse only the samples at least this long after the command last changed (s): the
+    /// settled end of each hold, as a static rig reads it; leaves out the transients, where
+    /// a supply line's lag shows. Default 0: every sample.
+    #[arg(long, value_name = "S", default_value_t = 0.0)]
+    settle_s: f64,
+    /// Also write the data read (all of it, `--settle-s` not applied) as a rig-data folder (`actuator.toml`, `samples.csv`),
     /// e.g. a recording's segment for other tools; the folder is created if missing.
     #[arg(long, value_name = "DIR")]
     export_rig_data: Option<PathBuf>,
@@ -97,7 +102,18 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
     let out_refs: Vec<(&str, &Path)> = outputs.iter().map(|(f, p)| (*f, p.as_path())).collect();
     check_outputs(&out_refs, &input_refs)?;
 
+    if !(a.settle_s.is_finite() && (0.0..=600.0).contains(&a.settle_s)) {
+        return Err(bad_input(format!(
+            "--settle-s must be 0 to 600 s, got {}",
+            a.settle_s
+        )));
+    }
     let src = calibrate_source::load(&a.dir, a.segment.as_deref(), a.actuator.as_deref())?;
+    let samples = if a.settle_s > 0.0 {
+        calibrate_source::settled(&src.samples, a.settle_s)
+    } else {
+        src.samples.clone()
+    };
     // An unknown key is most likely a typo that would silently change what is analysed.
     if let Some(w) = src
         .actuator
@@ -129,7 +145,7 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let mut first = true;
-    let c = calibrate(&src.actuator.params, &src.samples, &mut |stage| {
+    let c = calibrate(&src.actuator.params, &samples, &mut |stage| {
         if !first {
             bar.inc(1);
         }
@@ -154,7 +170,7 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
             let path = dir.join(name);
             let o = AtomicOutput::create(&path)?;
             plot::render_png(
-                &figure(&c, &src.samples, by_time, &label),
+                &figure(&c, &samples, by_time, &label),
                 o.temp_path_for_writer(),
             )?;
             plots.push((o, path.display().to_string()));

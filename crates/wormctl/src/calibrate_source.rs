@@ -279,6 +279,27 @@ fn choose_segment(rec: &ScalarRecording, wanted: Option<&str>, source: &Path) ->
     }
 }
 
+/// The samples at least `settle_s` after the command last changed (by more than 1 Pa, the
+/// calibration's own hold rule): the settled end of each hold, as a static rig reads it.
+/// The transients left out are where a supply line's lag shows (the simulated plant's
+/// manifold-to-cavity line, about 40 ms), which the calibration's one-effect candidates
+/// cannot combine with another effect.
+pub fn settled(samples: &[RigSample], settle_s: f64) -> Vec<RigSample> {
+    let mut out = Vec::with_capacity(samples.len());
+    let mut since = f64::NEG_INFINITY;
+    let mut prev: Option<f64> = None;
+    for s in samples {
+        if prev.is_none_or(|p| (s.pressure_cmd_pa - p).abs() > 1.0) {
+            since = s.time_s;
+        }
+        prev = Some(s.pressure_cmd_pa);
+        if s.time_s - since >= settle_s {
+            out.push(*s);
+        }
+    }
+    out
+}
+
 /// A whole file, refused (bad input) beyond `limit` bytes.
 fn read_capped(path: &Path, limit: u64) -> Result<Vec<u8>> {
     let f = std::fs::File::open(path)
@@ -295,4 +316,45 @@ fn read_capped(path: &Path, limit: u64) -> Result<Vec<u8>> {
         )));
     }
     Ok(buf)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(time_s: f64, cmd_kpa: f64) -> RigSample {
+        RigSample {
+            time_s,
+            pressure_cmd_pa: cmd_kpa * 1e3,
+            pressure_pa: Some(cmd_kpa * 1e3),
+            axial_stretch: Some(1.0),
+            radial_stretch: None,
+            twist_rad_per_m: None,
+        }
+    }
+
+    #[test]
+    fn settled_keeps_the_end_of_each_hold() {
+        // Holds of 1 s at 0, 10 (reached through a ramp sample at 5) and 0 kPa, 10 Hz.
+        let mut v = Vec::new();
+        for i in 0..30 {
+            let t = i as f64 * 0.1;
+            let cmd = match i {
+                0..10 => 0.0,
+                10 => 5.0,
+                11..20 => 10.0,
+                _ => 0.0,
+            };
+            v.push(sample(t, cmd));
+        }
+        let kept = settled(&v, 0.45);
+        let times: Vec<i64> = kept
+            .iter()
+            .map(|s| (s.time_s * 10.0).round() as i64)
+            .collect();
+        // The first hold counts from the first sample; the 10 kPa hold from 1.1 s (after the
+        // ramp sample), the last from 2.0 s.
+        assert_eq!(times, [5, 6, 7, 8, 9, 16, 17, 18, 19, 25, 26, 27, 28, 29]);
+        assert_eq!(settled(&v, 0.0).len(), v.len());
+    }
 }
