@@ -1,5 +1,6 @@
 //! Starting `wormd` on the simulated worm for the operator-side tests: no ROS 2, no
-//! recording, iceoryx2 under a prefix of the test's own (tests run side by side).
+//! recording (unless `--record-dir` is given), iceoryx2 under a prefix of the test's own
+//! (tests run side by side).
 
 #![allow(dead_code)]
 
@@ -79,7 +80,12 @@ pub fn start_with(
     let mut child = Command::new(wormd_bin())
         .arg("--config")
         .arg(&cfg)
-        .arg("--no-record")
+        // A test that wants the recording names its folder.
+        .args(if extra.contains(&"--record-dir") {
+            &[][..]
+        } else {
+            &["--no-record"][..]
+        })
         .args(extra)
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
