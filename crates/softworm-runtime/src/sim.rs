@@ -57,7 +57,8 @@ pub const TRACKER_RATE_HZ: f64 = 50.0;
 pub const TRACKER_STRETCH_NOISE: f64 = 5e-4;
 /// Tracking noise of the twist rate (rad/m, standard deviation), as `sim characterize`.
 pub const TRACKER_TWIST_NOISE_RAD_PER_M: f64 = 0.03;
-const TRACKER_SEED_SALT: u64 = 0x7472_6163_6b65_72;
+// "tracker" in ASCII: a fixed offset from the sensors' seed.
+const TRACKER_SEED_SALT: u64 = 0x0074_7261_636b_6572;
 
 struct SimRig {
     plant: Plant,

@@ -506,6 +506,9 @@ fn stepped_schedule(
     Ok((seg.name.clone(), changes))
 }
 
+/// How a stepped run ended: a fault (kind, message) if one came, and (steps done, steps).
+type SteppedOutcome = (Option<(String, String)>, (usize, usize));
+
 /// Runs the stepped schedule on the loop's wall clock: each change a `SetSegmentPressure`,
 /// vent at the end or on Ctrl-C. Returns a fault if one came, and the steps done of all.
 fn run_stepped(
@@ -515,7 +518,7 @@ fn run_stepped(
     segment: &str,
     schedule: &[(f64, f64)],
     out: &mut impl Write,
-) -> Result<(Option<(String, String)>, (usize, usize))> {
+) -> Result<SteppedOutcome> {
     use softworm_runtime::{Event, Request};
     let ask = |r: Request| {
         h.request_blocking(r, Duration::from_secs(15))

@@ -273,16 +273,16 @@ fn run(args: Args) -> Result<()> {
     let recorder: Option<Box<dyn FrameSink>> = if prep.cfg.recording.enabled {
         let mut att = vec![("wormd.toml".to_string(), prep.config_text.clone())];
         att.extend(prep.robot_text.clone());
-        let sink = record::DaemonSink::new(
+        let mut sink = record::DaemonSink::new(
             &prep.cfg.recording,
             &prep.cfg.ros.namespace,
             &prep.cfg.ros.node_name,
             &names,
             prep.cfg.ros.state_hz,
             att,
-            declared_actuators(&prep.scenario.segments),
             handle_slot.clone(),
         )?;
+        sink.declare_actuators(declared_actuators(&prep.scenario.segments))?;
         tracing::info!("recording into {}", sink.folder.display());
         Some(Box::new(sink))
     } else {

@@ -68,7 +68,6 @@ impl DaemonSink {
         segment_names: &[String],
         state_hz: f64,
         attachments: Vec<(String, String)>,
-        actuators: BTreeMap<String, String>,
         handle: Arc<OnceLock<Handle>>,
     ) -> anyhow::Result<DaemonSink> {
         use anyhow::Context;
@@ -111,8 +110,6 @@ impl DaemonSink {
         meta.insert("namespace".to_string(), namespace.to_string());
         rec.metadata(topics::RUN_METADATA, meta)
             .map_err(|e| anyhow::anyhow!("{e}"))?;
-        rec.metadata(topics::ACTUATORS_METADATA, actuators)
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
         for (name, text) in attachments {
             rec.attach(Attachment::toml(&name, &text, t))
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -152,6 +149,16 @@ impl DaemonSink {
             error: None,
             folder,
         })
+    }
+
+    /// Records every segment's declared actuator (segment name -> actuator TOML text) as
+    /// the `softworm.actuators` metadata record (repeated in every rotated file).
+    pub fn declare_actuators(&mut self, actuators: BTreeMap<String, String>) -> anyhow::Result<()> {
+        if let Some(rec) = &mut self.rec {
+            rec.metadata(topics::ACTUATORS_METADATA, actuators)
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+        }
+        Ok(())
     }
 
     fn fail(&mut self, e: impl std::fmt::Display) {
