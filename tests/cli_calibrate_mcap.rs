@@ -6,6 +6,8 @@
 
 #[path = "support/operator.rs"]
 mod daemon;
+#[path = "support/python.rs"]
+mod python;
 
 use softworm_formats::{CalibrationReport, Effect};
 use std::path::{Path, PathBuf};
@@ -137,6 +139,40 @@ fn a_drive_recording_finds_the_hidden_gauge_offset_and_its_export_gives_the_same
         declared.contains("plugged") && !declared.contains("effects"),
         "{declared}"
     );
+
+    // Both Python readers see the geometry topics, one message per exported sample.
+    let rows = std::fs::read_to_string(rig.join("samples.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    match python::python_with("mcap, mcap_ros2, rosbags") {
+        None => println!("skipped: reading the geometry topics (no Python MCAP readers)"),
+        Some(py) => {
+            let o = Command::new(py)
+                .arg(repo("tests/py/mcap_messages.py"))
+                .arg(&mcap)
+                .output()
+                .unwrap();
+            assert!(o.status.success(), "{}", text(&o));
+            let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+            for reader in ["mcap", "rosbags"] {
+                for topic in [
+                    "/softworm/rear_anchor/axial_stretch",
+                    "/softworm/rear_anchor/radial_stretch",
+                    "/softworm/rear_anchor/twist_rad_per_m",
+                ] {
+                    let n = v[s(&mcap)][reader]["messages"]
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .filter(|m| m[0] == topic)
+                        .count();
+                    assert_eq!(n, rows, "{reader}: {topic}");
+                }
+            }
+        }
+    }
 
     // The same data as a rig-data folder: the same report.
     let b_json = d.join("b.json");
