@@ -353,3 +353,61 @@ fn a_killed_daemons_rotated_recording_loads_as_one() {
     let r = report(&json);
     assert_eq!(r.identified_effect, Effect::None, "{}", text(&o));
 }
+
+#[test]
+fn drive_refuses_a_stepped_protocol_it_cannot_run_before_connecting() {
+    let refused = |args: &[&str], needle: &str| {
+        let mut all = vec!["drive", "--no-realtime"];
+        all.extend_from_slice(args);
+        let o = wormctl(&all);
+        assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(needle), "{needle:?} not in {err}");
+    };
+    refused(
+        &["--transport", "sim", "--protocol", "stepped"],
+        "needs --segment (one of: rear anchor, extender, front anchor, twister)",
+    );
+    refused(
+        &[
+            "--transport",
+            "sim",
+            "--protocol",
+            "stepped",
+            "--segment",
+            "nose",
+        ],
+        "--segment \"nose\": the worm has",
+    );
+    refused(
+        &[
+            "--transport",
+            "sim",
+            "--protocol",
+            "stepped",
+            "--segment",
+            "extender",
+            "--max-kpa",
+            "130",
+        ],
+        "at most extender's limit 120.0 kPa",
+    );
+    refused(
+        &[
+            "--transport",
+            "sim",
+            "--protocol",
+            "stepped",
+            "--segment",
+            "extender",
+            "--hold-s",
+            "0",
+        ],
+        "--hold-s must be 0.2 to 600 s",
+    );
+    refused(&["--transport", "serial"], "--device is needed");
+    refused(
+        &["--transport", "sim", "--segment", "extender"],
+        "belong to --protocol stepped",
+    );
+}

@@ -1,12 +1,13 @@
 //! What recording costs: one FluidPressure's CDR encoding; one worm frame (4 segments:
 //! measured and commanded pressure, stage) into an in-memory MCAP with zstd chunks, without
 //! and with the live flush interval; one second of the 1 kHz live stream (its time is the
-//! CPU share of recording it); and recovering a killed recording.
+//! CPU share of recording it); recovering a killed recording; and reading a recording back
+//! into one segment's calibration samples (`read`), whole and killed.
 
 use criterion::{BatchSize, Criterion, Throughput, criterion_main};
 use softworm_record::{
     FileSummary, FluidPressure, Header, LIVE_FLUSH_INTERVAL_NS, Recorder, RotatingRecorder,
-    RotationPolicy, Time, WormFrame, WormRecorder, encode, recover, topics,
+    RotationPolicy, Time, WormFrame, WormRecorder, encode, read, recover, topics,
 };
 use std::hint::black_box;
 use std::io::Cursor;
@@ -42,6 +43,30 @@ fn stream(seconds: u64) -> Vec<u8> {
     for i in 0..seconds * 1000 {
         let t = i * 1_000_000;
         frame(&mut rec, t);
+        rec.flush_if_due(t).unwrap();
+    }
+    rec.finish("{}").unwrap().into_inner()
+}
+
+/// `seconds` of the 1 kHz stream with a 50 Hz tracker on every segment (as `drive
+/// --transport sim` records it, less the simulation truth), finished.
+fn tracked_stream(seconds: u64) -> Vec<u8> {
+    let mut rec = live_recorder();
+    let geometry = [Some([1.01, 1.05, -0.3]); 4];
+    for i in 0..seconds * 1000 {
+        let t = i * 1_000_000;
+        let p = (i % 3000) as f64 * 40.0;
+        rec.write(&WormFrame {
+            geometry: (i % 20 == 0).then_some(&geometry[..]),
+            time_ns: t,
+            measured_pa: &[Some(p), Some(p + 1.0), Some(p + 2.0), Some(p + 3.0)],
+            commanded_pa: &[p, p, 0.0, p],
+            cavity_pa: None,
+            positions_m: None,
+            stage: "manual",
+            tip_contact: None,
+        })
+        .unwrap();
         rec.flush_if_due(t).unwrap();
     }
     rec.finish("{}").unwrap().into_inner()
@@ -154,6 +179,25 @@ fn bench(c: &mut Criterion) {
             )
         },
     );
+    g.finish();
+
+    let tracked = tracked_stream(30);
+    let cut = &tracked[..tracked.len() * 9 / 10];
+    let mut g = c.benchmark_group("read back: 30 s of 1 kHz, 4 segments, 50 Hz tracker");
+    g.throughput(Throughput::Bytes(tracked.len() as u64));
+    g.sample_size(10);
+    g.bench_function("read_scalars + one segment's samples", |b| {
+        b.iter(|| {
+            let r = read::read_scalars(&[&tracked]).unwrap();
+            black_box(r.segment_samples("rear anchor").unwrap())
+        })
+    });
+    g.bench_function("the same cut at 90 % (recovered first)", |b| {
+        b.iter(|| {
+            let r = read::read_scalars(&[cut]).unwrap();
+            black_box(r.segment_samples("rear anchor").unwrap())
+        })
+    });
     g.finish();
 }
 
