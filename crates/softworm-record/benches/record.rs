@@ -186,15 +186,17 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("read back: 30 s of 1 kHz, 4 segments, 50 Hz tracker");
     g.throughput(Throughput::Bytes(tracked.len() as u64));
     g.sample_size(10);
-    g.bench_function("read_scalars + one segment's samples", |b| {
+    g.bench_function("read_scalars (one segment's topics) + its samples", |b| {
         b.iter(|| {
-            let r = read::read_scalars(&[&tracked]).unwrap();
+            let r = read::read_scalars(&[&tracked], &|t| t.starts_with("/softworm/rear_anchor/"))
+                .unwrap();
             black_box(r.segment_samples("rear anchor").unwrap())
         })
     });
     g.bench_function("the same cut at 90 % (recovered first)", |b| {
         b.iter(|| {
-            let r = read::read_scalars(&[cut]).unwrap();
+            let r =
+                read::read_scalars(&[cut], &|t| t.starts_with("/softworm/rear_anchor/")).unwrap();
             black_box(r.segment_samples("rear anchor").unwrap())
         })
     });

@@ -64,12 +64,17 @@ pub struct ScalarRecording {
     pub recovered: Vec<RecoveredFile>,
 }
 
-/// Reads the files of one run, in the order given, into one [`ScalarRecording`].
-pub fn read_scalars(files: &[&[u8]]) -> Result<ScalarRecording, ReadError> {
+/// Reads the files of one run, in the order given, into one [`ScalarRecording`], keeping
+/// the series of the topics `keep` accepts (every topic is listed in
+/// [`ScalarRecording::topics`] all the same), so memory grows with what is asked for.
+pub fn read_scalars(
+    files: &[&[u8]],
+    keep: &dyn Fn(&str) -> bool,
+) -> Result<ScalarRecording, ReadError> {
     let mut out = ScalarRecording::default();
     for (i, bytes) in files.iter().enumerate() {
         let mut part = ScalarRecording::default();
-        let whole = bytes.ends_with(mcap::MAGIC) && read_one(i, bytes, &mut part).is_ok();
+        let whole = bytes.ends_with(mcap::MAGIC) && read_one(i, bytes, keep, &mut part).is_ok();
         if !whole {
             part = ScalarRecording::default();
             let mut fixed = Cursor::new(Vec::new());
@@ -84,7 +89,7 @@ pub fn read_scalars(files: &[&[u8]]) -> Result<ScalarRecording, ReadError> {
                 chunks_discarded: report.chunks_discarded,
                 bytes_discarded: report.bytes_discarded,
             });
-            read_one(i, fixed.get_ref(), &mut part)?;
+            read_one(i, fixed.get_ref(), keep, &mut part)?;
         }
         for (name, m) in part.metadata {
             out.metadata.entry(name).or_insert(m);
@@ -103,7 +108,12 @@ pub fn read_scalars(files: &[&[u8]]) -> Result<ScalarRecording, ReadError> {
     Ok(out)
 }
 
-fn read_one(file: usize, bytes: &[u8], out: &mut ScalarRecording) -> Result<(), ReadError> {
+fn read_one(
+    file: usize,
+    bytes: &[u8],
+    keep: &dyn Fn(&str) -> bool,
+    out: &mut ScalarRecording,
+) -> Result<(), ReadError> {
     let not_mcap = |e: mcap::McapError| ReadError::NotMcap {
         file,
         why: e.to_string(),
@@ -116,7 +126,13 @@ fn read_one(file: usize, bytes: &[u8], out: &mut ScalarRecording) -> Result<(), 
     for m in mcap::MessageStream::new(bytes).map_err(not_mcap)? {
         let m = m.map_err(not_mcap)?;
         let schema = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
-        let value = if schema == FluidPressure::TYPE_NAME {
+        let value = if !keep(&m.channel.topic) {
+            if !out.topics.contains_key(&m.channel.topic) {
+                out.topics
+                    .insert(m.channel.topic.clone(), schema.to_string());
+            }
+            continue;
+        } else if schema == FluidPressure::TYPE_NAME {
             decode::<FluidPressure>(&m.data).map(|p| p.fluid_pressure)
         } else if schema == Float64::TYPE_NAME {
             decode::<Float64>(&m.data).map(|p| p.data)
@@ -355,7 +371,7 @@ mod tests {
     #[test]
     fn pairs_each_tracker_frame_with_the_command_and_pressure_in_force() {
         let bytes = recording(true);
-        let r = read_scalars(&[&bytes]).unwrap();
+        let r = read_scalars(&[&bytes], &|_| true).unwrap();
         assert!(r.recovered.is_empty());
         assert_eq!(r.segment_names(), ["rear anchor", "twister"]);
         assert_eq!(r.declared_actuator("twister"), Some("# other"));
@@ -378,17 +394,33 @@ mod tests {
     #[test]
     fn a_truncated_file_is_recovered_and_said_so() {
         let bytes = recording(true);
-        let r = read_scalars(&[&bytes[..bytes.len() - 100]]).unwrap();
+        let r = read_scalars(&[&bytes[..bytes.len() - 100]], &|_| true).unwrap();
         assert_eq!(r.recovered.len(), 1);
         assert!(!r.recovered[0].had_footer);
-        let e = read_scalars(&[b"not an mcap file at all"]).unwrap_err();
+        let e = read_scalars(&[b"not an mcap file at all"], &|_| true).unwrap_err();
         assert!(matches!(e, ReadError::NotMcap { file: 0, .. }), "{e}");
+    }
+
+    #[test]
+    fn only_the_kept_topics_have_series() {
+        let bytes = recording(true);
+        let r = read_scalars(&[&bytes], &|t| t.starts_with("/softworm/rear_anchor/")).unwrap();
+        assert!(
+            r.series
+                .keys()
+                .all(|t| t.starts_with("/softworm/rear_anchor/"))
+        );
+        assert!(r.topics.contains_key("/softworm/twister/setpoint"));
+        assert_eq!(r.segment_samples("rear anchor").unwrap().len(), 5);
+        let none = read_scalars(&[&bytes], &|_| false).unwrap();
+        assert!(none.series.is_empty());
+        assert_eq!(none.segment_names(), ["rear anchor", "twister"]);
     }
 
     #[test]
     fn without_geometry_the_missing_topics_are_named() {
         let bytes = recording(false);
-        let r = read_scalars(&[&bytes]).unwrap();
+        let r = read_scalars(&[&bytes], &|_| true).unwrap();
         let e = r.segment_samples("rear anchor").unwrap_err().to_string();
         assert!(e.contains("/softworm/rear_anchor/pressure"), "{e}");
         assert!(e.contains("axial_stretch"), "{e}");

@@ -129,17 +129,19 @@ pub fn load(source: &Path, segment: Option<&str>, actuator: Option<&Path>) -> Re
         bytes.push(b);
     }
     let slices: Vec<&[u8]> = bytes.iter().map(Vec::as_slice).collect();
-    let rec = read_scalars(&slices).map_err(|e| {
-        let which = match &e {
-            softworm_record::read::ReadError::NotMcap { file, .. }
-            | softworm_record::read::ReadError::Decode { file, .. } => *file,
-        };
-        let path = files.get(which).map_or(source, PathBuf::as_path);
-        // The error names the file by index; the path says it better.
-        let msg = e.to_string();
-        let msg = msg.split_once(": ").map_or(msg.as_str(), |(_, m)| m);
-        bad_input(format!("{}: {msg}", path.display()))
-    })?;
+    let read = |keep: &dyn Fn(&str) -> bool| {
+        read_scalars(&slices, keep).map_err(|e| read_error(e, &files, source))
+    };
+    // Only the chosen segment's series are kept (memory grows with one segment, not the
+    // whole recording); without --segment, a first pass reads only the metadata and names.
+    let wanted = match segment {
+        Some(s) => s.to_string(),
+        None => choose_segment(&read(&|_| false)?, None, source)?,
+    };
+    // `/<namespace>/<segment>/<what>`: the segment is the second-to-last component (the
+    // configured and the ROS name give the same component).
+    let component = topics::component(&wanted);
+    let rec = read(&|t: &str| t.rsplit('/').nth(1) == Some(component.as_str()))?;
     let mut notes = Vec::new();
     for r in &rec.recovered {
         notes.push(format!(
@@ -155,7 +157,7 @@ pub fn load(source: &Path, segment: Option<&str>, actuator: Option<&Path>) -> Re
             r.bytes_discarded
         ));
     }
-    let name = choose_segment(&rec, segment, source)?;
+    let name = choose_segment(&rec, Some(&wanted), source)?;
     let (actuator, actuator_origin) = match override_actuator {
         Some(a) => a,
         None => {
@@ -237,6 +239,23 @@ fn load_rig_data(
         segment: None,
         notes: Vec::new(),
     })
+}
+
+/// A reading error as bad input naming the file by its path.
+fn read_error(
+    e: softworm_record::read::ReadError,
+    files: &[PathBuf],
+    source: &Path,
+) -> anyhow::Error {
+    let which = match &e {
+        softworm_record::read::ReadError::NotMcap { file, .. }
+        | softworm_record::read::ReadError::Decode { file, .. } => *file,
+    };
+    let path = files.get(which).map_or(source, PathBuf::as_path);
+    // The error names the file by index; the path says it better.
+    let msg = e.to_string();
+    let msg = msg.split_once(": ").map_or(msg.as_str(), |(_, m)| m);
+    bad_input(format!("{}: {msg}", path.display()))
 }
 
 /// The segment to calibrate: `wanted` (its configured or ROS name), or the only one.
