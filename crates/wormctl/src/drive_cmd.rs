@@ -123,8 +123,8 @@ pub fn run(a: DriveArgs) -> Result<()> {
     };
     let node = NodeId::new(a.node)
         .ok_or_else(|| bad_input(format!("--node must be 0 to 15, got {}", a.node)))?;
-    let device = match (a.transport, &a.device) {
-        (Link::Sim, _) => "simulated plant".to_string(),
+    let device_name = match (a.transport, &a.device) {
+        (Link::Sim, _) => format!("the simulated plant (seed {})", sc.plant.seed),
         (_, Some(d)) => d.clone(),
         (_, None) => {
             return Err(bad_input(
@@ -132,39 +132,21 @@ pub fn run(a: DriveArgs) -> Result<()> {
             ));
         }
     };
-    let (kind, device_name) = (a.transport, device.clone());
-    let device = device_name.clone();
-    let make: TransportFactory = Box::new(move || -> Box<dyn Transport> {
-        match kind {
-            Link::Serial => Box::new(SerialTransport::new(&device)),
-            Link::Slcan => Box::new(SlcanTransport::new(&device, node)),
-            Link::Socketcan | Link::Sim => Box::new(SocketCanTransport::new(&device, node)),
-        }
-    });
-    let cfg = DriverConfig::new(
-        sc.segments
-            .iter()
-            .map(|s| ChannelConfig {
-                board_channel: s.channel as u8,
-                max_pressure_pa: s.max_pressure_pa,
-            })
-            .collect(),
-    );
-    cfg.validate().map_err(|e| bad_input(e.to_string()))?;
     let realtime = if a.no_realtime {
         RealtimePolicy::OFF
     } else {
         RealtimePolicy::default()
     };
-    let mut backend = BoardBackend::new(make, cfg, Duration::from_secs(5));
-    if realtime.fifo_priority > 0 && !matches!(a.transport, Link::Sim) {
-        // The driver's heartbeat and reader must not starve either (the board vents after
-        // 300 ms of silence): just below the control loop. Refusal is said by the loop.
-        let prio = realtime.fifo_priority.saturating_sub(10).max(1);
-        backend = backend.on_thread_start(Arc::new(move || {
-            let _ = softworm_runtime::promote_current_thread(prio);
-        }));
-    }
+    let backend: Box<dyn softworm_hal::RigBackend> = match a.transport {
+        Link::Sim => Box::new(softworm_runtime::SimBackend::new(sc.plant.clone())),
+        board => Box::new(board_backend(
+            board,
+            device_name.clone(),
+            node,
+            &sc,
+            realtime,
+        )?),
+    };
     let names: Vec<String> = sc.segments.iter().map(|s| s.name.clone()).collect();
     let report_slot = ReportSlot::default();
     let recorder: Option<Box<dyn softworm_runtime::FrameSink>> = match &a.mcap {
@@ -202,10 +184,7 @@ pub fn run(a: DriveArgs) -> Result<()> {
             recorder,
             autostart: false,
         },
-        match a.transport {
-            Link::Sim => Box::new(softworm_runtime::SimBackend::new(sc.plant.clone())),
-            _ => Box::new(backend),
-        },
+        backend,
     )
     .map_err(|e| bad_input(e.to_string()))?;
     let h = runtime.handle();
@@ -238,17 +217,21 @@ pub fn run(a: DriveArgs) -> Result<()> {
             .find(|(n, _)| n == k)
             .map(|(_, v)| v.clone())
     };
-    writeln!(
-        out,
-        "connected to {} (board protocol {}{})",
-        device_name,
-        stat("board_protocol").unwrap_or_else(|| "?".into()),
-        if stat("can_check").as_deref() == Some("true") {
-            ", CAN check on"
-        } else {
-            ""
-        }
-    )?;
+    if matches!(a.transport, Link::Sim) {
+        writeln!(out, "running on {device_name}")?;
+    } else {
+        writeln!(
+            out,
+            "connected to {} (board protocol {}{})",
+            device_name,
+            stat("board_protocol").unwrap_or_else(|| "?".into()),
+            if stat("can_check").as_deref() == Some("true") {
+                ", CAN check on"
+            } else {
+                ""
+            }
+        )?;
+    }
     if let Some(c) = stat("capabilities") {
         writeln!(out, "board capabilities: {c}")?;
     }
@@ -419,6 +402,44 @@ pub fn run(a: DriveArgs) -> Result<()> {
         Some((_, f)) => Err(crate::error::run_failed(format!("the gait faulted: {f}"))),
         None => Ok(()),
     }
+}
+
+/// The driver on a valve board over `kind`'s link.
+fn board_backend(
+    kind: Link,
+    device: String,
+    node: NodeId,
+    sc: &softworm_sim::Scenario,
+    realtime: softworm_runtime::RealtimePolicy,
+) -> Result<BoardBackend> {
+    let make: TransportFactory = Box::new(move || -> Box<dyn Transport> {
+        match kind {
+            Link::Serial => Box::new(SerialTransport::new(&device)),
+            Link::Slcan => Box::new(SlcanTransport::new(&device, node)),
+            // `Sim` has no board and never gets here (see `run`).
+            Link::Socketcan | Link::Sim => Box::new(SocketCanTransport::new(&device, node)),
+        }
+    });
+    let cfg = DriverConfig::new(
+        sc.segments
+            .iter()
+            .map(|s| ChannelConfig {
+                board_channel: s.channel as u8,
+                max_pressure_pa: s.max_pressure_pa,
+            })
+            .collect(),
+    );
+    cfg.validate().map_err(|e| bad_input(e.to_string()))?;
+    let mut backend = BoardBackend::new(make, cfg, Duration::from_secs(5));
+    if realtime.fifo_priority > 0 {
+        // The driver's heartbeat and reader must not starve either (the board vents after
+        // 300 ms of silence): just below the control loop. Refusal is said by the loop.
+        let prio = realtime.fifo_priority.saturating_sub(10).max(1);
+        backend = backend.on_thread_start(Arc::new(move || {
+            let _ = softworm_runtime::promote_current_thread(prio);
+        }));
+    }
+    Ok(backend)
 }
 
 /// Every segment's declared actuator (the controller's, in the tube it works in) as actuator
