@@ -1,7 +1,8 @@
 //! softworm's real-time loop.
 //!
 //! **Owns**: the control thread that runs the gait controller ([`softworm_control`]) on a
-//! rig ([`softworm_hal::PressureRig`]: the simulated plant in real time, [`SimBackend`], or
+//! rig ([`softworm_hal::PressureRig`]: the simulated plant in real time, [`SimBackend`], with
+//! a simulated geometry tracker (its truth plus tracking noise), or
 //! a valve board behind its driver) at a fixed rate; the node's lifecycle (unconfigured,
 //! inactive, active, error); a command inbox ([`Handle::request`], every request answered
 //! with a [`Reply`]); a state outbox ([`Handle::snapshot`], [`Handle::subscribe`] for

@@ -160,3 +160,63 @@ impl PressureRig for SimRig {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_tracker_gives_50_frames_a_second_of_the_plants_shape_with_its_noise() {
+        let mut rig = SimBackend::new(PlantConfig::paper_worm())
+            .connect()
+            .unwrap();
+        let n = rig.channels();
+        let mut frames = Vec::new();
+        for k in 0..=2000 {
+            rig.set_time(k as f64 * 1e-3);
+            // The first frame comes with the plant's first step.
+            let Some(g) = rig.tracked_geometry() else {
+                assert_eq!(k, 0, "no tracker frame at {k} ms");
+                continue;
+            };
+            if frames
+                .last()
+                .is_none_or(|f: &TrackedGeometry| f.frame != g.frame)
+            {
+                frames.push(g);
+            }
+        }
+        // 2 s at 50 Hz.
+        assert!((100..=102).contains(&frames.len()), "{}", frames.len());
+        // At rest (vented): stretches 1 and no twist, up to the tracking noise.
+        for i in 0..n {
+            let v: Vec<SegmentGeometry> = frames.iter().map(|f| f.segments[i].unwrap()).collect();
+            let mean =
+                |f: fn(&SegmentGeometry) -> f64| v.iter().map(f).sum::<f64>() / v.len() as f64;
+            let sd = |f: fn(&SegmentGeometry) -> f64, m: f64| {
+                (v.iter().map(|g| (f(g) - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt()
+            };
+            let ma = mean(|g| g.axial_stretch);
+            let mr = mean(|g| g.radial_stretch);
+            let mt = mean(|g| g.twist_rad_per_m);
+            assert!(
+                (ma - 1.0).abs() < 5.0 * TRACKER_STRETCH_NOISE / 10.0,
+                "axial {ma}"
+            );
+            assert!(
+                (mr - 1.0).abs() < 5.0 * TRACKER_STRETCH_NOISE / 10.0,
+                "radial {mr}"
+            );
+            assert!(
+                mt.abs() < 5.0 * TRACKER_TWIST_NOISE_RAD_PER_M / 10.0,
+                "twist {mt}"
+            );
+            let s = sd(|g| g.radial_stretch, mr);
+            assert!(
+                (0.7..1.3).contains(&(s / TRACKER_STRETCH_NOISE)),
+                "radial noise {s}"
+            );
+        }
+        assert!(frames[0].segments[n..].iter().all(Option::is_none));
+    }
+}
