@@ -74,6 +74,8 @@ impl SimRig {
     /// A tracker frame from the plant's truth: the measured length over the declared one
     /// (so a stalled segment reads short, as a camera would see it), the outer radius and
     /// twist rate from the plant's own model at the cavity pressure, plus tracking noise.
+    /// (The plant's static effects are in that model; should its time-dependent ones come
+    /// to act through an effective load, this is where to read the model at that load.)
     fn track(&mut self) {
         let truth = self.plant.truth();
         let mut segments = [None; MAX_CHANNELS];
