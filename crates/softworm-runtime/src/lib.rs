@@ -1,7 +1,8 @@
 //! softworm's real-time loop.
 //!
 //! **Owns**: the control thread that runs the gait controller ([`softworm_control`]) on a
-//! rig ([`softworm_hal::PressureRig`]: the simulated plant in real time, [`SimBackend`], or
+//! rig ([`softworm_hal::PressureRig`]: the simulated plant in real time, [`SimBackend`], with
+//! a simulated geometry tracker (its truth plus tracking noise), or
 //! a valve board behind its driver) at a fixed rate; the node's lifecycle (unconfigured,
 //! inactive, active, error); a command inbox ([`Handle::request`], every request answered
 //! with a [`Reply`]); a state outbox ([`Handle::snapshot`], [`Handle::subscribe`] for
@@ -22,7 +23,7 @@ mod timing;
 pub use api::*;
 pub use control_loop::{Frame, FrameSink};
 pub use realtime::{RealtimePolicy, promote_current_thread};
-pub use record_sink::{McapSink, ReportSlot};
+pub use record_sink::{McapSink, ReportSlot, fresh_geometry};
 pub use sim::SimBackend;
 pub use timing::PeriodStats;
 

@@ -19,6 +19,7 @@
 //! under `src/model_cmd/`.
 
 mod calibrate_cmd;
+mod calibrate_source;
 mod characterize_cmd;
 mod drive_cmd;
 mod error;
@@ -42,7 +43,7 @@ use std::process::ExitCode;
     version,
     about,
     propagate_version = true,
-    after_help = "Exit codes: 0 ok; 1 program failure (solver, writing an output); 2 bad input or configuration; 3 run completed but failed (faulted, not inserted); 4 no result (nothing met the bounds; no file written).\nLimits: input files 1 MiB (samples.csv 64 MiB, 500,000 rows); design grid 200,000 candidates; see each command's --help."
+    after_help = "Exit codes: 0 ok; 1 program failure (solver, writing an output); 2 bad input or configuration; 3 run completed but failed (faulted, not inserted); 4 no result (nothing met the bounds; no file written).\nLimits: input files 1 MiB (samples.csv 64 MiB, 500,000 rows; MCAP for calibrate 1 GiB); design grid 200,000 candidates; see each command's --help."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -78,8 +79,9 @@ enum Command {
     SetPressure(ops_cmd::SetPressureArgs),
     /// Drive a running wormd by hand in a terminal UI (manual mode, heartbeat-guarded).
     Teleop(teleop_cmd::TeleopArgs),
-    /// Find the effect the nominal model lacks in a rig-data folder, fit it and report the
-    /// error before and after (docs/formats.md sections 2 and 4).
+    /// Find the effect the nominal model lacks in a rig-data folder or an MCAP recording
+    /// (`drive --mcap`, a daemon's folder), fit it and report the error before and after
+    /// (docs/formats.md sections 2 and 4).
     Calibrate(calibrate_cmd::CalibrateArgs),
 }
 

@@ -160,6 +160,21 @@ fn prepare(path: &Path) -> Result<Prepared> {
     })
 }
 
+/// Every segment's declared actuator (the controller's, in the tube it works in) as actuator
+/// TOML text, for the recording's `softworm.actuators` record.
+fn declared_actuators(
+    segments: &[softworm_control::SegmentSpec],
+) -> std::collections::BTreeMap<String, String> {
+    segments
+        .iter()
+        .map(|s| {
+            let mut file = softworm_formats::ActuatorFile::from_params(&s.actuator);
+            file.name = Some(s.name.clone());
+            (s.name.clone(), softworm_formats::to_toml(&file))
+        })
+        .collect()
+}
+
 fn backend(p: &Prepared) -> Result<Box<dyn RigBackend>> {
     let b = &p.cfg.backend;
     if b.kind == BackendKind::Sim {
@@ -258,7 +273,7 @@ fn run(args: Args) -> Result<()> {
     let recorder: Option<Box<dyn FrameSink>> = if prep.cfg.recording.enabled {
         let mut att = vec![("wormd.toml".to_string(), prep.config_text.clone())];
         att.extend(prep.robot_text.clone());
-        let sink = record::DaemonSink::new(
+        let mut sink = record::DaemonSink::new(
             &prep.cfg.recording,
             &prep.cfg.ros.namespace,
             &prep.cfg.ros.node_name,
@@ -267,6 +282,7 @@ fn run(args: Args) -> Result<()> {
             att,
             handle_slot.clone(),
         )?;
+        sink.declare_actuators(declared_actuators(&prep.scenario.segments))?;
         tracing::info!("recording into {}", sink.folder.display());
         Some(Box::new(sink))
     } else {
