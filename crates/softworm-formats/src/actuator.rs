@@ -82,6 +82,9 @@ pub struct EffectsSection {
     /// Relative change of the shear modulus per second of the run (1/s).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub modulus_drift_per_s: Option<f64>,
+    /// Factor on the declared shear modulus (0.8 = a 20 % softer batch of elastomer).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub modulus_scale: Option<f64>,
     /// Prony relaxation fraction of the shear modulus (0 to 0.9).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub relaxation_fraction: Option<f64>,
@@ -110,6 +113,7 @@ impl EffectsSection {
                 .map_or(d.fiber_angle_offset_rad, f64::to_radians),
             gent_locking_jm: self.gent_jm,
             modulus_drift_per_s: self.modulus_drift_per_s.unwrap_or(d.modulus_drift_per_s),
+            modulus_scale: self.modulus_scale.unwrap_or(d.modulus_scale),
             relaxation_fraction: self.relaxation_fraction.unwrap_or(d.relaxation_fraction),
             relaxation_time_s: self.relaxation_time_s.unwrap_or(d.relaxation_time_s),
             lag_time_s: self.lag_time_s.unwrap_or(d.lag_time_s),
@@ -129,6 +133,7 @@ impl EffectsSection {
             fiber_angle_offset_deg: differs(e.fiber_angle_offset_rad.to_degrees(), 0.0),
             gent_jm: e.gent_locking_jm.map(tidy),
             modulus_drift_per_s: differs(e.modulus_drift_per_s, d.modulus_drift_per_s),
+            modulus_scale: differs(e.modulus_scale, d.modulus_scale),
             relaxation_fraction: differs(e.relaxation_fraction, d.relaxation_fraction),
             relaxation_time_s: (e.relaxation_fraction != 0.0).then(|| tidy(e.relaxation_time_s)),
             lag_time_s: differs(e.lag_time_s, d.lag_time_s),
@@ -1309,6 +1314,24 @@ inner_radius_mm = 9.0
         // A typo in [effects] would silently drop an effect: refused, naming the key.
         let e = err(&(PAPER.to_owned() + "[effects]\nlag_tme_s = 0.1\n"));
         assert!(e.contains("lag_tme_s"), "{e}");
+    }
+
+    #[test]
+    fn a_modulus_scale_round_trips_and_is_checked() {
+        let p = parse_actuator(&(PAPER.to_owned() + "[effects]\nmodulus_scale = 0.8\n")).unwrap();
+        assert_eq!(p.params.effects.modulus_scale, 0.8);
+        let file = ActuatorFile::from_params(&p.params);
+        assert_eq!(file.effects.and_then(|e| e.modulus_scale), Some(0.8));
+        let back = parse_actuator(&to_toml(&file)).unwrap();
+        assert_eq!(back.params.effects, p.params.effects);
+        // The declared modulus is what the file says; the scale is applied by the model.
+        assert_eq!(
+            back.params
+                .get(softworm_model::FitParameter::ShearModulusPa),
+            p.params.get(softworm_model::FitParameter::ShearModulusPa)
+        );
+        let e = err(&(PAPER.to_owned() + "[effects]\nmodulus_scale = 0.05\n"));
+        assert!(e.contains("effects.modulus_scale"), "{e}");
     }
 
     proptest! {

@@ -3,7 +3,9 @@
 //!
 //! Static effects change the segment itself and are folded into the parameters the solver
 //! sees ([`Effects::fold_static`], done by [`crate::Actuator::new`]): a fiber-angle error
-//! added to every family, a Gent elastomer (strain stiffening) in place of the declared law.
+//! added to every family, a Gent elastomer (strain stiffening) in place of the declared law,
+//! a modulus scale (a batch of elastomer softer or stiffer than declared: the value at
+//! `t = 0` of the modulus that [`Effects::modulus_drift_per_s`] then changes over the run).
 //!
 //! Time-dependent effects need the load history. They are a pure pre-step
 //! ([`Effects::effective_loads`]) that maps the measured pressure history to what the
@@ -22,13 +24,16 @@
 //!    instantaneous response to an effective load `p + g/(1-g) q`, with `q` the load
 //!    retarded by `dq/dt = (p - q) / tau_c` and the creep time `tau_c = tau_r / (1 - g)`:
 //!    loading and unloading differ and the response creeps during a hold;
-//! 5. modulus drift: the shear modulus scales by `1 + r t` over the run (e.g. temperature).
+//! 5. modulus drift: the shear modulus scales by `1 + r t` over the run (e.g. temperature),
+//!    on top of the static [`Effects::modulus_scale`] (so the modulus is `mu s (1 + r t)`;
+//!    the pre-step's [`EffectiveLoad::modulus_scale`] is only the `1 + r t` part, the
+//!    static factor being already in the solved parameters).
 //!
 //! Not implemented: fiber slack (the fibers carrying load only past a slack strain) needs a
 //! change to the fiber energy inside both solvers and is not here.
 
 use crate::material::{Elastomer, Gent, StrainEnergy};
-use crate::params::{ActuatorParams, ParamError};
+use crate::params::{ActuatorParams, FitParameter, ParamError};
 
 /// Parameters of every effect; [`Effects::default`] is the nominal model (none of them).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -44,6 +49,9 @@ pub struct Effects {
     pub gent_locking_jm: Option<f64>,
     /// Relative change of the shear modulus per second of the run (1/s).
     pub modulus_drift_per_s: f64,
+    /// Factor on the declared shear modulus (1 = as declared; 0.8 = a 20 % softer batch).
+    /// Static: folded into the elastomer by [`Effects::fold_static`].
+    pub modulus_scale: f64,
     /// Prony relaxation fraction `g` of the shear modulus (0 = elastic, below 0.9).
     pub relaxation_fraction: f64,
     /// Prony relaxation time `tau_r` (s).
@@ -62,6 +70,7 @@ impl Default for Effects {
             fiber_angle_offset_rad: 0.0,
             gent_locking_jm: None,
             modulus_drift_per_s: 0.0,
+            modulus_scale: 1.0,
             relaxation_fraction: 0.0,
             relaxation_time_s: 1.0,
             lag_time_s: 0.0,
@@ -92,6 +101,155 @@ pub struct EffectiveLoad {
 
 /// Commands closer than this count as one hold (Pa).
 const HOLD_TOLERANCE_PA: f64 = 1.0;
+
+/// Number of parameters of the time-dependent pre-step ([`PreStepParameter`]).
+pub const PRESTEP_PARAMETERS: usize = 7;
+
+/// A parameter of the pre-step ([`Effects::effective_loads`]), the index of its derivative
+/// in a [`LoadSensitivity`]: each is the [`Effects`] field of the same name, in its SI unit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PreStepParameter {
+    /// [`Effects::sensor_offset_pa`].
+    SensorOffsetPa,
+    /// [`Effects::sensor_gain`].
+    SensorGain,
+    /// [`Effects::lag_time_s`].
+    LagTimeS,
+    /// [`Effects::leak_rate_per_s`].
+    LeakRatePerS,
+    /// [`Effects::relaxation_fraction`].
+    RelaxationFraction,
+    /// [`Effects::relaxation_time_s`].
+    RelaxationTimeS,
+    /// [`Effects::modulus_drift_per_s`].
+    ModulusDriftPerS,
+}
+
+impl PreStepParameter {
+    /// Every parameter, in index order.
+    pub const ALL: [Self; PRESTEP_PARAMETERS] = [
+        Self::SensorOffsetPa,
+        Self::SensorGain,
+        Self::LagTimeS,
+        Self::LeakRatePerS,
+        Self::RelaxationFraction,
+        Self::RelaxationTimeS,
+        Self::ModulusDriftPerS,
+    ];
+
+    /// Index of this parameter's derivative in [`LoadSensitivity`]'s arrays.
+    pub fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// An effective load and its exact derivatives with respect to every pre-step parameter
+/// ([`Effects::effective_loads_with_sensitivities`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LoadSensitivity {
+    /// The load, [`Effects::effective_loads`]'s to rounding (1e-12 relative).
+    pub load: EffectiveLoad,
+    /// `d pressure_pa / d parameter`, indexed by [`PreStepParameter::index`] (Pa per unit).
+    pub d_pressure_pa: [f64; PRESTEP_PARAMETERS],
+    /// `d modulus_scale / d parameter`, indexed the same way.
+    pub d_modulus_scale: [f64; PRESTEP_PARAMETERS],
+}
+
+/// First-order forward-mode dual number in the pre-step's parameters.
+#[derive(Clone, Copy, Debug)]
+struct Dual {
+    v: f64,
+    d: [f64; PRESTEP_PARAMETERS],
+}
+
+impl Dual {
+    fn constant(v: f64) -> Self {
+        Self {
+            v,
+            d: [0.0; PRESTEP_PARAMETERS],
+        }
+    }
+
+    fn var(p: PreStepParameter, v: f64) -> Self {
+        let mut x = Self::constant(v);
+        x.d[p.index()] = 1.0;
+        x
+    }
+
+    fn map(self, f: f64, df: f64) -> Self {
+        let mut out = Self::constant(f);
+        for (o, d) in out.d.iter_mut().zip(self.d) {
+            *o = df * d;
+        }
+        out
+    }
+
+    fn exp(self) -> Self {
+        let e = self.v.exp();
+        self.map(e, e)
+    }
+
+    fn recip(self) -> Self {
+        let r = 1.0 / self.v;
+        self.map(r, -r * r)
+    }
+
+    /// `max(self, 0)`, the derivative taken on the side the value is on.
+    fn pos(self) -> Self {
+        if self.v > 0.0 {
+            self
+        } else {
+            Self::constant(self.v.max(0.0))
+        }
+    }
+}
+
+impl std::ops::Add for Dual {
+    type Output = Self;
+    fn add(mut self, o: Self) -> Self {
+        self.v += o.v;
+        for (a, b) in self.d.iter_mut().zip(o.d) {
+            *a += b;
+        }
+        self
+    }
+}
+
+impl std::ops::Sub for Dual {
+    type Output = Self;
+    fn sub(mut self, o: Self) -> Self {
+        self.v -= o.v;
+        for (a, b) in self.d.iter_mut().zip(o.d) {
+            *a -= b;
+        }
+        self
+    }
+}
+
+impl std::ops::Mul for Dual {
+    type Output = Self;
+    fn mul(self, o: Self) -> Self {
+        let mut out = Self::constant(self.v * o.v);
+        for ((x, a), b) in out.d.iter_mut().zip(self.d).zip(o.d) {
+            *x = a * o.v + self.v * b;
+        }
+        out
+    }
+}
+
+impl std::ops::Div for Dual {
+    type Output = Self;
+    fn div(self, o: Self) -> Self {
+        self * o.recip()
+    }
+}
+
+impl std::ops::Mul<f64> for Dual {
+    type Output = Self;
+    fn mul(self, k: f64) -> Self {
+        self.map(self.v * k, k)
+    }
+}
 
 impl Effects {
     /// Whether every effect is off.
@@ -133,6 +291,12 @@ impl Effects {
                 reason: "must lie between 0.1 and 10",
             });
         }
+        if !(self.modulus_scale.is_finite() && (0.2..=5.0).contains(&self.modulus_scale)) {
+            return Err(ParamError::Invalid {
+                field: "effects.modulus_scale",
+                reason: "must lie between 0.2 and 5 (a factor on the declared shear modulus)",
+            });
+        }
         if let Some(jm) = self.gent_locking_jm
             && !(jm.is_finite() && jm > 0.0)
         {
@@ -168,11 +332,17 @@ impl Effects {
         Ok(())
     }
 
-    /// The parameters the static solver sees: the fiber-angle offset added to every family
-    /// and the Gent law in place of the declared one, these two then cleared in the
-    /// returned `effects` (so folding twice changes nothing); time-dependent effects are kept.
+    /// The parameters the static solver sees: the fiber-angle offset added to every family,
+    /// the shear modulus times the modulus scale and the Gent law in place of the declared
+    /// one, these three then cleared in the returned `effects` (so folding twice changes
+    /// nothing); time-dependent effects are kept.
     pub fn fold_static(params: &ActuatorParams) -> ActuatorParams {
         let mut out = params.clone();
+        if out.effects.modulus_scale != 1.0 {
+            let mu = out.get(FitParameter::ShearModulusPa);
+            out = out.with(FitParameter::ShearModulusPa, mu * out.effects.modulus_scale);
+            out.effects.modulus_scale = 1.0;
+        }
         let e = &mut out.effects;
         for f in &mut out.fibers {
             f.angle_rad += e.fiber_angle_offset_rad;
@@ -234,6 +404,90 @@ impl Effects {
             out.push(EffectiveLoad {
                 pressure_pa: p_eff.max(0.0),
                 modulus_scale: (1.0 + self.modulus_drift_per_s * s.time_s).max(0.05),
+            });
+            prev = Some(*s);
+        }
+    }
+
+    /// [`Effects::effective_loads`] with the exact derivatives of every load with respect to
+    /// every pre-step parameter ([`PreStepParameter`]), by forward-mode differentiation of
+    /// the same recursion (the loads are those of [`Effects::effective_loads`] to rounding; the
+    /// derivatives are those of its exponential steps, not of a finite difference). Where a
+    /// clamp is active (`max(0, .)`, the creep-time floor, the modulus floor) the derivative
+    /// is the clamped side's (zero). At `lag_time_s = 0` and `leak_rate_per_s = 0` the
+    /// derivatives with respect to those two are zero (the effect is off): a fitter should
+    /// parameterise them away from zero (the calibration fits their logarithms).
+    pub fn effective_loads_with_sensitivities(
+        &self,
+        history: &[LoadSample],
+        out: &mut Vec<LoadSensitivity>,
+    ) {
+        use PreStepParameter as P;
+        out.clear();
+        out.reserve(history.len());
+        let offset = Dual::var(P::SensorOffsetPa, self.sensor_offset_pa);
+        let gain = Dual::var(P::SensorGain, self.sensor_gain);
+        let lag = Dual::var(P::LagTimeS, self.lag_time_s);
+        let leak = Dual::var(P::LeakRatePerS, self.leak_rate_per_s);
+        let g = Dual::var(P::RelaxationFraction, self.relaxation_fraction);
+        let tau_r = Dual::var(P::RelaxationTimeS, self.relaxation_time_s);
+        let drift = Dual::var(P::ModulusDriftPerS, self.modulus_drift_per_s);
+        let one = Dual::constant(1.0);
+        let one_minus_g = one - g;
+        let creep_time_s = tau_r
+            / if one_minus_g.v >= 0.1 {
+                one_minus_g
+            } else {
+                Dual::constant(0.1)
+            };
+        let inv_lag = (self.lag_time_s > 0.0).then(|| lag.recip());
+        let inv_creep = creep_time_s.recip();
+        let weight = g / one_minus_g;
+        let zero = Dual::constant(0.0);
+        let (mut p_act, mut deficit, mut retarded) = (zero, zero, zero);
+        let mut prev: Option<LoadSample> = None;
+        for s in history {
+            let p_manifold = (Dual::constant(s.measured_pa) - offset) / gain;
+            let dt = prev.map_or(0.0, |q| (s.time_s - q.time_s).max(0.0));
+            match prev {
+                None => {
+                    p_act = p_manifold;
+                    retarded = p_manifold.pos();
+                }
+                Some(q) => {
+                    p_act = match inv_lag {
+                        Some(k) => p_manifold + (p_act - p_manifold) * (k * -dt).exp(),
+                        None => p_manifold,
+                    };
+                    if (s.commanded_pa - q.commanded_pa).abs() > HOLD_TOLERANCE_PA {
+                        deficit = zero;
+                    } else if self.leak_rate_per_s > 0.0 {
+                        let target = p_act.pos();
+                        deficit = target + (deficit - target) * (leak * -dt).exp();
+                    }
+                }
+            }
+            let p_wall = (p_act - deficit).pos();
+            // Tracked also at g = 0 (where its weight is zero), so the derivative with
+            // respect to g is the right one there too.
+            if prev.is_some() {
+                retarded = p_wall + (retarded - p_wall) * (inv_creep * -dt).exp();
+            }
+            // At g = 0 the weight is exactly zero, so the value is p_wall's bit for bit.
+            let p_eff = (p_wall + weight * retarded).pos();
+            let scale = one + drift * s.time_s;
+            let scale = if scale.v > 0.05 {
+                scale
+            } else {
+                Dual::constant(0.05)
+            };
+            out.push(LoadSensitivity {
+                load: EffectiveLoad {
+                    pressure_pa: p_eff.v,
+                    modulus_scale: scale.v,
+                },
+                d_pressure_pa: p_eff.d,
+                d_modulus_scale: scale.d,
             });
             prev = Some(*s);
         }
@@ -371,8 +625,117 @@ mod tests {
         assert!((b.twist_rad_per_m - c.twist_rad_per_m).abs() < 1e-9);
     }
 
+    /// Every pre-step derivative against a central difference of `effective_loads`, with
+    /// every effect on at once (so the chain's couplings are exercised).
+    #[test]
+    fn prestep_sensitivities_match_central_differences() {
+        let e = Effects {
+            sensor_offset_pa: 1.5e3,
+            sensor_gain: 1.03,
+            lag_time_s: 0.3,
+            leak_rate_per_s: 0.04,
+            relaxation_fraction: 0.2,
+            relaxation_time_s: 0.7,
+            modulus_drift_per_s: -0.01,
+            ..Effects::default()
+        };
+        let mut exact = Vec::new();
+        e.effective_loads_with_sensitivities(&steps(), &mut exact);
+        let plain = loads(e);
+        for (a, b) in exact.iter().zip(&plain) {
+            assert!((a.load.pressure_pa - b.pressure_pa).abs() <= 1e-9 * (1.0 + b.pressure_pa));
+            assert_eq!(a.load.modulus_scale, b.modulus_scale);
+        }
+        fn field(e: &mut Effects, p: PreStepParameter) -> &mut f64 {
+            match p {
+                PreStepParameter::SensorOffsetPa => &mut e.sensor_offset_pa,
+                PreStepParameter::SensorGain => &mut e.sensor_gain,
+                PreStepParameter::LagTimeS => &mut e.lag_time_s,
+                PreStepParameter::LeakRatePerS => &mut e.leak_rate_per_s,
+                PreStepParameter::RelaxationFraction => &mut e.relaxation_fraction,
+                PreStepParameter::RelaxationTimeS => &mut e.relaxation_time_s,
+                PreStepParameter::ModulusDriftPerS => &mut e.modulus_drift_per_s,
+            }
+        }
+        for p in PreStepParameter::ALL {
+            let v = *field(&mut e.clone(), p);
+            let h = 1e-6 * v.abs().max(1e-3);
+            let (mut up, mut down) = (e, e);
+            *field(&mut up, p) = v + h;
+            *field(&mut down, p) = v - h;
+            let (lu, ld) = (loads(up), loads(down));
+            let mut worst: f64 = 0.0;
+            for i in 0..exact.len() {
+                let fd = (lu[i].pressure_pa - ld[i].pressure_pa) / (2.0 * h);
+                let an = exact[i].d_pressure_pa[p.index()];
+                worst = worst.max((fd - an).abs() / (1.0 + an.abs()));
+                let fd = (lu[i].modulus_scale - ld[i].modulus_scale) / (2.0 * h);
+                let an = exact[i].d_modulus_scale[p.index()];
+                worst = worst.max((fd - an).abs() / (1.0 + an.abs()));
+            }
+            assert!(worst < 1e-5, "{p:?}: worst {worst:e}");
+        }
+        // A non-trivial derivative is there for every parameter.
+        for p in PreStepParameter::ALL {
+            assert!(
+                exact
+                    .iter()
+                    .any(|s| s.d_pressure_pa[p.index()] != 0.0
+                        || s.d_modulus_scale[p.index()] != 0.0),
+                "{p:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_modulus_scale_folds_into_the_shear_modulus() {
+        let nominal = ActuatorParams::with_kevlar(Geometry::paper_characterisation(), &[30.0]);
+        let mu = nominal.get(FitParameter::ShearModulusPa);
+        let mut softer = nominal.clone();
+        softer.effects.modulus_scale = 0.8;
+        let folded = Effects::fold_static(&softer);
+        assert!((folded.get(FitParameter::ShearModulusPa) - 0.8 * mu).abs() < 1e-9 * mu);
+        assert!(folded.effects.is_nominal());
+        assert_eq!(Effects::fold_static(&folded), folded);
+        // With a Gent law too, the Gent modulus is the scaled one.
+        softer.effects.gent_locking_jm = Some(3.0);
+        let folded = Effects::fold_static(&softer);
+        assert!(
+            matches!(folded.elastomer, Elastomer::Gent(g) if (g.shear_modulus_pa - 0.8 * mu).abs() < 1e-9 * mu)
+        );
+        // The solver uses it: the softer tube is the declared one solved at 0.8 mu.
+        let solve = |p: ActuatorParams| {
+            Actuator::new(p, Numerics::default())
+                .unwrap()
+                .solve(30e3)
+                .unwrap()
+        };
+        let mut scaled = nominal.clone();
+        scaled.effects.modulus_scale = 0.8;
+        let by_hand = nominal.with(FitParameter::ShearModulusPa, 0.8 * mu);
+        let (a, b, c) = (solve(nominal), solve(scaled), solve(by_hand));
+        assert!(
+            b.axial_stretch - a.axial_stretch > 1e-3 || b.radial_stretch - a.radial_stretch > 1e-3
+        );
+        assert!((b.axial_stretch - c.axial_stretch).abs() < 1e-12);
+        assert!((b.radial_stretch - c.radial_stretch).abs() < 1e-12);
+    }
+
     #[test]
     fn bad_effect_parameters_name_their_field() {
+        for bad in [0.1, 6.0, f64::NAN] {
+            let e = Effects {
+                modulus_scale: bad,
+                ..Effects::default()
+            };
+            assert!(
+                e.validate()
+                    .unwrap_err()
+                    .to_string()
+                    .contains("effects.modulus_scale"),
+                "{bad}"
+            );
+        }
         let e = Effects {
             relaxation_fraction: 0.95,
             ..Effects::default()
