@@ -23,9 +23,10 @@ pub mod lm;
 pub mod markdown;
 pub mod synth;
 
-use eval::{OUTPUTS, StaticModel, predict};
+use eval::{OUTPUTS, Scales, StaticModel, predict};
 use softworm_formats::{CalibrationReport, Candidate, Effect, RigSample, RmsByOutput};
 use softworm_model::{ActuatorParams, EffectiveLoad, Effects, LoadSample};
+use std::cell::OnceCell;
 use std::collections::BTreeMap;
 
 /// Fewest samples an analysis accepts.
@@ -230,6 +231,72 @@ fn scatter(samples: &[RigSample], value: impl Fn(&RigSample) -> Option<f64>) -> 
     Some(1.4826 * median(&mut dev) / std::f64::consts::SQRT_2)
 }
 
+/// How the gauge reads against the command once the regulator has settled:
+/// `reading = gain * command + offset`, by least squares over the second half of every hold,
+/// with one-sigma uncertainties. `None` without a pressure column or with fewer than two
+/// command levels.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GaugeAgreement {
+    /// Reading per commanded pressure.
+    pub gain: f64,
+    /// Reading at zero command (Pa).
+    pub offset_pa: f64,
+    /// One-sigma uncertainty of `gain`.
+    pub gain_sigma: f64,
+    /// One-sigma uncertainty of `offset_pa` (Pa).
+    pub offset_sigma_pa: f64,
+}
+
+/// [`GaugeAgreement`] of a data set.
+pub fn gauge_agreement(samples: &[RigSample]) -> Option<GaugeAgreement> {
+    let mut pts: Vec<(f64, f64)> = Vec::new();
+    let mut start = 0;
+    for i in 1..=samples.len() {
+        let same = i < samples.len()
+            && (samples[i].pressure_cmd_pa - samples[start].pressure_cmd_pa).abs() < 1.0;
+        if same {
+            continue;
+        }
+        let len = i - start;
+        for s in &samples[start + len / 2..i] {
+            if let Some(r) = s.pressure_pa {
+                pts.push((s.pressure_cmd_pa, r));
+            }
+        }
+        start = i;
+    }
+    let n = pts.len() as f64;
+    if pts.len() < 10 {
+        return None;
+    }
+    let (sx, sy) = pts.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0, a.1 + p.1));
+    let (mx, my) = (sx / n, sy / n);
+    let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    if sxx <= 1e-9 * n.max(1.0) * mx.abs().max(1.0).powi(2) {
+        return None;
+    }
+    let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let gain = sxy / sxx;
+    let offset_pa = my - gain * mx;
+    let rss: f64 = pts
+        .iter()
+        .map(|p| (p.1 - gain * p.0 - offset_pa).powi(2))
+        .sum();
+    let var = rss / (n - 2.0).max(1.0);
+    Some(GaugeAgreement {
+        gain,
+        offset_pa,
+        gain_sigma: (var / sxx).sqrt(),
+        offset_sigma_pa: (var * (1.0 / n + mx * mx / sxx)).sqrt(),
+    })
+}
+
+/// Gain difference allowed between a fitted sensor error and the gauge's agreement with
+/// the command (the regulator's own sensing tolerance).
+const GAUGE_GAIN_TOLERANCE: f64 = 0.02;
+/// Offset difference allowed likewise (Pa).
+const GAUGE_OFFSET_TOLERANCE_PA: f64 = 1e3;
+
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
@@ -253,7 +320,12 @@ struct Problem<'a> {
     declared: ActuatorParams,
     max_pressure_pa: f64,
     nominal: StaticModel,
+    /// The declared model at a grid of modulus scales, built the first time a modulus
+    /// candidate needs it (`None` if it cannot be built).
+    modulus_grid: OnceCell<Option<StaticModel>>,
     run_s: f64,
+    /// Median time between samples (s).
+    sample_interval_s: f64,
 }
 
 impl Problem<'_> {
@@ -299,22 +371,49 @@ impl Problem<'_> {
         }
     }
 
-    /// Predictions with a candidate's effects (rebuilding the table for static ones).
-    fn predict(&self, e: &Effects) -> Option<Vec<Option<[f64; OUTPUTS]>>> {
+    /// The declared model at the grid of modulus scales.
+    fn modulus_grid(&self) -> Option<&StaticModel> {
+        self.modulus_grid
+            .get_or_init(|| {
+                StaticModel::new(&self.declared, self.max_pressure_pa, Scales::Grid).ok()
+            })
+            .as_ref()
+    }
+
+    /// The static model for a candidate's effects and the modulus scale to apply on top of
+    /// its tables: the nominal table, the modulus grid (for a modulus scale or drift), or a
+    /// table rebuilt for a fiber-angle offset or Gent law.
+    fn model_for<'m>(
+        &'m self,
+        e: &Effects,
+        built: &'m mut Option<StaticModel>,
+    ) -> Option<(&'m StaticModel, f64)> {
         let static_on = e.fiber_angle_offset_rad != 0.0 || e.gent_locking_jm.is_some();
-        let drift = e.modulus_drift_per_s != 0.0;
-        let built;
-        let model = if static_on || drift {
+        let modulus = e.modulus_drift_per_s != 0.0 || e.modulus_scale != 1.0;
+        if static_on {
             let mut p = self.declared.clone();
             p.effects = *e;
-            built = StaticModel::new(&p, self.max_pressure_pa, drift).ok()?;
-            &built
+            let scales = if e.modulus_drift_per_s != 0.0 {
+                Scales::Grid
+            } else {
+                Scales::Declared
+            };
+            let m = built.insert(StaticModel::new(&p, self.max_pressure_pa, scales).ok()?);
+            Some((m, 1.0))
+        } else if modulus {
+            Some((self.modulus_grid()?, e.modulus_scale))
         } else {
-            &self.nominal
-        };
+            Some((&self.nominal, 1.0))
+        }
+    }
+
+    /// Predictions with a candidate's effects.
+    fn predict(&self, e: &Effects) -> Option<Vec<Option<[f64; OUTPUTS]>>> {
+        let mut built = None;
+        let (model, extra_scale) = self.model_for(e, &mut built)?;
         let mut scratch: Vec<EffectiveLoad> = Vec::new();
         let mut out = Vec::new();
-        predict(model, e, &self.history, &mut scratch, &mut out);
+        predict(model, e, extra_scale, &self.history, &mut scratch, &mut out);
         Some(out)
     }
 }
@@ -330,7 +429,10 @@ fn bound(lo: f64, hi: f64, step: f64) -> lm::Bound {
     lm::Bound { lo, hi, step }
 }
 
-fn spec(effect: Effect, run_s: f64) -> Spec {
+fn spec(effect: Effect, run_s: f64, sample_interval_s: f64) -> Spec {
+    // A relaxation faster than a few samples cannot be seen as one: its only trace is a
+    // softer static response, which is a modulus scale (modulus_drift), not hysteresis.
+    let fastest_relaxation = (3.0 * sample_interval_s).max(0.03).log10();
     let (starts, bounds) = match effect {
         Effect::SensorOffset => (
             vec![vec![0.0, 1.0]],
@@ -346,11 +448,18 @@ fn spec(effect: Effect, run_s: f64) -> Spec {
         ),
         Effect::Hysteresis => (
             vec![vec![0.1, -0.5], vec![0.1, 0.5], vec![0.1, 1.5]],
-            vec![bound(0.0, 0.6, 1e-4), bound(-1.5, 2.5, 1e-3)],
+            vec![
+                bound(0.0, 0.6, 1e-4),
+                bound(fastest_relaxation.min(2.0), 2.5, 1e-3),
+            ],
         ),
+        // Modulus at t = 0 (a batch softer or stiffer than declared) and its drift.
         Effect::ModulusDrift => (
-            vec![vec![0.0]],
-            vec![bound(-0.18 / run_s, 0.22 / run_s, 1e-4 / run_s)],
+            vec![vec![1.0, 0.0]],
+            vec![
+                bound(0.5, 2.0, 1e-4),
+                bound(-0.18 / run_s, 0.22 / run_s, 1e-4 / run_s),
+            ],
         ),
         Effect::FiberAngleOffset => (vec![vec![0.0]], vec![bound(-15.0, 15.0, 1e-3)]),
         Effect::Gent => (vec![vec![0.03], vec![0.3]], vec![bound(1e-3, 2.0, 1e-5)]),
@@ -386,7 +495,8 @@ fn effects_of(effect: Effect, t: &[f64]) -> Effects {
             ..d
         },
         Effect::ModulusDrift => Effects {
-            modulus_drift_per_s: t[0],
+            modulus_scale: t[0],
+            modulus_drift_per_s: t[1],
             ..d
         },
         Effect::FiberAngleOffset => Effects {
@@ -424,7 +534,10 @@ fn report_parameters(effect: Effect, t: &[f64], s: &[f64]) -> Vec<(&'static str,
                 ("relaxation_time_s", v, v * ln10 * s[1]),
             ]
         }
-        Effect::ModulusDrift => vec![("modulus_drift_per_s", t[0], s[0])],
+        Effect::ModulusDrift => vec![
+            ("modulus_scale", t[0], s[0]),
+            ("modulus_drift_per_s", t[1], s[1]),
+        ],
         Effect::FiberAngleOffset => vec![("fiber_angle_offset_deg", t[0], s[0])],
         Effect::Gent => vec![("gent_jm", 1.0 / t[0], s[0] / (t[0] * t[0]))],
         _ => vec![],
@@ -450,10 +563,13 @@ pub fn calibrate(
         return Err(CalibrateError::TooFewCycles { got: n_cycles });
     }
     progress(Stage::Nominal);
+    // Time from the first sample: a drift's modulus scale is the one at the start of the
+    // data, whatever clock the rig's time column counts from.
+    let t0 = samples[0].time_s;
     let history: Vec<LoadSample> = samples
         .iter()
         .map(|s| LoadSample {
-            time_s: s.time_s,
+            time_s: s.time_s - t0,
             measured_pa: s.pressure_pa.unwrap_or(s.pressure_cmd_pa),
             commanded_pa: s.pressure_cmd_pa,
         })
@@ -467,7 +583,7 @@ pub fn calibrate(
     let max_pressure_pa = (p_top * 1.6).max(10e3);
     let mut declared = declared.clone();
     declared.effects = Effects::default();
-    let nominal = StaticModel::new(&declared, max_pressure_pa, false)?;
+    let nominal = StaticModel::new(&declared, max_pressure_pa, Scales::Declared)?;
 
     let pressure_noise = scatter(samples, |s| s.pressure_pa).unwrap_or(0.0);
     let mut output_noise = [0.0; OUTPUTS];
@@ -492,7 +608,12 @@ pub fn calibrate(
             w
         })
         .collect();
-    let run_s = (samples[samples.len() - 1].time_s - samples[0].time_s).max(1e-3);
+    let run_s = (samples[samples.len() - 1].time_s - t0).max(1e-3);
+    let mut dts: Vec<f64> = samples
+        .windows(2)
+        .map(|w| w[1].time_s - w[0].time_s)
+        .collect();
+    let sample_interval_s = median(&mut dts);
     let problem = Problem {
         samples,
         history,
@@ -501,7 +622,9 @@ pub fn calibrate(
         declared,
         max_pressure_pa,
         nominal,
+        modulus_grid: OnceCell::new(),
         run_s,
+        sample_interval_s,
     };
 
     let before = problem
@@ -514,12 +637,36 @@ pub fn calibrate(
     let r0 = (rss0_ho / n_ho.max(1) as f64).sqrt();
     let diagnosis = diagnosis::describe(samples, &before, &problem.weights);
 
+    let gauge = gauge_agreement(samples);
+    let mut diagnosis = diagnosis;
     let mut fits: Vec<CandidateFit> = Vec::new();
     for effect in CANDIDATES {
         progress(Stage::Fitting(effect));
-        if let Some(f) = fit_candidate(&problem, effect) {
-            fits.push(f);
+        let Some(f) = fit_candidate(&problem, effect) else {
+            continue;
+        };
+        // The gauge sits at the manifold and the regulator settles it on the command: a
+        // sensor error shows as a reading off the command. A fit that needs a gain or
+        // offset the readings do not show is another effect in disguise (for stiff fibers
+        // a modulus scale acts exactly as a gain on the pressure).
+        if effect == Effect::SensorOffset
+            && let Some(g) = gauge
+        {
+            let gain = f.effects.sensor_gain;
+            let off = f.effects.sensor_offset_pa;
+            if (gain - g.gain).abs() > GAUGE_GAIN_TOLERANCE + 3.0 * g.gain_sigma
+                || (off - g.offset_pa).abs() > GAUGE_OFFSET_TOLERANCE_PA + 3.0 * g.offset_sigma_pa
+            {
+                diagnosis.push(format!(
+                    "sensor_offset set aside: its fit (gain {gain:.3}, offset {:.2} kPa) disagrees with the gauge's settled readings against the command (gain {:.3}, offset {:.2} kPa)",
+                    off / 1e3,
+                    g.gain,
+                    g.offset_pa / 1e3
+                ));
+                continue;
+            }
         }
+        fits.push(f);
     }
     fits.sort_by(|a, b| a.score.total_cmp(&b.score));
     let none_score = bic(rss0_ho, n_ho, 0);
@@ -618,7 +765,7 @@ pub fn calibrate(
 }
 
 fn fit_candidate(problem: &Problem<'_>, effect: Effect) -> Option<CandidateFit> {
-    let spec = spec(effect, problem.run_s);
+    let spec = spec(effect, problem.run_s, problem.sample_interval_s);
     let mut best: Option<lm::Fit> = None;
     let mut scratch = Vec::new();
     // Static candidates rebuild the model's table at every evaluation: start them only from

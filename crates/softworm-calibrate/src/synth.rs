@@ -130,6 +130,7 @@ pub fn generate(
     statics.effects = Effects {
         fiber_angle_offset_rad: truth.fiber_angle_offset_rad,
         gent_locking_jm: truth.gent_locking_jm,
+        modulus_scale: truth.modulus_scale,
         ..Effects::default()
     };
     let mu = statics.get(FitParameter::ShearModulusPa);
@@ -198,10 +199,28 @@ pub fn random_truth(effect: Effect, run_s: f64, rng: &mut impl Rng) -> Effects {
             relaxation_time_s: 0.5 + 2.5 * v,
             ..d
         },
-        Effect::ModulusDrift => Effects {
-            modulus_drift_per_s: s * (0.08 + 0.07 * u) / run_s,
-            ..d
-        },
+        // A batch softer or stiffer than declared, a drift over the run, or both.
+        Effect::ModulusDrift => {
+            let w: f64 = rng.random();
+            let sign = if rng.random::<bool>() { 1.0 } else { -1.0 };
+            let scale = 1.0 + sign * (0.08 + 0.14 * v);
+            let drift = s * (0.08 + 0.07 * u) / run_s;
+            match (w * 3.0) as u32 {
+                0 => Effects {
+                    modulus_scale: scale,
+                    ..d
+                },
+                1 => Effects {
+                    modulus_drift_per_s: drift,
+                    ..d
+                },
+                _ => Effects {
+                    modulus_scale: scale,
+                    modulus_drift_per_s: drift,
+                    ..d
+                },
+            }
+        }
         Effect::FiberAngleOffset => Effects {
             fiber_angle_offset_rad: (s * (2.0 + 4.0 * u)).to_radians(),
             ..d

@@ -184,3 +184,55 @@ fn a_single_cycle_is_refused() {
         "{e}"
     );
 }
+
+/// The "20 % softer elastomer": named `modulus_drift` with its scale at 0.80 and no
+/// drift; a pure drift still comes out as a drift from the declared modulus.
+#[test]
+fn a_softer_batch_and_a_pure_drift_are_modulus_effects() {
+    for (i, (name, text, max_kpa)) in ACTUATORS.iter().enumerate() {
+        let declared = parse_actuator(text).unwrap().params;
+        // The 70 deg tube 20 % softer balloons (a limit point) at 54 kPa: its usual 50 kPa
+        // protocol would run at 93 % of that, where the tabulated path is no longer
+        // accurate to the noise; it is characterised to 40 kPa here.
+        let max_kpa = if *name == "paper 70 deg" {
+            40.0
+        } else {
+            *max_kpa
+        };
+        let protocol = Protocol::stepped(max_kpa * 1e3);
+        let run_s = protocol.commands().last().unwrap().0;
+        let cases = [
+            (0.8, 0.0),
+            (1.0, if i % 2 == 0 { 0.12 } else { -0.12 } / run_s),
+        ];
+        for (scale, drift) in cases {
+            let truth = softworm_model::Effects {
+                modulus_scale: scale,
+                modulus_drift_per_s: drift,
+                ..Default::default()
+            };
+            let samples = generate(
+                &declared,
+                &truth,
+                &protocol,
+                &SynthNoise::default(),
+                40 + i as u64,
+            )
+            .unwrap();
+            let c = calibrate(&declared, &samples, &mut |_| {}).unwrap();
+            let p = &c.report.parameters;
+            println!(
+                "{name}: scale {scale} drift {:.3}/run: found {} {:?}",
+                drift * run_s,
+                c.report.identified_effect.as_str(),
+                p
+            );
+            assert_eq!(c.report.identified_effect, Effect::ModulusDrift, "{name}");
+            assert!((p["modulus_scale"] - scale).abs() < 0.015, "{name}: {p:?}");
+            assert!(
+                (p["modulus_drift_per_s"] - drift).abs() * run_s < 0.015,
+                "{name}: {p:?}"
+            );
+        }
+    }
+}

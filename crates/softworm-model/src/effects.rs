@@ -240,7 +240,13 @@ impl std::ops::Mul for Dual {
 impl std::ops::Div for Dual {
     type Output = Self;
     fn div(self, o: Self) -> Self {
-        self * o.recip()
+        // Quotient rule, written out (clippy refuses a `*` inside `Div`).
+        let q = self.v / o.v;
+        let mut out = Self::constant(q);
+        for ((x, a), b) in out.d.iter_mut().zip(self.d).zip(o.d) {
+            *x = (a - q * b) / o.v;
+        }
+        out
     }
 }
 
