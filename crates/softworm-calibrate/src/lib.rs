@@ -24,8 +24,10 @@ pub mod markdown;
 pub mod synth;
 
 use eval::{OUTPUTS, Scales, StaticModel, predict};
+use nalgebra::DMatrix;
 use softworm_formats::{CalibrationReport, Candidate, Effect, RigSample, RmsByOutput};
-use softworm_model::{ActuatorParams, EffectiveLoad, Effects, LoadSample};
+use softworm_model::effects::{PRESTEP_PARAMETERS, PreStepParameter};
+use softworm_model::{ActuatorParams, EffectiveLoad, Effects, FitParameter, LoadSample};
 use std::cell::OnceCell;
 use std::collections::BTreeMap;
 
@@ -326,6 +328,7 @@ struct Problem<'a> {
     run_s: f64,
     /// Median time between samples (s).
     sample_interval_s: f64,
+    noise: Noise,
 }
 
 impl Problem<'_> {
@@ -407,6 +410,70 @@ impl Problem<'_> {
         }
     }
 
+    /// The exact Jacobian of [`Problem::residuals`] on the fitted samples with respect to a
+    /// candidate's parameters at `t`, written into `jac`; `None` where the candidate has no
+    /// exact sensitivities (see [`directions`]) or the model cannot be built.
+    fn jacobian(&self, effect: Effect, t: &[f64], jac: &mut DMatrix<f64>) -> Option<()> {
+        let dirs = directions(effect, t)?;
+        let e = effects_of(effect, t);
+        let mut built = None;
+        let (model, extra_scale) = if effect == Effect::FiberAngleOffset {
+            let mut p = self.declared.clone();
+            p.effects = e;
+            let m = StaticModel::with_sensitivity(
+                &p,
+                self.max_pressure_pa,
+                FitParameter::FiberAngleOffsetRad,
+            )
+            .ok()?;
+            (&*built.insert(m), 1.0)
+        } else if effect == Effect::ModulusDrift {
+            // Even at the declared modulus (the start), whose table has no modulus slope.
+            (self.modulus_grid()?, e.modulus_scale)
+        } else {
+            self.model_for(&e, &mut built)?
+        };
+        let mut loads = Vec::new();
+        e.effective_loads_with_sensitivities(&self.history, &mut loads);
+        let mut row = 0;
+        for (i, s) in self.samples.iter().enumerate() {
+            if self.heldout[i] {
+                continue;
+            }
+            let l = &loads[i];
+            let point = model.point(l.load.pressure_pa, l.load.modulus_scale * extra_scale);
+            // Per direction: d p_eff / d theta and d (total modulus scale) / d theta.
+            let chain: Vec<(f64, f64, f64)> = dirs
+                .iter()
+                .map(|d| {
+                    let (mut dp, mut ds) = (0.0, 0.0);
+                    for q in 0..PRESTEP_PARAMETERS {
+                        dp += d.prestep[q] * l.d_pressure_pa[q];
+                        ds += d.prestep[q] * l.d_modulus_scale[q] * extra_scale;
+                    }
+                    ds += d.modulus_scale * l.load.modulus_scale;
+                    (dp, ds, d.r#static)
+                })
+                .collect();
+            for (k, y) in measured(s).iter().enumerate() {
+                if y.is_none() {
+                    continue;
+                }
+                for (j, &(dp, ds, dt)) in chain.iter().enumerate() {
+                    // A sample without equilibrium has a constant residual.
+                    jac[(row, j)] = point.map_or(0.0, |pt| {
+                        -self.weights[i][k]
+                            * (pt.d_pressure[k] * dp
+                                + pt.d_modulus_scale[k] * ds
+                                + pt.d_static[k] * dt)
+                    });
+                }
+                row += 1;
+            }
+        }
+        (row == jac.nrows()).then_some(())
+    }
+
     /// Predictions with a candidate's effects.
     fn predict(&self, e: &Effects) -> Option<Vec<Option<[f64; OUTPUTS]>>> {
         let mut built = None;
@@ -416,6 +483,51 @@ impl Problem<'_> {
         predict(model, e, extra_scale, &self.history, &mut scratch, &mut out);
         Some(out)
     }
+}
+
+/// How one fitted parameter moves the model: coefficients of the chain
+/// `d y/d theta = (d y/d p_eff)(d p_eff/d theta) + (d y/d s)(d s/d theta) + (d y/d theta)|_p`.
+#[derive(Clone, Copy, Debug, Default)]
+struct Direction {
+    /// `d (pre-step parameter) / d theta`, indexed by [`PreStepParameter::index`].
+    prestep: [f64; PRESTEP_PARAMETERS],
+    /// `d (static modulus scale) / d theta`.
+    modulus_scale: f64,
+    /// `d (static parameter of the sensitivity table) / d theta`.
+    r#static: f64,
+}
+
+/// The directions of a candidate's parameters at `t`; `None` where no exact sensitivity
+/// exists (Gent's `Jm` is not a [`FitParameter`] of the model: finite differences).
+fn directions(effect: Effect, t: &[f64]) -> Option<Vec<Direction>> {
+    let ln10 = std::f64::consts::LN_10;
+    let pre = |p: PreStepParameter, k: f64| {
+        let mut d = Direction::default();
+        d.prestep[p.index()] = k;
+        d
+    };
+    use PreStepParameter as P;
+    Some(match effect {
+        Effect::SensorOffset => vec![pre(P::SensorOffsetPa, 1.0), pre(P::SensorGain, 1.0)],
+        Effect::PneumaticLag => vec![pre(P::LagTimeS, 10f64.powf(t[0]) * ln10)],
+        Effect::Leak => vec![pre(P::LeakRatePerS, 10f64.powf(t[0]) * ln10)],
+        Effect::Hysteresis => vec![
+            pre(P::RelaxationFraction, 1.0),
+            pre(P::RelaxationTimeS, 10f64.powf(t[1]) * ln10),
+        ],
+        Effect::ModulusDrift => vec![
+            Direction {
+                modulus_scale: 1.0,
+                ..Direction::default()
+            },
+            pre(P::ModulusDriftPerS, 1.0),
+        ],
+        Effect::FiberAngleOffset => vec![Direction {
+            r#static: 1f64.to_radians(),
+            ..Direction::default()
+        }],
+        _ => return None,
+    })
 }
 
 /// How one candidate's parameters map to the model's effects.
@@ -563,70 +675,93 @@ pub fn calibrate(
         return Err(CalibrateError::TooFewCycles { got: n_cycles });
     }
     progress(Stage::Nominal);
-    // Time from the first sample: a drift's modulus scale is the one at the start of the
-    // data, whatever clock the rig's time column counts from.
-    let t0 = samples[0].time_s;
-    let history: Vec<LoadSample> = samples
-        .iter()
-        .map(|s| LoadSample {
-            time_s: s.time_s - t0,
-            measured_pa: s.pressure_pa.unwrap_or(s.pressure_cmd_pa),
-            commanded_pa: s.pressure_cmd_pa,
-        })
-        .collect();
-    let p_top = history
-        .iter()
-        .map(|h| h.measured_pa.max(h.commanded_pa))
-        .fold(0.0, f64::max);
-    // Effects can put more load on the wall than was measured (a relaxing modulus, a sensor
-    // that reads high): tabulate beyond the data.
-    let max_pressure_pa = (p_top * 1.6).max(10e3);
-    let mut declared = declared.clone();
-    declared.effects = Effects::default();
-    let nominal = StaticModel::new(&declared, max_pressure_pa, Scales::Declared)?;
+    let problem = Problem::new(declared, samples, &cycle)?;
+    let noise = problem.noise;
+    let samples = problem.samples;
+    calibrate_problem(problem, noise, samples, n_cycles, progress)
+}
 
-    let pressure_noise = scatter(samples, |s| s.pressure_pa).unwrap_or(0.0);
-    let mut output_noise = [0.0; OUTPUTS];
-    for (k, n) in output_noise.iter_mut().enumerate() {
-        *n = scatter(samples, |s| measured(s)[k])
-            .unwrap_or(0.0)
-            .max(NOISE_FLOOR[k]);
+impl<'a> Problem<'a> {
+    /// The fixed part of an analysis: history, noise, weights, held-out cycles, tables.
+    fn new(
+        declared: &ActuatorParams,
+        samples: &'a [RigSample],
+        cycle: &[usize],
+    ) -> Result<Self, CalibrateError> {
+        // Time from the first sample: a drift's modulus scale is the one at the start of the
+        // data, whatever clock the rig's time column counts from.
+        let t0 = samples[0].time_s;
+        let history: Vec<LoadSample> = samples
+            .iter()
+            .map(|s| LoadSample {
+                time_s: s.time_s - t0,
+                measured_pa: s.pressure_pa.unwrap_or(s.pressure_cmd_pa),
+                commanded_pa: s.pressure_cmd_pa,
+            })
+            .collect();
+        let p_top = history
+            .iter()
+            .map(|h| h.measured_pa.max(h.commanded_pa))
+            .fold(0.0, f64::max);
+        // Effects can put more load on the wall than was measured (a relaxing modulus, a sensor
+        // that reads high): tabulate beyond the data.
+        let max_pressure_pa = (p_top * 1.6).max(10e3);
+        let mut declared = declared.clone();
+        declared.effects = Effects::default();
+        let nominal = StaticModel::new(&declared, max_pressure_pa, Scales::Declared)?;
+
+        let pressure_noise = scatter(samples, |s| s.pressure_pa).unwrap_or(0.0);
+        let mut output_noise = [0.0; OUTPUTS];
+        for (k, n) in output_noise.iter_mut().enumerate() {
+            *n = scatter(samples, |s| measured(s)[k])
+                .unwrap_or(0.0)
+                .max(NOISE_FLOOR[k]);
+        }
+        let noise = Noise {
+            pressure_pa: pressure_noise,
+            outputs: output_noise,
+        };
+        let weights: Vec<[f64; OUTPUTS]> = history
+            .iter()
+            .map(|h| {
+                let slope = nominal.slopes(h.measured_pa.max(0.0));
+                let mut w = [0.0; OUTPUTS];
+                for k in 0..OUTPUTS {
+                    let var = output_noise[k].powi(2) + (slope[k] * pressure_noise).powi(2);
+                    w[k] = 1.0 / var.sqrt();
+                }
+                w
+            })
+            .collect();
+        let run_s = (samples[samples.len() - 1].time_s - t0).max(1e-3);
+        let mut dts: Vec<f64> = samples
+            .windows(2)
+            .map(|w| w[1].time_s - w[0].time_s)
+            .collect();
+        let sample_interval_s = median(&mut dts);
+        Ok(Problem {
+            samples,
+            history,
+            weights,
+            heldout: cycle.iter().map(|c| c % 2 == 1).collect(),
+            declared,
+            max_pressure_pa,
+            nominal,
+            modulus_grid: OnceCell::new(),
+            run_s,
+            sample_interval_s,
+            noise,
+        })
     }
-    let noise = Noise {
-        pressure_pa: pressure_noise,
-        outputs: output_noise,
-    };
-    let weights: Vec<[f64; OUTPUTS]> = history
-        .iter()
-        .map(|h| {
-            let slope = nominal.slopes(h.measured_pa.max(0.0));
-            let mut w = [0.0; OUTPUTS];
-            for k in 0..OUTPUTS {
-                let var = output_noise[k].powi(2) + (slope[k] * pressure_noise).powi(2);
-                w[k] = 1.0 / var.sqrt();
-            }
-            w
-        })
-        .collect();
-    let run_s = (samples[samples.len() - 1].time_s - t0).max(1e-3);
-    let mut dts: Vec<f64> = samples
-        .windows(2)
-        .map(|w| w[1].time_s - w[0].time_s)
-        .collect();
-    let sample_interval_s = median(&mut dts);
-    let problem = Problem {
-        samples,
-        history,
-        weights,
-        heldout: cycle.iter().map(|c| c % 2 == 1).collect(),
-        declared,
-        max_pressure_pa,
-        nominal,
-        modulus_grid: OnceCell::new(),
-        run_s,
-        sample_interval_s,
-    };
+}
 
+fn calibrate_problem(
+    problem: Problem<'_>,
+    noise: Noise,
+    samples: &[RigSample],
+    n_cycles: usize,
+    progress: &mut dyn FnMut(Stage),
+) -> Result<Calibration, CalibrateError> {
     let before = problem
         .predict(&Effects::default())
         .ok_or_else(|| CalibrateError::Model("the nominal model cannot be evaluated".into()))?;
@@ -786,11 +921,20 @@ fn fit_candidate(problem: &Problem<'_>, effect: Effect) -> Option<CandidateFit> 
         starts.truncate(1);
     }
     for start in &starts {
-        let fit = lm::minimise(start, &spec.bounds, 30, |t| {
+        let residuals = |t: &[f64]| {
             let pred = problem.predict(&effects_of(effect, t))?;
-            problem.residuals(&pred, false, &mut scratch);
-            Some(scratch.clone())
-        });
+            let mut r = Vec::new();
+            problem.residuals(&pred, false, &mut r);
+            Some(r)
+        };
+        // Exact sensitivities where the model has them; finite differences for Gent only.
+        let fit = if directions(effect, start).is_some() {
+            lm::minimise_with_jacobian(start, &spec.bounds, 30, residuals, |t, jac| {
+                problem.jacobian(effect, t, jac)
+            })
+        } else {
+            lm::minimise(start, &spec.bounds, 30, residuals)
+        };
         if let Some(f) = fit
             && best.as_ref().is_none_or(|b| f.cost < b.cost)
         {
@@ -811,4 +955,123 @@ fn fit_candidate(problem: &Problem<'_>, effect: Effect) -> Option<CandidateFit> 
         score: bic(rss, n, spec.starts[0].len()),
         predictions,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::{Protocol, SynthNoise, generate};
+
+    /// The exact Jacobian of every candidate against central differences of the residuals,
+    /// on a synthetic folder (uniform and plugged ends), at parameters away from the
+    /// nominal ones. Gent has no exact sensitivity: `jacobian` must say so (`None`).
+    #[test]
+    fn the_exact_jacobian_matches_central_differences_for_every_candidate() {
+        let actuators = [
+            (
+                include_str!("../../../config/actuators/paper-alpha-30.toml"),
+                50e3,
+            ),
+            (
+                include_str!("../../../config/actuators/worm-twister.toml"),
+                80e3,
+            ),
+            (
+                include_str!("../../../config/actuators/worm-rear-anchor.toml"),
+                110e3,
+            ),
+        ];
+        for (text, max_pa) in actuators {
+            let declared = softworm_formats::parse_actuator(text).unwrap().params;
+            let truth = Effects {
+                relaxation_fraction: 0.15,
+                relaxation_time_s: 1.2,
+                ..Effects::default()
+            };
+            let protocol = Protocol {
+                cycles: 2,
+                ..Protocol::stepped(max_pa)
+            };
+            let samples =
+                generate(&declared, &truth, &protocol, &SynthNoise::default(), 5).unwrap();
+            let (cycle, _) = cycles(&samples);
+            let problem = Problem::new(&declared, &samples, &cycle).unwrap();
+            let run_s = problem.run_s;
+            let at: [(Effect, Vec<f64>); 7] = [
+                (Effect::SensorOffset, vec![1.2e3, 1.03]),
+                (Effect::PneumaticLag, vec![0.4f64.log10()]),
+                (Effect::Leak, vec![0.03f64.log10()]),
+                (Effect::Hysteresis, vec![0.12, 0.9f64.log10()]),
+                (Effect::ModulusDrift, vec![0.9, 0.05 / run_s]),
+                (Effect::FiberAngleOffset, vec![2.5]),
+                (Effect::Gent, vec![0.3]),
+            ];
+            // At the chosen parameters and at every candidate's starting points.
+            let starts = at.iter().flat_map(|(effect, _)| {
+                spec(*effect, run_s, problem.sample_interval_s)
+                    .starts
+                    .into_iter()
+                    .map(move |mut t| {
+                        // A zero offset puts every reading of exactly 0 on the kink of the
+                        // clamp at zero pressure (one-sided derivative): step off it.
+                        if *effect == Effect::SensorOffset {
+                            t[0] += 1.85;
+                        }
+                        (*effect, t)
+                    })
+            });
+            let all: Vec<(Effect, Vec<f64>)> = at.iter().cloned().chain(starts).collect();
+            for (effect, t) in all {
+                let r = {
+                    let pred = problem.predict(&effects_of(effect, &t)).unwrap();
+                    let mut r = Vec::new();
+                    problem.residuals(&pred, false, &mut r);
+                    r
+                };
+                let mut exact = DMatrix::zeros(r.len(), t.len());
+                if effect == Effect::Gent {
+                    assert!(problem.jacobian(effect, &t, &mut exact).is_none());
+                    continue;
+                }
+                problem.jacobian(effect, &t, &mut exact).unwrap();
+                for j in 0..t.len() {
+                    let step = spec(effect, run_s, problem.sample_interval_s).bounds[j].step;
+                    let h = if t[j] == 0.0 { step } else { 1e-5 * t[j].abs() };
+                    let side = |sign: f64| {
+                        let mut tt = t.clone();
+                        tt[j] += sign * h;
+                        let pred = problem.predict(&effects_of(effect, &tt)).unwrap();
+                        let mut r = Vec::new();
+                        problem.residuals(&pred, false, &mut r);
+                        r
+                    };
+                    let (up, down) = (side(1.0), side(-1.0));
+                    let fd: Vec<f64> = up
+                        .iter()
+                        .zip(&down)
+                        .map(|(a, b)| (a - b) / (2.0 * h))
+                        .collect();
+                    // Relative to the column's size: entries near zero have no relative
+                    // accuracy of their own.
+                    let size = fd.iter().map(|x| x * x).sum::<f64>().sqrt();
+                    let err = (0..fd.len())
+                        .map(|i| (exact[(i, j)] - fd[i]).powi(2))
+                        .sum::<f64>()
+                        .sqrt();
+                    eprintln!(
+                        "{} col {j}: {:.2e} (size {size:.2e})",
+                        effect.as_str(),
+                        err / size
+                    );
+                    assert!(size > 0.0, "{effect:?} column {j} is zero");
+                    assert!(
+                        err / size < 1e-4,
+                        "{} column {j}: relative error {:.2e}",
+                        effect.as_str(),
+                        err / size
+                    );
+                }
+            }
+        }
+    }
 }
