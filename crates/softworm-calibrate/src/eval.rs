@@ -65,8 +65,13 @@ pub struct Point {
 
 /// The static model of one set of parameters, tabulated, at one or several modulus scales.
 pub struct StaticModel {
-    /// `(ln scale, table)`, scales ascending.
-    tables: Vec<(f64, Table)>,
+    /// `(ln scale, table)`, scales ascending. Tables other than the declared modulus's are
+    /// built the first time they are read (a fit visits a few of them; `None` if the model
+    /// has no path at that modulus).
+    tables: Vec<(f64, std::cell::OnceCell<Option<Table>>)>,
+    /// What the lazy tables are built from: the static parameters, their shear modulus,
+    /// the highest pressure, the sensitivity to tabulate.
+    source: (ActuatorParams, f64, f64, Option<FitParameter>),
 }
 
 fn outputs_of(r: &softworm_model::Interpolated) -> [f64; OUTPUTS] {
@@ -239,28 +244,54 @@ impl StaticModel {
         let mu = statics.get(FitParameter::ShearModulusPa);
         let mut tables = Vec::with_capacity(ks.len());
         for k in ks {
-            let s = SCALE_RATIO.powi(k);
-            let p = statics.with(FitParameter::ShearModulusPa, mu * s);
-            tables.push((s.ln(), Table::new(p, max_pressure_pa, sensitivity)?));
+            let cell = std::cell::OnceCell::new();
+            if k == 0 {
+                // The declared modulus is built now, so its errors reach the caller.
+                let _ = cell.set(Some(Table::new(
+                    statics.clone(),
+                    max_pressure_pa,
+                    sensitivity,
+                )?));
+            }
+            tables.push((f64::from(k) * SCALE_RATIO.ln(), cell));
         }
-        Ok(Self { tables })
+        Ok(Self {
+            tables,
+            source: (statics, mu, max_pressure_pa, sensitivity),
+        })
+    }
+
+    fn table(&self, i: usize) -> Option<&Table> {
+        let (u, cell) = &self.tables[i];
+        cell.get_or_init(|| {
+            let (statics, mu, max_pressure_pa, sensitivity) = &self.source;
+            let p = statics.with(FitParameter::ShearModulusPa, mu * u.exp());
+            Table::new(p, *max_pressure_pa, *sensitivity).ok()
+        })
+        .as_ref()
     }
 
     /// The outputs at one effective load; `None` past the path's end (a limit point).
     pub fn outputs(&self, load: &EffectiveLoad) -> Option<[f64; OUTPUTS]> {
         if self.tables.len() == 1 {
-            return self.tables[0].1.read(load.pressure_pa);
+            return self.table(0)?.read(load.pressure_pa);
         }
-        self.point(load.pressure_pa, load.modulus_scale)
+        self.evaluate(load.pressure_pa, load.modulus_scale, false)
             .map(|p| p.outputs)
     }
 
     /// Outputs and derivatives at effective pressure `pressure_pa` and modulus scale
     /// `modulus_scale` (ignored with [`Scales::Declared`]); `None` past the path's end.
     pub fn point(&self, pressure_pa: f64, modulus_scale: f64) -> Option<Point> {
+        self.evaluate(pressure_pa, modulus_scale, true)
+    }
+
+    /// [`StaticModel::point`]; without `derivatives` only `outputs` is filled (on the grid:
+    /// a third of the interpolations).
+    fn evaluate(&self, pressure_pa: f64, modulus_scale: f64, derivatives: bool) -> Option<Point> {
         let p = pressure_pa;
         if self.tables.len() == 1 {
-            let t = &self.tables[0].1;
+            let t = self.table(0)?;
             let (outputs, d_pressure) = t.read_with_slope(p)?;
             return Some(Point {
                 outputs,
@@ -277,7 +308,14 @@ impl StaticModel {
         let u = modulus_scale.ln();
         let j = (((u - u0) / du).floor().max(0.0) as usize).min(n - 2);
         let t = (u - self.tables[j].0) / du;
-        let at = |i: usize| self.tables[i].1.read_with_slope(p);
+        let at = |i: usize| {
+            let t = self.table(i)?;
+            if derivatives {
+                t.read_with_slope(p)
+            } else {
+                t.read(p).map(|y| (y, [0.0; OUTPUTS]))
+            }
+        };
         let (ya, yb) = (at(j)?, at(j + 1)?);
         let before = j.checked_sub(1).and_then(at);
         let after = (j + 2 < n).then(|| at(j + 2)).flatten();
