@@ -24,9 +24,9 @@ use softworm_model::{
 pub const OUTPUTS: usize = 3;
 
 /// Ratio of neighbouring modulus scales tabulated for a modulus that differs from declared.
-const SCALE_RATIO: f64 = 1.05;
+const SCALE_RATIO: f64 = 1.02;
 /// Tables on each side of the declared modulus.
-const SCALE_STEPS: i32 = 19;
+const SCALE_STEPS: i32 = 47;
 /// Pressure step of the symmetric difference on the cubic interpolant (Pa).
 const SLOPE_STEP_PA: f64 = 1e-3;
 

@@ -38,6 +38,14 @@ pub const NONE_BELOW_NOISE_RATIO: f64 = 1.5;
 /// Held-out RMS, in units of the noise, above which the best candidate has not explained
 /// the data (the answer is then `unexplained`).
 pub const EXPLAINED_BELOW_NOISE_RATIO: f64 = 2.0;
+/// Largest structure left in the held-out residual of a named effect: the root mean square,
+/// over held-out samples, of the mean normalized residual of their command level and
+/// loading direction (a right model leaves only noise, which averages out within a level;
+/// a model that fits the data's average but not its shape leaves level-by-level misses).
+pub const STRUCTURE_BELOW_NOISE_RATIO: f64 = 0.5;
+/// A named effect must bring the held-out RMS at least this far below the nominal model's
+/// (a few percent better is the extra parameter fitting the noise's detail, not an effect).
+const MATERIAL_GAIN: f64 = 0.85;
 /// Normalized residual given to a sample the model has no equilibrium for.
 const NO_EQUILIBRIUM_RESIDUAL: f64 = 30.0;
 
@@ -128,6 +136,12 @@ pub struct CandidateFit {
     pub score: f64,
     /// Per-sample predictions (all samples).
     pub predictions: Vec<Option<[f64; OUTPUTS]>>,
+    /// Structure left in the held-out residual, in units of the noise (see
+    /// [`STRUCTURE_BELOW_NOISE_RATIO`]).
+    pub structure: f64,
+    /// The first parameter (report name) that ended on a bound of its search range: the
+    /// fit is then the edge of what the candidate can represent, not an optimum of it.
+    pub at_bound: Option<&'static str>,
 }
 
 /// The result of an analysis.
@@ -334,6 +348,17 @@ struct Problem<'a> {
 impl Problem<'_> {
     /// Normalized residuals of `pred` on the fit (`heldout = false`) or held-out samples.
     fn residuals(&self, pred: &[Option<[f64; OUTPUTS]>], heldout: bool, out: &mut Vec<f64>) {
+        self.residuals_weighted(pred, heldout, &self.weights, out);
+    }
+
+    /// [`Problem::residuals`] with other weights (a candidate's own noise propagation).
+    fn residuals_weighted(
+        &self,
+        pred: &[Option<[f64; OUTPUTS]>],
+        heldout: bool,
+        weights: &[[f64; OUTPUTS]],
+        out: &mut Vec<f64>,
+    ) {
         out.clear();
         for (i, s) in self.samples.iter().enumerate() {
             if self.heldout[i] != heldout {
@@ -343,12 +368,50 @@ impl Problem<'_> {
             for k in 0..OUTPUTS {
                 if let Some(y) = m[k] {
                     out.push(match pred[i] {
-                        Some(p) => (y - p[k]) * self.weights[i][k],
+                        Some(p) => (y - p[k]) * weights[i][k],
                         None => NO_EQUILIBRIUM_RESIDUAL,
                     });
                 }
             }
         }
+    }
+
+    /// The level-by-level structure of `pred`'s held-out residual (see
+    /// [`STRUCTURE_BELOW_NOISE_RATIO`]), in units of the noise.
+    fn structure(&self, pred: &[Option<[f64; OUTPUTS]>], weights: &[[f64; OUTPUTS]]) -> f64 {
+        // (command level in Pa, rising into it, output) -> (sum, count)
+        let mut bins: BTreeMap<(i64, bool, usize), (f64, usize)> = BTreeMap::new();
+        let mut rising = true;
+        for (i, s) in self.samples.iter().enumerate() {
+            if i > 0 {
+                let prev = self.samples[i - 1].pressure_cmd_pa;
+                if (s.pressure_cmd_pa - prev).abs() > 1.0 {
+                    rising = s.pressure_cmd_pa > prev;
+                }
+            }
+            if !self.heldout[i] {
+                continue;
+            }
+            let Some(p) = pred[i] else { continue };
+            for (k, y) in measured(s).iter().enumerate() {
+                if let Some(y) = y {
+                    let key = (s.pressure_cmd_pa.round() as i64, rising, k);
+                    let e = bins.entry(key).or_insert((0.0, 0));
+                    e.0 += (y - p[k]) * weights[i][k];
+                    e.1 += 1;
+                }
+            }
+        }
+        let (mut sum, mut n) = (0.0, 0usize);
+        for (total, count) in bins.values() {
+            // A level with too few samples has a mean that is mostly noise.
+            if *count >= 8 {
+                let mean = total / *count as f64;
+                sum += *count as f64 * mean * mean;
+                n += count;
+            }
+        }
+        if n == 0 { 0.0 } else { (sum / n as f64).sqrt() }
     }
 
     fn rms_by_output(&self, pred: &[Option<[f64; OUTPUTS]>], heldout: bool) -> RmsByOutput {
@@ -472,6 +535,47 @@ impl Problem<'_> {
             }
         }
         (row == jac.nrows()).then_some(())
+    }
+
+    /// The weights (1/sigma) of every sample with a candidate's effects: the pressure
+    /// reading's noise propagated through that candidate's own slope at its effective load
+    /// (a softer modulus is steeper, so the same gauge noise moves the outputs more). The
+    /// nominal weights where the candidate has no equilibrium.
+    fn weights_for(&self, e: &Effects) -> Option<Vec<[f64; OUTPUTS]>> {
+        let mut built = None;
+        let (model, extra_scale) = self.model_for(e, &mut built)?;
+        let mut loads = Vec::new();
+        e.effective_loads(&self.history, &mut loads);
+        Some(
+            loads
+                .iter()
+                .enumerate()
+                .map(
+                    |(i, l)| match model.point(l.pressure_pa, l.modulus_scale * extra_scale) {
+                        Some(pt) => weights_from(&self.noise, &pt.d_pressure),
+                        None => self.weights[i],
+                    },
+                )
+                .collect(),
+        )
+    }
+
+    /// `-2 sum ln(w)` over the held-out measured values: the part of the Gaussian
+    /// log-likelihood that depends on the weights, so candidates judged with their own
+    /// weights stay comparable (none can win by claiming more noise).
+    fn log_weight_penalty(&self, weights: &[[f64; OUTPUTS]]) -> f64 {
+        let mut sum = 0.0;
+        for (i, s) in self.samples.iter().enumerate() {
+            if !self.heldout[i] {
+                continue;
+            }
+            for (k, y) in measured(s).iter().enumerate() {
+                if y.is_some() {
+                    sum -= 2.0 * weights[i][k].ln();
+                }
+            }
+        }
+        sum
     }
 
     /// Predictions with a candidate's effects.
@@ -656,6 +760,16 @@ fn report_parameters(effect: Effect, t: &[f64], s: &[f64]) -> Vec<(&'static str,
     }
 }
 
+/// 1/sigma of each output: its own noise and the pressure reading's through `slope`.
+fn weights_from(noise: &Noise, slope: &[f64; OUTPUTS]) -> [f64; OUTPUTS] {
+    let mut w = [0.0; OUTPUTS];
+    for k in 0..OUTPUTS {
+        let var = noise.outputs[k].powi(2) + (slope[k] * noise.pressure_pa).powi(2);
+        w[k] = 1.0 / var.sqrt();
+    }
+    w
+}
+
 fn bic(rss: f64, n: usize, k: usize) -> f64 {
     let n = n.max(1) as f64;
     n * (rss.max(1e-300) / n).ln() + k as f64 * n.ln()
@@ -723,15 +837,7 @@ impl<'a> Problem<'a> {
         };
         let weights: Vec<[f64; OUTPUTS]> = history
             .iter()
-            .map(|h| {
-                let slope = nominal.slopes(h.measured_pa.max(0.0));
-                let mut w = [0.0; OUTPUTS];
-                for k in 0..OUTPUTS {
-                    let var = output_noise[k].powi(2) + (slope[k] * pressure_noise).powi(2);
-                    w[k] = 1.0 / var.sqrt();
-                }
-                w
-            })
+            .map(|h| weights_from(&noise, &nominal.slopes(h.measured_pa.max(0.0))))
             .collect();
         let run_s = (samples[samples.len() - 1].time_s - t0).max(1e-3);
         let mut dts: Vec<f64> = samples
@@ -780,6 +886,18 @@ fn calibrate_problem(
         let Some(f) = fit_candidate(&problem, effect) else {
             continue;
         };
+        if let Some(name) = f.at_bound {
+            let why = if effect == Effect::Hysteresis {
+                " (a relaxation faster than three samples looks only like a static modulus change)"
+            } else {
+                ""
+            };
+            diagnosis.push(format!(
+                "{} set aside: its best fit puts {name} on the edge of its search range, not at an optimum{why}",
+                effect.as_str()
+            ));
+            continue;
+        }
         // The gauge sits at the manifold and the regulator settles it on the command: a
         // sensor error shows as a reading off the command. A fit that needs a gain or
         // offset the readings do not show is another effect in disguise (for stiff fibers
@@ -804,18 +922,33 @@ fn calibrate_problem(
         fits.push(f);
     }
     fits.sort_by(|a, b| a.score.total_cmp(&b.score));
-    let none_score = bic(rss0_ho, n_ho, 0);
+    let none_score = bic(rss0_ho, n_ho, 0) + problem.log_weight_penalty(&problem.weights);
 
     let best = fits.first();
+    let best_structure = best.map(|b| b.structure);
     let (identified, chosen) = if r0 < NONE_BELOW_NOISE_RATIO {
         (Effect::None, None)
     } else {
-        match best {
-            Some(b)
+        match (best, best_structure) {
+            (Some(b), Some(structure))
                 if b.score < none_score
-                    && b.heldout_rms_normalized <= EXPLAINED_BELOW_NOISE_RATIO =>
+                    && b.heldout_rms_normalized <= EXPLAINED_BELOW_NOISE_RATIO
+                    && b.heldout_rms_normalized <= MATERIAL_GAIN * r0
+                    && structure <= STRUCTURE_BELOW_NOISE_RATIO =>
             {
                 (b.effect, Some(b))
+            }
+            (Some(b), Some(structure)) => {
+                if b.heldout_rms_normalized <= EXPLAINED_BELOW_NOISE_RATIO
+                    && structure > STRUCTURE_BELOW_NOISE_RATIO
+                {
+                    diagnosis.push(format!(
+                        "{} would bring the held-out residual to {:.2} x noise, but what remains still depends on the pressure level and loading direction ({structure:.2} x noise between levels): not taken",
+                        b.effect.as_str(),
+                        b.heldout_rms_normalized
+                    ));
+                }
+                (Effect::Unexplained, None)
             }
             _ => (Effect::Unexplained, None),
         }
@@ -879,6 +1012,14 @@ fn calibrate_problem(
     report
         .extra
         .insert("none_bic".into(), serde_json::json!(none_score));
+    report.extra.insert(
+        "heldout_structure_noise_ratio".into(),
+        serde_json::json!({
+            "before": problem.structure(&before, &problem.weights),
+            "best_candidate": best_structure,
+            "limit": STRUCTURE_BELOW_NOISE_RATIO,
+        }),
+    );
     report
         .extra
         .insert("diagnosis".into(), serde_json::json!(diagnosis));
@@ -944,7 +1085,9 @@ fn fit_candidate(problem: &Problem<'_>, effect: Effect) -> Option<CandidateFit> 
     let fit = best?;
     let effects = effects_of(spec.effect, &fit.theta);
     let predictions = problem.predict(&effects)?;
-    problem.residuals(&predictions, true, &mut scratch);
+    // Judged on the held-out cycles with its own noise propagation.
+    let weights = problem.weights_for(&effects)?;
+    problem.residuals_weighted(&predictions, true, &weights, &mut scratch);
     let n = scratch.len();
     let rss: f64 = scratch.iter().map(|x| x * x).sum();
     Some(CandidateFit {
@@ -952,7 +1095,18 @@ fn fit_candidate(problem: &Problem<'_>, effect: Effect) -> Option<CandidateFit> 
         parameters: report_parameters(effect, &fit.theta, &fit.sigma),
         effects,
         heldout_rms_normalized: (rss / n.max(1) as f64).sqrt(),
-        score: bic(rss, n, spec.starts[0].len()),
+        score: bic(rss, n, spec.starts[0].len()) + problem.log_weight_penalty(&weights),
+        structure: problem.structure(&predictions, &weights),
+        at_bound: fit
+            .theta
+            .iter()
+            .zip(&spec.bounds)
+            .zip(report_parameters(effect, &fit.theta, &fit.sigma))
+            .find(|((t, b), _)| {
+                let tol = 1e-6 * (b.hi - b.lo);
+                *t - b.lo < tol || b.hi - *t < tol
+            })
+            .map(|(_, (name, _, _))| name),
         predictions,
     })
 }
