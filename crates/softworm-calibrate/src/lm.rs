@@ -132,6 +132,12 @@ where
             };
             let mut t: Vec<f64> = theta.iter().zip(step.iter()).map(|(a, b)| a + b).collect();
             clamp(&mut t);
+            if t == theta {
+                // The step points out of the box and the bound clamps it back: evaluating
+                // (a table build for a static effect) would only repeat the current cost.
+                lambda *= 10.0;
+                continue;
+            }
             if let Some(rt) = residuals(&t) {
                 let c = cost_of(&rt);
                 if c < cost {
