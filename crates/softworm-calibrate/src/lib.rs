@@ -10,6 +10,29 @@
 //! (format section 4, [`softworm_formats::CalibrationReport`]) and its Markdown form
 //! ([`markdown`]), and a generator of labelled data sets for tests ([`synth`]).
 //!
+//! **Sensitivities**: every candidate but Gent is fitted with its exact Jacobian, the chain
+//! `d y/d theta = (d y/d p_eff)(d p_eff/d theta) + (d y/d s)(d s/d theta) + (d y/d theta)|_p`:
+//! the pre-step's derivatives from
+//! [`softworm_model::Effects::effective_loads_with_sensitivities`], the path's pressure slope,
+//! the modulus grid's slope and the tabulated fiber-angle sensitivity from [`eval`]. Gent's
+//! `Jm` is not a [`softworm_model::FitParameter`] of the model, so Gent alone keeps forward
+//! differences ([`lm::minimise`]), one table build per step.
+//!
+//! **Choosing**: each fitted candidate is judged on the held-out cycles with its own noise
+//! propagation (the gauge's noise through its own slope) and the likelihood term of those
+//! weights, so a softer candidate cannot win by claiming more noise. The best candidate is
+//! named only if it beats `none` on that score, brings the held-out RMS within
+//! [`EXPLAINED_BELOW_NOISE_RATIO`] of the noise and below 0.85 of the nominal's, and leaves
+//! no level-by-level structure ([`STRUCTURE_BELOW_NOISE_RATIO`]); otherwise `unexplained`.
+//! Set aside before that: a fit with a parameter on the edge of its range (for hysteresis:
+//! relaxation faster than three samples, which looks only like a static modulus change),
+//! and a sensor offset or gain that the gauge's settled readings against the command do not
+//! show ([`gauge_agreement`]; for stiff fibers a modulus scale acts as a gain).
+//!
+//! Time is taken from the first sample, so a drift's `modulus_scale` is the modulus at the
+//! start of the data (a batch of elastomer softer than declared is `modulus_drift` with
+//! `modulus_scale` below 1 and no drift).
+//!
 //! **Must not touch**: files, clocks, terminals, threads (the CLI reads the folder, shows
 //! progress and writes the outputs), and the model's physics (it uses
 //! [`softworm_model::Effects`], it does not redefine them).
@@ -1115,6 +1138,44 @@ fn fit_candidate(problem: &Problem<'_>, effect: Effect) -> Option<CandidateFit> 
 mod tests {
     use super::*;
     use crate::synth::{Protocol, SynthNoise, generate};
+
+    /// A gauge reading 5 % high and 2 kPa over the command at settled holds is measured as
+    /// such; without a pressure column there is nothing to measure.
+    #[test]
+    fn the_gauge_agreement_recovers_a_reading_gain_and_offset() {
+        let declared = softworm_formats::parse_actuator(include_str!(
+            "../../../config/actuators/paper-alpha-30.toml"
+        ))
+        .unwrap()
+        .params;
+        let truth = Effects {
+            sensor_gain: 1.05,
+            sensor_offset_pa: 2e3,
+            ..Effects::default()
+        };
+        let samples = generate(
+            &declared,
+            &truth,
+            &Protocol::stepped(50e3),
+            &SynthNoise::default(),
+            3,
+        )
+        .unwrap();
+        let g = gauge_agreement(&samples).unwrap();
+        assert!((g.gain - 1.05).abs() < 3.0 * g.gain_sigma + 1e-3, "{g:?}");
+        assert!(
+            (g.offset_pa - 2e3).abs() < 3.0 * g.offset_sigma_pa + 30.0,
+            "{g:?}"
+        );
+        let unread: Vec<RigSample> = samples
+            .iter()
+            .map(|s| RigSample {
+                pressure_pa: None,
+                ..*s
+            })
+            .collect();
+        assert!(gauge_agreement(&unread).is_none());
+    }
 
     /// The exact Jacobian of every candidate against central differences of the residuals,
     /// on a synthetic folder (uniform and plugged ends), at parameters away from the

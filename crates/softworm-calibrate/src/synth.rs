@@ -1,8 +1,9 @@
 //! A generator of labelled rig-data sets: the paper's stepped protocol (steps up to a
 //! maximum and back, several cycles, a hold at each step), a hidden effect of
 //! [`Effects`] at a given magnitude, and noise on the pressure reading and on the tracked
-//! geometry. The geometry is read off exact equilibria (for modulus drift, one table per
-//! 0.5 % of modulus, not the fitter's three-table interpolation).
+//! geometry. The geometry is read off exact equilibria (for a modulus scale or drift, one
+//! table per 0.5 % of modulus, not the fitter's interpolated grid). `modulus_drift` sets
+//! draw a softer or stiffer batch, a drift, or both.
 
 use crate::CalibrateError;
 use rand::{Rng, RngExt, SeedableRng};
