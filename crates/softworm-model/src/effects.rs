@@ -5,8 +5,9 @@
 //! sees ([`Effects::fold_static`], done by [`crate::Actuator::new`]): a fiber-angle error
 //! added to every family, a Gent elastomer (strain stiffening) in place of the declared law.
 //!
-//! Time-dependent effects need the load history. They are a pure pre-step
-//! ([`Effects::effective_loads`]) that maps the measured pressure history to what the
+//! Time-dependent effects need the load history. They are a pure pre-step, streamed one
+//! sample at a time by [`EffectState`] and run over a whole history by
+//! [`Effects::effective_loads`], that maps the measured pressure history to what the
 //! actuator's wall feels at each sample (an effective pressure and a modulus scale), after
 //! which the static model is solved at each sample. Time comes in with the samples; nothing
 //! here reads a clock. The chain, in order:
@@ -190,53 +191,132 @@ impl Effects {
     /// Maps a measured load history to the effective load at each sample (same length and
     /// order as `history`, written into `out`, which is cleared first). Pure: the samples
     /// carry the time. Samples whose time does not increase are taken as simultaneous
-    /// (zero step).
+    /// (zero step). This is [`EffectState::step`] over the history from
+    /// [`EffectState::default`], so a streaming consumer (the simulated plant) and a batch
+    /// one (the fitter) cannot differ.
     pub fn effective_loads(&self, history: &[LoadSample], out: &mut Vec<EffectiveLoad>) {
         out.clear();
         out.reserve(history.len());
-        let g = self.relaxation_fraction;
-        let creep_time_s = self.relaxation_time_s / (1.0 - g).max(0.1);
-        let (mut p_act, mut deficit, mut retarded) = (0.0, 0.0, 0.0);
-        let mut prev: Option<LoadSample> = None;
-        for s in history {
-            let p_manifold = (s.measured_pa - self.sensor_offset_pa) / self.sensor_gain;
-            let dt = prev.map_or(0.0, |q| (s.time_s - q.time_s).max(0.0));
-            match prev {
-                None => {
-                    // The run starts at rest with the actuator at the manifold's pressure.
-                    p_act = p_manifold;
-                    retarded = p_manifold.max(0.0);
-                }
-                Some(q) => {
-                    // Exact exponential step with the input held over the step.
-                    p_act = if self.lag_time_s > 0.0 {
-                        p_manifold + (p_act - p_manifold) * (-dt / self.lag_time_s).exp()
-                    } else {
-                        p_manifold
-                    };
-                    if (s.commanded_pa - q.commanded_pa).abs() > HOLD_TOLERANCE_PA {
-                        deficit = 0.0;
-                    } else if self.leak_rate_per_s > 0.0 {
-                        let target = p_act.max(0.0);
-                        deficit = target + (deficit - target) * (-self.leak_rate_per_s * dt).exp();
-                    }
-                }
+        let mut state = EffectState::default();
+        out.extend(history.iter().map(|s| state.step(self, s)));
+    }
+}
+
+/// The load history's memory, stepped one sample at a time: the pre-step of
+/// [`Effects::effective_loads`] in streaming form. Pure: every call gets its time.
+///
+/// The chain is split where a consumer that simulates the pneumatics itself can enter
+/// it: [`EffectState::step`] runs the whole chain from the gauge reading;
+/// [`LeakState::step`] and [`WallState::step`] are its last two stages (the leak's
+/// deficit, then the wall's relaxation and drift), for a plant whose supply line already
+/// produces the actuator's pressure.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EffectState {
+    /// Time and command of the previous sample; `None` before the first.
+    prev: Option<(f64, f64)>,
+    /// Actuator pressure behind the lag (Pa).
+    actuator_pa: f64,
+    leak: LeakState,
+    wall: WallState,
+}
+
+impl EffectState {
+    /// One sample of the chain: the effective load the wall feels at `s`, given every
+    /// sample before it (already stepped through this state).
+    pub fn step(&mut self, e: &Effects, s: &LoadSample) -> EffectiveLoad {
+        let p_manifold = (s.measured_pa - e.sensor_offset_pa) / e.sensor_gain;
+        let (dt, new_command) = match self.prev {
+            None => {
+                // The run starts at rest with the actuator at the manifold's pressure.
+                self.actuator_pa = p_manifold;
+                (0.0, false)
             }
-            let p_wall = (p_act - deficit).max(0.0);
-            if prev.is_some() && g > 0.0 {
-                retarded = p_wall + (retarded - p_wall) * (-dt / creep_time_s).exp();
+            Some((t, c)) => {
+                let dt = (s.time_s - t).max(0.0);
+                // Exact exponential step with the input held over the step.
+                self.actuator_pa = if e.lag_time_s > 0.0 {
+                    p_manifold + (self.actuator_pa - p_manifold) * (-dt / e.lag_time_s).exp()
+                } else {
+                    p_manifold
+                };
+                (dt, (s.commanded_pa - c).abs() > HOLD_TOLERANCE_PA)
             }
-            let p_eff = if g > 0.0 {
-                p_wall + g / (1.0 - g) * retarded
-            } else {
-                p_wall
-            };
-            out.push(EffectiveLoad {
-                pressure_pa: p_eff.max(0.0),
-                modulus_scale: (1.0 + self.modulus_drift_per_s * s.time_s).max(0.05),
-            });
-            prev = Some(*s);
+        };
+        let first = self.prev.is_none();
+        self.prev = Some((s.time_s, s.commanded_pa));
+        let p_wall = self.leak.step(e, dt, new_command, self.actuator_pa);
+        if first {
+            self.wall.start(p_wall);
         }
+        self.wall.step(e, dt, s.time_s, p_wall)
+    }
+}
+
+/// The leak's deficit (stage 3 of the chain): while the regulator holds, the actuator
+/// loses `dd/dt = k (p_a - d)`; a new command refills it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LeakState {
+    deficit_pa: f64,
+}
+
+impl LeakState {
+    /// Advances by `dt_s` with the actuator at `actuator_pa` (Pa, gauge); `new_command`
+    /// says the regulator was given a new set-point at this instant (which refills the
+    /// actuator). Returns the pressure the wall is left with (Pa, clamped at 0).
+    pub fn step(&mut self, e: &Effects, dt_s: f64, new_command: bool, actuator_pa: f64) -> f64 {
+        if new_command {
+            self.deficit_pa = 0.0;
+        } else if e.leak_rate_per_s > 0.0 {
+            let target = actuator_pa.max(0.0);
+            self.deficit_pa =
+                target + (self.deficit_pa - target) * (-e.leak_rate_per_s * dt_s).exp();
+        }
+        (actuator_pa - self.deficit_pa).max(0.0)
+    }
+
+    /// The pressure the leak has taken from the actuator so far (Pa).
+    pub fn deficit_pa(&self) -> f64 {
+        self.deficit_pa
+    }
+}
+
+/// The wall's memory (stages 4 and 5 of the chain): the Prony term's retarded load and
+/// the modulus drift over the run's time.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct WallState {
+    /// The load retarded by the creep time (Pa).
+    retarded_pa: f64,
+}
+
+impl WallState {
+    /// Starts the memory at rest at `p_wall_pa`, as if the wall had always carried it.
+    pub fn start(&mut self, p_wall_pa: f64) {
+        self.retarded_pa = p_wall_pa.max(0.0);
+    }
+
+    /// Advances by `dt_s` to run time `time_s` with the wall loaded by `p_wall_pa` (Pa,
+    /// at least 0) and returns what it feels.
+    pub fn step(&mut self, e: &Effects, dt_s: f64, time_s: f64, p_wall_pa: f64) -> EffectiveLoad {
+        let g = e.relaxation_fraction;
+        let p_eff = if g > 0.0 {
+            let creep_time_s = e.relaxation_time_s / (1.0 - g).max(0.1);
+            self.retarded_pa =
+                p_wall_pa + (self.retarded_pa - p_wall_pa) * (-dt_s / creep_time_s).exp();
+            p_wall_pa + g / (1.0 - g) * self.retarded_pa
+        } else {
+            p_wall_pa
+        };
+        EffectiveLoad {
+            pressure_pa: p_eff.max(0.0),
+            modulus_scale: e.modulus_scale_at(time_s),
+        }
+    }
+}
+
+impl Effects {
+    /// The drift's factor on the shear modulus at run time `time_s` (floored at 0.05).
+    pub fn modulus_scale_at(&self, time_s: f64) -> f64 {
+        (1.0 + self.modulus_drift_per_s * time_s).max(0.05)
     }
 }
 
@@ -264,6 +344,108 @@ mod tests {
         let mut out = Vec::new();
         e.effective_loads(&steps(), &mut out);
         out
+    }
+
+    /// The batch pre-step as it was written before the streaming form existed: an
+    /// independent reference for the equality test below.
+    fn reference_loads(e: &Effects, history: &[LoadSample]) -> Vec<EffectiveLoad> {
+        let g = e.relaxation_fraction;
+        let creep_time_s = e.relaxation_time_s / (1.0 - g).max(0.1);
+        let (mut p_act, mut deficit, mut retarded) = (0.0, 0.0, 0.0);
+        let mut prev: Option<LoadSample> = None;
+        let mut out = Vec::new();
+        for s in history {
+            let p_manifold = (s.measured_pa - e.sensor_offset_pa) / e.sensor_gain;
+            let dt = prev.map_or(0.0, |q| (s.time_s - q.time_s).max(0.0));
+            match prev {
+                None => {
+                    p_act = p_manifold;
+                    retarded = p_manifold.max(0.0);
+                }
+                Some(q) => {
+                    p_act = if e.lag_time_s > 0.0 {
+                        p_manifold + (p_act - p_manifold) * (-dt / e.lag_time_s).exp()
+                    } else {
+                        p_manifold
+                    };
+                    if (s.commanded_pa - q.commanded_pa).abs() > HOLD_TOLERANCE_PA {
+                        deficit = 0.0;
+                    } else if e.leak_rate_per_s > 0.0 {
+                        let target = p_act.max(0.0);
+                        deficit = target + (deficit - target) * (-e.leak_rate_per_s * dt).exp();
+                    }
+                }
+            }
+            let p_wall = (p_act - deficit).max(0.0);
+            if prev.is_some() && g > 0.0 {
+                retarded = p_wall + (retarded - p_wall) * (-dt / creep_time_s).exp();
+            }
+            let p_eff = if g > 0.0 {
+                p_wall + g / (1.0 - g) * retarded
+            } else {
+                p_wall
+            };
+            out.push(EffectiveLoad {
+                pressure_pa: p_eff.max(0.0),
+                modulus_scale: (1.0 + e.modulus_drift_per_s * s.time_s).max(0.05),
+            });
+            prev = Some(*s);
+        }
+        out
+    }
+
+    #[test]
+    fn streaming_and_batch_pre_steps_agree_bit_for_bit() {
+        // Uneven steps, a repeated time stamp, a reading offset below zero, every effect on.
+        let mut history = steps();
+        history[300].time_s = history[299].time_s;
+        for (i, s) in history.iter_mut().enumerate() {
+            s.measured_pa += 150.0 * ((i * 7919) % 13) as f64 - 900.0;
+        }
+        let all = Effects {
+            sensor_offset_pa: 1.5e3,
+            sensor_gain: 1.03,
+            modulus_drift_per_s: -0.004,
+            relaxation_fraction: 0.2,
+            relaxation_time_s: 0.7,
+            lag_time_s: 0.3,
+            leak_rate_per_s: 0.05,
+            ..Effects::default()
+        };
+        let cases = [
+            Effects::default(),
+            all,
+            Effects {
+                lag_time_s: 0.0,
+                ..all
+            },
+            Effects {
+                relaxation_fraction: 0.0,
+                leak_rate_per_s: 0.0,
+                ..all
+            },
+        ];
+        for e in cases {
+            let reference = reference_loads(&e, &history);
+            let mut batch = Vec::new();
+            e.effective_loads(&history, &mut batch);
+            // Streamed in two halves through a copied state, as a plant would.
+            let mut state = EffectState::default();
+            let mut streamed: Vec<EffectiveLoad> =
+                history[..450].iter().map(|s| state.step(&e, s)).collect();
+            let mut resumed = state;
+            streamed.extend(history[450..].iter().map(|s| resumed.step(&e, s)));
+            assert_eq!(batch.len(), reference.len());
+            for (i, ((a, b), c)) in batch.iter().zip(&reference).zip(&streamed).enumerate() {
+                assert_eq!(
+                    a.pressure_pa.to_bits(),
+                    b.pressure_pa.to_bits(),
+                    "{e:?} {i}"
+                );
+                assert_eq!(a.modulus_scale.to_bits(), b.modulus_scale.to_bits(), "{i}");
+                assert_eq!(a, c, "sample {i}");
+            }
+        }
     }
 
     #[test]

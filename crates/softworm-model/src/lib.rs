@@ -29,7 +29,7 @@ pub mod params;
 pub mod solver;
 
 pub use characteristic::{Characteristic, Interpolated, InverseError, Target};
-pub use effects::{EffectiveLoad, Effects, LoadSample};
+pub use effects::{EffectState, EffectiveLoad, Effects, LeakState, LoadSample, WallState};
 pub use material::{Elastomer, Gent, MooneyRivlin, NeoHookean, StrainEnergy};
 pub use params::{
     ActuatorParams, Ends, FiberFamily, FitParameter, Geometry, MAX_FIBER_FAMILIES,
