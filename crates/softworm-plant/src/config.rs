@@ -28,6 +28,10 @@ pub struct PlantConfig {
     pub substep_s: f64,
     /// Seed of the sensor-noise generator.
     pub seed: u64,
+    /// The segments are free, out of the tube, as on a characterisation rig (the paper's
+    /// bench): their tables are built without the route's tube, so none ever touches the
+    /// wall. The route and mechanics still run (the body just lies in the tube).
+    pub free_segments: bool,
 }
 
 /// One segment and its pneumatic channel.
@@ -338,17 +342,35 @@ impl PlantConfig {
             faults: Vec::new(),
             substep_s: 0.25e-3,
             seed: 1,
+            free_segments: false,
         }
     }
 
     /// The actuator parameters of segment `i` as the plant uses them: the configured ones
-    /// with the route's tube around them.
+    /// with the route's tube around them (none with [`PlantConfig::free_segments`]).
     pub fn actuator_in_tube(&self, i: usize) -> ActuatorParams {
         let mut p = self.segments[i].actuator.clone();
-        p.tube = Some(Tube {
+        p.tube = (!self.free_segments).then_some(Tube {
             inner_radius_m: self.route.inner_radius_m,
         });
         p
+    }
+
+    /// A one-segment bench: segment `i` of this plant alone, free (out of the tube), on
+    /// its own channel with this plant's supply, sensors and sub-step, no faults: the
+    /// paper's characterisation rig, with the same channel and table code as a tube run.
+    /// `None` if `i` is out of range.
+    pub fn bench(&self, i: usize) -> Option<Self> {
+        let seg = self.segments.get(i)?.clone();
+        let mut mechanics = self.mechanics;
+        mechanics.start_rear_m = 0.0;
+        Some(Self {
+            segments: vec![seg],
+            faults: Vec::new(),
+            free_segments: true,
+            mechanics,
+            ..self.clone()
+        })
     }
 
     /// Length of the unpressurised body from the rear end to the prong tips (m).
@@ -446,6 +468,12 @@ impl PlantConfig {
             )?;
             ratio(|| f("line.critical_ratio"), s.line.critical_ratio)?;
             positive(|| f("manifold_volume_m3"), s.manifold_volume_m3)?;
+            if s.actuator.effects.lag_time_s > 0.0 && s.line.volume_m3 <= 0.0 {
+                return Err(err(
+                    f("line.volume_m3"),
+                    "must be positive when the segment's truth has a pneumatic lag (the lag is a restriction between the line and the actuator)",
+                ));
+            }
         }
 
         let sc = &self.sensor;

@@ -106,6 +106,36 @@
 //! compliance) stay at that state and the segment's latched
 //! [`SegmentTruth::over_limit`] flag is set.
 //!
+//! # The hidden truth (each segment's `actuator.effects`)
+//! A segment's [`softworm_model::Effects`] are physics of the plant the controller is not
+//! told. Static ones (fiber-angle offset, Gent) are folded into its tables. The
+//! time-dependent ones act on the plant's simulated time, each where it belongs:
+//! - sensor offset and gain: the channel's gauge reads `gain * p_manifold + offset`;
+//! - pneumatic lag `tau`: a restriction at the actuator's inlet. The line's gas stays in
+//!   its own node; the actuator fills from it through a laminar restriction of
+//!   conductance `cap_a / tau` (`cap_a` the actuator's gas capacity), so it lags the line's
+//!   end by `tau` at every pressure, on top of the line's own (ISO 6358) lag. Needs a line
+//!   volume above 0;
+//! - leak `k`: while the regulator holds, the actuator loses gas the regulator does not
+//!   put back; the wall's load is the cavity's pressure less a deficit
+//!   `dd/dt = k (p - d)`, reset by a new set-point (one more than
+//!   [`NEW_COMMAND_TOLERANCE_PA`] away) or a vent toggled: the model's leak stage
+//!   ([`softworm_model::LeakState`]), so the sensor never sees it;
+//! - hysteresis (one Prony term) and modulus drift: the wall's effective load and modulus
+//!   scale, the model's wall stage ([`softworm_model::WallState`]) on the plant's time.
+//!   A drifting segment reads its shape between tables at modulus scales on a 0.5 % grid
+//!   ([`MODULUS_GRID`]), linearly in the scale; each table is built (about 0.3 ms) the
+//!   first time the drift reaches it, so the plant never solves more than the run needs
+//!   (where the model fails at some modulus, the nearest good table is used).
+//!
+//! The shape (volume, compliance, geometry, contact) is read at the wall's load; the
+//! end-cap force and [`SegmentTruth::cavity_pa`] are the actuator's gas pressure. A plant
+//! without time-dependent effects runs the same code as before they existed, bit for bit
+//! (the `effects` test holds a fingerprint of it).
+//!
+//! [`PlantConfig::bench`] gives one segment free, out of the tube, on the same channel and
+//! table code: the paper's characterisation rig (`wormctl sim characterize` runs it).
+//!
 //! # Mechanics (quasi-static, along the path coordinate `s`)
 //! The tube: straight `straight_in_m`, a bend of centre-line radius `bend_radius_m` over
 //! `bend_angle_rad`, straight `straight_out_m`, then the plate at
@@ -183,6 +213,7 @@
 //! Construction takes 1 to 1.5 ms (four tabulations of the exact model).
 
 mod config;
+mod hidden;
 mod mechanics;
 mod plant;
 mod pneumatics;
@@ -193,6 +224,7 @@ pub use config::{
     ConfigError, DM3_PER_S_BAR, FaultKind, FaultSpec, LineConfig, MechanicsConfig, PlantConfig,
     PlateConfig, SegmentConfig, SensorConfig, TubeRoute, ValveConfig,
 };
+pub use hidden::{MODULUS_GRID, NEW_COMMAND_TOLERANCE_PA};
 pub use mechanics::{CONTACT_TOLERANCE_M, SLIP_EPISODE_GAP_S, STALL_COUNT_MIN_M};
 pub use plant::{
     Plant, PlantError, SUPPLY_LOSS_TIME_CONSTANT_S, SegmentTruth, TABLE_HEADROOM, TABLE_MARGIN_PA,

@@ -1,6 +1,7 @@
 //! The plant: state, time stepping, ground truth and the rig interface.
 
 use crate::config::{ConfigError, FaultKind, FaultSpec, PlantConfig};
+use crate::hidden::{Hidden, NEW_COMMAND_TOLERANCE_PA};
 use crate::mechanics::Body;
 use crate::pneumatics::{Channel, GAS_CONSTANT_J_PER_KG_K, StepInput};
 use crate::sensor::{Mode, Sensors};
@@ -39,8 +40,14 @@ pub enum PlantError {
 /// Ground truth of one segment and its channel.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct SegmentTruth {
-    /// Cavity pressure (Pa, gauge).
+    /// Cavity pressure (Pa, gauge): the actuator's own (behind its inlet restriction when
+    /// the segment's truth has a pneumatic lag).
     pub cavity_pa: f64,
+    /// The load the wall feels (Pa): the cavity pressure, less a hidden leak's deficit,
+    /// plus a hidden relaxation's retarded load; what the shape is read at.
+    pub wall_load_pa: f64,
+    /// Factor on the elastomer's shear modulus now (a hidden drift; 1 otherwise).
+    pub modulus_scale: f64,
     /// Manifold pressure (Pa, gauge): what the sensor measures, before noise.
     pub manifold_pa: f64,
     /// Actual length in the tube (m); differs from `free_length_m` while stalled.
@@ -53,6 +60,13 @@ pub struct SegmentTruth {
     pub outer_diameter_m: f64,
     /// End twist angle (rad).
     pub twist_angle_rad: f64,
+    /// Axial stretch at the wall's load, as a rig's tracker reports it (free of the tube's
+    /// friction, like `free_length_m`).
+    pub axial_stretch: f64,
+    /// Outer-radius stretch at the wall's load.
+    pub radial_stretch: f64,
+    /// Twist per unit length at the wall's load (rad/m).
+    pub twist_rad_per_m: f64,
     /// Whether the segment presses on the wall.
     pub gripping: bool,
     /// Normal force on the wall (N).
@@ -106,6 +120,8 @@ pub struct Plant {
     tables: Vec<ShapeTable>,
     channels: Vec<Channel>,
     shapes: Vec<Shape>,
+    /// Per segment, the hidden truth's effects on the wall (`None`: nothing acts there).
+    hidden: Vec<Option<Hidden>>,
     cavity_gauge_pa: Vec<f64>,
     over_limit: Vec<bool>,
     body: Body,
@@ -150,6 +166,12 @@ impl Plant {
             tables.push(ShapeTable::new(&c).map_err(model_err)?);
             characteristics.push(c);
         }
+        let hidden = (0..n)
+            .map(|i| {
+                let params = config.actuator_in_tube(i);
+                Hidden::new(params.effects, params, max_p, &tables[i])
+            })
+            .collect();
         let atm = config.atmosphere_pa;
         let channels = config
             .segments
@@ -166,6 +188,7 @@ impl Plant {
             tables,
             channels,
             shapes,
+            hidden,
             cavity_gauge_pa: vec![0.0; n],
             over_limit: vec![false; n],
             body,
@@ -293,7 +316,20 @@ impl Plant {
                 self.command.setpoint_pa[ch] + atm
             };
             c.step(&inp, &self.shapes[ch]);
-            let p = c.p_c - atm;
+            let p = c.actuator_abs_pa() - atm;
+            if let Some(hidden) = &mut self.hidden[ch] {
+                // The wall's memory moves on even at a constant pressure.
+                let (shape, limit) = hidden.step(h, self.time_s + h, p);
+                self.cavity_gauge_pa[ch] = p;
+                if shape != self.shapes[ch] {
+                    changed = true;
+                    self.shapes[ch] = shape;
+                }
+                if limit.is_some_and(|l| hidden.load.pressure_pa > l) {
+                    self.over_limit[ch] = true;
+                }
+                continue;
+            }
             if p != self.cavity_gauge_pa[ch] {
                 changed = true;
                 self.cavity_gauge_pa[ch] = p;
@@ -352,7 +388,14 @@ impl Plant {
         let mut rear = b.rear_m;
         for (i, s) in t.segments.iter_mut().enumerate() {
             let sh = &self.shapes[i];
-            s.cavity_pa = self.channels[i].p_c - atm;
+            s.cavity_pa = self.channels[i].actuator_abs_pa() - atm;
+            (s.wall_load_pa, s.modulus_scale) = match &self.hidden[i] {
+                Some(h) => (h.load.pressure_pa, h.load.modulus_scale),
+                None => (s.cavity_pa.max(0.0), 1.0),
+            };
+            s.axial_stretch = sh.axial_stretch;
+            s.radial_stretch = sh.radial_stretch;
+            s.twist_rad_per_m = sh.twist_rad_per_m;
             s.manifold_pa = self.channels[i].p_m - atm;
             s.length_m = b.length_m[i];
             s.free_length_m = sh.length_m;
@@ -380,6 +423,16 @@ impl PressureRig for Plant {
         let mut c = *cmd;
         for s in &mut c.setpoint_pa {
             *s = s.max(0.0);
+        }
+        // A new set-point (or a vent toggled) refills a leaking actuator.
+        for (ch, h) in self.hidden.iter_mut().enumerate() {
+            if let Some(h) = h
+                && ((c.setpoint_pa[ch] - self.command.setpoint_pa[ch]).abs()
+                    > NEW_COMMAND_TOLERANCE_PA
+                    || c.vented(ch) != self.command.vented(ch))
+            {
+                h.new_command = true;
+            }
         }
         self.command = c;
         Ok(())

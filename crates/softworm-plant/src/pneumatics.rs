@@ -125,8 +125,14 @@ pub(crate) enum Valve {
 pub(crate) struct Channel {
     /// Manifold pressure (Pa, absolute).
     pub p_m: f64,
-    /// Cavity pressure (Pa, absolute).
+    /// Cavity pressure (Pa, absolute); with a hidden pneumatic lag, the pressure at the
+    /// line's segment end, in front of the actuator's inlet restriction.
     pub p_c: f64,
+    /// With a hidden pneumatic lag: the actuator's own pressure behind its inlet
+    /// restriction (Pa, absolute); otherwise equal to `p_c` and unused.
+    pub p_a: f64,
+    /// The lag's time constant (s); 0 = no inlet restriction (the nominal channel).
+    lag_time_s: f64,
     pub valve: Valve,
     pub stuck: bool,
     vent: Orifice,
@@ -192,9 +198,12 @@ impl Channel {
                 exhaust: false,
             },
         };
+        let lag_time_s = cfg.actuator.effects.lag_time_s;
         Self {
             p_m: atm,
             p_c: atm,
+            p_a: atm,
+            lag_time_s,
             valve,
             stuck: false,
             vent: Orifice::new(
@@ -212,6 +221,17 @@ impl Channel {
             temperature_k,
             inv_cap_m: rt / cfg.manifold_volume_m3,
             v_line: cfg.line.volume_m3,
+        }
+    }
+
+    /// The pressure the segment's wall is under (Pa, absolute): the cavity's, or with a
+    /// hidden pneumatic lag the actuator's behind its inlet restriction.
+    #[inline]
+    pub fn actuator_abs_pa(&self) -> f64 {
+        if self.lag_time_s > 0.0 {
+            self.p_a
+        } else {
+            self.p_c
         }
     }
 
@@ -317,8 +337,17 @@ impl Channel {
             Some(o) => o.flow(p_c, atm),
             None => 0.0,
         };
-        if q_supply == 0.0 && q_exhaust == 0.0 && q_line == 0.0 && q_leak == 0.0 {
+        if q_supply == 0.0
+            && q_exhaust == 0.0
+            && q_line == 0.0
+            && q_leak == 0.0
+            && (self.lag_time_s == 0.0 || (self.p_c - self.p_a).abs() <= DEAD_ZONE_PA)
+        {
             // Nothing flows (e.g. a vented channel at atmosphere): nothing changes.
+            return;
+        }
+        if self.lag_time_s > 0.0 {
+            self.step_lagged(inp, q_supply, q_exhaust, q_line, shape);
             return;
         }
         let cap_c = (self.v_line + shape.volume_m3 + p_c * shape.compliance_m3_per_pa) * inp.inv_rt;
@@ -348,6 +377,67 @@ impl Channel {
         new_c = new_c.clamp(lo, hi);
         self.p_m = new_m;
         self.p_c = new_c;
+    }
+}
+
+impl Channel {
+    /// The rest of [`Channel::step`] for a channel with a hidden pneumatic lag: a third
+    /// node. The line's gas (`V_line`) stays at the line's end (`p_c`); the actuator
+    /// (`V(p) + p dV/dp`, at `p_a`) fills from it through an inlet restriction that gives
+    /// it the time constant `tau` at every pressure: a laminar (linear) restriction of
+    /// conductance `cap_a / tau`, stepped exactly, `p_a <- p_c + (p_a - p_c) e^(-h/tau)`
+    /// (the mass it takes leaves the line's node). Leaks drain the actuator.
+    fn step_lagged(
+        &mut self,
+        inp: &StepInput,
+        q_supply: f64,
+        q_exhaust: f64,
+        q_line: f64,
+        shape: &Shape,
+    ) {
+        let (h, atm) = (inp.h, inp.atm);
+        let (p_m, p_l, p_a) = (self.p_m, self.p_c, self.p_a);
+        let inv_m = self.inv_cap_m;
+        // Validation keeps the line's volume positive when a lag is set.
+        let inv_l = 1.0 / (self.v_line.max(1e-12) * inp.inv_rt);
+        let cap_a = (shape.volume_m3 + p_a * shape.compliance_m3_per_pa) * inp.inv_rt;
+        let inv_a = 1.0 / cap_a;
+        let q_line = limit(q_line, p_m - p_l, h * (inv_m + inv_l));
+        let q_inlet = if (p_l - p_a).abs() <= DEAD_ZONE_PA {
+            0.0
+        } else {
+            let q = cap_a * (p_l - p_a) * -(-h / self.lag_time_s).exp_m1() / h;
+            limit(q, p_l - p_a, h * (inv_l + inv_a))
+        };
+        let q_leak = match &self.leak {
+            Some(o) => limit(o.flow(p_a, atm), p_a - atm, h * inv_a),
+            None => 0.0,
+        };
+        let mut new_m = p_m + h * inv_m * (q_supply - q_exhaust - q_line);
+        let mut new_l = p_l + h * inv_l * (q_line - q_inlet);
+        let mut new_a = p_a + h * inv_a * (q_inlet - q_leak);
+        let (mut lo, mut hi) = (p_m.min(p_l), p_m.max(p_l));
+        if q_supply != 0.0 {
+            lo = lo.min(inp.p_s);
+            hi = hi.max(inp.p_s);
+        }
+        if q_exhaust != 0.0 {
+            lo = lo.min(atm);
+            hi = hi.max(atm);
+        }
+        new_m = new_m.clamp(lo, hi);
+        let lo = p_m.min(p_l).min(p_a);
+        let hi = p_m.max(p_l).max(p_a);
+        new_l = new_l.clamp(lo, hi);
+        let (mut lo, mut hi) = (p_l.min(p_a), p_l.max(p_a));
+        if q_leak != 0.0 {
+            lo = lo.min(atm);
+            hi = hi.max(atm);
+        }
+        new_a = new_a.clamp(lo, hi);
+        self.p_m = new_m;
+        self.p_c = new_l;
+        self.p_a = new_a;
     }
 }
 

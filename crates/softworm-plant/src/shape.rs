@@ -19,6 +19,13 @@ pub struct Shape {
     pub twist_angle_rad: f64,
     /// Normal force on the tube wall (N); exactly 0 out of contact.
     pub contact_force_n: f64,
+    /// Axial stretch (of the middle two-thirds with plugged ends), as a rig's tracker
+    /// reports it.
+    pub axial_stretch: f64,
+    /// Outer-radius stretch, as a rig's tracker reports it.
+    pub radial_stretch: f64,
+    /// Twist per unit length (rad/m), as a rig's tracker reports it.
+    pub twist_rad_per_m: f64,
 }
 
 /// A segment's tabulated characteristic, read as [`Shape`]s.
@@ -71,6 +78,9 @@ impl ShapeTable {
             outer_diameter_m: i.outer_diameter_m,
             twist_angle_rad: i.twist_angle_rad,
             contact_force_n: i.contact_normal_force_n,
+            axial_stretch: i.axial_stretch,
+            radial_stretch: i.radial_stretch,
+            twist_rad_per_m: i.twist_rad_per_m,
         }
     }
 }
