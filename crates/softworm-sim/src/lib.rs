@@ -2,7 +2,8 @@
 //!
 //! **Owns**: the closed loop of the gait controller (`softworm-control`) and the simulated
 //! plant (`softworm-plant`) on one simulated clock, the default scenario (the paper's worm in
-//! a 13 mm tube with a 90-degree bend), the `worm.toml` configuration that describes a
+//! a 13 mm tube with a 90-degree bend), the characterisation of one segment on the
+//! simulated bench ([`characterize()`]), the `worm.toml` configuration that describes a
 //! scenario, and the run's report and trace. Deterministic: the same scenario and seed give
 //! the same run, bit for bit.
 //!
@@ -10,10 +11,12 @@
 //! would give it (through `softworm_hal::PressureRig`); the report reads the plant's ground
 //! truth. Reading the config file and measuring wall time is the CLI's job.
 
+pub mod characterize;
 pub mod config;
 pub mod run;
 pub mod scenario;
 
+pub use characterize::{BENCH_LINE_FRACTION, CharacterizeError, characterize};
 pub use config::{ConfigError, load_scenario, load_scenario_with_warnings, segment_index};
 pub use run::{Outcome, RunReport, SimError, TraceRow, run};
 pub use scenario::Scenario;

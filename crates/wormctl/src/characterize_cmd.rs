@@ -3,19 +3,18 @@
 //!
 //! `actuator.toml` is the declared actuator (what the controller is told); the plant's
 //! hidden `[plant_truth]` for the segment acts in the samples and is written nowhere. The
-//! samples come from `softworm_calibrate::synth` with the plant's truth and its pressure
-//! sensor's noise and quantum: the segment free (out of the tube, as on the paper's rig), a
-//! first-order regulator, the model's equilibria at the effective load, tracking noise on
-//! the geometry. The tube run's pneumatics (supply line, ISO 6358 flow) are not simulated
-//! here.
+//! samples come from the simulated plant itself (`softworm_sim::characterize`): the
+//! segment alone and free (out of the tube, as on the paper's rig) on its own channel, with
+//! the tube run's regulator, supply line, sensor and tables, so every effect of the truth
+//! acts, the plant's own pneumatics included; the geometry is the plant's truth with
+//! tracking noise.
 
 use crate::error::bad_input;
 use crate::sim_cmd::load_scenario_file;
 use anyhow::{Context, Result};
 use clap::Args;
-use softworm_calibrate::synth::{Protocol, SynthNoise, generate};
+use softworm_calibrate::synth::{Protocol, SynthNoise};
 use softworm_formats::{ActuatorFile, SamplesCsvWriter, to_toml};
-use softworm_model::Effects;
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -46,9 +45,15 @@ pub struct CharacterizeArgs {
     /// Hold at each step (s).
     #[arg(long, default_value_t = 3.0)]
     hold_s: f64,
-    /// Sampling rate (Hz).
+    /// Sampling rate (Hz), at most the plant's sensor rate.
     #[arg(long, default_value_t = 20.0)]
     rate_hz: f64,
+    /// The bench's supply line as a fraction of the tube run's (volume times it,
+    /// conductance over its square root). Default 0.2: 0.3 m instead of the 1.5 m tether,
+    /// the actuator next to the regulator as on the paper's rig; 1 = the tube run's line,
+    /// whose own lag then shows in the data as `pneumatic_lag`.
+    #[arg(long, default_value_t = softworm_sim::BENCH_LINE_FRACTION)]
+    line_fraction: f64,
 }
 
 /// Runs the characterisation.
@@ -64,6 +69,24 @@ pub fn run(a: CharacterizeArgs) -> Result<()> {
             spec.max_pressure_pa / 1e3
         )));
     }
+    if max_kpa * 1e3 > sc.plant.supply_pa {
+        return Err(bad_input(format!(
+            "--max-kpa {max_kpa} is above the supply ({:.1} kPa): the regulator cannot reach it",
+            sc.plant.supply_pa / 1e3
+        )));
+    }
+    if a.rate_hz > sc.plant.sensor.rate_hz {
+        return Err(bad_input(format!(
+            "--rate-hz {} is above the plant's sensor rate ({} Hz, sensor.rate_hz)",
+            a.rate_hz, sc.plant.sensor.rate_hz
+        )));
+    }
+    if !(a.line_fraction.is_finite() && a.line_fraction > 0.0 && a.line_fraction <= 100.0) {
+        return Err(bad_input(format!(
+            "--line-fraction must lie in (0, 100], got {}",
+            a.line_fraction
+        )));
+    }
     let positive = |x: f64| x.is_finite() && x > 0.0;
     if a.cycles < 2 || a.steps == 0 || !positive(a.hold_s) || !positive(a.rate_hz) {
         return Err(bad_input(
@@ -73,24 +96,18 @@ pub fn run(a: CharacterizeArgs) -> Result<()> {
     // On the rig the segment is free: no tube around it.
     let mut declared = spec.actuator.clone();
     declared.tube = None;
-    let mut truth_params = sc.plant.segments[i].actuator.clone();
-    truth_params.tube = None;
-    let truth = truth_params.effects;
-    truth_params.effects = Effects::default();
     let protocol = Protocol {
         max_pressure_pa: max_kpa * 1e3,
         steps: a.steps,
         cycles: a.cycles,
         hold_s: a.hold_s,
         sample_hz: a.rate_hz,
+        // Not used: the plant's valve and line are simulated.
         regulator_s: 0.03,
     };
-    let noise = SynthNoise {
-        pressure_pa: sc.plant.sensor.noise_pa,
-        pressure_quantum_pa: sc.plant.sensor.quantum_pa,
-        ..SynthNoise::default()
-    };
-    let samples = generate(&truth_params, &truth, &protocol, &noise, a.seed)
+    // Tracking noise of the geometry; the pressure's noise is the plant's sensor's.
+    let tracking = SynthNoise::default();
+    let samples = softworm_sim::characterize(&sc.plant, i, &protocol, &tracking, a.line_fraction, a.seed)
         .map_err(|e| anyhow::anyhow!("segment {}: {e}", spec.name))?;
 
     std::fs::create_dir_all(&a.out)
