@@ -107,8 +107,9 @@ pub fn run(a: CharacterizeArgs) -> Result<()> {
     };
     // Tracking noise of the geometry; the pressure's noise is the plant's sensor's.
     let tracking = SynthNoise::default();
-    let samples = softworm_sim::characterize(&sc.plant, i, &protocol, &tracking, a.line_fraction, a.seed)
-        .map_err(|e| anyhow::anyhow!("segment {}: {e}", spec.name))?;
+    let samples =
+        softworm_sim::characterize(&sc.plant, i, &protocol, &tracking, a.line_fraction, a.seed)
+            .map_err(|e| anyhow::anyhow!("segment {}: {e}", spec.name))?;
 
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("cannot create {}", a.out.display()))?;
