@@ -10,6 +10,17 @@
 //! pressures). Then it tries twist angles around the estimate, pushing each time: if the
 //! tips stop where the plate is, they are misaligned; if they stop an insertion depth
 //! further (the twister's face on the plate), the prongs are in.
+//!
+//! The twister lengthens as it twists (by 8 mm at 92 kPa for a 5 deg winding, 4 mm at
+//! 59 kPa for 10 deg), often more than the back-off leaves: then the tips reach the plate
+//! while it turns, and the stalled twister is shorter than the model says. So the tip
+//! advance is read only on a rising edge of the contact switch (up to that instant the
+//! motion was free and the model holds): the calibration's reference is taken when the
+//! calibration twist first presses the tips on the plate, if it does; a push that starts
+//! with the tips already pressed is a miss; and tips pressed on the plate that then drop
+//! through it while the twister still lengthens have found the holes (the twist stops
+//! there and the extender pushes the face home). Reading the model at the pressed,
+//! stalled state instead was what tuned the search to the 10 deg twister.
 
 use crate::config::{GaitConfig, Role, SegmentSpec};
 use crate::fault::Fault;
@@ -291,6 +302,18 @@ pub struct Controller {
     distance_m: f64,
     fault: Option<Fault>,
     tip_contact: bool,
+    /// The contact switch closed since the last control step (a rising edge: the motion
+    /// was free until then, so the model's tip advance is where the tips are).
+    contact_rose: bool,
+    /// The contact switch opened since the last control step.
+    contact_fell: bool,
+    /// In the current twist stage the tips were pressed on the plate (a rising edge).
+    pressed_in_twist: bool,
+    /// The tips were pressed on the plate during a twist and then dropped: the prongs are
+    /// in the holes, only the push home remains.
+    in_holes: bool,
+    /// The plate's reference (`tip_ref_m`) has been measured in this insertion.
+    ref_set: bool,
     supply_pa: Option<f64>,
     /// Consecutive supply readings below the minimum.
     supply_low_readings: u32,
@@ -367,6 +390,11 @@ impl Controller {
             distance_m: 0.0,
             fault,
             tip_contact: false,
+            contact_rose: false,
+            contact_fell: false,
+            pressed_in_twist: false,
+            in_holes: false,
+            ref_set: false,
             supply_pa: None,
             supply_low_readings: 0,
             touch_pa: 0.0,
@@ -810,6 +838,8 @@ impl Controller {
                 self.enter_fault(f);
             }
         }
+        self.contact_rose = false;
+        self.contact_fell = false;
         self.command(dt)
     }
 
@@ -831,6 +861,8 @@ impl Controller {
     }
 
     fn ingest(&mut self, s: &Sample, now_s: f64) {
+        self.contact_rose |= s.tip_contact && !self.tip_contact;
+        self.contact_fell |= !s.tip_contact && self.tip_contact;
         self.tip_contact = s.tip_contact;
         self.supply_pa = s.supply_pa;
         if let Some(sup) = s.supply_pa {
@@ -971,6 +1003,9 @@ impl Controller {
                 return;
             }
         };
+        if let Stage::CalibrationTwist | Stage::Twist(_) = self.stage {
+            self.pressed_in_twist = self.tip_contact;
+        }
         let c = &mut self.ch[role.index()];
         c.goal = goal;
         c.held = false;
@@ -997,6 +1032,34 @@ impl Controller {
         let elapsed = now_s - a.started_s;
         if a.until_contact && self.tip_contact {
             return self.on_contact(now_s);
+        }
+        if let Stage::CalibrationTwist | Stage::Twist(_) = self.stage {
+            let tw = &self.ch[Role::Twister.index()];
+            let lengthening = matches!(tw.goal, Goal::Hold(t) if t > tw.meas_pa.unwrap_or(0.0));
+            if self.contact_fell && self.pressed_in_twist && lengthening {
+                // Pressed on the plate, then through it while the twister still lengthened
+                // (a shortening one just leaves the plate): the prongs dropped into the
+                // holes as they turned. Stop turning (they cannot in the holes) and push
+                // home.
+                let k = match self.stage {
+                    Stage::Twist(k) => k,
+                    _ => {
+                        self.attempts += 1;
+                        0
+                    }
+                };
+                let c = &mut self.ch[Role::Twister.index()];
+                c.goal = Goal::Hold(c.cmd_pa);
+                self.in_holes = true;
+                return self.next(Stage::Push(k), now_s);
+            }
+            if self.contact_rose {
+                // The twister's own lengthening brought the tips to the plate while turning.
+                self.pressed_in_twist = true;
+                if let Some(done) = self.on_twist_contact() {
+                    return done;
+                }
+            }
         }
         let in_band = match a.goal {
             Goal::Vent => meas <= g.vent_below_pa,
@@ -1167,12 +1230,31 @@ impl Controller {
         match self.stage {
             Stage::Crawl(_) => {
                 self.touch_pa = pe;
+                self.ref_set = false;
+                self.in_holes = false;
                 self.plan_insertion()?;
                 self.next(Stage::Backoff, now_s)
             }
             Stage::CalibrationPush => {
-                self.tip_ref_m = self.tip_advance_m(pe, pt);
+                // Already measured if the calibration twist pressed the tips on the plate
+                // (the twister is stalled there now: the model's length would be wrong).
+                if !(self.ref_set && !self.contact_rose) {
+                    self.tip_ref_m = self.tip_advance_m(pe, pt);
+                    self.ref_set = true;
+                }
                 self.next(Stage::CalibrationRetract, now_s)
+            }
+            Stage::Push(_) if self.in_holes => {
+                // The face is home.
+                let c = &mut self.ch[Role::Extender.index()];
+                c.goal = Goal::Hold(c.cmd_pa);
+                self.finish_inserted();
+                Ok(())
+            }
+            Stage::Push(k) if !self.contact_rose => {
+                // The tips were pressed on the plate before the push began: the twist left
+                // them unaligned at the plate (a face home would have ended the twist).
+                self.next(Stage::Retract(k), now_s)
             }
             Stage::Push(k) => {
                 let tip = self.tip_advance_m(pe, pt);
@@ -1180,16 +1262,7 @@ impl Controller {
                     // Hold everything where it is: the prongs stay in.
                     let c = &mut self.ch[Role::Extender.index()];
                     c.goal = Goal::Hold(c.cmd_pa);
-                    self.stage = Stage::Inserted;
-                    self.action = None;
-                    self.mode = Mode::Done;
-                    self.end_goal(
-                        true,
-                        format!(
-                            "prongs in after {} twist attempts",
-                            self.attempts - self.goal_start_attempts
-                        ),
-                    );
+                    self.finish_inserted();
                     Ok(())
                 } else {
                     self.next(Stage::Retract(k), now_s)
@@ -1197,6 +1270,45 @@ impl Controller {
             }
             _ => Ok(()),
         }
+    }
+
+    /// The contact switch closed while the twister turned (its lengthening at the twist
+    /// pressure is more than the back-off left): at that instant the tips have just
+    /// reached the plate, unaligned (or the face is home), so the model's tip advance is
+    /// valid. In the calibration twist that is the plate's reference; in a candidate's
+    /// twist the prongs are in if the tips are an insertion depth past it. `Some` ends the
+    /// step (the prongs are in).
+    fn on_twist_contact(&mut self) -> Option<Result<(), Fault>> {
+        let meas = |r: Role| self.ch[r.index()].meas_pa.unwrap_or(0.0).max(0.0);
+        let tip = self.tip_advance_m(meas(Role::Extender), meas(Role::Twister));
+        match self.stage {
+            Stage::CalibrationTwist => {
+                self.tip_ref_m = tip;
+                self.ref_set = true;
+                None
+            }
+            Stage::Twist(_)
+                if self.ref_set && tip - self.tip_ref_m >= 0.5 * self.gait.insert_depth_m =>
+            {
+                self.finish_inserted();
+                Some(Ok(()))
+            }
+            _ => None,
+        }
+    }
+
+    /// The prongs are in: hold what is held (a vented segment stays vented).
+    fn finish_inserted(&mut self) {
+        self.stage = Stage::Inserted;
+        self.action = None;
+        self.mode = Mode::Done;
+        self.end_goal(
+            true,
+            format!(
+                "prongs in after {} twist attempts",
+                self.attempts - self.goal_start_attempts
+            ),
+        );
     }
 
     /// Advance of the prong tips (relative, m) from the extender and twister lengths the
