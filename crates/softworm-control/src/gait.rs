@@ -1238,7 +1238,7 @@ impl Controller {
             Stage::CalibrationPush => {
                 // Already measured if the calibration twist pressed the tips on the plate
                 // (the twister is stalled there now: the model's length would be wrong).
-                if !(self.ref_set && !self.contact_rose) {
+                if !self.ref_set || self.contact_rose {
                     self.tip_ref_m = self.tip_advance_m(pe, pt);
                     self.ref_set = true;
                 }
