@@ -78,7 +78,7 @@ pub fn characterize(
     line.volume_m3 *= line_fraction;
     line.conductance_m3_per_s_pa /= line_fraction.sqrt();
     let mut rig = Plant::new(cfg)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7472_6163_6b65_72);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0074_7261_636b_6572);
     let mut gauss = |s: f64| -> f64 {
         let z: f64 = StandardNormal.sample(&mut rng);
         z * s
