@@ -12,7 +12,10 @@ const TWISTER: usize = 3;
 
 /// Each label with a hidden truth of a magnitude a rig shows clearly, and how to read the
 /// fitted value back (`None`: nothing to compare).
-fn cases() -> Vec<(Effect, Effects, Option<(&'static str, f64, f64)>)> {
+/// The report key of the fitted value, the hidden value and the tolerance.
+type Fitted = Option<(&'static str, f64, f64)>;
+
+fn cases() -> Vec<(Effect, Effects, Fitted)> {
     let d = Effects::default();
     vec![
         (Effect::None, d, None),
@@ -104,7 +107,7 @@ fn check_segment(seg: usize) {
         }
         if let Some((key, want, tol)) = fitted {
             let v = cal.report.parameters.get(key).copied().unwrap_or(f64::NAN);
-            if !((v - want).abs() <= tol) {
+            if (v - want).abs() > tol || v.is_nan() {
                 failures.push(format!("{label:?}: {key} = {v}, hidden {want}"));
             }
         }
