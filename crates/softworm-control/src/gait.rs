@@ -246,6 +246,13 @@ struct Channel {
     max_pa: f64,
     rate_pa_per_s: f64,
     length_m: f64,
+    /// The believed pneumatic lag of the segment behind its manifold (s; a calibrated
+    /// `pneumatic_lag`, 0 by default): a settled reading waits this many more
+    /// [`LAG_SETTLE_TIME_CONSTANTS`] for the actuator to follow.
+    lag_time_s: f64,
+    /// The actuator's pressure as the belief has it: the reading through the believed lag
+    /// (the model's lag stage, stepped on the samples' times); the reading when no lag.
+    actuator_pa: f64,
     meas_pa: Option<f64>,
     filt_pa: f64,
     last_valid_s: f64,
@@ -258,6 +265,11 @@ struct Channel {
     below_since_s: Option<f64>,
     cmd_pa: f64,
 }
+
+/// A phase on a segment with a believed pneumatic lag `tau` ends this many `tau` after its
+/// measured (manifold) pressure settled: the actuator behind the lag is then within
+/// `e^-4`, 2 %, of the step.
+pub const LAG_SETTLE_TIME_CONSTANTS: f64 = 3.0;
 
 /// Largest number of twist angles tried at the plate.
 pub const MAX_CANDIDATES: usize = 64;
@@ -352,6 +364,8 @@ impl Controller {
                     max_pa: s.map_or(0.0, |s| s.max_pressure_pa),
                     rate_pa_per_s: s.map_or(0.0, |s| s.max_rate_pa_per_s),
                     length_m: s.map_or(0.0, |s| s.actuator.geometry.length_m),
+                    lag_time_s: s.map_or(0.0, |s| s.actuator.effects.lag_time_s),
+                    actuator_pa: 0.0,
                     meas_pa: None,
                     filt_pa: 0.0,
                     last_valid_s: 0.0,
@@ -900,6 +914,13 @@ impl Controller {
             } else {
                 0
             };
+            c.actuator_pa = match c.last_time_s {
+                Some(t) if c.lag_time_s > 0.0 => {
+                    let dt = (s.time_s - t).max(0.0);
+                    v + (c.actuator_pa - v) * (-dt / c.lag_time_s).exp()
+                }
+                _ => v,
+            };
             c.meas_pa = Some(v);
             c.last_time_s = Some(s.time_s);
             c.last_valid_s = now_s;
@@ -1068,7 +1089,8 @@ impl Controller {
         if in_band {
             let since = *a.settled_since_s.get_or_insert(now_s);
             self.action = Some(a);
-            if now_s - since >= g.settle_dwell_s {
+            let dwell = g.settle_dwell_s + LAG_SETTLE_TIME_CONSTANTS * self.ch[i].lag_time_s;
+            if now_s - since >= dwell {
                 self.ch[i].held = matches!(a.goal, Goal::Hold(_));
                 return self.on_settled(now_s);
             }
@@ -1096,7 +1118,8 @@ impl Controller {
                 waited_s: elapsed,
             });
         }
-        if elapsed > g.phase_timeout_s + ramp_s {
+        let lag_s = LAG_SETTLE_TIME_CONSTANTS * self.ch[i].lag_time_s;
+        if elapsed > g.phase_timeout_s + ramp_s + lag_s {
             if let Goal::Hold(t) = a.goal
                 && moved >= g.follow_min_change_pa
                 && self.ch[i].filt_pa < t - g.leak_margin_pa
@@ -1129,8 +1152,7 @@ impl Controller {
             Stage::Crawl(2) => {
                 // Distance from the model at the pressure the extender actually holds.
                 let p = self.ch[Role::Extender.index()]
-                    .meas_pa
-                    .unwrap_or(0.0)
+                    .actuator_pa
                     .clamp(0.0, plan.push_max_pa);
                 let stroke = self.stroke_m(p);
                 self.distance_m += stroke;
@@ -1219,14 +1241,9 @@ impl Controller {
     }
 
     fn on_contact(&mut self, now_s: f64) -> Result<(), Fault> {
-        let pe = self.ch[Role::Extender.index()]
-            .meas_pa
-            .unwrap_or(0.0)
-            .max(0.0);
-        let pt = self.ch[Role::Twister.index()]
-            .meas_pa
-            .unwrap_or(0.0)
-            .max(0.0);
+        // The model is read at the actuators' pressures (behind any believed lag).
+        let pe = self.ch[Role::Extender.index()].actuator_pa.max(0.0);
+        let pt = self.ch[Role::Twister.index()].actuator_pa.max(0.0);
         match self.stage {
             Stage::Crawl(_) => {
                 self.touch_pa = pe;
@@ -1279,7 +1296,7 @@ impl Controller {
     /// twist the prongs are in if the tips are an insertion depth past it. `Some` ends the
     /// step (the prongs are in).
     fn on_twist_contact(&mut self) -> Option<Result<(), Fault>> {
-        let meas = |r: Role| self.ch[r.index()].meas_pa.unwrap_or(0.0).max(0.0);
+        let meas = |r: Role| self.ch[r.index()].actuator_pa.max(0.0);
         let tip = self.tip_advance_m(meas(Role::Extender), meas(Role::Twister));
         match self.stage {
             Stage::CalibrationTwist => {
