@@ -269,7 +269,7 @@ struct Channel {
 /// A phase on a segment with a believed pneumatic lag `tau` ends this many `tau` after its
 /// measured (manifold) pressure settled: the actuator behind the lag is then within
 /// `e^-4`, 2 %, of the step.
-pub const LAG_SETTLE_TIME_CONSTANTS: f64 = 3.0;
+pub const LAG_SETTLE_TIME_CONSTANTS: f64 = 4.0;
 
 /// Largest number of twist angles tried at the plate.
 pub const MAX_CANDIDATES: usize = 64;

@@ -2,7 +2,7 @@
 
 use crate::scenario::Scenario;
 use serde::Serialize;
-use softworm_control::{Controller, Mode, Plan, Request, Stage};
+use softworm_control::{Controller, Mode, Plan, Request, Role, Stage};
 use softworm_hal::{MAX_CHANNELS, PressureRig};
 use softworm_plant::{Plant, PlantError, Truth};
 
@@ -78,6 +78,10 @@ pub struct RunReport {
     pub stalls: [u32; 4],
     /// The pressures the controller chose from the model.
     pub plan: Option<PlanReport>,
+    /// Twist off: the largest difference between the end twist the controller's model
+    /// gives at its twister command and the plant's true one, at the end of each twist
+    /// stage (deg; `None` when it never twisted).
+    pub twist_error_deg: Option<f64>,
     /// Simulated time spent in each gait stage kind, longest first (stage, s).
     pub time_by_stage: Vec<(String, f64)>,
     /// Sensor-noise seed.
@@ -175,6 +179,9 @@ pub fn run(sc: &Scenario, progress: &mut dyn FnMut(f64, f64)) -> Result<Outcome,
     let mut timed_out = false;
     let mut next_progress = 1.0;
     let mut stage_time = [0.0f64; 14];
+    let twister = sc.segments.iter().position(|s| s.role == Role::Twister);
+    let mut twist_error_rad: Option<f64> = None;
+    let mut prev_stage = ctl.stage();
     ctl.request(Request::Start, 0.0);
     let mut k: u64 = 0;
     loop {
@@ -230,6 +237,16 @@ pub fn run(sc: &Scenario, progress: &mut dyn FnMut(f64, f64)) -> Result<Outcome,
         if end_at.is_none() && (tr.tip_contact || tr.tip_m >= end_m - 1e-4) {
             end_at = Some(t);
         }
+        let stage_now = ctl.stage();
+        if matches!(prev_stage, Stage::Twist(_) | Stage::CalibrationTwist)
+            && stage_now != prev_stage
+            && let Some(i) = twister
+            && let Some(belief) = ctl.predict(Role::Twister, ctl.commanded_pa(Role::Twister))
+        {
+            let e = (belief.twist_angle_rad - tr.segments[i].twist_angle_rad).abs();
+            twist_error_rad = Some(twist_error_rad.map_or(e, |m: f64| m.max(e)));
+        }
+        prev_stage = stage_now;
         stage_time[ctl.stage().code() as usize] += dt;
         if t >= next_progress {
             progress(
@@ -305,6 +322,7 @@ pub fn run(sc: &Scenario, progress: &mut dyn FnMut(f64, f64)) -> Result<Outcome,
         slips: std::array::from_fn(|i| tr.segments[i].slips),
         stalls: std::array::from_fn(|i| tr.segments[i].stalls),
         plan: ctl.plan().map(PlanReport::from),
+        twist_error_deg: twist_error_rad.map(f64::to_degrees),
         time_by_stage: {
             let mut v: Vec<(String, f64)> = stage_time
                 .iter()
