@@ -1,0 +1,47 @@
+//! `launch-scripts/closed-loop` end to end on one case, with this crate's (debug) binary:
+//! a hidden pneumatic lag on the extender makes the nominal controller miss; the bench
+//! characterisation and the calibration find the lag, and the calibrated controller
+//! inserts. (The other cases run with the script itself; see the README.)
+
+use std::path::Path;
+use std::process::Command;
+
+#[test]
+fn a_hidden_extender_lag_is_found_and_the_calibrated_run_inserts() {
+    if Command::new("python3").arg("--version").output().is_err() {
+        eprintln!("skipped: python3 is not installed (the script gathers its reports with it)");
+        return;
+    }
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let dir = tempfile::tempdir().unwrap();
+    let o = Command::new(root.join("launch-scripts/closed-loop"))
+        .arg(dir.path())
+        .arg("extender-lag")
+        .env("WORMCTL", env!("CARGO_BIN_EXE_wormctl"))
+        .env_remove("RUST_LOG")
+        .output()
+        .expect("the script runs");
+    assert!(
+        o.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let text = std::fs::read_to_string(dir.path().join("closed-loop.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let cases = v["cases"].as_array().unwrap();
+    assert_eq!(cases.len(), 1, "only the case asked for: {text}");
+    let c = &cases[0];
+    assert_eq!(c["identified_effect"], "pneumatic_lag", "{text}");
+    let fitted = c["fitted_value"].as_f64().unwrap();
+    assert!((fitted - 0.6).abs() < 0.06, "lag {fitted} s, hidden 0.6 s");
+    assert_eq!(c["nominal"]["inserted"], false, "the nominal controller should miss: {text}");
+    assert_eq!(c["calibrated"]["inserted"], true, "{text}");
+    let stroke = |r: &serde_json::Value| {
+        r["distance_mm"].as_f64().unwrap() / r["cycles"].as_f64().unwrap().max(1.0)
+    };
+    // The nominal controller moves on before the lagging extender has extended.
+    assert!(stroke(&c["nominal"]) < 0.7 * stroke(&c["calibrated"]), "{text}");
+    let md = std::fs::read_to_string(dir.path().join("closed-loop.md")).unwrap();
+    assert!(md.contains("| extender-lag |"), "{md}");
+}
