@@ -250,6 +250,11 @@ struct Channel {
     /// `pneumatic_lag`, 0 by default): a settled reading waits this many more
     /// [`LAG_SETTLE_TIME_CONSTANTS`] for the actuator to follow.
     lag_time_s: f64,
+    /// The believed gauge (a calibrated `sensor_offset`: it reads `gain p + offset`; 0 and 1
+    /// by default): every reading is turned back into the manifold's pressure on arrival,
+    /// so the plant, the virtual rig and a board are all read the same way.
+    sensor_offset_pa: f64,
+    sensor_gain: f64,
     /// The actuator's pressure as the belief has it: the reading through the believed lag
     /// (the model's lag stage, stepped on the samples' times); the reading when no lag.
     actuator_pa: f64,
@@ -365,6 +370,8 @@ impl Controller {
                     rate_pa_per_s: s.map_or(0.0, |s| s.max_rate_pa_per_s),
                     length_m: s.map_or(0.0, |s| s.actuator.geometry.length_m),
                     lag_time_s: s.map_or(0.0, |s| s.actuator.effects.lag_time_s),
+                    sensor_offset_pa: s.map_or(0.0, |s| s.actuator.effects.sensor_offset_pa),
+                    sensor_gain: s.map_or(1.0, |s| s.actuator.effects.sensor_gain),
                     actuator_pa: 0.0,
                     meas_pa: None,
                     filt_pa: 0.0,
@@ -892,12 +899,13 @@ impl Controller {
             if c.channel >= MAX_CHANNELS {
                 continue;
             }
-            let Some(v) = s.pressure_pa[c.channel].filter(|v| v.is_finite()) else {
+            let Some(raw) = s.pressure_pa[c.channel].filter(|v| v.is_finite()) else {
                 continue;
             };
+            let v = (raw - c.sensor_offset_pa) / c.sensor_gain;
             // A real sensor is noisy: bit-identical repeats mean it has frozen. (An exact
             // zero is a clamped gauge reading at atmosphere and says nothing.)
-            if c.meas_pa == Some(v) && v != 0.0 {
+            if c.meas_pa == Some(v) && raw != 0.0 {
                 c.identical += 1;
             } else {
                 c.identical = 0;

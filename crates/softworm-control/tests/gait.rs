@@ -21,6 +21,8 @@ struct FakeRig {
     contact: bool,
     noise: u64,
     tau_s: f64,
+    /// The gauges read this much high (Pa).
+    gauge_offset_pa: f64,
 }
 
 impl FakeRig {
@@ -37,6 +39,7 @@ impl FakeRig {
             contact: false,
             noise: 1,
             tau_s: 0.04,
+            gauge_offset_pa: 0.0,
         }
     }
     fn advance(&mut self, cmd: &Command, dt: f64) {
@@ -68,7 +71,7 @@ impl FakeRig {
                 .wrapping_mul(6364136223846793005)
                 .wrapping_add(1442695040888963407);
             let n = ((self.noise >> 33) as f64 / (1u64 << 31) as f64 - 0.5) * 600.0;
-            let mut v = ((self.p[ch] + n) / 100.0).round() * 100.0;
+            let mut v = ((self.p[ch] + self.gauge_offset_pa + n) / 100.0).round() * 100.0;
             if let Some((c, fv)) = self.freeze
                 && c == ch
             {
@@ -181,6 +184,40 @@ fn phase_ends_only_when_the_pressure_is_in_band() {
         ),
         "{:?}",
         r.ctl.status().fault
+    );
+}
+
+/// A gauge that reads 8 kPa high: the nominal controller waits for a reading the regulator
+/// never gives (it holds the manifold at the set-point) and faults; a controller that
+/// believes the offset (a calibrated `[effects] sensor_offset_pa`) reads the manifold's
+/// pressure and crawls on.
+#[test]
+fn a_believed_sensor_offset_turns_readings_back_into_manifold_pressures() {
+    let run = |believed_pa: f64| {
+        let mut segs = segments(6.5e-3);
+        for s in &mut segs {
+            s.actuator.effects.sensor_offset_pa = believed_pa;
+        }
+        let mut r = Run::new(6.5e-3);
+        r.ctl = Controller::new(&segs, GaitConfig::default());
+        r.ctl.request(Request::Start, 0.0);
+        r.rig.gauge_offset_pa = 8e3;
+        r.run_for(12.0, |_| {});
+        r
+    };
+    let nominal = run(0.0);
+    assert_eq!(nominal.ctl.mode(), Mode::Faulted, "{:?}", nominal.stages);
+    let believed = run(8e3);
+    assert_eq!(
+        believed.ctl.status().fault,
+        None,
+        "stages {:?}",
+        believed.stages
+    );
+    assert!(
+        believed.stages.len() >= 4,
+        "the calibrated controller should crawl on: {:?}",
+        believed.stages
     );
 }
 

@@ -24,7 +24,8 @@ pub struct TraceRow {
     pub tip_m: f64,
     /// Cavity pressure per segment (Pa).
     pub cavity_pa: [f64; 4],
-    /// Latest measured manifold pressure per segment (Pa; NaN when none).
+    /// Latest gauge reading per segment, as read (Pa; NaN when none): with a hidden sensor
+    /// offset this is the offset reading, not the manifold's pressure.
     pub measured_pa: [f64; 4],
     /// Commanded set-point per segment (Pa; 0 when vented).
     pub commanded_pa: [f64; 4],
@@ -186,18 +187,10 @@ pub fn run(sc: &Scenario, progress: &mut dyn FnMut(f64, f64)) -> Result<Outcome,
     let mut k: u64 = 0;
     loop {
         let t = k as f64 * dt;
-        let mut sample = plant.poll().ok().flatten();
-        // The controller's belief about each sensor (a calibrated `[effects]` offset and
-        // gain; none by default) turns readings back into manifold pressures. The plant's
-        // own sensor truth is not consulted.
-        if let Some(s) = &mut sample {
-            for (i, &c) in chan.iter().enumerate() {
-                let e = &sc.segments[i].actuator.effects;
-                if let Some(p) = &mut s.pressure_pa[c] {
-                    *p = (*p - e.sensor_offset_pa) / e.sensor_gain;
-                }
-            }
-        }
+        // The controller turns the readings back into manifold pressures with its own
+        // belief about each gauge (a calibrated `[effects]` offset and gain); the plant's
+        // sensor truth is not consulted.
+        let sample = plant.poll().ok().flatten();
         if let Some(s) = &sample {
             for (i, &c) in chan.iter().enumerate() {
                 measured[i] = s.pressure_pa[c].unwrap_or(f64::NAN);

@@ -77,6 +77,12 @@ pub struct DriveArgs {
     /// Stepped protocol: the hold at each step (s).
     #[arg(long, default_value_t = 3.0)]
     hold_s: f64,
+    /// The controller's belief about one segment, repeatable: SEGMENT=FILE, an actuator
+    /// description (e.g. written by `wormctl calibrate --out-actuator`): its static
+    /// effects in the model, its sensor offset and gain on the readings, its lag in the
+    /// phases. With `--transport sim` the plant keeps its own truth.
+    #[arg(long = "actuator", value_name = "SEGMENT=FILE")]
+    actuators: Vec<String>,
     /// Control rate (Hz).
     #[arg(long, default_value_t = 1000.0)]
     rate_hz: f64,
@@ -109,7 +115,8 @@ pub fn run(a: DriveArgs) -> Result<()> {
             a.rate_hz
         )));
     }
-    let sc = crate::sim_cmd::load_scenario_file(a.config.as_deref())?;
+    let mut sc = crate::sim_cmd::load_scenario_file(a.config.as_deref())?;
+    crate::sim_cmd::apply_beliefs(&mut sc, &a.actuators)?;
     let stepped = match a.protocol {
         DriveProtocol::Stepped => Some(stepped_schedule(&a, &sc)?),
         DriveProtocol::Crawl => {

@@ -105,22 +105,29 @@ pub(crate) fn load_scenario_file(path: Option<&Path>) -> Result<Scenario> {
     Ok(sc)
 }
 
-fn scenario(a: &TubeRunArgs) -> Result<Scenario> {
-    let mut sc = load_scenario_file(a.config.as_deref())?;
-    for spec in &a.actuators {
+/// `--actuator SEGMENT=FILE` (repeatable): the controller's belief about those segments
+/// becomes the file's actuator (e.g. `wormctl calibrate --out-actuator`); the simulated
+/// plant keeps its own copy, and the tube is the scenario's.
+pub(crate) fn apply_beliefs(sc: &mut Scenario, specs: &[String]) -> Result<()> {
+    for spec in specs {
         let (seg, file) = spec
             .split_once('=')
             .ok_or_else(|| bad_input(format!("--actuator {spec:?}: write SEGMENT=FILE")))?;
-        let i = softworm_sim::segment_index(&sc, seg)
+        let i = softworm_sim::segment_index(sc, seg)
             .ok_or_else(|| bad_input(format!("--actuator {spec:?}: no segment named {seg:?}")))?;
-        let text = std::fs::read_to_string(file)
-            .map_err(|e| bad_input(format!("--actuator: cannot read {file}: {e}")))?;
+        let text = read_input(Path::new(file), MAX_TEXT_INPUT_BYTES, "--actuator")?;
         let parsed = softworm_formats::parse_actuator(&text)
             .map_err(|e| bad_input(format!("--actuator {file}: {e}")))?;
         let tube = sc.segments[i].actuator.tube;
         sc.segments[i].actuator = parsed.params;
         sc.segments[i].actuator.tube = tube;
     }
+    Ok(())
+}
+
+fn scenario(a: &TubeRunArgs) -> Result<Scenario> {
+    let mut sc = load_scenario_file(a.config.as_deref())?;
+    apply_beliefs(&mut sc, &a.actuators)?;
     if let Some(s) = a.seed {
         sc.plant.seed = s;
     }
