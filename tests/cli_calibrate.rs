@@ -109,6 +109,43 @@ fn a_hidden_sensor_offset_is_found_and_the_calibrated_anchor_closes_the_loop() {
     assert_eq!(run(&[]), Some(3), "the nominal controller should miss");
     let belief = format!("rear-anchor={}", s(&cal));
     assert_eq!(run(&["--actuator", &belief]), Some(0));
+
+    // `drive` on the same plant (the runtime's loop, real time): the nominal controller
+    // faults on the first anchoring and says so with exit 3; with the calibrated anchor it
+    // crawls its cycle.
+    let drive = |extra: &[&str]| {
+        let cfg = repo("config/worm-hidden-anchor.toml");
+        let mut args = vec![
+            "drive",
+            "--transport",
+            "sim",
+            "--no-realtime",
+            "--cycles",
+            "1",
+            "--config",
+            s(&cfg),
+        ];
+        args.extend_from_slice(extra);
+        let o = wormctl(&args);
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stdout).into_owned() + &stderr(&o),
+        )
+    };
+    let (code, text) = drive(&[]);
+    assert_eq!(code, Some(3), "{text}");
+    assert!(text.contains("FAULT settle_timeout"), "{text}");
+    let (code, text) = drive(&["--actuator", &belief]);
+    assert_eq!(code, Some(0), "{text}");
+    assert!(text.contains("cycle 1 done"), "{text}");
+    assert!(!text.contains("FAULT"), "{text}");
+    // A belief that cannot be read is refused before anything runs.
+    let (code, text) = drive(&["--actuator", "rear-anchor=/nonexistent/cal.toml"]);
+    assert_eq!(code, Some(2), "{text}");
+    assert!(text.contains("/nonexistent/cal.toml"), "{text}");
+    let (code, text) = drive(&["--actuator", "nose=x.toml"]);
+    assert_eq!(code, Some(2), "{text}");
+    assert!(text.contains("no segment named \"nose\""), "{text}");
 }
 
 #[test]

@@ -10,13 +10,16 @@
 //! (format section 4, [`softworm_formats::CalibrationReport`]) and its Markdown form
 //! ([`markdown`]), and a generator of labelled data sets for tests ([`synth`]).
 //!
-//! **Sensitivities**: every candidate but Gent is fitted with its exact Jacobian, the chain
+//! **Sensitivities**: every candidate but Gent and fiber slack is fitted with its exact
+//! Jacobian, the chain
 //! `d y/d theta = (d y/d p_eff)(d p_eff/d theta) + (d y/d s)(d s/d theta) + (d y/d theta)|_p`:
 //! the pre-step's derivatives from
 //! [`softworm_model::Effects::effective_loads_with_sensitivities`], the path's pressure slope,
 //! the modulus grid's slope and the tabulated fiber-angle sensitivity from [`eval`]. Gent's
-//! `Jm` is not a [`softworm_model::FitParameter`] of the model, so Gent alone keeps forward
-//! differences ([`lm::minimise`]), one table build per step.
+//! `Jm` is not a [`softworm_model::FitParameter`] of the model, and the slack's tabulated
+//! sensitivity is off by up to 1e-2 across the fibers' onset ramp (interpolated between
+//! equilibria), so these two keep forward differences ([`lm::minimise`]), one table build
+//! per step.
 //!
 //! **Choosing**: each fitted candidate is judged on the held-out cycles with its own noise
 //! propagation (the gauge's noise through its own slope) and the likelihood term of those

@@ -320,6 +320,23 @@ pub fn run(a: DriveArgs) -> Result<()> {
             std::thread::sleep(Duration::from_millis(10));
         }
     }
+    // A goal that ends in a fault reports its result just before the fault's own event:
+    // read on for it (a faulted drive must say why and not exit 0).
+    if fault.is_none() && h.snapshot().mode == "faulted" {
+        let until = Instant::now() + Duration::from_millis(500);
+        while fault.is_none() {
+            let left = until.saturating_duration_since(Instant::now());
+            match events.recv_timeout(left) {
+                Ok(Event::Fault { kind, message }) => fault = Some((kind, message)),
+                Ok(_) => {}
+                Err(_) => break,
+            }
+        }
+        if fault.is_none() {
+            let latched = h.snapshot().faults.first().cloned();
+            fault = Some(("fault".to_string(), latched.unwrap_or_default()));
+        }
+    }
     let snap = h.snapshot();
     let mode = if fault.is_some() {
         "Faulted".to_string()
