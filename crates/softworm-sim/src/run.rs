@@ -80,8 +80,9 @@ pub struct RunReport {
     /// The pressures the controller chose from the model.
     pub plan: Option<PlanReport>,
     /// Twist off: the largest difference between the end twist the controller's model
-    /// gives at its twister command and the plant's true one, at the end of each twist
-    /// stage (deg; `None` when it never twisted).
+    /// gives at the twister's true pressure and the plant's true end twist, at the end of
+    /// each twist stage (deg; `None` when it never twisted): the model's error, not the
+    /// transient of a twist the holes cut short.
     pub twist_error_deg: Option<f64>,
     /// Simulated time spent in each gait stage kind, longest first (stage, s).
     pub time_by_stage: Vec<(String, f64)>,
@@ -234,7 +235,7 @@ pub fn run(sc: &Scenario, progress: &mut dyn FnMut(f64, f64)) -> Result<Outcome,
         if matches!(prev_stage, Stage::Twist(_) | Stage::CalibrationTwist)
             && stage_now != prev_stage
             && let Some(i) = twister
-            && let Some(belief) = ctl.predict(Role::Twister, ctl.commanded_pa(Role::Twister))
+            && let Some(belief) = ctl.predict(Role::Twister, tr.segments[i].cavity_pa)
         {
             let e = (belief.twist_angle_rad - tr.segments[i].twist_angle_rad).abs();
             twist_error_rad = Some(twist_error_rad.map_or(e, |m: f64| m.max(e)));

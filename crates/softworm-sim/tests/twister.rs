@@ -32,3 +32,24 @@ fn declared_twisters_at_5_10_and_15_degrees_all_insert() {
     }
     assert!(failed.is_empty(), "{failed:#?}");
 }
+
+/// The report's twist error is the controller's model against the plant's truth: near zero
+/// when they agree (even where the holes cut a twist short), degrees when the twister was
+/// wound 5 deg off its declaration.
+#[test]
+fn the_twist_error_is_the_models_error() {
+    let exact = run(&twister_at(10.0, -30.0, 1), &mut |_, _| {}).expect("runs");
+    let e = exact.report.twist_error_deg.expect("it twisted");
+    assert!(
+        e < 0.5,
+        "model and plant agree, yet the twist error is {e} deg"
+    );
+    let mut sc = twister_at(10.0, -30.0, 1);
+    sc.plant.segments[3].actuator.fibers[0].angle_rad = 5f64.to_radians();
+    let off = run(&sc, &mut |_, _| {}).expect("runs");
+    let e = off.report.twist_error_deg.expect("it twisted");
+    assert!(
+        e > 5.0,
+        "a twister wound at 5 deg, declared 10: twist error only {e} deg"
+    );
+}
