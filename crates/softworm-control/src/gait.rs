@@ -247,8 +247,9 @@ struct Channel {
     rate_pa_per_s: f64,
     length_m: f64,
     /// The believed pneumatic lag of the segment behind its manifold (s; a calibrated
-    /// `pneumatic_lag`, 0 by default): a settled reading waits this many more
-    /// [`LAG_SETTLE_TIME_CONSTANTS`] for the actuator to follow.
+    /// `pneumatic_lag`, 0 by default): the gait leads its set-point
+    /// ([`LAG_LEAD_GAIN`]) and a phase waits for the believed actuator pressure
+    /// ([`LAG_SETTLED_PA`]).
     lag_time_s: f64,
     /// The believed gauge (a calibrated `sensor_offset`: it reads `gain p + offset`; 0 and 1
     /// by default): every reading is turned back into the manifold's pressure on arrival,
@@ -271,10 +272,17 @@ struct Channel {
     cmd_pa: f64,
 }
 
-/// A phase on a segment with a believed pneumatic lag `tau` ends this many `tau` after its
-/// measured (manifold) pressure settled: the actuator behind the lag is then within
-/// `e^-4`, 2 %, of the step.
-pub const LAG_SETTLE_TIME_CONSTANTS: f64 = 4.0;
+/// Lead on a segment with a believed pneumatic lag, while the gait runs: the set-point
+/// is `t + K (t - p_a)`, `p_a` the believed actuator pressure behind the lag (within the
+/// segment's limit and rate), so the actuator approaches the target with `tau / (1 + K)`
+/// instead of `tau`. (Venting cannot lead: the manifold cannot go below atmosphere.)
+pub const LAG_LEAD_GAIN: f64 = 3.0;
+
+/// A phase on a segment with a believed pneumatic lag ends once the believed actuator
+/// pressure is this close to its target (Pa), the reading in band: the actuator's last
+/// creep would otherwise move the worm while the next anchor grips (0.5 kPa is about
+/// 0.06 mm of the worm's extender at 60 kPa or at rest).
+pub const LAG_SETTLED_PA: f64 = 500.0;
 
 /// Largest number of twist angles tried at the plate.
 pub const MAX_CANDIDATES: usize = 64;
@@ -1090,15 +1098,20 @@ impl Controller {
                 }
             }
         }
+        let lagged = self.ch[i].lag_time_s > 0.0;
+        let actuator_pa = self.ch[i].actuator_pa;
         let in_band = match a.goal {
-            Goal::Vent => meas <= g.vent_below_pa,
+            Goal::Vent => meas <= g.vent_below_pa && (!lagged || actuator_pa <= LAG_SETTLED_PA),
+            // With a lead the set-point is the target only once the actuator is there.
+            Goal::Hold(t) if lagged => {
+                (meas - t).abs() <= g.settle_band_pa && (actuator_pa - t).abs() <= LAG_SETTLED_PA
+            }
             Goal::Hold(t) => cmd == t && (meas - t).abs() <= g.settle_band_pa,
         };
         if in_band {
             let since = *a.settled_since_s.get_or_insert(now_s);
             self.action = Some(a);
-            let dwell = g.settle_dwell_s + LAG_SETTLE_TIME_CONSTANTS * self.ch[i].lag_time_s;
-            if now_s - since >= dwell {
+            if now_s - since >= g.settle_dwell_s {
                 self.ch[i].held = matches!(a.goal, Goal::Hold(_));
                 return self.on_settled(now_s);
             }
@@ -1126,7 +1139,9 @@ impl Controller {
                 waited_s: elapsed,
             });
         }
-        let lag_s = LAG_SETTLE_TIME_CONSTANTS * self.ch[i].lag_time_s;
+        // Venting through the lag to LAG_SETTLED_PA takes ln(p / LAG_SETTLED_PA) lags.
+        let lag_s =
+            (wanted_change.max(LAG_SETTLED_PA) / LAG_SETTLED_PA).ln() * self.ch[i].lag_time_s;
         if elapsed > g.phase_timeout_s + ramp_s + lag_s {
             if let Goal::Hold(t) = a.goal
                 && moved >= g.follow_min_change_pa
@@ -1442,6 +1457,8 @@ impl Controller {
     fn command(&mut self, dt: f64) -> Command {
         let mut cmd = Command::VENT_ALL;
         let paused = self.mode == Mode::Paused;
+        // Only the gait leads: an operator's manual pressure is what the manifold gets.
+        let lead = self.mode == Mode::Running;
         for c in &mut self.ch {
             if c.channel >= MAX_CHANNELS {
                 continue;
@@ -1449,7 +1466,10 @@ impl Controller {
             match c.goal {
                 Goal::Vent => c.cmd_pa = 0.0,
                 Goal::Hold(t) => {
-                    let t = t.clamp(0.0, c.max_pa);
+                    let mut t = t.clamp(0.0, c.max_pa);
+                    if lead && c.lag_time_s > 0.0 {
+                        t = (t + LAG_LEAD_GAIN * (t - c.actuator_pa)).clamp(0.0, c.max_pa);
+                    }
                     if !paused {
                         let max_step = c.rate_pa_per_s * dt;
                         c.cmd_pa += (t - c.cmd_pa).clamp(-max_step, max_step);

@@ -13,6 +13,12 @@
 //! Limits: the commanded set-point of a segment never exceeds its `max_pressure_pa` and
 //! never changes faster than its `max_rate_pa_per_s` (venting, the safe direction, is
 //! immediate).
+//!
+//! Calibrated beliefs (an actuator's `[effects]`, e.g. from `wormctl calibrate`): the static
+//! effects are in the model it plans with; a believed gauge offset and gain turn every
+//! reading back into the manifold's pressure on arrival; a believed pneumatic lag makes the
+//! gait lead that segment's set-point ([`gait::LAG_LEAD_GAIN`]) and wait for the believed
+//! actuator pressure ([`gait::LAG_SETTLED_PA`]).
 
 pub mod config;
 pub mod fault;

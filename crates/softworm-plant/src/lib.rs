@@ -161,7 +161,9 @@
 //!   lag first reaches [`STALL_COUNT_MIN_M`] (0.5 mm), since near 0 Pa the end-cap force
 //!   vanishes and every deflating segment lags by a few micrometres.
 //! - A gripping segment on the side that moves slides: a slip, counted once per episode
-//!   (slides less than [`SLIP_EPISODE_GAP_S`] apart belong to one episode).
+//!   (slides less than [`SLIP_EPISODE_GAP_S`] apart belong to one episode) once it has slid
+//!   [`SLIP_COUNT_MIN_M`] (0.1 mm) in it: an actuator behind a pneumatic lag creeps towards
+//!   its pressure for ever, and micrometres of that are not a lost grip.
 //! - A front-side move that would carry the tips past their limit stops at the limit; the
 //!   rest is retried (and then meets the infinite resistance).
 //! - The pneumatic volume follows the free characteristic even while a segment stalls.
@@ -225,7 +227,7 @@ pub use config::{
     PlateConfig, SegmentConfig, SensorConfig, TubeRoute, ValveConfig,
 };
 pub use hidden::{MODULUS_GRID, NEW_COMMAND_TOLERANCE_PA};
-pub use mechanics::{CONTACT_TOLERANCE_M, SLIP_EPISODE_GAP_S, STALL_COUNT_MIN_M};
+pub use mechanics::{CONTACT_TOLERANCE_M, SLIP_COUNT_MIN_M, SLIP_EPISODE_GAP_S, STALL_COUNT_MIN_M};
 pub use plant::{
     Plant, PlantError, SUPPLY_LOSS_TIME_CONSTANT_S, SegmentTruth, TABLE_HEADROOM, TABLE_MARGIN_PA,
     Truth,

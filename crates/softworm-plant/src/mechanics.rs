@@ -14,6 +14,12 @@ pub const STALL_COUNT_MIN_M: f64 = 5e-4;
 /// same slip episode (s): stick-slip while an anchor deflates counts as one slip.
 pub const SLIP_EPISODE_GAP_S: f64 = 0.02;
 
+/// A slip episode counts as a slip only once the gripping segment has slid this far in it
+/// (m): an actuator behind a pneumatic lag approaches its pressure exponentially, so its
+/// last creep always moves a gripping neighbour by micrometres, which is not an anchor
+/// losing its grip (as [`STALL_COUNT_MIN_M`] is for stalls).
+pub const SLIP_COUNT_MIN_M: f64 = 1e-4;
+
 /// Tolerance for "the tips are at the plate / the face is home" (m).
 pub const CONTACT_TOLERANCE_M: f64 = 1e-7;
 
@@ -34,6 +40,9 @@ pub(crate) struct Body {
     sliding: [bool; MAX_CHANNELS],
     /// Time of the last slide while gripping (s), for counting episodes.
     last_slip_s: [f64; MAX_CHANNELS],
+    /// Distance slid in the current slip episode (m) and whether it has been counted.
+    episode_slid_m: [f64; MAX_CHANNELS],
+    episode_counted: [bool; MAX_CHANNELS],
     end_m: f64,
     /// Last twist seen and whether it lined up (saves the modulo when nothing turns).
     twist_seen: f64,
@@ -66,6 +75,8 @@ impl Body {
             stall_counted: [false; MAX_CHANNELS],
             sliding: [false; MAX_CHANNELS],
             last_slip_s: [f64::NEG_INFINITY; MAX_CHANNELS],
+            episode_slid_m: [0.0; MAX_CHANNELS],
+            episode_counted: [false; MAX_CHANNELS],
             end_m: cfg.route.end_m(),
             twist_seen: f64::NAN,
             lined_up_seen: false,
@@ -198,6 +209,8 @@ impl Body {
         let total: f64 = res[..n].iter().sum();
         let mut behind = 0.0;
         let mut moved = [false; MAX_CHANNELS];
+        // How far each segment was carried in this update (m).
+        let mut carried = [0.0f64; MAX_CHANNELS];
         let mut changed = false;
         for k in 0..n {
             let rear_sum = behind;
@@ -237,6 +250,7 @@ impl Body {
                 self.rear_m -= delta;
                 self.length_m[k] = target;
                 moved[..k].iter_mut().for_each(|m| *m = true);
+                carried[..k].iter_mut().for_each(|c| *c += delta.abs());
                 changed = true;
             } else if delta > 0.0 {
                 let allowed = delta.min(limit - tip);
@@ -248,12 +262,14 @@ impl Body {
                     }
                     tip += allowed;
                     moved[k + 1..n].iter_mut().for_each(|m| *m = true);
+                    carried[k + 1..n].iter_mut().for_each(|c| *c += allowed);
                     changed = true;
                 }
             } else {
                 self.length_m[k] = target;
                 tip += delta;
                 moved[k + 1..n].iter_mut().for_each(|m| *m = true);
+                carried[k + 1..n].iter_mut().for_each(|c| *c += delta.abs());
                 changed = true;
             }
         }
@@ -261,7 +277,13 @@ impl Body {
             let slipping = moved[j] && shape.contact_force_n > 0.0;
             if slipping {
                 if now_s - self.last_slip_s[j] > SLIP_EPISODE_GAP_S {
+                    self.episode_slid_m[j] = 0.0;
+                    self.episode_counted[j] = false;
+                }
+                self.episode_slid_m[j] += carried[j];
+                if !self.episode_counted[j] && self.episode_slid_m[j] >= SLIP_COUNT_MIN_M {
                     self.slips[j] += 1;
+                    self.episode_counted[j] = true;
                 }
                 self.last_slip_s[j] = now_s;
             }
