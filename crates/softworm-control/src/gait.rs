@@ -1128,9 +1128,14 @@ impl Controller {
         let moved = (meas - a.start_meas_pa).abs();
         // The ramp alone needs |change| / rate; allow that on top of the follow time.
         let ramp_s = wanted_change / self.ch[i].rate_pa_per_s.max(1.0);
+        // Judged on a reading taken after the follow time: a link that died just after the
+        // set-point changed leaves a stale reading that has not moved either, and that is
+        // the dropout's to report, not a stuck valve (it matters when the configured
+        // sample timeout is not shorter than the follow time).
         if wanted_change > 2.0 * g.follow_min_change_pa
             && elapsed > g.follow_timeout_s
             && moved < g.follow_min_change_pa
+            && self.ch[i].last_valid_s >= a.started_s + g.follow_timeout_s
         {
             return Err(Fault::ValveStuck {
                 segment: name(),

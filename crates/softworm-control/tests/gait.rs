@@ -278,6 +278,26 @@ fn each_fault_is_detected_named_and_vented() {
     assert!(f.to_string().contains("rear anchor"));
 }
 
+/// A link that dies just as a phase changes a set-point is a dropout, not a stuck valve,
+/// even where the sample timeout is as long as the follow time (the HIL configurations'
+/// 0.5 s): the reading that "stayed" is only the last one before the link went.
+#[test]
+fn a_link_lost_at_a_set_point_change_is_a_dropout_not_a_stuck_valve() {
+    let cfg = GaitConfig {
+        sample_timeout_s: 0.5,
+        ..GaitConfig::default()
+    };
+    let mut r = Run::new(6.5e-3);
+    r.ctl = Controller::new(&segments(6.5e-3), cfg);
+    r.ctl.request(Request::Start, 0.0);
+    // The first phase raises the rear anchor (channel 0) at t = 0; its readings stop at once.
+    r.run_for(0.002, |_| {});
+    r.rig.drop = Some(0);
+    r.run_for(2.0, |_| {});
+    let f = r.ctl.status().fault.expect("faulted");
+    assert_eq!(f.kind(), "sensor_dropout", "{f}");
+}
+
 /// One reading far above the limit (a corrupted frame on a link without a checksum, a
 /// spike) does not vent the worm; the same reading twice in a row does. Likewise a single
 /// supply reading of 0.

@@ -72,6 +72,10 @@ pub enum StepAction {
 pub struct Stepper {
     /// The stage the running step started from.
     from: Option<String>,
+    /// The runtime has accepted the step's request: from then on a mode other than running
+    /// or paused means the gait ended under us (before, it is the state from before the
+    /// request, and giving up then loses the step: the gait would run on unpaused).
+    applied: bool,
 }
 
 impl Stepper {
@@ -81,13 +85,20 @@ impl Stepper {
             "running" if self.from.is_none() => StepAction::Pause,
             "paused" | "running" => {
                 self.from = Some(stage.to_string());
+                self.applied = false;
                 StepAction::Resume
             }
             _ => {
                 self.from = Some(stage.to_string());
+                self.applied = false;
                 StepAction::StartCrawl
             }
         }
+    }
+
+    /// The runtime accepted the step's request.
+    pub fn applied(&mut self) {
+        self.applied = true;
     }
 
     /// The step did not start (refused): forget it.
@@ -103,7 +114,7 @@ impl Stepper {
                 true
             }
             // The gait ended or was stopped under us: nothing left to pause.
-            Some(_) if !matches!(mode, "running" | "paused") => {
+            Some(_) if self.applied && !matches!(mode, "running" | "paused") => {
                 self.from = None;
                 false
             }
@@ -158,6 +169,10 @@ mod tests {
         assert!(s.poll("running", "extend"));
         assert_eq!(s.step("running", "extend"), StepAction::Pause);
         assert_eq!(s.step("holding", "rear anchor on"), StepAction::StartCrawl);
+        // A state from before the crawl was accepted does not end the step.
+        assert!(!s.poll("holding", "rear anchor on"));
+        assert!(s.stepping());
+        s.applied();
         assert!(!s.poll("stopped", "rear anchor on"));
         assert!(!s.stepping());
     }

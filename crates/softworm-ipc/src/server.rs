@@ -332,8 +332,12 @@ impl Surface {
             if r.ok && p.arms {
                 self.guard.heard(p.session, true, now);
             }
-            if !r.ok && p.step {
-                self.stepper.cancel();
+            if p.step {
+                if r.ok {
+                    self.stepper.applied();
+                } else {
+                    self.stepper.cancel();
+                }
             }
             let _ = p.active.send_copy(Reply::new(r.ok, &r.message, r.goal_id));
         }
