@@ -2,29 +2,12 @@
 //! effect found, its calibrated actuator loaded by `model sweep` and `sim tube-run`, and bad
 //! rig data refused with the line or field named and no report written.
 
+#[path = "support/cli.rs"]
+mod cli;
+
+use cli::{repo, s, stderr, wormctl};
 use softworm_formats::{CalibrationReport, Effect};
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn repo(p: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(p)
-}
-
-fn wormctl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_wormctl"))
-        .args(args)
-        .env_remove("RUST_LOG")
-        .output()
-        .expect("wormctl runs")
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+use std::path::Path;
 
 fn characterize(config: &str, segment: &str, out: &Path, seed: &str) {
     let o = wormctl(&[

@@ -9,35 +9,14 @@ mod daemon;
 #[path = "support/python.rs"]
 mod python;
 
+#[path = "support/cli.rs"]
+mod cli;
+
+use cli::{repo, s, text, wormctl};
 use softworm_formats::{CalibrationReport, Effect};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 use std::time::Duration;
-
-fn repo(p: &str) -> PathBuf {
-    daemon::root().join(p)
-}
-
-fn wormctl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_wormctl"))
-        .args(args)
-        .env_remove("RUST_LOG")
-        .output()
-        .expect("wormctl runs")
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "status {:?}\nstdout: {}\nstderr: {}",
-        o.status.code(),
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
 
 fn report(p: &Path) -> CalibrationReport {
     CalibrationReport::parse(&std::fs::read_to_string(p).unwrap()).unwrap()

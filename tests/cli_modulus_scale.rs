@@ -3,25 +3,11 @@
 //! characterised by `wormctl sim characterize`, is calibrated as `modulus_drift` with its
 //! scale at 0.80 and no drift, and the calibrated actuator file carries `modulus_scale`.
 
+#[path = "support/cli.rs"]
+mod cli;
+
+use cli::{repo, s, wormctl};
 use softworm_formats::{CalibrationReport, Effect, parse_actuator};
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn repo(p: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(p)
-}
-
-fn wormctl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_wormctl"))
-        .args(args)
-        .env_remove("RUST_LOG")
-        .output()
-        .expect("wormctl runs")
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
-}
 
 #[test]
 fn a_softer_batch_in_the_plant_is_calibrated_as_a_modulus_scale() {
