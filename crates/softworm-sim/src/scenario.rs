@@ -27,6 +27,15 @@ pub const DEFAULT_LIMITS_PA: [f64; 4] = [150e3, 120e3, 150e3, 100e3];
 pub const DEFAULT_RATE_PA_PER_S: f64 = 200e3;
 
 impl Scenario {
+    /// Makes `actuator` the controller's belief about segment `i` (e.g. a calibrated
+    /// actuator file): the plant keeps its own copy, and the tube stays the scenario's (the
+    /// belief changes, the world does not).
+    pub fn believe(&mut self, i: usize, actuator: softworm_model::ActuatorParams) {
+        let tube = self.segments[i].actuator.tube;
+        self.segments[i].actuator = actuator;
+        self.segments[i].actuator.tube = tube;
+    }
+
     /// The paper's worm in the default tube (the plant's `paper_worm`), with the controller
     /// told the tube's bore, the route length and the hole angle within +-25 deg.
     pub fn paper_worm() -> Self {

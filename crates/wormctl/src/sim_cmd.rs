@@ -118,9 +118,7 @@ pub(crate) fn apply_beliefs(sc: &mut Scenario, specs: &[String]) -> Result<()> {
         let text = read_input(Path::new(file), MAX_TEXT_INPUT_BYTES, "--actuator")?;
         let parsed = softworm_formats::parse_actuator(&text)
             .map_err(|e| bad_input(format!("--actuator {file}: {e}")))?;
-        let tube = sc.segments[i].actuator.tube;
-        sc.segments[i].actuator = parsed.params;
-        sc.segments[i].actuator.tube = tube;
+        sc.believe(i, parsed.params);
     }
     Ok(())
 }

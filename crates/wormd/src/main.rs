@@ -136,11 +136,7 @@ fn prepare(path: &Path) -> Result<Prepared> {
         })?;
         let parsed = softworm_formats::parse_actuator(&text)
             .map_err(|e| bad(format!("{}: {e}", p.display())))?;
-        // The belief changes, the world does not: the tube is the scenario's.
-        let spec = &mut scenario.segments[i];
-        let tube = spec.actuator.tube;
-        spec.actuator = parsed.params;
-        spec.actuator.tube = tube;
+        scenario.believe(i, parsed.params);
         tracing::info!("{}: planned with the calibrated {}", names[i], p.display());
     }
     // The controller must be able to plan with this robot before anything is connected.
