@@ -506,14 +506,15 @@ impl Problem<'_> {
         let dirs = directions(effect, t)?;
         let e = effects_of(effect, t);
         let mut built = None;
-        let static_param = match effect {
-            Effect::FiberAngleOffset => Some(FitParameter::FiberAngleOffsetRad),
-            _ => None,
-        };
-        let (model, extra_scale) = if let Some(param) = static_param {
+        let (model, extra_scale) = if effect == Effect::FiberAngleOffset {
             let mut p = self.declared.clone();
             p.effects = e;
-            let m = StaticModel::with_sensitivity(&p, self.max_pressure_pa, param).ok()?;
+            let m = StaticModel::with_sensitivity(
+                &p,
+                self.max_pressure_pa,
+                FitParameter::FiberAngleOffsetRad,
+            )
+            .ok()?;
             (&*built.insert(m), 1.0)
         } else if effect == Effect::ModulusDrift {
             // Even at the declared modulus (the start), whose table has no modulus slope.
