@@ -355,29 +355,25 @@ impl Channel {
         let q_line = limit(q_line, p_m - p_c, h * (inv_m + inv_c));
         let q_leak = limit(q_leak, p_c - atm, h * inv_c);
 
-        let mut new_m = p_m + h * inv_m * (q_supply - q_exhaust - q_line);
-        let mut new_c = p_c + h * inv_c * (q_line - q_leak);
-        // Several limited flows on one node may still add up past a neighbour: keep each
-        // node inside the range spanned by itself and the nodes it exchanged gas with.
-        let (mut lo, mut hi) = (p_m.min(p_c), p_m.max(p_c));
-        if q_supply != 0.0 {
-            lo = lo.min(p_s);
-            hi = hi.max(p_s);
-        }
-        if q_exhaust != 0.0 {
-            lo = lo.min(atm);
-            hi = hi.max(atm);
-        }
-        new_m = new_m.clamp(lo, hi);
-        let (mut lo, mut hi) = (p_m.min(p_c), p_m.max(p_c));
-        if q_leak != 0.0 {
-            lo = lo.min(atm);
-            hi = hi.max(atm);
-        }
-        new_c = new_c.clamp(lo, hi);
-        self.p_m = new_m;
-        self.p_c = new_c;
+        let new_m = p_m + h * inv_m * (q_supply - q_exhaust - q_line);
+        let new_c = p_c + h * inv_c * (q_line - q_leak);
+        self.p_m = within_exchange(new_m, p_m, p_c, &[(q_supply, p_s), (q_exhaust, atm)]);
+        self.p_c = within_exchange(new_c, p_m, p_c, &[(q_leak, atm)]);
     }
+}
+
+/// Keeps a node's new pressure `x` inside the range spanned by the two line nodes `a`, `b`
+/// and each of `others`' pressures whose flow is not zero (the nodes it exchanged gas with):
+/// several limited flows on one node must not add up past a neighbour.
+fn within_exchange(x: f64, a: f64, b: f64, others: &[(f64, f64)]) -> f64 {
+    let (mut lo, mut hi) = (a.min(b), a.max(b));
+    for &(flow, p) in others {
+        if flow != 0.0 {
+            lo = lo.min(p);
+            hi = hi.max(p);
+        }
+    }
+    x.clamp(lo, hi)
 }
 
 impl Channel {
@@ -413,31 +409,13 @@ impl Channel {
             Some(o) => limit(o.flow(p_a, atm), p_a - atm, h * inv_a),
             None => 0.0,
         };
-        let mut new_m = p_m + h * inv_m * (q_supply - q_exhaust - q_line);
-        let mut new_l = p_l + h * inv_l * (q_line - q_inlet);
-        let mut new_a = p_a + h * inv_a * (q_inlet - q_leak);
-        let (mut lo, mut hi) = (p_m.min(p_l), p_m.max(p_l));
-        if q_supply != 0.0 {
-            lo = lo.min(inp.p_s);
-            hi = hi.max(inp.p_s);
-        }
-        if q_exhaust != 0.0 {
-            lo = lo.min(atm);
-            hi = hi.max(atm);
-        }
-        new_m = new_m.clamp(lo, hi);
-        let lo = p_m.min(p_l).min(p_a);
-        let hi = p_m.max(p_l).max(p_a);
-        new_l = new_l.clamp(lo, hi);
-        let (mut lo, mut hi) = (p_l.min(p_a), p_l.max(p_a));
-        if q_leak != 0.0 {
-            lo = lo.min(atm);
-            hi = hi.max(atm);
-        }
-        new_a = new_a.clamp(lo, hi);
-        self.p_m = new_m;
-        self.p_c = new_l;
-        self.p_a = new_a;
+        let new_m = p_m + h * inv_m * (q_supply - q_exhaust - q_line);
+        let new_l = p_l + h * inv_l * (q_line - q_inlet);
+        let new_a = p_a + h * inv_a * (q_inlet - q_leak);
+        self.p_m = within_exchange(new_m, p_m, p_l, &[(q_supply, inp.p_s), (q_exhaust, atm)]);
+        // The line's node lies between both its neighbours whatever flowed.
+        self.p_c = within_exchange(new_l, p_m, p_l, &[(1.0, p_a)]);
+        self.p_a = within_exchange(new_a, p_l, p_a, &[(q_leak, atm)]);
     }
 }
 
