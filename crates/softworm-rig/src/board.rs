@@ -472,7 +472,9 @@ impl VirtualBoard {
     /// A 1.1 board takes either CAN form (section 5.7): a checked frame whose check fails is
     /// dropped silently and counted; a valid checked frame turns the checked form on (the
     /// replies and every later board frame are checked), a plain `GetVersion` turns it off,
-    /// and while it is on other plain frames are dropped silently and counted. A 1.0 board
+    /// and while it is on other plain frames (a host kind at its plain DLC, whether it decodes
+    /// or not) are dropped silently and counted. Frames in neither form (an unknown kind, a
+    /// DLC neither plain nor checked) are answered `bad_message` in either form. A 1.0 board
     /// decodes the 1.0 form only.
     pub fn handle_can_frame(&mut self, now_s: f64, frame: &CanFrame) -> Vec<Message> {
         let board_kind = MsgType::from_code(frame.kind())
@@ -501,6 +503,15 @@ impl VirtualBoard {
             }
             // A sample part is a board kind, filtered above.
             Ok((_, CanDecoded::SamplePart(_), _)) => self.tick(now_s),
+            // Rule 5 of section 5.7 covers a plain frame that fails to decode as well (a plain
+            // Configure with an undefined mode): while checked it may be a checked Configure,
+            // kind 0x1B, with one identifier bit flipped to 0x0B, whose answer the host would
+            // take for the answer to its Configure (same seq, same acked_type 0x0B).
+            Err(_) if self.can_checked && is_plain_host_frame(frame) => {
+                let out = self.tick(now_s);
+                self.count_dropped();
+                out
+            }
             Err(e) => self.handle_decode_error(now_s, &e),
         }
     }
@@ -862,4 +873,12 @@ impl VirtualBoard {
                 .is_some_and(|(p, m)| p <= m),
         })
     }
+}
+
+/// Whether `frame` has the shape of a plain (1.0) host frame: a host kind at exactly its plain
+/// DLC (README section 5.7, rule 5).
+fn is_plain_host_frame(frame: &CanFrame) -> bool {
+    MsgType::from_code(frame.kind()).is_some_and(|t| {
+        t.direction() == Direction::HostToBoard && t.can_len() == Some(frame.len)
+    })
 }

@@ -394,3 +394,86 @@ fn a_checked_frame_with_a_flipped_kind_bit_is_dropped_in_the_checked_form() {
     assert!(acks(&b.handle_can_frame(0.003, &flipped)).is_empty());
     assert_eq!(b.rx_dropped(), dropped + 1);
 }
+
+/// README 3.4, 5.5, 5.7 (rules 5-7), 6.7 and 6.10 as the reference board follows them in the
+/// checked form: the Ack of a checked Configure carries 0x0B; frames in neither form are
+/// answered in the checked form without feeding the watchdog; a plain frame is dropped even
+/// when it does not decode; a Reset with a bad key feeds the watchdog; a Reset keeps the form.
+#[test]
+fn checked_form_answers_drops_and_reset() {
+    let node = NodeId::new(3).unwrap();
+    let cfg = BoardConfig {
+        node,
+        ..BoardConfig::default()
+    };
+    let mut b = VirtualBoard::paper_worm(cfg, &RigFaults::default()).unwrap();
+    b.tick(0.0);
+    let checked_ack = |b: &VirtualBoard, out: &[Message]| -> Vec<softworm_firmware_proto::Ack> {
+        for m in out.iter().filter(|m| matches!(m, Message::Ack(_))) {
+            let f = b.encode_can_out(m).unwrap();
+            let (_, _, form) = decode_can_any(&f.as_slice()[0]).unwrap();
+            assert_eq!(form, CanForm::Checked, "{m:?}");
+        }
+        acks(out)
+    };
+    // A checked Configure (kind 0x1B) switches the board and is acknowledged as 0x0B.
+    let cf = checked(&configure(1, 0, 150_000, 0), node)[0];
+    assert_eq!(cf.kind(), 0x1B);
+    let out = b.handle_can_frame(0.001, &cf);
+    assert!(b.can_check_active());
+    let a = checked_ack(&b, &out);
+    assert_eq!(
+        (a[0].seq, a[0].acked_type, a[0].status),
+        (1, MsgType::Configure.code(), AckStatus::OK)
+    );
+    let fed = b.last_host_message_s();
+    // In neither form: a GetStatus with DLC 5, an unknown kind 0x15, a 0x1B frame with DLC 5.
+    let id = |kind: u16| kind << 4 | 3;
+    for (f, acked) in [
+        (CanFrame::new(id(0x0D), &[2, 0, 0, 0, 0]).unwrap(), 0x0D),
+        (CanFrame::new(id(0x15), &[3, 0, 1]).unwrap(), 0x15),
+        (CanFrame::new(id(0x1B), &[4, 0, 1, 2, 3]).unwrap(), 0x0B),
+    ] {
+        let dropped = b.rx_dropped();
+        let out = b.handle_can_frame(0.01, &f);
+        let a = checked_ack(&b, &out);
+        assert_eq!(a.len(), 1, "{f:?}");
+        assert_eq!(
+            (a[0].seq, a[0].acked_type, a[0].status),
+            (f.data[0].into(), acked, AckStatus::BAD_MESSAGE)
+        );
+        assert_eq!(b.rx_dropped(), dropped + 1);
+        assert!(b.can_check_active());
+    }
+    assert_eq!(b.last_host_message_s(), fed, "no watchdog feed");
+    // A checked Configure with kind bit 4 flipped is a plain Configure whose mode byte (the
+    // max_pressure low byte 0x98) is undefined: dropped silently, not answered bad_value.
+    let mut flipped = checked(&configure(5, 0, 150_000, 0), node)[0];
+    flipped.id ^= 0x100;
+    assert_eq!(flipped.kind(), MsgType::Configure.code());
+    let dropped = b.rx_dropped();
+    assert!(acks(&b.handle_can_frame(0.02, &flipped)).is_empty());
+    assert_eq!(b.rx_dropped(), dropped + 1);
+    assert_eq!(b.last_host_message_s(), fed);
+    // A Reset with a bad key: bad_value, nothing reset, but the watchdog is fed (decoded).
+    let bad = checked(&Message::Reset(Reset { seq: 6, key: 0 }), node)[0];
+    let out = b.handle_can_frame(0.03, &bad);
+    let a = checked_ack(&b, &out);
+    assert_eq!(a[0].status, AckStatus::BAD_VALUE);
+    assert_eq!(b.last_host_message_s(), Some(0.03));
+    assert!(b.watchdog_armed());
+    assert!(!b.status_flags().contains(StatusFlags::UNCONFIGURED));
+    // A Reset keeps the checked form: its Ack and the Status after it are checked.
+    let reset = checked(&Message::Reset(Reset { seq: 7, key: RESET_KEY }), node)[0];
+    let out = b.handle_can_frame(0.04, &reset);
+    assert_eq!(checked_ack(&b, &out)[0].status, AckStatus::OK);
+    assert!(b.can_check_active());
+    let st = out.last().unwrap();
+    assert!(matches!(st, Message::Status(s) if s.seq == 0));
+    let (_, _, form) = decode_can_any(&b.encode_can_out(st).unwrap().as_slice()[0]).unwrap();
+    assert_eq!(form, CanForm::Checked);
+    // ... until a plain GetVersion.
+    let gv = encode_can(&Message::GetVersion(GetVersion { seq: 8 }), node).unwrap();
+    b.handle_can_frame(0.05, &gv.as_slice()[0]);
+    assert!(!b.can_check_active());
+}
