@@ -274,7 +274,7 @@ pub struct Ack {
     /// The sequence number of the host message answered.
     pub seq: u16,
     /// The type code of the host message answered (raw: it may be a type the board does not
-    /// know).
+    /// know). A checked `Configure` (CAN kind `0x1B`) is answered with `0x0B`.
     pub acked_type: u8,
     /// Accepted, or why not.
     pub status: AckStatus,

@@ -314,7 +314,8 @@ pub struct BoardFeatures(pub u8);
 
 impl BoardFeatures {
     /// Bit 0: the board speaks the checked CAN encoding (README section 5.7). Every 1.1 board
-    /// with a CAN interface sets it.
+    /// with a CAN interface sets it, also when answering on serial, where it means nothing
+    /// (serial frames always carry their CRC-16; a host on serial ignores it).
     pub const CAN_CHECK: BoardFeatures = BoardFeatures(1 << 0);
 
     /// Whether every bit of `other` is set here.
