@@ -84,9 +84,12 @@ pub const VENT_ALL: u8 = 0xFF;
 /// The host sends a [`Heartbeat`] to every board at this period (ms), whatever else it sends.
 pub const HEARTBEAT_PERIOD_MS: u32 = 100;
 /// When a board has decoded no valid host message for this long (ms) it vents every channel,
-/// closes its supply valve and latches [`StatusFlags::WATCHDOG_TRIPPED`].
+/// closes its supply valve and latches [`StatusFlags::WATCHDOG_TRIPPED`]: never earlier, and
+/// vented by 10 ms later (README section 6.7).
 pub const WATCHDOG_TIMEOUT_MS: u32 = 300;
-/// A board sends the [`Ack`] of a host message within this time (ms) of its last byte.
+/// A board should send the [`Ack`] of a host message within this time (ms) of its last byte:
+/// a target, not a promise; a later Ack is still sent, and the host accepts it while the
+/// message is outstanding (README sections 6.2, 7).
 pub const BOARD_ACK_DEADLINE_MS: u32 = 5;
 /// The host waits this long (ms) for the [`Ack`] of a message before re-sending it.
 pub const ACK_TIMEOUT_MS: u32 = 20;
@@ -99,7 +102,8 @@ pub const STATUS_PERIOD_MS: u32 = 1000;
 /// above this percentage of its `max_pressure` for [`OVER_PRESSURE_TRIP_MS`] (it may trip
 /// sooner).
 pub const OVER_PRESSURE_TRIP_PERCENT: u32 = 110;
-/// See [`OVER_PRESSURE_TRIP_PERCENT`] (ms).
+/// See [`OVER_PRESSURE_TRIP_PERCENT`] (ms). The board reads its sensors at least every 5 ms
+/// and has vented within 25 ms of the first reading above the threshold (README section 6.8).
 pub const OVER_PRESSURE_TRIP_MS: u32 = 20;
 /// Highest sample rate (Hz) the protocol allows in [`Configure::sample_rate_hz`]; a board may
 /// reject lower rates it cannot sustain with [`AckStatus::BAD_VALUE`]. 0 stops the stream.
