@@ -477,6 +477,50 @@ impl Controller {
             at_plate: self.at_plate,
         }
     }
+    /// The fault, if any (without cloning it: [`Controller::status`] clones).
+    pub fn fault(&self) -> Option<&Fault> {
+        self.fault.as_ref()
+    }
+
+    /// Completed crawl cycles.
+    pub fn cycles(&self) -> u32 {
+        self.cycles
+    }
+
+    /// Twist angles tried at the plate.
+    pub fn attempts(&self) -> u32 {
+        self.attempts
+    }
+
+    /// Distance crawled by the model's estimate (m).
+    pub fn distance_estimate_m(&self) -> f64 {
+        self.distance_m
+    }
+
+    /// The running goal, if any.
+    pub fn operation(&self) -> Option<Operation> {
+        self.operation
+    }
+
+    /// The controller believes the prongs are in.
+    pub fn inserted(&self) -> bool {
+        self.stage == Stage::Inserted
+    }
+
+    /// The tips have touched the end plate.
+    pub fn at_plate(&self) -> bool {
+        self.at_plate
+    }
+
+    /// A fault found outside the controller (the rig vented on its own, refused a command,
+    /// the control loop stalled): vents everything and ends any goal, as a fault of its own
+    /// does. Ignored when already faulted (the first fault is the one kept).
+    pub fn fault_from_outside(&mut self, f: Fault) {
+        if self.mode != Mode::Faulted {
+            self.enter_fault(f);
+        }
+    }
+
 
     /// How the last goal ended, once: `None` until a goal ends, and after it was taken.
     pub fn take_outcome(&mut self) -> Option<Outcome> {

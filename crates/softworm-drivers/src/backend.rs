@@ -5,7 +5,10 @@
 use crate::driver::{BoardDriver, ConnectionState, DriverConfig};
 use crate::link::Transport;
 use crate::rig::DriverRig;
-use softworm_hal::{Command, LinkInfo, PressureRig, RigBackend, RigError, Sample};
+use softworm_hal::{
+    Command, EmergencyVent, LinkInfo, PressureRig, RigBackend, RigError, Sample,
+};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// Run on every I/O thread the driver starts (e.g. to give it real-time priority).
@@ -61,33 +64,42 @@ impl RigBackend for BoardBackend {
                 b.on_thread_start(move || f());
             }
             self.rt = Some(b.build().map_err(|e| {
-                RigError::Disconnected(format!("cannot start the I/O runtime: {e}"))
+                RigError::Disconnected(format!("cannot start the I/O runtime: {e}").into())
             })?);
         }
         let rt = self.rt.as_ref().expect("just made");
         let driver = BoardDriver::spawn_on(rt.handle(), (self.make)(), self.config.clone())
-            .map_err(|e| RigError::Rejected(e.to_string()))?;
+            .map_err(|e| RigError::Rejected(e.to_string().into()))?;
         let t0 = Instant::now();
         loop {
             match driver.state() {
                 ConnectionState::Connected => break,
                 ConnectionState::Stopped { reason } => {
-                    return Err(RigError::Rejected(format!("{}: {reason}", self.describe)));
+                    return Err(RigError::Rejected(
+                        format!("{}: {reason}", self.describe).into(),
+                    ));
                 }
                 s if t0.elapsed() > self.connect_timeout => {
                     rt.block_on(driver.shutdown());
-                    return Err(RigError::Disconnected(format!(
-                        "no board answered on {} within {:.0} s ({s}); check that the transport \
-                         matches the board (serial frames or SLCAN) and that it is powered and \
-                         connected",
-                        self.describe,
-                        self.connect_timeout.as_secs_f64()
-                    )));
+                    return Err(RigError::Disconnected(
+                        format!(
+                            "no board answered on {} within {:.0} s ({s}); check that the \
+                             transport matches the board (serial frames or SLCAN) and that it \
+                             is powered and connected",
+                            self.describe,
+                            self.connect_timeout.as_secs_f64()
+                        )
+                        .into(),
+                    ));
                 }
                 _ => std::thread::sleep(Duration::from_millis(10)),
             }
         }
         let rig = driver.rig();
+        let protocol = driver
+            .stats()
+            .board_protocol
+            .map_or("?".to_string(), |(a, b)| format!("{a}.{b}"));
         let capabilities = driver.capabilities().map(|c| {
             let limits: Vec<String> = c
                 .channels
@@ -102,10 +114,15 @@ impl RigBackend for BoardBackend {
             )
         });
         self.driver = Some(driver);
+        let detail = format!(
+            "{}, protocol {protocol}, {}",
+            self.describe,
+            capabilities.unwrap_or_else(|| "capabilities not reported (protocol 1.0)".into())
+        );
         Ok(Box::new(BoardRig {
             rig,
             describe: self.describe.clone(),
-            capabilities,
+            detail: Arc::from(detail),
         }))
     }
 
@@ -130,8 +147,8 @@ impl Drop for BoardBackend {
 struct BoardRig {
     rig: DriverRig,
     describe: String,
-    /// What a 1.1 board reported about itself, in words.
-    capabilities: Option<String>,
+    /// The link and what a 1.1 board reported about itself, in words.
+    detail: Arc<str>,
 }
 
 impl PressureRig for BoardRig {
@@ -147,38 +164,27 @@ impl PressureRig for BoardRig {
         self.rig.poll()
     }
 
+    fn acknowledged(&self) -> Option<Command> {
+        self.rig.acknowledged()
+    }
+
+    fn emergency_vent(&self) -> Option<EmergencyVent> {
+        self.rig.emergency_vent()
+    }
+
     fn link(&self) -> LinkInfo {
-        let s = self.rig.stats();
-        let ms = |d: Option<Duration>| {
-            d.map_or("-".to_string(), |d| format!("{:.3}", d.as_secs_f64() * 1e3))
-        };
+        let (status, counters) = self.rig.link_summary();
         LinkInfo {
             connected: self.rig.is_connected(),
-            status: format!("{}: {}", self.describe, self.rig.state()),
-            stats: vec![
-                ("frames_received".into(), s.link.frames_received.to_string()),
-                ("crc_errors".into(), s.link.crc_errors.to_string()),
-                ("framing_errors".into(), s.link.framing_errors.to_string()),
-                ("retries".into(), s.retries.to_string()),
-                ("disconnects".into(), s.disconnects.to_string()),
-                ("resumes".into(), s.resumes.to_string()),
-                ("samples_received".into(), s.samples_received.to_string()),
-                ("samples_lost".into(), s.samples_lost.to_string()),
-                ("ack_p50_ms".into(), ms(s.ack_latency.p50)),
-                ("ack_p99_ms".into(), ms(s.ack_latency.p99)),
-                (
-                    "board_protocol".into(),
-                    s.board_protocol
-                        .map_or("?".into(), |(ma, mi)| format!("{ma}.{mi}")),
-                ),
-                ("can_check".into(), s.can_check.to_string()),
-                (
-                    "capabilities".into(),
-                    self.capabilities
-                        .clone()
-                        .unwrap_or_else(|| "not reported (protocol 1.0)".into()),
-                ),
-            ],
+            status,
+            detail: self.detail.clone(),
+            counters: Some(counters),
         }
+    }
+}
+
+impl std::fmt::Debug for BoardRig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "BoardRig({})", self.describe)
     }
 }

@@ -17,6 +17,16 @@
 //! lost on a port error, a message unacknowledged after every retry, three heartbeats in a row
 //! without an Ack, no frame from the board for 250 ms, or the board reporting `UNCONFIGURED`
 //! (it reset); the driver then re-opens the same transport every 200 ms.
+//!
+//! **The heartbeat proves the controller, not only the link.** The driver heartbeats only
+//! while its [`DriverRig`] is being polled (or sent to): when nothing has polled it for
+//! [`DriverConfig::liveness_timeout`] (100 ms), the controller is taken to have stalled or
+//! died; the driver vents every channel at once and withholds heartbeats, so the board's
+//! watchdog vents it as well if the vent is lost. The next poll reports
+//! [`RigError::Vented`](softworm_hal::RigError::Vented), as it does after the board's own
+//! watchdog tripped: what the controller believed about the pressures no longer holds, and
+//! the driver does not restore the set-points of before (it holds "vent" until it is told
+//! otherwise).
 
 use crate::capabilities::{Capabilities, CapabilityError};
 use crate::error::{DriverError, LinkError};
@@ -30,8 +40,9 @@ use softworm_firmware_proto::{
     Sample as WireSample, SetPressure, SetPressures, StatusFlags, VENT_ALL, Vent,
     WATCHDOG_TIMEOUT_MS,
 };
-use softworm_hal::{Command, Sample};
+use softworm_hal::{Command, LinkCounters, Sample};
 use std::collections::VecDeque;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 use tokio::sync::watch;
@@ -68,7 +79,16 @@ pub struct DriverConfig {
     pub silence_timeout: Duration,
     /// Delay between attempts to re-open the transport.
     pub reconnect_period: Duration,
+    /// A [`DriverRig`] not polled (nor sent to) for this long means its controller stalled or
+    /// died: the driver vents the board and stops heartbeating (100 ms; at most 200 ms, so the
+    /// vent comes within the board's 300 ms watchdog). `None`: heartbeat whatever the
+    /// controller does (tools that drive the board by hand).
+    pub liveness_timeout: Option<Duration>,
 }
+
+/// Largest liveness timeout: the driver's vent must come before the board's watchdog would
+/// have vented (300 ms) had the heartbeats simply stopped.
+pub const MAX_LIVENESS_TIMEOUT: Duration = Duration::from_millis(200);
 
 impl DriverConfig {
     /// The protocol's timing with the given channels, at 200 samples/s.
@@ -81,6 +101,7 @@ impl DriverConfig {
             heartbeat_period: Duration::from_millis(u64::from(HEARTBEAT_PERIOD_MS)),
             silence_timeout: Duration::from_millis(250),
             reconnect_period: Duration::from_millis(200),
+            liveness_timeout: Some(Duration::from_millis(100)),
         }
     }
 
@@ -159,6 +180,13 @@ impl DriverConfig {
                 "ack_timeout, silence_timeout and reconnect_period must be non-zero".into(),
             );
         }
+        if let Some(t) = self.liveness_timeout
+            && !(Duration::from_millis(5)..=MAX_LIVENESS_TIMEOUT).contains(&t)
+        {
+            return bad(format!(
+                "liveness_timeout = {t:?}: must be 5 ms to {MAX_LIVENESS_TIMEOUT:?} (the driver's vent must come before the board's {watchdog:?} watchdog)"
+            ));
+        }
         Ok(())
     }
 }
@@ -173,12 +201,12 @@ pub enum ConnectionState {
     /// The link is down; the driver retries every `reconnect_period`.
     Disconnected {
         /// Why the link went down (or the last reason a reconnection failed).
-        reason: String,
+        reason: Arc<str>,
     },
     /// The driver gave up for good (unsupported transport) or was shut down.
     Stopped {
         /// Why.
-        reason: String,
+        reason: Arc<str>,
     },
 }
 
@@ -214,6 +242,20 @@ pub(crate) struct Shared {
     pub(crate) state: watch::Sender<ConnectionState>,
     pub(crate) samples: watch::Sender<Option<Sample>>,
     pub(crate) command: watch::Sender<Command>,
+    /// The command as the board last acknowledged it, in logical channels (`None` until the
+    /// first Ack of a connection).
+    pub(crate) acked: watch::Sender<Option<Command>>,
+    /// When a rig was last polled or sent to (ns since `epoch`): the controller's liveness.
+    pub(crate) last_poll_ns: AtomicU64,
+    pub(crate) epoch: std::time::Instant,
+    /// Why the board vented on its own since the rig last asked (stale controller, watchdog).
+    pub(crate) vented: Mutex<Option<Arc<str>>>,
+    /// The state in words and the counters, refreshed by the task (read with `try_lock`).
+    pub(crate) status_line: Mutex<Arc<str>>,
+    pub(crate) counters: Mutex<LinkCounters>,
+    /// Shared texts, so the rig's errors do not allocate.
+    pub(crate) connecting_text: Arc<str>,
+    pub(crate) gone_text: Arc<str>,
     stats: Mutex<StatsAcc>,
     /// What the board of the current (or last) connection reported (1.1 boards only).
     capabilities: Mutex<Option<Capabilities>>,
@@ -239,6 +281,55 @@ impl Shared {
 
     pub(crate) fn state(&self) -> ConnectionState {
         self.state.borrow().clone()
+    }
+
+    /// Moves to `s` and refreshes the state's words.
+    fn set_state(&self, s: ConnectionState) {
+        let line: Arc<str> = Arc::from(s.to_string());
+        self.state.send_replace(s);
+        *self.status_line.lock().unwrap_or_else(|p| p.into_inner()) = line;
+    }
+
+    /// Marks the controller alive (a rig was polled or sent to).
+    pub(crate) fn touch(&self) {
+        let ns = u64::try_from(self.epoch.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        self.last_poll_ns.store(ns, Ordering::Relaxed);
+    }
+
+    /// How long since the controller was last heard from.
+    fn controller_silent_for(&self) -> Duration {
+        let now = u64::try_from(self.epoch.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        Duration::from_nanos(now.saturating_sub(self.last_poll_ns.load(Ordering::Relaxed)))
+    }
+
+    /// Records that the board vented on its own (the rig reports it on its next poll).
+    fn note_vented(&self, why: String) {
+        *self.vented.lock().unwrap_or_else(|p| p.into_inner()) = Some(Arc::from(why));
+    }
+
+    /// Recomputes the counters the rig shows (off the control thread: the latency
+    /// quantiles scan a histogram).
+    fn refresh_counters(&self) {
+        let s = self.stats();
+        let secs = |d: Option<Duration>| d.map_or(f64::NAN, |d| d.as_secs_f64());
+        let c = LinkCounters {
+            frames_received: s.link.frames_received,
+            crc_errors: s.link.crc_errors,
+            framing_errors: s.link.framing_errors,
+            retries: s.retries,
+            disconnects: s.disconnects,
+            resumes: s.resumes,
+            samples_received: s.samples_received,
+            samples_lost: s.samples_lost,
+            rejections: s.rejections,
+            watchdog_trips: s.watchdog_trips,
+            liveness_vents: s.liveness_vents,
+            ack_p50_s: secs(s.ack_latency.p50),
+            ack_p99_s: secs(s.ack_latency.p99),
+            board_protocol: s.board_protocol,
+            can_check: s.can_check,
+        };
+        *self.counters.lock().unwrap_or_else(|p| p.into_inner()) = c;
     }
 
     pub(crate) fn capabilities(&self) -> Option<Capabilities> {
@@ -289,11 +380,24 @@ impl BoardDriver {
         config: DriverConfig,
     ) -> Result<BoardDriver, DriverError> {
         config.validate()?;
+        let epoch = std::time::Instant::now();
         let shared = Arc::new(Shared {
             config,
             state: watch::Sender::new(ConnectionState::Connecting),
             samples: watch::Sender::new(None),
             command: watch::Sender::new(Command::VENT_ALL),
+            acked: watch::Sender::new(None),
+            last_poll_ns: AtomicU64::new(0),
+            epoch,
+            vented: Mutex::new(None),
+            status_line: Mutex::new(Arc::from("connecting")),
+            counters: Mutex::new(LinkCounters {
+                ack_p50_s: f64::NAN,
+                ack_p99_s: f64::NAN,
+                ..LinkCounters::default()
+            }),
+            connecting_text: Arc::from("connecting to the board"),
+            gone_text: Arc::from("the driver stopped"),
             stats: Mutex::new(StatsAcc::default()),
             capabilities: Mutex::new(None),
             refusal: Mutex::new(None),
@@ -371,7 +475,7 @@ impl BoardDriver {
                     ConnectionState::Stopped { reason } => {
                         return Err(match self.shared.refusal() {
                             Some(e) => DriverError::Refused(e),
-                            None => DriverError::Failed(reason.clone()),
+                            None => DriverError::Failed(reason.to_string()),
                         });
                     }
                     _ => {}
@@ -405,7 +509,7 @@ impl Drop for BoardDriver {
         let _ = self.shutdown.send(true);
         if let Some(task) = self.task.take() {
             task.abort();
-            self.shared.state.send_replace(ConnectionState::Stopped {
+            self.shared.set_state(ConnectionState::Stopped {
                 reason: "the BoardDriver was dropped".into(),
             });
         }
@@ -443,9 +547,9 @@ async fn run(
                 }
                 if ever_connected || !matches!(*shared.state.borrow(), ConnectionState::Connecting)
                 {
-                    shared
-                        .state
-                        .send_replace(ConnectionState::Disconnected { reason });
+                    shared.set_state(ConnectionState::Disconnected {
+                        reason: reason.into(),
+                    });
                 }
             }
             Ok(link) => {
@@ -476,9 +580,10 @@ async fn run(
                     }
                     End::Lost(reason) => {
                         tracing::warn!(link = %desc, "connection lost: {reason}");
-                        shared
-                            .state
-                            .send_replace(ConnectionState::Disconnected { reason });
+                        shared.acked.send_replace(None);
+                        shared.set_state(ConnectionState::Disconnected {
+                            reason: reason.into(),
+                        });
                     }
                 }
             }
@@ -488,8 +593,9 @@ async fn run(
             _ = shutdown.changed() => {}
         }
     };
-    shared.state.send_replace(ConnectionState::Stopped {
-        reason: stop_reason,
+    shared.acked.send_replace(None);
+    shared.set_state(ConnectionState::Stopped {
+        reason: stop_reason.into(),
     });
 }
 
@@ -601,6 +707,25 @@ impl Wire {
         w
     }
 
+    /// The logical command this board state means (what the board acknowledged).
+    fn to_command(&self, config: &DriverConfig) -> Command {
+        let mut c = Command::VENT_ALL;
+        if self.vent_all {
+            return c;
+        }
+        for (i, ch) in config.channels.iter().enumerate() {
+            let b = usize::from(ch.board_channel);
+            if self.vent_mask & (1 << b) != 0 {
+                continue;
+            }
+            if let Some(p) = self.setpoints[b] {
+                c.vent_mask &= !(1 << i);
+                c.setpoint_pa[i] = p.to_pa_f64().unwrap_or(0.0);
+            }
+        }
+        c
+    }
+
     /// The messages (without seq) that take the board from `applied` to `self`.
     fn messages(
         &self,
@@ -696,6 +821,9 @@ struct Session<'a> {
     inflight: Option<(Wire, bool)>,
     cmd_dirty: bool,
     recovering: bool,
+    /// The controller stopped polling: the board was vented and heartbeats are withheld.
+    stale: bool,
+    next_liveness_check: Instant,
 }
 
 impl<'a> Session<'a> {
@@ -739,6 +867,8 @@ impl<'a> Session<'a> {
             inflight: None,
             cmd_dirty: true,
             recovering: false,
+            stale: false,
+            next_liveness_check: now,
         }
     }
 
@@ -785,7 +915,7 @@ impl<'a> Session<'a> {
             }
         }
         tracing::info!(link = %self.link.describe(), "board connected");
-        self.shared.state.send_replace(ConnectionState::Connected);
+        self.shared.set_state(ConnectionState::Connected);
         self.cmd_dirty = true;
         loop {
             match self.step().await {
@@ -902,9 +1032,37 @@ impl<'a> Session<'a> {
             .check_channel_count(v.channels)
             .map_err(End::Refused)?;
         self.negotiate(v).await?;
-        if self.reconnecting && self.board_kept_its_configuration().await? {
-            tracing::info!("board kept its configuration: resuming without Configure");
-            self.shared.acc().stats.resumes += 1;
+        if self.reconnecting {
+            let flags = self.board_status().await?;
+            let kept = flags.is_some_and(|f| !f.contains(StatusFlags::UNCONFIGURED));
+            let tripped = flags.is_some_and(|f| f.contains(StatusFlags::WATCHDOG_TRIPPED));
+            if kept {
+                tracing::info!("board kept its configuration: resuming without Configure");
+                self.shared.acc().stats.resumes += 1;
+            } else {
+                self.configure_channels(&channels).await?;
+            }
+            // A board that vented while the link was down (its watchdog, or a reset) is not
+            // re-pressurised behind the controller's back: it is told, and "vent" holds.
+            let pressurised = {
+                let c = self.shared.command.borrow();
+                (0..channels.len()).any(|i| !c.vented(i))
+            };
+            if (tripped || !kept) && pressurised {
+                if tripped {
+                    self.shared.acc().stats.watchdog_trips += 1;
+                }
+                self.shared.note_vented(
+                    if kept {
+                        "the board's watchdog tripped while the link was down: it vented \
+                         everything"
+                    } else {
+                        "the board reset while the link was down: it vented everything"
+                    }
+                    .into(),
+                );
+                self.shared.command.send_replace(Command::VENT_ALL);
+            }
         } else {
             self.configure_channels(&channels).await?;
         }
@@ -999,29 +1157,27 @@ impl<'a> Session<'a> {
         Ok(())
     }
 
-    /// Asks `GetStatus` and waits for the `Status`: true if the board has not reset since it
-    /// was configured (`UNCONFIGURED` clear).
-    async fn board_kept_its_configuration(&mut self) -> Result<bool, End> {
+    /// Asks `GetStatus` and waits for the `Status`: its flags (`UNCONFIGURED` clear: the board
+    /// has not reset since it was configured), `None` if it did not say.
+    async fn board_status(&mut self) -> Result<Option<StatusFlags>, End> {
         self.status = None;
         let seq = self.next_seq();
         let status = self.transact(Message::GetStatus(GetStatus { seq })).await?;
         if !status.is_ok() {
-            return Ok(false);
+            return Ok(None);
         }
         let cfg = &self.shared.config;
         let deadline = Instant::now() + cfg.ack_timeout * (u32::from(cfg.ack_retries) + 1);
         while self.status.is_none() {
             if Instant::now() >= deadline {
-                return Ok(false);
+                return Ok(None);
             }
             tokio::select! {
                 r = self.step() => { r?; }
                 _ = tokio::time::sleep_until(deadline) => {}
             }
         }
-        Ok(self
-            .status
-            .is_some_and(|f| !f.contains(StatusFlags::UNCONFIGURED)))
+        Ok(self.status)
     }
 
     /// `Configure` for every mapped channel (each vents its channel).
@@ -1051,6 +1207,9 @@ impl<'a> Session<'a> {
     fn next_deadline(&self) -> Instant {
         let cfg = &self.shared.config;
         let mut d = self.next_heartbeat.min(self.last_rx + cfg.silence_timeout);
+        if cfg.liveness_timeout.is_some() {
+            d = d.min(self.next_liveness_check);
+        }
         for p in &self.pending {
             if p.purpose != Purpose::Heartbeat {
                 d = d.min(p.last_sent + cfg.ack_timeout);
@@ -1124,6 +1283,13 @@ impl<'a> Session<'a> {
                 now.duration_since(self.last_rx).as_millis()
             )));
         }
+        if let Some(t) = cfg.liveness_timeout
+            && now >= self.next_liveness_check
+        {
+            self.next_liveness_check = now + (t / 4).min(Duration::from_millis(25));
+            self.check_liveness(t)?;
+        }
+        let cfg = &self.shared.config;
         let (ack_timeout, retries) = (cfg.ack_timeout, cfg.ack_retries);
         let mut resend = Vec::new();
         let mut given_up = Vec::new();
@@ -1168,6 +1334,11 @@ impl<'a> Session<'a> {
             self.shared.acc().stats.retries += 1;
         }
         if now >= self.next_heartbeat {
+            self.shared.refresh_counters();
+        }
+        // A stalled or dead controller gets no heartbeat: the board's watchdog must see the
+        // host as silent.
+        if now >= self.next_heartbeat && !self.stale {
             let before = self.pending.len();
             self.pending.retain(|p| p.purpose != Purpose::Heartbeat);
             if self.pending.len() < before {
@@ -1193,6 +1364,46 @@ impl<'a> Session<'a> {
             self.next_heartbeat = now + self.shared.config.heartbeat_period;
         }
         Ok(())
+    }
+
+    /// Whether the controller still polls; if it stopped, vents the board at once and
+    /// withholds heartbeats until it polls again (the rig then reports the vent).
+    fn check_liveness(&mut self, timeout: Duration) -> Result<(), End> {
+        // Armed by the first poll: before, no controller has taken the board yet.
+        if self.shared.last_poll_ns.load(Ordering::Relaxed) == 0 || !self.connected {
+            return Ok(());
+        }
+        let silent = self.shared.controller_silent_for();
+        if silent < timeout {
+            if self.stale {
+                self.stale = false;
+                tracing::info!("the controller polls again: heartbeats resumed");
+            }
+            return Ok(());
+        }
+        if self.stale {
+            return Ok(());
+        }
+        self.stale = true;
+        let why = format!(
+            "the driver vented the board: the controller had not polled for {} ms (liveness \
+             timeout {} ms)",
+            silent.as_millis(),
+            timeout.as_millis()
+        );
+        tracing::error!("{why}; heartbeats withheld until it polls again");
+        self.shared.acc().stats.liveness_vents += 1;
+        self.shared.note_vented(why);
+        // Held until the controller says otherwise: nothing of before comes back by itself.
+        self.shared.command.send_replace(Command::VENT_ALL);
+        let seq = self.next_seq();
+        self.send_new(
+            Message::Vent(Vent {
+                seq,
+                mask: VENT_ALL,
+            }),
+            Purpose::Recovery,
+        )
     }
 
     fn on_message(&mut self, m: Message) -> Result<Option<(u16, AckStatus)>, End> {
@@ -1240,9 +1451,17 @@ impl<'a> Session<'a> {
                             && let Some((wire, rejected)) = self.inflight.take()
                         {
                             self.applied = if rejected { None } else { Some(wire) };
+                            if !rejected {
+                                self.shared
+                                    .acked
+                                    .send_replace(Some(wire.to_command(&self.shared.config)));
+                            }
                         }
                     }
                     Purpose::Recovery => {
+                        if matches!(p.msg, Message::Vent(_)) && a.status.is_ok() {
+                            self.shared.acked.send_replace(Some(Command::VENT_ALL));
+                        }
                         if matches!(p.msg, Message::ClearFaults(_)) {
                             self.recovering = false;
                             self.applied = None;
@@ -1277,11 +1496,19 @@ impl<'a> Session<'a> {
                 if self.connected
                     && s.flags.contains(StatusFlags::WATCHDOG_TRIPPED)
                     && !self.recovering
+                    && !self.stale
                 {
                     tracing::warn!(
-                        "board watchdog tripped while connected; clearing it and resending set-points"
+                        "board watchdog tripped while connected: it vented everything; clearing \
+                         it (the set-points stay vented until the controller sends new ones)"
                     );
                     self.shared.acc().stats.watchdog_trips += 1;
+                    self.shared.note_vented(
+                        "the board's watchdog tripped: it vented everything (the host was silent \
+                         for its 300 ms watchdog)"
+                            .into(),
+                    );
+                    self.shared.command.send_replace(Command::VENT_ALL);
                     self.recovering = true;
                     let seq = self.next_seq();
                     self.send_new(Message::ClearFaults(ClearFaults { seq }), Purpose::Recovery)?;

@@ -2,7 +2,7 @@
 
 use crate::driver::{ConnectionState, Shared};
 use crate::stats::DriverStats;
-use softworm_hal::{Command, PressureRig, RigError, Sample};
+use softworm_hal::{Command, EmergencyVent, LinkCounters, PressureRig, RigError, Sample};
 use std::sync::Arc;
 use tokio::sync::watch;
 
@@ -17,10 +17,17 @@ use tokio::sync::watch;
 ///   command is kept (it is applied on reconnection) and `Err(RigError::Disconnected)` is
 ///   returned.
 /// - [`poll`](PressureRig::poll) returns the newest sample not yet returned, `Ok(None)` when
-///   there is none, and `Err(RigError::Disconnected)` while the link is down.
+///   there is none, and `Err(RigError::Disconnected)` while the link is down; once
+///   `Err(RigError::Vented)` after the board vented on its own (its watchdog, or the driver
+///   because nothing polled for the liveness timeout).
+/// - Polling and sending are the controller's proof of life (see the driver's module doc).
+///
+/// Steady-state calls allocate nothing and never wait on the driver's I/O: the link's
+/// words and counters are read with `try_lock` (the last value when the task holds them).
 pub struct DriverRig {
     shared: Arc<Shared>,
     samples: watch::Receiver<Option<Sample>>,
+    cached: std::cell::RefCell<(Arc<str>, LinkCounters)>,
 }
 
 impl DriverRig {
@@ -33,7 +40,24 @@ impl DriverRig {
     pub(crate) fn new(shared: Arc<Shared>) -> DriverRig {
         let mut samples = shared.samples.subscribe();
         samples.mark_unchanged();
-        DriverRig { shared, samples }
+        let cached = (Arc::from("connecting"), LinkCounters::default());
+        DriverRig {
+            shared,
+            samples,
+            cached: std::cell::RefCell::new(cached),
+        }
+    }
+
+    /// The state in words and the counters, without waiting for the driver task.
+    pub fn link_summary(&self) -> (Arc<str>, LinkCounters) {
+        let mut c = self.cached.borrow_mut();
+        if let Ok(line) = self.shared.status_line.try_lock() {
+            c.0 = line.clone();
+        }
+        if let Ok(n) = self.shared.counters.try_lock() {
+            c.1 = *n;
+        }
+        c.clone()
     }
 
     /// The driver's statistics so far.
@@ -69,14 +93,11 @@ impl DriverRig {
     fn disconnected(&self) -> Option<RigError> {
         match &*self.shared.state.borrow() {
             ConnectionState::Connected => None,
-            ConnectionState::Connecting => {
-                Some(RigError::Disconnected("connecting to the board".into()))
-            }
-            ConnectionState::Disconnected { reason } => {
+            ConnectionState::Connecting => Some(RigError::Disconnected(
+                self.shared.connecting_text.clone(),
+            )),
+            ConnectionState::Disconnected { reason } | ConnectionState::Stopped { reason } => {
                 Some(RigError::Disconnected(reason.clone()))
-            }
-            ConnectionState::Stopped { reason } => {
-                Some(RigError::Disconnected(format!("driver stopped: {reason}")))
             }
         }
     }
@@ -88,6 +109,7 @@ impl PressureRig for DriverRig {
     }
 
     fn send(&mut self, cmd: &Command) -> Result<(), RigError> {
+        self.shared.touch();
         let mut c = *cmd;
         for (i, ch) in self.shared.config.channels.iter().enumerate() {
             if c.vented(i) {
@@ -95,13 +117,18 @@ impl PressureRig for DriverRig {
             }
             let sp = c.setpoint_pa[i];
             if sp.is_nan() {
-                return Err(RigError::Rejected(format!("channel {i}: set-point is NaN")));
+                return Err(RigError::Rejected(
+                    format!("channel {i}: set-point is NaN").into(),
+                ));
             }
             if sp > ch.max_pressure_pa {
-                return Err(RigError::Rejected(format!(
-                    "channel {i}: set-point {sp} Pa is above the configured limit {} Pa",
-                    ch.max_pressure_pa
-                )));
+                return Err(RigError::Rejected(
+                    format!(
+                        "channel {i}: set-point {sp} Pa is above the configured limit {} Pa",
+                        ch.max_pressure_pa
+                    )
+                    .into(),
+                ));
             }
             c.setpoint_pa[i] = sp.max(0.0);
         }
@@ -113,13 +140,30 @@ impl PressureRig for DriverRig {
     }
 
     fn poll(&mut self) -> Result<Option<Sample>, RigError> {
+        self.shared.touch();
+        if let Ok(mut v) = self.shared.vented.try_lock()
+            && let Some(why) = v.take()
+        {
+            return Err(RigError::Vented(why));
+        }
         if let Some(e) = self.disconnected() {
             return Err(e);
         }
         match self.samples.has_changed() {
             Ok(true) => Ok(*self.samples.borrow_and_update()),
             Ok(false) => Ok(None),
-            Err(_) => Err(RigError::Disconnected("driver stopped".into())),
+            Err(_) => Err(RigError::Disconnected(self.shared.gone_text.clone())),
         }
+    }
+
+    fn acknowledged(&self) -> Option<Command> {
+        *self.shared.acked.borrow()
+    }
+
+    fn emergency_vent(&self) -> Option<EmergencyVent> {
+        let shared = self.shared.clone();
+        Some(Arc::new(move || {
+            shared.command.send_replace(Command::VENT_ALL);
+        }))
     }
 }

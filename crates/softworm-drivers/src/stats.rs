@@ -143,8 +143,11 @@ pub struct DriverStats {
     /// `Configure` (so its channels kept their pressure).
     pub resumes: u64,
     /// Times the board reported a tripped watchdog while connected (cleared with
-    /// `ClearFaults`).
+    /// `ClearFaults`; the set-points stay vented).
     pub watchdog_trips: u64,
+    /// Times the driver vented the board because its rig was no longer polled (the
+    /// controller stalled or died).
+    pub liveness_vents: u64,
     /// The board's status flags in its last `Status`.
     pub board_status: Option<StatusFlags>,
     /// The board's firmware version `(major, minor, patch)` and channel count from `Version`.

@@ -1,5 +1,7 @@
 //! Driver behaviour beyond the conformance suite: reconnection after the board vanishes,
-//! recovery from a tripped watchdog, channel mapping, local limit rejection.
+//! recovery from a tripped watchdog, the controller's liveness, channel mapping, local limit
+//! rejection. Tests of the link alone turn the liveness check off (`liveness_timeout: None`):
+//! their waits do not poll the rig as a controller would.
 
 mod support;
 
@@ -25,7 +27,7 @@ fn reading(rig: &mut softworm_drivers::DriverRig, ch: usize) -> Option<f64> {
 }
 
 #[test]
-fn reconnects_after_the_board_restarts_and_resends_setpoints() {
+fn reconnects_after_the_board_restarts_reports_the_vent_and_takes_setpoints_again() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("board");
     let board = PtyBoard::start(&path, Wire::Serial);
@@ -33,7 +35,7 @@ fn reconnects_after_the_board_restarts_and_resends_setpoints() {
     let driver = BoardDriver::spawn_on(
         rt.handle(),
         SerialTransport::new(&path),
-        DriverConfig::uniform(4, 150e3),
+        link_only(DriverConfig::uniform(4, 150e3)),
     )
     .unwrap();
     let mut rig = driver.rig();
@@ -53,9 +55,15 @@ fn reconnects_after_the_board_restarts_and_resends_setpoints() {
     );
     assert!(matches!(rig.poll(), Err(RigError::Disconnected(_))));
 
-    // A new board (reset: unconfigured, vented) appears under the same path.
+    // A new board (reset: unconfigured, vented) appears under the same path: the rig says
+    // once that it vented on its own; the set-point comes back when the controller asks again.
     let board = PtyBoard::start(&path, Wire::Serial);
     assert!(eventually(LONG, || rig.is_connected()), "{}", rig.state());
+    assert!(
+        eventually(LONG, || matches!(rig.poll(), Err(RigError::Vented(why)) if why.contains("reset"))),
+        "the reset was not reported"
+    );
+    rig.send(&one(1, 40e3)).unwrap();
     assert!(
         eventually(LONG, || reading(&mut rig, 1).is_some_and(|p| p > 30e3)),
         "set-point not re-applied"
@@ -81,8 +89,14 @@ fn reconnects_after_the_board_restarts_and_resends_setpoints() {
     rt.block_on(driver.shutdown());
 }
 
+/// The link alone: no controller to watch.
+fn link_only(mut c: DriverConfig) -> DriverConfig {
+    c.liveness_timeout = None;
+    c
+}
+
 #[test]
-fn clears_a_tripped_watchdog_after_a_stall() {
+fn clears_a_tripped_watchdog_after_a_stall_and_reports_the_vent() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("board");
     let node = NodeId::new(5).unwrap();
@@ -91,7 +105,7 @@ fn clears_a_tripped_watchdog_after_a_stall() {
     let driver = BoardDriver::spawn_on(
         rt.handle(),
         SlcanTransport::new(&path, node),
-        DriverConfig::uniform(4, 150e3),
+        link_only(DriverConfig::uniform(4, 150e3)),
     )
     .unwrap();
     let mut rig = driver.rig();
@@ -107,8 +121,29 @@ fn clears_a_tripped_watchdog_after_a_stall() {
         "{:#?}",
         rig.stats()
     );
-    // After the stall the driver reconnects, clears the trip and the set-point returns.
+    // After the stall the driver reconnects and clears the trip; the rig says once that the
+    // board vented on its own, and nothing comes back until the controller asks again.
     assert!(eventually(LONG, || rig.is_connected()), "{}", rig.state());
+    let mut told = None;
+    assert!(
+        eventually(LONG, || match rig.poll() {
+            Err(RigError::Vented(why)) => {
+                told = Some(why);
+                true
+            }
+            _ => false,
+        }),
+        "{:#?}",
+        rig.stats()
+    );
+    let why = told.unwrap();
+    assert!(why.contains("watchdog"), "{why}");
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(
+        reading(&mut rig, 0).is_some_and(|p| p < 5e3),
+        "the set-point of before stays vented"
+    );
+    rig.send(&one(0, 40e3)).unwrap();
     assert!(
         eventually(LONG, || reading(&mut rig, 0).is_some_and(|p| p > 30e3)),
         "{:#?}",
@@ -126,7 +161,7 @@ fn a_silence_shorter_than_the_watchdog_resumes_the_board_without_venting() {
     let path = dir.path().join("board");
     let board = PtyBoard::start(&path, Wire::Serial);
     let rt = runtime();
-    let mut config = DriverConfig::uniform(4, 150e3);
+    let mut config = link_only(DriverConfig::uniform(4, 150e3));
     // Reopen at once, so that the host's own silence stays well inside the watchdog.
     config.reconnect_period = Duration::from_millis(20);
     let driver = BoardDriver::spawn_on(rt.handle(), SerialTransport::new(&path), config).unwrap();
@@ -171,7 +206,7 @@ fn maps_logical_channels_and_rejects_over_limit_locally() {
     let path = dir.path().join("board");
     let board = PtyBoard::start(&path, Wire::Serial);
     let rt = runtime();
-    let config = DriverConfig::new(vec![
+    let config = link_only(DriverConfig::new(vec![
         ChannelConfig {
             board_channel: 2,
             max_pressure_pa: 60e3,
@@ -180,7 +215,7 @@ fn maps_logical_channels_and_rejects_over_limit_locally() {
             board_channel: 0,
             max_pressure_pa: 120e3,
         },
-    ]);
+    ]));
     let driver = BoardDriver::spawn_on(rt.handle(), SerialTransport::new(&path), config).unwrap();
     let mut rig = driver.rig();
     assert_eq!(rig.channels(), 2);
@@ -238,5 +273,84 @@ fn maps_logical_channels_and_rejects_over_limit_locally() {
         0,
         "the board never had to refuse anything"
     );
+    rt.block_on(driver.shutdown());
+}
+
+#[test]
+fn a_controller_that_stops_polling_has_the_board_vented_at_once_and_is_told() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("board");
+    let board = PtyBoard::start(&path, Wire::Serial);
+    let rt = runtime();
+    let driver = BoardDriver::spawn_on(
+        rt.handle(),
+        SerialTransport::new(&path),
+        DriverConfig::uniform(4, 150e3),
+    )
+    .unwrap();
+    let mut rig = driver.rig();
+    // A controller polls every millisecond.
+    let poll_for = |rig: &mut softworm_drivers::DriverRig, d: Duration| {
+        let mut last = None;
+        let t = Instant::now();
+        while t.elapsed() < d {
+            if let Ok(Some(s)) = rig.poll() {
+                last = Some(s);
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        last
+    };
+    let t = Instant::now();
+    while !rig.is_connected() && t.elapsed() < LONG {
+        poll_for(&mut rig, Duration::from_millis(10));
+    }
+    rig.send(&one(2, 50e3)).unwrap();
+    let t = Instant::now();
+    while t.elapsed() < LONG
+        && !poll_for(&mut rig, Duration::from_millis(10))
+            .is_some_and(|s| s.pressure_pa[2].is_some_and(|p| p > 45e3))
+    {}
+    let beats = board.count(|c| &c.heartbeats);
+    assert!(beats > 0);
+
+    // The controller stalls for 0.6 s: within the 100 ms liveness timeout (plus a check
+    // period) the driver vents the channel, and it heartbeats no more.
+    let stalled = Instant::now();
+    let mut vented_after = None;
+    while stalled.elapsed() < Duration::from_millis(600) {
+        let last = board.counters.applied.lock().unwrap().last().copied();
+        if vented_after.is_none() && last.is_some_and(|a| a[2].is_none()) {
+            vented_after = Some(stalled.elapsed());
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let vented_after = vented_after.expect("the board was vented while the controller stalled");
+    println!("liveness: vented {} ms into the stall", vented_after.as_millis());
+    assert!(
+        vented_after < Duration::from_millis(300),
+        "vented {vented_after:?} after the stall began: later than the board's watchdog"
+    );
+    let beats_during = board.count(|c| &c.heartbeats) - beats;
+    assert!(
+        beats_during <= 2,
+        "{beats_during} heartbeats while the controller was stalled"
+    );
+    // The board's own watchdog tripped too (no heartbeat for 300 ms).
+    assert!(eventually(LONG, || board.count(|c| &c.watchdog_trips) >= 1));
+
+    // Back: the first poll says so, and the set-point of before does not return by itself.
+    let why = match rig.poll() {
+        Err(RigError::Vented(why)) => why,
+        other => panic!("expected the vent to be reported, got {other:?}"),
+    };
+    assert!(why.contains("had not polled"), "{why}");
+    let s = poll_for(&mut rig, Duration::from_millis(400));
+    assert!(
+        s.is_some_and(|s| s.pressure_pa[2].is_some_and(|p| p < 5e3)),
+        "{s:?}"
+    );
+    assert!(board.count(|c| &c.heartbeats) > beats + beats_during, "heartbeats resumed");
+    assert_eq!(rig.stats().liveness_vents, 1);
     rt.block_on(driver.shutdown());
 }

@@ -9,6 +9,12 @@
 //!
 //! **Must not touch**: I/O, clocks, threads. A rig implementation brings its own transport;
 //! this crate only fixes what crosses it. Pressures are gauge, in Pa.
+//!
+//! Everything a control loop touches each step is allocation-free: commands and samples are
+//! `Copy`, errors and link texts are shared (`Arc<str>`: cloning one does not allocate), link
+//! statistics are plain numbers ([`LinkCounters`]).
+
+use std::sync::Arc;
 
 /// Largest number of pressure channels a rig may expose.
 pub const MAX_CHANNELS: usize = 8;
@@ -60,21 +66,33 @@ pub struct Sample {
     pub tip_contact: bool,
 }
 
-/// Why a rig could not take a command or give a sample.
+/// Why a rig could not take a command or give a sample. The texts are shared, so passing an
+/// error on (or cloning it) in a control loop does not allocate.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum RigError {
     /// The link to the rig is down (cable pulled, board reset); it may come back.
     #[error("rig disconnected: {0}")]
-    Disconnected(String),
+    Disconnected(Arc<str>),
     /// The rig refused the command (e.g. a set-point above its configured limit).
     #[error("rig rejected the command: {0}")]
-    Rejected(String),
+    Rejected(Arc<str>),
+    /// The rig vented on its own since the last poll, whatever it was commanded: a board's
+    /// watchdog (the host fell silent), its over-pressure trip, or a driver that found the
+    /// controller no longer polling. Reported once; what the controller believed about the
+    /// pressures no longer holds.
+    #[error("the rig vented on its own: {0}")]
+    Vented(Arc<str>),
 }
 
 /// A source of pressure samples and a sink for pressure commands.
 ///
 /// Calls never block: `send` queues or applies the command; `poll` returns the newest
 /// sample that arrived since the last call, if any.
+///
+/// **Liveness.** Polling is the controller's proof of life: a rig whose pressure outlives its
+/// controller (a valve board) may vent itself when it has not been polled for its liveness
+/// timeout, and then reports [`RigError::Vented`] on the next `poll`. A controller polls every
+/// step.
 pub trait PressureRig {
     /// Number of pressure channels.
     fn channels(&self) -> usize;
@@ -98,11 +116,28 @@ pub trait PressureRig {
     fn link(&self) -> LinkInfo {
         LinkInfo {
             connected: true,
-            status: "simulated".into(),
-            stats: Vec::new(),
+            status: Arc::from("simulated"),
+            detail: Arc::from(""),
+            counters: None,
         }
     }
+    /// The command the rig is known to apply: a board's last acknowledged state, the
+    /// command a simulated rig took. `None` when the rig cannot tell (nothing acknowledged
+    /// since the link came up); what a surface shows as a set-point comes from here, so it
+    /// is what the hardware has, not what was asked.
+    fn acknowledged(&self) -> Option<Command> {
+        None
+    }
+    /// A way to vent from any thread, for a supervisor whose control thread died or
+    /// stalled, or a panic hook: it must not block and must be safe to call at any time.
+    /// `None` when the rig needs no help (its pressure does not outlive the controller).
+    fn emergency_vent(&self) -> Option<EmergencyVent> {
+        None
+    }
 }
+
+/// Vents a rig from any thread (see [`PressureRig::emergency_vent`]).
+pub type EmergencyVent = Arc<dyn Fn() + Send + Sync>;
 
 /// One segment's shape as a tracker measures it (the conventions of docs/formats.md:
 /// stretches over the middle two-thirds, twist per deformed length).
@@ -139,15 +174,64 @@ pub struct SimTruth {
     pub peg_inserted: bool,
 }
 
-/// A link's state for diagnostics.
-#[derive(Clone, Debug, PartialEq, Default)]
+/// A link's state for diagnostics. Cloning it does not allocate.
+#[derive(Clone, Debug, PartialEq)]
 pub struct LinkInfo {
     /// Samples arrive.
     pub connected: bool,
     /// In words ("connected", "reconnecting: ...").
-    pub status: String,
-    /// Statistics as key/value pairs (frames, errors, retries, latencies).
-    pub stats: Vec<(String, String)>,
+    pub status: Arc<str>,
+    /// What does not change while connected (the board's capabilities, its protocol), in
+    /// words; empty when there is nothing to say.
+    pub detail: Arc<str>,
+    /// The link's counters; `None` for a rig without a link.
+    pub counters: Option<LinkCounters>,
+}
+
+impl Default for LinkInfo {
+    fn default() -> Self {
+        LinkInfo {
+            connected: false,
+            status: Arc::from(""),
+            detail: Arc::from(""),
+            counters: None,
+        }
+    }
+}
+
+/// A board link's counters since its driver started (plain numbers, for diagnostics).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LinkCounters {
+    /// Frames the host decoded.
+    pub frames_received: u64,
+    /// Frames refused for a bad CRC or check.
+    pub crc_errors: u64,
+    /// Frames refused for bad framing (COBS, SLCAN syntax).
+    pub framing_errors: u64,
+    /// Retransmissions after an Ack timeout.
+    pub retries: u64,
+    /// Connections lost.
+    pub disconnects: u64,
+    /// Reconnections that found the board still configured.
+    pub resumes: u64,
+    /// Samples received.
+    pub samples_received: u64,
+    /// Samples missing from the board's counter.
+    pub samples_lost: u64,
+    /// Acks with a status other than ok.
+    pub rejections: u64,
+    /// Times the board's watchdog tripped while connected.
+    pub watchdog_trips: u64,
+    /// Times the driver vented the board because the controller stopped polling.
+    pub liveness_vents: u64,
+    /// Median Ack latency (s); NaN before the first Ack.
+    pub ack_p50_s: f64,
+    /// 99th percentile Ack latency (s); NaN before the first Ack.
+    pub ack_p99_s: f64,
+    /// The board's protocol version, once known.
+    pub board_protocol: Option<(u8, u8)>,
+    /// The checked CAN form (protocol 1.1) is in use.
+    pub can_check: bool,
 }
 
 /// What brings a rig up and takes it down: the simulated plant, or a valve board behind a

@@ -26,6 +26,8 @@ fn bench(c: &mut Criterion) {
             realtime: RealtimePolicy::OFF,
             recorder: None,
             autostart: true,
+            supervision: Default::default(),
+            test_hooks: Default::default(),
         },
         Box::new(SimBackend::new(sc.plant.clone())),
     )

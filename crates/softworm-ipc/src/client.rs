@@ -8,11 +8,12 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use std::time::{Duration, Instant};
 
-/// A connection to a running daemon's services.
+/// A connection to a running daemon's services: the command service, and the state and
+/// events only when asked for (each subscription takes one of the daemon's slots).
 pub struct Client {
     _node: Node<iox>,
-    state: Subscriber<iox, WormState, ()>,
-    events: Subscriber<iox, EventWire, ()>,
+    state: Option<Subscriber<iox, WormState, ()>>,
+    events: Option<Subscriber<iox, EventWire, ()>>,
     client: IoxClient<iox, Command, (), Reply, ()>,
     command_service:
         iceoryx2::service::port_factory::request_response::PortFactory<iox, Command, (), Reply, ()>,
@@ -20,8 +21,23 @@ pub struct Client {
 }
 
 impl Client {
-    /// Opens the services under `prefix`; [`IpcError::Absent`] when no daemon serves them.
+    /// Opens the command service and the state (not the events) under `prefix`;
+    /// [`IpcError::Absent`] when no daemon serves them.
     pub fn connect(prefix: &str) -> Result<Client, IpcError> {
+        Client::open(prefix, true, false)
+    }
+
+    /// Opens the command service only: for commands that need no state (no subscriber slot).
+    pub fn commander(prefix: &str) -> Result<Client, IpcError> {
+        Client::open(prefix, false, false)
+    }
+
+    /// Opens the command service, the state and the events (teleop).
+    pub fn with_events(prefix: &str) -> Result<Client, IpcError> {
+        Client::open(prefix, true, true)
+    }
+
+    fn open(prefix: &str, want_state: bool, want_events: bool) -> Result<Client, IpcError> {
         let names = ServiceNames::new(prefix)?;
         crate::prepare()?;
         let node = crate::node("wormctl")?;
@@ -30,22 +46,38 @@ impl Client {
                 "no wormd serves {what} (is it running, with [ipc] enabled = true and service_prefix = {prefix:?}, as this user?)"
             ))
         };
-        let state = node
-            .service_builder(&names.state)
-            .publish_subscribe::<WormState>()
-            .open()
-            .map_err(|_| absent(&format!("{prefix}/state")))?
-            .subscriber_builder()
-            .create()
-            .map_err(|e| IpcError::Port(format!("state subscriber: {e:?}")))?;
-        let events = node
-            .service_builder(&names.events)
-            .publish_subscribe::<EventWire>()
-            .open()
-            .map_err(|_| absent(&format!("{prefix}/events")))?
-            .subscriber_builder()
-            .create()
-            .map_err(|e| IpcError::Port(format!("event subscriber: {e:?}")))?;
+        let full = |what: &str, e: &dyn std::fmt::Debug| {
+            IpcError::Port(format!(
+                "{what}: {e:?} (every slot of the daemon's service is taken: close other \
+                 wormctl status or teleop sessions; wormctl vent and stop need no slot)"
+            ))
+        };
+        let state = if want_state {
+            Some(
+                node.service_builder(&names.state)
+                    .publish_subscribe::<WormState>()
+                    .open()
+                    .map_err(|_| absent(&format!("{prefix}/state")))?
+                    .subscriber_builder()
+                    .create()
+                    .map_err(|e| full("state subscriber", &e))?,
+            )
+        } else {
+            None
+        };
+        let events = if want_events {
+            Some(
+                node.service_builder(&names.events)
+                    .publish_subscribe::<EventWire>()
+                    .open()
+                    .map_err(|_| absent(&format!("{prefix}/events")))?
+                    .subscriber_builder()
+                    .create()
+                    .map_err(|e| full("event subscriber", &e))?,
+            )
+        } else {
+            None
+        };
         let command_service = node
             .service_builder(&names.command)
             .request_response::<Command, Reply>()
@@ -58,7 +90,7 @@ impl Client {
         let client = command_service
             .client_builder()
             .create()
-            .map_err(|e| IpcError::Port(format!("command client: {e:?}")))?;
+            .map_err(|e| full("command client", &e))?;
         Ok(Client {
             _node: node,
             state,
@@ -71,8 +103,10 @@ impl Client {
 
     /// The newest state received so far (drains the queue), if any.
     pub fn latest(&mut self) -> Option<WormState> {
-        while let Ok(Some(s)) = self.state.receive() {
-            self.last = Some(*s);
+        if let Some(state) = &self.state {
+            while let Ok(Some(s)) = state.receive() {
+                self.last = Some(*s);
+            }
         }
         self.last
     }
@@ -100,8 +134,10 @@ impl Client {
     /// Events received since the last call.
     pub fn events(&mut self) -> Vec<EventWire> {
         let mut out = Vec::new();
-        while let Ok(Some(e)) = self.events.receive() {
-            out.push(*e);
+        if let Some(events) = &self.events {
+            while let Ok(Some(e)) = events.receive() {
+                out.push(*e);
+            }
         }
         out
     }

@@ -7,7 +7,7 @@
 //! offsets written here.
 
 use iceoryx2::prelude::ZeroCopySend;
-use softworm_runtime::{Lifecycle, Snapshot};
+use softworm_runtime::{Lifecycle, RecordingState, Snapshot, SurfaceState};
 
 /// Segments a state carries (the hal's channel count).
 pub const MAX_SEGMENTS: usize = 8;
@@ -21,7 +21,7 @@ pub const TEXT_BYTES: usize = 240;
 /// | offset | field | type |
 /// |---|---|---|
 /// | 0 | `pressure_pa` (measured, NaN = no reading) | f64 |
-/// | 8 | `setpoint_pa` (commanded, 0 when vented) | f64 |
+/// | 8 | `setpoint_pa` (as the rig has it: acknowledged by the board; 0 when vented; NaN while unknown) | f64 |
 /// | 16 | `max_pressure_pa` (the segment's limit) | f64 |
 /// | 24 | `stretch` (model, axial) | f64 |
 /// | 32 | `diameter_m` (model, outer) | f64 |
@@ -37,7 +37,7 @@ pub const TEXT_BYTES: usize = 240;
 pub struct SegmentWire {
     /// Measured at the manifold (Pa); NaN when the sensor gave nothing.
     pub pressure_pa: f64,
-    /// Commanded set-point (Pa).
+    /// The set-point the rig has (Pa): what the board acknowledged; NaN while unknown.
     pub setpoint_pa: f64,
     /// The segment's pressure limit (Pa): set-points above it are refused.
     pub max_pressure_pa: f64,
@@ -83,10 +83,27 @@ pub mod flags {
     pub const GOAL_RUNNING: u32 = 16;
     /// A manual session holds pressures under the heartbeat guard.
     pub const GUARDED: u32 = 32;
+    /// A one-shot manual set-point is held (it is vented when the manual hold ends).
+    pub const MANUAL_HOLD: u32 = 64;
 }
 
+/// Bits of [`WormState::health_flags`].
+pub mod health {
+    /// The run cannot go on (the daemon vents and exits non-zero); `health` says why.
+    pub const FATAL: u32 = 1;
+    /// The recording stopped (an error, a full disk).
+    pub const RECORDING: u32 = 2;
+    /// A surface is restarting or failed.
+    pub const SURFACE: u32 = 4;
+    /// The control loop stalled at least once since start (`loop_stalls`).
+    pub const STALLED: u32 = 8;
+}
+
+/// The surfaces in [`WormState::surface_state`], in order.
+pub const SURFACES: [&str; 3] = ["ros", "ipc", "foxglove"];
+
 /// The daemon's state, published on `<prefix>/state` once per control-loop iteration
-/// (type name `softworm::WormState`, 784 bytes, alignment 8).
+/// (type name `softworm::WormState`, 984 bytes, alignment 8).
 ///
 /// | offset | field | type |
 /// |---|---|---|
@@ -106,6 +123,15 @@ pub mod flags {
 /// | 528 | `stage` (gait stage name) | [u8; 32] |
 /// | 560 | `fault` (the first active fault, empty = none) | [u8; 160] |
 /// | 720 | `link` (link status text) | [u8; 64] |
+/// | 784 | `health_flags` ([`health`] bits) | u32 |
+/// | 788 | `loop_stalls` (periods longer than the stall threshold, since start) | u32 |
+/// | 792 | `loop_longest_s` (the longest loop period since start) | f64 |
+/// | 800 | `loop_overruns` (iterations started more than half a period late) | u64 |
+/// | 808 | `recording` (0 off, 1 ok, 2 stopped, 3 disk full) | u8 |
+/// | 809 | `surface_state` (ros, ipc, foxglove: 0 not run, 1 starting, 2 up, 3 restarting, 4 failed, 5 stopped) | [u8; 3] |
+/// | 812 | `surface_restarts` (ros, ipc, foxglove) | [u16; 3] |
+/// | 818 | padding | [u8; 6] |
+/// | 824 | `health` (the first health problem in words; empty = all well) | [u8; 160] |
 ///
 /// Segment names are not repeated at the control rate: ask with [`CommandKind::Describe`].
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
@@ -144,6 +170,25 @@ pub struct WormState {
     pub fault: [u8; 160],
     /// Link status, NUL-padded UTF-8.
     pub link: [u8; 64],
+    /// [`health`] bits.
+    pub health_flags: u32,
+    /// Loop periods longer than the stall threshold, since start.
+    pub loop_stalls: u32,
+    /// The longest loop period since start (s).
+    pub loop_longest_s: f64,
+    /// Iterations started more than half a period late, since start.
+    pub loop_overruns: u64,
+    /// 0 off, 1 ok, 2 stopped, 3 disk full.
+    pub recording: u8,
+    /// Per surface of [`SURFACES`]: 0 not run, 1 starting, 2 up, 3 restarting, 4 failed, 5
+    /// stopped.
+    pub surface_state: [u8; 3],
+    /// Per surface of [`SURFACES`]: times restarted.
+    pub surface_restarts: [u16; 3],
+    /// Zero.
+    pub reserved2: [u8; 6],
+    /// The first health problem in words (empty = all well), NUL-padded UTF-8.
+    pub health: [u8; 160],
 }
 
 impl Default for WormState {
@@ -165,13 +210,97 @@ impl Default for WormState {
             stage: [0; 32],
             fault: [0; 160],
             link: [0; 64],
+            health_flags: 0,
+            loop_stalls: 0,
+            loop_longest_s: 0.0,
+            loop_overruns: 0,
+            recording: 0,
+            surface_state: [0; 3],
+            surface_restarts: [0; 3],
+            reserved2: [0; 6],
+            health: [0; 160],
         }
     }
 }
 
+/// A surface state's wire code.
+pub fn surface_code(s: SurfaceState) -> u8 {
+    match s {
+        SurfaceState::Starting => 1,
+        SurfaceState::Up => 2,
+        SurfaceState::Restarting => 3,
+        SurfaceState::Failed => 4,
+        SurfaceState::Stopped => 5,
+    }
+}
+
+/// A surface state's word from its wire code.
+pub fn surface_label(code: u8) -> &'static str {
+    match code {
+        1 => "starting",
+        2 => "up",
+        3 => "restarting",
+        4 => "failed",
+        5 => "stopped",
+        _ => "not run",
+    }
+}
+
+/// A recording state's wire code.
+pub fn recording_code(s: RecordingState) -> u8 {
+    match s {
+        RecordingState::Off => 0,
+        RecordingState::Ok => 1,
+        RecordingState::Stopped => 2,
+        RecordingState::DiskFull => 3,
+    }
+}
+
+/// A recording state's word from its wire code.
+pub fn recording_label(code: u8) -> &'static str {
+    match code {
+        1 => "ok",
+        2 => "stopped",
+        3 => "disk full",
+        _ => "off",
+    }
+}
+
+/// The first health problem of a snapshot in words (empty when all is well), and the
+/// [`health`] bits.
+pub fn health_summary(s: &Snapshot) -> (u32, String) {
+    let h = &s.health;
+    let mut bits = 0;
+    let mut first: Option<String> = None;
+    if let Some(f) = &h.fatal {
+        bits |= health::FATAL;
+        first.get_or_insert_with(|| format!("fatal: {f}"));
+    }
+    if matches!(
+        h.recording.state,
+        RecordingState::Stopped | RecordingState::DiskFull
+    ) {
+        bits |= health::RECORDING;
+        first.get_or_insert_with(|| format!("recording {}: {}", h.recording.state.label(), h.recording.detail));
+    }
+    for sf in &h.surfaces {
+        if matches!(sf.state, SurfaceState::Restarting | SurfaceState::Failed) {
+            bits |= health::SURFACE;
+            first.get_or_insert_with(|| {
+                format!("{} {}: {}", sf.name, sf.state.label(), sf.last_error)
+            });
+        }
+    }
+    if s.timing.stalls > 0 {
+        bits |= health::STALLED;
+    }
+    (bits, first.unwrap_or_default())
+}
+
 impl WormState {
     /// The state of a snapshot; `limits_pa` are the segments' pressure limits (in order).
-    pub fn from_snapshot(s: &Snapshot, limits_pa: &[f64], sequence: u64, guarded: bool) -> Self {
+    pub fn from_snapshot(s: &Snapshot, limits_pa: &[f64], sequence: u64) -> Self {
+        let guarded = s.health.guarded_session.is_some();
         let mut w = WormState {
             sequence,
             unix_ns: s.unix_ns,
@@ -203,6 +332,7 @@ impl WormState {
             (s.link.connected, flags::LINK_CONNECTED),
             (s.goal.is_some(), flags::GOAL_RUNNING),
             (guarded, flags::GUARDED),
+            (s.health.manual_hold_left_s.is_some(), flags::MANUAL_HOLD),
         ] {
             if on {
                 f |= bit;
@@ -217,7 +347,25 @@ impl WormState {
         put_text(&mut w.stage, s.stage);
         put_text(&mut w.fault, s.faults.first().map_or("", String::as_str));
         put_text(&mut w.link, &s.link.status);
+        let (bits, words) = health_summary(s);
+        w.health_flags = bits;
+        w.loop_stalls = u32::try_from(s.timing.stalls).unwrap_or(u32::MAX);
+        w.loop_longest_s = s.timing.longest_s;
+        w.loop_overruns = s.timing.overruns;
+        w.recording = recording_code(s.health.recording.state);
+        for sf in &s.health.surfaces {
+            if let Some(i) = SURFACES.iter().position(|n| *n == sf.name) {
+                w.surface_state[i] = surface_code(sf.state);
+                w.surface_restarts[i] = u16::try_from(sf.restarts).unwrap_or(u16::MAX);
+            }
+        }
+        put_text(&mut w.health, &words);
         w
+    }
+
+    /// The first health problem in words ("" = all well).
+    pub fn health(&self) -> String {
+        text(&self.health)
     }
 
     /// The used segments.
@@ -491,6 +639,11 @@ impl EventWire {
                 ),
             ),
             E::Info { warning, message } => (*warning, message.clone()),
+            E::Supervision {
+                subject,
+                level,
+                message,
+            } => (*level > 0, format!("{subject}: {message}")),
         }
     }
 
@@ -525,7 +678,7 @@ mod tests {
     fn layouts_are_as_documented() {
         assert_eq!(size_of::<SegmentWire>(), 56);
         assert_eq!(offset_of!(SegmentWire, vented), 48);
-        assert_eq!(size_of::<WormState>(), 784);
+        assert_eq!(size_of::<WormState>(), 984);
         assert_eq!(align_of::<WormState>(), 8);
         assert_eq!(offset_of!(WormState, cycles), 48);
         assert_eq!(offset_of!(WormState, lifecycle), 56);
@@ -534,6 +687,12 @@ mod tests {
         assert_eq!(offset_of!(WormState, stage), 528);
         assert_eq!(offset_of!(WormState, fault), 560);
         assert_eq!(offset_of!(WormState, link), 720);
+        assert_eq!(offset_of!(WormState, health_flags), 784);
+        assert_eq!(offset_of!(WormState, loop_longest_s), 792);
+        assert_eq!(offset_of!(WormState, recording), 808);
+        assert_eq!(offset_of!(WormState, surface_state), 809);
+        assert_eq!(offset_of!(WormState, surface_restarts), 812);
+        assert_eq!(offset_of!(WormState, health), 824);
         assert_eq!(size_of::<Command>(), 40);
         assert_eq!(offset_of!(Command, value), 16);
         assert_eq!(offset_of!(Command, count), 32);

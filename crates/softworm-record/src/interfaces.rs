@@ -29,6 +29,8 @@ pub struct SegmentState {
     pub pressure_pa: f64,
     /// Commanded set-point (Pa); 0 when vented.
     pub setpoint_pa: f64,
+    /// The set-point the controller asks for (Pa; 0 when vented).
+    pub commanded_pa: f64,
     /// The dump valve is open.
     pub vented: bool,
     /// Model: axial stretch at the measured pressure.
@@ -78,6 +80,24 @@ pub struct WormState {
     pub goal_id: u64,
     /// "crawl", "insert" or "".
     pub goal_kind: String,
+    /// The recording: off, ok, stopped, disk full.
+    pub recording_state: String,
+    /// Why it stopped ("" while it records).
+    pub recording_detail: String,
+    /// Control-loop periods longer than the stall threshold, since start.
+    pub loop_stalls: u32,
+    /// The longest control-loop period since start (s).
+    pub loop_longest_period_s: f64,
+    /// Iterations started more than half a period late, since start.
+    pub loop_overruns: u64,
+    /// The daemon's surfaces.
+    pub surface_names: Vec<String>,
+    /// Per surface: starting, up, restarting, failed, stopped.
+    pub surface_states: Vec<String>,
+    /// Per surface: times restarted.
+    pub surface_restarts: Vec<u32>,
+    /// Why the daemon is ending ("" while it runs).
+    pub fatal: String,
 }
 
 impl WormState {

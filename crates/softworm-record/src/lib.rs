@@ -105,3 +105,21 @@ pub enum RecordError {
     #[error("the recording has no open file after an earlier error (start a new one)")]
     Closed,
 }
+
+impl RecordError {
+    /// Whether the disk (or the user's quota) is full: worth telling apart from other
+    /// failures, since freeing space is what fixes it.
+    pub fn is_disk_full(&self) -> bool {
+        let io = match self {
+            RecordError::Sink(e)
+            | RecordError::CreateSink { source: e, .. }
+            | RecordError::CloseSink { source: e, .. } => Some(e),
+            RecordError::Mcap(mcap::McapError::Io(e)) => Some(e),
+            _ => None,
+        };
+        // ENOSPC, EDQUOT.
+        io.is_some_and(|e| {
+            e.kind() == std::io::ErrorKind::StorageFull || matches!(e.raw_os_error(), Some(28 | 122))
+        })
+    }
+}

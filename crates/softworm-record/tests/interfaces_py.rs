@@ -105,6 +105,7 @@ fn segment(name: &str, pressure_pa: f64, contact: bool) -> SegmentState {
         name: name.into(),
         pressure_pa,
         setpoint_pa: 60e3,
+        commanded_pa: 61e3,
         vented: false,
         predicted_stretch: 1.0293,
         predicted_diameter_m: 0.012_998_4,
@@ -145,6 +146,15 @@ fn busy_state() -> WormState {
         faults: vec!["leak:extender".into(), "über-pressure 110 kPa".into()],
         goal_id: u64::MAX - 1,
         goal_kind: "crawl".into(),
+        recording_state: "disk full".into(),
+        recording_detail: "No space left on device (os error 28)".into(),
+        loop_stalls: 3,
+        loop_longest_period_s: 2.004,
+        loop_overruns: 1 << 40,
+        surface_names: vec!["ros".into(), "ipc".into()],
+        surface_states: vec!["up".into(), "restarting".into()],
+        surface_restarts: vec![1, u32::MAX],
+        fatal: String::new(),
     }
 }
 

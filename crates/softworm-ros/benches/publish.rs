@@ -20,6 +20,8 @@ fn bench(c: &mut Criterion) {
             realtime: RealtimePolicy::OFF,
             recorder: None,
             autostart: false,
+            supervision: Default::default(),
+            test_hooks: Default::default(),
         },
         Box::new(SimBackend::new(sc.plant.clone())),
     )

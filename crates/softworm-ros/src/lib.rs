@@ -4,7 +4,14 @@
 //!
 //! **Owns**: translating between ROS 2 and [`softworm_runtime`]'s [`Handle`] (the pure part in
 //! [`translate`]), the DDS participant and node, the publishing rates, and the threads that
-//! run them ([`RosNode::start`] / [`RosNode::stop`]).
+//! run them ([`RosNode::start`] / [`RosNode::stop`]), supervised: a participant that dies is
+//! noticed (its threads are watched) and the node rebuilt in place.
+//!
+//! **Works around** RustDDS 0.15 ending its participant's event loop and discovery thread on
+//! any `poll` error, `EINTR` included, so that a SIGSTOP/SIGCONT (a debugger, a suspended
+//! laptop) leaves a process with no DDS and no word of it. The fix belongs upstream (retry
+//! `poll` on `ErrorKind::Interrupted` in `dp_event_loop.rs` and `discovery.rs`); until then the
+//! node watches those threads and is rebuilt when they end.
 //!
 //! **Must not touch**: the control loop (it only talks through the `Handle`: requests,
 //! snapshots and an event subscription, never waiting on the loop's thread), physics,
@@ -26,6 +33,7 @@
 //! | `crawl`, `insert` | actions | `softworm_interfaces/action/Crawl`, `Insert` |
 //! | `<node>/get_parameters` ... and `/parameter_events` | parameters | the gait's tunables |
 
+mod dds_watch;
 mod node;
 mod options;
 pub mod translate;
@@ -49,4 +57,7 @@ pub enum RosError {
     /// The node's thread could not start or ended.
     #[error("the ROS node's thread: {0}")]
     Thread(String),
+    /// Another node of the same name is on the domain.
+    #[error("{0}")]
+    Taken(String),
 }

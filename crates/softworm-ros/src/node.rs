@@ -44,18 +44,23 @@ const PARAMETER_SYNC: Duration = Duration::from_secs(1);
 /// Events queued between the loop and the node (the loop drops and counts beyond this).
 const EVENT_QUEUE: usize = 4096;
 
-/// A running ROS 2 node over a runtime [`Handle`]. Dropping it stops it.
+/// A running ROS 2 node over a runtime [`Handle`], supervised: when its DDS participant dies
+/// (RustDDS ends its event loop on an interrupted `poll`, as after SIGSTOP/SIGCONT) or its
+/// thread panics, it is reported (`Health::surfaces`, an event, `/rosout` once back) and
+/// rebuilt in place with the same names; the lifecycle lives in the runtime, so it is kept; a
+/// goal taken over ROS is cancelled to its safe state (its action client cannot get the
+/// result from the new node). Dropping it stops it.
 pub struct RosNode {
-    stop_tx: Option<tokio::sync::oneshot::Sender<()>>,
-    stop_flag: Arc<AtomicBool>,
-    node_thread: Option<JoinHandle<()>>,
-    bridge_thread: Option<JoinHandle<()>>,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
     fully_qualified_name: String,
 }
 
 impl RosNode {
     /// Creates the participant and the node with every topic, service, action and parameter,
-    /// and runs it on threads of its own. Returns once the node is on the graph.
+    /// and runs it on threads of its own. Returns once the node is on the graph, and once no
+    /// other node of the same name answered within the duplicate-check window
+    /// ([`RosOptions::duplicate_check`]: [`RosError::Taken`] if one did).
     pub fn start(handle: Handle, opts: RosOptions) -> Result<RosNode, RosError> {
         opts.validate()?;
         // Checked here so a bad name is an error of `start`, not of the thread.
@@ -66,59 +71,23 @@ impl RosNode {
             ))
         })?;
         let fully_qualified_name = node_name.fully_qualified_name();
-        // Subscribe before anything else so no event is missed.
-        let events = handle.subscribe(EVENT_QUEUE);
-        let stop_flag = Arc::new(AtomicBool::new(false));
-        let (ev_tx, ev_rx) = unbounded_channel();
-        let flag = stop_flag.clone();
-        let bridge_thread = std::thread::Builder::new()
-            .name("softworm-ros-events".into())
-            .spawn(move || bridge(events, ev_tx, flag))
-            .map_err(|e| RosError::Thread(e.to_string()))?;
+        let stop = Arc::new(AtomicBool::new(false));
         let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Result<(), RosError>>(1);
-        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel();
-        let node_thread = std::thread::Builder::new()
-            .name("softworm-ros".into())
-            .spawn(move || {
-                let rt = match tokio::runtime::Builder::new_current_thread()
-                    .enable_time()
-                    .build()
-                {
-                    Ok(rt) => rt,
-                    Err(e) => {
-                        let _ = ready_tx.send(Err(RosError::Thread(e.to_string())));
-                        return;
-                    }
-                };
-                let local = tokio::task::LocalSet::new();
-                local.block_on(&rt, async move {
-                    let h = handle.clone();
-                    match build(handle, &opts, node_name, ev_rx) {
-                        Ok(node) => {
-                            let _ = ready_tx.send(Ok(()));
-                            let mut stop_rx = stop_rx;
-                            let mut sync = tokio::time::interval(PARAMETER_SYNC);
-                            loop {
-                                tokio::select! {
-                                    _ = &mut stop_rx => break,
-                                    _ = sync.tick() => sync_parameters(&node, &h),
-                                }
-                            }
-                            node.stop_spinner();
-                            drop(node);
-                        }
-                        Err(e) => {
-                            let _ = ready_tx.send(Err(e));
-                        }
-                    }
-                });
-            })
-            .map_err(|e| RosError::Thread(e.to_string()))?;
+        let reporter = handle.surface("ros");
+        let st = stop.clone();
+        let h = handle.clone();
+        let mut ready = Some(ready_tx);
+        let thread = softworm_runtime::spawn_supervised(
+            &handle,
+            reporter,
+            opts.restart,
+            stop.clone(),
+            move |rep, attempt| run_once(&h, &opts, &node_name, rep, attempt, &st, &mut ready),
+        )
+        .map_err(|e| RosError::Thread(e.to_string()))?;
         let mut me = RosNode {
-            stop_tx: Some(stop_tx),
-            stop_flag,
-            node_thread: Some(node_thread),
-            bridge_thread: Some(bridge_thread),
+            stop,
+            thread: Some(thread),
             fully_qualified_name,
         };
         match ready_rx.recv_timeout(Duration::from_secs(60)) {
@@ -147,14 +116,8 @@ impl RosNode {
     }
 
     fn shutdown(&mut self) {
-        self.stop_flag.store(true, Ordering::SeqCst);
-        if let Some(tx) = self.stop_tx.take() {
-            let _ = tx.send(());
-        }
-        for t in [self.node_thread.take(), self.bridge_thread.take()]
-            .into_iter()
-            .flatten()
-        {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
     }
@@ -163,6 +126,152 @@ impl RosNode {
 impl Drop for RosNode {
     fn drop(&mut self) {
         self.shutdown();
+    }
+}
+
+/// How often the node looks at its DDS participant's threads.
+const DDS_WATCH: Duration = Duration::from_millis(200);
+
+/// One life of the node: built, served until it is asked to stop (`Ok`) or its DDS
+/// participant dies (`Err`, and the supervisor builds it again).
+fn run_once(
+    handle: &Handle,
+    opts: &RosOptions,
+    node_name: &NodeName,
+    rep: &softworm_runtime::SurfaceReporter,
+    attempt: u32,
+    stop: &Arc<AtomicBool>,
+    ready: &mut Option<std::sync::mpsc::SyncSender<Result<(), RosError>>>,
+) -> Result<(), String> {
+    // Subscribe before anything else so no event is missed.
+    let events = handle.subscribe(EVENT_QUEUE);
+    let bridge_stop = Arc::new(AtomicBool::new(false));
+    let (ev_tx, ev_rx) = unbounded_channel();
+    let flag = bridge_stop.clone();
+    let bridge_thread = std::thread::Builder::new()
+        .name("softworm-ros-events".into())
+        .spawn(move || bridge(events, ev_tx, flag))
+        .map_err(|e| e.to_string())?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_time()
+        .build()
+        .map_err(|e| e.to_string())?;
+    let local = tokio::task::LocalSet::new();
+    let goals = Rc::new(RosGoals::default());
+    let result = local.block_on(&rt, async {
+        let before = crate::dds_watch::rustdds_threads();
+        let node = match build(handle.clone(), opts, node_name.clone(), ev_rx, goals.clone()) {
+            Ok(n) => n,
+            Err(e) => {
+                return match ready.take() {
+                    Some(r) => {
+                        let _ = r.send(Err(e));
+                        Ok(())
+                    }
+                    None => Err(e.to_string()),
+                };
+            }
+        };
+        let watch = crate::dds_watch::DdsWatch::since(&before);
+        if let Some(r) = ready.take() {
+            // First start: is another node of this name already on the graph?
+            if let Some(other) = duplicate(&node, opts).await {
+                node.stop_spinner();
+                let _ = r.send(Err(RosError::Taken(other)));
+                return Ok(());
+            }
+            let _ = r.send(Ok(()));
+        }
+        rep.up(format!(
+            "{} on domain {} ({} DDS threads watched)",
+            node.fully_qualified_name(),
+            opts.domain_id,
+            watch.len()
+        ));
+        if attempt > 0 {
+            let log = node.logging_handle();
+            log.rosout_raw(
+                ros2_client::builtin_interfaces::Time::now(),
+                LogLevel::Warn,
+                &node.fully_qualified_name().trim_start_matches('/').replace('/', "."),
+                &format!(
+                    "the ROS node was rebuilt after its DDS participant died ({} restarts); the \
+                     lifecycle state is kept",
+                    rep.restarts()
+                ),
+                file!(),
+                "",
+                line!(),
+            );
+        }
+        let mut sync = tokio::time::interval(PARAMETER_SYNC);
+        let mut tick = tokio::time::interval(DDS_WATCH);
+        let end = loop {
+            tokio::select! {
+                _ = sync.tick() => sync_parameters(&node, handle),
+                _ = tick.tick() => {
+                    if stop.load(Ordering::SeqCst) {
+                        break Ok(());
+                    }
+                    if let Some(why) = watch.dead() {
+                        break Err(why);
+                    }
+                }
+            }
+        };
+        node.stop_spinner();
+        drop(node);
+        end
+    });
+    bridge_stop.store(true, Ordering::SeqCst);
+    let _ = bridge_thread.join();
+    if result.is_err()
+        && let Some(id) = goals.running()
+    {
+        // Its action client cannot get the result from the next node: end it safely.
+        let _ = handle.request(Request::CancelGoal);
+        tracing::warn!("ros: goal {id} was taken over ROS: cancelled to its safe state");
+    }
+    result
+}
+
+/// Waits out the duplicate-check window for another node with this name on the graph
+/// (its `ros_discovery_info`, which every ROS 2 node publishes); says which.
+async fn duplicate(node: &Node, opts: &RosOptions) -> Option<String> {
+    if opts.duplicate_check.is_zero() {
+        return None;
+    }
+    let rx = node.status_receiver()?;
+    let deadline = tokio::time::Instant::now() + opts.duplicate_check;
+    loop {
+        let ev = tokio::select! {
+            e = rx.recv() => e.ok()?,
+            _ = tokio::time::sleep_until(deadline) => return None,
+        };
+        if let ros2_client::NodeEvent::ParticipantEntities(info) = ev {
+            for n in info.nodes() {
+                if n.namespace() == opts.namespace && n.name() == opts.node_name {
+                    return Some(format!(
+                        "another node {}/{} is on ROS domain {} (another wormd?): stop it, or \
+                         give this one another namespace (--namespace, ros.namespace) or domain \
+                         (ROS_DOMAIN_ID)",
+                        opts.namespace, opts.node_name, opts.domain_id
+                    ));
+                }
+            }
+        }
+    }
+}
+
+/// The goal a ROS action client is waiting for, if any.
+#[derive(Default)]
+struct RosGoals {
+    running: std::cell::Cell<Option<u64>>,
+}
+
+impl RosGoals {
+    fn running(&self) -> Option<u64> {
+        self.running.get()
     }
 }
 
@@ -378,6 +487,7 @@ fn build(
     opts: &RosOptions,
     node_name: NodeName,
     events: UnboundedReceiver<Event>,
+    goals: Rc<RosGoals>,
 ) -> Result<Node, RosError> {
     let mut builder = DomainParticipantBuilder::new(opts.domain_id);
     if opts.localhost_only {
@@ -695,6 +805,18 @@ fn build(
                             log.info(&message);
                         }
                     }
+                    Event::Supervision {
+                        subject,
+                        level,
+                        message,
+                    } => {
+                        let m = format!("{subject}: {message}");
+                        match level {
+                            0 => log.info(&m),
+                            1 => log.warn(&m),
+                            _ => log.error(&m),
+                        }
+                    }
                     Event::Handled { request, reply } => {
                         if reply.ok {
                             log.info(&format!("{request}: {}", reply.message));
@@ -740,6 +862,7 @@ fn build(
         handle.clone(),
         crawl_rx,
         log.clone(),
+        goals.clone(),
     ));
     spawn_local(run_action(
         Rc::new(insert),
@@ -755,6 +878,7 @@ fn build(
         handle,
         insert_rx,
         log.clone(),
+        goals,
     ));
     log.info(&format!(
         "{} up on domain {}{}",
@@ -829,6 +953,7 @@ async fn run_action<G, R, F>(
     h: Handle,
     mut events: UnboundedReceiver<GoalEvent>,
     log: Log,
+    goals: Rc<RosGoals>,
 ) where
     Wire<G>: Message + Clone + 'static,
     Wire<R>: Message + Clone + 'static,
@@ -866,6 +991,7 @@ async fn run_action<G, R, F>(
                             let _ = server.publish_feedback(e.clone(), Wire(fb)).await;
                         }
                         current = Some((e, id));
+                        goals.running.set(Some(id));
                     }
                     None => {
                         // The client is gone: do not leave the worm running unattended.
@@ -903,6 +1029,9 @@ async fn run_action<G, R, F>(
                 }
                 GoalEvent::Result(r) => {
                     if let Some((e, _)) = current.take_if(|(_, id)| *id == r.id) {
+                        if goals.running.get() == Some(r.id) {
+                            goals.running.set(None);
+                        }
                         let status = if r.success {
                             GoalEndStatus::Succeeded
                         } else if r.canceled {

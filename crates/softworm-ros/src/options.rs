@@ -52,6 +52,11 @@ pub struct RosOptions {
     /// Where the daemon records (a folder or file, shown on `/diagnostics`); `None` when the
     /// shell does not say (the recorder's dropped frames are shown either way).
     pub recording: Option<String>,
+    /// At the first start, how long to listen for another node of the same name on the
+    /// domain before declaring this one up (0 = do not check).
+    pub duplicate_check: std::time::Duration,
+    /// How a node whose DDS participant died comes back.
+    pub restart: softworm_runtime::RestartPolicy,
 }
 
 impl Default for RosOptions {
@@ -63,6 +68,8 @@ impl Default for RosOptions {
             localhost_only: false,
             rates: Rates::default(),
             recording: None,
+            duplicate_check: std::time::Duration::from_millis(1500),
+            restart: softworm_runtime::RestartPolicy::default(),
         }
     }
 }

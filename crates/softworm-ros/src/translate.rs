@@ -10,7 +10,8 @@ use softworm_record::{
     DiagnosticArray, DiagnosticStatus, FluidPressure, Header, KeyValue, Time, TransitionEvent,
 };
 use softworm_runtime::{
-    DistanceSource, GoalKind, GoalProgress, GoalResult, Lifecycle, Snapshot, Transition, Tunables,
+    DistanceSource, GoalKind, GoalProgress, GoalResult, Lifecycle, RecordingState, Snapshot,
+    SurfaceState, Transition, Tunables,
 };
 
 /// The `lifecycle_msgs/msg/State` id (the error state is 15,
@@ -207,6 +208,7 @@ pub fn worm_state(s: &Snapshot, names: &[String], node_name: &str) -> WormState 
                 name: n.clone(),
                 pressure_pa: g.pressure_pa,
                 setpoint_pa: g.setpoint_pa,
+                commanded_pa: g.commanded_pa,
                 vented: g.vented,
                 predicted_stretch: g.stretch,
                 predicted_diameter_m: g.diameter_m,
@@ -224,10 +226,24 @@ pub fn worm_state(s: &Snapshot, names: &[String], node_name: &str) -> WormState 
         inserted: s.inserted,
         tip_contact: s.tip_contact,
         link_connected: s.link.connected,
-        link_status: s.link.status.clone(),
+        link_status: s.link.status.to_string(),
         faults: s.faults.clone(),
         goal_id: s.goal.map_or(0, |g| g.id),
         goal_kind: s.goal.map_or("", |g| kind_name(g.kind)).into(),
+        recording_state: s.health.recording.state.label().into(),
+        recording_detail: s.health.recording.detail.clone(),
+        loop_stalls: u32::try_from(s.timing.stalls).unwrap_or(u32::MAX),
+        loop_longest_period_s: s.timing.longest_s,
+        loop_overruns: s.timing.overruns,
+        surface_names: s.health.surfaces.iter().map(|x| x.name.into()).collect(),
+        surface_states: s
+            .health
+            .surfaces
+            .iter()
+            .map(|x| x.state.label().into())
+            .collect(),
+        surface_restarts: s.health.surfaces.iter().map(|x| x.restarts).collect(),
+        fatal: s.health.fatal.clone().unwrap_or_default(),
     }
 }
 
@@ -245,11 +261,29 @@ fn kv(key: &str, value: impl ToString) -> KeyValue {
     }
 }
 
-/// `/diagnostics`: the control loop, the link, the gait and the recorder.
+/// `/diagnostics`: the control loop, the link, the gait, the recording and the
+/// supervision (surfaces, fatal conditions).
 pub fn diagnostics(s: &Snapshot, node_name: &str, rec: &RecordingInfo) -> DiagnosticArray {
     let t = &s.timing;
     let us = |x: f64| format!("{:.1}", x * 1e6);
-    let (loop_level, loop_msg) = if !t.realtime {
+    let (loop_level, loop_msg) = if s.health.fatal.is_some() {
+        (
+            DiagnosticStatus::ERROR,
+            format!(
+                "ending: {}",
+                s.health.fatal.as_deref().unwrap_or_default()
+            ),
+        )
+    } else if t.stalls > 0 {
+        (
+            DiagnosticStatus::WARN,
+            format!(
+                "stalled {} times (longest period {:.1} ms)",
+                t.stalls,
+                t.longest_s * 1e3
+            ),
+        )
+    } else if !t.realtime {
         (
             DiagnosticStatus::WARN,
             "running without real-time priority (SCHED_FIFO not permitted)".to_string(),
@@ -270,6 +304,8 @@ pub fn diagnostics(s: &Snapshot, node_name: &str, rec: &RecordingInfo) -> Diagno
             kv("period_p50_us", us(t.p50_s)),
             kv("period_p99_us", us(t.p99_s)),
             kv("period_max_us", us(t.max_s)),
+            kv("longest_period_us", us(t.longest_s)),
+            kv("stalls", t.stalls),
             kv("overruns", t.overruns),
             kv("iterations", t.iterations),
             kv("realtime", t.realtime),
@@ -285,16 +321,48 @@ pub fn diagnostics(s: &Snapshot, node_name: &str, rec: &RecordingInfo) -> Diagno
         DiagnosticStatus::WARN
     };
     let mut link_values = vec![kv("connected", s.link.connected)];
-    link_values.extend(s.link.stats.iter().map(|(k, v)| kv(k, v)));
+    if !s.link.detail.is_empty() {
+        link_values.push(kv("detail", &*s.link.detail));
+    }
+    if let Some(c) = &s.link.counters {
+        let ms = |x: f64| {
+            if x.is_finite() {
+                format!("{:.3}", x * 1e3)
+            } else {
+                "-".into()
+            }
+        };
+        link_values.extend([
+            kv("frames_received", c.frames_received),
+            kv("crc_errors", c.crc_errors),
+            kv("framing_errors", c.framing_errors),
+            kv("retries", c.retries),
+            kv("disconnects", c.disconnects),
+            kv("resumes", c.resumes),
+            kv("samples_received", c.samples_received),
+            kv("samples_lost", c.samples_lost),
+            kv("rejections", c.rejections),
+            kv("watchdog_trips", c.watchdog_trips),
+            kv("liveness_vents", c.liveness_vents),
+            kv("ack_p50_ms", ms(c.ack_p50_s)),
+            kv("ack_p99_ms", ms(c.ack_p99_s)),
+            kv(
+                "board_protocol",
+                c.board_protocol
+                    .map_or("?".into(), |(a, b)| format!("{a}.{b}")),
+            ),
+            kv("can_check", c.can_check),
+        ]);
+    }
     let link = DiagnosticStatus {
         level: link_level,
         name: format!("{node_name}: link"),
         message: if s.link.status.is_empty() {
             "not configured".into()
         } else {
-            s.link.status.clone()
+            s.link.status.to_string()
         },
-        hardware_id: s.link.status.clone(),
+        hardware_id: s.link.status.to_string(),
         values: link_values,
     };
     let gait = DiagnosticStatus {
@@ -319,28 +387,88 @@ pub fn diagnostics(s: &Snapshot, node_name: &str, rec: &RecordingInfo) -> Diagno
             kv("dropped_events", s.dropped_events),
         ],
     };
+    let r = &s.health.recording;
+    let (rec_level, rec_msg) = match r.state {
+        RecordingState::Off => (DiagnosticStatus::OK, "not recording".to_string()),
+        RecordingState::Stopped | RecordingState::DiskFull => (
+            DiagnosticStatus::ERROR,
+            format!("recording {}: {}", r.state.label(), r.detail),
+        ),
+        RecordingState::Ok => match (rec.target.is_empty(), s.dropped_frames) {
+            (true, 0) => (
+                DiagnosticStatus::OK,
+                "recording, no frames dropped (target not known to the node)".into(),
+            ),
+            (true, n) => (
+                DiagnosticStatus::WARN,
+                format!("{n} frames dropped: the disk falls behind"),
+            ),
+            (false, 0) => (DiagnosticStatus::OK, format!("recording to {}", rec.target)),
+            (false, n) => (
+                DiagnosticStatus::WARN,
+                format!("recording to {}: {n} frames dropped", rec.target),
+            ),
+        },
+    };
     let recording = DiagnosticStatus {
-        level: if s.dropped_frames > 0 {
-            DiagnosticStatus::WARN
-        } else {
-            DiagnosticStatus::OK
-        },
+        level: rec_level,
         name: format!("{node_name}: recording"),
-        message: match (rec.target.is_empty(), s.dropped_frames) {
-            (true, 0) => "no frames dropped (target not known to the node)".into(),
-            (true, n) => format!("{n} frames dropped: the disk falls behind"),
-            (false, 0) => format!("recording to {}", rec.target),
-            (false, n) => format!("recording to {}: {n} frames dropped", rec.target),
-        },
+        message: rec_msg,
         hardware_id: String::new(),
         values: vec![
+            kv("state", r.state.label()),
             kv("target", &rec.target),
             kv("dropped_frames", s.dropped_frames),
         ],
     };
+    let mut sup_values = Vec::new();
+    let mut sup_level = DiagnosticStatus::OK;
+    let mut sup_words = Vec::new();
+    for x in &s.health.surfaces {
+        sup_values.push(kv(&format!("{}_state", x.name), x.state.label()));
+        sup_values.push(kv(&format!("{}_restarts", x.name), x.restarts));
+        if !x.last_error.is_empty() {
+            sup_values.push(kv(&format!("{}_last_error", x.name), &x.last_error));
+        }
+        let lvl = match x.state {
+            SurfaceState::Failed | SurfaceState::Restarting => DiagnosticStatus::ERROR,
+            _ if x.restarts > 0 => DiagnosticStatus::WARN,
+            _ => DiagnosticStatus::OK,
+        };
+        if lvl > DiagnosticStatus::OK {
+            sup_words.push(format!(
+                "{} {} ({} restarts{})",
+                x.name,
+                x.state.label(),
+                x.restarts,
+                if x.last_error.is_empty() {
+                    String::new()
+                } else {
+                    format!(", last: {}", x.last_error)
+                }
+            ));
+        }
+        sup_level = sup_level.max(lvl);
+    }
+    if let Some(f) = &s.health.fatal {
+        sup_level = DiagnosticStatus::ERROR;
+        sup_words.insert(0, format!("ending: {f}"));
+        sup_values.push(kv("fatal", f));
+    }
+    let supervision = DiagnosticStatus {
+        level: sup_level,
+        name: format!("{node_name}: supervision"),
+        message: if sup_words.is_empty() {
+            "every surface up".into()
+        } else {
+            sup_words.join("; ")
+        },
+        hardware_id: String::new(),
+        values: sup_values,
+    };
     DiagnosticArray {
         header: header(s, ""),
-        status: vec![control, link, gait, recording],
+        status: vec![control, link, gait, recording, supervision],
     }
 }
 
@@ -543,14 +671,26 @@ mod tests {
                 iterations: 1000,
                 realtime: true,
                 memory_locked: true,
+                ..Default::default()
             },
             link: LinkState {
                 connected: false,
                 status: "reconnecting: no samples".into(),
-                stats: vec![("crc_errors".into(), "2".into())],
+                detail: "".into(),
+                counters: Some(softworm_runtime::LinkCounters {
+                    crc_errors: 2,
+                    ..Default::default()
+                }),
             },
             dropped_events: 0,
             dropped_frames: 5,
+            health: softworm_runtime::Health {
+                recording: softworm_runtime::RecordingHealth {
+                    state: RecordingState::Ok,
+                    detail: String::new(),
+                },
+                ..Default::default()
+            },
         }
     }
 

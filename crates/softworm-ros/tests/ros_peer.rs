@@ -34,6 +34,8 @@ fn runtime_of(sc: Scenario, speed: f64) -> Runtime {
             realtime: RealtimePolicy::OFF,
             recorder: None,
             autostart: false,
+            supervision: Default::default(),
+            test_hooks: Default::default(),
         },
         Box::new(SimBackend::new(sc.plant.clone())),
     )

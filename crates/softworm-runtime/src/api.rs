@@ -2,7 +2,9 @@
 //! state and events out. Plain data; no transport.
 
 use softworm_control::Role;
+pub use softworm_hal::LinkCounters;
 use softworm_hal::MAX_CHANNELS;
+use std::sync::Arc;
 
 /// The node's lifecycle, as ROS 2 managed nodes have it (`lifecycle_msgs/msg/State`): the
 /// runtime owns it so every surface shows the same state.
@@ -98,7 +100,8 @@ pub enum Request {
     /// clears the fault shown in the state).
     ClearFaults,
     /// Hold one segment at a pressure (Pa). Only while no gait goal runs, only when active;
-    /// never clamped: out of range is refused with the limit.
+    /// never clamped: out of range is refused with the limit. Held for the manual hold time
+    /// (one-shot) or while the session heartbeats (see [`Lease`]).
     SetSegmentPressure {
         /// The segment's name (as in `worm.toml`, or its ROS form `rear_anchor`).
         segment: String,
@@ -135,6 +138,28 @@ pub enum Request {
         /// The segment's name (as in `worm.toml`, or its ROS form `rear_anchor`).
         segment: String,
     },
+    /// A session's heartbeat: keeps what the session holds alive (see [`Lease`]); answered
+    /// at once, changes nothing else.
+    Heartbeat,
+}
+
+/// Who asks, for the runtime's dead-man guard: what a request sets in motion is held only
+/// while its holder is alive.
+///
+/// - [`Lease::Session`]: an operator's session (teleop) that heartbeats: a motion it started
+///   (manual set-point, step, crawl, insert, resume) is vented when the session falls silent
+///   for the session timeout (0.5 s).
+/// - [`Lease::OneShot`]: a one-shot command (a ROS service call, `wormctl set-pressure`): a
+///   manual set-point is held for the manual hold time (60 s by default), then vented unless
+///   set again; goals are not guarded (they end by themselves, and a ROS action client can
+///   cancel them).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Lease {
+    /// A one-shot command.
+    #[default]
+    OneShot,
+    /// A heartbeating session (its id, never 0).
+    Session(u64),
 }
 
 /// The loop's answer to a [`Request`].
@@ -217,9 +242,12 @@ pub struct GoalResult {
 pub struct SegmentState {
     /// Measured at the manifold (Pa); NaN when the sensor gave nothing.
     pub pressure_pa: f64,
-    /// Commanded set-point (Pa; 0 when vented).
+    /// The set-point the rig has (Pa; 0 when vented): what a board acknowledged, not what
+    /// the controller asked; NaN while the rig cannot say (link down, nothing acknowledged).
     pub setpoint_pa: f64,
-    /// Vented.
+    /// The set-point the controller asks for (Pa; 0 when vented).
+    pub commanded_pa: f64,
+    /// Vented (as the rig has it).
     pub vented: bool,
     /// The model's axial stretch at the measured pressure.
     pub stretch: f64,
@@ -255,21 +283,132 @@ pub struct LoopTiming {
     pub overruns: u64,
     /// Iterations since start.
     pub iterations: u64,
+    /// Periods longer than the stall threshold (`stall_timeout_s`), since start.
+    pub stalls: u64,
+    /// The longest period since start (s).
+    pub longest_s: f64,
     /// The loop runs under SCHED_FIFO.
     pub realtime: bool,
     /// Its memory is locked.
     pub memory_locked: bool,
 }
 
-/// Link to the rig, for state and diagnostics.
-#[derive(Clone, Debug, PartialEq, Default)]
+/// Link to the rig, for state and diagnostics. Cloning it does not allocate.
+#[derive(Clone, Debug, PartialEq)]
 pub struct LinkState {
     /// Samples arrive.
     pub connected: bool,
     /// Human-readable state ("connected", "reconnecting: ...").
-    pub status: String,
-    /// Key/value statistics (frames, CRC errors, retries, disconnects, Ack latency ...).
-    pub stats: Vec<(String, String)>,
+    pub status: Arc<str>,
+    /// What does not change while connected (board, protocol, capabilities), in words.
+    pub detail: Arc<str>,
+    /// The link's counters (frames, CRC errors, retries, disconnects, Ack latency ...);
+    /// `None` for a rig without a link (the simulated plant).
+    pub counters: Option<LinkCounters>,
+}
+
+impl Default for LinkState {
+    fn default() -> Self {
+        LinkState {
+            connected: false,
+            status: Arc::from("not configured"),
+            detail: Arc::from(""),
+            counters: None,
+        }
+    }
+}
+
+/// What the recording is doing.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum RecordingState {
+    /// Not recording (not asked for).
+    #[default]
+    Off,
+    /// Recording.
+    Ok,
+    /// Stopped by an error (a write failed, the recorder panicked): the run goes on
+    /// unrecorded.
+    Stopped,
+    /// Stopped because the disk is full.
+    DiskFull,
+}
+
+impl RecordingState {
+    /// A word for it.
+    pub fn label(self) -> &'static str {
+        match self {
+            RecordingState::Off => "off",
+            RecordingState::Ok => "ok",
+            RecordingState::Stopped => "stopped",
+            RecordingState::DiskFull => "disk full",
+        }
+    }
+}
+
+/// The recording's health.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct RecordingHealth {
+    /// Its state.
+    pub state: RecordingState,
+    /// Why it stopped, or where it records (empty when there is nothing to say).
+    pub detail: String,
+}
+
+/// What a surface thread (ROS node, iceoryx2, Foxglove) is doing, as its supervisor sees it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SurfaceState {
+    /// Coming up.
+    Starting,
+    /// Serving.
+    Up,
+    /// It died and is being restarted.
+    Restarting,
+    /// It died and will not be restarted: the daemon vents and exits.
+    Failed,
+    /// Stopped on request (shutting down).
+    Stopped,
+}
+
+impl SurfaceState {
+    /// A word for it.
+    pub fn label(self) -> &'static str {
+        match self {
+            SurfaceState::Starting => "starting",
+            SurfaceState::Up => "up",
+            SurfaceState::Restarting => "restarting",
+            SurfaceState::Failed => "failed",
+            SurfaceState::Stopped => "stopped",
+        }
+    }
+}
+
+/// One surface's health.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SurfaceHealth {
+    /// Its name (`ros`, `ipc`, `foxglove`).
+    pub name: &'static str,
+    /// Its state.
+    pub state: SurfaceState,
+    /// Times it was restarted.
+    pub restarts: u32,
+    /// Why it last died (empty if never).
+    pub last_error: String,
+}
+
+/// What the supervision knows beyond the loop's own state.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct Health {
+    /// The recording.
+    pub recording: RecordingHealth,
+    /// Every registered surface.
+    pub surfaces: Vec<SurfaceHealth>,
+    /// The run cannot go on (the control thread died or stalled past its limit, a surface
+    /// could not be restarted): everything was vented; the shell exits non-zero.
+    pub fatal: Option<String>,
+    /// The session whose heartbeat holds what it set in motion, if any.
+    pub guarded_session: Option<u64>,
+    /// Seconds left of the manual hold, if a one-shot manual set-point is held.
+    pub manual_hold_left_s: Option<f64>,
 }
 
 /// Everything a surface shows, as of one loop iteration.
@@ -313,6 +452,8 @@ pub struct Snapshot {
     pub dropped_events: u64,
     /// Recording frames dropped because the disk fell behind.
     pub dropped_frames: u64,
+    /// Recording, surfaces, fatal conditions, the guard.
+    pub health: Health,
 }
 
 /// Something that happened, in order (for logs, `/rosout`, action results, recordings).
@@ -350,6 +491,16 @@ pub enum Event {
         /// Severity: true = warning.
         warning: bool,
         /// Text.
+        message: String,
+    },
+    /// A surface or the recording changed state (died, restarted, stopped), or the
+    /// supervision saw something (a stall, the process suspended).
+    Supervision {
+        /// What (`ros`, `ipc`, `foxglove`, `recording`, `control loop`).
+        subject: &'static str,
+        /// Severity: 0 info, 1 warning, 2 error.
+        level: u8,
+        /// What happened, in words.
         message: String,
     },
 }

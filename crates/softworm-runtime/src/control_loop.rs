@@ -1,9 +1,18 @@
 //! The control thread: one iteration per period, never waiting on a surface or the disk.
+//!
+//! The strict real-time rule, as copper-rs has it: in steady state (any lifecycle state, a
+//! goal running or not, faulted, the link down) an iteration allocates nothing, takes no lock
+//! it could wait for (shared state is taken with `try_lock`; a period's update is skipped
+//! rather than waited for), and writes no log line (events go to the supervisor thread,
+//! which logs them). Allocation happens only on events: a request, a lifecycle change, a
+//! fault (`tests/realtime.rs` counts it).
 
 use crate::api::*;
+use crate::guard::{Expiry, Guard};
+use crate::limits::{ChannelLimit, LimitedRig, Violation};
 use crate::timing::PeriodStats;
-use crate::{Envelope, RuntimeConfig, Shared};
-use softworm_control::{Controller, Mode, Request as Ctl, Role, SegmentSpec};
+use crate::{Envelope, RuntimeConfig, Shared, TestHooks};
+use softworm_control::{Controller, Fault, Mode, Request as Ctl, Role, SegmentSpec};
 use softworm_hal::{
     Command, MAX_CHANNELS, PressureRig, RigBackend, RigError, SimTruth, TrackedGeometry,
 };
@@ -31,7 +40,8 @@ pub struct Frame {
     pub segments: usize,
     /// Measured pressure per segment (Pa), when a sample arrived this step.
     pub measured_pa: [Option<f64>; MAX_CHANNELS],
-    /// Commanded set-point per segment (Pa; 0 when vented).
+    /// The set-point per segment as the rig has it (Pa; 0 when vented; NaN while the rig
+    /// cannot say): what a board acknowledged.
     pub commanded_pa: [f64; MAX_CHANNELS],
     /// A sample arrived this step.
     pub fresh_sample: bool,
@@ -55,11 +65,16 @@ pub trait FrameSink: Send {
     fn tick(&mut self, unix_ns: u64);
     /// The run ended: write what is left and close. The error says what was lost.
     fn finish(&mut self) -> Result<(), String>;
+    /// Why the recording stopped, once it has (a failed write: `DiskFull` when the disk is
+    /// full, else `Stopped`); `None` while it records.
+    fn failure(&self) -> Option<(RecordingState, &str)> {
+        None
+    }
 }
 
 // Frames are nearly every message: boxing them would allocate in the control loop.
 #[allow(clippy::large_enum_variant)]
-enum ToRecorder {
+pub(crate) enum ToRecorder {
     Frame(Frame),
     Event(u64, Event),
     Finish,
@@ -74,28 +89,81 @@ const REQUESTS_PER_STEP: usize = 16;
 
 fn spawn_recorder(
     mut sink: Box<dyn FrameSink>,
+    shared: Arc<Shared>,
+    hooks: TestHooks,
 ) -> (SyncSender<ToRecorder>, JoinHandle<Result<(), String>>) {
     let (tx, rx) = sync_channel::<ToRecorder>(RECORDER_QUEUE);
     let h = std::thread::Builder::new()
         .name("softworm-recorder".into())
         .spawn(move || {
+            let started = Instant::now();
+            let mut reported = false;
+            let mut panicked: Option<String> = None;
             for m in rx {
-                match m {
-                    ToRecorder::Frame(f) => {
-                        sink.frame(&f);
-                        sink.tick(f.unix_ns);
+                if panicked.is_some() {
+                    if matches!(m, ToRecorder::Finish) {
+                        break;
                     }
-                    ToRecorder::Event(t, e) => {
-                        sink.event(t, &e);
-                        sink.tick(t);
+                    continue;
+                }
+                let finish = matches!(m, ToRecorder::Finish);
+                if finish {
+                    break;
+                }
+                let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    if hooks
+                        .recorder_panic_at_s
+                        .is_some_and(|t| started.elapsed().as_secs_f64() >= t)
+                    {
+                        panic!("test hook: the recorder panics");
                     }
-                    ToRecorder::Finish => break,
+                    match m {
+                        ToRecorder::Frame(f) => {
+                            sink.frame(&f);
+                            sink.tick(f.unix_ns);
+                        }
+                        ToRecorder::Event(t, e) => {
+                            sink.event(t, &e);
+                            sink.tick(t);
+                        }
+                        ToRecorder::Finish => {}
+                    }
+                }));
+                if let Err(p) = r {
+                    let why = format!(
+                        "the recorder panicked: {}; the run goes on unrecorded (the file so far \
+                         has no footer: wormctl recover reads it)",
+                        crate::panic_message(p.as_ref())
+                    );
+                    set_recording(&shared, RecordingState::Stopped, &why);
+                    panicked = Some(why);
+                    continue;
+                }
+                if !reported && let Some((state, why)) = sink.failure() {
+                    reported = true;
+                    set_recording(&shared, state, why);
                 }
             }
-            sink.finish()
+            match panicked {
+                Some(why) => Err(why),
+                None => sink.finish(),
+            }
         })
         .expect("spawning the recorder thread");
     (tx, h)
+}
+
+/// The recording stopped: into the health and as an event (on the recorder's thread).
+fn set_recording(shared: &Shared, state: RecordingState, why: &str) {
+    if let Ok(mut h) = shared.health.lock() {
+        h.recording.state = state;
+        h.recording.detail = why.to_string();
+    }
+    shared.events.publish(&Event::Supervision {
+        subject: "recording",
+        level: 2,
+        message: format!("recording {}: {why}", state.label()),
+    });
 }
 
 /// The connecting thread's result: the rig, and a controller planned off the loop's thread
@@ -106,10 +174,13 @@ type Connecting = JoinHandle<Result<Connected, RigError>>;
 struct Loop {
     speed: f64,
     backend: Arc<Mutex<Box<dyn RigBackend>>>,
-    rig: Option<Box<dyn PressureRig + Send>>,
+    rig: Option<LimitedRig>,
+    /// This runtime's id in the process-wide emergency registry.
+    emergency_id: u64,
     connecting: Option<(Connecting, Vec<futures_channel::oneshot::Sender<Reply>>)>,
     ctl: Controller,
     segments: Vec<SegmentSpec>,
+    names: Vec<String>,
     roles: Vec<Role>,
     outer_radius_m: Vec<f64>,
     lifecycle: Lifecycle,
@@ -127,9 +198,16 @@ struct Loop {
     started: Instant,
     timing: LoopTiming,
     link: LinkState,
+    /// What the controller asked last, and what the rig says it has.
     last_cmd: Command,
+    applied: Option<Command>,
     tip_contact: bool,
     last_measured: [f64; MAX_CHANNELS],
+    guard: Guard,
+    /// Tunables adopted but not yet written to the shared config (its lock was busy).
+    pending_config: Option<Vec<SegmentSpec>>,
+    hooks: TestHooks,
+    stalled_once: bool,
 }
 
 pub(crate) fn run(
@@ -139,16 +217,25 @@ pub(crate) fn run(
     shared: Arc<Shared>,
 ) {
     let (fifo, locked, warnings) = crate::realtime::apply(config.realtime);
-    let unix_start_ns = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64);
+    let unix_start_ns = shared.unix_start_ns;
+    let hooks = config.test_hooks;
     let (recorder, rec_thread) = match config.recorder {
         Some(sink) => {
-            let (tx, h) = spawn_recorder(sink);
+            let (tx, h) = spawn_recorder(sink, shared.clone(), hooks);
             (Some(tx), Some(h))
         }
         None => (None, None),
     };
+    if let Some(tx) = &recorder
+        && let Ok(mut slot) = shared.recorder_tx.lock()
+    {
+        *slot = Some(tx.clone());
+    }
+    if let Some(h) = rec_thread
+        && let Ok(mut slot) = shared.recorder_thread.lock()
+    {
+        *slot = Some(h);
+    }
     let period = Duration::from_secs_f64(1.0 / config.rate_hz);
     // Spinning only pays (and only is fair to the rest of the machine) at real-time priority.
     let spin = if fifo {
@@ -156,12 +243,16 @@ pub(crate) fn run(
     } else {
         Duration::ZERO
     };
+    let sup = config.supervision;
+    static NEXT_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
     let mut lp = Loop {
         speed: config.speed,
         backend: Arc::new(Mutex::new(backend)),
         rig: None,
+        emergency_id: NEXT_ID.fetch_add(1, Ordering::Relaxed),
         connecting: None,
         ctl: Controller::new(&config.segments, config.gait.clone()),
+        names: config.segments.iter().map(|s| s.name.clone()).collect(),
         roles: config.segments.iter().map(|s| s.role).collect(),
         outer_radius_m: config
             .segments
@@ -188,28 +279,32 @@ pub(crate) fn run(
             memory_locked: locked,
             ..Default::default()
         },
-        link: LinkState {
-            connected: false,
-            status: "not configured".into(),
-            stats: Vec::new(),
-        },
+        link: LinkState::default(),
         last_cmd: Command::VENT_ALL,
+        applied: Some(Command::VENT_ALL),
         tip_contact: false,
         last_measured: [f64::NAN; MAX_CHANNELS],
+        guard: Guard::new(sup.session_timeout_s, sup.manual_hold_s),
+        pending_config: None,
+        hooks,
+        stalled_once: false,
     };
     for w in warnings {
-        tracing::warn!("{w}");
         lp.emit(Event::Info {
             warning: true,
             message: w,
         });
     }
     if fifo {
-        tracing::info!("control loop at SCHED_FIFO, memory locked: {locked}");
+        lp.emit(Event::Info {
+            warning: false,
+            message: format!("control loop at SCHED_FIFO, memory locked: {locked}"),
+        });
     }
     if config.autostart {
         lp.start_connect(None);
     }
+    let stall_s = sup.stall_timeout_s;
     let mut stats = PeriodStats::new(config.rate_hz.round() as usize);
     let mut next = Instant::now();
     let mut last_start: Option<Instant> = None;
@@ -218,7 +313,12 @@ pub(crate) fn run(
         let start = Instant::now();
         if let Some(prev) = last_start {
             let late = start > next + period / 2;
-            if let Some((p50, p99, max)) = stats.push((start - prev).as_secs_f64(), late) {
+            let p = (start - prev).as_secs_f64();
+            if p > stall_s {
+                lp.timing.stalls += 1;
+            }
+            lp.timing.longest_s = lp.timing.longest_s.max(p);
+            if let Some((p50, p99, max)) = stats.push(p, late) {
                 lp.timing.p50_s = p50;
                 lp.timing.p99_s = p99;
                 lp.timing.max_s = max;
@@ -227,6 +327,7 @@ pub(crate) fn run(
             lp.timing.iterations = stats.iterations;
         }
         last_start = Some(start);
+        lp.hooks_now();
         let now_s = lp.now_s();
         if lp.shared.stop.load(Ordering::SeqCst) {
             break;
@@ -240,11 +341,14 @@ pub(crate) fn run(
         }
         lp.poll_connect();
         lp.step(now_s);
+        lp.guard_step(now_s);
         if now_s - last_link_s >= lp.speed {
             last_link_s = now_s;
             lp.refresh_link();
         }
+        lp.flush_config();
         lp.publish(now_s);
+        lp.shared.iterations.fetch_add(1, Ordering::Relaxed);
         next += period;
         let now = Instant::now();
         match next.checked_duration_since(now) {
@@ -269,13 +373,7 @@ pub(crate) fn run(
     if let Some(tx) = lp.recorder.take() {
         let _ = tx.send(ToRecorder::Finish);
     }
-    if let Some(h) = rec_thread {
-        match h.join() {
-            Ok(Ok(())) => {}
-            Ok(Err(e)) => tracing::error!("recording: {e}"),
-            Err(_) => tracing::error!("the recording thread panicked"),
-        }
-    }
+    lp.shared.finish_recording();
 }
 
 impl Loop {
@@ -283,8 +381,28 @@ impl Loop {
         self.started.elapsed().as_secs_f64() * self.speed
     }
 
+    /// Wall seconds since the loop started (the guard's clock: a human's silence).
+    fn wall_s(&self) -> f64 {
+        self.started.elapsed().as_secs_f64()
+    }
+
     fn unix_ns(&self) -> u64 {
         self.unix_start_ns + self.started.elapsed().as_nanos() as u64
+    }
+
+    /// The faults a test asks for, at their time.
+    fn hooks_now(&mut self) {
+        let t = self.wall_s();
+        if let Some((at, d)) = self.hooks.stall
+            && !self.stalled_once
+            && t >= at
+        {
+            self.stalled_once = true;
+            std::thread::sleep(Duration::from_secs_f64(d));
+        }
+        if self.hooks.panic_at_s.is_some_and(|at| t >= at) {
+            panic!("test hook: the control thread panics");
+        }
     }
 
     fn emit(&mut self, e: Event) {
@@ -303,11 +421,9 @@ impl Loop {
             return;
         }
         self.lifecycle = to;
-        tracing::info!(
-            "lifecycle: {} -> {} ({transition})",
-            from.label(),
-            to.label()
-        );
+        if !matches!(to, Lifecycle::Active) {
+            self.guard.disarm();
+        }
         self.emit(Event::Lifecycle {
             from,
             to,
@@ -321,11 +437,28 @@ impl Loop {
         self.segments = segments;
         self.goal = None;
         self.tip0_m = None;
-        if let Some(f) = &self.ctl.status().fault {
+        if let Some(f) = self.ctl.fault() {
             let msg = f.to_string();
-            tracing::error!("{msg}");
+            self.emit(Event::Info {
+                warning: true,
+                message: msg.clone(),
+            });
             self.latched = vec![msg];
         }
+    }
+
+    /// Every rig channel's limits, from the robot in force.
+    fn limits(&self) -> [Option<ChannelLimit>; MAX_CHANNELS] {
+        let mut l = [None; MAX_CHANNELS];
+        for s in &self.segments {
+            if s.channel < MAX_CHANNELS {
+                l[s.channel] = Some(ChannelLimit {
+                    max_pa: s.max_pressure_pa,
+                    max_rate_pa_per_s: s.max_rate_pa_per_s,
+                });
+            }
+        }
+        l
     }
 
     fn start_connect(&mut self, reply: Option<futures_channel::oneshot::Sender<Reply>>) {
@@ -337,17 +470,28 @@ impl Loop {
         }
         let backend = self.backend.clone();
         let shared = self.shared.clone();
-        let h = std::thread::spawn(move || {
-            let (segments, gait) = {
-                let c = shared.config.lock().unwrap_or_else(|p| p.into_inner());
-                (c.0.clone(), c.1.clone())
-            };
-            let ctl = Controller::new(&segments, gait);
-            let mut b = backend.lock().unwrap_or_else(|p| p.into_inner());
-            b.connect().map(|rig| (rig, ctl, segments))
-        });
-        self.link.status = "connecting".into();
-        self.connecting = Some((h, reply.into_iter().collect()));
+        let h = std::thread::Builder::new()
+            .name("softworm-connect".into())
+            .spawn(move || {
+                let (segments, gait) = {
+                    let c = shared.config.lock().unwrap_or_else(|p| p.into_inner());
+                    (c.0.clone(), c.1.clone())
+                };
+                let ctl = Controller::new(&segments, gait);
+                let mut b = backend.lock().unwrap_or_else(|p| p.into_inner());
+                b.connect().map(|rig| (rig, ctl, segments))
+            });
+        match h {
+            Ok(h) => {
+                self.link.status = Arc::from("connecting");
+                self.connecting = Some((h, reply.into_iter().collect()));
+            }
+            Err(e) => {
+                if let Some(r) = reply {
+                    let _ = r.send(Self::refuse(format!("cannot start connecting: {e}")));
+                }
+            }
+        }
     }
 
     fn poll_connect(&mut self) {
@@ -367,10 +511,17 @@ impl Loop {
             ))
         });
         let reply = match result {
-            Ok((mut rig, ctl, segments)) => {
-                let _ = rig.send(&Command::VENT_ALL);
-                self.rig = Some(rig);
+            Ok((rig, ctl, segments)) => {
                 self.adopt_controller(ctl, segments);
+                let mut rig = LimitedRig::new(rig, self.limits());
+                let _ = rig.vent_all();
+                if let Some(v) = rig.emergency_vent() {
+                    crate::supervisor::register_emergency(self.emergency_id, v.clone());
+                    if let Ok(mut e) = self.shared.emergency.lock() {
+                        *e = Some(v);
+                    }
+                }
+                self.rig = Some(rig);
                 self.latched.clear();
                 self.set_lifecycle(Lifecycle::Inactive, "configure");
                 self.refresh_link();
@@ -383,8 +534,7 @@ impl Loop {
             }
             Err(e) => {
                 let message = format!("configure failed: {e}");
-                tracing::error!("{message}");
-                self.link.status = message.clone();
+                self.link.status = Arc::from(message.as_str());
                 self.emit(Event::Info {
                     warning: true,
                     message: message.clone(),
@@ -415,34 +565,40 @@ impl Loop {
 
     fn close_link(&mut self) {
         if let Some(mut rig) = self.rig.take() {
-            let _ = rig.send(&Command::VENT_ALL);
+            let _ = rig.vent_all();
+        }
+        crate::supervisor::unregister_emergency(self.emergency_id);
+        if let Ok(mut e) = self.shared.emergency.lock() {
+            *e = None;
         }
         let backend = self.backend.clone();
         // A driver's shutdown may take a moment: not on the control thread.
-        std::thread::spawn(move || {
-            backend
-                .lock()
-                .unwrap_or_else(|p| p.into_inner())
-                .disconnect();
-        });
-        self.link = LinkState {
-            connected: false,
-            status: "not configured".into(),
-            stats: Vec::new(),
-        };
+        let _ = std::thread::Builder::new()
+            .name("softworm-disconnect".into())
+            .spawn(move || {
+                backend
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .disconnect();
+            });
+        self.link = LinkState::default();
+        self.applied = Some(Command::VENT_ALL);
     }
 
     fn refresh_link(&mut self) {
         match &self.rig {
             Some(r) => {
                 let l = r.link();
-                self.link = LinkState {
-                    connected: l.connected,
-                    status: l.status,
-                    stats: l.stats,
-                };
+                self.link.connected = l.connected;
+                if !Arc::ptr_eq(&self.link.status, &l.status) {
+                    self.link.status = l.status;
+                }
+                if !Arc::ptr_eq(&self.link.detail, &l.detail) {
+                    self.link.detail = l.detail;
+                }
+                self.link.counters = l.counters;
             }
-            None if self.connecting.is_some() => self.link.status = "connecting".into(),
+            None if self.connecting.is_some() => {}
             None => {}
         }
     }
@@ -477,9 +633,16 @@ impl Loop {
     fn handle(&mut self, env: Envelope, now_s: f64) {
         let Envelope {
             request,
+            lease,
             prepared,
             reply,
         } = env;
+        let wall = self.wall_s();
+        self.guard.heard(lease, wall);
+        if request == Request::Heartbeat {
+            let _ = reply.send(Self::accept("alive"));
+            return;
+        }
         let words = describe_request(&request);
         if let Request::Lifecycle(Transition::Configure) = request
             && self.lifecycle == Lifecycle::Unconfigured
@@ -491,7 +654,11 @@ impl Loop {
             self.start_connect(Some(reply));
             return;
         }
+        let guarded = request.clone();
         let r = self.answer(request, prepared, now_s);
+        if r.ok {
+            self.guard.accepted(lease, &guarded, wall);
+        }
         self.emit(Event::Handled {
             request: words,
             reply: r.clone(),
@@ -502,6 +669,7 @@ impl Loop {
     fn answer(&mut self, request: Request, prepared: Option<Box<Controller>>, now_s: f64) -> Reply {
         use Lifecycle as L;
         match request {
+            Request::Heartbeat => Self::accept("alive"),
             Request::Lifecycle(t) => match (t, self.lifecycle) {
                 (Transition::Configure, _) => Self::refuse(format!(
                     "configure is only possible from unconfigured (the node is {})",
@@ -538,7 +706,7 @@ impl Loop {
                 let Some(rig) = &mut self.rig else {
                     return Self::accept(format!("{what}: no rig is connected, nothing to vent"));
                 };
-                let _ = rig.send(&Command::VENT_ALL);
+                let _ = rig.vent_all();
                 self.end_goal_by_stop(now_s, what);
                 Self::accept(format!("{what}: every segment vented"))
             }
@@ -558,12 +726,11 @@ impl Loop {
                 if let Err(r) = self.need_active() {
                     return r;
                 }
-                let names: Vec<String> = self.segments.iter().map(|s| s.name.clone()).collect();
-                let Some(i) = find_segment(&names, &segment) else {
+                let Some(i) = find_segment(&self.names, &segment) else {
                     return Self::refuse(format!(
                         "unknown segment {:?}; the worm has: {}",
                         sanitize(&segment),
-                        names.join(", ")
+                        self.names.join(", ")
                     ));
                 };
                 match self.ctl.try_request(
@@ -573,9 +740,11 @@ impl Loop {
                     },
                     now_s,
                 ) {
-                    Ok(()) => {
-                        Self::accept(format!("{} held at {:.1} kPa", names[i], pressure_pa / 1e3))
-                    }
+                    Ok(()) => Self::accept(format!(
+                        "{} held at {:.1} kPa",
+                        self.names[i],
+                        pressure_pa / 1e3
+                    )),
                     Err(e) => Self::refuse(e.0),
                 }
             }
@@ -583,6 +752,7 @@ impl Loop {
                 if let Err(r) = self.need_active() {
                     return r;
                 }
+                self.guard.end_manual();
                 self.start_goal(GoalKind::Crawl, Ctl::Crawl { cycles, distance_m }, now_s)
             }
             Request::Insert {
@@ -592,6 +762,7 @@ impl Loop {
                 if let Err(r) = self.need_active() {
                     return r;
                 }
+                self.guard.end_manual();
                 self.start_goal(
                     GoalKind::Insert,
                     Ctl::Insert {
@@ -616,16 +787,15 @@ impl Loop {
                 }
             }
             Request::VentSegment { segment } => {
-                let names: Vec<String> = self.segments.iter().map(|s| s.name.clone()).collect();
-                let Some(i) = find_segment(&names, &segment) else {
+                let Some(i) = find_segment(&self.names, &segment) else {
                     return Self::refuse(format!(
                         "unknown segment {:?}; the worm has: {}",
                         sanitize(&segment),
-                        names.join(", ")
+                        self.names.join(", ")
                     ));
                 };
                 match self.ctl.try_request(Ctl::VentSegment(self.roles[i]), now_s) {
-                    Ok(()) => Self::accept(format!("{} vented", names[i])),
+                    Ok(()) => Self::accept(format!("{} vented", self.names[i])),
                     Err(e) => Self::refuse(e.0),
                 }
             }
@@ -639,15 +809,35 @@ impl Loop {
                 };
                 match self.ctl.adopt_plan(&p) {
                     Ok(()) => {
-                        let mut c = self.shared.config.lock().unwrap_or_else(|e| e.into_inner());
-                        let (segments, gait) = &mut *c;
-                        t.apply(segments, gait);
-                        self.segments = segments.clone();
+                        let mut segments = self.segments.clone();
+                        let mut gait = self.ctl.gait().clone();
+                        t.apply(&mut segments, &mut gait);
+                        self.segments = segments;
+                        let limits = self.limits();
+                        if let Some(r) = &mut self.rig {
+                            r.set_limits(limits);
+                        }
+                        // The shared copy (for planning the next change) is written when its
+                        // lock is free: never waited for here.
+                        self.pending_config = Some(self.segments.clone());
                         Self::accept("gait tunables changed")
                     }
                     Err(e) => Self::refuse(e.0),
                 }
             }
+        }
+    }
+
+    /// Writes adopted tunables to the shared config once its lock is free.
+    fn flush_config(&mut self) {
+        if self.pending_config.is_none() {
+            return;
+        }
+        if let Ok(mut c) = self.shared.config.try_lock()
+            && let Some(segments) = self.pending_config.take()
+        {
+            c.1 = self.ctl.gait().clone();
+            c.0 = segments;
         }
     }
 
@@ -660,9 +850,16 @@ impl Loop {
                 let id = self.next_goal_id;
                 self.next_goal_id += 1;
                 self.goal = Some((id, kind));
-                let st = self.ctl.status();
-                self.goal_base = (st.cycles, self.distance_m(), st.attempts);
-                self.last_progress = (st.cycles, st.attempts, st.stage.name());
+                self.goal_base = (
+                    self.ctl.cycles(),
+                    self.distance_m(),
+                    self.ctl.attempts(),
+                );
+                self.last_progress = (
+                    self.ctl.cycles(),
+                    self.ctl.attempts(),
+                    self.ctl.stage().name(),
+                );
                 Reply {
                     ok: true,
                     message: format!("goal {id} accepted"),
@@ -684,7 +881,7 @@ impl Loop {
     fn distance_m(&self) -> f64 {
         match (self.rig.as_ref().and_then(|r| r.sim_truth()), self.tip0_m) {
             (Some(t), Some(t0)) => t.tip_m - t0,
-            _ => self.ctl.status().distance_estimate_m,
+            _ => self.ctl.distance_estimate_m(),
         }
     }
 
@@ -700,7 +897,6 @@ impl Loop {
         let Some((id, kind)) = self.goal else {
             return;
         };
-        let st = self.ctl.status();
         let (success, canceled, message) = match (&out, override_message) {
             (Some(o), None) => (o.success, o.canceled, o.message.clone()),
             (Some(o), Some(w)) => (false, o.canceled, format!("{w}: {}", o.message)),
@@ -714,8 +910,8 @@ impl Loop {
             success,
             canceled,
             distance_m,
-            cycles: st.cycles - self.goal_base.0,
-            attempts: st.attempts - self.goal_base.2,
+            cycles: self.ctl.cycles() - self.goal_base.0,
+            attempts: self.ctl.attempts() - self.goal_base.2,
             twist_angle_rad: self.twist_angle_rad(),
             message,
         };
@@ -723,29 +919,56 @@ impl Loop {
         self.emit(Event::GoalResult(result));
     }
 
+    /// A fault from outside the controller: the controller vents and ends its goal, the
+    /// lifecycle goes through errorprocessing (as for its own faults).
+    fn fault(&mut self, f: Fault) {
+        self.ctl.fault_from_outside(f);
+    }
+
     fn step(&mut self, now_s: f64) {
         let Some(rig) = &mut self.rig else {
             return;
         };
         rig.set_time(now_s);
+        let mut outside: Option<Fault> = None;
         let sample = match rig.poll() {
             Ok(s) => s,
-            Err(e) => {
-                tracing::debug!("{e}");
+            Err(RigError::Vented(why)) => {
+                outside = Some(Fault::Rig(why.to_string()));
                 None
             }
+            // The link is down: the driver keeps the command and reconnects; the controller
+            // faults on its own if readings stay away past its sample timeout.
+            Err(_) => None,
         };
         if self.tip0_m.is_none() {
             self.tip0_m = rig.sim_truth().map(|t| t.tip_m);
         }
+        if let Some(f) = outside {
+            self.fault(f);
+        }
         let mut cmd = self.ctl.step(now_s, sample.as_ref());
-        if self.lifecycle != Lifecycle::Active {
+        if self.lifecycle != Lifecycle::Active || self.ctl.mode() == Mode::Faulted {
             cmd = Command::VENT_ALL;
         }
-        if let Err(e) = rig.send(&cmd) {
-            tracing::debug!("{e}");
-        }
+        let Some(rig) = &mut self.rig else {
+            return;
+        };
+        let sent = rig.send_limited(&cmd);
         self.last_cmd = cmd;
+        self.applied = rig.applied();
+        match sent {
+            Ok(None) => {}
+            Ok(Some(v)) => self.violation(v),
+            Err(RigError::Rejected(why)) => {
+                let _ = rig.vent_all();
+                self.fault(Fault::Rig(format!("the rig rejected the command: {why}")));
+            }
+            Err(_) => {}
+        }
+        let Some(rig) = &self.rig else {
+            return;
+        };
         if let Some(s) = &sample {
             self.tip_contact = s.tip_contact;
             for (i, seg) in self.segments.iter().enumerate().take(MAX_CHANNELS) {
@@ -761,8 +984,11 @@ impl Loop {
         let geometry = rig.tracked_geometry();
         // Goal bookkeeping.
         if self.goal.is_some() {
-            let st = self.ctl.status();
-            let now = (st.cycles, st.attempts, st.stage.name());
+            let now = (
+                self.ctl.cycles(),
+                self.ctl.attempts(),
+                self.ctl.stage().name(),
+            );
             if now != self.last_progress {
                 self.last_progress = now;
                 if let Some((id, kind)) = self.goal {
@@ -770,23 +996,23 @@ impl Loop {
                         id,
                         kind,
                         distance_m: self.distance_m() - self.goal_base.1,
-                        cycles: st.cycles - self.goal_base.0,
-                        attempts: st.attempts - self.goal_base.2,
+                        cycles: self.ctl.cycles() - self.goal_base.0,
+                        attempts: self.ctl.attempts() - self.goal_base.2,
                         twist_angle_rad: self.twist_angle_rad(),
                     };
                     self.emit(Event::GoalProgress(p));
                 }
             }
-            if st.operation.is_none() {
+            if self.ctl.operation().is_none() {
                 self.take_outcome(None);
             }
         }
         // A fault while active: vent (the controller did), show it, then close the link.
         if self.ctl.mode() == Mode::Faulted && self.lifecycle == Lifecycle::Active {
-            let f = self.ctl.status().fault;
-            let message = f.as_ref().map_or("fault".to_string(), |f| f.to_string());
-            let kind = f.as_ref().map_or("fault", |f| f.kind()).to_string();
-            tracing::error!("fault: {message}");
+            let (message, kind) = self.ctl.fault().map_or_else(
+                || ("fault".to_string(), "fault".to_string()),
+                |f| (f.to_string(), f.kind().to_string()),
+            );
             self.take_outcome(Some("faulted"));
             self.latched = vec![message.clone()];
             self.emit(Event::Fault { kind, message });
@@ -822,9 +1048,7 @@ impl Loop {
                 if let Some(s) = &sample {
                     f.measured_pa[i] = s.pressure_pa.get(seg.channel).copied().flatten();
                 }
-                if seg.channel < MAX_CHANNELS && !cmd.vented(seg.channel) {
-                    f.commanded_pa[i] = cmd.setpoint_pa[seg.channel];
-                }
+                f.commanded_pa[i] = setpoint_of(self.applied.as_ref(), seg.channel);
             }
             if tx.try_send(ToRecorder::Frame(f)).is_err() {
                 self.dropped_frames += 1;
@@ -832,20 +1056,69 @@ impl Loop {
         }
     }
 
+    /// A command broke a limit: the channel was vented instead (never sent above it); a
+    /// bug, so the run faults and says which.
+    fn violation(&mut self, v: Violation) {
+        let name = self
+            .segments
+            .iter()
+            .find(|s| s.channel == v.channel)
+            .map_or("?", |s| s.name.as_str());
+        let f = Fault::Rig(format!(
+            "the controller asked {:.1} kPa of {name} (rig channel {}), above its limit {:.1} kPa: \
+             not sent, vented",
+            v.asked_pa / 1e3,
+            v.channel,
+            v.limit_pa / 1e3
+        ));
+        self.fault(f);
+    }
+
+    /// The dead-man guard: a silent session or an expired manual hold vents everything.
+    fn guard_step(&mut self, now_s: f64) {
+        if matches!(self.ctl.mode(), Mode::Idle | Mode::Faulted | Mode::Stopped) {
+            self.guard.disarm();
+        }
+        let Some(expiry) = self.guard.poll(self.wall_s()) else {
+            return;
+        };
+        let message = match expiry {
+            Expiry::Session { id, silent_s } => format!(
+                "heartbeat lost: teleop session {id:#x} silent for {:.0} ms (more than {:.0} ms): \
+                 venting everything",
+                silent_s * 1e3,
+                self.shared.supervision.session_timeout_s * 1e3
+            ),
+            Expiry::ManualHold { held_s } => format!(
+                "manual hold expired: a manual set-point was held {held_s:.1} s (manual_hold_s \
+                 {:.0} s) without being set again: venting everything",
+                self.shared.supervision.manual_hold_s
+            ),
+        };
+        if let Some(rig) = &mut self.rig {
+            let _ = rig.vent_all();
+        }
+        self.end_goal_by_stop(now_s, "the dead-man guard vented");
+        self.emit(Event::Info {
+            warning: true,
+            message,
+        });
+    }
+
     fn publish(&mut self, now_s: f64) {
-        let st = self.ctl.status();
         let distance = self.distance_m();
         let sim = self.rig.as_ref().and_then(|r| r.sim_truth()).is_some();
         let goal = self.goal.map(|(id, kind)| GoalProgress {
             id,
             kind,
             distance_m: distance - self.goal_base.1,
-            cycles: st.cycles - self.goal_base.0,
-            attempts: st.attempts - self.goal_base.2,
+            cycles: self.ctl.cycles() - self.goal_base.0,
+            attempts: self.ctl.attempts() - self.goal_base.2,
             twist_angle_rad: self.twist_angle_rad(),
         });
         let unix_ns = self.unix_ns();
         let dropped_events = self.shared.events.dropped.load(Ordering::Relaxed);
+        let wall = self.wall_s();
         // try_lock: a surface copying the snapshot never holds up the loop; this period's
         // update is skipped instead (the next one carries everything).
         let Ok(mut s) = self.shared.snapshot.try_lock() else {
@@ -854,15 +1127,19 @@ impl Loop {
         s.time_s = now_s;
         s.unix_ns = unix_ns;
         s.lifecycle = self.lifecycle;
-        s.mode = st.mode.name();
-        s.stage = st.stage.name();
+        s.mode = self.ctl.mode().name();
+        s.stage = self.ctl.stage().name();
         for (i, seg) in self.segments.iter().enumerate().take(s.segments.len()) {
             let p = self.last_measured.get(i).copied().unwrap_or(f64::NAN);
-            let vented = seg.channel >= MAX_CHANNELS || self.last_cmd.vented(seg.channel);
-            let setpoint = if vented {
+            let ch = seg.channel;
+            let vented = match &self.applied {
+                Some(a) => ch >= MAX_CHANNELS || a.vented(ch),
+                None => false,
+            };
+            let commanded = if ch >= MAX_CHANNELS || self.last_cmd.vented(ch) {
                 0.0
             } else {
-                self.last_cmd.setpoint_pa[seg.channel]
+                self.last_cmd.setpoint_pa[ch]
             };
             let shape = if p.is_finite() {
                 self.ctl.predict(self.roles[i], p.max(0.0))
@@ -871,7 +1148,8 @@ impl Loop {
             };
             s.segments[i] = SegmentState {
                 pressure_pa: p,
-                setpoint_pa: setpoint,
+                setpoint_pa: setpoint_of(self.applied.as_ref(), ch),
+                commanded_pa: commanded,
                 vented,
                 stretch: shape.map_or(1.0, |x| x.axial_stretch),
                 diameter_m: shape.map_or(2.0 * self.outer_radius_m[i], |x| {
@@ -881,26 +1159,28 @@ impl Loop {
                 contact: shape.is_some_and(|x| x.contact_normal_force_n > 0.0),
             };
         }
-        s.cycles = st.cycles;
+        s.cycles = self.ctl.cycles();
         s.distance_m = distance;
         s.distance_source = if sim {
             DistanceSource::SimTruth
         } else {
             DistanceSource::Model
         };
-        s.inserted = st.inserted;
-        s.at_plate = st.at_plate;
+        s.inserted = self.ctl.inserted();
+        s.at_plate = self.ctl.at_plate();
         s.tip_contact = self.tip_contact;
         if s.faults != self.latched {
-            s.faults = self.latched.clone();
+            s.faults.clone_from(&self.latched);
         }
         s.goal = goal;
         s.timing = self.timing;
         if s.link != self.link {
-            s.link = self.link.clone();
+            s.link.clone_from(&self.link);
         }
         s.dropped_events = dropped_events;
         s.dropped_frames = self.dropped_frames;
+        s.health.guarded_session = self.guard.session();
+        s.health.manual_hold_left_s = self.guard.manual_left_s(wall);
     }
 
     fn finish(&mut self) {
@@ -909,7 +1189,7 @@ impl Loop {
         if let Some(rig) = &mut self.rig {
             // A few times: a lossy link must not lose the one vent that matters.
             for _ in 0..3 {
-                let _ = rig.send(&Command::VENT_ALL);
+                let _ = rig.vent_all();
                 std::thread::sleep(Duration::from_millis(5));
             }
         }
@@ -917,12 +1197,24 @@ impl Loop {
             let _ = h.join();
         }
         self.rig = None;
+        crate::supervisor::unregister_emergency(self.emergency_id);
         self.backend
             .lock()
             .unwrap_or_else(|p| p.into_inner())
             .disconnect();
+        self.applied = Some(Command::VENT_ALL);
         self.set_lifecycle(Lifecycle::Finalized, "shutdown");
         self.publish(now_s);
+    }
+}
+
+/// A rig channel's set-point in a command as the rig has it: 0 vented, NaN unknown.
+fn setpoint_of(applied: Option<&Command>, ch: usize) -> f64 {
+    match applied {
+        None => f64::NAN,
+        Some(_) if ch >= MAX_CHANNELS => 0.0,
+        Some(a) if a.vented(ch) => 0.0,
+        Some(a) => a.setpoint_pa[ch],
     }
 }
 

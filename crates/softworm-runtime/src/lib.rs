@@ -1,4 +1,4 @@
-//! softworm's real-time loop.
+//! softworm's real-time loop and its supervision.
 //!
 //! **Owns**: the control thread that runs the gait controller ([`softworm_control`]) on a
 //! rig ([`softworm_hal::PressureRig`]: the simulated plant in real time, [`SimBackend`], with
@@ -7,24 +7,43 @@
 //! inactive, active, error); a command inbox ([`Handle::request`], every request answered
 //! with a [`Reply`]); a state outbox ([`Handle::snapshot`], [`Handle::subscribe`] for
 //! events); a recorder thread fed through a bounded queue ([`FrameSink`]); timing statistics
-//! (period p50/p99/max, overruns) and real-time scheduling where permitted.
+//! (period p50/p99/max, overruns, stalls) and real-time scheduling where permitted.
+//!
+//! And, once for every surface: the pressure limits and rates ([`LimitedRig`], around every
+//! rig), the dead-man guard ([`Guard`]: a teleop session's heartbeat, the manual hold time),
+//! the truth of what is published (the set-point shown is what the rig acknowledged), and the
+//! supervision (`docs/supervision.md`): a supervisor thread that watches the control thread
+//! (stalls, death), logs every event off the real-time thread, and vents through the rig's
+//! emergency path when the loop cannot; the health of the recording and of every surface
+//! ([`Handle::surface`], [`spawn_supervised`]); a process-wide [`emergency_vent_all`] for a
+//! panic hook.
 //!
 //! **Must not touch**: ROS, iceoryx2, tokio, terminals, files. Surfaces (the ROS node, the
 //! CLI) translate to and from [`api`]; the shell decides where recordings go. Nothing the
-//! control thread does waits on a surface: queues are bounded and drops are counted.
+//! control thread does waits on a surface: queues are bounded and drops are counted, shared
+//! state is taken with `try_lock`, and in steady state the thread neither allocates nor logs.
 
 pub mod api;
 mod control_loop;
+mod guard;
+mod limits;
 mod realtime;
 mod record_sink;
 mod sim;
+mod supervisor;
 mod timing;
 
 pub use api::*;
 pub use control_loop::{Frame, FrameSink};
+pub use guard::{Expiry, Guard};
+pub use limits::{ChannelLimit, LimitedRig, Violation};
 pub use realtime::{RealtimePolicy, promote_current_thread};
 pub use record_sink::{McapSink, ReportSlot, fresh_geometry};
 pub use sim::SimBackend;
+pub use supervisor::{
+    RestartPolicy, SurfaceReporter, emergency_vent_all, in_supervised_surface, panic_message,
+    spawn_supervised,
+};
 pub use timing::PeriodStats;
 
 use softworm_control::{Controller, GaitConfig, SegmentSpec};
@@ -52,6 +71,69 @@ pub enum RuntimeError {
     Busy,
 }
 
+/// How the loop is supervised (`[supervision]` in `wormd.toml`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Supervision {
+    /// A period longer than this is a stall: counted and reported (s). It is also the
+    /// liveness timeout a board's driver is given, after which it vents the board (0.1).
+    pub stall_timeout_s: f64,
+    /// The control thread silent this long ends the run: vented through the rig's emergency
+    /// path, reported fatal, and the shell exits non-zero (2.0 s).
+    pub stall_exit_s: f64,
+    /// A session (teleop) silent this long has what it set in motion vented (0.5 s).
+    pub session_timeout_s: f64,
+    /// A one-shot manual set-point is vented after this long unless set again (s; 0 = held
+    /// until changed) (60 s).
+    pub manual_hold_s: f64,
+}
+
+impl Default for Supervision {
+    fn default() -> Self {
+        Supervision {
+            stall_timeout_s: 0.1,
+            stall_exit_s: 2.0,
+            session_timeout_s: 0.5,
+            manual_hold_s: 60.0,
+        }
+    }
+}
+
+impl Supervision {
+    /// Checks the ranges; the error names the key.
+    pub fn validate(&self) -> Result<(), String> {
+        let check = |name: &str, v: f64, lo: f64, hi: f64| {
+            if v.is_finite() && (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("{name} must be {lo} to {hi} s, got {v}"))
+            }
+        };
+        check("stall_timeout_s", self.stall_timeout_s, 0.005, 0.2)?;
+        check("stall_exit_s", self.stall_exit_s, 0.5, 600.0)?;
+        check("session_timeout_s", self.session_timeout_s, 0.05, 10.0)?;
+        check("manual_hold_s", self.manual_hold_s, 0.0, 86_400.0)?;
+        if self.stall_exit_s <= self.stall_timeout_s {
+            return Err(format!(
+                "stall_exit_s ({}) must be longer than stall_timeout_s ({})",
+                self.stall_exit_s, self.stall_timeout_s
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Faults injected on purpose, for the tests of the supervision (`SOFTWORM_TEST_HOOKS` in
+/// `wormd`): none in a normal run. Times are wall seconds since the loop started.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TestHooks {
+    /// Block the control thread once: (at, for how long).
+    pub stall: Option<(f64, f64)>,
+    /// Panic on the control thread at this time.
+    pub panic_at_s: Option<f64>,
+    /// Panic on the recorder thread at this time.
+    pub recorder_panic_at_s: Option<f64>,
+}
+
 /// How the loop runs.
 pub struct RuntimeConfig {
     /// The robot as the controller is told it.
@@ -69,6 +151,10 @@ pub struct RuntimeConfig {
     pub recorder: Option<Box<dyn FrameSink>>,
     /// Start configured (connect at once) and active: what `wormctl drive` wants.
     pub autostart: bool,
+    /// Stalls, the guard's timeouts.
+    pub supervision: Supervision,
+    /// Faults on purpose (tests only).
+    pub test_hooks: TestHooks,
 }
 
 impl RuntimeConfig {
@@ -88,6 +174,7 @@ impl RuntimeConfig {
         if self.segments.is_empty() {
             return Err(RuntimeError::Config("the robot has no segments".into()));
         }
+        self.supervision.validate().map_err(RuntimeError::Config)?;
         self.gait
             .validate()
             .map_err(|e| RuntimeError::Config(e.to_string()))
@@ -97,6 +184,7 @@ impl RuntimeConfig {
 /// A request on its way to the loop, with where its answer goes.
 pub(crate) struct Envelope {
     pub(crate) request: Request,
+    pub(crate) lease: Lease,
     /// A controller planned outside the loop (tunables), ready to adopt.
     pub(crate) prepared: Option<Box<Controller>>,
     pub(crate) reply: futures_channel::oneshot::Sender<Reply>,
@@ -127,19 +215,91 @@ impl EventBus {
     }
 }
 
-/// What the loop shares with its handles.
+/// What the loop shares with its handles and the supervisor.
 pub(crate) struct Shared {
     pub(crate) snapshot: Mutex<Snapshot>,
     pub(crate) events: EventBus,
     pub(crate) stop: AtomicBool,
     /// The robot and gait in force (for planning tunables outside the loop).
     pub(crate) config: Mutex<(Vec<SegmentSpec>, GaitConfig)>,
+    /// Iterations the loop has completed (the supervisor's view of its liveness).
+    pub(crate) iterations: AtomicU64,
+    /// Set when the control thread ended (normally or by a panic).
+    pub(crate) control_done: AtomicBool,
+    /// The health that is not the loop's (recording, surfaces, fatal), merged into every
+    /// snapshot a handle takes.
+    pub(crate) health: Mutex<Health>,
+    pub(crate) fatal: AtomicBool,
+    /// The connected rig's emergency vent.
+    pub(crate) emergency: Mutex<Option<softworm_hal::EmergencyVent>>,
+    /// Where events go besides the bus (the recorder), for threads other than the loop.
+    pub(crate) recorder_tx: Mutex<Option<SyncSender<control_loop::ToRecorder>>>,
+    pub(crate) recorder_thread: Mutex<Option<JoinHandle<Result<(), String>>>>,
+    pub(crate) supervision: Supervision,
+    pub(crate) started: std::time::Instant,
+    pub(crate) unix_start_ns: u64,
+}
+
+impl Shared {
+    /// An event from a thread other than the loop: to every subscriber and the recording.
+    pub(crate) fn emit(&self, e: Event) {
+        self.events.publish(&e);
+        let unix_ns = self.unix_start_ns + self.started.elapsed().as_nanos() as u64;
+        if let Ok(tx) = self.recorder_tx.lock()
+            && let Some(tx) = tx.as_ref()
+        {
+            let _ = tx.try_send(control_loop::ToRecorder::Event(unix_ns, e));
+        }
+    }
+
+    /// Records a condition the run cannot go on with: vents through the emergency path,
+    /// reports it, and the shell exits non-zero. The first reason is kept.
+    pub(crate) fn set_fatal(&self, why: String) {
+        if self.fatal.swap(true, Ordering::SeqCst) {
+            return;
+        }
+        self.emergency_vent();
+        if let Ok(mut h) = self.health.lock() {
+            h.fatal = Some(why.clone());
+        }
+        self.emit(Event::Fault {
+            kind: "fatal".into(),
+            message: format!("{why}: everything vented; the daemon stops"),
+        });
+    }
+
+    pub(crate) fn emergency_vent(&self) {
+        if let Ok(e) = self.emergency.try_lock()
+            && let Some(v) = e.as_ref()
+        {
+            v();
+        }
+    }
+
+    /// Ends the recording (footer, last flush) if the loop cannot: after a panic or a fatal
+    /// stall of the control thread.
+    pub(crate) fn finish_recording(&self) {
+        if let Ok(mut tx) = self.recorder_tx.lock()
+            && let Some(tx) = tx.take()
+        {
+            let _ = tx.send(control_loop::ToRecorder::Finish);
+        }
+        let h = self.recorder_thread.lock().ok().and_then(|mut h| h.take());
+        if let Some(h) = h {
+            match h.join() {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => tracing::error!("recording: {e}"),
+                Err(_) => tracing::error!("the recording thread panicked"),
+            }
+        }
+    }
 }
 
 /// A running control loop. Dropping it shuts the loop down (venting first).
 pub struct Runtime {
     handle: Handle,
     thread: Option<JoinHandle<()>>,
+    supervisor: Option<JoinHandle<()>>,
 }
 
 /// A cheap, clonable way to talk to the loop from any thread.
@@ -150,8 +310,8 @@ pub struct Handle {
 }
 
 impl Runtime {
-    /// Starts the control thread. The rig is connected on `Configure` (or at once with
-    /// `autostart`).
+    /// Starts the control thread and its supervisor. The rig is connected on `Configure` (or
+    /// at once with `autostart`).
     pub fn spawn(
         config: RuntimeConfig,
         backend: Box<dyn RigBackend>,
@@ -159,20 +319,73 @@ impl Runtime {
         config.validate()?;
         let (tx, rx) = sync_channel::<Envelope>(256);
         let names: Vec<String> = config.segments.iter().map(|s| s.name.clone()).collect();
+        let unix_start_ns = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64);
         let shared = Arc::new(Shared {
             snapshot: Mutex::new(Snapshot::initial(&names, &config)),
             events: EventBus::default(),
             stop: AtomicBool::new(false),
             config: Mutex::new((config.segments.clone(), config.gait.clone())),
+            iterations: AtomicU64::new(0),
+            control_done: AtomicBool::new(false),
+            health: Mutex::new(Health {
+                recording: RecordingHealth {
+                    state: if config.recorder.is_some() {
+                        RecordingState::Ok
+                    } else {
+                        RecordingState::Off
+                    },
+                    detail: String::new(),
+                },
+                ..Health::default()
+            }),
+            fatal: AtomicBool::new(false),
+            emergency: Mutex::new(None),
+            recorder_tx: Mutex::new(None),
+            recorder_thread: Mutex::new(None),
+            supervision: config.supervision,
+            started: std::time::Instant::now(),
+            unix_start_ns,
         });
+        // Subscribed before the loop starts, so the log misses nothing.
+        let log_events = {
+            let (etx, erx) = sync_channel(4096);
+            if let Ok(mut s) = shared.events.subscribers.lock() {
+                s.push(etx);
+            }
+            erx
+        };
         let sh = shared.clone();
         let thread = std::thread::Builder::new()
             .name("softworm-control".into())
-            .spawn(move || control_loop::run(config, backend, rx, sh))
+            .spawn(move || {
+                let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    control_loop::run(config, backend, rx, sh.clone())
+                }));
+                if let Err(p) = r {
+                    // The loop's rig went with the unwinding (a board's driver vents on its
+                    // way down); the emergency path first, then close the recording.
+                    sh.set_fatal(format!(
+                        "the control thread panicked: {}",
+                        panic_message(p.as_ref())
+                    ));
+                    sh.finish_recording();
+                }
+                sh.control_done.store(true, Ordering::SeqCst);
+            })
             .map_err(|e| RuntimeError::Config(format!("cannot start the control thread: {e}")))?;
+        let sh = shared.clone();
+        let supervisor = std::thread::Builder::new()
+            .name("softworm-supervisor".into())
+            .spawn(move || supervisor::run(sh, log_events))
+            .map_err(|e| {
+                RuntimeError::Config(format!("cannot start the supervisor thread: {e}"))
+            })?;
         Ok(Runtime {
             handle: Handle { inbox: tx, shared },
             thread: Some(thread),
+            supervisor: Some(supervisor),
         })
     }
 
@@ -183,33 +396,76 @@ impl Runtime {
 
     /// Vents, closes the link, flushes the recorder and waits for the control thread.
     pub fn shutdown(mut self) {
-        self.stop_and_join();
+        self.stop_and_join(None);
     }
 
-    /// Whether the control thread has ended (after a shutdown request or `Finalized`).
+    /// As [`Runtime::shutdown`], waiting at most `limit` for a control thread that may be
+    /// stuck (after a fatal stall); `false` if it did not end (the process should exit: the
+    /// rig was vented through its emergency path and the recording closed).
+    pub fn shutdown_within(mut self, limit: Duration) -> bool {
+        self.stop_and_join(Some(limit))
+    }
+
+    /// Whether the control thread has ended (after a shutdown request, `Finalized`, or a
+    /// panic).
     pub fn finished(&self) -> bool {
         self.thread.as_ref().is_none_or(|t| t.is_finished())
     }
 
-    fn stop_and_join(&mut self) {
+    /// Why the run cannot go on, if it cannot (see [`Health::fatal`]).
+    pub fn fatal(&self) -> Option<String> {
+        self.handle.fatal()
+    }
+
+    fn stop_and_join(&mut self, limit: Option<Duration>) -> bool {
         self.handle.shared.stop.store(true, Ordering::SeqCst);
+        let t0 = std::time::Instant::now();
         if let Some(t) = self.thread.take() {
-            let _ = t.join();
+            match limit {
+                None => {
+                    let _ = t.join();
+                }
+                Some(limit) => {
+                    while !t.is_finished() {
+                        if t0.elapsed() > limit {
+                            self.handle.shared.finish_recording();
+                            return false;
+                        }
+                        std::thread::sleep(Duration::from_millis(5));
+                    }
+                    let _ = t.join();
+                }
+            }
         }
+        if let Some(s) = self.supervisor.take() {
+            let _ = s.join();
+        }
+        true
     }
 }
 
 impl Drop for Runtime {
     fn drop(&mut self) {
-        self.stop_and_join();
+        let limit = self.handle.fatal().map(|_| Duration::from_secs(2));
+        self.stop_and_join(limit);
     }
 }
 
 impl Handle {
-    /// Sends a request; the answer arrives on the returned receiver (await it, or use
+    /// Sends a one-shot request; the answer arrives on the returned receiver (await it, or use
     /// [`Handle::request_blocking`]). Never blocks.
     pub fn request(
         &self,
+        request: Request,
+    ) -> Result<futures_channel::oneshot::Receiver<Reply>, RuntimeError> {
+        self.request_as(Lease::OneShot, request)
+    }
+
+    /// Sends a request on behalf of `lease` (a teleop session keeps what it sets in motion
+    /// alive by its heartbeats; see [`Lease`]).
+    pub fn request_as(
+        &self,
+        lease: Lease,
         request: Request,
     ) -> Result<futures_channel::oneshot::Receiver<Reply>, RuntimeError> {
         let prepared = match &request {
@@ -231,6 +487,7 @@ impl Handle {
         self.inbox
             .try_send(Envelope {
                 request,
+                lease,
                 prepared,
                 reply: tx,
             })
@@ -262,12 +519,19 @@ impl Handle {
         }
     }
 
-    /// The newest state.
+    /// The newest state, with the health of the recording and the surfaces.
     pub fn snapshot(&self) -> Snapshot {
-        match self.shared.snapshot.lock() {
+        let mut s = match self.shared.snapshot.lock() {
             Ok(s) => s.clone(),
             Err(p) => p.into_inner().clone(),
-        }
+        };
+        let guard = (s.health.guarded_session, s.health.manual_hold_left_s);
+        s.health = match self.shared.health.lock() {
+            Ok(h) => h.clone(),
+            Err(p) => p.into_inner().clone(),
+        };
+        (s.health.guarded_session, s.health.manual_hold_left_s) = guard;
+        s
     }
 
     /// Every event from now on, through a queue of `capacity`; when the reader falls behind,
@@ -284,6 +548,26 @@ impl Handle {
     /// thread).
     pub fn request_shutdown(&self) {
         self.shared.stop.store(true, Ordering::SeqCst);
+    }
+
+    /// Why the run cannot go on, if it cannot.
+    pub fn fatal(&self) -> Option<String> {
+        if !self.shared.fatal.load(Ordering::SeqCst) {
+            return None;
+        }
+        self.shared.health.lock().ok().and_then(|h| h.fatal.clone())
+    }
+
+    /// Declares that the run cannot go on (a surface that could not be restarted): vents
+    /// through the emergency path and reports it; the shell exits non-zero.
+    pub fn fail(&self, why: impl Into<String>) {
+        self.shared.set_fatal(why.into());
+    }
+
+    /// Registers a surface (`ros`, `ipc`, `foxglove`) so its health is shown everywhere; the
+    /// reporter is how it says what it is doing.
+    pub fn surface(&self, name: &'static str) -> SurfaceReporter {
+        SurfaceReporter::new(self.shared.clone(), name)
     }
 
     /// The gait's tunables in force.
@@ -307,6 +591,20 @@ impl Handle {
             return Err(format!("the model cannot honour these values: {f}"));
         }
         Ok(ctl)
+    }
+
+    /// Holds every lock the control thread shares (snapshot, robot config, event
+    /// subscribers, health, emergency vent) for `d` on the calling thread: the loop must
+    /// keep stepping meanwhile. For tests of the strict real-time rule.
+    #[doc(hidden)]
+    pub fn hold_shared_locks_for_test(&self, d: Duration) {
+        let _a = self.shared.snapshot.lock();
+        let _b = self.shared.config.lock();
+        let _c = self.shared.events.subscribers.lock();
+        let _d = self.shared.health.lock();
+        let _e = self.shared.emergency.lock();
+        let _f = self.shared.recorder_tx.lock();
+        std::thread::sleep(d);
     }
 }
 
@@ -405,6 +703,7 @@ impl Snapshot {
             link: LinkState::default(),
             dropped_events: 0,
             dropped_frames: 0,
+            health: Health::default(),
         }
     }
 }

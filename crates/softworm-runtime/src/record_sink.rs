@@ -20,6 +20,7 @@ pub struct McapSink<W: Write + Seek + Send> {
     rec: Option<WormRecorder<Recorder<W>>>,
     report: ReportSlot,
     error: Option<String>,
+    disk_full: bool,
     written: u64,
     /// The tracker frame recorded last.
     last_geometry_frame: Option<u64>,
@@ -42,6 +43,7 @@ impl<W: Write + Seek + Send> McapSink<W> {
             rec: Some(rec),
             report,
             error: None,
+            disk_full: false,
             written: 0,
             last_geometry_frame: None,
         })
@@ -100,6 +102,7 @@ impl<W: Write + Seek + Send> FrameSink for McapSink<W> {
         match rec.write(&wf) {
             Ok(()) => self.written += 1,
             Err(e) => {
+                self.disk_full = e.is_disk_full();
                 self.error = Some(format!(
                     "recording stopped after {} frames: {e}",
                     self.written
@@ -117,11 +120,24 @@ impl<W: Write + Seek + Send> FrameSink for McapSink<W> {
         if let Some(rec) = &mut self.rec
             && let Err(e) = rec.flush_if_due(unix_ns)
         {
+            self.disk_full = e.is_disk_full();
             self.error = Some(format!(
                 "recording stopped after {} frames: {e}",
                 self.written
             ));
         }
+    }
+
+    fn failure(&self) -> Option<(crate::RecordingState, &str)> {
+        let e = self.error.as_deref()?;
+        Some((
+            if self.disk_full {
+                crate::RecordingState::DiskFull
+            } else {
+                crate::RecordingState::Stopped
+            },
+            e,
+        ))
     }
 
     fn finish(&mut self) -> Result<(), String> {

@@ -26,7 +26,7 @@ impl SimBackend {
 impl RigBackend for SimBackend {
     fn connect(&mut self) -> Result<Box<dyn PressureRig + Send>, RigError> {
         let plant = Plant::new(self.config.clone())
-            .map_err(|e| RigError::Disconnected(format!("simulated plant: {e}")))?;
+            .map_err(|e| RigError::Disconnected(format!("simulated plant: {e}").into()))?;
         // Its own stream (not the sensors'): the tracker is another instrument.
         let rng = ChaCha8Rng::seed_from_u64(self.config.seed ^ TRACKER_SEED_SALT);
         Ok(Box::new(SimRig {
@@ -35,6 +35,7 @@ impl RigBackend for SimBackend {
             rng,
             tracked: None,
             next_track_s: 0.0,
+            status: std::sync::Arc::from("simulated plant"),
         }))
     }
 
@@ -68,6 +69,7 @@ struct SimRig {
     tracked: Option<TrackedGeometry>,
     /// Plant time of the tracker's next frame (s).
     next_track_s: f64,
+    status: std::sync::Arc<str>,
 }
 
 impl SimRig {
@@ -157,9 +159,14 @@ impl PressureRig for SimRig {
     fn link(&self) -> LinkInfo {
         LinkInfo {
             connected: true,
-            status: "simulated plant".into(),
-            stats: vec![("plant_time_s".into(), format!("{:.3}", self.plant.time_s()))],
+            status: self.status.clone(),
+            detail: self.status.clone(),
+            counters: None,
         }
+    }
+
+    fn acknowledged(&self) -> Option<Command> {
+        Some(*self.plant.command())
     }
 }
 

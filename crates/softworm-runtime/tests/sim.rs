@@ -15,6 +15,8 @@ fn runtime(speed: f64) -> Runtime {
             realtime: RealtimePolicy::OFF,
             recorder: None,
             autostart: false,
+            supervision: Default::default(),
+            test_hooks: Default::default(),
         },
         Box::new(SimBackend::new(sc.plant.clone())),
     )

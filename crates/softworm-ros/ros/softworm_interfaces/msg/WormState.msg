@@ -19,3 +19,12 @@ string link_status             # the link in words
 string[] faults                # active (latched) faults, until cleared or reconfigured
 uint64 goal_id                 # the running goal; 0 = none
 string goal_kind               # "crawl", "insert" or ""
+string recording_state         # the recording: off, ok, stopped, disk full
+string recording_detail        # why it stopped ("" while it records)
+uint32 loop_stalls             # control-loop periods longer than the stall threshold, since start
+float64 loop_longest_period_s  # the longest control-loop period since start
+uint64 loop_overruns           # iterations started more than half a period late, since start
+string[] surface_names         # the daemon's surfaces (ros, ipc, foxglove)
+string[] surface_states        # per surface: starting, up, restarting, failed, stopped
+uint32[] surface_restarts      # per surface: times restarted
+string fatal                   # why the daemon is ending ("" while it runs)

@@ -1,59 +1,5 @@
-//! The manual-mode heartbeat guard and the one-phase stepper: pure decisions, the caller's
-//! clock passed in as seconds.
-
-/// Watches the session that holds pressures by hand: when it falls silent for longer than the
-/// timeout, [`Guard::poll`] says "vent now" once.
-#[derive(Clone, Debug)]
-pub struct Guard {
-    timeout_s: f64,
-    /// The armed session and when it was last heard of.
-    armed: Option<(u64, f64)>,
-}
-
-impl Guard {
-    /// A guard that vents after `timeout_s` of silence.
-    pub fn new(timeout_s: f64) -> Guard {
-        Guard {
-            timeout_s,
-            armed: None,
-        }
-    }
-
-    /// The session holding pressures, if any.
-    pub fn session(&self) -> Option<u64> {
-        self.armed.map(|a| a.0)
-    }
-
-    /// Any command of a session is a sign of life; a motion command accepted from it arms the
-    /// guard (`arms`). Session 0 (scripts' one-shot commands) is never guarded.
-    pub fn heard(&mut self, session: u64, arms: bool, now_s: f64) {
-        if session == 0 {
-            return;
-        }
-        match &mut self.armed {
-            Some((s, t)) if *s == session => *t = now_s,
-            // A new session takes over the guard (the old one is no longer the operator).
-            _ if arms => self.armed = Some((session, now_s)),
-            _ => {}
-        }
-    }
-
-    /// Everything was vented by someone: nothing left to guard.
-    pub fn disarm(&mut self) {
-        self.armed = None;
-    }
-
-    /// `Some(session)` once, when the armed session has been silent past the timeout.
-    pub fn poll(&mut self, now_s: f64) -> Option<u64> {
-        match self.armed {
-            Some((s, t)) if now_s - t > self.timeout_s => {
-                self.armed = None;
-                Some(s)
-            }
-            _ => None,
-        }
-    }
-}
+//! The one-phase stepper of teleop's `n` key: pure decisions on the state's mode and stage.
+//! (The dead-man guard that teleop's heartbeat feeds is the runtime's: `softworm_runtime::Guard`.)
 
 /// What the stepper asks the runtime for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -131,31 +77,6 @@ impl Stepper {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn silence_past_the_timeout_vents_once() {
-        let mut g = Guard::new(0.5);
-        g.heard(0, true, 0.0);
-        assert_eq!(g.session(), None, "session 0 is never guarded");
-        g.heard(7, false, 0.0);
-        assert_eq!(g.session(), None, "a heartbeat alone arms nothing");
-        g.heard(7, true, 1.0);
-        g.heard(7, false, 1.4);
-        assert_eq!(g.poll(1.8), None, "0.4 s of silence");
-        assert_eq!(g.poll(1.95), Some(7));
-        assert_eq!(g.poll(5.0), None, "once");
-    }
-
-    #[test]
-    fn another_session_does_not_keep_the_first_alive() {
-        let mut g = Guard::new(0.5);
-        g.heard(1, true, 0.0);
-        g.heard(2, false, 0.4);
-        assert_eq!(g.poll(0.6), Some(1));
-        g.heard(1, true, 1.0);
-        g.disarm();
-        assert_eq!(g.poll(9.0), None);
-    }
 
     #[test]
     fn a_step_pauses_at_the_next_stage() {
