@@ -21,6 +21,30 @@
 //! through it while the twister still lengthens have found the holes (the twist stops
 //! there and the extender pushes the face home). Reading the model at the pressed,
 //! stalled state instead was what tuned the search to the 10 deg twister.
+//!
+//! How a crawl goal ends ([`Mode::Holding`], the extender always vented):
+//! - on its distance or cycles, after the cycle under way is complete (the check is made
+//!   once the extender has retracted, and the hold begins once the rear anchor is on again):
+//!   both anchors on;
+//! - on a cancel, the same: the cycle under way is completed, then both anchors on (the rear
+//!   one alone if cancelled while the very first cycle's rear anchor was still filling,
+//!   before any front anchor had gone on);
+//! - at the end plate: the tips touch it while extending, when the front anchor is vented by
+//!   design, and the gait backs the extender off and holds on the rear anchor alone. The
+//!   front anchor stays vented because the insertion's pushes must move the front: the
+//!   extender pushes the tips against the plate from the rear anchor, and the insertion's
+//!   model of the tip advance (extender plus twister length) assumes exactly that.
+//!
+//! After the prongs are in ([`Mode::Done`]) everything stays where it is: the rear anchor
+//! on, the twister at the angle that found the holes, the extender at its push (vented if
+//! the twist alone put the prongs in), the front anchor vented. A cancelled insertion backs
+//! the extender off and vents the twister, the rear anchor holding.
+//!
+//! Distances in the gait ([`Status::distance_estimate_m`], [`Outcome::distance_m`], the
+//! outcome messages) are the model's estimate, and the messages say so: the sum of the
+//! strokes the model gives at the extender pressure each extension settled at (an extension
+//! cut short by the plate is not counted). What the worm really moved is the rig's to tell
+//! (a simulated plant's truth).
 
 use crate::config::{GaitConfig, Role, SegmentSpec};
 use crate::fault::Fault;
@@ -42,8 +66,10 @@ pub enum Request {
     /// Vent everything and stop.
     Stop,
     /// A crawl goal: from the vented state or from a hold, crawl until `cycles` more cycles
-    /// (0 = no limit) or `distance_m` more distance (0 = no limit) or the end plate, then hold
-    /// (anchors on, extender vented).
+    /// (0 = no limit) or `distance_m` more distance (0 = no limit, the model's estimate) or
+    /// the end plate, then hold: both anchors on and the extender vented after a distance or
+    /// cycle count; at the plate the rear anchor on, the front anchor and the extender vented
+    /// (the front free for the insertion's pushes).
     Crawl {
         /// Cycles to do (0 = no limit).
         cycles: u32,
@@ -58,8 +84,11 @@ pub enum Request {
         /// The true angle lies within this of the belief (rad).
         tolerance_rad: f64,
     },
-    /// End the running goal at a safe state: a crawl completes its phase and holds with the
-    /// anchors on; an insertion backs the extender off and vents the twister.
+    /// End the running goal at a safe state: a crawl completes its cycle and holds with both
+    /// anchors on and the extender vented (the rear anchor alone if cancelled before the
+    /// first cycle's front anchor went on; at the plate, if it reaches it meanwhile, as a
+    /// crawl ending there); an insertion backs the extender off and vents the twister, the
+    /// rear anchor holding.
     Cancel,
     /// Forget a fault: back to the vented, stopped state (not if the gait cannot be planned).
     ClearFaults,
@@ -102,7 +131,8 @@ pub struct Outcome {
     pub canceled: bool,
     /// Cycles done during the goal.
     pub cycles: u32,
-    /// Distance covered during the goal (m, model estimate).
+    /// Distance covered during the goal (m): the model's estimate
+    /// ([`Status::distance_estimate_m`]).
     pub distance_m: f64,
     /// Twist attempts during the goal.
     pub attempts: u32,
@@ -125,7 +155,9 @@ pub enum Mode {
     Stopped,
     /// A fault was detected; everything vented.
     Faulted,
-    /// A goal ended at a safe state: anchors on, extender vented; ready for the next goal.
+    /// A goal ended at a safe state, extender vented: both anchors on after a crawl's distance,
+    /// cycles or cancel; the rear anchor alone at the end plate (front vented, free for the
+    /// insertion) and after a cancelled insertion. Ready for the next goal.
     Holding,
     /// Segments held by hand ([`Request::SetPressure`]).
     Manual,
@@ -296,7 +328,9 @@ pub struct Status {
     pub stage: Stage,
     /// Completed crawl cycles.
     pub cycles: u32,
-    /// Distance crawled, estimated from the model at the measured extender pressures (m).
+    /// Distance crawled, the model's estimate (m): the sum of the strokes the model gives at
+    /// the extender pressure each extension settled at (one cut short by the plate is not
+    /// counted).
     pub distance_estimate_m: f64,
     /// The fault, if any.
     pub fault: Option<Fault>,
@@ -1207,14 +1241,16 @@ impl Controller {
                 self.next(Stage::Crawl(0), now_s)
             }
             Stage::Crawl(0) if self.hold_requested => {
+                let crawled = format!(
+                    "{:.1} mm by the model's estimate in {} cycles",
+                    (self.distance_m - self.goal_start_distance_m) * 1e3,
+                    self.cycles - self.goal_start_cycles
+                );
+                let held = self.crawl_hold_words();
                 let msg = if self.cancel_requested {
-                    "cancelled: holding with the anchors on".to_string()
+                    format!("cancelled: crawled {crawled}; holding: {held}")
                 } else {
-                    format!(
-                        "crawled {:.1} mm in {} cycles; holding with the anchors on",
-                        (self.distance_m - self.goal_start_distance_m) * 1e3,
-                        self.cycles - self.goal_start_cycles
-                    )
+                    format!("crawled {crawled}; holding: {held}")
                 };
                 self.hold(msg, !self.cancel_requested);
                 Ok(())
@@ -1224,11 +1260,14 @@ impl Controller {
                 // A crawl goal ends at the plate; a cancelled insertion ends backed off.
                 self.at_plate = true;
                 let msg = if self.cancel_requested {
-                    "cancelled: extender backed off, twister vented, rear anchor holding"
+                    "cancelled: extender backed off, twister vented; holding: rear anchor on, \
+                     front anchor vented"
                         .to_string()
                 } else {
                     format!(
-                        "reached the end plate after {:.1} mm ({} cycles); holding, ready to insert",
+                        "reached the end plate after {:.1} mm by the model's estimate ({} cycles); \
+                         holding: rear anchor on, front anchor and extender vented (the front \
+                         free for the insertion's pushes); ready to insert",
                         (self.distance_m - self.goal_start_distance_m) * 1e3,
                         self.cycles - self.goal_start_cycles
                     )
@@ -1245,6 +1284,16 @@ impl Controller {
             Stage::Twist(k) => self.next(Stage::Push(k), now_s),
             Stage::Retract(k) => self.try_candidate(k + 1, now_s),
             Stage::Inserted => Ok(()),
+        }
+    }
+
+    /// What a crawl's hold at the start of a cycle (rear anchor just on, extender retracted)
+    /// keeps: both anchors, unless the front one never went on (the first cycle).
+    fn crawl_hold_words(&self) -> &'static str {
+        if self.ch[Role::FrontAnchor.index()].goal == Goal::Vent {
+            "rear anchor on, front anchor and extender vented"
+        } else {
+            "both anchors on, extender vented"
         }
     }
 

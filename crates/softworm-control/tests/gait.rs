@@ -415,10 +415,20 @@ fn a_crawl_goal_ends_holding_with_the_anchors_on_and_an_outcome() {
     let out = r.ctl.take_outcome().expect("an outcome");
     assert!(out.success && !out.canceled && out.cycles == 2, "{out:?}");
     assert!(r.ctl.take_outcome().is_none(), "taken once");
-    // Holding: both anchors inflated, extender vented, nothing moves on.
+    // Holding: both anchors inflated, extender vented, nothing moves on; the message says
+    // so, and names its distance as the model's estimate (the outcome's).
     assert!(r.ctl.commanded_pa(Role::RearAnchor) > 80e3);
     assert!(r.ctl.commanded_pa(Role::FrontAnchor) > 80e3);
     assert_eq!(r.ctl.commanded_pa(Role::Extender), 0.0);
+    assert_eq!(
+        out.message,
+        format!(
+            "crawled {:.1} mm by the model's estimate in 2 cycles; holding: both anchors on, \
+             extender vented",
+            out.distance_m * 1e3
+        )
+    );
+    assert_eq!(out.distance_m, r.ctl.status().distance_estimate_m);
     let stages = r.stages.len();
     r.run_for(10.0, |_| {});
     assert_eq!(r.stages.len(), stages);
@@ -462,11 +472,52 @@ fn cancel_ends_at_a_hold_and_says_so() {
     assert_eq!(r.ctl.mode(), Mode::Holding);
     let out = r.ctl.take_outcome().unwrap();
     assert!(out.canceled && !out.success, "{out:?}");
+    // Cancelled while extending: the cycle completes, then both anchors hold.
+    assert_eq!(out.cycles, 1, "{out:?}");
     assert!(r.ctl.commanded_pa(Role::RearAnchor) > 80e3, "anchor holds");
+    assert!(r.ctl.commanded_pa(Role::FrontAnchor) > 80e3, "anchor holds");
     assert_eq!(
         r.ctl.commanded_pa(Role::Extender),
         0.0,
         "nothing half-pressurised"
+    );
+    assert!(
+        out.message.starts_with("cancelled: crawled ")
+            && out.message.contains("by the model's estimate in 1 cycles")
+            && out
+                .message
+                .ends_with("holding: both anchors on, extender vented"),
+        "{out:?}"
+    );
+}
+
+#[test]
+fn a_cancel_in_the_first_phase_holds_on_the_rear_anchor_and_says_so() {
+    let mut r = Run::idle(6.5e-3);
+    r.ctl
+        .try_request(
+            Request::Crawl {
+                cycles: 0,
+                distance_m: 0.0,
+            },
+            0.0,
+        )
+        .unwrap();
+    // The rear anchor is still filling; the front one has never been on.
+    r.run_for(0.2, |_| {});
+    assert_eq!(r.ctl.stage(), Stage::Crawl(0));
+    r.ctl.try_request(Request::Cancel, r.rig.t).unwrap();
+    r.run_for(3.0, |_| {});
+    assert_eq!(r.ctl.mode(), Mode::Holding);
+    let out = r.ctl.take_outcome().unwrap();
+    assert!(out.canceled && out.cycles == 0, "{out:?}");
+    assert!(r.ctl.commanded_pa(Role::RearAnchor) > 80e3);
+    assert_eq!(r.ctl.commanded_pa(Role::FrontAnchor), 0.0);
+    assert_eq!(r.ctl.commanded_pa(Role::Extender), 0.0);
+    assert!(
+        out.message
+            .ends_with("holding: rear anchor on, front anchor and extender vented"),
+        "{out:?}"
     );
 }
 
@@ -550,7 +601,23 @@ fn a_crawl_goal_stops_at_the_plate_and_an_insert_goal_takes_over() {
     let st = r.ctl.status();
     assert_eq!(st.mode, Mode::Holding, "{st:?}");
     assert!(st.at_plate);
-    assert!(r.ctl.take_outcome().unwrap().success);
+    // At the plate the hold is on the rear anchor: the front one stays vented (it was off
+    // while extending, when the tips touched) because the insertion pushes the front.
+    assert!(r.ctl.commanded_pa(Role::RearAnchor) > 80e3);
+    assert_eq!(r.ctl.commanded_pa(Role::FrontAnchor), 0.0);
+    assert_eq!(r.ctl.commanded_pa(Role::Extender), 0.0);
+    let out = r.ctl.take_outcome().unwrap();
+    assert!(out.success, "{out:?}");
+    assert_eq!(
+        out.message,
+        format!(
+            "reached the end plate after {:.1} mm by the model's estimate ({} cycles); holding: \
+             rear anchor on, front anchor and extender vented (the front free for the \
+             insertion's pushes); ready to insert",
+            out.distance_m * 1e3,
+            out.cycles
+        )
+    );
     assert!(
         !r.stages.contains(&Stage::CalibrationTwist),
         "the crawl goal does not insert"

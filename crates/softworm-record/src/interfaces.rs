@@ -140,18 +140,19 @@ pub struct CrawlGoal {
 pub struct CrawlResult {
     /// Reached its aim.
     pub success: bool,
-    /// Distance covered (m).
+    /// Tip displacement since the goal began (m): the simulation's truth on a simulated rig,
+    /// the model's estimate on hardware (`WormState.distance_source`).
     pub distance_m: f64,
     /// Cycles done.
     pub cycles: u32,
-    /// Why it ended.
+    /// Why it ended, what is held, the distance by the model's estimate.
     pub message: String,
 }
 
 /// `softworm_interfaces/action/Crawl` feedback.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct CrawlFeedback {
-    /// Distance so far (m).
+    /// Tip displacement so far (m), as [`CrawlResult::distance_m`].
     pub distance_m: f64,
     /// Cycles so far.
     pub cycles: u32,

@@ -361,11 +361,12 @@ pub fn insert_feedback(p: &GoalProgress) -> InsertFeedback {
     }
 }
 
-/// The result's message: the runtime's, and for a cancel, that it ended safely.
+/// The result's message: the runtime's (which says what is held), and for a cancel, that it
+/// ended safely.
 fn result_message(r: &GoalResult) -> String {
     if r.canceled && !r.message.contains("safe state") {
         format!(
-            "{}; ended at a safe state (anchors holding, nothing half-pressurised)",
+            "{}; ended at a safe state (nothing half-pressurised)",
             r.message
         )
     } else {

@@ -106,7 +106,9 @@ pub enum Request {
         pressure_pa: f64,
     },
     /// Start a crawl goal: until this distance (m, 0 = no limit) or this many cycles (0 = no
-    /// limit) or the end plate, whichever comes first. Ends holding (anchors on).
+    /// limit) or the end plate, whichever comes first. Ends holding: on distance or cycles
+    /// with both anchors on and the extender vented; at the end plate with the rear anchor
+    /// on and the front anchor and extender vented (the insertion pushes the front).
     Crawl {
         /// Distance to cover (m); 0 = no distance limit.
         distance_m: f64,
@@ -120,7 +122,10 @@ pub enum Request {
         /// The true angle lies within this of the belief (rad).
         tolerance_rad: f64,
     },
-    /// End the running goal at a safe state (anchors holding, nothing half-pressurised).
+    /// End the running goal at a safe state, nothing half-pressurised: a crawl completes its
+    /// cycle and holds with both anchors on (the rear one alone if cancelled before the
+    /// first cycle's front anchor went on); an insertion backs the extender off and vents
+    /// the twister, the rear anchor holding.
     CancelGoal,
     /// Change the gait's tunables; validated by planning with the model first.
     SetTunables(Tunables),
@@ -179,7 +184,7 @@ pub struct GoalProgress {
     pub id: u64,
     /// What it is.
     pub kind: GoalKind,
-    /// Distance covered since the goal began (m).
+    /// Distance covered since the goal began (m): as [`GoalResult::distance_m`].
     pub distance_m: f64,
     /// Crawl cycles done since the goal began.
     pub cycles: u32,
@@ -200,7 +205,12 @@ pub struct GoalResult {
     pub success: bool,
     /// Ended by a cancel request.
     pub canceled: bool,
-    /// Distance covered (m).
+    /// Distance covered since the goal began (m): the tip's displacement along the tube by
+    /// the simulated plant's truth when the rig is simulated, the controller's model
+    /// estimate (the strokes the model gives at the extender's settled pressures) on
+    /// hardware, as [`Snapshot::distance_source`] says. The gait's `message` quotes the
+    /// model estimate, so on a simulated rig the two differ by what the model gets wrong
+    /// (slip, drag, the last stroke cut short at the plate and backed off).
     pub distance_m: f64,
     /// Cycles done.
     pub cycles: u32,
@@ -208,7 +218,8 @@ pub struct GoalResult {
     pub attempts: u32,
     /// Final twist angle (rad; insert).
     pub twist_angle_rad: f64,
-    /// Why it ended.
+    /// Why it ended, and what is held (the gait's words; distances in it are the model's
+    /// estimate and say so).
     pub message: String,
 }
 
@@ -234,9 +245,10 @@ pub struct SegmentState {
 /// Where the distance in the state comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum DistanceSource {
-    /// Estimated from the model at the measured pressures.
+    /// Estimated from the model at the measured pressures (the sum of the strokes the model
+    /// gives at the extender pressure each extension settled at): hardware.
     Model,
-    /// The simulated plant's truth.
+    /// The simulated plant's truth (the prong tips' path coordinate): a simulated rig.
     SimTruth,
 }
 
@@ -291,9 +303,11 @@ pub struct Snapshot {
     pub segment_names: Vec<String>,
     /// Completed crawl cycles since start.
     pub cycles: u32,
-    /// Distance crawled (m).
+    /// Distance crawled since configure (m): the tip's displacement along the tube by the
+    /// simulated plant's truth on a simulated rig, the controller's model estimate on
+    /// hardware.
     pub distance_m: f64,
-    /// Where `distance_m` comes from.
+    /// Where `distance_m` (and a goal's) comes from.
     pub distance_source: DistanceSource,
     /// The prongs are in (controller's belief).
     pub inserted: bool,

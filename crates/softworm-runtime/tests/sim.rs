@@ -129,8 +129,9 @@ fn lifecycle_goals_and_refusals_on_the_simulated_worm() {
     assert_eq!(s.mode, "holding", "{s:?}");
     assert_eq!(s.cycles, 2);
     assert!(s.distance_m > 0.005, "{s:?}");
-    let results: Vec<_> = events
-        .try_iter()
+    let seen: Vec<_> = events.try_iter().collect();
+    let results: Vec<_> = seen
+        .iter()
         .filter_map(|e| match e {
             Event::GoalResult(r) => Some(r),
             _ => None,
@@ -140,6 +141,20 @@ fn lifecycle_goals_and_refusals_on_the_simulated_worm() {
     assert!(
         results[0].success && results[0].id == id && results[0].cycles == 2,
         "{results:?}"
+    );
+    // The result's distance is the simulation's truth (the state's source); its message
+    // quotes the model's estimate and says so, and says what is held.
+    assert_eq!(s.distance_source, DistanceSource::SimTruth);
+    let m = &results[0].message;
+    assert!(
+        m.starts_with("crawled ")
+            && m.contains(" mm by the model's estimate in 2 cycles")
+            && m.ends_with("holding: both anchors on, extender vented"),
+        "{m}"
+    );
+    println!(
+        "2 cycles: distance_m {:.2} mm (sim truth), message: {m}",
+        results[0].distance_m * 1e3
     );
     // Insert before the plate: refused.
     let r = ask(
