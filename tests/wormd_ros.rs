@@ -224,41 +224,9 @@ fn a_whole_tube_run_through_ros_2_reaches_the_outcome_of_sim_tube_run() {
     assert_eq!(r["final_state"]["distance_source"], 1, "sim truth");
     // The daemon's recording of the run: both readers decode every message and agree.
     assert!(wormd.terminate().success(), "SIGTERM: exit 0");
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dir.path().join("rec"))
-        .unwrap()
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .collect();
-    files.sort();
-    assert!(!files.is_empty(), "no recording");
-    let read = Command::new(&py)
-        .arg(root().join("tests/py/mcap_messages.py"))
-        .args(&files)
-        .output()
-        .unwrap();
-    assert!(
-        read.status.success(),
-        "{}",
-        String::from_utf8_lossy(&read.stderr)
-    );
-    let v: Value = serde_json::from_slice(&read.stdout).unwrap();
-    let mut by_reader = [
-        std::collections::BTreeMap::new(),
-        std::collections::BTreeMap::new(),
-    ];
-    for f in &files {
-        for (k, reader) in ["mcap", "rosbags"].iter().enumerate() {
-            for m in v[f.to_str().unwrap()][reader]["messages"]
-                .as_array()
-                .unwrap()
-            {
-                *by_reader[k]
-                    .entry(m[0].as_str().unwrap().to_string())
-                    .or_insert(0u64) += 1;
-            }
-        }
-    }
-    assert_eq!(by_reader[0], by_reader[1], "the readers agree");
-    let c = &by_reader[0];
+    let [a, b] = recorded(&py, dir.path());
+    let c = &counts(&a);
+    assert_eq!(c, &counts(&b), "the readers agree");
     println!("recording of the ROS-driven run: {c:?}");
     for topic in [
         "/softworm/state",
@@ -267,6 +235,7 @@ fn a_whole_tube_run_through_ros_2_reaches_the_outcome_of_sim_tube_run() {
         "/softworm/gait/stage",
         "/softworm/events/lifecycle",
         "/softworm/events/service_calls",
+        "/softworm/events/action_goals",
         "/softworm/events/action_results",
     ] {
         assert!(
@@ -277,6 +246,17 @@ fn a_whole_tube_run_through_ros_2_reaches_the_outcome_of_sim_tube_run() {
     assert!(
         c["/softworm/events/action_results"] >= 2,
         "crawl and insert results: {c:?}"
+    );
+    let goals = events(&a, "/softworm/events/action_goals");
+    let accepted: Vec<&str> = goals
+        .iter()
+        .filter(|g| g["accepted"] == true)
+        .map(|g| g["action"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        accepted,
+        ["/softworm/crawl", "/softworm/insert"],
+        "{goals:#?}"
     );
     println!(
         "tube run through ROS 2: {ros_cycles} cycles, {ros_mm:.1} mm, inserted after {} attempts \
@@ -290,6 +270,155 @@ fn a_whole_tube_run_through_ros_2_reaches_the_outcome_of_sim_tube_run() {
         r["diagnostics"]["wormd: control loop/period_p99_us"],
         r["diagnostics"]["wormd: control loop/period_max_us"],
     );
+}
+
+/// The daemon's recording in `dir/rec`, every file in order, read by both Python readers
+/// (`tests/py/mcap_messages.py`): per reader (`mcap`, `rosbags`), every message as
+/// (topic, value), files in order.
+fn recorded(py: &str, dir: &Path) -> [Vec<(String, Value)>; 2] {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir.join("rec"))
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
+    files.sort();
+    assert!(!files.is_empty(), "no recording");
+    let read = Command::new(py)
+        .arg(root().join("tests/py/mcap_messages.py"))
+        .args(&files)
+        .output()
+        .unwrap();
+    assert!(
+        read.status.success(),
+        "{}",
+        String::from_utf8_lossy(&read.stderr)
+    );
+    let v: Value = serde_json::from_slice(&read.stdout).unwrap();
+    ["mcap", "rosbags"].map(|reader| {
+        files
+            .iter()
+            .flat_map(|f| {
+                v[f.to_str().unwrap()][reader]["messages"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|m| (m[0].as_str().unwrap().to_string(), m[2].clone()))
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    })
+}
+
+/// Per topic, how many messages.
+fn counts(messages: &[(String, Value)]) -> std::collections::BTreeMap<String, u64> {
+    let mut c = std::collections::BTreeMap::new();
+    for (topic, _) in messages {
+        *c.entry(topic.clone()).or_insert(0u64) += 1;
+    }
+    c
+}
+
+/// The JSON events recorded on one `/softworm/events/<kind>` topic, in order.
+fn events(messages: &[(String, Value)], topic: &str) -> Vec<Value> {
+    messages
+        .iter()
+        .filter(|(t, _)| t == topic)
+        .map(|(_, v)| serde_json::from_str(v.as_str().expect("a std_msgs/String")).unwrap())
+        .collect()
+}
+
+#[test]
+fn action_goals_from_rclpy_are_recorded_on_action_goals_and_not_as_service_calls() {
+    let _one = one_at_a_time();
+    let Some(py) = peer_python() else {
+        println!("skipped: no rclpy peer with softworm_interfaces (run tests/setup-python)");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain(2);
+    let mut wormd = daemon(dir.path(), "wormd.toml", |t| t, d, &["--speed", "6"]);
+    let r = peer(&py, "ros_goals.py", d, &[], Duration::from_secs(120), || {});
+    println!("{}", serde_json::to_string_pretty(&r).unwrap());
+    assert_eq!(r["configure"], true);
+    assert_eq!(r["activate"], true);
+    assert_eq!(r["crawl_nan_accepted"], false);
+    assert_eq!(r["insert_accepted"], false);
+    assert_eq!(r["crawl_accepted"], true);
+    assert_eq!(r["second_crawl_accepted"], false);
+    let cr = &r["crawl_result"];
+    assert_eq!(cr["success"], true, "{cr}");
+    assert_eq!(cr["cycles"], 1, "{cr}");
+    // The message's figure is the model's estimate and says so; distance_m is the sim's
+    // truth (the daemon's sim backend), so the two need not agree.
+    let m = cr["message"].as_str().unwrap();
+    assert!(
+        m.contains("mm by the model's estimate in 1 cycles")
+            && m.contains("holding: both anchors on, extender vented"),
+        "{cr}"
+    );
+    assert!(wormd.terminate().success(), "SIGTERM: exit 0");
+
+    let [a, b] = recorded(&py, dir.path());
+    assert_eq!(a, b, "the readers agree message for message");
+    let goals = events(&a, "/softworm/events/action_goals");
+    println!("action goals recorded: {goals:#?}");
+    let norm = |g: &Value| {
+        let mut g = g.clone();
+        g.as_object_mut().unwrap().remove("message");
+        g
+    };
+    let goals_wo_message: Vec<Value> = goals.iter().map(norm).collect();
+    let accepted = &goals
+        .iter()
+        .find(|g| g["accepted"] == true)
+        .expect("the accepted crawl goal")["goal_id"];
+    let id = accepted
+        .as_str()
+        .expect("an accepted goal has its id")
+        .to_string();
+    assert_eq!(
+        goals_wo_message,
+        vec![
+            serde_json::json!({"event": "action_goal", "action": "/softworm/crawl",
+                "goal_id": null, "goal": {"distance_m": null, "cycles": 0}, "accepted": false}),
+            serde_json::json!({"event": "action_goal", "action": "/softworm/insert",
+                "goal_id": null, "goal": {"hole_angle_rad": -0.5, "tolerance_rad": 0.25},
+                "accepted": false}),
+            serde_json::json!({"event": "action_goal", "action": "/softworm/crawl",
+                "goal_id": id, "goal": {"distance_m": 0.0, "cycles": 1}, "accepted": true}),
+            serde_json::json!({"event": "action_goal", "action": "/softworm/crawl",
+                "goal_id": null, "goal": {"distance_m": 0.004, "cycles": 3}, "accepted": false}),
+        ],
+        "{goals:#?}"
+    );
+    // Each says why: the refusals' reasons, the accepted goal's number.
+    for (g, words) in goals.iter().zip([
+        "finite number",
+        "end plate",
+        &format!("goal {id} accepted"),
+        "already running",
+    ]) {
+        assert!(g["message"].as_str().unwrap().contains(words), "{g}");
+    }
+    // The result names the same goal; no goal went to the service calls.
+    let results = events(&a, "/softworm/events/action_results");
+    assert!(
+        results.iter().any(|x| x["goal_id"] == id.as_str()
+            && x["action"] == "/softworm/crawl"
+            && x["status"] == "succeeded"),
+        "{results:#?}"
+    );
+    let calls = events(&a, "/softworm/events/service_calls");
+    assert!(
+        !calls.is_empty(),
+        "the lifecycle requests are service calls"
+    );
+    for c in &calls {
+        let service = c["service"].as_str().unwrap();
+        assert!(
+            !service.ends_with("/crawl") && !service.ends_with("/insert"),
+            "a goal recorded as a service call: {c}"
+        );
+    }
 }
 
 /// `wormctl rig` serving serial frames on a pty linked at `link`; killed when dropped.

@@ -482,7 +482,7 @@ impl EventWire {
                 ),
             ),
             E::GoalResult(r) => (!r.success, format!("goal {} ended: {}", r.id, r.message)),
-            E::Handled { request, reply } => (
+            E::Handled { request, reply, .. } => (
                 !reply.ok,
                 format!(
                     "{request}: {}{}",

@@ -14,9 +14,11 @@ use serde::Serialize;
 
 /// Lifecycle transitions of the node: `std_msgs/String`, JSON [`Event::Lifecycle`].
 pub const LIFECYCLE: &str = "/softworm/events/lifecycle";
-/// Service calls the node answered: `std_msgs/String`, JSON [`Event::ServiceCall`].
+/// Service calls the node answered (every request that is not an action goal):
+/// `std_msgs/String`, JSON [`Event::ServiceCall`].
 pub const SERVICE_CALLS: &str = "/softworm/events/service_calls";
-/// Action goals the node received: `std_msgs/String`, JSON [`Event::ActionGoal`].
+/// Action goals the node received (`crawl`, `insert`), accepted or refused:
+/// `std_msgs/String`, JSON [`Event::ActionGoal`].
 pub const ACTION_GOALS: &str = "/softworm/events/action_goals";
 /// Action results the node sent: `std_msgs/String`, JSON [`Event::ActionResult`].
 pub const ACTION_RESULTS: &str = "/softworm/events/action_results";
@@ -51,18 +53,23 @@ pub enum Event {
     ActionGoal {
         /// The action's name (e.g. `/softworm/crawl`).
         action: String,
-        /// The goal id (hex of the 16-byte UUID).
-        goal_id: String,
-        /// The goal's fields.
+        /// The goal's id when accepted (`null` when refused): the node's own goal number,
+        /// in decimal, as `WormState.goal_id` shows it and [`Event::ActionResult`] repeats
+        /// it (the ROS goal UUID stays on the wire).
+        goal_id: Option<String>,
+        /// The goal's fields, as in the action's goal message (a NaN is `null`).
         goal: serde_json::Value,
         /// Whether the node accepted it.
         accepted: bool,
+        /// The node's answer: `goal N accepted`, or why it refused the goal (a ROS goal
+        /// response has no field for it).
+        message: String,
     },
     /// An action's result.
     ActionResult {
         /// The action's name.
         action: String,
-        /// The goal id (hex of the 16-byte UUID).
+        /// The goal's id, as in its [`Event::ActionGoal`].
         goal_id: String,
         /// `succeeded`, `aborted` or `canceled`.
         status: String,
@@ -124,13 +131,14 @@ mod tests {
             },
             Event::ActionGoal {
                 action: "/softworm/crawl".into(),
-                goal_id: "00".repeat(16),
-                goal: serde_json::json!({"cycles": 3}),
+                goal_id: Some("1".into()),
+                goal: serde_json::json!({"distance_m": 0.0, "cycles": 3}),
                 accepted: true,
+                message: "goal 1 accepted".into(),
             },
             Event::ActionResult {
                 action: "/softworm/crawl".into(),
-                goal_id: "00".repeat(16),
+                goal_id: "1".into(),
                 status: "succeeded".into(),
                 result: serde_json::json!({"cycles_done": 3}),
             },
@@ -155,6 +163,20 @@ mod tests {
             serde_json::from_str::<serde_json::Value>(&events[0].message().data).unwrap(),
             serde_json::json!({"event": "lifecycle", "transition": "activate",
                 "from": "inactive", "to": "active"})
+        );
+        let refused = Event::ActionGoal {
+            action: "/softworm/insert".into(),
+            goal_id: None,
+            goal: serde_json::json!({"hole_angle_rad": -0.5, "tolerance_rad": 0.4}),
+            accepted: false,
+            message: "the tips have not touched the end plate: crawl to it first".into(),
+        };
+        assert_eq!(
+            serde_json::from_str::<serde_json::Value>(&refused.message().data).unwrap(),
+            serde_json::json!({"event": "action_goal", "action": "/softworm/insert",
+                "goal_id": null, "goal": {"hole_angle_rad": -0.5, "tolerance_rad": 0.4},
+                "accepted": false,
+                "message": "the tips have not touched the end plate: crawl to it first"})
         );
     }
 }

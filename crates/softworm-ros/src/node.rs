@@ -695,7 +695,7 @@ fn build(
                             log.info(&message);
                         }
                     }
-                    Event::Handled { request, reply } => {
+                    Event::Handled { request, reply, .. } => {
                         if reply.ok {
                             log.info(&format!("{request}: {}", reply.message));
                         } else {

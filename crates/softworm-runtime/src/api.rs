@@ -177,6 +177,54 @@ pub enum GoalKind {
     Insert,
 }
 
+/// A goal as it was requested (the fields of its ROS action goal), for the recording of
+/// action goals: [`Event::Handled`] carries it for [`Request::Crawl`] and
+/// [`Request::Insert`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum GoalRequest {
+    /// [`Request::Crawl`].
+    Crawl {
+        /// Distance to cover (m); 0 = no distance limit.
+        distance_m: f64,
+        /// Cycles to do; 0 = no cycle limit.
+        cycles: u32,
+    },
+    /// [`Request::Insert`].
+    Insert {
+        /// Believed angle of the holes relative to the prongs (rad).
+        hole_angle_rad: f64,
+        /// The true angle lies within this of the belief (rad).
+        tolerance_rad: f64,
+    },
+}
+
+impl GoalRequest {
+    /// The goal a request asks for; `None` for every request that is not a goal.
+    pub fn of(r: &Request) -> Option<GoalRequest> {
+        match *r {
+            Request::Crawl { distance_m, cycles } => {
+                Some(GoalRequest::Crawl { distance_m, cycles })
+            }
+            Request::Insert {
+                hole_angle_rad,
+                tolerance_rad,
+            } => Some(GoalRequest::Insert {
+                hole_angle_rad,
+                tolerance_rad,
+            }),
+            _ => None,
+        }
+    }
+
+    /// What kind of goal it is.
+    pub fn kind(&self) -> GoalKind {
+        match self {
+            GoalRequest::Crawl { .. } => GoalKind::Crawl,
+            GoalRequest::Insert { .. } => GoalKind::Insert,
+        }
+    }
+}
+
 /// A running goal's progress (action feedback).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GoalProgress {
@@ -352,12 +400,15 @@ pub enum Event {
     GoalProgress(GoalProgress),
     /// A goal ended.
     GoalResult(GoalResult),
-    /// A request was handled (for the recording of service calls).
+    /// A request was handled (for the recording of service calls and action goals).
     Handled {
         /// The request, in words.
         request: String,
         /// The reply.
         reply: Reply,
+        /// The goal, when the request asked for one (crawl, insert), accepted or not;
+        /// `None` for every other request.
+        goal: Option<GoalRequest>,
     },
     /// Information worth a log line (link lost/back, realtime not permitted, ...).
     Info {

@@ -481,12 +481,14 @@ impl Loop {
             reply,
         } = env;
         let words = describe_request(&request);
+        let goal = GoalRequest::of(&request);
         if let Request::Lifecycle(Transition::Configure) = request
             && self.lifecycle == Lifecycle::Unconfigured
         {
             self.emit(Event::Handled {
                 request: words,
                 reply: Self::accept("configuring"),
+                goal,
             });
             self.start_connect(Some(reply));
             return;
@@ -495,6 +497,7 @@ impl Loop {
         self.emit(Event::Handled {
             request: words,
             reply: r.clone(),
+            goal,
         });
         let _ = reply.send(r);
     }

@@ -156,6 +156,25 @@ fn lifecycle_goals_and_refusals_on_the_simulated_worm() {
         "2 cycles: distance_m {:.2} mm (sim truth), message: {m}",
         results[0].distance_m * 1e3
     );
+    // Goal requests carry the goal (for the recording of action goals), accepted or not;
+    // other requests do not.
+    let goals: Vec<_> = seen
+        .iter()
+        .filter_map(|e| match e {
+            Event::Handled { goal, reply, .. } => Some((*goal, reply.ok, reply.goal_id)),
+            _ => None,
+        })
+        .collect();
+    let crawl2 = Some(GoalRequest::Crawl {
+        distance_m: 0.0,
+        cycles: 2,
+    });
+    assert!(goals.contains(&(crawl2, true, Some(id))), "{goals:?}");
+    assert!(goals.contains(&(crawl2, false, None)), "{goals:?}");
+    assert!(
+        goals.iter().any(|g| g.0.is_none()),
+        "vent and the lifecycle are not goals: {goals:?}"
+    );
     // Insert before the plate: refused.
     let r = ask(
         &h,

@@ -1,19 +1,97 @@
 //! The daemon's recording: rotating MCAP files in the configured folder, with the live node's
-//! topic names and types, the events (lifecycle, service calls, goals, faults) and the
-//! configuration as attachments. Runs on the runtime's recorder thread.
+//! topic names and types, the events (lifecycle, service calls, action goals and results,
+//! faults) and the configuration as attachments. Runs on the runtime's recorder thread.
+//!
+//! A request that asks for a goal (crawl, insert) is an action goal, recorded on
+//! `events/action_goals` with its fields, whether it was accepted, its goal id and the
+//! node's answer; every other request is a service call on `events/service_calls`.
 
 use crate::config::Recording;
 use softworm_record::events::Event as RecEvent;
 use softworm_record::interfaces::WormState;
 use softworm_record::msgs::{Float64, FluidPressure, Header, RosString, Time};
 use softworm_record::{Attachment, Channel, RotatingRecorder, RotationPolicy, topics};
-use softworm_runtime::{Event, Frame, FrameSink, GoalKind, Handle};
+use softworm_runtime::{Event, Frame, FrameSink, GoalKind, GoalRequest, Handle};
 use std::collections::BTreeMap;
 use std::io::BufWriter;
 use std::path::PathBuf;
 use std::sync::{Arc, OnceLock};
 
 type Files = Box<dyn FnMut(u32) -> std::io::Result<BufWriter<std::fs::File>> + Send>;
+
+/// What the recording keeps of a runtime event (`None`: nothing), with the node's names
+/// under `ns`: goal requests as action goals, other requests as service calls.
+fn record_of(ns: &str, e: &Event) -> Option<RecEvent> {
+    Some(match e {
+        Event::Lifecycle {
+            from,
+            to,
+            transition,
+        } => RecEvent::Lifecycle {
+            transition: transition.to_string(),
+            from: from.label().to_string(),
+            to: to.label().to_string(),
+        },
+        Event::Handled {
+            reply,
+            goal: Some(goal),
+            ..
+        } => RecEvent::ActionGoal {
+            action: format!("{ns}/{}", action_name(goal.kind())),
+            goal_id: reply.goal_id.map(|id| id.to_string()),
+            goal: match *goal {
+                GoalRequest::Crawl { distance_m, cycles } => {
+                    serde_json::json!({ "distance_m": distance_m, "cycles": cycles })
+                }
+                GoalRequest::Insert {
+                    hole_angle_rad,
+                    tolerance_rad,
+                } => serde_json::json!({
+                    "hole_angle_rad": hole_angle_rad, "tolerance_rad": tolerance_rad,
+                }),
+            },
+            accepted: reply.ok,
+            message: reply.message.clone(),
+        },
+        Event::Handled {
+            request,
+            reply,
+            goal: None,
+        } => RecEvent::ServiceCall {
+            service: format!("{ns}/{}", request.split(' ').next().unwrap_or("request")),
+            request: serde_json::json!({ "request": request }),
+            response: serde_json::json!({ "success": reply.ok, "message": reply.message, "goal_id": reply.goal_id }),
+        },
+        Event::GoalResult(r) => RecEvent::ActionResult {
+            action: format!("{ns}/{}", action_name(r.kind)),
+            goal_id: r.id.to_string(),
+            status: if r.canceled {
+                "canceled"
+            } else if r.success {
+                "succeeded"
+            } else {
+                "aborted"
+            }
+            .to_string(),
+            result: serde_json::json!({
+                "success": r.success, "distance_m": r.distance_m, "cycles": r.cycles,
+                "attempts": r.attempts, "twist_angle_rad": r.twist_angle_rad, "message": r.message,
+            }),
+        },
+        Event::Fault { kind, message } => RecEvent::Fault {
+            source: "controller".into(),
+            message: format!("{kind}: {message}"),
+        },
+        Event::Info {
+            warning: true,
+            message,
+        } => RecEvent::Fault {
+            source: "daemon".into(),
+            message: message.clone(),
+        },
+        _ => return None,
+    })
+}
 
 /// The recorder thread's sink.
 pub struct DaemonSink {
@@ -34,6 +112,14 @@ pub struct DaemonSink {
     error: Option<String>,
     /// Where the files go, for the log.
     pub folder: PathBuf,
+}
+
+/// The action a goal of this kind is served on (under the namespace).
+fn action_name(kind: GoalKind) -> &'static str {
+    match kind {
+        GoalKind::Crawl => "crawl",
+        GoalKind::Insert => "insert",
+    }
 }
 
 /// UTC `YYYYmmdd-HHMMSS` of a Unix time, for file names (no calendar crate needed).
@@ -255,56 +341,8 @@ impl FrameSink for DaemonSink {
     }
 
     fn event(&mut self, unix_ns: u64, e: &Event) {
-        let ns = self.namespace.clone();
-        let ev = match e {
-            Event::Lifecycle {
-                from,
-                to,
-                transition,
-            } => RecEvent::Lifecycle {
-                transition: transition.to_string(),
-                from: from.label().to_string(),
-                to: to.label().to_string(),
-            },
-            Event::Handled { request, reply } => RecEvent::ServiceCall {
-                service: format!("{ns}/{}", request.split(' ').next().unwrap_or("request")),
-                request: serde_json::json!({ "request": request }),
-                response: serde_json::json!({ "success": reply.ok, "message": reply.message, "goal_id": reply.goal_id }),
-            },
-            Event::GoalResult(r) => RecEvent::ActionResult {
-                action: format!(
-                    "{ns}/{}",
-                    match r.kind {
-                        GoalKind::Crawl => "crawl",
-                        GoalKind::Insert => "insert",
-                    }
-                ),
-                goal_id: r.id.to_string(),
-                status: if r.canceled {
-                    "canceled"
-                } else if r.success {
-                    "succeeded"
-                } else {
-                    "aborted"
-                }
-                .to_string(),
-                result: serde_json::json!({
-                    "success": r.success, "distance_m": r.distance_m, "cycles": r.cycles,
-                    "attempts": r.attempts, "twist_angle_rad": r.twist_angle_rad, "message": r.message,
-                }),
-            },
-            Event::Fault { kind, message } => RecEvent::Fault {
-                source: "controller".into(),
-                message: format!("{kind}: {message}"),
-            },
-            Event::Info {
-                warning: true,
-                message,
-            } => RecEvent::Fault {
-                source: "daemon".into(),
-                message: message.clone(),
-            },
-            _ => return,
+        let Some(ev) = record_of(&self.namespace, e) else {
+            return;
         };
         if self.error.is_some() {
             return;
@@ -347,6 +385,85 @@ impl FrameSink for DaemonSink {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+    use softworm_record::events::{ACTION_GOALS, ACTION_RESULTS, SERVICE_CALLS};
+    use softworm_runtime::{GoalResult, Reply, Request};
+
+    fn handled(request: Request, ok: bool, message: &str, goal_id: Option<u64>) -> Event {
+        Event::Handled {
+            request: format!("{request:?}"),
+            goal: GoalRequest::of(&request),
+            reply: Reply {
+                ok,
+                message: message.into(),
+                goal_id,
+            },
+        }
+    }
+
+    fn json(e: &RecEvent) -> serde_json::Value {
+        serde_json::from_str(&e.message().data).unwrap()
+    }
+
+    #[test]
+    fn goal_requests_are_action_goals_and_other_requests_service_calls() {
+        let crawl = Request::Crawl {
+            distance_m: 0.0,
+            cycles: 2,
+        };
+        let e = record_of(
+            "/softworm",
+            &handled(crawl, true, "goal 7 accepted", Some(7)),
+        )
+        .unwrap();
+        assert_eq!(e.topic(), ACTION_GOALS);
+        assert_eq!(
+            json(&e),
+            serde_json::json!({"event": "action_goal", "action": "/softworm/crawl",
+                "goal_id": "7", "goal": {"distance_m": 0.0, "cycles": 2}, "accepted": true,
+                "message": "goal 7 accepted"})
+        );
+        let insert = Request::Insert {
+            hole_angle_rad: -0.5,
+            tolerance_rad: 0.25,
+        };
+        let e = record_of(
+            "/softworm",
+            &handled(insert, false, "crawl to it first", None),
+        )
+        .unwrap();
+        assert_eq!(e.topic(), ACTION_GOALS);
+        assert_eq!(
+            json(&e),
+            serde_json::json!({"event": "action_goal", "action": "/softworm/insert",
+                "goal_id": null, "goal": {"hole_angle_rad": -0.5, "tolerance_rad": 0.25},
+                "accepted": false, "message": "crawl to it first"})
+        );
+        for r in [Request::Vent, Request::CancelGoal, Request::Stop] {
+            let e = record_of("/softworm", &handled(r, true, "done", None)).unwrap();
+            assert_eq!(e.topic(), SERVICE_CALLS, "{e:?}");
+        }
+        // The result names the goal as its goal record did.
+        let e = record_of(
+            "/softworm",
+            &Event::GoalResult(GoalResult {
+                id: 7,
+                kind: GoalKind::Crawl,
+                success: true,
+                canceled: false,
+                distance_m: 0.009,
+                cycles: 2,
+                attempts: 0,
+                twist_angle_rad: 0.0,
+                message: "crawled".into(),
+            }),
+        )
+        .unwrap();
+        assert_eq!(e.topic(), ACTION_RESULTS);
+        assert_eq!(json(&e)["goal_id"], "7");
+        assert_eq!(json(&e)["action"], "/softworm/crawl");
+    }
+
     #[test]
     fn utc_stamps() {
         assert_eq!(super::utc_stamp(0), "19700101-000000");
