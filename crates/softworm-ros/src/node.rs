@@ -817,7 +817,7 @@ fn build(
                             _ => log.error(&m),
                         }
                     }
-                    Event::Handled { request, reply } => {
+                    Event::Handled { request, reply, .. } => {
                         if reply.ok {
                             log.info(&format!("{request}: {}", reply.message));
                         } else {

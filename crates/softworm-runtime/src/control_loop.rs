@@ -644,12 +644,14 @@ impl Loop {
             return;
         }
         let words = describe_request(&request);
+        let goal = GoalRequest::of(&request);
         if let Request::Lifecycle(Transition::Configure) = request
             && self.lifecycle == Lifecycle::Unconfigured
         {
             self.emit(Event::Handled {
                 request: words,
                 reply: Self::accept("configuring"),
+                goal,
             });
             self.start_connect(Some(reply));
             return;
@@ -662,6 +664,7 @@ impl Loop {
         self.emit(Event::Handled {
             request: words,
             reply: r.clone(),
+            goal,
         });
         let _ = reply.send(r);
     }

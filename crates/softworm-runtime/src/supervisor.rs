@@ -381,7 +381,7 @@ fn log(e: &Event) {
             if r.success { "success" } else { "no success" },
             r.message
         ),
-        Event::Handled { request, reply } => {
+        Event::Handled { request, reply, .. } => {
             if reply.ok {
                 tracing::debug!("{request}: {}", reply.message);
             } else {

@@ -131,8 +131,9 @@ fn lifecycle_goals_and_refusals_on_the_simulated_worm() {
     assert_eq!(s.mode, "holding", "{s:?}");
     assert_eq!(s.cycles, 2);
     assert!(s.distance_m > 0.005, "{s:?}");
-    let results: Vec<_> = events
-        .try_iter()
+    let seen: Vec<_> = events.try_iter().collect();
+    let results: Vec<_> = seen
+        .iter()
         .filter_map(|e| match e {
             Event::GoalResult(r) => Some(r),
             _ => None,
@@ -142,6 +143,39 @@ fn lifecycle_goals_and_refusals_on_the_simulated_worm() {
     assert!(
         results[0].success && results[0].id == id && results[0].cycles == 2,
         "{results:?}"
+    );
+    // The result's distance is the simulation's truth (the state's source); its message
+    // quotes the model's estimate and says so, and says what is held.
+    assert_eq!(s.distance_source, DistanceSource::SimTruth);
+    let m = &results[0].message;
+    assert!(
+        m.starts_with("crawled ")
+            && m.contains(" mm by the model's estimate in 2 cycles")
+            && m.ends_with("holding: both anchors on, extender vented"),
+        "{m}"
+    );
+    println!(
+        "2 cycles: distance_m {:.2} mm (sim truth), message: {m}",
+        results[0].distance_m * 1e3
+    );
+    // Goal requests carry the goal (for the recording of action goals), accepted or not;
+    // other requests do not.
+    let goals: Vec<_> = seen
+        .iter()
+        .filter_map(|e| match e {
+            Event::Handled { goal, reply, .. } => Some((*goal, reply.ok, reply.goal_id)),
+            _ => None,
+        })
+        .collect();
+    let crawl2 = Some(GoalRequest::Crawl {
+        distance_m: 0.0,
+        cycles: 2,
+    });
+    assert!(goals.contains(&(crawl2, true, Some(id))), "{goals:?}");
+    assert!(goals.contains(&(crawl2, false, None)), "{goals:?}");
+    assert!(
+        goals.iter().any(|g| g.0.is_none()),
+        "vent and the lifecycle are not goals: {goals:?}"
     );
     // Insert before the plate: refused.
     let r = ask(
