@@ -275,9 +275,10 @@ fn closing_the_rig_mid_run_is_detected_and_the_driver_reconnects_when_it_returns
     let rig_proc = Rig::start(&["--transport", "serial", "--link", &link]);
     let sc = Scenario::paper_worm();
     let rt = runtime();
-    let driver =
-        BoardDriver::spawn_on(rt.handle(), SerialTransport::new(&link), driver_config(&sc))
-            .unwrap();
+    // The link alone: this test's waits do not poll as a controller would.
+    let mut cfg = driver_config(&sc);
+    cfg.liveness_timeout = None;
+    let driver = BoardDriver::spawn_on(rt.handle(), SerialTransport::new(&link), cfg).unwrap();
     let mut rig = driver.rig();
     assert!(
         eventually(Duration::from_secs(10), || rig.is_connected()),
@@ -318,7 +319,9 @@ fn closing_the_rig_mid_run_is_detected_and_the_driver_reconnects_when_it_returns
     );
     assert!(matches!(rig.poll(), Err(RigError::Disconnected(_))));
 
-    // A new rig appears at the same path: the driver reconnects and restores the set-point.
+    // A new rig appears at the same path (a board that reset: vented): the driver
+    // reconnects and says once that the board vented; the set-point returns when the
+    // controller sends it again, never behind its back.
     let _rig_proc = Rig::start(&["--transport", "serial", "--link", &link]);
     let t = Instant::now();
     assert!(
@@ -327,8 +330,16 @@ fn closing_the_rig_mid_run_is_detected_and_the_driver_reconnects_when_it_returns
         rig.state()
     );
     assert!(
+        eventually(Duration::from_secs(10), || matches!(
+            rig.poll(),
+            Err(RigError::Vented(why)) if why.contains("reset")
+        )),
+        "the reset board's vent was not reported"
+    );
+    rig.send(&cmd).unwrap();
+    assert!(
         eventually(Duration::from_secs(10), || rising(&mut rig)),
-        "the set-point was not restored after reconnecting"
+        "the set-point was not applied after reconnecting"
     );
     eprintln!(
         "reconnected and restored {:?} after the rig returned",

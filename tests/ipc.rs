@@ -161,7 +161,7 @@ fn refusals_when_not_active_and_when_no_daemon_runs() {
 fn a_silent_session_has_what_it_held_vented() {
     let p = prefix("guard");
     let _d = start(&p, &["--autostart", "--speed", "4"]);
-    let mut c = Client::connect(&p).expect("connect");
+    let mut c = Client::with_events(&p).expect("connect");
     let t = Duration::from_secs(2);
     let session = 0x5eed;
     let r = c

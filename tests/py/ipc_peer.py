@@ -52,6 +52,15 @@ class WormState(ctypes.Structure):
         ("stage", ctypes.c_char * 32),
         ("fault", ctypes.c_char * 160),
         ("link", ctypes.c_char * 64),
+        ("health_flags", ctypes.c_uint32),
+        ("loop_stalls", ctypes.c_uint32),
+        ("loop_longest_s", ctypes.c_double),
+        ("loop_overruns", ctypes.c_uint64),
+        ("recording", ctypes.c_uint8),
+        ("surface_state", ctypes.c_uint8 * 3),
+        ("surface_restarts", ctypes.c_uint16 * 3),
+        ("reserved2", ctypes.c_uint8 * 6),
+        ("health", ctypes.c_char * 160),
     ]
 
     @staticmethod
@@ -88,7 +97,7 @@ class Reply(ctypes.Structure):
         return "softworm::Reply"
 
 
-assert ctypes.sizeof(WormState) == 784, ctypes.sizeof(WormState)
+assert ctypes.sizeof(WormState) == 984, ctypes.sizeof(WormState)
 assert ctypes.sizeof(Command) == 40
 assert ctypes.sizeof(Reply) == 256
 

@@ -555,7 +555,6 @@ impl Controller {
         }
     }
 
-
     /// How the last goal ended, once: `None` until a goal ends, and after it was taken.
     pub fn take_outcome(&mut self) -> Option<Outcome> {
         self.outcome.take()

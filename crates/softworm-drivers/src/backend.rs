@@ -5,9 +5,7 @@
 use crate::driver::{BoardDriver, ConnectionState, DriverConfig};
 use crate::link::Transport;
 use crate::rig::DriverRig;
-use softworm_hal::{
-    Command, EmergencyVent, LinkInfo, PressureRig, RigBackend, RigError, Sample,
-};
+use softworm_hal::{Command, EmergencyVent, LinkInfo, PressureRig, RigBackend, RigError, Sample};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 

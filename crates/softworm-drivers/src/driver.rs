@@ -708,7 +708,7 @@ impl Wire {
     }
 
     /// The logical command this board state means (what the board acknowledged).
-    fn to_command(&self, config: &DriverConfig) -> Command {
+    fn to_command(self, config: &DriverConfig) -> Command {
         let mut c = Command::VENT_ALL;
         if self.vent_all {
             return c;

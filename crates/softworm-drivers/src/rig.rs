@@ -93,9 +93,9 @@ impl DriverRig {
     fn disconnected(&self) -> Option<RigError> {
         match &*self.shared.state.borrow() {
             ConnectionState::Connected => None,
-            ConnectionState::Connecting => Some(RigError::Disconnected(
-                self.shared.connecting_text.clone(),
-            )),
+            ConnectionState::Connecting => {
+                Some(RigError::Disconnected(self.shared.connecting_text.clone()))
+            }
             ConnectionState::Disconnected { reason } | ConnectionState::Stopped { reason } => {
                 Some(RigError::Disconnected(reason.clone()))
             }
@@ -158,6 +158,16 @@ impl PressureRig for DriverRig {
 
     fn acknowledged(&self) -> Option<Command> {
         *self.shared.acked.borrow()
+    }
+
+    fn link(&self) -> softworm_hal::LinkInfo {
+        let (status, counters) = self.link_summary();
+        softworm_hal::LinkInfo {
+            connected: self.is_connected(),
+            status,
+            detail: self.shared.connecting_text.clone(),
+            counters: Some(counters),
+        }
     }
 
     fn emergency_vent(&self) -> Option<EmergencyVent> {

@@ -60,7 +60,10 @@ fn reconnects_after_the_board_restarts_reports_the_vent_and_takes_setpoints_agai
     let board = PtyBoard::start(&path, Wire::Serial);
     assert!(eventually(LONG, || rig.is_connected()), "{}", rig.state());
     assert!(
-        eventually(LONG, || matches!(rig.poll(), Err(RigError::Vented(why)) if why.contains("reset"))),
+        eventually(
+            LONG,
+            || matches!(rig.poll(), Err(RigError::Vented(why)) if why.contains("reset"))
+        ),
         "the reset was not reported"
     );
     rig.send(&one(1, 40e3)).unwrap();
@@ -326,7 +329,10 @@ fn a_controller_that_stops_polling_has_the_board_vented_at_once_and_is_told() {
         std::thread::sleep(Duration::from_millis(2));
     }
     let vented_after = vented_after.expect("the board was vented while the controller stalled");
-    println!("liveness: vented {} ms into the stall", vented_after.as_millis());
+    println!(
+        "liveness: vented {} ms into the stall",
+        vented_after.as_millis()
+    );
     assert!(
         vented_after < Duration::from_millis(300),
         "vented {vented_after:?} after the stall began: later than the board's watchdog"
@@ -350,7 +356,10 @@ fn a_controller_that_stops_polling_has_the_board_vented_at_once_and_is_told() {
         s.is_some_and(|s| s.pressure_pa[2].is_some_and(|p| p < 5e3)),
         "{s:?}"
     );
-    assert!(board.count(|c| &c.heartbeats) > beats + beats_during, "heartbeats resumed");
+    assert!(
+        board.count(|c| &c.heartbeats) > beats + beats_during,
+        "heartbeats resumed"
+    );
     assert_eq!(rig.stats().liveness_vents, 1);
     rt.block_on(driver.shutdown());
 }

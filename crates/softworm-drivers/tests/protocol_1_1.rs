@@ -323,7 +323,11 @@ fn reset_board_resets_a_1_1_board_and_is_refused_for_a_1_0_one() {
     let driver = BoardDriver::spawn_on(
         rt.handle(),
         SerialTransport::new(&path),
-        DriverConfig::uniform(4, 150e3),
+        DriverConfig {
+            // The link alone: these waits do not poll as a controller would.
+            liveness_timeout: None,
+            ..DriverConfig::uniform(4, 150e3)
+        },
     )
     .unwrap();
     rt.block_on(driver.wait_connected(LONG)).unwrap();
@@ -347,6 +351,12 @@ fn reset_board_resets_a_1_1_board_and_is_refused_for_a_1_0_one() {
     let stats = driver.stats();
     assert_eq!(stats.resets, 1);
     assert!(stats.reconnects >= 1, "{stats:#?}");
+    // The rig says once that the board vented (it reset); the controller sends again.
+    assert!(eventually(LONG, || matches!(
+        rig.poll(),
+        Err(softworm_hal::RigError::Vented(why)) if why.contains("reset")
+    )));
+    rig.send(&command(40e3, 0.0)).unwrap();
     // The board vented at the reset, then got the set-point again.
     let vented_then_set = || {
         let log = board.counters.applied.lock().unwrap();

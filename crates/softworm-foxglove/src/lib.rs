@@ -150,10 +150,22 @@ impl LiveView {
         let stop = Arc::new(AtomicBool::new(false));
         let st = stop.clone();
         let period = Duration::from_secs_f64(1.0 / o.rate_hz);
-        let thread = std::thread::Builder::new()
-            .name("softworm-liveview".into())
-            .spawn(move || sample(h, ch, period, st))
-            .map_err(|e| LiveViewError::Config(format!("cannot start its thread: {e}")))?;
+        // Supervised: a panic while sampling is reported and the sampler started again (the
+        // server and its channels stay).
+        let reporter = h.surface("foxglove");
+        let hh = h.clone();
+        let thread = softworm_runtime::spawn_supervised(
+            &h,
+            reporter,
+            softworm_runtime::RestartPolicy::default(),
+            stop.clone(),
+            move |rep, _attempt| {
+                rep.up(format!("ws://{addr}"));
+                sample(&hh, &ch, period, &st);
+                Ok(())
+            },
+        )
+        .map_err(|e| LiveViewError::Config(format!("cannot start its thread: {e}")))?;
         Ok(LiveView {
             stop,
             thread: Some(thread),
@@ -208,8 +220,11 @@ fn messages(s: &Snapshot, unix_ns: u64, last: &mut Last, now_s: f64) -> Vec<(Tar
         {
             out.push((Target::Pressure(i), b));
         }
+        // What the rig has; nothing while it cannot say.
         let set = if seg.vented { 0.0 } else { seg.setpoint_pa };
-        if let Ok(b) = msgs::encode(&fp(name, set)) {
+        if set.is_finite()
+            && let Ok(b) = msgs::encode(&fp(name, set))
+        {
             out.push((Target::Setpoint(i), b));
         }
     }
@@ -253,7 +268,7 @@ struct Last {
     at_s: f64,
 }
 
-fn sample(h: Handle, ch: Channels, period: Duration, stop: Arc<AtomicBool>) {
+fn sample(h: &Handle, ch: &Channels, period: Duration, stop: &AtomicBool) {
     let t0 = Instant::now();
     let mut last = Last {
         at_s: -1.0,
@@ -261,6 +276,7 @@ fn sample(h: Handle, ch: Channels, period: Duration, stop: Arc<AtomicBool>) {
     };
     let mut next = Instant::now();
     while !stop.load(Ordering::SeqCst) {
+        h.test_hook_surface("foxglove");
         let s = h.snapshot();
         let unix_ns = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
@@ -330,6 +346,7 @@ mod tests {
             link: Default::default(),
             dropped_events: 0,
             dropped_frames: 0,
+            health: Default::default(),
         }
     }
 

@@ -41,11 +41,20 @@ impl Client {
         let names = ServiceNames::new(prefix)?;
         crate::prepare()?;
         let node = crate::node("wormctl")?;
-        let absent = |what: &str| {
-            IpcError::Absent(format!(
-                "no wormd serves {what} (is it running, with [ipc] enabled = true and service_prefix = {prefix:?}, as this user?)"
-            ))
+        let absent_or_full = |what: &str, e: &dyn std::fmt::Debug| {
+            let e = format!("{e:?}");
+            if e.contains("ExceedsMax") {
+                IpcError::Port(format!(
+                    "{what}: every slot of the daemon's service is taken ({e}): close other \
+                     wormctl status or teleop sessions; wormctl vent and stop need no slot"
+                ))
+            } else {
+                IpcError::Absent(format!(
+                    "no wormd serves {what} (is it running, with [ipc] enabled = true and service_prefix = {prefix:?}, as this user?)"
+                ))
+            }
         };
+        let absent = |what: &str| absent_or_full(what, &"DoesNotExist");
         let full = |what: &str, e: &dyn std::fmt::Debug| {
             IpcError::Port(format!(
                 "{what}: {e:?} (every slot of the daemon's service is taken: close other \
@@ -57,7 +66,7 @@ impl Client {
                 node.service_builder(&names.state)
                     .publish_subscribe::<WormState>()
                     .open()
-                    .map_err(|_| absent(&format!("{prefix}/state")))?
+                    .map_err(|e| absent_or_full(&format!("{prefix}/state"), &e))?
                     .subscriber_builder()
                     .create()
                     .map_err(|e| full("state subscriber", &e))?,
@@ -70,7 +79,7 @@ impl Client {
                 node.service_builder(&names.events)
                     .publish_subscribe::<EventWire>()
                     .open()
-                    .map_err(|_| absent(&format!("{prefix}/events")))?
+                    .map_err(|e| absent_or_full(&format!("{prefix}/events"), &e))?
                     .subscriber_builder()
                     .create()
                     .map_err(|e| full("event subscriber", &e))?,
@@ -82,7 +91,7 @@ impl Client {
             .service_builder(&names.command)
             .request_response::<Command, Reply>()
             .open()
-            .map_err(|_| absent(&format!("{prefix}/command")))?;
+            .map_err(|e| absent_or_full(&format!("{prefix}/command"), &e))?;
         // A service whose server is gone is what a killed daemon leaves until the next start.
         if command_service.dynamic_config().number_of_servers() == 0 {
             return Err(absent(&format!("{prefix}/command")));

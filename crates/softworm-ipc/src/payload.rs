@@ -281,7 +281,13 @@ pub fn health_summary(s: &Snapshot) -> (u32, String) {
         RecordingState::Stopped | RecordingState::DiskFull
     ) {
         bits |= health::RECORDING;
-        first.get_or_insert_with(|| format!("recording {}: {}", h.recording.state.label(), h.recording.detail));
+        first.get_or_insert_with(|| {
+            format!(
+                "recording {}: {}",
+                h.recording.state.label(),
+                h.recording.detail
+            )
+        });
     }
     for sf in &h.surfaces {
         if matches!(sf.state, SurfaceState::Restarting | SurfaceState::Failed) {

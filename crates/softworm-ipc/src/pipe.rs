@@ -19,8 +19,12 @@ pub enum Frame {
         /// Service-name prefix.
         prefix: String,
     },
-    /// Relay -> daemon: the services are up.
-    Ready,
+    /// Relay -> daemon: the services are up; the relay's iceoryx2 node id (digits), so that
+    /// what it leaves can be removed if it dies.
+    Ready {
+        /// Its node's id.
+        node: String,
+    },
     /// Relay -> daemon: the services could not be created (why; the relay exits).
     Failed(String),
     /// Daemon -> relay: a state to publish.
@@ -219,7 +223,10 @@ impl Frame {
                 w.bytes(prefix.as_bytes());
                 HELLO
             }
-            Frame::Ready => READY,
+            Frame::Ready { node } => {
+                w.bytes(node.as_bytes());
+                READY
+            }
             Frame::Failed(why) => {
                 w.bytes(why.as_bytes());
                 FAILED
@@ -261,7 +268,7 @@ impl Frame {
         let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
         let f = match kind {
             HELLO => return Ok(Frame::Hello { prefix: text(body) }),
-            READY => Frame::Ready,
+            READY => return Ok(Frame::Ready { node: text(body) }),
             FAILED => return Ok(Frame::Failed(text(body))),
             STATE => Frame::State(Box::new(get_state(&mut r)?)),
             EVENT => Frame::Event(Box::new(EventWire {
@@ -348,7 +355,9 @@ mod tests {
             Frame::Hello {
                 prefix: "softworm".into(),
             },
-            Frame::Ready,
+            Frame::Ready {
+                node: "1234".into(),
+            },
             Frame::Failed("no".into()),
             Frame::State(Box::new(s)),
             Frame::Event(Box::new(EventWire::new(5, true, "fault"))),
@@ -364,7 +373,7 @@ mod tests {
                 assert!(Frame::read(&mut &b[..n]).is_err() || n < 5 && n == 0);
             }
         }
-        let mut bad = Frame::Ready.encode();
+        let mut bad = Frame::Ready { node: "1".into() }.encode();
         bad[0] = 99;
         assert!(Frame::read(&mut &bad[..]).is_err());
         let huge = [STATE, 0xff, 0xff, 0xff, 0x7f];

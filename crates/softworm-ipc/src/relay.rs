@@ -20,8 +20,8 @@ use std::time::{Duration, Instant};
 
 type Active = ActiveRequest<iox, Command, (), Reply, ()>;
 
-/// Clients, subscribers: sized for a lab's worth of terminals; slots of dead peers are
-/// reclaimed every second. Vent and stop do not need any of them (`crate::safety`).
+/// Nodes, clients, subscribers per service: sized for a lab's worth of terminals; slots of
+/// dead peers are reclaimed every second. Vent and stop need none (`crate::safety`).
 pub const MAX_PEERS: usize = 64;
 /// A request the daemon has not answered within this is answered here.
 const REQUEST_TIMEOUT: Duration = Duration::from_secs(15);
@@ -41,6 +41,7 @@ impl Ports {
         let state = node
             .service_builder(&n.state)
             .publish_subscribe::<WormState>()
+            .max_nodes(MAX_PEERS + 4)
             .max_publishers(1)
             .max_subscribers(MAX_PEERS)
             .subscriber_max_buffer_size(4)
@@ -53,6 +54,7 @@ impl Ports {
         let events = node
             .service_builder(&n.events)
             .publish_subscribe::<EventWire>()
+            .max_nodes(MAX_PEERS + 4)
             .max_publishers(1)
             .max_subscribers(MAX_PEERS)
             .subscriber_max_buffer_size(64)
@@ -65,6 +67,7 @@ impl Ports {
         let server = node
             .service_builder(&n.command)
             .request_response::<Command, Reply>()
+            .max_nodes(MAX_PEERS + 4)
             .max_servers(1)
             .max_clients(MAX_PEERS)
             .create()
@@ -108,7 +111,11 @@ pub fn run(input: impl Read + Send + 'static, output: impl Write) -> Result<(), 
             return Err(e);
         }
     };
-    Frame::Ready.write(&mut out).map_err(io)?;
+    Frame::Ready {
+        node: ports._node.id().to_string(),
+    }
+    .write(&mut out)
+    .map_err(io)?;
     let (tx, rx) = sync_channel::<Option<Frame>>(1024);
     std::thread::Builder::new()
         .name("relay-input".into())
@@ -172,11 +179,7 @@ pub fn run(input: impl Read + Send + 'static, output: impl Write) -> Result<(), 
             if t.elapsed() < REQUEST_TIMEOUT {
                 return true;
             }
-            let _ = active.send_copy(Reply::new(
-                false,
-                "wormd did not answer within 15 s",
-                None,
-            ));
+            let _ = active.send_copy(Reply::new(false, "wormd did not answer within 15 s", None));
             false
         });
         if last_reclaim.elapsed() >= RECLAIM {
@@ -205,7 +208,7 @@ fn apply(f: Frame, ports: &Ports, pending: &mut HashMap<u64, (Active, Instant)>)
                 let _ = active.send_copy(*r);
             }
         }
-        Frame::Hello { .. } | Frame::Ready | Frame::Failed(_) | Frame::Request(..) => {
+        Frame::Hello { .. } | Frame::Ready { .. } | Frame::Failed(_) | Frame::Request(..) => {
             tracing::warn!("ipc relay: unexpected frame from wormd");
             return false;
         }

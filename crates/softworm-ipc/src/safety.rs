@@ -37,10 +37,8 @@ pub enum SafetyCommand {
 
 /// The socket of the daemon serving `prefix`.
 pub fn socket_path(prefix: &str) -> PathBuf {
-    Path::new(crate::security::RUNTIME_FOLDER).join(format!(
-        "softworm-{}.safety",
-        prefix.replace('/', "_")
-    ))
+    Path::new(crate::security::RUNTIME_FOLDER)
+        .join(format!("softworm-{}.safety", prefix.replace('/', "_")))
 }
 
 /// The daemon's side: a thread answering vent and stop.
@@ -57,9 +55,8 @@ impl SafetyServer {
         crate::prepare()?;
         let path = socket_path(prefix);
         let _ = std::fs::remove_file(&path);
-        let sock = UnixDatagram::bind(&path).map_err(|e| {
-            crate::IpcError::Config(format!("cannot bind {}: {e}", path.display()))
-        })?;
+        let sock = UnixDatagram::bind(&path)
+            .map_err(|e| crate::IpcError::Config(format!("cannot bind {}: {e}", path.display())))?;
         std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)).map_err(|e| {
             crate::IpcError::Config(format!("cannot restrict {}: {e}", path.display()))
         })?;
@@ -196,7 +193,11 @@ fn reply_bytes(ok: bool, nonce: u64, message: &str) -> Vec<u8> {
 
 /// The client's side (`wormctl vent`, `wormctl stop`): one datagram, one answer within
 /// `timeout`. [`crate::IpcError::Absent`] when no daemon serves `prefix`.
-pub fn send(prefix: &str, cmd: SafetyCommand, timeout: Duration) -> Result<(bool, String), crate::IpcError> {
+pub fn send(
+    prefix: &str,
+    cmd: SafetyCommand,
+    timeout: Duration,
+) -> Result<(bool, String), crate::IpcError> {
     crate::ServiceNames::new(prefix)?;
     crate::prepare()?;
     let server = socket_path(prefix);
@@ -238,7 +239,12 @@ pub fn send(prefix: &str, cmd: SafetyCommand, timeout: Duration) -> Result<(bool
         {
             return Err(absent());
         }
-        Err(e) => return Err(crate::IpcError::Port(format!("sending to {}: {e}", server.display()))),
+        Err(e) => {
+            return Err(crate::IpcError::Port(format!(
+                "sending to {}: {e}",
+                server.display()
+            )));
+        }
     }
     sock.set_read_timeout(Some(timeout))
         .map_err(|e| crate::IpcError::Port(e.to_string()))?;

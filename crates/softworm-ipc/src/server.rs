@@ -9,7 +9,7 @@ use crate::pipe::Frame;
 use crate::stepper::{StepAction, Stepper};
 use crate::{IpcError, ServiceNames};
 use softworm_runtime::{
-    Handle, Lease, RestartPolicy, Request, Snapshot, SurfaceReporter, Transition,
+    Handle, Lease, Request, RestartPolicy, Snapshot, SurfaceReporter, Transition,
 };
 use std::io::{BufReader, BufWriter, Write};
 use std::path::PathBuf;
@@ -51,6 +51,10 @@ pub struct IpcOptions {
     pub relay: RelayMode,
     /// How a relay that dies comes back.
     pub restart: RestartPolicy,
+    /// The caller holds this prefix's lock (no other live daemon serves it): what a relay
+    /// that died leaves is removed by file name before the next starts, and so are leftovers
+    /// found at the first start (iceoryx2's own clean-up cannot read corrupted memory).
+    pub exclusive: bool,
 }
 
 impl IpcOptions {
@@ -64,6 +68,7 @@ impl IpcOptions {
             insert_default_rad,
             relay: RelayMode::Thread,
             restart: RestartPolicy::default(),
+            exclusive: false,
         }
     }
 }
@@ -99,7 +104,14 @@ impl IpcServer {
         let policy = o.restart;
         let thread = softworm_runtime::spawn_supervised(&h, reporter, policy, stop.clone(), {
             let mut ready = Some(ready_tx);
-            move |rep, attempt| serve(&hh, &o, rep, attempt, &st, &mut ready)
+            let mut node: Option<String> = None;
+            move |rep, attempt| {
+                if attempt > 0 && o.exclusive {
+                    let n = crate::security::force_remove(&o.prefix, node.as_deref());
+                    tracing::info!("ipc: removed {n} file(s) the dead relay left");
+                }
+                serve(&hh, &o, rep, attempt, &st, &mut ready, &mut node)
+            }
         })
         .map_err(|e| IpcError::Config(format!("cannot start the ipc thread: {e}")))?;
         match ready_rx.recv_timeout(Duration::from_secs(30)) {
@@ -143,7 +155,10 @@ impl Drop for IpcServer {
 /// The relay, however it runs.
 enum Relay {
     Process(std::process::Child),
-    Thread(Option<JoinHandle<Result<(), IpcError>>>, std::os::unix::net::UnixStream),
+    Thread(
+        Option<JoinHandle<Result<(), IpcError>>>,
+        std::os::unix::net::UnixStream,
+    ),
 }
 
 impl Relay {
@@ -153,7 +168,9 @@ impl Relay {
             Relay::Process(c) => match c.try_wait() {
                 Ok(Some(s)) => Some(format!("the iceoryx2 relay process exited ({s})")),
                 Ok(None) => None,
-                Err(e) => Some(format!("the iceoryx2 relay process cannot be waited for: {e}")),
+                Err(e) => Some(format!(
+                    "the iceoryx2 relay process cannot be waited for: {e}"
+                )),
             },
             Relay::Thread(h, _) => match h.as_ref().map(JoinHandle::is_finished) {
                 Some(true) => {
@@ -170,8 +187,8 @@ impl Relay {
     }
 
     /// Ends it: closing its input ends a healthy relay; a hung process is killed.
-    fn end(mut self) {
-        match &mut self {
+    fn end(&mut self) {
+        match self {
             Relay::Process(c) => {
                 let t0 = Instant::now();
                 while t0.elapsed() < Duration::from_millis(500) {
@@ -193,11 +210,19 @@ impl Relay {
     }
 }
 
+impl Drop for Relay {
+    // Also on a panic of the surface: no relay is left behind.
+    fn drop(&mut self) {
+        self.end();
+    }
+}
+
+/// A relay, the queue to its writer, and what its reader received (`None`: the end).
+type RelayLink = (Relay, SyncSender<Frame>, Receiver<Option<Frame>>);
+
 /// Starts a relay: its writer (frames to it, through a bounded queue a writer thread
 /// drains) and its reader (frames from it).
-fn spawn_relay(
-    mode: &RelayMode,
-) -> Result<(Relay, SyncSender<Frame>, Receiver<Option<Frame>>), String> {
+fn spawn_relay(mode: &RelayMode) -> Result<RelayLink, String> {
     type Io = (Box<dyn std::io::Read + Send>, Box<dyn Write + Send>);
     let (relay, (input, output)): (Relay, Io) = match mode {
         RelayMode::Process { program, args } => {
@@ -263,7 +288,9 @@ fn spawn_relay(
                         return;
                     }
                     Err(e) => {
-                        tracing::warn!("ipc: a malformed frame from the relay ({e}): restarting it");
+                        tracing::warn!(
+                            "ipc: a malformed frame from the relay ({e}): restarting it"
+                        );
                         let _ = rtx.send(None);
                         return;
                     }
@@ -289,7 +316,50 @@ fn serve(
     attempt: u32,
     stop: &AtomicBool,
     ready: &mut Option<SyncSender<Result<(), IpcError>>>,
+    node: &mut Option<String>,
 ) -> Result<(), String> {
+    let mut cleaned = false;
+    loop {
+        match serve_relay(h, o, rep, attempt, stop, ready, node) {
+            // Leftovers of a daemon that died on corrupted memory: nobody else serves the
+            // prefix (its lock is ours), so they go, once.
+            Err(Served::Taken(why)) if o.exclusive && !cleaned => {
+                cleaned = true;
+                let n = crate::security::force_remove(&o.prefix, None);
+                tracing::warn!(
+                    "ipc: {why}; no live daemon holds the prefix: removed {n} leftover file(s)"
+                );
+            }
+            Err(Served::Taken(why)) => {
+                if let Some(r) = ready.take() {
+                    let _ = r.send(Err(IpcError::Taken(why)));
+                    return Ok(());
+                }
+                return Err(why);
+            }
+            Err(Served::Failed(why)) => return Err(why),
+            Ok(()) => return Ok(()),
+        }
+    }
+}
+
+/// Why a relay's life ended badly.
+enum Served {
+    /// Its services exist already (another daemon, or leftovers).
+    Taken(String),
+    /// Anything else.
+    Failed(String),
+}
+
+fn serve_relay(
+    h: &Handle,
+    o: &IpcOptions,
+    rep: &SurfaceReporter,
+    attempt: u32,
+    stop: &AtomicBool,
+    ready: &mut Option<SyncSender<Result<(), IpcError>>>,
+    node: &mut Option<String>,
+) -> Result<(), Served> {
     let (mut relay, to_relay, from_relay) = match spawn_relay(&o.relay) {
         Ok(x) => x,
         Err(e) => {
@@ -297,7 +367,7 @@ fn serve(
                 let _ = r.send(Err(IpcError::Config(e.clone())));
                 return Ok(());
             }
-            return Err(e);
+            return Err(Served::Failed(e));
         }
     };
     let _ = to_relay.try_send(Frame::Hello {
@@ -307,7 +377,10 @@ fn serve(
     let t0 = Instant::now();
     let up = loop {
         match from_relay.recv_timeout(Duration::from_millis(50)) {
-            Ok(Some(Frame::Ready)) => break Ok(()),
+            Ok(Some(Frame::Ready { node: n })) => {
+                *node = Some(n);
+                break Ok(());
+            }
             Ok(Some(Frame::Failed(why))) => {
                 break Err(if why.contains("another wormd serves it") {
                     IpcError::Taken(why)
@@ -318,7 +391,9 @@ fn serve(
             Ok(Some(_)) => {}
             Ok(None) => break Err(IpcError::Port("the relay ended at start".into())),
             Err(_) if t0.elapsed() > Duration::from_secs(20) => {
-                break Err(IpcError::Port("the relay did not come up within 20 s".into()));
+                break Err(IpcError::Port(
+                    "the relay did not come up within 20 s".into(),
+                ));
             }
             Err(_) => {
                 if let Some(why) = relay.ended() {
@@ -327,21 +402,20 @@ fn serve(
             }
         }
     };
-    match (up, ready.take()) {
-        (Ok(()), Some(r)) => {
-            let _ = r.send(Ok(()));
+    if let Err(e) = up {
+        relay.end();
+        if let IpcError::Taken(why) = e {
+            return Err(Served::Taken(why));
         }
-        (Ok(()), None) => {}
-        (Err(e), Some(r)) => {
-            // The first start failing is the caller's error (a prefix taken: exit 2).
-            relay.end();
+        // The first start failing is the caller's error.
+        if let Some(r) = ready.take() {
             let _ = r.send(Err(e));
             return Ok(());
         }
-        (Err(e), None) => {
-            relay.end();
-            return Err(e.to_string());
-        }
+        return Err(Served::Failed(e.to_string()));
+    }
+    if let Some(r) = ready.take() {
+        let _ = r.send(Ok(()));
     }
     rep.up(format!(
         "iceoryx2 relay {} serving {}/state, /command, /events",
@@ -370,6 +444,7 @@ fn serve(
         if let Some(why) = relay.ended() {
             break Err(why);
         }
+        h.test_hook_surface("ipc");
         let snap = h.snapshot();
         if snap.time_s != last_time {
             last_time = snap.time_s;
@@ -432,7 +507,7 @@ fn serve(
     };
     drop(to_relay);
     relay.end();
-    result
+    result.map_err(Served::Failed)
 }
 
 fn unix_ns() -> u64 {

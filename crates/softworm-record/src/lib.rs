@@ -107,19 +107,26 @@ pub enum RecordError {
 }
 
 impl RecordError {
-    /// Whether the disk (or the user's quota) is full: worth telling apart from other
-    /// failures, since freeing space is what fixes it.
-    pub fn is_disk_full(&self) -> bool {
-        let io = match self {
+    /// The operating system's error underneath, if any (what the MCAP writer's own text
+    /// leaves out).
+    pub fn io_error(&self) -> Option<&std::io::Error> {
+        match self {
             RecordError::Sink(e)
             | RecordError::CreateSink { source: e, .. }
             | RecordError::CloseSink { source: e, .. } => Some(e),
             RecordError::Mcap(mcap::McapError::Io(e)) => Some(e),
             _ => None,
-        };
+        }
+    }
+
+    /// Whether the disk (or the user's quota) is full: worth telling apart from other
+    /// failures, since freeing space is what fixes it.
+    pub fn is_disk_full(&self) -> bool {
+        let io = self.io_error();
         // ENOSPC, EDQUOT.
         io.is_some_and(|e| {
-            e.kind() == std::io::ErrorKind::StorageFull || matches!(e.raw_os_error(), Some(28 | 122))
+            e.kind() == std::io::ErrorKind::StorageFull
+                || matches!(e.raw_os_error(), Some(28 | 122))
         })
     }
 }

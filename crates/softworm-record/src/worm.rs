@@ -18,7 +18,8 @@ pub struct WormFrame<'a> {
     pub time_ns: u64,
     /// Measured pressure per segment (Pa); `None` = no reading (no message).
     pub measured_pa: &'a [Option<f64>],
-    /// Commanded set-point per segment (Pa; 0 when vented).
+    /// Set-point per segment as the rig has it (Pa; 0 when vented; NaN, not recorded, while
+    /// the rig cannot say).
     pub commanded_pa: &'a [f64],
     /// Cavity pressure per segment (Pa), where known (simulation truth).
     pub cavity_pa: Option<&'a [f64]>,
@@ -153,7 +154,8 @@ impl<R: RecordTarget> WormRecorder<R> {
             {
                 self.rec.write(seg.measured, t, &msg(*pa))?;
             }
-            if let Some(pa) = f.commanded_pa.get(i) {
+            // NaN: the rig cannot say what it has (the link is down): no message.
+            if let Some(pa) = f.commanded_pa.get(i).filter(|p| p.is_finite()) {
                 self.rec.write(seg.commanded, t, &msg(*pa))?;
             }
             if let Some(pa) = f.cavity_pa.and_then(|c| c.get(i)) {

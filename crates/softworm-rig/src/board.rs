@@ -878,7 +878,6 @@ impl VirtualBoard {
 /// Whether `frame` has the shape of a plain (1.0) host frame: a host kind at exactly its plain
 /// DLC (README section 5.7, rule 5).
 fn is_plain_host_frame(frame: &CanFrame) -> bool {
-    MsgType::from_code(frame.kind()).is_some_and(|t| {
-        t.direction() == Direction::HostToBoard && t.can_len() == Some(frame.len)
-    })
+    MsgType::from_code(frame.kind())
+        .is_some_and(|t| t.direction() == Direction::HostToBoard && t.can_len() == Some(frame.len))
 }

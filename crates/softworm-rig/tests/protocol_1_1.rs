@@ -464,7 +464,13 @@ fn checked_form_answers_drops_and_reset() {
     assert!(b.watchdog_armed());
     assert!(!b.status_flags().contains(StatusFlags::UNCONFIGURED));
     // A Reset keeps the checked form: its Ack and the Status after it are checked.
-    let reset = checked(&Message::Reset(Reset { seq: 7, key: RESET_KEY }), node)[0];
+    let reset = checked(
+        &Message::Reset(Reset {
+            seq: 7,
+            key: RESET_KEY,
+        }),
+        node,
+    )[0];
     let out = b.handle_can_frame(0.04, &reset);
     assert_eq!(checked_ack(&b, &out)[0].status, AckStatus::OK);
     assert!(b.can_check_active());

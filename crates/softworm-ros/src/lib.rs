@@ -40,7 +40,10 @@ pub mod translate;
 pub mod wire;
 
 pub use node::RosNode;
-pub use options::{DiscoveryRange, MAX_DOMAIN_ID, Rates, RosOptions, parse_range};
+pub use options::{
+    DiscoveryRange, MAX_DDS_TOPIC, MAX_DOMAIN_ID, Rates, RosOptions, check_dds_names,
+    dds_topic_names, parse_range,
+};
 pub use softworm_runtime::Handle;
 
 /// Why the node could not start.

@@ -158,39 +158,48 @@ fn run_once(
         .map_err(|e| e.to_string())?;
     let local = tokio::task::LocalSet::new();
     let goals = Rc::new(RosGoals::default());
-    let result = local.block_on(&rt, async {
-        let before = crate::dds_watch::rustdds_threads();
-        let node = match build(handle.clone(), opts, node_name.clone(), ev_rx, goals.clone()) {
-            Ok(n) => n,
-            Err(e) => {
-                return match ready.take() {
-                    Some(r) => {
-                        let _ = r.send(Err(e));
-                        Ok(())
-                    }
-                    None => Err(e.to_string()),
-                };
+    // The node comes out of the executor so that its tasks (publishers, servers) end
+    // before its DDS participant does.
+    let (node, result) =
+        local.block_on(&rt, async {
+            let before = crate::dds_watch::rustdds_threads();
+            let node = match build(
+                handle.clone(),
+                opts,
+                node_name.clone(),
+                ev_rx,
+                goals.clone(),
+            ) {
+                Ok(n) => n,
+                Err(e) => {
+                    return match ready.take() {
+                        Some(r) => {
+                            let _ = r.send(Err(e));
+                            (None, Ok(()))
+                        }
+                        None => (None, Err(e.to_string())),
+                    };
+                }
+            };
+            let watch = crate::dds_watch::DdsWatch::since(&before);
+            if let Some(r) = ready.take() {
+                // First start: is another node of this name already on the graph?
+                if let Some(other) = duplicate(&node, opts).await {
+                    node.stop_spinner();
+                    let _ = r.send(Err(RosError::Taken(other)));
+                    return (Some(node), Ok(()));
+                }
+                let _ = r.send(Ok(()));
             }
-        };
-        let watch = crate::dds_watch::DdsWatch::since(&before);
-        if let Some(r) = ready.take() {
-            // First start: is another node of this name already on the graph?
-            if let Some(other) = duplicate(&node, opts).await {
-                node.stop_spinner();
-                let _ = r.send(Err(RosError::Taken(other)));
-                return Ok(());
-            }
-            let _ = r.send(Ok(()));
-        }
-        rep.up(format!(
-            "{} on domain {} ({} DDS threads watched)",
-            node.fully_qualified_name(),
-            opts.domain_id,
-            watch.len()
-        ));
-        if attempt > 0 {
-            let log = node.logging_handle();
-            log.rosout_raw(
+            rep.up(format!(
+                "{} on domain {} ({} DDS threads watched)",
+                node.fully_qualified_name(),
+                opts.domain_id,
+                watch.len()
+            ));
+            if attempt > 0 {
+                let log = node.logging_handle();
+                log.rosout_raw(
                 ros2_client::builtin_interfaces::Time::now(),
                 LogLevel::Warn,
                 &node.fully_qualified_name().trim_start_matches('/').replace('/', "."),
@@ -203,26 +212,29 @@ fn run_once(
                 "",
                 line!(),
             );
-        }
-        let mut sync = tokio::time::interval(PARAMETER_SYNC);
-        let mut tick = tokio::time::interval(DDS_WATCH);
-        let end = loop {
-            tokio::select! {
-                _ = sync.tick() => sync_parameters(&node, handle),
-                _ = tick.tick() => {
-                    if stop.load(Ordering::SeqCst) {
-                        break Ok(());
-                    }
-                    if let Some(why) = watch.dead() {
-                        break Err(why);
+            }
+            let mut sync = tokio::time::interval(PARAMETER_SYNC);
+            let mut tick = tokio::time::interval(DDS_WATCH);
+            let end = loop {
+                tokio::select! {
+                    _ = sync.tick() => sync_parameters(&node, handle),
+                    _ = tick.tick() => {
+                        if stop.load(Ordering::SeqCst) {
+                            break Ok(());
+                        }
+                        handle.test_hook_surface("ros");
+                        if let Some(why) = watch.dead() {
+                            break Err(why);
+                        }
                     }
                 }
-            }
-        };
-        node.stop_spinner();
-        drop(node);
-        end
-    });
+            };
+            node.stop_spinner();
+            (Some(node), end)
+        });
+    drop(local);
+    drop(node);
+    drop(rt);
     bridge_stop.store(true, Ordering::SeqCst);
     let _ = bridge_thread.join();
     if result.is_err()

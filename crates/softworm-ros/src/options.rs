@@ -190,3 +190,118 @@ mod tests {
         assert!(o.validate().is_err());
     }
 }
+
+/// Longest DDS topic name a ROS 2 peer carries (Fast DDS holds topic names in 255-byte
+/// strings; RTPS discovery carries no more).
+pub const MAX_DDS_TOPIC: usize = 255;
+
+/// Every DDS topic name the node creates for this namespace, node and segment names (ROS
+/// names mangled as rmw does: `rt/` topics, `rq/...Request` and `rr/...Reply` services).
+pub fn dds_topic_names(namespace: &str, node: &str, segments: &[String]) -> Vec<String> {
+    let ns = namespace.trim_end_matches('/');
+    let mut topics: Vec<String> = segments
+        .iter()
+        .flat_map(|s| ["pressure", "setpoint"].map(|t| format!("{ns}/{s}/{t}")))
+        .collect();
+    topics.extend(
+        [
+            "state",
+            "crawl/_action/feedback",
+            "insert/_action/feedback",
+            "crawl/_action/status",
+        ]
+        .map(|t| format!("{ns}/{t}")),
+    );
+    topics.push(format!("{ns}/{node}/transition_event"));
+    let mut out: Vec<String> = topics.into_iter().map(|t| format!("rt{t}")).collect();
+    let mut services: Vec<String> = [
+        "change_state",
+        "get_state",
+        "get_available_states",
+        "get_available_transitions",
+        "get_parameters",
+        "get_parameter_types",
+        "set_parameters_atomically",
+        "describe_parameters",
+        "list_parameters",
+    ]
+    .iter()
+    .map(|s| format!("{ns}/{node}/{s}"))
+    .collect();
+    services.extend(
+        [
+            "vent",
+            "stop",
+            "clear_faults",
+            "set_segment_pressure",
+            "crawl/_action/send_goal",
+            "crawl/_action/cancel_goal",
+            "crawl/_action/get_result",
+            "insert/_action/send_goal",
+            "insert/_action/cancel_goal",
+            "insert/_action/get_result",
+        ]
+        .map(|s| format!("{ns}/{s}")),
+    );
+    for s in services {
+        out.push(format!("rq{s}Request"));
+        out.push(format!("rr{s}Reply"));
+    }
+    out
+}
+
+/// Refuses names whose DDS topics a peer cannot carry, saying which and by how much.
+pub fn check_dds_names(namespace: &str, node: &str, segments: &[String]) -> Result<(), RosError> {
+    let names = dds_topic_names(namespace, node, segments);
+    if let Some(longest) = names.iter().max_by_key(|n| n.len())
+        && longest.len() > MAX_DDS_TOPIC
+    {
+        return Err(RosError::Options(format!(
+            "namespace {:?} ({} characters) with node {node:?} makes DDS topic names of up to {} \
+             characters (e.g. {}...), more than the {MAX_DDS_TOPIC} a DDS peer carries: no \
+             ROS 2 peer would see them; use a namespace of at most {} characters",
+            if namespace.len() > 40 {
+                format!("{}...", namespace.chars().take(40).collect::<String>())
+            } else {
+                namespace.to_string()
+            },
+            namespace.len(),
+            longest.len(),
+            longest.chars().take(60).collect::<String>(),
+            namespace
+                .len()
+                .saturating_sub(longest.len() - MAX_DDS_TOPIC)
+        )));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod dds_tests {
+    use super::*;
+
+    #[test]
+    fn names_a_dds_peer_cannot_carry_are_refused() {
+        let segs = vec!["rear_anchor".to_string(), "twister".to_string()];
+        assert!(check_dds_names("/softworm", "wormd", &segs).is_ok());
+        let long = format!("/{}", "a".repeat(10_000));
+        let e = check_dds_names(&long, "wormd", &segs)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("10001 characters") && e.contains("255"), "{e}");
+        // The edge: the longest name is exactly 255.
+        let longest = |ns: &str| {
+            dds_topic_names(ns, "wormd", &segs)
+                .into_iter()
+                .map(|n| n.len())
+                .max()
+                .unwrap()
+        };
+        let base = longest("/a");
+        let ns = format!("/{}", "a".repeat(1 + MAX_DDS_TOPIC - base));
+        assert_eq!(longest(&ns), MAX_DDS_TOPIC);
+        assert!(check_dds_names(&ns, "wormd", &segs).is_ok());
+        let ns = format!("{ns}b");
+        assert!(check_dds_names(&ns, "wormd", &segs).is_err());
+    }
+}

@@ -269,10 +269,7 @@ pub fn diagnostics(s: &Snapshot, node_name: &str, rec: &RecordingInfo) -> Diagno
     let (loop_level, loop_msg) = if s.health.fatal.is_some() {
         (
             DiagnosticStatus::ERROR,
-            format!(
-                "ending: {}",
-                s.health.fatal.as_deref().unwrap_or_default()
-            ),
+            format!("ending: {}", s.health.fatal.as_deref().unwrap_or_default()),
         )
     } else if t.stalls > 0 {
         (

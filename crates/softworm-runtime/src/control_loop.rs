@@ -398,7 +398,14 @@ impl Loop {
             && t >= at
         {
             self.stalled_once = true;
+            let from_ns = self.unix_ns();
             std::thread::sleep(Duration::from_secs_f64(d));
+            self.emit(Event::Info {
+                warning: true,
+                message: format!(
+                    "test hook: the control loop was stalled from unix_ns {from_ns} for {d} s"
+                ),
+            });
         }
         if self.hooks.panic_at_s.is_some_and(|at| t >= at) {
             panic!("test hook: the control thread panics");
@@ -635,8 +642,13 @@ impl Loop {
             request,
             lease,
             prepared,
+            recorder,
             reply,
         } = env;
+        if let Some(sink) = recorder {
+            let _ = reply.send(self.attach_recorder(sink));
+            return;
+        }
         let wall = self.wall_s();
         self.guard.heard(lease, wall);
         if request == Request::Heartbeat {
@@ -831,6 +843,25 @@ impl Loop {
         }
     }
 
+    /// Starts the recorder thread on `sink` (at most one).
+    fn attach_recorder(&mut self, sink: Box<dyn FrameSink>) -> Reply {
+        if self.recorder.is_some() {
+            return Self::refuse("already recording");
+        }
+        let (tx, h) = spawn_recorder(sink, self.shared.clone(), self.hooks);
+        if let Ok(mut slot) = self.shared.recorder_tx.lock() {
+            *slot = Some(tx.clone());
+        }
+        if let Ok(mut slot) = self.shared.recorder_thread.lock() {
+            *slot = Some(h);
+        }
+        if let Ok(mut hl) = self.shared.health.lock() {
+            hl.recording.state = RecordingState::Ok;
+        }
+        self.recorder = Some(tx);
+        Self::accept("recording")
+    }
+
     /// Writes adopted tunables to the shared config once its lock is free.
     fn flush_config(&mut self) {
         if self.pending_config.is_none() {
@@ -853,11 +884,7 @@ impl Loop {
                 let id = self.next_goal_id;
                 self.next_goal_id += 1;
                 self.goal = Some((id, kind));
-                self.goal_base = (
-                    self.ctl.cycles(),
-                    self.distance_m(),
-                    self.ctl.attempts(),
-                );
+                self.goal_base = (self.ctl.cycles(), self.distance_m(), self.ctl.attempts());
                 self.last_progress = (
                     self.ctl.cycles(),
                     self.ctl.attempts(),
@@ -1196,15 +1223,24 @@ impl Loop {
                 std::thread::sleep(Duration::from_millis(5));
             }
         }
-        if let Some((h, _)) = self.connecting.take() {
-            let _ = h.join();
-        }
+        // A connect still waiting for a board that does not answer is left to itself: the
+        // end must not wait for it (its board, if it comes, is configured vented).
+        let connecting = match self.connecting.take() {
+            Some((h, _)) if h.is_finished() => {
+                let _ = h.join();
+                false
+            }
+            Some(_) => true,
+            None => false,
+        };
         self.rig = None;
         crate::supervisor::unregister_emergency(self.emergency_id);
-        self.backend
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .disconnect();
+        if !connecting {
+            self.backend
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .disconnect();
+        }
         self.applied = Some(Command::VENT_ALL);
         self.set_lifecycle(Lifecycle::Finalized, "shutdown");
         self.publish(now_s);

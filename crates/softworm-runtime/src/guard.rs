@@ -128,7 +128,9 @@ impl Guard {
     /// Seconds left of a one-shot manual hold, if one is held (and limited).
     pub fn manual_left_s(&self, now_s: f64) -> Option<f64> {
         match self.manual_since {
-            Some(t) if self.manual_hold_s > 0.0 => Some((self.manual_hold_s - (now_s - t)).max(0.0)),
+            Some(t) if self.manual_hold_s > 0.0 => {
+                Some((self.manual_hold_s - (now_s - t)).max(0.0))
+            }
             _ => None,
         }
     }

@@ -41,8 +41,8 @@ pub use realtime::{RealtimePolicy, promote_current_thread};
 pub use record_sink::{McapSink, ReportSlot, fresh_geometry};
 pub use sim::SimBackend;
 pub use supervisor::{
-    RestartPolicy, SurfaceReporter, emergency_vent_all, in_supervised_surface, panic_message,
-    spawn_supervised,
+    RestartPolicy, SurfaceReporter, emergency_vent_all, in_supervised_surface,
+    panic_hook_should_vent, panic_message, spawn_supervised,
 };
 pub use timing::PeriodStats;
 
@@ -132,6 +132,57 @@ pub struct TestHooks {
     pub panic_at_s: Option<f64>,
     /// Panic on the recorder thread at this time.
     pub recorder_panic_at_s: Option<f64>,
+    /// Panic once in a surface's thread (`ros`, `ipc`, `foxglove`) at this time.
+    pub surface_panic: Option<(&'static str, f64)>,
+}
+
+impl TestHooks {
+    /// Parses `SOFTWORM_TEST_HOOKS`: comma-separated `stall=AT:FOR`, `panic=AT`,
+    /// `recorder_panic=AT`, `surface_panic=NAME:AT` (seconds since the loop started).
+    pub fn parse(text: &str) -> Result<TestHooks, String> {
+        let mut h = TestHooks::default();
+        let num = |v: &str| {
+            v.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite() && *x >= 0.0)
+                .ok_or_else(|| format!("test hook: {v:?} is not a number of seconds"))
+        };
+        for item in text.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+            let (k, v) = item
+                .split_once('=')
+                .ok_or_else(|| format!("test hook {item:?}: use NAME=VALUE"))?;
+            match k.trim() {
+                "stall" => {
+                    let (a, d) = v
+                        .split_once(':')
+                        .ok_or_else(|| "test hook stall=AT:FOR".to_string())?;
+                    h.stall = Some((num(a)?, num(d)?));
+                }
+                "panic" => h.panic_at_s = Some(num(v)?),
+                "recorder_panic" => h.recorder_panic_at_s = Some(num(v)?),
+                "surface_panic" => {
+                    let (n, a) = v
+                        .split_once(':')
+                        .ok_or_else(|| "test hook surface_panic=NAME:AT".to_string())?;
+                    let name = match n.trim() {
+                        "ros" => "ros",
+                        "ipc" => "ipc",
+                        "foxglove" => "foxglove",
+                        other => return Err(format!("test hook: no surface {other:?}")),
+                    };
+                    h.surface_panic = Some((name, num(a)?));
+                }
+                other => return Err(format!("unknown test hook {other:?}")),
+            }
+        }
+        Ok(h)
+    }
+
+    /// Whether any hook is set.
+    pub fn any(&self) -> bool {
+        *self != TestHooks::default()
+    }
 }
 
 /// How the loop runs.
@@ -187,6 +238,8 @@ pub(crate) struct Envelope {
     pub(crate) lease: Lease,
     /// A controller planned outside the loop (tunables), ready to adopt.
     pub(crate) prepared: Option<Box<Controller>>,
+    /// A recorder to start (then `request` is ignored).
+    pub(crate) recorder: Option<Box<dyn FrameSink>>,
     pub(crate) reply: futures_channel::oneshot::Sender<Reply>,
 }
 
@@ -236,6 +289,8 @@ pub(crate) struct Shared {
     pub(crate) recorder_tx: Mutex<Option<SyncSender<control_loop::ToRecorder>>>,
     pub(crate) recorder_thread: Mutex<Option<JoinHandle<Result<(), String>>>>,
     pub(crate) supervision: Supervision,
+    pub(crate) hooks: TestHooks,
+    pub(crate) surface_panicked: AtomicBool,
     pub(crate) started: std::time::Instant,
     pub(crate) unix_start_ns: u64,
 }
@@ -286,10 +341,23 @@ impl Shared {
         }
         let h = self.recorder_thread.lock().ok().and_then(|mut h| h.take());
         if let Some(h) = h {
-            match h.join() {
-                Ok(Ok(())) => {}
-                Ok(Err(e)) => tracing::error!("recording: {e}"),
-                Err(_) => tracing::error!("the recording thread panicked"),
+            let failed = match h.join() {
+                Ok(Ok(())) => None,
+                Ok(Err(e)) => Some(e),
+                Err(_) => Some("the recording thread panicked".to_string()),
+            };
+            if let Some(e) = failed {
+                tracing::error!("recording: {e}");
+                if let Ok(mut hl) = self.health.lock()
+                    && hl.recording.state == RecordingState::Ok
+                {
+                    hl.recording.state = if e.contains("No space left") {
+                        RecordingState::DiskFull
+                    } else {
+                        RecordingState::Stopped
+                    };
+                    hl.recording.detail = e;
+                }
             }
         }
     }
@@ -345,6 +413,8 @@ impl Runtime {
             recorder_tx: Mutex::new(None),
             recorder_thread: Mutex::new(None),
             supervision: config.supervision,
+            hooks: config.test_hooks,
+            surface_panicked: AtomicBool::new(false),
             started: std::time::Instant::now(),
             unix_start_ns,
         });
@@ -489,6 +559,7 @@ impl Handle {
                 request,
                 lease,
                 prepared,
+                recorder: None,
                 reply: tx,
             })
             .map_err(|e| match e {
@@ -496,6 +567,41 @@ impl Handle {
                 TrySendError::Disconnected(_) => RuntimeError::Gone,
             })?;
         Ok(rx)
+    }
+
+    /// Starts recording into `sink` from now on (a shell that must first make sure it may
+    /// run, e.g. that no other daemon has its name, before anything is recorded). Refused
+    /// when the runtime already records.
+    pub fn attach_recorder(
+        &self,
+        sink: Box<dyn FrameSink>,
+        timeout: Duration,
+    ) -> Result<Reply, RuntimeError> {
+        let (tx, mut rx) = futures_channel::oneshot::channel();
+        self.inbox
+            .try_send(Envelope {
+                request: Request::Heartbeat,
+                lease: Lease::OneShot,
+                prepared: None,
+                recorder: Some(sink),
+                reply: tx,
+            })
+            .map_err(|e| match e {
+                TrySendError::Full(_) => RuntimeError::Busy,
+                TrySendError::Disconnected(_) => RuntimeError::Gone,
+            })?;
+        let t0 = std::time::Instant::now();
+        loop {
+            match rx.try_recv() {
+                Ok(Some(r)) => return Ok(r),
+                Ok(None) => {}
+                Err(_) => return Err(RuntimeError::Gone),
+            }
+            if t0.elapsed() > timeout {
+                return Err(RuntimeError::Timeout(timeout));
+            }
+            std::thread::sleep(Duration::from_micros(500));
+        }
     }
 
     /// Sends a request and waits for its answer (at most `timeout`).
@@ -562,6 +668,19 @@ impl Handle {
     /// through the emergency path and reports it; the shell exits non-zero.
     pub fn fail(&self, why: impl Into<String>) {
         self.shared.set_fatal(why.into());
+    }
+
+    /// For the tests of the supervision: panics once when a `surface_panic` test hook for
+    /// `surface` is due. Surfaces call it in their loops; without hooks it is one comparison.
+    #[doc(hidden)]
+    pub fn test_hook_surface(&self, surface: &str) {
+        if let Some((name, at)) = self.shared.hooks.surface_panic
+            && name == surface
+            && self.shared.started.elapsed().as_secs_f64() >= at
+            && !self.shared.surface_panicked.swap(true, Ordering::SeqCst)
+        {
+            panic!("test hook: the {surface} surface panics");
+        }
     }
 
     /// Registers a surface (`ros`, `ipc`, `foxglove`) so its health is shown everywhere; the

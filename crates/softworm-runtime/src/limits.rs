@@ -51,7 +51,10 @@ pub struct LimitedRig {
 
 impl LimitedRig {
     /// Wraps `inner`; `limits[c]` for rig channel `c` (`None`: unused, always vented).
-    pub fn new(inner: Box<dyn PressureRig + Send>, limits: [Option<ChannelLimit>; MAX_CHANNELS]) -> Self {
+    pub fn new(
+        inner: Box<dyn PressureRig + Send>,
+        limits: [Option<ChannelLimit>; MAX_CHANNELS],
+    ) -> Self {
         LimitedRig {
             inner,
             limits,
@@ -70,7 +73,9 @@ impl LimitedRig {
     pub fn limit(&self, cmd: &Command, now_s: f64) -> (Command, Option<Violation>) {
         let mut out = Command::VENT_ALL;
         let mut violation = None;
-        let dt = self.sent_at_s.map_or(f64::INFINITY, |t| (now_s - t).max(0.0));
+        let dt = self
+            .sent_at_s
+            .map_or(f64::INFINITY, |t| (now_s - t).max(0.0));
         for c in 0..MAX_CHANNELS {
             let Some(l) = self.limits[c] else { continue };
             if cmd.vented(c) {
@@ -231,7 +236,11 @@ mod tests {
         r.set_time(0.01);
         r.send_limited(&cmd(90e3, 40e3)).unwrap();
         // 200 kPa/s for 10 ms: about 2 kPa; channel 1 has no rate limit.
-        assert!((r.sent().setpoint_pa[0] - 2e3).abs() < 10.0, "{:?}", r.sent());
+        assert!(
+            (r.sent().setpoint_pa[0] - 2e3).abs() < 10.0,
+            "{:?}",
+            r.sent()
+        );
         assert_eq!(r.sent().setpoint_pa[1], 40e3);
         r.set_time(0.02);
         r.send_limited(&cmd(0.0, 40e3)).unwrap();

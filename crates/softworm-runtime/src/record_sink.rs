@@ -104,8 +104,11 @@ impl<W: Write + Seek + Send> FrameSink for McapSink<W> {
             Err(e) => {
                 self.disk_full = e.is_disk_full();
                 self.error = Some(format!(
-                    "recording stopped after {} frames: {e}",
-                    self.written
+                    "recording stopped after {} frames: {e}{}",
+                    self.written,
+                    e.io_error()
+                        .map(|io| format!(" ({io})"))
+                        .unwrap_or_default()
                 ))
             }
         }
@@ -122,8 +125,11 @@ impl<W: Write + Seek + Send> FrameSink for McapSink<W> {
         {
             self.disk_full = e.is_disk_full();
             self.error = Some(format!(
-                "recording stopped after {} frames: {e}",
-                self.written
+                "recording stopped after {} frames: {e}{}",
+                self.written,
+                e.io_error()
+                    .map(|io| format!(" ({io})"))
+                    .unwrap_or_default()
             ));
         }
     }

@@ -51,12 +51,22 @@ pub fn emergency_vent_all() -> usize {
 
 thread_local! {
     static SUPERVISED: Cell<bool> = const { Cell::new(false) };
+    /// A panic of this thread is being handled (set by the hook, cleared once caught).
+    static IN_PANIC: Cell<bool> = const { Cell::new(false) };
 }
 
 /// Whether the calling thread is a supervised surface (its panic is caught and the surface
 /// restarted: a panic hook need not vent for it).
 pub fn in_supervised_surface() -> bool {
     SUPERVISED.with(Cell::get)
+}
+
+/// For a panic hook: whether this panic must vent. Every panic does, but the first of a
+/// supervised surface thread (caught there: the surface is restarted and the worm stays
+/// under control); a panic while that one unwinds (which aborts the process) vents too.
+pub fn panic_hook_should_vent() -> bool {
+    let nested = IN_PANIC.with(|p| p.replace(true));
+    !in_supervised_surface() || nested
 }
 
 /// The text of a panic's payload.
@@ -144,7 +154,7 @@ impl SurfaceReporter {
             s.state = SurfaceState::Up;
         });
         if was == SurfaceState::Restarting {
-            self.say(1, format!("{} restarted: {}", self.name, what.into()));
+            self.say(1, format!("restarted: {}", what.into()));
         }
     }
 
@@ -155,7 +165,7 @@ impl SurfaceReporter {
             s.restarts += 1;
             s.last_error = why.to_string();
         });
-        self.say(2, format!("{} died: {why}; restarting it", self.name));
+        self.say(2, format!("died: {why}; restarting it"));
     }
 
     /// It died (`why`) and will not come back.
@@ -164,7 +174,7 @@ impl SurfaceReporter {
             s.state = SurfaceState::Failed;
             s.last_error = why.to_string();
         });
-        self.say(2, format!("{} failed for good: {why}", self.name));
+        self.say(2, format!("failed for good: {why}"));
     }
 
     /// Stopped on request.
@@ -214,6 +224,7 @@ pub fn spawn_supervised(
                 let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                     body(&reporter, attempt)
                 }));
+                IN_PANIC.with(|p| p.set(false));
                 attempt += 1;
                 let why = match r {
                     Ok(Ok(())) => {
@@ -330,7 +341,9 @@ pub(crate) fn run(shared: Arc<Shared>, events: Receiver<Event>) {
                 ));
             }
         }
-        if done {
+        // Done; or asked to stop with the control thread stuck (fatal): the shell leaves.
+        let stuck = shared.stop.load(Ordering::SeqCst) && shared.fatal.load(Ordering::SeqCst);
+        if done || stuck {
             while let Ok(e) = events.try_recv() {
                 log(&e);
             }
@@ -353,9 +366,17 @@ fn log(e: &Event) {
             transition,
         } => {
             if *to == Lifecycle::ErrorProcessing {
-                tracing::warn!("lifecycle: {} -> {} ({transition})", from.label(), to.label());
+                tracing::warn!(
+                    "lifecycle: {} -> {} ({transition})",
+                    from.label(),
+                    to.label()
+                );
             } else {
-                tracing::info!("lifecycle: {} -> {} ({transition})", from.label(), to.label());
+                tracing::info!(
+                    "lifecycle: {} -> {} ({transition})",
+                    from.label(),
+                    to.label()
+                );
             }
         }
         Event::Fault { kind, message } => tracing::error!("fault ({kind}): {message}"),

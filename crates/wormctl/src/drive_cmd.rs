@@ -190,6 +190,8 @@ pub fn run(a: DriveArgs) -> Result<()> {
             realtime,
             recorder,
             autostart: false,
+            supervision: softworm_runtime::Supervision::default(),
+            test_hooks: softworm_runtime::TestHooks::default(),
         },
         backend,
     )
@@ -217,30 +219,19 @@ pub fn run(a: DriveArgs) -> Result<()> {
     let mut out = std::io::stdout().lock();
     // What the board said about itself (protocol 1.1 reports capabilities).
     let snap = h.snapshot();
-    let stat = |k: &str| {
-        snap.link
-            .stats
-            .iter()
-            .find(|(n, _)| n == k)
-            .map(|(_, v)| v.clone())
-    };
     if matches!(a.transport, Link::Sim) {
         writeln!(out, "running on {device_name}")?;
     } else {
+        let c = snap.link.counters.unwrap_or_default();
         writeln!(
             out,
             "connected to {} (board protocol {}{})",
             device_name,
-            stat("board_protocol").unwrap_or_else(|| "?".into()),
-            if stat("can_check").as_deref() == Some("true") {
-                ", CAN check on"
-            } else {
-                ""
-            }
+            c.board_protocol
+                .map_or("?".to_string(), |(a, b)| format!("{a}.{b}")),
+            if c.can_check { ", CAN check on" } else { "" }
         )?;
-    }
-    if let Some(c) = stat("capabilities") {
-        writeln!(out, "board capabilities: {c}")?;
+        writeln!(out, "board: {}", snap.link.detail)?;
     }
     let t0 = Instant::now();
     ask(&h, Request::Lifecycle(Transition::Activate))?;
@@ -357,23 +348,24 @@ pub fn run(a: DriveArgs) -> Result<()> {
     if let Some((kind, message)) = &fault {
         writeln!(out, "  FAULT {kind}: {message}")?;
     }
-    let stat = |k: &str| {
-        snap.link
-            .stats
-            .iter()
-            .find(|(n, _)| n == k)
-            .map_or("-".to_string(), |(_, v)| v.clone())
+    let c = snap.link.counters.unwrap_or_default();
+    let ms = |x: f64| {
+        if x.is_finite() {
+            format!("{:.3}", x * 1e3)
+        } else {
+            "-".to_string()
+        }
     };
     writeln!(
         out,
         "  link: {} frames in, {} CRC / {} framing errors, {} retries, {} disconnects; Ack p50 {} ms, p99 {} ms",
-        stat("frames_received"),
-        stat("crc_errors"),
-        stat("framing_errors"),
-        stat("retries"),
-        stat("disconnects"),
-        stat("ack_p50_ms"),
-        stat("ack_p99_ms"),
+        c.frames_received,
+        c.crc_errors,
+        c.framing_errors,
+        c.retries,
+        c.disconnects,
+        ms(c.ack_p50_s),
+        ms(c.ack_p99_s),
     )?;
     writeln!(
         out,
@@ -406,12 +398,40 @@ pub fn run(a: DriveArgs) -> Result<()> {
             "overruns": snap.timing.overruns,
             "realtime": snap.timing.realtime,
         },
-        "link": snap.link.stats.iter().cloned().collect::<std::collections::BTreeMap<_, _>>(),
+        "link": snap.link.counters.map(|c| serde_json::json!({
+            "frames_received": c.frames_received, "crc_errors": c.crc_errors,
+            "framing_errors": c.framing_errors, "retries": c.retries,
+            "disconnects": c.disconnects, "resumes": c.resumes,
+            "samples_received": c.samples_received, "samples_lost": c.samples_lost,
+            "rejections": c.rejections, "watchdog_trips": c.watchdog_trips,
+            "liveness_vents": c.liveness_vents,
+            "ack_p50_ms": if c.ack_p50_s.is_finite() { Some(c.ack_p50_s * 1e3) } else { None },
+            "ack_p99_ms": if c.ack_p99_s.is_finite() { Some(c.ack_p99_s * 1e3) } else { None },
+            "board_protocol": c.board_protocol.map(|(a, b)| format!("{a}.{b}")),
+            "can_check": c.can_check,
+        })),
+        "recording": snap.health.recording.state.label(),
     });
     if let Ok(mut r) = report_slot.lock() {
         *r = report.to_string();
     }
     runtime.shutdown();
+    // A recording that stopped (a full disk, a failed write) is a failure of the command, not a
+    // file to trust: say so and exit non-zero (the file so far is readable with `recover`).
+    let recording = h.snapshot().health.recording;
+    if let Some(p) = &a.mcap
+        && matches!(
+            recording.state,
+            softworm_runtime::RecordingState::Stopped | softworm_runtime::RecordingState::DiskFull
+        )
+    {
+        return Err(anyhow::anyhow!(
+            "{}: {} ({}; what was written before is readable with `wormctl recover`)",
+            p.display(),
+            recording.detail,
+            recording.state.label()
+        ));
+    }
     if let Some(p) = &a.mcap {
         writeln!(out, "wrote {}", p.display())?;
         if snap.dropped_frames > 0 {
@@ -453,6 +473,12 @@ fn board_backend(
             })
             .collect(),
     );
+    // The driver heartbeats the board only while the control loop polls it (the runtime's
+    // stall threshold).
+    let mut cfg = cfg;
+    cfg.liveness_timeout = Some(Duration::from_secs_f64(
+        softworm_runtime::Supervision::default().stall_timeout_s,
+    ));
     cfg.validate().map_err(|e| bad_input(e.to_string()))?;
     let mut backend = BoardBackend::new(make, cfg, Duration::from_secs(5));
     if realtime.fifo_priority > 0 {

@@ -6,7 +6,7 @@
 use crate::error::{bad_input, daemon_absent, run_failed};
 use anyhow::Result;
 use clap::Args;
-use softworm_ipc::{Client, Command, CommandKind, IpcError, WormState, flags};
+use softworm_ipc::{Client, Command, CommandKind, IpcError, SafetyCommand, WormState, flags};
 use std::time::Duration;
 
 /// How long a command waits for the daemon's answer.
@@ -80,9 +80,15 @@ pub struct PlainArgs {
     target: Target,
 }
 
-/// Connects, with the daemon-absent exit code when nobody serves the prefix.
+/// Connects (the state and the commands), with the daemon-absent exit code when nobody
+/// serves the prefix.
 pub fn connect(t: &Target) -> Result<Client> {
     Client::connect(&t.prefix).map_err(ipc_error)
+}
+
+/// Connects for commands only (no subscriber slot taken).
+pub fn commander(t: &Target) -> Result<Client> {
+    Client::commander(&t.prefix).map_err(ipc_error)
 }
 
 /// An ipc error as a command-line error.
@@ -109,24 +115,26 @@ pub fn segment_names(c: &mut Client) -> Result<Vec<String>> {
     Ok(r.message().split(',').map(str::to_string).collect())
 }
 
+/// Vent or stop over the safety path: one datagram to the daemon, no iceoryx2 slot, so it
+/// works however many clients hold the daemon's services, and while its relay restarts.
+fn safety(t: &Target, cmd: SafetyCommand) -> Result<()> {
+    let (ok, message) =
+        softworm_ipc::safety::send(&t.prefix, cmd, REPLY_TIMEOUT).map_err(ipc_error)?;
+    if !ok {
+        return Err(run_failed(format!("wormd refused: {message}")));
+    }
+    println!("{message}");
+    Ok(())
+}
+
 /// `vent`.
 pub fn vent(a: PlainArgs) -> Result<()> {
-    let mut c = connect(&a.target)?;
-    println!(
-        "{}",
-        send(&mut c, Command::new(CommandKind::Vent))?.message()
-    );
-    Ok(())
+    safety(&a.target, SafetyCommand::Vent)
 }
 
 /// `stop`.
 pub fn stop(a: PlainArgs) -> Result<()> {
-    let mut c = connect(&a.target)?;
-    println!(
-        "{}",
-        send(&mut c, Command::new(CommandKind::Stop))?.message()
-    );
-    Ok(())
+    safety(&a.target, SafetyCommand::Stop)
 }
 
 /// `set-pressure`.
@@ -137,7 +145,7 @@ pub fn set_pressure(a: SetPressureArgs) -> Result<()> {
             a.kpa
         )));
     }
-    let mut c = connect(&a.target)?;
+    let mut c = commander(&a.target)?;
     let names = segment_names(&mut c)?;
     let index = match a.segment.parse::<usize>() {
         Ok(i) if i < names.len() => i,
@@ -169,16 +177,21 @@ pub fn crawl(a: CrawlArgs) -> Result<()> {
             a.distance_mm
         )));
     }
-    let mut c = connect(&a.target)?;
+    let mut c = if a.wait {
+        connect(&a.target)?
+    } else {
+        commander(&a.target)?
+    };
     let cmd = Command {
         value: a.distance_mm * 1e-3,
         count: a.cycles,
         ..Command::new(CommandKind::Crawl)
     };
+    let sent_ns = unix_ns();
     let r = send(&mut c, cmd)?;
     println!("{} (goal {})", r.message(), r.goal_id);
     if a.wait {
-        wait_goal(&mut c, r.goal_id, false)?;
+        wait_goal(&mut c, r.goal_id, false, sent_ns)?;
     }
     Ok(())
 }
@@ -186,25 +199,44 @@ pub fn crawl(a: CrawlArgs) -> Result<()> {
 /// `insert`.
 pub fn insert(a: InsertArgs) -> Result<()> {
     let deg = |v: Option<f64>| v.map_or(f64::NAN, f64::to_radians);
-    let mut c = connect(&a.target)?;
+    let mut c = if a.wait {
+        connect(&a.target)?
+    } else {
+        commander(&a.target)?
+    };
     let cmd = Command {
         value: deg(a.hole_angle_deg),
         value2: deg(a.tolerance_deg),
         ..Command::new(CommandKind::Insert)
     };
+    let sent_ns = unix_ns();
     let r = send(&mut c, cmd)?;
     println!("{} (goal {})", r.message(), r.goal_id);
     if a.wait {
-        wait_goal(&mut c, r.goal_id, true)?;
+        wait_goal(&mut c, r.goal_id, true, sent_ns)?;
     }
     Ok(())
 }
 
-/// Follows the state until goal `id` is no longer running.
-fn wait_goal(c: &mut Client, id: u64, insert: bool) -> Result<()> {
+fn unix_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// Follows the state until goal `id` is no longer running. States may lag the reply (they
+/// come another way): the goal counts as over once it was seen running and is no more, or
+/// when it is not running in a state half a second younger than the command.
+fn wait_goal(c: &mut Client, id: u64, insert: bool, sent_ns: u64) -> Result<()> {
+    let mut seen = false;
     loop {
         let s = c.next_state(Duration::from_secs(2)).map_err(ipc_error)?;
-        if !(s.has(flags::GOAL_RUNNING) && s.goal_id == id) {
+        let running = s.has(flags::GOAL_RUNNING) && s.goal_id == id;
+        seen |= running;
+        if !running && !seen && s.unix_ns < sent_ns + 500_000_000 {
+            continue;
+        }
+        if !running {
             let fault = s.fault();
             println!(
                 "goal {id} ended: mode {}, distance {:.1} mm, cycles {}, inserted {}",
@@ -284,8 +316,42 @@ pub fn status_json(s: &WormState, names: &[String]) -> serde_json::Value {
         "link_connected": s.has(flags::LINK_CONNECTED),
         "link": s.link(),
         "guarded": s.has(flags::GUARDED),
+        "manual_hold": s.has(flags::MANUAL_HOLD),
         "faults": if fault.is_empty() { vec![] } else { vec![fault] },
         "segments": segs,
+        "health": health_json(s),
+    })
+}
+
+/// The supervision's part of the state: recording, loop stalls, surfaces, what is wrong.
+fn health_json(s: &WormState) -> serde_json::Value {
+    use softworm_ipc::health;
+    let surfaces: serde_json::Map<String, serde_json::Value> = softworm_ipc::payload::SURFACES
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| s.surface_state[*i] != 0)
+        .map(|(i, n)| {
+            (
+                n.to_string(),
+                serde_json::json!({
+                    "state": softworm_ipc::payload::surface_label(s.surface_state[i]),
+                    "restarts": s.surface_restarts[i],
+                }),
+            )
+        })
+        .collect();
+    let problem = s.health();
+    serde_json::json!({
+        "ok": s.health_flags & (health::FATAL | health::RECORDING | health::SURFACE) == 0,
+        "fatal": s.health_flags & health::FATAL != 0,
+        "recording": softworm_ipc::payload::recording_label(s.recording),
+        "loop": {
+            "stalls": s.loop_stalls,
+            "longest_period_s": s.loop_longest_s,
+            "overruns": s.loop_overruns,
+        },
+        "surfaces": surfaces,
+        "problem": if problem.is_empty() { serde_json::Value::Null } else { serde_json::json!(problem) },
     })
 }
 
@@ -337,6 +403,16 @@ pub fn status_text(s: &WormState, names: &[String]) -> String {
         o,
         "faults: {}",
         if fault.is_empty() { "none" } else { &fault }
+    );
+    let problem = s.health();
+    let _ = writeln!(
+        o,
+        "health: {}; recording {}; loop {} stalls (longest period {:.1} ms), {} overruns",
+        if problem.is_empty() { "ok" } else { &problem },
+        softworm_ipc::payload::recording_label(s.recording),
+        s.loop_stalls,
+        s.loop_longest_s * 1e3,
+        s.loop_overruns
     );
     o
 }

@@ -330,6 +330,8 @@ pub fn run(args: RigArgs) -> Result<()> {
         host_present: args.transport == Transport::Socketcan,
         stats: Stats::default(),
         scratch: Vec::with_capacity(256),
+        last_trip: None,
+        all_vented: true,
     };
     let result = server.serve(&stop, args.verbose);
 
@@ -400,6 +402,9 @@ struct Server {
     host_present: bool,
     stats: Stats,
     scratch: Vec<u8>,
+    /// The last watchdog trip said, and whether everything was vented last tick.
+    last_trip: Option<f64>,
+    all_vented: bool,
 }
 
 impl Server {
@@ -414,6 +419,7 @@ impl Server {
             if now >= next_tick {
                 let out = self.board.tick(now);
                 self.send_all(&out);
+                self.say_vents(now);
                 next_tick += TICK.as_secs_f64();
                 if next_tick < now {
                     next_tick = now + TICK.as_secs_f64();
@@ -432,6 +438,39 @@ impl Server {
             }
         }
         Ok(())
+    }
+
+    /// One line on stderr each time the board comes to have everything vented (by its
+    /// watchdog, its over-pressure rule or the host's command), with the wall clock, so a
+    /// test or an operator can time it against the host's side.
+    fn say_vents(&mut self, now: f64) {
+        let all = self.board.vented_mask() == (1u8 << self.board_channels()).wrapping_sub(1);
+        let trip = self.board.vented_at_s();
+        let why = if trip != self.last_trip && trip.is_some() {
+            self.last_trip = trip;
+            Some(format!(
+                "by its watchdog (the last host message at t={:.3} s, {:.0} ms before)",
+                self.board.last_host_message_s().unwrap_or(f64::NAN),
+                (now - self.board.last_host_message_s().unwrap_or(now)) * 1e3
+            ))
+        } else if all && !self.all_vented {
+            Some("on the host's command".to_string())
+        } else {
+            None
+        };
+        self.all_vented = all;
+        if let Some(why) = why
+            && self.board.watchdog_armed()
+        {
+            let unix_ns = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_nanos());
+            eprintln!("rig t={now:.3}s unix_ns={unix_ns}: everything vented {why}");
+        }
+    }
+
+    fn board_channels(&self) -> u32 {
+        softworm_firmware_proto::CHANNELS as u32
     }
 
     fn report(&self, now: f64) {

@@ -3,7 +3,7 @@
 //! guard vents what the session held when it falls silent (killed, terminal closed); a
 //! heartbeat goes out every 100 ms. Redraws at 50 Hz.
 
-use crate::ops_cmd::{REPLY_TIMEOUT, Target, connect, ipc_error, segment_names};
+use crate::ops_cmd::{REPLY_TIMEOUT, Target, ipc_error, segment_names};
 use anyhow::Result;
 use clap::Args;
 use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
@@ -61,7 +61,7 @@ pub fn run(a: TeleopArgs) -> Result<()> {
             a.fps
         )));
     }
-    let mut client = connect(&a.target)?;
+    let mut client = Client::with_events(&a.target.prefix).map_err(ipc_error)?;
     let names = segment_names(&mut client)?;
     let started = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)

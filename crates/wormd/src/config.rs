@@ -22,6 +22,41 @@ pub struct DaemonConfig {
     pub ipc: Ipc,
     /// The Foxglove live view.
     pub foxglove: Foxglove,
+    /// Stalls, the dead-man guard's timeouts, surface restarts.
+    #[serde(default)]
+    pub supervision: Supervision,
+}
+
+/// `[supervision]` (optional: every key has a default).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Supervision {
+    /// The control loop silent this long is a stall: a board's driver vents it (s).
+    pub stall_timeout_s: f64,
+    /// The control loop silent this long ends the daemon (vented, exit 70) (s).
+    pub stall_exit_s: f64,
+    /// A one-shot manual set-point (ROS service, `wormctl set-pressure`) is vented after this
+    /// long unless set again (s; 0 = held until changed).
+    pub manual_hold_s: f64,
+    /// A surface (ROS node, iceoryx2 relay, Foxglove) that dies is restarted at most this
+    /// many times in 10 minutes; beyond, the daemon vents and exits 70.
+    pub surface_restarts: u32,
+    /// At start, listen this long for another node of the same name on the ROS domain (s;
+    /// 0 = do not check).
+    pub ros_duplicate_check_s: f64,
+}
+
+impl Default for Supervision {
+    fn default() -> Self {
+        let r = softworm_runtime::Supervision::default();
+        Supervision {
+            stall_timeout_s: r.stall_timeout_s,
+            stall_exit_s: r.stall_exit_s,
+            manual_hold_s: r.manual_hold_s,
+            surface_restarts: 5,
+            ros_duplicate_check_s: 1.5,
+        }
+    }
 }
 
 /// `[backend]`.
@@ -367,6 +402,54 @@ impl DaemonConfig {
             ));
         }
         range("foxglove", "rate_hz", fx.rate_hz, 0.1, 1000.0, "Hz")?;
+        let sv = &self.supervision;
+        range(
+            "supervision",
+            "stall_timeout_s",
+            sv.stall_timeout_s,
+            0.005,
+            0.2,
+            "s (the driver's vent must come before the board's 300 ms watchdog)",
+        )?;
+        range(
+            "supervision",
+            "stall_exit_s",
+            sv.stall_exit_s,
+            0.5,
+            600.0,
+            "s",
+        )?;
+        if sv.stall_exit_s <= sv.stall_timeout_s {
+            return Err(format!(
+                "{}: supervision.stall_exit_s ({}) must be longer than supervision.stall_timeout_s ({})",
+                line_of(text, "supervision", "stall_exit_s"),
+                sv.stall_exit_s,
+                sv.stall_timeout_s
+            ));
+        }
+        range(
+            "supervision",
+            "manual_hold_s",
+            sv.manual_hold_s,
+            0.0,
+            86_400.0,
+            "s",
+        )?;
+        if sv.surface_restarts > 1000 {
+            return Err(format!(
+                "{}: supervision.surface_restarts must be 0 to 1000, got {}",
+                line_of(text, "supervision", "surface_restarts"),
+                sv.surface_restarts
+            ));
+        }
+        range(
+            "supervision",
+            "ros_duplicate_check_s",
+            sv.ros_duplicate_check_s,
+            0.0,
+            30.0,
+            "s",
+        )?;
         if rec.enabled && rec.folder.as_os_str().is_empty() {
             return Err(format!(
                 "{}: recording.folder is required when recording is enabled",

@@ -1,31 +1,45 @@
 //! `wormd`: the softworm daemon.
 //!
 //! Owns the process: argument parsing, the config file, the backend (the simulated worm or a
-//! valve board), the recording folder, signals and exit codes. The control loop is
-//! `softworm-runtime`'s; the ROS 2 node is `softworm-ros`'s, the iceoryx2 services are
-//! `softworm-ipc`'s, the Foxglove live view `softworm-foxglove`'s. Nothing here decides a
-//! pressure.
+//! valve board), the recording folder, signals, the panic hook, the locks that keep one daemon
+//! per name, and exit codes. The control loop and its supervision are `softworm-runtime`'s;
+//! the ROS 2 node is `softworm-ros`'s, the iceoryx2 services (through a relay process) and
+//! the safety socket are `softworm-ipc`'s, the Foxglove live view `softworm-foxglove`'s.
+//! Nothing here decides a pressure. `docs/supervision.md` says who notices what.
 //!
-//! Exit codes: 0 after SIGINT/SIGTERM (everything vented, the recording flushed); 2 for a bad
-//! config or argument (nothing actuated); 1 for anything else.
+//! Exit codes: 0 after a stopping signal (SIGINT, SIGTERM, SIGHUP, SIGQUIT, SIGUSR1, SIGUSR2;
+//! at any moment, start-up included) or a `shutdown` transition: everything vented, the
+//! recording flushed; 1 when it could not start (nothing actuated); 2 for a bad config or
+//! argument, or another daemon with the same names (nothing actuated, nothing recorded); 70
+//! when the run could not go on (the control thread died or stalled past
+//! `stall_exit_s`, a surface could not be restarted): vented through the emergency path, the
+//! recording closed; 101 for a panic of the main thread (vented by the panic hook).
 
 mod config;
+mod locks;
 mod record;
+mod signals;
 
 use anyhow::{Context, Result};
 use clap::Parser;
 use config::{BackendKind, DaemonConfig};
+use signals::Signals;
 use softworm_drivers::{
     BoardBackend, ChannelConfig, DriverConfig, SerialTransport, SlcanTransport, SocketCanTransport,
     Transport, TransportFactory,
 };
 use softworm_firmware_proto::NodeId;
 use softworm_hal::RigBackend;
-use softworm_runtime::{FrameSink, RealtimePolicy, Runtime, RuntimeConfig};
+use softworm_runtime::{
+    Handle, Lifecycle, RealtimePolicy, Request, RestartPolicy, Runtime, RuntimeConfig, Supervision,
+    TestHooks, Transition,
+};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, OnceLock};
-use std::time::Duration;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// Exit code of a run that could not go on (sysexits' EX_SOFTWARE): vented, reported.
+const EXIT_FATAL: i32 = 70;
 
 /// The softworm daemon: runs the worm (the simulated one by default) and offers it as the
 /// ROS 2 managed node `wormd` (lifecycle, topics, services, actions, parameters).
@@ -148,12 +162,29 @@ fn prepare(path: &Path) -> Result<Prepared> {
             robot.as_deref().unwrap_or(path).display()
         )));
     }
-    Ok(Prepared {
+    let prep = Prepared {
         cfg,
         scenario,
         config_text,
         robot_text,
-    })
+    };
+    check_names(&prep, path)?;
+    Ok(prep)
+}
+
+/// The names DDS must carry (the namespace, the node, the segments' topics).
+fn check_names(p: &Prepared, path: &Path) -> Result<()> {
+    if !p.cfg.ros.enabled {
+        return Ok(());
+    }
+    let segments: Vec<String> = p
+        .scenario
+        .segments
+        .iter()
+        .map(|s| softworm_record::topics::component(&s.name))
+        .collect();
+    softworm_ros::check_dds_names(&p.cfg.ros.namespace, &p.cfg.ros.node_name, &segments)
+        .map_err(|e| bad(format!("{}: ros.namespace: {e}", path.display())))
 }
 
 /// Every segment's declared actuator (the controller's, in the tube it works in) as actuator
@@ -187,7 +218,7 @@ fn backend(p: &Prepared) -> Result<Box<dyn RigBackend>> {
             _ => Box::new(SerialTransport::new(&device)),
         }
     });
-    let cfg = DriverConfig::new(
+    let mut cfg = DriverConfig::new(
         p.scenario
             .segments
             .iter()
@@ -197,6 +228,8 @@ fn backend(p: &Prepared) -> Result<Box<dyn RigBackend>> {
             })
             .collect(),
     );
+    // The driver heartbeats the board only while the control loop polls it.
+    cfg.liveness_timeout = Some(Duration::from_secs_f64(p.cfg.supervision.stall_timeout_s));
     cfg.validate().map_err(|e| bad(e.to_string()))?;
     let mut backend = BoardBackend::new(make, cfg, Duration::from_secs_f64(b.connect_timeout_s));
     let prio = p.cfg.control.realtime_priority;
@@ -211,7 +244,59 @@ fn backend(p: &Prepared) -> Result<Box<dyn RigBackend>> {
     Ok(Box::new(backend))
 }
 
-fn run(args: Args) -> Result<()> {
+/// What runs, for an orderly end whatever moment the end comes.
+#[derive(Default)]
+struct Running {
+    runtime: Option<Runtime>,
+    safety: Option<softworm_ipc::SafetyServer>,
+    ros: Option<softworm_ros::RosNode>,
+    ipc: Option<softworm_ipc::IpcServer>,
+    live: Option<softworm_foxglove::LiveView>,
+    _locks: Option<locks::Held>,
+}
+
+impl Running {
+    /// Vents first, then takes the surfaces down, then the loop (which vents again, closes the
+    /// link and flushes the recording). `Some(false)` when a stuck control thread had to be
+    /// left behind (the emergency path vented; the recording was closed).
+    fn stop(&mut self) -> Option<bool> {
+        let h = self.runtime.as_ref().map(Runtime::handle);
+        if let Some(h) = &h {
+            let _ = h.request(Request::Vent);
+        }
+        if let Some(n) = self.ros.take() {
+            n.stop();
+        }
+        if let Some(i) = self.ipc.take() {
+            i.stop();
+        }
+        if let Some(l) = self.live.take() {
+            l.stop();
+        }
+        let done = self.runtime.take().map(|rt| {
+            if rt.fatal().is_some() {
+                rt.shutdown_within(Duration::from_secs(3))
+            } else {
+                rt.shutdown();
+                true
+            }
+        });
+        if let Some(s) = self.safety.take() {
+            s.stop();
+        }
+        done
+    }
+}
+
+/// How a run ended.
+enum End {
+    /// A stopping signal (its name), or a shutdown transition.
+    Stopped(&'static str),
+    /// The run could not go on.
+    Fatal(String),
+}
+
+fn run(args: Args, signals: &Signals) -> Result<i32> {
     if let Some(p) = &args.check_config {
         let prep = prepare(p)?;
         println!(
@@ -227,7 +312,7 @@ fn run(args: Args) -> Result<()> {
                 "off"
             }
         );
-        return Ok(());
+        return Ok(0);
     }
     let path = args.config.clone().unwrap_or_else(default_config);
     let mut prep = prepare(&path)?;
@@ -258,33 +343,107 @@ fn run(args: Args) -> Result<()> {
             ))
         })?;
         prep.cfg.ros.namespace = ns.clone();
+        check_names(&prep, Path::new("--namespace"))?;
     }
-    let names: Vec<String> = prep
-        .scenario
-        .segments
-        .iter()
-        .map(|s| s.name.clone())
-        .collect();
-    let handle_slot: Arc<OnceLock<softworm_runtime::Handle>> = Arc::new(OnceLock::new());
-    let recorder: Option<Box<dyn FrameSink>> = if prep.cfg.recording.enabled {
-        let mut att = vec![("wormd.toml".to_string(), prep.config_text.clone())];
-        att.extend(prep.robot_text.clone());
-        let mut sink = record::DaemonSink::new(
-            &prep.cfg.recording,
-            &prep.cfg.ros.namespace,
-            &prep.cfg.ros.node_name,
-            &names,
-            prep.cfg.ros.state_hz,
-            att,
-            handle_slot.clone(),
-        )?;
-        sink.declare_actuators(declared_actuators(&prep.scenario.segments))?;
-        tracing::info!("recording into {}", sink.folder.display());
-        Some(Box::new(sink))
-    } else {
-        None
+    let hooks = match std::env::var("SOFTWORM_TEST_HOOKS") {
+        Ok(v) if !v.trim().is_empty() => {
+            let h = TestHooks::parse(&v).map_err(|e| bad(format!("SOFTWORM_TEST_HOOKS: {e}")))?;
+            tracing::warn!("SOFTWORM_TEST_HOOKS={v}: faults will be injected on purpose");
+            h
+        }
+        _ => TestHooks::default(),
     };
-    let rig = backend(&prep)?;
+    let mut running = Running::default();
+    let end = start_and_serve(&prep, &args, hooks, signals, &mut running);
+    let end = match end {
+        Ok(e) => e,
+        Err(e) => {
+            // Start-up failed after something ran: end it in order, then report.
+            running.stop();
+            return Err(e);
+        }
+    };
+    let before = running.runtime.as_ref().map(|r| r.handle().snapshot());
+    let clean = running.stop();
+    match end {
+        End::Stopped(why) => {
+            let linked = before
+                .as_ref()
+                .is_some_and(|b| matches!(b.lifecycle, Lifecycle::Inactive | Lifecycle::Active));
+            let link_ok = before.as_ref().is_none_or(|b| b.link.connected);
+            if !linked || link_ok {
+                say(&format!("wormd: stopped ({why}), everything vented"));
+            } else {
+                // The vent went out on a link that was down: only the board's watchdog vents now.
+                say(&format!(
+                    "wormd: stopped ({why}); the vent was sent but the board link was down ({}): \
+                     the board's watchdog vents it 300 ms after the last heartbeat",
+                    before
+                        .map(|b| b.link.status.to_string())
+                        .unwrap_or_default()
+                ));
+            }
+            Ok(0)
+        }
+        End::Fatal(why) => {
+            say(&format!(
+                "wormd: stopped: {why}; everything vented{}",
+                if clean == Some(false) {
+                    " through the emergency path (the control thread did not end)"
+                } else {
+                    ""
+                }
+            ));
+            eprintln!("wormd: {why}");
+            Ok(EXIT_FATAL)
+        }
+    }
+}
+
+/// Starts everything in the order that keeps the promises (names claimed before anything
+/// is recorded or actuated; a signal at any step ends it in order), then serves until a
+/// signal, a shutdown or a fatal condition.
+fn start_and_serve(
+    prep: &Prepared,
+    args: &Args,
+    hooks: TestHooks,
+    signals: &Signals,
+    running: &mut Running,
+) -> Result<End> {
+    let stopped = || signals.received().map(End::Stopped);
+    // One daemon per name on this machine.
+    let mut keys = Vec::new();
+    if prep.cfg.ipc.enabled {
+        keys.push(("the iceoryx2 prefix", prep.cfg.ipc.service_prefix.clone()));
+    }
+    if prep.cfg.ros.enabled {
+        let domain = softworm_ros::RosOptions::from_env()
+            .map_err(|e| bad(e.to_string()))?
+            .domain_id;
+        keys.push((
+            "the ROS name",
+            format!(
+                "ros-domain{domain}{}/{}",
+                prep.cfg.ros.namespace, prep.cfg.ros.node_name
+            ),
+        ));
+    }
+    running._locks = Some(locks::claim(&keys).map_err(bad)?);
+    if let Some(e) = stopped() {
+        return Ok(e);
+    }
+    let sv = &prep.cfg.supervision;
+    let supervision = Supervision {
+        stall_timeout_s: sv.stall_timeout_s,
+        stall_exit_s: sv.stall_exit_s,
+        session_timeout_s: prep.cfg.ipc.heartbeat_timeout_s,
+        manual_hold_s: sv.manual_hold_s,
+    };
+    let restart = RestartPolicy {
+        max_restarts: sv.surface_restarts,
+        ..RestartPolicy::default()
+    };
+    let rig = backend(prep)?;
     let runtime = Runtime::spawn(
         RuntimeConfig {
             segments: prep.scenario.segments.clone(),
@@ -296,26 +455,71 @@ fn run(args: Args) -> Result<()> {
                 lock_memory: prep.cfg.control.lock_memory,
                 spin_us: prep.cfg.control.spin_us,
             },
-            recorder,
-            autostart: args.autostart,
+            // Attached below, once the names are ours: nothing is recorded before.
+            recorder: None,
+            autostart: false,
+            supervision,
+            test_hooks: hooks,
         },
         rig,
     )
     .map_err(|e| bad(e.to_string()))?;
-    let _ = handle_slot.set(runtime.handle());
+    let h = runtime.handle();
+    running.runtime = Some(runtime);
+    if prep.cfg.ipc.enabled {
+        running.safety = Some(
+            softworm_ipc::SafetyServer::start(h.clone(), &prep.cfg.ipc.service_prefix)
+                .map_err(ipc_error)?,
+        );
+    }
+    if let Some(e) = stopped() {
+        return Ok(e);
+    }
+    running.ipc = start_ipc(prep, h.clone(), restart)?;
+    if let Some(e) = stopped() {
+        return Ok(e);
+    }
+    running.ros = start_ros(prep, h.clone(), restart)?;
+    if let Some(e) = stopped() {
+        return Ok(e);
+    }
+    if prep.cfg.recording.enabled {
+        let names: Vec<String> = prep
+            .scenario
+            .segments
+            .iter()
+            .map(|s| s.name.clone())
+            .collect();
+        let mut att = vec![("wormd.toml".to_string(), prep.config_text.clone())];
+        att.extend(prep.robot_text.clone());
+        let mut sink = record::DaemonSink::new(
+            &prep.cfg.recording,
+            &prep.cfg.ros.namespace,
+            &prep.cfg.ros.node_name,
+            &names,
+            prep.cfg.ros.state_hz,
+            att,
+            h.clone(),
+        )?;
+        sink.declare_actuators(declared_actuators(&prep.scenario.segments))?;
+        tracing::info!("recording into {}", sink.folder.display());
+        let r = h
+            .attach_recorder(Box::new(sink), Duration::from_secs(10))
+            .context("starting the recording")?;
+        if !r.ok {
+            anyhow::bail!("the recording did not start: {}", r.message);
+        }
+    }
+    running.live = start_live_view(prep, h.clone())?;
+    if let Some(e) = stopped() {
+        return Ok(e);
+    }
     if args.autostart {
         // "ready" means ready: configured (the gait planned, the board answered) and active.
-        wait_active(&runtime.handle(), prep.cfg.backend.connect_timeout_s + 60.0)?;
+        if let Some(e) = autostart(&h, prep.cfg.backend.connect_timeout_s + 60.0, signals)? {
+            return Ok(e);
+        }
     }
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
-            .context("installing the SIGINT/SIGTERM handler")?;
-    }
-    let ros = start_ros(&prep, runtime.handle())?;
-    let ipc = start_ipc(&prep, runtime.handle())?;
-    let live = start_live_view(&prep, runtime.handle())?;
     tracing::info!(
         "wormd running: {:?} backend, speed {}, namespace {}",
         prep.cfg.backend.kind,
@@ -325,63 +529,58 @@ fn run(args: Args) -> Result<()> {
     say(&format!(
         "wormd: ready ({} backend{})",
         format!("{:?}", prep.cfg.backend.kind).to_lowercase(),
-        live.as_ref().map_or(String::new(), |l| format!(
+        running.live.as_ref().map_or(String::new(), |l| format!(
             ", foxglove ws://{}:{}",
             prep.cfg.foxglove.bind,
             l.port()
         ))
     ));
-    while !stop.load(Ordering::SeqCst) && !runtime.finished() {
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    tracing::info!("stopping: venting, flushing the recording");
-    let before = runtime.handle().snapshot();
-    if let Some(node) = ros {
-        node.stop();
-    }
-    if let Some(ipc) = ipc {
-        ipc.stop();
-    }
-    if let Some(live) = live {
-        live.stop();
-    }
-    runtime.shutdown();
-    let linked = matches!(
-        before.lifecycle,
-        softworm_runtime::Lifecycle::Inactive | softworm_runtime::Lifecycle::Active
-    );
-    if !linked || before.link.connected {
-        say("wormd: stopped, everything vented");
-    } else {
-        // The vent went out on a link that was down: only the board's watchdog vents now.
-        say(&format!(
-            "wormd: stopped; the vent was sent but the board link was down ({}): the board's watchdog vents it 300 ms after the last heartbeat",
-            before.link.status
-        ));
-    }
-    Ok(())
-}
-
-/// Waits for `--autostart`'s configure and activate; a configure that failed is an error.
-fn wait_active(h: &softworm_runtime::Handle, limit_s: f64) -> Result<()> {
-    let t0 = std::time::Instant::now();
     loop {
-        let s = h.snapshot();
-        if s.lifecycle == softworm_runtime::Lifecycle::Active {
-            return Ok(());
+        if let Some(e) = stopped() {
+            return Ok(e);
         }
-        if s.link.status.starts_with("configure failed") {
-            anyhow::bail!("{}", s.link.status);
+        if let Some(why) = h.fatal() {
+            return Ok(End::Fatal(why));
         }
-        if t0.elapsed().as_secs_f64() > limit_s {
-            anyhow::bail!(
-                "not active {limit_s:.0} s after start (lifecycle {}, link {})",
-                s.lifecycle.label(),
-                s.link.status
-            );
+        if running.runtime.as_ref().is_some_and(Runtime::finished) {
+            return Ok(End::Stopped("the node was shut down"));
         }
         std::thread::sleep(Duration::from_millis(10));
     }
+}
+
+/// `--autostart`: configure, then activate; a configure that failed is an error. Ends early
+/// (`Some`) on a signal.
+fn autostart(h: &Handle, limit_s: f64, signals: &Signals) -> Result<Option<End>> {
+    let t0 = Instant::now();
+    let ask = |r: Request| -> Result<Option<softworm_runtime::Reply>> {
+        let mut rx = h.request(r).map_err(|e| anyhow::anyhow!("{e}"))?;
+        loop {
+            if signals.received().is_some() {
+                return Ok(None);
+            }
+            match rx.try_recv() {
+                Ok(Some(r)) => return Ok(Some(r)),
+                Ok(None) => {}
+                Err(_) => anyhow::bail!("the control loop ended while starting"),
+            }
+            if t0.elapsed().as_secs_f64() > limit_s {
+                anyhow::bail!(
+                    "not active {limit_s:.0} s after start (link {})",
+                    h.snapshot().link.status
+                );
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    };
+    for t in [Transition::Configure, Transition::Activate] {
+        match ask(Request::Lifecycle(t))? {
+            None => return Ok(signals.received().map(End::Stopped)),
+            Some(r) if !r.ok => anyhow::bail!("{}", r.message),
+            Some(_) => {}
+        }
+    }
+    Ok(None)
 }
 
 /// A line on stdout for whoever started the daemon; a closed stdout is no reason to fail.
@@ -393,8 +592,13 @@ fn say(line: &str) {
 }
 
 /// The ROS 2 node, if enabled: the config's names and rates, the environment's domain and
-/// discovery range (as a ROS user expects).
-fn start_ros(p: &Prepared, h: softworm_runtime::Handle) -> Result<Option<softworm_ros::RosNode>> {
+/// discovery range (as a ROS user expects). Another node of the same name on the domain is
+/// exit 2.
+fn start_ros(
+    p: &Prepared,
+    h: Handle,
+    restart: RestartPolicy,
+) -> Result<Option<softworm_ros::RosNode>> {
     if !p.cfg.ros.enabled {
         return Ok(None);
     }
@@ -411,6 +615,8 @@ fn start_ros(p: &Prepared, h: softworm_runtime::Handle) -> Result<Option<softwor
         .recording
         .enabled
         .then(|| p.cfg.recording.folder.display().to_string());
+    o.duplicate_check = Duration::from_secs_f64(p.cfg.supervision.ros_duplicate_check_s);
+    o.restart = restart;
     tracing::info!(
         "ROS 2 node {}/{} on domain {}{}",
         o.namespace,
@@ -422,12 +628,27 @@ fn start_ros(p: &Prepared, h: softworm_runtime::Handle) -> Result<Option<softwor
             ""
         }
     );
-    let node = softworm_ros::RosNode::start(h, o).context("starting the ROS 2 node")?;
-    Ok(Some(node))
+    match softworm_ros::RosNode::start(h, o) {
+        Ok(n) => Ok(Some(n)),
+        Err(e @ softworm_ros::RosError::Taken(_)) => Err(bad(e.to_string())),
+        Err(e) => Err(anyhow::Error::new(e).context("starting the ROS 2 node")),
+    }
 }
 
-/// The iceoryx2 services, if enabled.
-fn start_ipc(p: &Prepared, h: softworm_runtime::Handle) -> Result<Option<softworm_ipc::IpcServer>> {
+fn ipc_error(e: softworm_ipc::IpcError) -> anyhow::Error {
+    match e {
+        softworm_ipc::IpcError::Taken(m) | softworm_ipc::IpcError::Config(m) => bad(m),
+        other => anyhow::Error::new(other).context("starting the iceoryx2 services"),
+    }
+}
+
+/// The iceoryx2 services, if enabled: a relay process (this binary with `--ipc-relay`)
+/// holds them.
+fn start_ipc(
+    p: &Prepared,
+    h: Handle,
+    restart: RestartPolicy,
+) -> Result<Option<softworm_ipc::IpcServer>> {
     if !p.cfg.ipc.enabled {
         return Ok(None);
     }
@@ -445,10 +666,16 @@ fn start_ipc(p: &Prepared, h: softworm_runtime::Handle) -> Result<Option<softwor
     );
     o.prefix = p.cfg.ipc.service_prefix.clone();
     o.publish_hz = p.cfg.control.rate_hz;
-    o.heartbeat_timeout_s = p.cfg.ipc.heartbeat_timeout_s;
-    let server = softworm_ipc::IpcServer::start(h, o).context("starting the iceoryx2 services")?;
+    o.restart = restart;
+    // The prefix's lock is held (see `locks`): leftovers of a relay that died are ours.
+    o.exclusive = true;
+    o.relay = softworm_ipc::RelayMode::Process {
+        program: std::env::current_exe().context("finding this program for the relay")?,
+        args: vec!["--ipc-relay".into()],
+    };
+    let server = softworm_ipc::IpcServer::start(h, o).map_err(ipc_error)?;
     tracing::info!(
-        "iceoryx2 services {0}/state, {0}/command, {0}/events (heartbeat {1} ms)",
+        "iceoryx2 services {0}/state, {0}/command, {0}/events (relay process; teleop heartbeat {1} ms)",
         p.cfg.ipc.service_prefix,
         p.cfg.ipc.heartbeat_timeout_s * 1e3
     );
@@ -456,10 +683,7 @@ fn start_ipc(p: &Prepared, h: softworm_runtime::Handle) -> Result<Option<softwor
 }
 
 /// The Foxglove live view, if enabled (loopback unless the config says otherwise).
-fn start_live_view(
-    p: &Prepared,
-    h: softworm_runtime::Handle,
-) -> Result<Option<softworm_foxglove::LiveView>> {
+fn start_live_view(p: &Prepared, h: Handle) -> Result<Option<softworm_foxglove::LiveView>> {
     let f = &p.cfg.foxglove;
     if !f.enabled {
         return Ok(None);
@@ -488,26 +712,75 @@ fn start_live_view(
     Ok(Some(live))
 }
 
-fn main() {
+/// The last line: a panic vents through every connected rig's emergency path, unless it is
+/// a supervised surface's first panic (caught there, the surface restarted).
+fn install_panic_hook() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        if softworm_runtime::panic_hook_should_vent() {
+            let n = softworm_runtime::emergency_vent_all();
+            eprintln!(
+                "wormd: a panic in thread {:?}: {n} rig(s) vented through the emergency path",
+                std::thread::current().name().unwrap_or("?")
+            );
+        }
+        default(info);
+    }));
+}
+
+fn init_log() {
     let log = tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 // DDS discovery chatter (RustDDS, ros2-client) only when it is an error.
                 .unwrap_or_else(|_| {
-                    tracing_subscriber::EnvFilter::new("info,rustdds=error,ros2_client=error")
+                    tracing_subscriber::EnvFilter::new(
+                        "info,rustdds=error,ros2_client=error,rosout_raw=off",
+                    )
                 }),
         )
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()));
     log.init();
-    let args = Args::parse();
-    if let Err(e) = run(args) {
-        eprintln!("wormd: {e:#}");
-        let code = if e.downcast_ref::<BadInput>().is_some() {
-            2
-        } else {
-            1
+}
+
+fn main() {
+    // The relay process (`wormd --ipc-relay`, started by the daemon): iceoryx2 on its
+    // standard input and output, and nothing else.
+    if std::env::args().nth(1).as_deref() == Some("--ipc-relay") {
+        init_log();
+        // Stopping signals are the daemon's to handle: the relay ends when its input does.
+        let _ = Signals::block_only();
+        let code = match softworm_ipc::relay::run(std::io::stdin(), std::io::stdout()) {
+            Ok(()) => 0,
+            Err(e) => {
+                eprintln!("wormd --ipc-relay: {e}");
+                1
+            }
         };
         std::process::exit(code);
     }
+    // First of all, before any thread exists and before anything can be actuated.
+    let signals = match Signals::install() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("wormd: {e}");
+            std::process::exit(1);
+        }
+    };
+    install_panic_hook();
+    init_log();
+    let args = Args::parse();
+    let code = match run(args, &signals) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("wormd: {e:#}");
+            if e.downcast_ref::<BadInput>().is_some() {
+                2
+            } else {
+                1
+            }
+        }
+    };
+    std::process::exit(code);
 }

@@ -10,12 +10,11 @@ use crate::config::Recording;
 use softworm_record::events::Event as RecEvent;
 use softworm_record::interfaces::WormState;
 use softworm_record::msgs::{Float64, FluidPressure, Header, RosString, Time};
-use softworm_record::{Attachment, Channel, RotatingRecorder, RotationPolicy, topics};
-use softworm_runtime::{Event, Frame, FrameSink, GoalKind, GoalRequest, Handle};
+use softworm_record::{Attachment, Channel, RecordError, RotatingRecorder, RotationPolicy, topics};
+use softworm_runtime::{Event, Frame, FrameSink, GoalKind, GoalRequest, Handle, RecordingState};
 use std::collections::BTreeMap;
 use std::io::BufWriter;
 use std::path::PathBuf;
-use std::sync::{Arc, OnceLock};
 
 type Files = Box<dyn FnMut(u32) -> std::io::Result<BufWriter<std::fs::File>> + Send>;
 
@@ -89,6 +88,14 @@ fn record_of(ns: &str, e: &Event) -> Option<RecEvent> {
             source: "daemon".into(),
             message: message.clone(),
         },
+        Event::Supervision {
+            subject,
+            level,
+            message,
+        } if *level > 0 => RecEvent::Fault {
+            source: format!("supervision: {subject}"),
+            message: message.clone(),
+        },
         _ => return None,
     })
 }
@@ -108,8 +115,9 @@ pub struct DaemonSink {
     last_stage: &'static str,
     state_every_ns: u64,
     last_state_ns: u64,
-    handle: Arc<OnceLock<Handle>>,
+    handle: Handle,
     error: Option<String>,
+    disk_full: bool,
     /// Where the files go, for the log.
     pub folder: PathBuf,
 }
@@ -154,7 +162,7 @@ impl DaemonSink {
         segment_names: &[String],
         state_hz: f64,
         attachments: Vec<(String, String)>,
-        handle: Arc<OnceLock<Handle>>,
+        handle: Handle,
     ) -> anyhow::Result<DaemonSink> {
         use anyhow::Context;
         std::fs::create_dir_all(&cfg.folder).with_context(|| {
@@ -233,6 +241,7 @@ impl DaemonSink {
             last_state_ns: 0,
             handle,
             error: None,
+            disk_full: false,
             folder,
         })
     }
@@ -247,9 +256,15 @@ impl DaemonSink {
         Ok(())
     }
 
-    fn fail(&mut self, e: impl std::fmt::Display) {
+    fn fail(&mut self, e: RecordError) {
         if self.error.is_none() {
-            let msg = format!("recording stopped: {e}");
+            self.disk_full = e.is_disk_full();
+            let msg = match e.io_error() {
+                Some(io) if !e.to_string().contains(&io.to_string()) => {
+                    format!("recording stopped: {e} ({io})")
+                }
+                _ => format!("recording stopped: {e}"),
+            };
             tracing::error!("{msg}");
             self.error = Some(msg);
         }
@@ -277,7 +292,10 @@ impl FrameSink for DaemonSink {
                 if let Some(pa) = f.measured_pa[i].filter(|v| v.is_finite()) {
                     result = result.and(rec.write(*p, t, &msg(pa)));
                 }
-                result = result.and(rec.write(*s, t, &msg(f.commanded_pa[i])));
+                // What the rig has; unknown (the link down) is not written.
+                if f.commanded_pa[i].is_finite() {
+                    result = result.and(rec.write(*s, t, &msg(f.commanded_pa[i])));
+                }
             }
             let fresh = softworm_runtime::fresh_geometry(f, &mut self.last_geometry_frame);
             for (i, g) in fresh.iter().flatten().enumerate().take(f.segments) {
@@ -323,9 +341,8 @@ impl FrameSink for DaemonSink {
                 },
             ));
         }
-        if t >= self.last_state_ns + self.state_every_ns
-            && let Some(h) = self.handle.get()
-        {
+        if t >= self.last_state_ns + self.state_every_ns {
+            let h = &self.handle;
             self.last_state_ns = t;
             let s = h.snapshot();
             let names = self.names.clone();
@@ -363,6 +380,18 @@ impl FrameSink for DaemonSink {
         {
             self.fail(e);
         }
+    }
+
+    fn failure(&self) -> Option<(RecordingState, &str)> {
+        let e = self.error.as_deref()?;
+        Some((
+            if self.disk_full {
+                RecordingState::DiskFull
+            } else {
+                RecordingState::Stopped
+            },
+            e,
+        ))
     }
 
     fn finish(&mut self) -> Result<(), String> {
