@@ -214,6 +214,45 @@ fn a_silent_session_has_what_it_held_vented() {
 }
 
 #[test]
+fn a_one_shot_manual_set_point_is_vented_when_the_manual_hold_ends() {
+    let p = prefix("hold");
+    let (_d, _) = daemon::start_with(&p, &["--autostart"], |t| {
+        t.replace("manual_hold_s = 60.0", "manual_hold_s = 1.5")
+    });
+    let mut c = Client::with_events(&p).expect("connect");
+    let t = Duration::from_secs(2);
+    let o = ctl(&p, &["set-pressure", "rear anchor", "30"]);
+    assert!(o.status.success(), "{}", out(&o));
+    let set_at = Instant::now();
+    let s = c.next_state(t).unwrap();
+    assert!(s.has(flags::MANUAL_HOLD), "the hold shows in the state");
+    // Set again within the hold: held 1.5 s from then.
+    std::thread::sleep(Duration::from_millis(1000));
+    let o = ctl(&p, &["set-pressure", "rear anchor", "32"]);
+    assert!(o.status.success(), "{}", out(&o));
+    let again = Instant::now();
+    let vented = wait_until("the hold ends", Duration::from_secs(5), || {
+        let s = c.next_state(t).ok()?;
+        (s.segments()[0].vented != 0).then(|| again.elapsed())
+    });
+    println!(
+        "manual hold: vented {:.0} ms after the last set-point ({:.0} ms after the first)",
+        vented.as_secs_f64() * 1e3,
+        set_at.elapsed().as_secs_f64() * 1e3
+    );
+    assert!(
+        vented >= Duration::from_millis(1450) && vented < Duration::from_millis(2500),
+        "vented {vented:?} after the last set-point (manual_hold_s 1.5)"
+    );
+    let said = c
+        .events()
+        .iter()
+        .any(|e| e.warning != 0 && e.text().contains("manual hold expired"));
+    assert!(said, "the vent is announced as an event");
+    assert!(!c.next_state(t).unwrap().has(flags::MANUAL_HOLD));
+}
+
+#[test]
 fn a_python_iceoryx2_peer_reads_the_state_and_vents() {
     let Some(py) = python::python_with("iceoryx2") else {
         println!("skipped: no python with iceoryx2 (run tests/setup-python)");

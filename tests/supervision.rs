@@ -667,11 +667,13 @@ fn a_stalled_control_loop_has_the_virtual_rig_vent_within_its_watchdog_and_is_re
     d.wait_line("wormd: ready", Duration::from_secs(60));
     let o = ctl(&p, &["set-pressure", "extender", "50"]);
     assert!(o.status.success(), "{}", out(&o));
-    let s = wait_status(&p, "extender held", Duration::from_secs(10), |s| {
-        pressure_kpa(s, 1) > 45.0
-    });
-    // What a topic shows is what the board acknowledged.
-    assert_eq!(s["segments"][1]["setpoint_pa"], 50e3, "{s}");
+    // What a topic shows is what the board acknowledged: the ramp's end, 50 kPa.
+    wait_status(
+        &p,
+        "extender held at 50 kPa, acknowledged",
+        Duration::from_secs(10),
+        |s| pressure_kpa(s, 1) > 45.0 && s["segments"][1]["setpoint_pa"] == 50e3,
+    );
     let stalled = d.wait_line(
         "test hook: the control loop was stalled",
         Duration::from_secs(20),
@@ -951,6 +953,10 @@ fn a_second_daemon_with_the_same_names_is_refused_before_anything_runs() {
     let cfg2 = config(other.path(), &format!("{p}-b"), |t| t);
     let mut env2 = env.to_vec();
     env2.push(("TMPDIR", other.path().to_string_lossy().to_string()));
+    env2.push((
+        "XDG_RUNTIME_DIR",
+        other.path().to_string_lossy().to_string(),
+    ));
     let mut third = wormd(
         &cfg2,
         &["--record-dir", &rec.to_string_lossy(), "--autostart"],

@@ -745,6 +745,66 @@ mod tests {
         );
     }
 
+    #[test]
+    fn supervision_shows_on_diagnostics_at_the_right_level() {
+        use softworm_runtime::{SurfaceHealth, SurfaceState};
+        let mut s = snapshot();
+        let rec = RecordingInfo::default();
+        let level = |s: &Snapshot, n: &str| {
+            let d = diagnostics(s, "wormd", &rec);
+            let st = d
+                .status
+                .into_iter()
+                .find(|x| x.name == format!("wormd: {n}"))
+                .unwrap();
+            (st.level, st.message)
+        };
+        assert_eq!(level(&s, "supervision").0, DiagnosticStatus::OK);
+        s.health.recording.state = RecordingState::DiskFull;
+        s.health.recording.detail = "No space left on device".into();
+        let (l, m) = level(&s, "recording");
+        assert_eq!(l, DiagnosticStatus::ERROR);
+        assert!(
+            m.contains("disk full") && m.contains("No space left"),
+            "{m}"
+        );
+        s.health.surfaces = vec![SurfaceHealth {
+            name: "ros",
+            state: SurfaceState::Restarting,
+            restarts: 1,
+            last_error: "the DDS participant died".into(),
+        }];
+        let (l, m) = level(&s, "supervision");
+        assert_eq!(l, DiagnosticStatus::ERROR);
+        assert!(m.contains("ros restarting") && m.contains("DDS"), "{m}");
+        s.health.surfaces[0].state = SurfaceState::Up;
+        assert_eq!(
+            level(&s, "supervision").0,
+            DiagnosticStatus::WARN,
+            "restarted once"
+        );
+        s.timing.stalls = 2;
+        s.timing.longest_s = 2.0;
+        let (l, m) = level(&s, "control loop");
+        assert_eq!(l, DiagnosticStatus::WARN);
+        assert!(
+            m.contains("stalled 2 times") && m.contains("2000.0 ms"),
+            "{m}"
+        );
+        s.health.fatal = Some("the control thread panicked".into());
+        assert_eq!(level(&s, "control loop").0, DiagnosticStatus::ERROR);
+        let w = worm_state(&s, &segment_names(&s), "wormd");
+        assert_eq!(
+            (
+                w.recording_state.as_str(),
+                w.loop_stalls,
+                w.surface_restarts[0]
+            ),
+            ("disk full", 2, 1)
+        );
+        assert_eq!(w.fatal, "the control thread panicked");
+    }
+
     fn tunables() -> Tunables {
         Tunables {
             stroke_m: 5e-3,

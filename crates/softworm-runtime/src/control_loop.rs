@@ -244,6 +244,7 @@ pub(crate) fn run(
         Duration::ZERO
     };
     let sup = config.supervision;
+    let shared_started = shared.started;
     static NEXT_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
     let mut lp = Loop {
         speed: config.speed,
@@ -272,7 +273,8 @@ pub(crate) fn run(
         dropped_frames: 0,
         shared,
         unix_start_ns,
-        started: Instant::now(),
+        // The epoch `unix_start_ns` was read at: frames' and events' Unix stamps are right.
+        started: shared_started,
         timing: LoopTiming {
             period_s: period.as_secs_f64(),
             realtime: fifo,
@@ -1121,7 +1123,7 @@ impl Loop {
             ),
             Expiry::ManualHold { held_s } => format!(
                 "manual hold expired: a manual set-point was held {held_s:.1} s (manual_hold_s \
-                 {:.0} s) without being set again: venting everything",
+                 {} s) without being set again: venting everything",
                 self.shared.supervision.manual_hold_s
             ),
         };

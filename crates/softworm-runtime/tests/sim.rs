@@ -295,3 +295,94 @@ fn vent_one_segment_pause_and_resume() {
     });
     assert!(ask(&h, Request::Stop).ok);
 }
+
+/// A rig that refuses every command that pressurises (as a board's driver refuses one above
+/// its configured limit).
+struct Refusing(Box<dyn softworm_hal::PressureRig + Send>);
+
+impl softworm_hal::PressureRig for Refusing {
+    fn channels(&self) -> usize {
+        self.0.channels()
+    }
+    fn send(&mut self, cmd: &softworm_hal::Command) -> Result<(), softworm_hal::RigError> {
+        if (0..self.channels()).any(|c| !cmd.vented(c)) {
+            return Err(softworm_hal::RigError::Rejected(
+                "channel 0: the board's limit is lower".into(),
+            ));
+        }
+        self.0.send(cmd)
+    }
+    fn poll(&mut self) -> Result<Option<softworm_hal::Sample>, softworm_hal::RigError> {
+        self.0.poll()
+    }
+    fn set_time(&mut self, now_s: f64) {
+        self.0.set_time(now_s);
+    }
+    fn acknowledged(&self) -> Option<softworm_hal::Command> {
+        self.0.acknowledged()
+    }
+}
+
+struct RefusingBackend(SimBackend);
+
+impl softworm_hal::RigBackend for RefusingBackend {
+    fn connect(
+        &mut self,
+    ) -> Result<Box<dyn softworm_hal::PressureRig + Send>, softworm_hal::RigError> {
+        Ok(Box::new(Refusing(self.0.connect()?)))
+    }
+    fn disconnect(&mut self) {}
+    fn describe(&self) -> String {
+        "a refusing rig".into()
+    }
+}
+
+#[test]
+fn a_command_the_rig_rejects_is_a_fault_and_never_shown_as_the_set_point() {
+    let sc = Scenario::paper_worm();
+    let rt = Runtime::spawn(
+        RuntimeConfig {
+            segments: sc.segments.clone(),
+            gait: sc.gait.clone(),
+            rate_hz: 1000.0,
+            speed: 1.0,
+            realtime: RealtimePolicy::OFF,
+            recorder: None,
+            autostart: true,
+            supervision: Default::default(),
+            test_hooks: Default::default(),
+        },
+        Box::new(RefusingBackend(SimBackend::new(sc.plant.clone()))),
+    )
+    .unwrap();
+    let h = rt.handle();
+    wait_for(&h, "active", Duration::from_secs(20), |s| {
+        s.lifecycle == Lifecycle::Active
+    });
+    let events = h.subscribe(1000);
+    let r = ask(
+        &h,
+        Request::SetSegmentPressure {
+            segment: "extender".into(),
+            pressure_pa: 40e3,
+        },
+    );
+    assert!(r.ok, "the controller accepts it: {r:?}");
+    let s = wait_for(&h, "faulted", Duration::from_secs(10), |s| {
+        !s.faults.is_empty()
+    });
+    assert!(s.faults[0].contains("rejected"), "{:?}", s.faults);
+    // What the rig has, not what was asked: never 40 kPa.
+    assert_eq!(s.segments[1].setpoint_pa, 0.0, "{s:?}");
+    let fault = events.try_iter().find_map(|e| match e {
+        Event::Fault { message, .. } => Some(message),
+        _ => None,
+    });
+    assert!(
+        fault.is_some_and(|m| m.contains("the board's limit is lower")),
+        "the fault names the rig's reason"
+    );
+    wait_for(&h, "error processed", Duration::from_secs(10), |s| {
+        s.lifecycle == Lifecycle::Unconfigured
+    });
+}

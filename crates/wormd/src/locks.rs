@@ -12,10 +12,18 @@ use std::path::PathBuf;
 /// The held locks (released when dropped, or when the process ends).
 pub struct Held(#[allow(dead_code)] Vec<File>);
 
-/// This user's lock folder: `$TMPDIR/softworm-<uid>`, 0700.
+/// This user's lock folder, 0700: systemd's `$RUNTIME_DIRECTORY` (the unit's
+/// `RuntimeDirectory=`) or `$XDG_RUNTIME_DIR/softworm`, else `$TMPDIR/softworm-<uid>`.
 fn folder() -> Result<PathBuf, String> {
     let uid = std::fs::metadata("/proc/self").map_or(0, |m| m.uid());
-    let dir = std::env::temp_dir().join(format!("softworm-{uid}"));
+    let from_env = |k: &str| {
+        std::env::var_os(k)
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+    };
+    let dir = from_env("RUNTIME_DIRECTORY")
+        .or_else(|| from_env("XDG_RUNTIME_DIR").map(|d| d.join("softworm")))
+        .unwrap_or_else(|| std::env::temp_dir().join(format!("softworm-{uid}")));
     match std::fs::DirBuilder::new().mode(0o700).create(&dir) {
         Ok(()) => {}
         Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
