@@ -637,6 +637,18 @@ fn a_signal_while_connecting_to_a_board_that_never_answers_exits_zero_at_once() 
     drop(master);
 }
 
+/// A config for the virtual rig at `link` (serial, no ROS).
+fn on_the_rig(dir: &Path, prefix: &str, link: &Path) -> PathBuf {
+    config(dir, prefix, |t| {
+        no_ros(t)
+            .replace("kind = \"sim\"", "kind = \"serial\"")
+            .replace(
+                "device = \"\"",
+                &format!("device = {:?}", link.to_string_lossy()),
+            )
+    })
+}
+
 /// Starts the virtual rig on a pty at `link`; waits for its device line.
 fn rig(link: &Path) -> Proc {
     let mut c = Command::new(bin("wormctl"));
@@ -653,14 +665,7 @@ fn a_stalled_control_loop_has_the_virtual_rig_vent_within_its_watchdog_and_is_re
     let p = prefix("stall");
     let link = dir.path().join("rig0");
     let board = rig(&link);
-    let cfg = config(dir.path(), &p, |t| {
-        no_ros(t)
-            .replace("kind = \"sim\"", "kind = \"serial\"")
-            .replace(
-                "device = \"\"",
-                &format!("device = {:?}", link.to_string_lossy()),
-            )
-    });
+    let cfg = on_the_rig(dir.path(), &p, &link);
     // The loop stalls for 1 s, 6 s after it started (under `stall_exit_s`: it comes back).
     let hooks = [("SOFTWORM_TEST_HOOKS", "stall=6:1".to_string())];
     let mut d = wormd(&cfg, &["--no-record", "--autostart"], &hooks);
@@ -720,14 +725,7 @@ fn a_stall_past_stall_exit_or_a_control_thread_panic_vents_and_exits_70() {
     let p = prefix("fatal");
     let link = dir.path().join("rig0");
     let board = rig(&link);
-    let cfg = config(dir.path(), &p, |t| {
-        no_ros(t)
-            .replace("kind = \"sim\"", "kind = \"serial\"")
-            .replace(
-                "device = \"\"",
-                &format!("device = {:?}", link.to_string_lossy()),
-            )
-    });
+    let cfg = on_the_rig(dir.path(), &p, &link);
     for (hook, want) in [
         ("stall=5:30", "the control loop has not run for"),
         ("panic=5", "the control thread panicked"),
@@ -742,11 +740,19 @@ fn a_stall_past_stall_exit_or_a_control_thread_panic_vents_and_exits_70() {
         d.wait_line("wormd: ready", Duration::from_secs(60));
         let o = ctl(&p, &["set-pressure", "rear anchor", "40"]);
         assert!(o.status.success(), "{}", out(&o));
-        let t0 = Instant::now();
         let code = d.wait(Duration::from_secs(30));
+        let exited = Instant::now();
+        // From the first word of trouble (the stall reported, the panic) to the exit.
+        let first = d
+            .lines
+            .lock()
+            .unwrap()
+            .iter()
+            .find(|(_, l)| l.contains("stalled") || l.contains("panicked"))
+            .map(|(t, _)| *t);
         println!(
-            "{hook}: exit {code:?} after {:.2} s",
-            t0.elapsed().as_secs_f64()
+            "{hook}: exit {code:?} {:.2} s after the first report of it",
+            first.map_or(f64::NAN, |t| exited.duration_since(t).as_secs_f64())
         );
         assert_eq!(code, Some(70), "{hook}:\n{}", d.text());
         assert!(d.has(want), "{hook}:\n{}", d.text());

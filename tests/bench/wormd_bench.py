@@ -1,6 +1,6 @@
 """Measures the daemon as it runs (release build, simulated worm in real time, ROS 2 and
-recording on): control-loop period p50/p99/max (from its /diagnostics) idle and while
-crawling, service round trip from rclpy (p50/p99), action goal -> first feedback, recording
+recording on): control-loop period p50/p99/max (from its /diagnostics: the last 1 s window, and the
+median and worst p99 of every window of the phase) idle and while crawling, service round trip from rclpy (p50/p99), action goal -> first feedback, recording
 throughput and the daemon's CPU share, idle CPU and memory. Not a test: a measured report.
 
 Usage: wormd_bench.py WORMD_BINARY CONFIG OUT.json  (run by launch-scripts/bench-wormd)"""
@@ -69,26 +69,35 @@ def spin(s):
         rclpy.spin_once(node, timeout_sec=0.02)
 
 
-def loop_timing():
-    for st in diags[-1].status:
-        if st.name.endswith("control loop"):
-            return {kv.key: kv.value for kv in st.values}
-    return {}
+def loop_timing(since=0):
+    """The loop's last statistics window, and the p99 of every 1 s window since diags[since]."""
+    def of(d):
+        for st in d.status:
+            if st.name.endswith("control loop"):
+                return {kv.key: kv.value for kv in st.values}
+        return {}
+    last = of(diags[-1]) if diags else {}
+    p99s = sorted(float(of(d).get("period_p99_us", "nan")) for d in diags[since:])
+    if p99s:
+        last["windows"] = len(p99s)
+        last["window_p99_us_median"] = p99s[len(p99s) // 2]
+        last["window_p99_us_worst"] = p99s[-1]
+    return last
 
 
 res = {}
 call(node, change, ChangeState.Request(transition=Transition(id=Transition.TRANSITION_CONFIGURE)))
 spin(3.0)
-c0, t0 = cpu_s(), time.monotonic()
+c0, t0, d0 = cpu_s(), time.monotonic(), len(diags)
 spin(10.0)
 res["idle_inactive"] = {"cpu_percent": 100 * (cpu_s() - c0) / (time.monotonic() - t0), "rss_mb": rss_mb(),
-                        "loop": loop_timing()}
+                        "loop": loop_timing(d0)}
 for name, client, req in (("get_state", get_state, GetState.Request()), ("vent", vent, Trigger.Request())):
     xs = [call(node, client, req)[1] * 1e3 for _ in range(500)]
     res[f"{name}_ms"] = {"p50": percentile(xs, 50), "p99": percentile(xs, 99), "max": max(xs)}
 call(node, change, ChangeState.Request(transition=Transition(id=Transition.TRANSITION_ACTIVATE)))
 fb_ms = []
-b0, c0, t0 = rec_bytes(), cpu_s(), time.monotonic()
+b0, c0, t0, d0 = rec_bytes(), cpu_s(), time.monotonic(), len(diags)
 for _ in range(4):
     first = {}
     t_sent = time.perf_counter()
@@ -102,7 +111,7 @@ for _ in range(4):
 spin(1.5)
 dt = time.monotonic() - t0
 res["crawling"] = {"seconds": dt, "cpu_percent": 100 * (cpu_s() - c0) / dt, "rss_mb": rss_mb(),
-                   "recording_kb_per_s": (rec_bytes() - b0) / 1e3 / dt, "loop": loop_timing()}
+                   "recording_kb_per_s": (rec_bytes() - b0) / 1e3 / dt, "loop": loop_timing(d0)}
 res["goal_to_first_feedback_ms"] = {"p50": percentile(fb_ms, 50), "max": max(fb_ms) if fb_ms else None, "n": len(fb_ms)}
 proc.send_signal(signal.SIGINT)
 proc.wait(timeout=15)

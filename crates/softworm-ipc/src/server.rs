@@ -308,6 +308,19 @@ struct Pending {
     step: bool,
 }
 
+/// What one life of the surface works with.
+struct Life<'a> {
+    h: &'a Handle,
+    o: &'a IpcOptions,
+    rep: &'a SurfaceReporter,
+    attempt: u32,
+    stop: &'a AtomicBool,
+    /// The first start's answer to `IpcServer::start` (taken once sent).
+    ready: &'a mut Option<SyncSender<Result<(), IpcError>>>,
+    /// The last relay's iceoryx2 node id.
+    node: &'a mut Option<String>,
+}
+
 /// One life of the surface: a relay, served until it dies (`Err`) or the surface stops.
 fn serve(
     h: &Handle,
@@ -319,8 +332,17 @@ fn serve(
     node: &mut Option<String>,
 ) -> Result<(), String> {
     let mut cleaned = false;
+    let mut life = Life {
+        h,
+        o,
+        rep,
+        attempt,
+        stop,
+        ready,
+        node,
+    };
     loop {
-        match serve_relay(h, o, rep, attempt, stop, ready, node) {
+        match serve_relay(&mut life) {
             // Leftovers of a daemon that died on corrupted memory: nobody else serves the
             // prefix (its lock is ours), so they go, once.
             Err(Served::Taken(why)) if o.exclusive && !cleaned => {
@@ -331,7 +353,7 @@ fn serve(
                 );
             }
             Err(Served::Taken(why)) => {
-                if let Some(r) = ready.take() {
+                if let Some(r) = life.ready.take() {
                     let _ = r.send(Err(IpcError::Taken(why)));
                     return Ok(());
                 }
@@ -351,15 +373,10 @@ enum Served {
     Failed(String),
 }
 
-fn serve_relay(
-    h: &Handle,
-    o: &IpcOptions,
-    rep: &SurfaceReporter,
-    attempt: u32,
-    stop: &AtomicBool,
-    ready: &mut Option<SyncSender<Result<(), IpcError>>>,
-    node: &mut Option<String>,
-) -> Result<(), Served> {
+fn serve_relay(life: &mut Life) -> Result<(), Served> {
+    let (h, o, rep, attempt, stop) = (life.h, life.o, life.rep, life.attempt, life.stop);
+    let ready = &mut *life.ready;
+    let node = &mut *life.node;
     let (mut relay, to_relay, from_relay) = match spawn_relay(&o.relay) {
         Ok(x) => x,
         Err(e) => {

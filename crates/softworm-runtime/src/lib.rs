@@ -590,18 +590,7 @@ impl Handle {
                 TrySendError::Full(_) => RuntimeError::Busy,
                 TrySendError::Disconnected(_) => RuntimeError::Gone,
             })?;
-        let t0 = std::time::Instant::now();
-        loop {
-            match rx.try_recv() {
-                Ok(Some(r)) => return Ok(r),
-                Ok(None) => {}
-                Err(_) => return Err(RuntimeError::Gone),
-            }
-            if t0.elapsed() > timeout {
-                return Err(RuntimeError::Timeout(timeout));
-            }
-            std::thread::sleep(Duration::from_micros(500));
-        }
+        wait_reply(&mut rx, timeout)
     }
 
     /// Sends a request and waits for its answer (at most `timeout`).
@@ -611,18 +600,7 @@ impl Handle {
         timeout: Duration,
     ) -> Result<Reply, RuntimeError> {
         let mut rx = self.request(request)?;
-        let t0 = std::time::Instant::now();
-        loop {
-            match rx.try_recv() {
-                Ok(Some(r)) => return Ok(r),
-                Ok(None) => {}
-                Err(_) => return Err(RuntimeError::Gone),
-            }
-            if t0.elapsed() > timeout {
-                return Err(RuntimeError::Timeout(timeout));
-            }
-            std::thread::sleep(Duration::from_micros(500));
-        }
+        wait_reply(&mut rx, timeout)
     }
 
     /// The newest state, with the health of the recording and the surfaces.
@@ -724,6 +702,25 @@ impl Handle {
         let _e = self.shared.emergency.lock();
         let _f = self.shared.recorder_tx.lock();
         std::thread::sleep(d);
+    }
+}
+
+/// Waits (polling, from a thread that may block) for a reply, at most `timeout`.
+fn wait_reply(
+    rx: &mut futures_channel::oneshot::Receiver<Reply>,
+    timeout: Duration,
+) -> Result<Reply, RuntimeError> {
+    let t0 = std::time::Instant::now();
+    loop {
+        match rx.try_recv() {
+            Ok(Some(r)) => return Ok(r),
+            Ok(None) => {}
+            Err(_) => return Err(RuntimeError::Gone),
+        }
+        if t0.elapsed() > timeout {
+            return Err(RuntimeError::Timeout(timeout));
+        }
+        std::thread::sleep(Duration::from_micros(500));
     }
 }
 

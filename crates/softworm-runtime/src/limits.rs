@@ -164,6 +164,57 @@ impl LimitedRig {
     }
 }
 
+/// The decorator as a rig of its own, for any caller: a violation is an
+/// `Err(RigError::Rejected)` naming the channel, after the safe command (that channel
+/// vented) has gone to the rig.
+impl PressureRig for LimitedRig {
+    fn channels(&self) -> usize {
+        self.inner.channels()
+    }
+
+    fn send(&mut self, cmd: &Command) -> Result<(), RigError> {
+        match self.send_limited(cmd)? {
+            None => Ok(()),
+            Some(v) => Err(RigError::Rejected(
+                format!(
+                    "rig channel {}: set-point {} Pa is not finite or above its limit {} Pa: \
+                     vented instead",
+                    v.channel, v.asked_pa, v.limit_pa
+                )
+                .into(),
+            )),
+        }
+    }
+
+    fn poll(&mut self) -> Result<Option<Sample>, RigError> {
+        self.inner.poll()
+    }
+
+    fn set_time(&mut self, now_s: f64) {
+        LimitedRig::set_time(self, now_s);
+    }
+
+    fn sim_truth(&self) -> Option<SimTruth> {
+        self.inner.sim_truth()
+    }
+
+    fn tracked_geometry(&self) -> Option<TrackedGeometry> {
+        self.inner.tracked_geometry()
+    }
+
+    fn link(&self) -> LinkInfo {
+        self.inner.link()
+    }
+
+    fn acknowledged(&self) -> Option<Command> {
+        self.inner.acknowledged()
+    }
+
+    fn emergency_vent(&self) -> Option<EmergencyVent> {
+        self.inner.emergency_vent()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -219,6 +270,13 @@ mod tests {
         let v = r.send_limited(&cmd(f64::NAN, 10e3)).unwrap();
         assert!(v.is_some_and(|v| v.channel == 0 && v.asked_pa.is_nan()));
         assert!(r.sent().vented(0));
+        // As a rig of its own: the violation is a rejection, the safe command went out.
+        let e = PressureRig::send(&mut r, &cmd(10e3, 70e3)).unwrap_err();
+        assert!(
+            matches!(&e, RigError::Rejected(m) if m.contains("channel 1")),
+            "{e}"
+        );
+        assert!(r.sent().vented(1) && !r.sent().vented(0));
         // Unused channels are vented whatever was asked.
         let mut c = cmd(0.0, 0.0);
         c.vent_mask = 0;

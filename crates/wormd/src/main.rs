@@ -275,7 +275,7 @@ impl Running {
         }
         let done = self.runtime.take().map(|rt| {
             if rt.fatal().is_some() {
-                rt.shutdown_within(Duration::from_secs(3))
+                rt.shutdown_within(Duration::from_millis(500))
             } else {
                 rt.shutdown();
                 true
