@@ -1201,6 +1201,8 @@ impl<'a> Session<'a> {
                 )));
             }
         }
+        // Configure vents the channel: that much the board is known to have.
+        self.shared.acked.send_replace(Some(Command::VENT_ALL));
         Ok(())
     }
 
