@@ -1,5 +1,5 @@
 //! The daemon supervises itself (issue 15): each fault a hostile user or a bad day can cause,
-//! against the real `wormd` (the release build that `tests/run-all` makes, `SOFTWORM_BIN_DIR`;
+//! against the real `wormd` (the release build that `tests/run-all` makes, `SOFTWORM_WORMD`;
 //! the debug build beside this test otherwise, and it says so), on the simulated worm and
 //! on the virtual rig over a pty. Each must end vented or under control, and be reported.
 //!
@@ -32,22 +32,24 @@ fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-/// The binaries under test: the release build when `tests/run-all` made it.
+/// The binaries under test: the daemon is the release build when `tests/run-all` made it
+/// (`SOFTWORM_WORMD`); its clients (`wormctl`, the virtual rig) are the test build's.
 fn bin(name: &str) -> PathBuf {
     static SAID: std::sync::Once = std::sync::Once::new();
-    if let Ok(dir) = std::env::var("SOFTWORM_BIN_DIR") {
-        let p = Path::new(&dir).join(name);
-        assert!(p.exists(), "SOFTWORM_BIN_DIR={dir} has no {name}");
+    if name != "wormd" {
+        return daemon::sibling(name);
+    }
+    if let Ok(p) = std::env::var("SOFTWORM_WORMD") {
+        let p = PathBuf::from(p);
+        assert!(p.exists(), "SOFTWORM_WORMD={} does not exist", p.display());
         return p;
     }
     SAID.call_once(|| {
-        println!("note: SOFTWORM_BIN_DIR not set: testing the debug build (tests/run-all tests the release one)")
+        println!(
+            "note: SOFTWORM_WORMD not set: testing the debug daemon (tests/run-all tests the release one)"
+        )
     });
-    if name == "wormd" {
-        PathBuf::from(env!("CARGO_BIN_EXE_wormd"))
-    } else {
-        daemon::sibling(name)
-    }
+    PathBuf::from(env!("CARGO_BIN_EXE_wormd"))
 }
 
 /// A prefix and a ROS domain of this test's own.

@@ -85,24 +85,43 @@ pub fn run(a: TeleopArgs) -> Result<()> {
         &mut client,
         &mut app,
         Duration::from_secs_f64(1.0 / a.fps),
+        &a.target.prefix,
     );
     ratatui::restore();
     r
 }
+
+/// A heartbeat not answered this soon counts as lost (the screen must stay live).
+const HEARTBEAT_REPLY: Duration = Duration::from_millis(250);
+/// How often teleop tries to reach a daemon that stopped answering.
+const RECONNECT_EVERY: Duration = Duration::from_secs(1);
 
 fn ui_loop(
     term: &mut ratatui::DefaultTerminal,
     client: &mut Client,
     app: &mut App,
     frame: Duration,
+    prefix: &str,
 ) -> Result<()> {
     let mut last_beat = Instant::now() - HEARTBEAT;
+    let mut last_reconnect = Instant::now();
     let mut next_draw = Instant::now();
     while !app.quit {
         if last_beat.elapsed() >= HEARTBEAT {
             last_beat = Instant::now();
             let beat = Command::new(CommandKind::Heartbeat).in_session(app.session);
-            app.link_ok = client.command(beat, REPLY_TIMEOUT).is_ok();
+            app.link_ok = client.command(beat, HEARTBEAT_REPLY).is_ok();
+            // The daemon's iceoryx2 relay restarted (or the daemon did): the services are new,
+            // reach them again. What this session held was vented by the daemon's guard.
+            if !app.link_ok && last_reconnect.elapsed() >= RECONNECT_EVERY {
+                last_reconnect = Instant::now();
+                if let Ok(c) = Client::with_events(prefix) {
+                    *client = c;
+                    app.events
+                        .push_front("reconnected to wormd (its services were restarted)".into());
+                    app.events.truncate(EVENTS_KEPT);
+                }
+            }
         }
         for e in client.events() {
             app.events.push_front(e.text());
