@@ -42,7 +42,7 @@ pub use record_sink::{McapSink, ReportSlot, fresh_geometry};
 pub use sim::SimBackend;
 pub use supervisor::{
     RestartPolicy, SurfaceReporter, emergency_vent_all, in_supervised_surface,
-    panic_hook_should_vent, panic_message, spawn_supervised,
+    note_control_panic, panic_hook_should_vent, panic_message, spawn_supervised,
 };
 pub use timing::PeriodStats;
 
@@ -291,6 +291,10 @@ pub(crate) struct Shared {
     pub(crate) supervision: Supervision,
     pub(crate) hooks: TestHooks,
     pub(crate) surface_panicked: AtomicBool,
+    /// The control thread's panic, noted by the panic hook before it prints (a backtrace
+    /// can take seconds to symbolise); the supervisor makes it fatal at once.
+    pub(crate) control_panic: Mutex<Option<String>>,
+    pub(crate) control_panicked: AtomicBool,
     pub(crate) started: std::time::Instant,
     pub(crate) unix_start_ns: u64,
 }
@@ -415,6 +419,8 @@ impl Runtime {
             supervision: config.supervision,
             hooks: config.test_hooks,
             surface_panicked: AtomicBool::new(false),
+            control_panic: Mutex::new(None),
+            control_panicked: AtomicBool::new(false),
             started: std::time::Instant::now(),
             unix_start_ns,
         });
@@ -430,6 +436,7 @@ impl Runtime {
         let thread = std::thread::Builder::new()
             .name("softworm-control".into())
             .spawn(move || {
+                supervisor::mark_control_thread(&sh);
                 let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                     control_loop::run(config, backend, rx, sh.clone())
                 }));

@@ -50,6 +50,8 @@ pub fn emergency_vent_all() -> usize {
 }
 
 thread_local! {
+    /// On the control thread: its runtime, for [`note_control_panic`].
+    static CONTROL_OF: std::cell::RefCell<Option<Arc<Shared>>> = const { std::cell::RefCell::new(None) };
     static SUPERVISED: Cell<bool> = const { Cell::new(false) };
     /// A panic of this thread is being handled (set by the hook, cleared once caught).
     static IN_PANIC: Cell<bool> = const { Cell::new(false) };
@@ -67,6 +69,31 @@ pub fn in_supervised_surface() -> bool {
 pub fn panic_hook_should_vent() -> bool {
     let nested = IN_PANIC.with(|p| p.replace(true));
     !in_supervised_surface() || nested
+}
+
+/// Called first on the control thread: its panics are reported by [`note_control_panic`].
+pub(crate) fn mark_control_thread(shared: &Arc<Shared>) {
+    CONTROL_OF.with(|c| *c.borrow_mut() = Some(shared.clone()));
+}
+
+/// For a panic hook, before it prints: if this is a runtime's control thread, tell its
+/// supervisor now (the daemon then stops with the panic's message at once, rather than
+/// after the stall timeout while a backtrace is symbolised). Takes no lock that the
+/// panicking thread could hold; returns whether it was the control thread.
+pub fn note_control_panic(message: &str) -> bool {
+    CONTROL_OF
+        .try_with(|c| {
+            let Ok(c) = c.try_borrow() else { return false };
+            let Some(sh) = c.as_ref() else { return false };
+            if let Ok(mut m) = sh.control_panic.try_lock()
+                && m.is_none()
+            {
+                *m = Some(message.to_string());
+            }
+            sh.control_panicked.store(true, Ordering::SeqCst);
+            true
+        })
+        .unwrap_or(false)
 }
 
 /// The text of a panic's payload.
@@ -302,6 +329,16 @@ pub(crate) fn run(shared: Arc<Shared>, events: Receiver<Event>) {
                 ),
             });
             last_progress = now;
+        }
+        if shared.control_panicked.load(Ordering::SeqCst) && !shared.fatal.load(Ordering::SeqCst)
+        {
+            let msg = shared
+                .control_panic
+                .lock()
+                .ok()
+                .and_then(|m| m.clone())
+                .unwrap_or_else(|| "a panic without a message".into());
+            shared.set_fatal(format!("the control thread panicked: {msg}"));
         }
         let done = shared.control_done.load(Ordering::SeqCst);
         let it = shared.iterations.load(Ordering::Relaxed);

@@ -719,6 +719,7 @@ fn install_panic_hook() {
     std::panic::set_hook(Box::new(move |info| {
         if softworm_runtime::panic_hook_should_vent() {
             let n = softworm_runtime::emergency_vent_all();
+            softworm_runtime::note_control_panic(&panic_text(info));
             eprintln!(
                 "wormd: a panic in thread {:?}: {n} rig(s) vented through the emergency path",
                 std::thread::current().name().unwrap_or("?")
@@ -726,6 +727,11 @@ fn install_panic_hook() {
         }
         default(info);
     }));
+}
+
+/// A panic's message (its payload, `&str` or `String`).
+fn panic_text(info: &std::panic::PanicHookInfo<'_>) -> String {
+    softworm_runtime::panic_message(info.payload())
 }
 
 fn init_log() {
