@@ -50,9 +50,12 @@ And PAIRS of effects in one recording (offset + lag, softer elastomer + relaxati
 long-term relaxation, lag + leak, fiber angle + offset, ...). Each effect of a pair is made
 visible on its own: the set is also simulated with each effect alone (same seed: protocol,
 regulator, noise levels) and the parameters are drawn again until each alone is >= 3x the
-noise. Visibility is what a calibration sees of it: the RMS, per output, of the noise-free
-outputs minus the nominal model (the declared actuator's static response) read at the
-noise-free gauge, over that output's camera noise; the label keeps the largest over outputs.
+noise (singles too; a lag in the valve is invisible by construction and kept). Visibility is
+what a calibration sees of it: the RMS, per output, of the noise-free outputs minus the
+nominal model (the declared actuator's static response) read at the noise-free gauge, over
+the noise a calibration sees on that output: the camera's and the gauge's (noise and
+quantum) through the nominal response's slope, in quadrature; the label keeps the largest
+over outputs (`visibility`) and each (`visibility_per_output`: axial, radial, twist).
 
 It also makes effects OUTSIDE softworm's library, which a calibration must not name:
 a quadratic gauge nonlinearity, a pulsating supply (a periodic disturbance in the actuator
@@ -92,7 +95,7 @@ ACTUATORS = [
 ]
 # A single family at -20 deg on the paper's tube: it twists, and its large stretch at the
 # top of the range is where a Gent law departs from neo-Hookean. Made from paper-alpha-m3.
-M20 = ("paper-m20", "config/actuators/paper-alpha-m3.toml", 50.0)
+M20 = ("paper-m20", "config/actuators/paper-alpha-m3.toml", 65.0)
 
 # (effect, convention or None); conventions only for effects that have several.
 SINGLES = [
@@ -131,6 +134,7 @@ CONVENTIONS = {"sensor_offset", "pneumatic_lag", "hysteresis"}
 SUBSTEP_S = 1e-3
 SWEEP_STEPS = 400
 VISIBLE = 3.0
+OUTPUT_NAMES = ["axial_stretch", "radial_stretch", "twist_rad_per_m"]
 TRIES = 8
 
 
@@ -365,10 +369,11 @@ def simulate(rig, dyn, tables):
         while t < end - 1e-12:
             # Regulator: first-order toward the command, rate-limited; with stiction it
             # stops once within the band.
+            # (Comparisons written out: this loop is most of the generator's time.)
             err = cmd - p_reg
-            if abs(err) > band:
+            if err > band or -err > band:
                 step = err * k_reg
-                p_reg += max(-lim, min(lim, step))
+                p_reg += lim if step > lim else (-lim if step < -lim else step)
             # Valve (exact first-order step): the manifold behind the regulator.
             p_m = p_reg + (p_m - p_reg) * e_valve if e_valve is not None else p_reg
             # Supply line: the actuator behind the manifold.
@@ -376,9 +381,13 @@ def simulate(rig, dyn, tables):
             if e_leak is not None:
                 target = p_a if p_a > 0.0 else 0.0
                 deficit = target + (deficit - target) * e_leak
-            p_wall = max(p_a - deficit, 0.0)
+            p_wall = p_a - deficit
+            if p_wall < 0.0:
+                p_wall = 0.0
             if amp:
-                p_wall = max(p_wall + amp * math.sin(2 * math.pi * t / period), 0.0)
+                p_wall += amp * math.sin(2 * math.pi * t / period)
+                if p_wall < 0.0:
+                    p_wall = 0.0
             if g > 0.0:
                 q = p_wall + (q - p_wall) * e_c
                 p_eff = (p_wall + g * q) / (1.0 + g) if long_term else p_wall + g / (1.0 - g) * q
@@ -390,7 +399,7 @@ def simulate(rig, dyn, tables):
                 y = read_tables(tables, p_eff, scale)
                 p_g = p_a if gauge_at_actuator else p_m
                 gauge = gain * p_g + offset + quad * p_g * p_g
-                rows.append((t, cmd, gauge, y))
+                rows.append((t, cmd, gauge, y, p_eff, scale))
                 next_sample += step_s
         t = end
     return rows
@@ -427,18 +436,47 @@ def tables_for(sweeps, declared, static, dyn, run_s, top):
 
 
 def visibility(rig, rows, nominal):
-    """Per output: RMS of the outputs minus the nominal model at the gauge, over the noise."""
+    """Per output: RMS of the outputs minus the nominal model at the gauge, over the noise a
+    calibration sees there: the camera's and the gauge's through the nominal slope."""
+    var_g = rig.p_noise ** 2 + rig.quantum ** 2 / 12.0
     sums = [0.0, 0.0, 0.0]
+    slopes = [0.0, 0.0, 0.0]
     n = 0
-    for _, _, gauge, y in rows:
+    h = 0.25
+    for _, _, gauge, y, _, _ in rows:
         yn = nominal.at(gauge)
-        if y is None or yn is None:
+        lo, hi = nominal.at(max(gauge - h, 0.0)), nominal.at(gauge + h)
+        if y is None or yn is None or hi is None:
             continue
+        width = gauge + h - max(gauge - h, 0.0)
         for k in range(3):
             sums[k] += (y[k] - yn[k]) ** 2
+            slopes[k] += ((hi[k] - lo[k]) / width) ** 2
+        n += 1
+    n = max(n, 1)
+    sig = [rig.s_noise, rig.s_noise, rig.tw_noise]
+    return [math.sqrt(sums[k] / n) / math.sqrt(sig[k] ** 2 + var_g * slopes[k] / n)
+            for k in range(3)]
+
+
+def residual_floor(rig, rows, tables, gain):
+    """Per output: the RMS a perfect model leaves, the camera's noise and the gauge's (noise
+    and quantum) passed through the static response's slope. An upper bound where the model
+    filters the reading (a lag, a relaxation)."""
+    var_g = rig.p_noise ** 2 + rig.quantum ** 2 / 12.0
+    sums = [0.0, 0.0, 0.0]
+    n = 0
+    h = 0.25
+    for _, _, _, _, p_eff, scale in rows:
+        lo, hi = read_tables(tables, max(p_eff - h, 0.0), scale), read_tables(tables, p_eff + h, scale)
+        if lo is None or hi is None:
+            continue
+        width = p_eff + h - max(p_eff - h, 0.0)
+        for k in range(3):
+            sums[k] += ((hi[k] - lo[k]) / width / gain) ** 2
         n += 1
     sig = [rig.s_noise, rig.s_noise, rig.tw_noise]
-    return [math.sqrt(sums[k] / max(n, 1)) / sig[k] for k in range(3)]
+    return {OUTPUT_NAMES[k]: math.sqrt(sig[k] ** 2 + var_g * sums[k] / max(n, 1)) for k in range(3)}
 
 
 def write_folder(folder, rig, rows, declared, dyn, tables, max_kpa, rng):
@@ -449,7 +487,7 @@ def write_folder(folder, rig, rows, declared, dyn, tables, max_kpa, rng):
         high = tables[0][1].at(max_kpa)[1]
         sat = rest + dyn["saturate_fraction"] * (high - rest)
     lines = ["time_s,pressure_cmd_kpa,pressure_kpa,axial_stretch,radial_stretch,twist_rad_per_m"]
-    for t, cmd, gauge, y in rows:
+    for t, cmd, gauge, y, _, _ in rows:
         if y is None:
             raise SystemExit(f"{folder}: no equilibrium at t = {t:.2f} s")
         gauge = round((gauge + rng.gauss(0.0, rig.p_noise)) / rig.quantum) * rig.quantum
@@ -524,6 +562,8 @@ def make_set(args, sweeps, index, parts, actuator):
         effect = effects[0] if effects else "none"
     truth = dict(static)
     truth.update(dyn)
+    # A drift of zero is met within a 1 % change of the modulus over the whole run.
+    parameter_floor = {"modulus_drift_per_s": 0.01 / rig.run_s} if "modulus_drift_per_s" in tp else {}
     return {
         "folder": os.path.basename(folder),
         "actuator": name,
@@ -542,8 +582,11 @@ def make_set(args, sweeps, index, parts, actuator):
         "pair": pair,
         "samples": len(rows),
         "sample_hz": rig.hz,
+        "run_s": rig.run_s,
         "noise": {"pressure_kpa": rig.p_noise, "axial_stretch": rig.s_noise,
                   "radial_stretch": rig.s_noise, "twist_rad_per_m": rig.tw_noise},
+        "residual_floor": residual_floor(rig, rows, tables, dyn.get("gain", 1.0)),
+        "parameter_floor": parameter_floor,
     }
 
 
