@@ -43,11 +43,13 @@ It makes effects of softworm's library in more than one convention:
   actuator gets: the outputs follow the gauge, so nothing is visible between gauge and
   outputs (only between command and gauge). Its measured visibility is about 0 and its
   `expected_effects` is empty: the right answer is `none`.
+- fiber_slack: the fibers carry load only past a slack strain of 0.6-2 % (a static
+  `[effects]` key, as documented).
 - gent also on a single-family -20 deg tube of the paper's geometry (declared in the
   folder's actuator.toml), where strain stiffening shows in the twist.
 
 And PAIRS of effects in one recording (offset + lag, softer elastomer + relaxation, offset +
-long-term relaxation, lag + leak, fiber angle + offset, ...). Each effect of a pair is made
+long-term relaxation, lag + leak, fiber angle + offset, ..., the list in PAIRS). Each effect of a pair is made
 visible on its own: the set is also simulated with each effect alone (same seed: protocol,
 regulator, noise levels) and the parameters are drawn again until each alone is >= 3x the
 noise (singles too; a lag in the valve is invisible by construction and kept). Visibility is
@@ -64,17 +66,25 @@ its manifold stops short of the command, the gauge sees it, so the data stay exp
 
 Usage: independent_rig.py --wormctl PATH --repo DIR --out DIR [--seed N] [--count N]
        [--pairs M]
---count single-effect sets (cycling over the single kinds, outside ones included), --pairs
-pair sets (cycling over the pair kinds). Deterministic from --seed. Writes one folder per data
-set under --out and `labels.json` there: a list of {"folder", "actuator", "effect" (the one
-name, "none", or "combined" for a pair), "effects" (the library effects present, empty for
-none), "conventions" ({effect: convention} where the effect has several),
-"expected_effects" (those visible >= 3x the noise: what a calibration should name),
-"accepted_effect_sets" (the expected set and equivalent descriptions, e.g. a long-term
-relaxation as relaxation plus a modulus scale), "visibility" ({effect: ratio}),
-"truth_parameters" ({report parameter name: value} in the documented convention),
-"truth" (this generator's own parameters), "notes", "outside_library", "pair", "samples",
-"sample_hz"}. Plain Python 3.11, no numpy.
+--count single-effect sets (cycling over the 17 single kinds: none, the 12 of the library
+with their conventions, the 4 outside), --pairs pair sets (cycling over the 11 pair kinds in
+PAIRS). Deterministic from --seed (each set draws from its own generator, seeded by the seed,
+its index and kind). Pairs get 4-6 cycles of the protocol instead of 3-5 (about 1.5x the
+samples). Writes one folder per data set under --out and `labels.json` there: a list of
+{"folder", "actuator", "effect" (the one name, "none", or "combined" for a pair; an outside
+effect's own name), "effects" (the library effects present, empty for none), "conventions"
+({effect: convention} where the effect has several), "expected_effects" (those visible
+>= 3x the noise: what a calibration should name), "accepted_effect_sets" (the expected set
+and equivalent descriptions: a long-term relaxation also as relaxation plus modulus_drift's
+modulus scale), "visibility" ({effect: ratio}), "visibility_per_output", "visibility_all"
+(the whole set against the nominal), "truth_parameters" ({report parameter name: value} in
+the documented convention), "parameter_floor" ({name: absolute tolerance} where the truth is
+0: a drift within a 1 % change over the run), "truth" (this generator's own parameters),
+"notes", "outside_library", "pair", "samples", "sample_hz", "run_s", "noise" (the camera's
+and the gauge's standard deviations), "residual_floor" (per output, the RMS a perfect model
+leaves: the camera noise and the gauge's noise and quantum through the truth response's
+slope; the gauge's part is what a camera-only noise misses, about 4x it on a `none` set's
+twist)}. Plain Python 3.11, no numpy.
 """
 
 import argparse
@@ -111,6 +121,7 @@ SINGLES = [
     ("fiber_angle_offset", None),
     ("gent", None),
     ("gent", "m20"),  # not a convention: the -20 deg tube (dropped from the label)
+    ("fiber_slack", None),
     ("gauge_quadratic", None),
     ("pulsating_supply", None),
     ("saturating_camera", None),
@@ -127,6 +138,7 @@ PAIRS = [
     (("hysteresis", "long_term"), ("pneumatic_lag", "line")),
     (("leak", None), ("modulus_drift", None)),
     (("fiber_angle_offset", None), ("hysteresis", "instantaneous")),
+    (("fiber_slack", None), ("pneumatic_lag", "line")),
 ]
 OUTSIDE = ["gauge_quadratic", "pulsating_supply", "saturating_camera", "regulator_stiction"]
 CONVENTIONS = {"sensor_offset", "pneumatic_lag", "hysteresis"}
@@ -301,6 +313,9 @@ def draw(effect, convention, rng, run_s, max_kpa):
     if effect == "gent":
         jm = rng.uniform(1.5, 4.5)
         return {"gent_jm": jm}, {}, {"gent_jm": jm}, []
+    if effect == "fiber_slack":
+        slack = rng.uniform(0.006, 0.02)
+        return {"fiber_slack_strain": slack}, {}, {"fiber_slack_strain": slack}, []
     if effect == "gauge_quadratic":
         # Reads high by 8 to 14 % at the top, nothing at zero: a curved gauge.
         return {}, {"quad_per_kpa": rng.uniform(0.08, 0.14) / max_kpa}, {}, []
