@@ -49,10 +49,12 @@ It makes effects of softworm's library in more than one convention:
   folder's actuator.toml), where strain stiffening shows in the twist.
 
 And PAIRS of effects in one recording (offset + lag, softer elastomer + relaxation, offset +
-long-term relaxation, lag + leak, fiber angle + offset, ..., the list in PAIRS). Each effect of a pair is made
-visible on its own: the set is also simulated with each effect alone (same seed: protocol,
-regulator, noise levels) and the parameters are drawn again until each alone is >= 3x the
-noise (singles too; a lag in the valve is invisible by construction and kept). Visibility is
+long-term relaxation, lag + leak, fiber angle + offset, ...: the list in PAIRS). Each effect
+of a pair is made visible on its own: the set is also simulated with each effect alone (same
+seed: protocol, regulator, noise levels) and the parameters are drawn again until each alone
+is >= 3x the noise. Singles too; a lag in the valve is invisible by construction and kept,
+and an effect still below 3x after 8 draws is kept with an empty `expected_effects` (Gent
+on the extender, which its range does not strain enough: nothing to name). Visibility is
 what a calibration sees of it: the RMS, per output, of the noise-free outputs minus the
 nominal model (the declared actuator's static response) read at the noise-free gauge, over
 the noise a calibration sees on that output: the camera's and the gauge's (noise and
@@ -483,7 +485,8 @@ def residual_floor(rig, rows, tables, gain):
     n = 0
     h = 0.25
     for _, _, _, _, p_eff, scale in rows:
-        lo, hi = read_tables(tables, max(p_eff - h, 0.0), scale), read_tables(tables, p_eff + h, scale)
+        lo = read_tables(tables, max(p_eff - h, 0.0), scale)
+        hi = read_tables(tables, p_eff + h, scale)
         if lo is None or hi is None:
             continue
         width = p_eff + h - max(p_eff - h, 0.0)
@@ -491,7 +494,8 @@ def residual_floor(rig, rows, tables, gain):
             sums[k] += ((hi[k] - lo[k]) / width / gain) ** 2
         n += 1
     sig = [rig.s_noise, rig.s_noise, rig.tw_noise]
-    return {OUTPUT_NAMES[k]: math.sqrt(sig[k] ** 2 + var_g * sums[k] / max(n, 1)) for k in range(3)}
+    n = max(n, 1)
+    return {OUTPUT_NAMES[k]: math.sqrt(sig[k] ** 2 + var_g * sums[k] / n) for k in range(3)}
 
 
 def write_folder(folder, rig, rows, declared, dyn, tables, max_kpa, rng):
@@ -561,7 +565,8 @@ def make_set(args, sweeps, index, parts, actuator):
     rows = simulate(rig, dyn, tables)
     both = max(visibility(rig, rows, nominal))
     folder = os.path.join(args.out, f"set-{index:02d}-{name}-{tag}")
-    write_folder(folder, rig, rows, declared, dyn, tables, max_kpa, random.Random(f"{args.seed}/{index}/noise"))
+    noise_rng = random.Random(f"{args.seed}/{index}/noise")
+    write_folder(folder, rig, rows, declared, dyn, tables, max_kpa, noise_rng)
     effects = [report_name(e) for e, _ in parts if e != "none" and e not in OUTSIDE]
     conventions = {report_name(e): c for e, c in parts if e in CONVENTIONS and c}
     expected = [e for e in effects if vis.get(e, 0.0) >= VISIBLE]
@@ -578,7 +583,9 @@ def make_set(args, sweeps, index, parts, actuator):
     truth = dict(static)
     truth.update(dyn)
     # A drift of zero is met within a 1 % change of the modulus over the whole run.
-    parameter_floor = {"modulus_drift_per_s": 0.01 / rig.run_s} if "modulus_drift_per_s" in tp else {}
+    parameter_floor = {}
+    if "modulus_drift_per_s" in tp:
+        parameter_floor["modulus_drift_per_s"] = 0.01 / rig.run_s
     return {
         "folder": os.path.basename(folder),
         "actuator": name,
