@@ -184,9 +184,9 @@ fn a_drive_recording_finds_the_hidden_gauge_offset_and_its_export_gives_the_same
         assert!((x - y).abs() <= 1e-6 * x.abs(), "{x} vs {y}");
     }
 
-    // Every sample, transients included: the offset is still the best candidate and as
-    // close (the supply line's lag in the transients is a second effect, which one
-    // candidate cannot take, so the verdict may be `unexplained`).
+    // Every sample, transients included: the offset is still in the best model and as
+    // close (the supply line's lag in the transients is a second effect, taken by a second
+    // member or left `unexplained`).
     let c_json = d.join("c.json");
     let o = wormctl(&[
         "calibrate",
@@ -199,7 +199,23 @@ fn a_drive_recording_finds_the_hidden_gauge_offset_and_its_export_gives_the_same
     assert!(o.status.success(), "{}", text(&o));
     let c = report(&c_json);
     let best = &c.candidates[0];
-    assert_eq!(best.effect, Effect::SensorOffset, "{:?}", c.candidates);
+    println!(
+        "transients included: {} {:?}, best {:?}",
+        c.identified_effect.as_str(),
+        c.effects_found(),
+        best.effects
+    );
+    assert!(
+        best.effects.contains(&Effect::SensorOffset),
+        "{:?}",
+        c.candidates
+    );
+    assert!(
+        c.effects_found().contains(&Effect::SensorOffset)
+            || c.identified_effect == Effect::Unexplained,
+        "{:?}",
+        c.effects_found()
+    );
     let offset = best.extra["parameters"]["sensor_offset_kpa"]
         .as_f64()
         .expect("the candidate's offset");

@@ -1,4 +1,5 @@
-//! The whole analysis of a generated folder, every candidate fitted.
+//! The whole analysis of a generated folder: every candidate fitted, and models of several
+//! effects where the data call for them.
 #![allow(missing_docs)]
 
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -35,10 +36,17 @@ fn bench(c: &mut Criterion) {
             fiber_slack_strain: 0.01,
             ..Effects::default()
         };
+        // Two effects at once: the search goes on to models of two and three effects.
+        let pair = Effects {
+            sensor_offset_pa: 3e3,
+            lag_time_s: 0.6,
+            ..Effects::default()
+        };
         for (hz, cycles, truth, label) in [
             (20.0, 4, hysteresis, ""),
             (75.0, 4, hysteresis, ""),
             (75.0, 4, slack, ", 1 % fiber slack"),
+            (75.0, 4, pair, ", gauge offset + lag"),
         ] {
             let protocol = Protocol {
                 sample_hz: hz,

@@ -28,6 +28,31 @@ pub fn render(c: &Calibration, source: &str, plots: &[String]) -> String {
         "**Identified effect: `{}`**\n",
         r.identified_effect.as_str()
     );
+    if let Some(list) = &r.identified_effects
+        && !list.is_empty()
+    {
+        let _ = writeln!(
+            s,
+            "| effect (strongest first) | reading | held-out RMS without it (axial, radial, twist) |\n|---|---|---|"
+        );
+        for e in list {
+            let w = &e.heldout_rms_without;
+            let f = |v: Option<f64>| v.map_or("-".into(), |x| format!("{x:.2e}"));
+            let _ = writeln!(
+                s,
+                "| {} | {} | {}, {}, {} |",
+                e.effect.as_str(),
+                e.extra
+                    .get("convention")
+                    .and_then(|c| c.as_str())
+                    .unwrap_or("-"),
+                f(w.axial_stretch),
+                f(w.radial_stretch),
+                f(w.twist_rad_per_m)
+            );
+        }
+        s.push('\n');
+    }
     if !r.parameters.is_empty() {
         let _ = writeln!(s, "| parameter | value | one sigma |\n|---|---|---|");
         let unc = r.extra.get("parameter_uncertainty");
@@ -63,7 +88,7 @@ pub fn render(c: &Calibration, source: &str, plots: &[String]) -> String {
     rows(&mut s, "held-out cycles, after", &r.heldout_rms_after);
     let _ = writeln!(
         s,
-        "\n## Candidates (best first)\n\n| effect | held-out RMS / noise | held-out RMS / nominal | BIC | parameters |\n|---|---|---|---|---|"
+        "\n## Candidates (best first)\n\n| effects | held-out RMS / noise | held-out RMS / nominal | BIC | parameters |\n|---|---|---|---|---|"
     );
     for f in &c.candidates {
         let params: Vec<String> = f
@@ -74,7 +99,7 @@ pub fn render(c: &Calibration, source: &str, plots: &[String]) -> String {
         let _ = writeln!(
             s,
             "| {} | {:.2} | {:.3} | {:.1} | {} |",
-            f.effect.as_str(),
+            f.label(),
             f.heldout_rms_normalized,
             f.heldout_rms_normalized / c.heldout_rms_normalized_before.max(1e-12),
             f.score,

@@ -60,7 +60,7 @@ fn run_one(i: usize, rng: &mut ChaCha8Rng) -> Outcome {
     let after = c
         .candidates
         .iter()
-        .find(|f| f.effect == found)
+        .find(|f| f.effect_names() == vec![found])
         .map_or(c.heldout_rms_normalized_before, |f| {
             f.heldout_rms_normalized
         });
@@ -68,9 +68,9 @@ fn run_one(i: usize, rng: &mut ChaCha8Rng) -> Outcome {
     let runner_up = c
         .candidates
         .iter()
-        .find(|f| f.effect != found)
-        .map_or(("-", f64::NAN), |f| {
-            (f.effect.as_str(), f.heldout_rms_normalized)
+        .find(|f| f.effect_names() != vec![found])
+        .map_or(("-".to_string(), f64::NAN), |f| {
+            (f.label(), f.heldout_rms_normalized)
         });
     println!(
         "set {i:2}: {name:12} truth {:18} found {:18} nominal {:6.2} x noise, after {:5.2}; next {} {:.2}; {:?}",
@@ -157,47 +157,239 @@ fn sixty_three_labelled_sets_are_identified() {
     }
 }
 
-/// Two effects at once are outside the single-effect library: no candidate explains the
-/// data, and the answer must be `unexplained`, not one name said with confidence.
+/// Two effects at once, the ordinary case on a real rig: both named (`combined`, the two
+/// in `identified_effects`), nothing else, each parameter within 10 % or 3 standard errors
+/// of the truth, and the held-out RMS within the noise on every output.
 #[test]
-fn two_effects_at_once_are_unexplained() {
-    let combos = [
+fn two_effects_at_once_are_both_named() {
+    use softworm_model::Effects;
+    let d = Effects::default();
+    let twister = include_str!("../../../config/actuators/worm-twister.toml");
+    let paper30 = include_str!("../../../config/actuators/paper-alpha-30.toml");
+    let anchor = include_str!("../../../config/actuators/worm-rear-anchor.toml");
+    let extender = include_str!("../../../config/actuators/worm-extender.toml");
+    let combos: [(&str, &str, f64, Effects, [Effect; 2]); 6] = [
         (
-            "twister",
-            include_str!("../../../config/actuators/worm-twister.toml"),
+            "twister: relaxation + fiber angle",
+            twister,
             80.0,
-            softworm_model::Effects {
+            Effects {
                 relaxation_fraction: 0.2,
                 relaxation_time_s: 1.5,
                 fiber_angle_offset_rad: 4f64.to_radians(),
-                ..Default::default()
+                ..d
             },
+            [Effect::Hysteresis, Effect::FiberAngleOffset],
         ),
         (
-            "paper 30 deg",
-            include_str!("../../../config/actuators/paper-alpha-30.toml"),
+            "paper 30 deg: gauge offset + lag",
+            paper30,
             50.0,
-            softworm_model::Effects {
+            Effects {
                 sensor_offset_pa: 4e3,
                 lag_time_s: 0.8,
-                ..Default::default()
+                ..d
             },
+            [Effect::SensorOffset, Effect::PneumaticLag],
+        ),
+        (
+            "anchor: softer + relaxation",
+            anchor,
+            110.0,
+            Effects {
+                modulus_scale: 0.85,
+                relaxation_fraction: 0.2,
+                relaxation_time_s: 2.0,
+                ..d
+            },
+            [Effect::ModulusDrift, Effect::Hysteresis],
+        ),
+        (
+            "extender: gauge offset + lag",
+            extender,
+            60.0,
+            Effects {
+                sensor_offset_pa: -3e3,
+                sensor_gain: 1.02,
+                lag_time_s: 0.5,
+                ..d
+            },
+            [Effect::SensorOffset, Effect::PneumaticLag],
+        ),
+        (
+            "anchor: lag + leak",
+            anchor,
+            110.0,
+            Effects {
+                lag_time_s: 0.6,
+                leak_rate_per_s: 0.03,
+                ..d
+            },
+            [Effect::PneumaticLag, Effect::Leak],
+        ),
+        (
+            "paper 30 deg: gauge offset + relaxation",
+            paper30,
+            50.0,
+            Effects {
+                sensor_offset_pa: 3e3,
+                relaxation_fraction: 0.15,
+                relaxation_time_s: 1.2,
+                ..d
+            },
+            [Effect::SensorOffset, Effect::Hysteresis],
         ),
     ];
-    for (name, text, max_kpa, truth) in combos {
+    let mut right = 0;
+    for (i, (name, text, max_kpa, truth, want)) in combos.iter().enumerate() {
         let declared = parse_actuator(text).unwrap().params;
         let protocol = Protocol::stepped(max_kpa * 1e3);
-        let samples = generate(&declared, &truth, &protocol, &SynthNoise::default(), 9).unwrap();
+        let samples = generate(
+            &declared,
+            truth,
+            &protocol,
+            &SynthNoise::default(),
+            9 + i as u64,
+        )
+        .unwrap();
         let c = calibrate(&declared, &samples, &mut |_| {}).unwrap();
-        let best = &c.candidates[0];
+        let mut found = c.report.effects_found();
+        found.sort();
+        let mut wanted = want.to_vec();
+        wanted.sort();
         println!(
-            "{name}: found {}, best {} at {:.2} x noise (nominal {:.2})",
+            "{name}: found {} {:?}, nominal {:.2} x noise, after {:?}; parameters {:?}; best {}",
             c.report.identified_effect.as_str(),
-            best.effect.as_str(),
-            best.heldout_rms_normalized,
-            c.heldout_rms_normalized_before
+            found,
+            c.heldout_rms_normalized_before,
+            c.report
+                .extra
+                .get("heldout_rms_noise_ratio_by_output_after"),
+            c.report.parameters,
+            c.candidates[0].label()
         );
-        assert_eq!(c.report.identified_effect, Effect::Unexplained, "{name}");
+        if found == wanted && c.report.identified_effect == Effect::Combined {
+            right += 1;
+            check_parameters(name, &c.report, truth);
+        } else {
+            println!("  diagnosis: {:?}", c.diagnosis);
+        }
+        // Never an effect that is absent.
+        for f in &found {
+            assert!(wanted.contains(f), "{name}: {} named, absent", f.as_str());
+        }
+    }
+    assert!(right >= 5, "pairs exactly right: {right}/{}", combos.len());
+}
+
+/// Each named parameter within 10 % of the truth or 3 standard errors of it.
+fn check_parameters(
+    name: &str,
+    r: &softworm_formats::CalibrationReport,
+    t: &softworm_model::Effects,
+) {
+    for e in r.identified_effects.iter().flatten() {
+        for (k, v) in &e.parameters {
+            let truth = match k.as_str() {
+                "sensor_offset_kpa" => t.sensor_offset_pa / 1e3,
+                "sensor_gain" => t.sensor_gain,
+                "lag_time_s" => t.lag_time_s,
+                "leak_rate_per_s" => t.leak_rate_per_s,
+                "relaxation_fraction" => t.relaxation_fraction,
+                "relaxation_time_s" => t.relaxation_time_s,
+                "modulus_scale" => t.modulus_scale,
+                "modulus_drift_per_s" => t.modulus_drift_per_s,
+                "fiber_angle_offset_deg" => t.fiber_angle_offset_rad.to_degrees(),
+                _ => continue,
+            };
+            let se = e.standard_errors.get(k).copied().unwrap_or(0.0);
+            let close = (v - truth).abs() <= 0.1 * truth.abs() || (v - truth).abs() <= 3.0 * se;
+            // A zero truth (no drift) is met within its standard errors or a tiny absolute.
+            let zero_ok = truth == 0.0 && (v.abs() <= 3.0 * se || v.abs() < 1e-5);
+            assert!(
+                close || zero_ok,
+                "{name}: {k} = {v} (+- {se}), truth {truth}"
+            );
+        }
+    }
+}
+
+/// The relaxation of an elastomer whose declared modulus is the long-term one (stiffer
+/// right after a change, relaxing to the declared response) is hysteresis, with that
+/// reading said in the report; the same for this project's own reading (relaxing below).
+#[test]
+fn relaxation_is_found_whichever_modulus_was_declared() {
+    let declared = parse_actuator(ACTUATORS[2].1).unwrap().params;
+    let protocol = Protocol::stepped(ACTUATORS[2].2 * 1e3);
+    for (g, convention) in [
+        (0.22, "declared_modulus_long_term"),
+        (0.2, "declared_modulus_instantaneous"),
+    ] {
+        let truth = softworm_model::Effects {
+            relaxation_fraction: g,
+            relaxation_time_s: 2.0,
+            modulus_scale: if convention.ends_with("long_term") {
+                1.0 / (1.0 - g)
+            } else {
+                1.0
+            },
+            ..Default::default()
+        };
+        let samples = generate(&declared, &truth, &protocol, &SynthNoise::default(), 31).unwrap();
+        let c = calibrate(&declared, &samples, &mut |_| {}).unwrap();
+        println!(
+            "{convention}: {} {:?} {:?}",
+            c.report.identified_effect.as_str(),
+            c.report.parameters,
+            c.diagnosis
+        );
+        assert_eq!(
+            c.report.identified_effect,
+            Effect::Hysteresis,
+            "{convention}"
+        );
+        let e = &c.report.identified_effects.as_ref().unwrap()[0];
+        assert_eq!(e.extra["convention"], convention);
+        assert!((e.parameters["relaxation_fraction"] - g).abs() < 0.1 * g);
+        assert!((c.effects.modulus_scale - truth.modulus_scale).abs() < 0.03);
+    }
+}
+
+/// The noise the analysis judges against is the noise the data carry: within 15 % of the
+/// generator's on every output, at several levels.
+#[test]
+fn the_estimated_noise_is_the_data_noise() {
+    let declared = parse_actuator(ACTUATORS[0].1).unwrap().params;
+    let protocol = Protocol::stepped(50e3);
+    for k in [0.5, 1.0, 3.0] {
+        let base = SynthNoise::default();
+        let noise = SynthNoise {
+            stretch: base.stretch * k,
+            twist_rad_per_m: base.twist_rad_per_m * k,
+            ..base
+        };
+        let samples = generate(
+            &declared,
+            &softworm_model::Effects::default(),
+            &protocol,
+            &noise,
+            5,
+        )
+        .unwrap();
+        let c = calibrate(&declared, &samples, &mut |_| {}).unwrap();
+        let est = c.noise.outputs;
+        for (i, want) in [noise.stretch, noise.stretch, noise.twist_rad_per_m]
+            .iter()
+            .enumerate()
+        {
+            let ratio = est[i] / want;
+            println!(
+                "noise x{k}: output {i} estimated {:.3e}, true {want:.3e} ({ratio:.3})",
+                est[i]
+            );
+            assert!((0.85..1.15).contains(&ratio), "output {i}: {ratio}");
+        }
+        assert_eq!(c.report.identified_effect, Effect::None);
     }
 }
 

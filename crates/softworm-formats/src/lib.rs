@@ -53,7 +53,10 @@ pub use actuator::{
     ActuatorError, ActuatorFile, ActuatorWarning, EffectsSection, EndsSection, ParsedActuator,
     parse_actuator, to_toml,
 };
-pub use calibration::{CalibrationReport, Candidate, Effect, ReportError, RmsByOutput};
+pub use calibration::{
+    CalibrationReport, Candidate, Effect, IdentifiedEffect, REPORT_FORMAT, REPORT_FORMAT_V2,
+    ReportError, RmsByOutput,
+};
 pub use rig_data::{
     RigData, RigDataError, RigSample, SamplesCsvWriter, parse_rig_data, parse_samples_csv,
 };

@@ -41,8 +41,8 @@ pub use realtime::{RealtimePolicy, promote_current_thread};
 pub use record_sink::{McapSink, ReportSlot, fresh_geometry};
 pub use sim::SimBackend;
 pub use supervisor::{
-    RestartPolicy, SurfaceReporter, emergency_vent_all, in_supervised_surface,
-    note_control_panic, panic_hook_should_vent, panic_message, spawn_supervised,
+    RestartPolicy, SurfaceReporter, emergency_vent_all, in_supervised_surface, note_control_panic,
+    panic_hook_should_vent, panic_message, spawn_supervised,
 };
 pub use timing::PeriodStats;
 

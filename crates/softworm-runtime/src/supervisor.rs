@@ -330,8 +330,7 @@ pub(crate) fn run(shared: Arc<Shared>, events: Receiver<Event>) {
             });
             last_progress = now;
         }
-        if shared.control_panicked.load(Ordering::SeqCst) && !shared.fatal.load(Ordering::SeqCst)
-        {
+        if shared.control_panicked.load(Ordering::SeqCst) && !shared.fatal.load(Ordering::SeqCst) {
             let msg = shared
                 .control_panic
                 .lock()

@@ -13,7 +13,7 @@ use crate::output::{AtomicOutput, check_outputs};
 use crate::plot::{self, Figure, Panel, Series};
 use anyhow::{Context, Result};
 use clap::Args;
-use softworm_calibrate::{CANDIDATES, Calibration, Stage, calibrate, markdown};
+use softworm_calibrate::{Calibration, MEMBERS, Stage, calibrate, markdown};
 use softworm_formats::{ActuatorWarning, EffectsSection, RigSample, SamplesCsvWriter, to_toml};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -139,7 +139,8 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
         plot::ensure_font()?;
     }
     let label = source_label(&a.dir, &src);
-    let bar = indicatif::ProgressBar::new(1 + CANDIDATES.len() as u64);
+    // The nominal residual, every single effect, then models of several (as many as found).
+    let bar = indicatif::ProgressBar::new(1 + MEMBERS.len() as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
@@ -148,11 +149,15 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
     let c = calibrate(&src.actuator.params, &samples, &mut |stage| {
         if !first {
             bar.inc(1);
+            if bar.position() >= bar.length().unwrap_or(0) {
+                bar.inc_length(1);
+            }
         }
         first = false;
         bar.set_message(match stage {
             Stage::Nominal => "nominal residual".to_string(),
             Stage::Fitting(e) => format!("fitting {}", e.as_str()),
+            Stage::Combining(n) => format!("fitting models of {n} effects"),
         });
     })
     .map_err(|e| bad_input(format!("{label}: {e}")))?;
@@ -187,7 +192,7 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
         section.identified = Some(c.report.identified_effect);
         file.effects = Some(section);
         format!(
-            "# Calibrated by `wormctl calibrate {label}`: the declared actuator plus the identified effect.\n{}",
+            "# Calibrated by `wormctl calibrate {label}`: the declared actuator (its declared effects kept) plus the identified effects.\n{}",
             to_toml(&file)
         )
     });
@@ -220,6 +225,19 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
         "{label}: identified effect `{}`",
         r.identified_effect.as_str()
     )?;
+    if let Some(list) = &r.identified_effects
+        && (list.len() > 1 || r.identified_effect == softworm_formats::Effect::Unexplained)
+    {
+        let names: Vec<&str> = list.iter().map(|e| e.effect.as_str()).collect();
+        let what = if r.identified_effect == softworm_formats::Effect::Unexplained {
+            "found, but not enough"
+        } else {
+            "effects, strongest first"
+        };
+        if !names.is_empty() {
+            writeln!(out, "  {what}: {}", names.join(", "))?;
+        }
+    }
     for (k, v) in &r.parameters {
         writeln!(out, "  {k} = {v:.5}")?;
     }
@@ -229,7 +247,7 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
         c.heldout_rms_normalized_before,
         c.candidates.first().map_or("-".into(), |f| format!(
             "{} {:.2}",
-            f.effect.as_str(),
+            f.label(),
             f.heldout_rms_normalized
         ))
     )?;
