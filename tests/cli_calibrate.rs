@@ -263,3 +263,97 @@ fn bad_rig_data_is_refused_naming_the_place_and_writes_nothing() {
         );
     }
 }
+
+/// The hostile probe's extreme values: a gauge below vacuum is warned about as `model
+/// compare` warns; pressures orders of magnitude past any actuator are refused naming the
+/// line; an answer that is not a number (a stretch of 1e200 squares to infinity) is refused
+/// with exit 2 and nothing written, whether outputs were asked for or not.
+#[test]
+fn extreme_values_are_warned_about_or_refused_and_never_give_a_non_finite_answer() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = dir.path().join("rig");
+    characterize("config/worm.toml", "extender", &rig, "2");
+    let good_csv = std::fs::read_to_string(rig.join("samples.csv")).unwrap();
+    let toml = std::fs::read_to_string(rig.join("actuator.toml")).unwrap();
+    // Line 300 with cell `col` (0-based) replaced.
+    let folder = |name: &str, col: usize, value: &str| {
+        let mut lines: Vec<String> = good_csv.lines().map(str::to_string).collect();
+        let mut cells: Vec<String> = lines[299].split(',').map(str::to_string).collect();
+        cells[col] = value.to_string();
+        lines[299] = cells.join(",");
+        let d = dir.path().join(name);
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join("samples.csv"), lines.join("\n") + "\n").unwrap();
+        std::fs::write(d.join("actuator.toml"), &toml).unwrap();
+        d
+    };
+    let outputs = |d: &Path| [d.join("r.json"), d.join("r.md"), d.join("cal.toml")];
+    let run = |d: &Path, with_outputs: bool| {
+        let [json, md, cal] = outputs(d);
+        let mut args = vec!["calibrate", s(d)];
+        if with_outputs {
+            args.extend_from_slice(&["--json", s(&json), "--report", s(&md)]);
+            args.extend_from_slice(&["--out-actuator", s(&cal)]);
+        }
+        let o = wormctl(&args);
+        (o.status.code(), stderr(&o))
+    };
+
+    // Below vacuum: analysed, with `model compare`'s warning.
+    let vacuum = folder("vacuum", 2, "-250");
+    let (code, err) = run(&vacuum, true);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        err.contains("warning: 1 samples read below vacuum (< -101.325 kPa gauge)"),
+        "{err}"
+    );
+    let o = wormctl(&["model", "compare", "--rig-data", s(&vacuum)]);
+    assert!(
+        stderr(&o).contains("1 samples read below vacuum"),
+        "{}",
+        stderr(&o)
+    );
+
+    // Orders of magnitude past any actuator: refused, the line and column named.
+    for (name, col, value, needle) in [
+        (
+            "command",
+            1,
+            "1e300",
+            "line 300, column pressure_cmd_kpa: 1.000e300 kPa is beyond",
+        ),
+        (
+            "gauge",
+            2,
+            "-1e300",
+            "line 300, column pressure_kpa: -1.000e300 kPa is beyond",
+        ),
+        (
+            "overflow",
+            2,
+            "-1e308",
+            "line 300, column pressure_kpa: \"-1e308\" kPa is too large",
+        ),
+    ] {
+        let d = folder(name, col, value);
+        for with_outputs in [true, false] {
+            let (code, err) = run(&d, with_outputs);
+            assert_eq!(code, Some(2), "{name}: {err}");
+            assert!(err.contains(needle), "{name}: {needle:?} not in {err}");
+            assert!(outputs(&d).iter().all(|p| !p.exists()), "{name}: written");
+        }
+    }
+
+    // A stretch the analysis's squares overflow on: no number, so no answer.
+    let huge = folder("huge-stretch", 3, "1e200");
+    for with_outputs in [true, false] {
+        let (code, err) = run(&huge, with_outputs);
+        assert_eq!(code, Some(2), "{err}");
+        assert!(
+            err.contains("= inf, not a finite number") && err.contains("nothing written"),
+            "{err}"
+        );
+        assert!(!err.contains("panicked"), "{err}");
+        assert!(outputs(&huge).iter().all(|p| !p.exists()), "written");
+    }
+}

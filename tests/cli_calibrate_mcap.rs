@@ -390,3 +390,384 @@ fn drive_refuses_a_stepped_protocol_it_cannot_run_before_connecting() {
         "belong to --protocol stepped",
     );
 }
+
+// --- Synthetic recordings: a characterised rig-data folder written as MCAP, values edited
+// to what a broken tracker, gauge or writer could put there (the runtime's own recorder
+// never writes a NaN, so these are written message by message).
+
+/// The segment of the synthetic recordings.
+const SYNTH_SEGMENT: &str = "extender";
+
+/// A characterised extender (`wormctl sim characterize`, 4 cycles at 20 Hz): its declared
+/// actuator's text and its samples.
+fn characterized(d: &Path) -> (String, Vec<softworm_formats::RigSample>) {
+    let rig = d.join("characterized");
+    let o = wormctl(&[
+        "sim",
+        "characterize",
+        "--segment",
+        SYNTH_SEGMENT,
+        "--config",
+        s(&repo("config/worm.toml")),
+        "--out",
+        s(&rig),
+        "--seed",
+        "2",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let toml = std::fs::read_to_string(rig.join("actuator.toml")).unwrap();
+    let csv = std::fs::read_to_string(rig.join("samples.csv")).unwrap();
+    let (samples, _) = softworm_formats::parse_samples_csv(&csv).unwrap();
+    (toml, samples)
+}
+
+/// The log time of a sample in the synthetic recordings (ns): 1 s after the epoch plus its
+/// `time_s`.
+fn synth_ns(s: &softworm_formats::RigSample) -> u64 {
+    1_000_000_000 + (s.time_s * 1e9).round() as u64
+}
+
+/// Writes `samples` as one MCAP file of the run `run` (its `softworm.run` record), the
+/// segment declared with `actuator`, and a `softworm.rotation` record when `rotation` is
+/// given: every sample's set-point and gauge on the segment's pressure topics, its geometry
+/// on the three geometry topics, all at [`synth_ns`].
+fn write_recording(
+    out: &Path,
+    samples: &[softworm_formats::RigSample],
+    actuator: &str,
+    run: &str,
+    rotation: Option<u32>,
+) {
+    use softworm_record::{Float64, FluidPressure, Header, Recorder, Time, topics};
+    use std::collections::BTreeMap;
+    let mut rec = Recorder::new(std::io::Cursor::new(Vec::new())).unwrap();
+    if let Some(i) = rotation {
+        rec.metadata(
+            "softworm.rotation",
+            BTreeMap::from([("file_index".to_string(), i.to_string())]),
+        )
+        .unwrap();
+    }
+    rec.metadata(
+        topics::RUN_METADATA,
+        BTreeMap::from([
+            ("source".to_string(), "test".to_string()),
+            ("run".to_string(), run.to_string()),
+            ("segments".to_string(), SYNTH_SEGMENT.to_string()),
+        ]),
+    )
+    .unwrap();
+    rec.metadata(
+        topics::ACTUATORS_METADATA,
+        BTreeMap::from([(SYNTH_SEGMENT.to_string(), actuator.to_string())]),
+    )
+    .unwrap();
+    let topic = |w: &str| topics::segment(SYNTH_SEGMENT, w);
+    let setpoint = rec
+        .channel::<FluidPressure>(&topic(topics::SETPOINT))
+        .unwrap();
+    let pressure = rec
+        .channel::<FluidPressure>(&topic(topics::PRESSURE))
+        .unwrap();
+    let geometry = topics::GEOMETRY.map(|w| rec.channel::<Float64>(&topic(w)).unwrap());
+    for x in samples {
+        let t = synth_ns(x);
+        let msg = |pa: f64| FluidPressure {
+            header: Header {
+                stamp: Time::from_nanos(t),
+                frame_id: SYNTH_SEGMENT.to_string(),
+            },
+            fluid_pressure: pa,
+            variance: 0.0,
+        };
+        rec.write(setpoint, t, &msg(x.pressure_cmd_pa)).unwrap();
+        if let Some(p) = x.pressure_pa {
+            rec.write(pressure, t, &msg(p)).unwrap();
+        }
+        for (ch, v) in geometry
+            .iter()
+            .zip([x.axial_stretch, x.radial_stretch, x.twist_rad_per_m])
+        {
+            if let Some(v) = v {
+                rec.write(*ch, t, &Float64 { data: v }).unwrap();
+            }
+        }
+    }
+    std::fs::write(out, rec.finish().unwrap().into_inner()).unwrap();
+}
+
+/// Runs `calibrate` with a report and an export; returns the run, both outputs' paths.
+fn calibrate_with_outputs(d: &Path, source: &Path) -> (std::process::Output, PathBuf, PathBuf) {
+    let (json, rig) = (d.join("out.json"), d.join("exported"));
+    let _ = std::fs::remove_file(&json);
+    let _ = std::fs::remove_dir_all(&rig);
+    let o = wormctl(&[
+        "calibrate",
+        s(source),
+        "--json",
+        s(&json),
+        "--export-rig-data",
+        s(&rig),
+    ]);
+    (o, json, rig)
+}
+
+/// Item 1 of the hostile probe: what a rig-data folder may not hold, a recording may not
+/// either (the folder reader's own checks), so a recording is never analysed when its own
+/// export would be refused.
+#[test]
+fn a_recording_is_held_to_the_rig_data_rules() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (toml, samples) = characterized(d);
+    // The unedited recording calibrates, and so does its export.
+    let mcap = d.join("rec.mcap");
+    write_recording(&mcap, &samples, &toml, "a", None);
+    let (o, json, rig) = calibrate_with_outputs(d, &mcap);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(json.exists() && rig.join("samples.csv").exists());
+    let o = wormctl(&["calibrate", s(&rig)]);
+    assert!(o.status.success(), "{}", text(&o));
+
+    let at = samples[100];
+    let when = format!("log time {} ns", synth_ns(&at));
+    type Edit = fn(&mut softworm_formats::RigSample);
+    let cases: [(&str, Edit, &str, &str); 4] = [
+        (
+            "negative axial stretch",
+            |x| x.axial_stretch = Some(-1.0),
+            "/softworm/extender/axial_stretch",
+            "a stretch must be > 0",
+        ),
+        (
+            "zero radial stretch",
+            |x| x.radial_stretch = Some(0.0),
+            "/softworm/extender/radial_stretch",
+            "a stretch must be > 0",
+        ),
+        (
+            "a command of 1e300 kPa",
+            |x| x.pressure_cmd_pa = 1e303,
+            "/softworm/extender/setpoint",
+            "1.000e300 kPa is beyond what the model is meant for",
+        ),
+        (
+            "a gauge reading of -1e305 kPa",
+            |x| x.pressure_pa = Some(-1e308),
+            "/softworm/extender/pressure",
+            "-1.000e305 kPa is beyond what the model is meant for",
+        ),
+    ];
+    for (what, edit, topic, problem) in cases {
+        let mut edited = samples.clone();
+        edit(&mut edited[100]);
+        write_recording(&mcap, &edited, &toml, "a", None);
+        let (o, json, rig) = calibrate_with_outputs(d, &mcap);
+        assert_eq!(o.status.code(), Some(2), "{what}: {}", text(&o));
+        let err = String::from_utf8_lossy(&o.stderr);
+        for n in [topic, problem, &when, s(&mcap)] {
+            assert!(err.contains(n), "{what}: {n:?} not in {err}");
+        }
+        assert!(!json.exists() && !rig.exists(), "{what}: written");
+    }
+    // A value the rules allow (a stretch of 3e-270, a mistyped channel): the recording and
+    // its export are one verdict.
+    let mut edited = samples.clone();
+    edited[100].axial_stretch = Some(3e-270);
+    write_recording(&mcap, &edited, &toml, "a", None);
+    let (o, json, rig) = calibrate_with_outputs(d, &mcap);
+    let back = d.join("back.json");
+    let o2 = wormctl(&["calibrate", s(&rig), "--json", s(&back)]);
+    assert_eq!(
+        o.status.code(),
+        o2.status.code(),
+        "{}\n{}",
+        text(&o),
+        text(&o2)
+    );
+    if o.status.success() {
+        assert_eq!(
+            report(&json).identified_effect,
+            report(&back).identified_effect
+        );
+    }
+}
+
+/// Item 5: a NaN in a recording is named by the recording's own coordinates (file, topic,
+/// message, log time), not as a line of a `samples.csv` the user never saw.
+#[test]
+fn a_nan_in_a_recording_is_named_by_file_topic_and_log_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (toml, samples) = characterized(d);
+    let mcap = d.join("rec.mcap");
+    for (k, topic) in [
+        (0usize, "/softworm/extender/setpoint"),
+        (1, "/softworm/extender/pressure"),
+        (2, "/softworm/extender/twist_rad_per_m"),
+    ] {
+        let mut edited = samples.clone();
+        let x = &mut edited[200];
+        match k {
+            0 => x.pressure_cmd_pa = f64::NAN,
+            1 => x.pressure_pa = Some(f64::NAN),
+            _ => x.twist_rad_per_m = Some(f64::NAN),
+        }
+        write_recording(&mcap, &edited, &toml, "a", None);
+        let (o, json, rig) = calibrate_with_outputs(d, &mcap);
+        assert_eq!(o.status.code(), Some(2), "{topic}: {}", text(&o));
+        let err = String::from_utf8_lossy(&o.stderr);
+        for n in [
+            s(&mcap),
+            topic,
+            "message 201 ",
+            &format!("log time {} ns", synth_ns(&samples[200])),
+            "not a finite number (NaN)",
+        ] {
+            assert!(err.contains(n), "{topic}: {n:?} not in {err}");
+        }
+        assert!(!err.contains("samples.csv"), "{err}");
+        assert!(!json.exists() && !rig.exists(), "{topic}: written");
+    }
+}
+
+/// Item 4: a folder holding two recordings (other runs, other actuators) is not merged as
+/// one run; the files of one rotated recording still are.
+#[test]
+fn a_folder_of_unrelated_recordings_is_refused_listing_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (toml, samples) = characterized(d);
+    let half = samples.len() / 2;
+    let refused = |folder: &Path, needles: &[&str]| {
+        let (o, json, rig) = calibrate_with_outputs(d, folder);
+        assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+        let err = String::from_utf8_lossy(&o.stderr);
+        for n in needles {
+            assert!(err.contains(n), "{n:?} not in {err}");
+        }
+        assert!(!json.exists() && !rig.exists(), "written");
+    };
+    // Two runs' single files (the same actuator, other runs).
+    let two = d.join("two-runs");
+    std::fs::create_dir(&two).unwrap();
+    write_recording(&two.join("a.mcap"), &samples, &toml, "a", None);
+    write_recording(&two.join("b.mcap"), &samples, &toml, "b", None);
+    refused(
+        &two,
+        &["a.mcap", "b.mcap", "not one recording", "pass one of them"],
+    );
+    // Two daemon runs of the same configuration: each rotated from file 0.
+    let rotated_twice = d.join("rotated-twice");
+    std::fs::create_dir(&rotated_twice).unwrap();
+    for (name, part, i) in [
+        ("r1-000.mcap", &samples[..half], 0),
+        ("r1-001.mcap", &samples[half..], 1),
+        ("r2-000.mcap", &samples[..half], 0),
+    ] {
+        write_recording(&rotated_twice.join(name), part, &toml, "same", Some(i));
+    }
+    refused(
+        &rotated_twice,
+        &[
+            "r1-000.mcap, r1-001.mcap",
+            "r2-000.mcap",
+            "not one recording",
+        ],
+    );
+    // Another actuator declared in the second file.
+    let other = d.join("other-actuator");
+    std::fs::create_dir(&other).unwrap();
+    let softer = toml.replace("shear_modulus_kpa = ", "shear_modulus_kpa = 1");
+    assert_ne!(softer, toml);
+    write_recording(
+        &other.join("x-000.mcap"),
+        &samples[..half],
+        &toml,
+        "same",
+        Some(0),
+    );
+    write_recording(
+        &other.join("x-001.mcap"),
+        &samples[half..],
+        &softer,
+        "same",
+        Some(1),
+    );
+    refused(&other, &["x-000.mcap", "x-001.mcap", "softworm.actuators"]);
+
+    // One rotated recording's files: one run, as before.
+    let one = d.join("one-run");
+    std::fs::create_dir(&one).unwrap();
+    write_recording(
+        &one.join("x-000.mcap"),
+        &samples[..half],
+        &toml,
+        "same",
+        Some(0),
+    );
+    write_recording(
+        &one.join("x-001.mcap"),
+        &samples[half..],
+        &toml,
+        "same",
+        Some(1),
+    );
+    let (o, json, _) = calibrate_with_outputs(d, &one);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(json.exists());
+
+    // The same written as the daemon writes it (`RotatingRecorder` under `WormRecorder`,
+    // a file every 30 s of the run): one run.
+    let rotated = d.join("rotated");
+    std::fs::create_dir(&rotated).unwrap();
+    {
+        use softworm_record::{RotatingRecorder, RotationPolicy, WormFrame, WormRecorder};
+        let dir = rotated.clone();
+        let files = move |i: u32| std::fs::File::create(dir.join(format!("wormd-{i:03}.mcap")));
+        let policy = RotationPolicy {
+            max_bytes: None,
+            max_duration_ns: Some(30_000_000_000),
+        };
+        let mut rec = WormRecorder::over(
+            RotatingRecorder::new(files, policy, None).unwrap(),
+            &[SYNTH_SEGMENT],
+            std::collections::BTreeMap::from([("source".to_string(), "test".to_string())]),
+        )
+        .unwrap();
+        rec.declare_actuators(std::collections::BTreeMap::from([(
+            SYNTH_SEGMENT.to_string(),
+            toml.clone(),
+        )]))
+        .unwrap();
+        for x in &samples {
+            let g = [Some([
+                x.axial_stretch.unwrap_or(f64::NAN),
+                x.radial_stretch.unwrap_or(f64::NAN),
+                x.twist_rad_per_m.unwrap_or(f64::NAN),
+            ])];
+            rec.write(&WormFrame {
+                time_ns: synth_ns(x),
+                measured_pa: &[x.pressure_pa],
+                commanded_pa: &[x.pressure_cmd_pa],
+                cavity_pa: None,
+                positions_m: None,
+                stage: "idle",
+                tip_contact: None,
+                geometry: Some(&g),
+            })
+            .unwrap();
+        }
+        rec.finish("{}").unwrap();
+    }
+    let n = std::fs::read_dir(&rotated).unwrap().count();
+    assert!(n >= 3, "{n} files");
+    let (o, json, _) = calibrate_with_outputs(d, &rotated);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains(&format!("({n} files) [extender]")),
+        "{}",
+        text(&o)
+    );
+    assert!(json.exists());
+}

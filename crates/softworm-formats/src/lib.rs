@@ -55,7 +55,8 @@ pub use actuator::{
 };
 pub use calibration::{CalibrationReport, Candidate, Effect, ReportError, RmsByOutput};
 pub use rig_data::{
-    RigData, RigDataError, RigSample, SamplesCsvWriter, parse_rig_data, parse_samples_csv,
+    RigData, RigDataError, RigSample, SampleError, SamplesCsvWriter, check_sample, parse_rig_data,
+    parse_samples_csv,
 };
 pub use sweep::{SweepCsvError, SweepCsvWriter, SweepRecord, SweepStatus, read_sweep_csv};
 

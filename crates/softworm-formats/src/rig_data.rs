@@ -194,39 +194,127 @@ pub fn parse_samples_csv(text: &str) -> Result<(Vec<RigSample>, Vec<String>), Ri
                 problem: "is empty; every sample needs it".into(),
             })
         };
-        let stretch = |i: usize| -> Result<Option<f64>, RigDataError> {
-            match cell(i)? {
-                Some(v) if v <= 0.0 => Err(RigDataError::Cell {
-                    line,
-                    column: SAMPLE_COLUMNS[i],
-                    problem: format!("a stretch must be > 0 (a ratio of lengths), got {v}"),
-                }),
-                v => Ok(v),
-            }
-        };
-        let time_s = required(0)?;
-        if let Some(prev) = samples.last()
-            && time_s <= prev.time_s
-        {
-            return Err(RigDataError::TimeOrder {
-                line,
-                previous: prev.time_s,
-                got: time_s,
-            });
-        }
-        samples.push(RigSample {
-            time_s,
+        let sample = RigSample {
+            time_s: required(0)?,
             pressure_cmd_pa: required(1)? * 1e3,
             pressure_pa: cell(2)?.map(|kpa| kpa * 1e3),
-            axial_stretch: stretch(3)?,
-            radial_stretch: stretch(4)?,
+            axial_stretch: cell(3)?,
+            radial_stretch: cell(4)?,
             twist_rad_per_m: cell(5)?,
-        });
+        };
+        check_sample(&sample, samples.last().map(|p| p.time_s)).map_err(|e| match e {
+            SampleError::TimeOrder { previous, got } => RigDataError::TimeOrder {
+                line,
+                previous,
+                got,
+            },
+            // Every cell was finite as written: only kPa to Pa can overflow.
+            SampleError::NotFinite { column, .. } => RigDataError::Cell {
+                line,
+                column,
+                problem: format!(
+                    "{:?} kPa is too large a pressure (not a finite number in Pa)",
+                    short(
+                        cells[SAMPLE_COLUMNS
+                            .iter()
+                            .position(|c| *c == column)
+                            .unwrap_or(0)]
+                        .trim()
+                    )
+                ),
+            },
+            e => RigDataError::Cell {
+                line,
+                column: e.column(),
+                problem: e.to_string(),
+            },
+        })?;
+        samples.push(sample);
     }
     if samples.is_empty() {
         return Err(RigDataError::NoSamples);
     }
     Ok((samples, extra))
+}
+
+/// What is wrong with one sample by the rules of `samples.csv`, whatever it was read from.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum SampleError {
+    /// A value that is not a finite number (in SI: a kPa cell can overflow in Pa).
+    #[error("not a finite number ({value})")]
+    NotFinite {
+        /// Column name.
+        column: &'static str,
+        /// The value (SI).
+        value: f64,
+    },
+    /// A stretch of zero or less.
+    #[error("a stretch must be > 0 (a ratio of lengths), got {value}")]
+    NotPositive {
+        /// Column name.
+        column: &'static str,
+        /// The value.
+        value: f64,
+    },
+    /// Time that does not increase.
+    #[error("time_s {got} does not increase (previous sample {previous})")]
+    TimeOrder {
+        /// The previous sample's time.
+        previous: f64,
+        /// This sample's time.
+        got: f64,
+    },
+}
+
+impl SampleError {
+    /// The column (`samples.csv` name) the problem is in.
+    pub fn column(&self) -> &'static str {
+        match self {
+            Self::NotFinite { column, .. } | Self::NotPositive { column, .. } => column,
+            Self::TimeOrder { .. } => SAMPLE_COLUMNS[0],
+        }
+    }
+}
+
+/// Checks one sample by the rules [`parse_samples_csv`] applies to every row: finite values,
+/// stretches above zero, time after `previous_time_s`. Exposed so that samples from
+/// elsewhere (a recording) are held to the same rules as a folder before anything uses them.
+pub fn check_sample(s: &RigSample, previous_time_s: Option<f64>) -> Result<(), SampleError> {
+    let values = [
+        Some(s.time_s),
+        Some(s.pressure_cmd_pa),
+        s.pressure_pa,
+        s.axial_stretch,
+        s.radial_stretch,
+        s.twist_rad_per_m,
+    ];
+    for (column, v) in SAMPLE_COLUMNS.into_iter().zip(values) {
+        if let Some(value) = v
+            && !value.is_finite()
+        {
+            return Err(SampleError::NotFinite { column, value });
+        }
+    }
+    for (column, v) in [
+        (SAMPLE_COLUMNS[3], s.axial_stretch),
+        (SAMPLE_COLUMNS[4], s.radial_stretch),
+    ] {
+        if let Some(value) = v
+            && value <= 0.0
+        {
+            return Err(SampleError::NotPositive { column, value });
+        }
+    }
+    if let Some(previous) = previous_time_s
+        && s.time_s <= previous
+    {
+        return Err(SampleError::TimeOrder {
+            previous,
+            got: s.time_s,
+        });
+    }
+    Ok(())
 }
 
 /// Writes `samples.csv` (the six columns), e.g. to export a recording or a simulated
@@ -352,6 +440,10 @@ mod tests {
                 &format!("{HEADER}\nNaN,1,1,1,1,0\n"),
                 "column time_s: not a finite number",
             ),
+            (
+                &format!("{HEADER}\n0,1,-1e308,1,1,0\n"),
+                "column pressure_kpa: \"-1e308\" kPa is too large a pressure",
+            ),
         ];
         for (text, want) in cases {
             let e = parse_samples_csv(text).unwrap_err().to_string();
@@ -381,6 +473,36 @@ mod tests {
                 Err(e) => proptest::prop_assert!(!e.to_string().contains('\n')),
             }
         }
+    }
+
+    #[test]
+    fn check_sample_applies_the_rows_rules() {
+        let ok = RigSample {
+            time_s: 1.0,
+            pressure_cmd_pa: 1e3,
+            pressure_pa: None,
+            axial_stretch: Some(1.0),
+            radial_stretch: None,
+            twist_rad_per_m: Some(-3.0),
+        };
+        assert_eq!(check_sample(&ok, Some(0.5)), Ok(()));
+        let bad = |f: fn(&mut RigSample)| {
+            let mut s = ok;
+            f(&mut s);
+            check_sample(&s, Some(0.5)).unwrap_err()
+        };
+        assert_eq!(
+            bad(|s| s.pressure_pa = Some(f64::NAN)).column(),
+            "pressure_kpa"
+        );
+        assert_eq!(
+            bad(|s| s.radial_stretch = Some(0.0)).column(),
+            "radial_stretch"
+        );
+        assert!(matches!(
+            bad(|s| s.time_s = 0.5),
+            SampleError::TimeOrder { .. }
+        ));
     }
 
     #[test]

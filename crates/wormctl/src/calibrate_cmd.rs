@@ -4,17 +4,21 @@
 //! (`softworm-calibrate` does the analysis; this file shows progress and writes the outputs).
 //!
 //! Every output is checked before any work and written only after the whole analysis
-//! succeeded, each through [`AtomicOutput`], so a failed run leaves no report that looks
-//! whole.
+//! succeeded and every number of it is finite, each through [`AtomicOutput`], so a failed
+//! run leaves no report that looks whole.
 
 use crate::calibrate_source::{self, Source, SourceKind};
 use crate::error::bad_input;
+use crate::model_cmd::GaugeReadings;
 use crate::output::{AtomicOutput, check_outputs};
 use crate::plot::{self, Figure, Panel, Series};
 use anyhow::{Context, Result};
 use clap::Args;
 use softworm_calibrate::{CANDIDATES, Calibration, Stage, calibrate, markdown};
-use softworm_formats::{ActuatorWarning, EffectsSection, RigSample, SamplesCsvWriter, to_toml};
+use softworm_formats::{
+    ActuatorWarning, CalibrationReport, EffectsSection, ReportError, RigSample, SamplesCsvWriter,
+    to_toml,
+};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -24,7 +28,8 @@ pub struct CalibrateArgs {
     /// A rig-data folder (`actuator.toml` and `samples.csv`, docs/formats.md section 2), an
     /// MCAP recording (`wormctl drive --mcap`), or a folder of `.mcap` files (a daemon's
     /// rotated recording, read in name order; an unfinished file is read as `wormctl
-    /// recover` would).
+    /// recover` would; files of other recordings are refused). A recording's samples are
+    /// held to the rules of `samples.csv`; pressures beyond 10000 kPa are refused.
     #[arg(value_name = "SOURCE")]
     dir: PathBuf,
     /// The recorded segment to calibrate (its name in `worm.toml`, or its ROS form);
@@ -135,6 +140,15 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
     for n in &src.notes {
         eprintln!("warning: {n}");
     }
+    // As `model compare` warns for the same data: the gauge where read, else the command.
+    let gauge = GaugeReadings::count(
+        src.samples
+            .iter()
+            .map(|s| s.pressure_pa.unwrap_or(s.pressure_cmd_pa)),
+    );
+    if let Some(w) = gauge.vacuum_warning() {
+        eprintln!("warning: {w}");
+    }
     if a.plots.is_some() {
         plot::ensure_font()?;
     }
@@ -157,6 +171,44 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
     })
     .map_err(|e| bad_input(format!("{label}: {e}")))?;
     bar.finish_and_clear();
+    // Every number of every output checked before any is built or written: a NaN or an
+    // infinity is no answer (JSON cannot carry it; printed, it looks like one).
+    let mut section = EffectsSection::from_effects(&c.effects).unwrap_or_default();
+    section.identified = Some(c.report.identified_effect);
+    let mut more = vec![(
+        "the nominal held-out RMS / noise".to_string(),
+        c.heldout_rms_normalized_before,
+    )];
+    if let Some(best) = c.candidates.first() {
+        more.push((
+            format!("{}'s held-out RMS / noise", best.effect.as_str()),
+            best.heldout_rms_normalized,
+        ));
+    }
+    if samples.iter().any(|s| s.pressure_pa.is_some()) {
+        more.push(("noise.pressure_pa".to_string(), c.noise.pressure_pa));
+    }
+    // The noise of an output the data never measured is no answer of the analysis.
+    for (k, name) in ["axial_stretch", "radial_stretch", "twist_rad_per_m"]
+        .iter()
+        .enumerate()
+    {
+        let measured =
+            |s: &RigSample| [s.axial_stretch, s.radial_stretch, s.twist_rad_per_m][k].is_some();
+        if samples.iter().any(measured) {
+            more.push((format!("noise.{name}"), c.noise.outputs[k]));
+        }
+    }
+    more.extend(
+        effect_numbers(&section)
+            .into_iter()
+            .filter_map(|(k, v)| v.map(|v| (format!("the calibrated actuator's effects.{k}"), v))),
+    );
+    if let Some((what, value)) = first_non_finite(&c.report, &more) {
+        return Err(bad_input(format!(
+            "{label}: the analysis gave {what} = {value}, not a finite number (values in the data too large or too small to compute with: check the samples); nothing written"
+        )));
+    }
 
     // Build every output in memory (plots in their temporary files) first.
     let json = match &a.json {
@@ -183,8 +235,6 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
         .map(|_| markdown::render(&c, &label, &plot_names));
     let actuator = a.out_actuator.as_ref().map(|_| {
         let mut file = src.actuator.file.clone();
-        let mut section = EffectsSection::from_effects(&c.effects).unwrap_or_default();
-        section.identified = Some(c.report.identified_effect);
         file.effects = Some(section);
         format!(
             "# Calibrated by `wormctl calibrate {label}`: the declared actuator plus the identified effect.\n{}",
@@ -246,6 +296,33 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
         writeln!(out, "wrote {}", d.display())?;
     }
     Ok(())
+}
+
+/// The first number of a report (every one its JSON carries) or of `more` (named) that is
+/// not finite.
+fn first_non_finite(report: &CalibrationReport, more: &[(String, f64)]) -> Option<(String, f64)> {
+    // The report's own check, so the list of its numbers lives in one place.
+    if let Err(ReportError::NotFinite { what, value }) = report.to_json() {
+        return Some((what, value));
+    }
+    more.iter().find(|(_, v)| !v.is_finite()).cloned()
+}
+
+/// The numbers of an `[effects]` table, by key.
+fn effect_numbers(e: &EffectsSection) -> [(&'static str, Option<f64>); 11] {
+    [
+        ("sensor_offset_kpa", e.sensor_offset_kpa),
+        ("sensor_gain", e.sensor_gain),
+        ("fiber_angle_offset_deg", e.fiber_angle_offset_deg),
+        ("gent_jm", e.gent_jm),
+        ("modulus_drift_per_s", e.modulus_drift_per_s),
+        ("modulus_scale", e.modulus_scale),
+        ("relaxation_fraction", e.relaxation_fraction),
+        ("relaxation_time_s", e.relaxation_time_s),
+        ("lag_time_s", e.lag_time_s),
+        ("leak_rate_per_s", e.leak_rate_per_s),
+        ("fiber_slack_strain", e.fiber_slack_strain),
+    ]
 }
 
 /// How the source is named in the report: the path, and for a recording the segment.
@@ -366,5 +443,40 @@ fn figure(c: &Calibration, samples: &[RigSample], by_time: bool, label: &str) ->
         columns: 3,
         panel_size_px: (520, 420),
         legend_title: Some("model".into()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use softworm_formats::Effect;
+
+    #[test]
+    fn a_non_finite_number_in_any_output_is_named() {
+        let mut r = CalibrationReport::new(Effect::SensorOffset);
+        r.parameters.insert("sensor_offset_kpa".into(), 2.0);
+        r.rms_before.axial_stretch = Some(0.01);
+        assert_eq!(
+            first_non_finite(&r, &[("noise.pressure_pa".into(), 5.0)]),
+            None
+        );
+        let more = [("noise.pressure_pa".to_string(), f64::NAN)];
+        let (what, v) = first_non_finite(&r, &more).unwrap();
+        assert_eq!(what, "noise.pressure_pa");
+        assert!(v.is_nan());
+        r.rms_before.axial_stretch = Some(f64::INFINITY);
+        assert_eq!(
+            first_non_finite(&r, &more),
+            Some(("rms_before.axial_stretch".to_string(), f64::INFINITY))
+        );
+        let e = EffectsSection {
+            lag_time_s: Some(f64::NEG_INFINITY),
+            ..EffectsSection::default()
+        };
+        assert!(
+            effect_numbers(&e)
+                .iter()
+                .any(|(k, v)| *k == "lag_time_s" && v.is_some_and(|v| !v.is_finite()))
+        );
     }
 }

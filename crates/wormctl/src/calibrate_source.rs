@@ -3,16 +3,23 @@
 //! all made into the same declared actuator and `RigSample`s, so the analysis does not care
 //! where the data came from.
 //!
-//! Owns: finding the files, caps on what is read, choosing the segment, turning a
-//! recording's samples into `RigSample`s. Must not touch: the analysis, the formats
+//! Owns: finding the files, caps on what is read, that a folder's files are one recording,
+//! choosing the segment, turning a recording's samples into `RigSample`s and holding them to
+//! the rig-data rules (naming a bad value by the recording's coordinates), pressures the
+//! model can mean something at. Must not touch: the analysis, the formats
 //! (`softworm-formats`) and how recordings are decoded (`softworm_record::read`).
 
 use crate::error::bad_input;
+use crate::model_cmd::MAX_MODEL_KPA;
 use crate::output::{MAX_SAMPLES_BYTES, MAX_TEXT_INPUT_BYTES, read_input};
 use anyhow::Result;
-use softworm_formats::{ParsedActuator, RigSample, parse_actuator, parse_rig_data};
-use softworm_record::read::{ScalarRecording, read_scalars};
+use softworm_formats::limits::short_num;
+use softworm_formats::{
+    ParsedActuator, RigSample, SampleError, check_sample, parse_actuator, parse_rig_data,
+};
+use softworm_record::read::{ScalarRecording, TrackedSample, read_scalars};
 use softworm_record::topics;
+use std::collections::BTreeMap;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
@@ -129,6 +136,9 @@ pub fn load(source: &Path, segment: Option<&str>, actuator: Option<&Path>) -> Re
         bytes.push(b);
     }
     let slices: Vec<&[u8]> = bytes.iter().map(Vec::as_slice).collect();
+    if files.len() > 1 {
+        check_one_run(&files, &slices, source)?;
+    }
     let read = |keep: &dyn Fn(&str) -> bool| {
         read_scalars(&slices, keep).map_err(|e| read_error(e, &files, source))
     };
@@ -191,7 +201,7 @@ pub fn load(source: &Path, segment: Option<&str>, actuator: Option<&Path>) -> Re
         )));
     }
     let t0 = tracked.first().map_or(0, |s| s.time_ns);
-    let samples = tracked
+    let samples: Vec<RigSample> = tracked
         .iter()
         .map(|s| RigSample {
             // Relative first, so Unix-time stamps keep their nanoseconds in an f64.
@@ -203,6 +213,12 @@ pub fn load(source: &Path, segment: Option<&str>, actuator: Option<&Path>) -> Re
             twist_rad_per_m: s.geometry[2],
         })
         .collect();
+    // The rules a rig-data folder is held to, before anything uses the samples, named by
+    // the recording's own coordinates (the user never saw a samples.csv).
+    let base = format!("{}/{}", rec.namespace(), topics::component(&name));
+    check_values(&samples, &|i, column| {
+        recording_place(&files, &slices, &rec, &base, &tracked, i, column)
+    })?;
     Ok(Source {
         kind,
         actuator,
@@ -226,6 +242,14 @@ fn load_rig_data(
     let csv = read_input(&samples_path, MAX_SAMPLES_BYTES, "")?;
     let data =
         parse_rig_data(&toml, &csv).map_err(|e| bad_input(format!("{}: {e}", dir.display())))?;
+    let lines = sample_lines(&csv);
+    check_values(&data.samples, &|i, column| {
+        format!(
+            "{}: samples.csv line {}, column {column}",
+            dir.display(),
+            lines.get(i).copied().unwrap_or(i + 2)
+        )
+    })?;
     let (actuator, actuator_origin) = match override_actuator {
         Some(a) => a,
         None => (data.actuator, actuator_path.display().to_string()),
@@ -239,6 +263,196 @@ fn load_rig_data(
         segment: None,
         notes: Vec::new(),
     })
+}
+
+/// The line number (from 1) of each sample row of `samples.csv`, as its reader counts
+/// them (blank lines are skipped).
+fn sample_lines(csv: &str) -> Vec<usize> {
+    csv.lines()
+        .enumerate()
+        .skip(1)
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, _)| i + 1)
+        .collect()
+}
+
+/// Checks every sample before the analysis: the rig-data rules (`check_sample`, what the
+/// folder reader applies to each row) and pressures the model can mean something at.
+/// `place(i, column)` names where sample `i`'s value came from.
+fn check_values(
+    samples: &[RigSample],
+    place: &dyn Fn(usize, &'static str) -> String,
+) -> Result<()> {
+    let mut previous = None;
+    for (i, s) in samples.iter().enumerate() {
+        check_sample(s, previous)
+            .map_err(|e| bad_input(format!("{}: {}", place(i, e.column()), problem(&e))))?;
+        previous = Some(s.time_s);
+        for (column, v) in [
+            ("pressure_cmd_kpa", Some(s.pressure_cmd_pa)),
+            ("pressure_kpa", s.pressure_pa),
+        ] {
+            // Orders of magnitude past any actuator's burst pressure: a unit or channel
+            // mix-up, and the analysis's squares would overflow.
+            if let Some(pa) = v
+                && pa.abs() > MAX_MODEL_KPA * 1e3
+            {
+                return Err(bad_input(format!(
+                    "{}: {} kPa is beyond what the model is meant for (at most {MAX_MODEL_KPA} kPa either way; elastomer actuators burst at hundreds): fix the value (a unit or channel mix-up?)",
+                    place(i, column),
+                    short_num(pa / 1e3)
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A sample's problem in the file's units (kPa for pressures).
+fn problem(e: &SampleError) -> String {
+    match e {
+        SampleError::NotFinite { value, .. } => format!("not a finite number ({value})"),
+        e => e.to_string(),
+    }
+}
+
+/// Where sample `i`'s `column` came from in a recording: the file, the topic, the message's
+/// place among that topic's messages in the file and its log time.
+fn recording_place(
+    files: &[PathBuf],
+    slices: &[&[u8]],
+    rec: &ScalarRecording,
+    base: &str,
+    tracked: &[TrackedSample],
+    i: usize,
+    column: &'static str,
+) -> String {
+    let frame = tracked.get(i).map_or(0, |s| s.time_ns);
+    let what = match column {
+        "pressure_cmd_kpa" => topics::SETPOINT,
+        "pressure_kpa" => topics::PRESSURE,
+        "radial_stretch" => topics::GEOMETRY[1],
+        "twist_rad_per_m" => topics::GEOMETRY[2],
+        _ => topics::GEOMETRY[0],
+    };
+    let topic = format!("{base}/{what}");
+    // The pressures in force are the newest message at or before the tracker frame.
+    let series = rec.series.get(&topic).map_or(&[][..], Vec::as_slice);
+    let log_ns = match series.partition_point(|(t, _)| *t <= frame) {
+        0 => frame,
+        n => series[n - 1].0,
+    };
+    let t0 = tracked.first().map_or(0, |s| s.time_ns);
+    let when = format!(
+        "log time {log_ns} ns, {:.3} s after the first tracker frame",
+        log_ns.saturating_sub(t0) as f64 * 1e-9
+    );
+    // Only on this error path: each file read again for that one topic, to say which
+    // file and which of its messages.
+    for (f, bytes) in slices.iter().enumerate() {
+        let Ok(one) = read_scalars(&[bytes], &|t: &str| t == topic) else {
+            continue;
+        };
+        if let Some(s) = one.series.get(&topic)
+            && let Some(k) = s.iter().position(|(t, _)| *t == log_ns)
+        {
+            return format!(
+                "{}: {topic}, message {} of {} in the file ({when})",
+                files[f].display(),
+                k + 1,
+                s.len()
+            );
+        }
+    }
+    format!("{topic} ({when})")
+}
+
+/// Refuses a folder whose files are not one recording (a daemon's rotated files: one
+/// `softworm.run` and `softworm.actuators`, rotation indices following on in name order),
+/// listing the recordings found: merged, their samples would be analysed as one run.
+fn check_one_run(files: &[PathBuf], slices: &[&[u8]], source: &Path) -> Result<()> {
+    type Record = Option<BTreeMap<String, String>>;
+    struct Identity {
+        rotation: Option<String>,
+        run: Record,
+        actuators: Record,
+    }
+    let mut ids = Vec::with_capacity(files.len());
+    for (i, bytes) in slices.iter().enumerate() {
+        let r =
+            read_scalars(&[bytes], &|_| false).map_err(|e| read_error(e, &files[i..], source))?;
+        let get = |name: &str| r.metadata.get(name).cloned();
+        ids.push(Identity {
+            rotation: get(softworm_record::ROTATION_METADATA)
+                .and_then(|m| m.get("file_index").cloned()),
+            run: get(topics::RUN_METADATA),
+            actuators: get(topics::ACTUATORS_METADATA),
+        });
+    }
+    let mut groups: Vec<(Vec<usize>, Option<&str>)> = vec![(vec![0], None)];
+    let mut last = 0;
+    for i in 1..files.len() {
+        let (a, b) = (&ids[last], &ids[i]);
+        if b.rotation.is_none() && b.run.is_none() && b.actuators.is_none() {
+            // Nothing of the file's start survived: nothing to tell it by; read with the rest.
+            if let Some(g) = groups.last_mut() {
+                g.0.push(i);
+            }
+            continue;
+        }
+        let follows = match (&a.rotation, &b.rotation) {
+            (Some(x), Some(y)) => x.parse::<u64>().ok().map(|x| x + 1) == y.parse().ok(),
+            _ => false,
+        };
+        let why = if a.run != b.run {
+            Some("another run: its `softworm.run` record differs")
+        } else if a.actuators != b.actuators {
+            Some("other actuators: its `softworm.actuators` record differs")
+        } else if a.rotation.is_none() || b.rotation.is_none() {
+            Some("not a rotated file of the one before: no `softworm.rotation` record")
+        } else if !follows {
+            Some("another recording: its `softworm.rotation` index does not follow on")
+        } else {
+            None
+        };
+        match why {
+            None => {
+                if let Some(g) = groups.last_mut() {
+                    g.0.push(i);
+                }
+            }
+            Some(w) => groups.push((vec![i], Some(w))),
+        }
+        last = i;
+    }
+    if groups.len() == 1 {
+        return Ok(());
+    }
+    let name = |i: usize| {
+        files[i]
+            .file_name()
+            .map_or(files[i].display().to_string(), |n| {
+                n.to_string_lossy().into_owned()
+            })
+    };
+    let list = groups
+        .iter()
+        .enumerate()
+        .map(|(k, (g, why))| {
+            format!(
+                "recording {}: {}{}",
+                k + 1,
+                g.iter().map(|&i| name(i)).collect::<Vec<_>>().join(", "),
+                why.map_or(String::new(), |w| format!(" ({w})"))
+            )
+        })
+        .collect::<Vec<_>>()
+        .join("; ");
+    Err(bad_input(format!(
+        "{}: its .mcap files are not one recording but {}, which would be analysed as one run: {list}; pass one of them (a file, or a folder holding only one recording's files)",
+        source.display(),
+        groups.len()
+    )))
 }
 
 /// A reading error as bad input naming the file by its path.

@@ -115,6 +115,39 @@ pub(crate) fn parse_positive_kpa(s: &str) -> Result<f64, String> {
 /// Highest pressure a model command accepts (kPa).
 pub(crate) const MAX_MODEL_KPA: f64 = 10_000.0;
 
+/// Gauge readings no sensor at rest or in use should give, counted and never altered:
+/// `model compare`'s check, which `calibrate` gives too.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub(crate) struct GaugeReadings {
+    /// Readings below 0 kPa gauge (a little is noise at rest).
+    pub below_zero: usize,
+    /// Readings below vacuum, which no pressure sensor can give.
+    pub below_vacuum: usize,
+}
+
+impl GaugeReadings {
+    /// Counts `pressures_pa` (gauge, Pa).
+    pub(crate) fn count(pressures_pa: impl IntoIterator<Item = f64>) -> Self {
+        let mut c = Self::default();
+        for p in pressures_pa {
+            c.below_zero += usize::from(p < 0.0);
+            c.below_vacuum += usize::from(p < -softworm_formats::limits::ATMOSPHERE_PA);
+        }
+        c
+    }
+
+    /// The warning about readings below vacuum (without `warning: `), if there are any.
+    pub(crate) fn vacuum_warning(&self) -> Option<String> {
+        (self.below_vacuum > 0).then(|| {
+            format!(
+                "{} samples read below vacuum (< -{} kPa gauge), which no pressure sensor can measure: check the sensor and its offset",
+                self.below_vacuum,
+                softworm_formats::limits::ATMOSPHERE_PA / 1e3
+            )
+        })
+    }
+}
+
 /// Parses a number of pressure increments, 1 to 10000 (for `--steps`).
 pub(crate) fn parse_steps(s: &str) -> Result<usize, String> {
     let v: usize = s

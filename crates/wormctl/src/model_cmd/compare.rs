@@ -127,11 +127,8 @@ pub fn run(a: CompareArgs) -> Result<()> {
     // The model is for inflation: a slightly negative reading (sensor noise at rest) is
     // solved at 0, but counted and reported; a gauge reading below vacuum no sensor can
     // give, so it is counted separately (the value itself is kept in every output).
-    let below_zero = pressures.iter().filter(|p| **p < 0.0).count();
-    let below_vacuum = pressures
-        .iter()
-        .filter(|p| **p < -softworm_formats::limits::ATMOSPHERE_PA)
-        .count();
+    let gauge = super::GaugeReadings::count(pressures.iter().copied());
+    let (below_zero, below_vacuum) = (gauge.below_zero, gauge.below_vacuum);
     let solve_pressures: Vec<f64> = pressures.iter().map(|p| p.max(0.0)).collect();
     let mut order: Vec<usize> = (0..pressures.len()).collect();
     order.sort_by(|&i, &j| solve_pressures[i].total_cmp(&solve_pressures[j]));
@@ -219,11 +216,8 @@ pub fn run(a: CompareArgs) -> Result<()> {
             "{below_zero} samples with a pressure below 0 kPa gauge (solved at 0; kept as measured in the outputs)"
         )?;
     }
-    if below_vacuum > 0 {
-        eprintln!(
-            "warning: {below_vacuum} samples read below vacuum (< -{} kPa gauge), which no pressure sensor can measure: check the sensor and its offset",
-            softworm_formats::limits::ATMOSPHERE_PA / 1e3
-        );
+    if let Some(w) = gauge.vacuum_warning() {
+        eprintln!("warning: {w}");
     }
     if stats
         .iter()
