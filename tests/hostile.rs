@@ -511,3 +511,84 @@ fn a_comparison_with_nothing_to_compare_is_no_result() {
     assert_eq!(r.code, 4, "{}", r.stderr);
     assert!(r.stderr.contains("nothing written"), "{}", r.stderr);
 }
+
+/// `calibrate` on a characterised rig with one cell of one row made hostile, in every
+/// column: exit 0 or 2 (never 1: an answer that is not a number is bad input, refused
+/// before anything is written), the pre-existing outputs untouched on 2, and on 0 every
+/// output holds only finite numbers.
+#[test]
+fn calibrate_on_hostile_cells_exits_0_or_2_and_writes_only_finite_numbers() {
+    let base = tempfile::tempdir().unwrap();
+    let rig = base.path().join("rig");
+    let o = Command::new(env!("CARGO_BIN_EXE_wormctl"))
+        .args([
+            "sim",
+            "characterize",
+            "--segment",
+            "extender",
+            "--seed",
+            "2",
+        ])
+        .arg("--config")
+        .arg(repo("config/worm.toml"))
+        .arg("--out")
+        .arg(&rig)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{o:?}");
+    let csv = std::fs::read_to_string(rig.join("samples.csv")).unwrap();
+    let values = [
+        "0", "-1", "nan", "inf", "-inf", "1e308", "1e-300", "1e9", "-1e9", "1e200", "", "x", "1e",
+    ];
+    let outputs = ["o.json", "o.md", "o.toml"];
+    let args = s(&[
+        "calibrate",
+        "rig",
+        "--json",
+        "o.json",
+        "--report",
+        "o.md",
+        "--out-actuator",
+        "o.toml",
+    ]);
+    for col in 0..6 {
+        for value in values {
+            let d = tempfile::tempdir().unwrap();
+            std::fs::create_dir(d.path().join("rig")).unwrap();
+            std::fs::copy(
+                rig.join("actuator.toml"),
+                d.path().join("rig/actuator.toml"),
+            )
+            .unwrap();
+            let mut lines: Vec<String> = csv.lines().map(str::to_string).collect();
+            let mut cells: Vec<String> = lines[299].split(',').map(str::to_string).collect();
+            cells[col] = value.to_string();
+            lines[299] = cells.join(",");
+            std::fs::write(d.path().join("rig/samples.csv"), lines.join("\n") + "\n").unwrap();
+            let r = run_with_outputs(d.path(), &args, &outputs);
+            assert!(
+                matches!(r.code, 0 | 2),
+                "column {col} = {value:?}: exit {}: {}",
+                r.code,
+                r.stderr
+            );
+            if r.code == 0 {
+                let json = std::fs::read_to_string(d.path().join("o.json")).unwrap();
+                assert!(
+                    serde_json::from_str::<serde_json::Value>(&json).is_ok(),
+                    "column {col} = {value:?}: {json}"
+                );
+                // No word of the Markdown or the actuator is a non-number.
+                for o in ["o.md", "o.toml"] {
+                    let text = std::fs::read_to_string(d.path().join(o)).unwrap();
+                    assert!(
+                        !text
+                            .split(|c: char| !c.is_ascii_alphanumeric())
+                            .any(|w| w.eq_ignore_ascii_case("inf") || w.eq_ignore_ascii_case("nan")),
+                        "column {col} = {value:?}: {o}: {text}"
+                    );
+                }
+            }
+        }
+    }
+}

@@ -242,12 +242,12 @@ fn load_rig_data(
     let csv = read_input(&samples_path, MAX_SAMPLES_BYTES, "")?;
     let data =
         parse_rig_data(&toml, &csv).map_err(|e| bad_input(format!("{}: {e}", dir.display())))?;
-    let lines = sample_lines(&csv);
+    // The folder reader applied the rig-data rules already; this adds the pressure bound.
     check_values(&data.samples, &|i, column| {
         format!(
             "{}: samples.csv line {}, column {column}",
             dir.display(),
-            lines.get(i).copied().unwrap_or(i + 2)
+            sample_lines(&csv).get(i).copied().unwrap_or(i + 2)
         )
     })?;
     let (actuator, actuator_origin) = match override_actuator {
