@@ -50,7 +50,7 @@ use crate::config::{GaitConfig, Role, SegmentSpec};
 use crate::fault::Fault;
 use crate::plan::{Plan, PlanError, plan};
 use softworm_hal::{Command, MAX_CHANNELS, Sample};
-use softworm_model::{Characteristic, Target};
+use softworm_model::{Characteristic, Effects, LeakState, Target, WallState};
 use std::f64::consts::PI;
 
 /// Operator requests.
@@ -288,6 +288,38 @@ struct Channel {
     /// so the plant, the virtual rig and a board are all read the same way.
     sensor_offset_pa: f64,
     sensor_gain: f64,
+    /// The believed effects on the wall (a calibrated leak, relaxation or modulus drift;
+    /// only those fields set, none by default): the model's own leak and wall stages are
+    /// stepped on the samples to give `wall_pa`, and the gait aims the wall's
+    /// load, not the gauge, at its targets.
+    wall_effects: Effects,
+    /// `wall_effects` has anything on (else the wall is the actuator's pressure).
+    wall_on: bool,
+    /// The believed leak's deficit, stepped as the plant's (refilled by a new command).
+    leak: LeakState,
+    /// The believed wall's relaxation memory and drift.
+    wall: WallState,
+    /// The load the wall feels as the belief has it (Pa): the actuator's pressure less the
+    /// leak's deficit plus the relaxed load.
+    wall_pa: f64,
+    /// The believed drift's factor on the modulus at the last sample (1 + r t).
+    modulus_factor: f64,
+    /// The set-point and vent state last sent, to tell a new command (which refills a
+    /// leaking actuator, as the model has it) the way the regulator sees it.
+    sent_pa: f64,
+    sent_vented: bool,
+    /// A new command went out since the last sample: the next leak step refills.
+    refill_pending: bool,
+    /// The top-up's set-point offset: toggled between 0 and `-LEAK_TOPUP_STEP_PA` to give
+    /// the regulator a new command once the believed deficit passes `LEAK_TOPUP_PA`.
+    topup_pa: f64,
+    /// The manifold pressure the gait aims at for the goal now (Pa): the target itself,
+    /// or with wall effects the pressure that puts the believed wall at the target (before
+    /// any lag lead or top-up). What a held segment's gauge is checked against.
+    aim_pa: f64,
+    /// The wall load wanted now (Pa): the goal's model pressure converted to the believed
+    /// modulus at this time (the goal itself without a drift).
+    wall_target_pa: f64,
     /// The actuator's pressure as the belief has it: the reading through the believed lag
     /// (the model's lag stage, stepped on the samples' times); the reading when no lag.
     actuator_pa: f64,
@@ -315,6 +347,29 @@ pub const LAG_LEAD_GAIN: f64 = 3.0;
 /// creep would otherwise move the worm while the next anchor grips (0.5 kPa is about
 /// 0.06 mm of the worm's extender at 60 kPa or at rest).
 pub const LAG_SETTLED_PA: f64 = 500.0;
+
+/// A phase on a segment with believed wall effects (leak, relaxation, drift) ends once the
+/// believed wall load is this close to its target (Pa), beyond what the reading's own
+/// error from the aim says, and a vent once the relaxed load left on the wall is below
+/// it: as for a lag, a wall still creeping moves the worm while the next anchor grips.
+pub const WALL_SETTLED_PA: f64 = 500.0;
+
+/// The manifold pressure a gait's vent holds on a segment with a believed relaxation while
+/// its wall recovers (Pa), until the relaxed load is within [`WALL_SETTLED_PA`] of what
+/// the floor itself leaves: the plant's segment pulls the worm with its end cap's gas
+/// force, so a recovering wall with no gas behind it stalls against the drag (holding 1.5
+/// kPa, 0.04 N on the 3 mm bore, the 5.9 mm strokes fell to 4.7 mm in the tube's bend,
+/// where the tether pulls back hardest); 5 kPa, 0.14 N, keeps them.
+pub const RELAX_VENT_FLOOR_PA: f64 = 5e3;
+
+/// A leaking segment's set-point is given anew (a top-up) once the believed deficit passes
+/// this (Pa): the model, and the plant, take a new command as the regulator refilling the
+/// actuator. Half of [`WALL_SETTLED_PA`], so a settling phase is not cut by the leak.
+pub const LEAK_TOPUP_PA: f64 = 250.0;
+
+/// The set-point step of a top-up (Pa): above the model's 1 Pa hold tolerance, far below
+/// anything the wall notices.
+pub const LEAK_TOPUP_STEP_PA: f64 = 5.0;
 
 /// Largest number of twist angles tried at the plate.
 pub const MAX_CANDIDATES: usize = 64;
@@ -414,6 +469,19 @@ impl Controller {
                     lag_time_s: s.map_or(0.0, |s| s.actuator.effects.lag_time_s),
                     sensor_offset_pa: s.map_or(0.0, |s| s.actuator.effects.sensor_offset_pa),
                     sensor_gain: s.map_or(1.0, |s| s.actuator.effects.sensor_gain),
+                    wall_effects: s
+                        .map_or(Effects::default(), |s| wall_effects(&s.actuator.effects)),
+                    wall_on: s.is_some_and(|s| !wall_effects(&s.actuator.effects).is_nominal()),
+                    leak: LeakState::default(),
+                    wall: WallState::default(),
+                    wall_pa: 0.0,
+                    modulus_factor: 1.0,
+                    sent_pa: 0.0,
+                    sent_vented: true,
+                    refill_pending: false,
+                    topup_pa: 0.0,
+                    aim_pa: 0.0,
+                    wall_target_pa: 0.0,
                     actuator_pa: 0.0,
                     meas_pa: None,
                     filt_pa: 0.0,
@@ -1014,6 +1082,19 @@ impl Controller {
                 }
                 _ => v,
             };
+            if c.wall_on {
+                let dt = c.last_time_s.map_or(0.0, |t| (s.time_s - t).max(0.0));
+                let refill = std::mem::take(&mut c.refill_pending);
+                let p_wall = c.leak.step(&c.wall_effects, dt, refill, c.actuator_pa);
+                if c.last_time_s.is_none() {
+                    c.wall.start(p_wall);
+                }
+                // The drift's time is the samples': the rig's run time, from which the
+                // calibration's `modulus_scale` at t = 0 also counts.
+                let load = c.wall.step(&c.wall_effects, dt, s.time_s, p_wall);
+                c.wall_pa = load.pressure_pa;
+                c.modulus_factor = load.modulus_scale;
+            }
             c.meas_pa = Some(v);
             c.last_time_s = Some(s.time_s);
             c.last_valid_s = now_s;
@@ -1073,6 +1154,8 @@ impl Controller {
                 continue;
             }
             if let Goal::Hold(t) = c.goal {
+                // With wall effects the manifold is aimed elsewhere than the model target.
+                let t = if c.wall_on { c.aim_pa } else { t };
                 if c.filt_pa < t - g.leak_margin_pa {
                     let since = *c.below_since_s.get_or_insert(now_s);
                     if now_s - since > g.leak_persist_s {
@@ -1149,7 +1232,9 @@ impl Controller {
         }
         if let Stage::CalibrationTwist | Stage::Twist(_) = self.stage {
             let tw = &self.ch[Role::Twister.index()];
-            let lengthening = matches!(tw.goal, Goal::Hold(t) if t > tw.meas_pa.unwrap_or(0.0));
+            let aim = |t: f64| if tw.wall_on { tw.aim_pa } else { t };
+            let lengthening =
+                matches!(tw.goal, Goal::Hold(t) if aim(t) > tw.meas_pa.unwrap_or(0.0));
             if self.contact_fell && self.pressed_in_twist && lengthening {
                 // Pressed on the plate, then through it while the twister still lengthened
                 // (a shortening one just leaves the plate): the prongs dropped into the
@@ -1177,8 +1262,23 @@ impl Controller {
         }
         let lagged = self.ch[i].lag_time_s > 0.0;
         let actuator_pa = self.ch[i].actuator_pa;
+        let c = &self.ch[i];
+        // What the believed wall effects add to the actuator's pressure (the relaxed load
+        // less the deficit), against what the aim means them to add: free of the
+        // reading's noise, which the gauge's band judges.
+        let wall_gap_pa = (c.wall_pa - c.actuator_pa.max(0.0)) - (c.wall_target_pa - c.aim_pa);
         let in_band = match a.goal {
+            Goal::Vent if c.wall_on => {
+                meas <= g.vent_below_pa
+                    && (!lagged || actuator_pa <= LAG_SETTLED_PA)
+                    && relaxed_pa(c) <= floor_release_pa(c)
+            }
             Goal::Vent => meas <= g.vent_below_pa && (!lagged || actuator_pa <= LAG_SETTLED_PA),
+            Goal::Hold(_) if c.wall_on => {
+                (meas - c.aim_pa).abs() <= g.settle_band_pa
+                    && wall_gap_pa.abs() <= WALL_SETTLED_PA
+                    && (!lagged || (actuator_pa - c.aim_pa).abs() <= LAG_SETTLED_PA)
+            }
             // With a lead the set-point is the target only once the actuator is there.
             Goal::Hold(t) if lagged => {
                 (meas - t).abs() <= g.settle_band_pa && (actuator_pa - t).abs() <= LAG_SETTLED_PA
@@ -1224,14 +1324,30 @@ impl Controller {
         // Venting through the lag to LAG_SETTLED_PA takes ln(p / LAG_SETTLED_PA) lags.
         let lag_s =
             (wanted_change.max(LAG_SETTLED_PA) / LAG_SETTLED_PA).ln() * self.ch[i].lag_time_s;
-        if elapsed > g.phase_timeout_s + ramp_s + lag_s {
-            if let Goal::Hold(t) = a.goal
+        // A relaxed wall recovers over ln(w q / WALL_SETTLED_PA) creep times after a vent.
+        let relax_s = {
+            let e = &self.ch[i].wall_effects;
+            let w = e.relaxation_fraction / (1.0 - e.relaxation_fraction);
+            let creep_s = e.relaxation_time_s / (1.0 - e.relaxation_fraction).max(0.1);
+            if e.relaxation_fraction > 0.0 {
+                (w * self.ch[i].max_pa / WALL_SETTLED_PA).max(1.0).ln() * creep_s
+            } else {
+                0.0
+            }
+        };
+        if elapsed > g.phase_timeout_s + ramp_s + lag_s + relax_s {
+            let aim = if self.ch[i].wall_on {
+                self.ch[i].aim_pa
+            } else {
+                target
+            };
+            if let Goal::Hold(_) = a.goal
                 && moved >= g.follow_min_change_pa
-                && self.ch[i].filt_pa < t - g.leak_margin_pa
+                && self.ch[i].filt_pa < aim - g.leak_margin_pa
             {
                 return Err(Fault::Leak {
                     segment: name(),
-                    target_kpa: t / 1e3,
+                    target_kpa: aim / 1e3,
                     measured_kpa: self.ch[i].filt_pa / 1e3,
                 });
             }
@@ -1256,9 +1372,7 @@ impl Controller {
         match self.stage {
             Stage::Crawl(2) => {
                 // Distance from the model at the pressure the extender actually holds.
-                let p = self.ch[Role::Extender.index()]
-                    .actuator_pa
-                    .clamp(0.0, plan.push_max_pa);
+                let p = self.model_pa(Role::Extender).clamp(0.0, plan.push_max_pa);
                 let stroke = self.stroke_m(p);
                 self.distance_m += stroke;
                 let route = self.gait.route_length_m * (1.0 + self.gait.route_margin);
@@ -1362,8 +1476,8 @@ impl Controller {
 
     fn on_contact(&mut self, now_s: f64) -> Result<(), Fault> {
         // The model is read at the actuators' pressures (behind any believed lag).
-        let pe = self.ch[Role::Extender.index()].actuator_pa.max(0.0);
-        let pt = self.ch[Role::Twister.index()].actuator_pa.max(0.0);
+        let pe = self.model_pa(Role::Extender).max(0.0);
+        let pt = self.model_pa(Role::Twister).max(0.0);
         match self.stage {
             Stage::Crawl(_) => {
                 self.touch_pa = pe;
@@ -1416,7 +1530,7 @@ impl Controller {
     /// twist the prongs are in if the tips are an insertion depth past it. `Some` ends the
     /// step (the prongs are in).
     fn on_twist_contact(&mut self) -> Option<Result<(), Fault>> {
-        let meas = |r: Role| self.ch[r.index()].actuator_pa.max(0.0);
+        let meas = |r: Role| self.model_pa(r).max(0.0);
         let tip = self.tip_advance_m(meas(Role::Extender), meas(Role::Twister));
         match self.stage {
             Stage::CalibrationTwist => {
@@ -1446,6 +1560,19 @@ impl Controller {
                 self.attempts - self.goal_start_attempts
             ),
         );
+    }
+
+    /// The pressure at which the planned (static) model gives the segment's shape now: the
+    /// actuator's pressure as believed; with believed wall effects the wall's load over
+    /// the drift's modulus factor (for stiff fibers the modulus acts as a gain on the
+    /// load, as the calibration also finds).
+    fn model_pa(&self, role: Role) -> f64 {
+        let c = &self.ch[role.index()];
+        if c.wall_on {
+            c.wall_pa / c.modulus_factor
+        } else {
+            c.actuator_pa
+        }
     }
 
     /// Advance of the prong tips (relative, m) from the extender and twister lengths the
@@ -1556,14 +1683,43 @@ impl Controller {
         let paused = self.mode == Mode::Paused;
         // Only the gait leads: an operator's manual pressure is what the manifold gets.
         let lead = self.mode == Mode::Running;
-        for c in &mut self.ch {
+        // The gait's own holds (walking, holding, done) are aimed through the believed
+        // wall effects; an operator's manual pressure is not.
+        let shape = matches!(
+            self.mode,
+            Mode::Running | Mode::Paused | Mode::Holding | Mode::Done
+        );
+        for (i, c) in self.ch.iter_mut().enumerate() {
             if c.channel >= MAX_CHANNELS {
                 continue;
             }
+            let floor = c.wall_effects.relaxation_fraction > 0.0
+                && shape
+                && c.goal == Goal::Vent
+                && relaxed_pa(c) > floor_release_pa(c);
             match c.goal {
+                // A relaxed wall recovers after a vent, but a segment pulls the worm with
+                // its end cap's gas force (the plant's rule, and a vented cap's is none):
+                // so the gait's vent keeps a small pressure until the wall has recovered.
+                Goal::Vent if floor => {
+                    c.cmd_pa = RELAX_VENT_FLOOR_PA.min(c.max_pa);
+                    c.aim_pa = c.cmd_pa;
+                    c.wall_target_pa = c.cmd_pa;
+                    cmd.setpoint_pa[c.channel] = c.cmd_pa;
+                    cmd.vent_mask &= !(1 << c.channel);
+                }
                 Goal::Vent => c.cmd_pa = 0.0,
                 Goal::Hold(t) => {
                     let mut t = t.clamp(0.0, c.max_pa);
+                    if c.wall_on && shape && !paused {
+                        let role = Role::ALL[i];
+                        c.wall_target_pa = wall_target_pa(self.chars.get(i), role, c, t);
+                        c.aim_pa = aim_pa(c);
+                        t = c.aim_pa;
+                    } else if !paused {
+                        c.wall_target_pa = t;
+                        c.aim_pa = t;
+                    }
                     if lead && c.lag_time_s > 0.0 {
                         t = (t + LAG_LEAD_GAIN * (t - c.actuator_pa)).clamp(0.0, c.max_pa);
                     }
@@ -1575,11 +1731,117 @@ impl Controller {
                         }
                     }
                     c.cmd_pa = c.cmd_pa.clamp(0.0, c.max_pa);
-                    cmd.setpoint_pa[c.channel] = c.cmd_pa;
+                    let mut sent = c.cmd_pa;
+                    if c.wall_effects.leak_rate_per_s > 0.0 {
+                        // A top-up: the regulator refills on a new set-point only.
+                        if !paused && c.leak.deficit_pa() > LEAK_TOPUP_PA {
+                            c.topup_pa = if c.topup_pa == 0.0 && sent >= LEAK_TOPUP_STEP_PA {
+                                -LEAK_TOPUP_STEP_PA
+                            } else if c.topup_pa == 0.0 {
+                                LEAK_TOPUP_STEP_PA
+                            } else {
+                                0.0
+                            };
+                        }
+                        sent = (sent + c.topup_pa).clamp(0.0, c.max_pa);
+                    }
+                    cmd.setpoint_pa[c.channel] = sent;
                     cmd.vent_mask &= !(1 << c.channel);
                 }
             }
+            if c.wall_on {
+                let vented = cmd.vented(c.channel);
+                let sent = cmd.setpoint_pa[c.channel];
+                // The model's rule for a new command (which refills a leak): the set-point
+                // moved by more than its 1 Pa hold tolerance, or the vent toggled.
+                if (sent - c.sent_pa).abs() > 1.0 || vented != c.sent_vented {
+                    c.refill_pending = true;
+                }
+                c.sent_pa = sent;
+                c.sent_vented = vented;
+            }
         }
         cmd
+    }
+}
+
+/// The effects of `e` that act on the wall (leak, relaxation, drift), the others cleared:
+/// the static ones are in the planned model, the gauge and the lag handled on arrival.
+fn wall_effects(e: &Effects) -> Effects {
+    Effects {
+        leak_rate_per_s: e.leak_rate_per_s,
+        relaxation_fraction: e.relaxation_fraction,
+        relaxation_time_s: e.relaxation_time_s,
+        modulus_drift_per_s: e.modulus_drift_per_s,
+        ..Effects::default()
+    }
+}
+
+/// The wall load (Pa) that gives now what the planned model gives at `model_pa` at the
+/// declared modulus: with a believed drift the modulus is `1 + r t` times it, which acts
+/// as a gain on the load for stiff fibers. A shape target (stroke, twist) keeps its shape,
+/// `m p`; an anchor keeps its normal force on the tube (the contact force at a scaled load
+/// scales with the modulus too: `N(p, m) = m N(p / m, 1)`), solved on the planned table.
+/// A believed leak adds [`LEAK_TOPUP_PA`] to an anchor's grip: the deficit a top-up lets
+/// it lose.
+fn wall_target_pa(chars: Option<&Characteristic>, role: Role, c: &Channel, model_pa: f64) -> f64 {
+    let m = c.modulus_factor;
+    let anchor = matches!(role, Role::RearAnchor | Role::FrontAnchor);
+    let leak_margin_pa = if anchor && c.wall_effects.leak_rate_per_s > 0.0 && model_pa > 0.0 {
+        LEAK_TOPUP_PA
+    } else {
+        0.0
+    };
+    if m == 1.0 || model_pa <= 0.0 {
+        return (model_pa + leak_margin_pa).min(c.max_pa);
+    }
+    let scaled = (m * model_pa).min(c.max_pa);
+    let Some(ch) = chars.filter(|_| anchor) else {
+        return scaled;
+    };
+    let force = |p: f64| ch.interpolate(p).map_or(0.0, |s| s.contact_normal_force_n);
+    let want_n = force(model_pa) / m;
+    if want_n <= 0.0 {
+        return scaled;
+    }
+    // Bisection on the (monotone in contact) planned table: 40 halvings of the limit.
+    let (mut lo, mut hi) = (0.0, c.max_pa);
+    if force(hi) < want_n {
+        return (m * hi + leak_margin_pa).min(c.max_pa);
+    }
+    for _ in 0..40 {
+        let mid = 0.5 * (lo + hi);
+        if force(mid) >= want_n {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    (m * hi + leak_margin_pa).min(c.max_pa)
+}
+
+/// The manifold pressure that puts the believed wall at its target now: with a believed
+/// relaxation the wall feels `p + g/(1-g) q` (`q` the retarded load), so the set-point is
+/// the target less the relaxed part, and sinks to `(1 - g)` of it as the wall relaxes;
+/// without one the target itself.
+fn aim_pa(c: &Channel) -> f64 {
+    (c.wall_target_pa - relaxed_pa(c)).clamp(0.0, c.max_pa)
+}
+
+/// The relaxed load at which a gait's vent on a relaxing segment stops holding
+/// [`RELAX_VENT_FLOOR_PA`] and vents (Pa): the floor's own relaxed share, `g/(1-g)` of it,
+/// plus [`WALL_SETTLED_PA`]. What is then left recovers with the last of the gas.
+fn floor_release_pa(c: &Channel) -> f64 {
+    let g = c.wall_effects.relaxation_fraction;
+    g / (1.0 - g) * RELAX_VENT_FLOOR_PA + WALL_SETTLED_PA
+}
+
+/// The believed relaxed part of the wall's load, `g/(1-g) q` (Pa; 0 without relaxation).
+fn relaxed_pa(c: &Channel) -> f64 {
+    let g = c.wall_effects.relaxation_fraction;
+    if g > 0.0 {
+        g / (1.0 - g) * c.wall.retarded_pa()
+    } else {
+        0.0
     }
 }

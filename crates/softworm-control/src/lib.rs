@@ -18,7 +18,18 @@
 //! effects are in the model it plans with; a believed gauge offset and gain turn every
 //! reading back into the manifold's pressure on arrival; a believed pneumatic lag makes the
 //! gait lead that segment's set-point ([`gait::LAG_LEAD_GAIN`]) and wait for the believed
-//! actuator pressure ([`gait::LAG_SETTLED_PA`]).
+//! actuator pressure ([`gait::LAG_SETTLED_PA`]). A believed leak, relaxation or modulus
+//! drift acts on the wall, which no gauge sees: the model's own leak and wall stages
+//! ([`softworm_model::LeakState`], [`softworm_model::WallState`]) are stepped on the samples
+//! (the controller's own set-points say when the regulator refills) to a believed wall load,
+//! and the gait aims that at its targets, each phase ending once it is there
+//! ([`gait::WALL_SETTLED_PA`]): a leaking segment's set-point is given anew whenever the
+//! believed deficit passes [`gait::LEAK_TOPUP_PA`] (the regulator refills on a new command
+//! only); a relaxing one's set-point is the target less the relaxed load, and its vents hold
+//! [`gait::RELAX_VENT_FLOOR_PA`] until the wall has recovered; a drifting one's targets are
+//! recomputed at the samples' time from the modulus `1 + r t` times the planned (a shape
+//! target scales with it, an anchor keeps its normal force on the tube). Still pure: time
+//! comes with the samples, and nothing here allocates per step.
 
 pub mod config;
 pub mod fault;

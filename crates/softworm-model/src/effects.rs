@@ -484,6 +484,12 @@ impl WallState {
         self.retarded_pa = p_wall_pa.max(0.0);
     }
 
+    /// The load retarded by the creep time (Pa): the relaxed part of what the wall feels
+    /// is `g / (1 - g)` times this.
+    pub fn retarded_pa(&self) -> f64 {
+        self.retarded_pa
+    }
+
     /// Advances by `dt_s` to run time `time_s` with the wall loaded by `p_wall_pa` (Pa,
     /// at least 0) and returns what it feels.
     pub fn step(&mut self, e: &Effects, dt_s: f64, time_s: f64, p_wall_pa: f64) -> EffectiveLoad {
