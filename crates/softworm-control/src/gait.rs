@@ -310,6 +310,8 @@ struct Channel {
     sent_vented: bool,
     /// A new command went out since the last sample: the next leak step refills.
     refill_pending: bool,
+    /// The last command held a relaxing segment's vent at `RELAX_VENT_FLOOR_PA`.
+    floored: bool,
     /// The top-up's set-point offset: toggled between 0 and `-LEAK_TOPUP_STEP_PA` to give
     /// the regulator a new command once the believed deficit passes `LEAK_TOPUP_PA`.
     topup_pa: f64,
@@ -479,6 +481,7 @@ impl Controller {
                     sent_pa: 0.0,
                     sent_vented: true,
                     refill_pending: false,
+                    floored: false,
                     topup_pa: 0.0,
                     aim_pa: 0.0,
                     wall_target_pa: 0.0,
@@ -1693,10 +1696,16 @@ impl Controller {
             if c.channel >= MAX_CHANNELS {
                 continue;
             }
+            // A pause keeps what is sent, the floor included.
             let floor = c.wall_effects.relaxation_fraction > 0.0
                 && shape
                 && c.goal == Goal::Vent
-                && relaxed_pa(c) > floor_release_pa(c);
+                && if paused {
+                    c.floored
+                } else {
+                    relaxed_pa(c) > floor_release_pa(c)
+                };
+            c.floored = floor;
             match c.goal {
                 // A relaxed wall recovers after a vent, but a segment pulls the worm with
                 // its end cap's gas force (the plant's rule, and a vented cap's is none):
