@@ -1,13 +1,14 @@
 //! `launch-scripts/closed-loop` end to end on one case, with this crate's (debug) binary:
-//! a hidden pneumatic lag on the extender makes the nominal controller miss; the bench
-//! characterisation and the calibration find the lag, and the calibrated controller
-//! inserts. (The other cases run with the script itself; see the README.)
+//! two effects at once on the extender, a gauge reading 5 kPa high and a pneumatic lag of
+//! 0.6 s, make the nominal controller miss; the bench characterisation and the calibration
+//! find both (`combined`), and the calibrated controller inserts. (The other cases run
+//! with the script itself; see the README.)
 
 use std::path::Path;
 use std::process::Command;
 
 #[test]
-fn a_hidden_extender_lag_is_found_and_the_calibrated_run_inserts() {
+fn a_hidden_extender_offset_and_lag_are_found_and_the_calibrated_run_inserts() {
     if Command::new("python3").arg("--version").output().is_err() {
         eprintln!("skipped: python3 is not installed (the script gathers its reports with it)");
         return;
@@ -16,7 +17,7 @@ fn a_hidden_extender_lag_is_found_and_the_calibrated_run_inserts() {
     let dir = tempfile::tempdir().unwrap();
     let o = Command::new(root.join("launch-scripts/closed-loop"))
         .arg(dir.path())
-        .arg("extender-lag")
+        .arg("extender-offset-lag")
         .env("WORMCTL", env!("CARGO_BIN_EXE_wormctl"))
         .env_remove("RUST_LOG")
         .output()
@@ -32,9 +33,22 @@ fn a_hidden_extender_lag_is_found_and_the_calibrated_run_inserts() {
     let cases = v["cases"].as_array().unwrap();
     assert_eq!(cases.len(), 1, "only the case asked for: {text}");
     let c = &cases[0];
-    assert_eq!(c["identified_effect"], "pneumatic_lag", "{text}");
+    assert_eq!(c["identified_effect"], "combined", "{text}");
+    let mut found: Vec<&str> = c["identified_effects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e.as_str().unwrap())
+        .collect();
+    found.sort_unstable();
+    assert_eq!(found, ["pneumatic_lag", "sensor_offset"], "{text}");
     let fitted = c["fitted_value"].as_f64().unwrap();
     assert!((fitted - 0.6).abs() < 0.06, "lag {fitted} s, hidden 0.6 s");
+    let offset = c["fitted"]["sensor_offset_kpa"].as_f64().unwrap();
+    assert!(
+        (offset - 5.0).abs() < 0.5,
+        "offset {offset} kPa, hidden 5 kPa"
+    );
     assert_eq!(
         c["nominal"]["inserted"], false,
         "the nominal controller should miss: {text}"
@@ -43,11 +57,8 @@ fn a_hidden_extender_lag_is_found_and_the_calibrated_run_inserts() {
     let stroke = |r: &serde_json::Value| {
         r["distance_mm"].as_f64().unwrap() / r["cycles"].as_f64().unwrap().max(1.0)
     };
-    // The nominal controller moves on before the lagging extender has extended.
-    assert!(
-        stroke(&c["nominal"]) < 0.7 * stroke(&c["calibrated"]),
-        "{text}"
-    );
+    // The calibrated gait strokes as planned (6 mm).
+    assert!(stroke(&c["calibrated"]) > 5.5, "{text}");
     let md = std::fs::read_to_string(dir.path().join("closed-loop.md")).unwrap();
-    assert!(md.contains("| extender-lag |"), "{md}");
+    assert!(md.contains("| extender-offset-lag |"), "{md}");
 }

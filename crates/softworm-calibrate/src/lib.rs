@@ -1277,52 +1277,87 @@ fn calibrate_problem(
     // drift) fits to nothing alone, and shows only once the stronger one is modelled.
     let pool: Vec<&CandidateFit> = singles.iter().take(EXTEND_FROM).collect();
 
-    // Forward selection: the best single, then the best addition while it pays.
-    let mut current: Option<CandidateFit> = pool.first().map(|f| (*f).clone());
-    while let Some(cur) = current.clone() {
-        if cur.members.len() >= MAX_EFFECTS || leaves_only_noise(&cur) {
-            break;
-        }
-        progress(Stage::Combining(cur.members.len() + 1));
-        let mut best: Option<(CandidateFit, bool)> = None;
-        for add in &pool {
-            let m = add.members[0];
-            if !cur.members.iter().all(|c| compatible(*c, m)) {
-                continue;
-            }
-            let mut members = cur.members.clone();
-            members.push(m);
-            // From the two fits' values, and from the added effect's own first start (its
-            // fit alone may be pulled far off by what it does not model).
-            let own = &spec(m.effect, problem.run_s, problem.sample_interval_s).starts;
-            let starts: Vec<Vec<f64>> = [add.theta.clone(), own[own.len() / 2].clone()]
-                .into_iter()
-                .map(|t| cur.theta.iter().chain(&t).copied().collect())
-                .collect();
-            let Some(f) = fit_model(&problem, &members, starts) else {
-                continue;
-            };
-            fits.push(f.clone());
-            // An addition the data support before one that needs what they do not show.
-            let ok = admissible(&f, gauge.as_ref(), &mut Vec::new());
-            let better = match &best {
-                None => true,
-                Some((b, b_ok)) => (ok && !b_ok) || (ok == *b_ok && f.score < b.score),
-            };
-            if better {
-                best = Some((f, ok));
-            }
-        }
-        match best.map(|b| b.0) {
-            Some(b)
-                if b.score < cur.score - margin
-                    && b.heldout_rms_normalized <= ADD_GAIN * cur.heldout_rms_normalized =>
-            {
-                current = Some(b);
-            }
-            _ => break,
-        }
+    // Forward selection, from the best single and from the best single the data support
+    // (a sensor error the gauge does not show may be another effect in disguise, or pulled
+    // off by the effect beside it): the best addition while it pays. The better end wins.
+    let mut starts_at: Vec<CandidateFit> = pool.first().map(|f| (*f).clone()).into_iter().collect();
+    if let Some(f) = pool
+        .iter()
+        .filter(|f| f.score < none_score)
+        .find(|f| admissible(f, gauge.as_ref(), &mut Vec::new()))
+        && !starts_at.iter().any(|g| same_model(&g.members, &f.members))
+    {
+        starts_at.push((*f).clone());
     }
+    let mut ends: Vec<CandidateFit> = Vec::new();
+    for start in starts_at {
+        let mut cur = start;
+        loop {
+            if cur.members.len() >= MAX_EFFECTS || leaves_only_noise(&cur) {
+                break;
+            }
+            progress(Stage::Combining(cur.members.len() + 1));
+            let mut best: Option<(CandidateFit, bool)> = None;
+            for add in &pool {
+                let m = add.members[0];
+                if !cur.members.iter().all(|c| compatible(*c, m)) {
+                    continue;
+                }
+                let mut members = cur.members.clone();
+                members.push(m);
+                let known = fits
+                    .iter()
+                    .find(|f| same_model(&f.members, &members))
+                    .cloned();
+                let f = match known {
+                    Some(f) => f,
+                    None => {
+                        // From the two fits' values, and from the added effect's own middle
+                        // start (its fit alone may be pulled far off by what it does not
+                        // model).
+                        let own = &spec(m.effect, problem.run_s, problem.sample_interval_s).starts;
+                        let starts: Vec<Vec<f64>> = [add.theta.clone(), own[own.len() / 2].clone()]
+                            .into_iter()
+                            .map(|t| cur.theta.iter().chain(&t).copied().collect())
+                            .collect();
+                        let Some(f) = fit_model(&problem, &members, starts) else {
+                            continue;
+                        };
+                        fits.push(f.clone());
+                        f
+                    }
+                };
+                // An addition the data support before one that needs what they do not show.
+                let ok = admissible(&f, gauge.as_ref(), &mut Vec::new());
+                let better = match &best {
+                    None => true,
+                    Some((b, b_ok)) => (ok && !b_ok) || (ok == *b_ok && f.score < b.score),
+                };
+                if better {
+                    best = Some((f, ok));
+                }
+            }
+            match best.map(|b| b.0) {
+                Some(b)
+                    if b.score < cur.score - margin
+                        && b.heldout_rms_normalized <= ADD_GAIN * cur.heldout_rms_normalized =>
+                {
+                    cur = b;
+                }
+                _ => break,
+            }
+        }
+        ends.push(cur);
+    }
+    // The admissible end with the best score, else the best end.
+    ends.sort_by(|a, b| {
+        let (oa, ob) = (
+            admissible(a, gauge.as_ref(), &mut Vec::new()),
+            admissible(b, gauge.as_ref(), &mut Vec::new()),
+        );
+        ob.cmp(&oa).then(a.score.total_cmp(&b.score))
+    });
+    let mut current: Option<CandidateFit> = ends.into_iter().next();
 
     // The model searched for may sit on an edge or need a gauge error the readings do not
     // show: then the best model that does not.
@@ -1365,9 +1400,14 @@ fn calibrate_problem(
                 without.push((*m, sub));
             }
         }
+        // A member stays only if it pays as an addition would: the score margin and 5 %
+        // of the held-out RMS.
         let weakest = without
             .iter()
-            .filter(|(_, sub)| sub.score - margin <= cur.score)
+            .filter(|(_, sub)| {
+                sub.score - margin <= cur.score
+                    || sub.heldout_rms_normalized * ADD_GAIN <= cur.heldout_rms_normalized
+            })
             .min_by(|a, b| a.1.score.total_cmp(&b.1.score));
         match weakest {
             Some((m, sub)) => {
@@ -1822,6 +1862,8 @@ fn fit_model(
         starts.truncate(1);
     }
     let exact = exact_jacobian(members);
+    // (80 steps for joint fits changed no fitted value on the independent sets: converged.)
+    let iterations = 30;
     for start in &starts {
         let residuals = |t: &[f64]| {
             let pred = problem.predict(&effects_of(&base, members, t))?;
@@ -1831,11 +1873,11 @@ fn fit_model(
         };
         // Exact sensitivities where the model has them; finite differences otherwise.
         let fit = if exact {
-            lm::minimise_with_jacobian(start, &bounds, 30, residuals, |t, jac| {
+            lm::minimise_with_jacobian(start, &bounds, iterations, residuals, |t, jac| {
                 problem.jacobian(members, t, jac)
             })
         } else {
-            lm::minimise(start, &bounds, 30, residuals)
+            lm::minimise(start, &bounds, iterations, residuals)
         };
         if let Some(f) = fit
             && best.as_ref().is_none_or(|b| f.cost < b.cost)

@@ -94,7 +94,14 @@ pub fn render(c: &Calibration, source: &str, plots: &[String]) -> String {
         let params: Vec<String> = f
             .parameters
             .iter()
-            .map(|(n, v, u)| format!("{n} = {v:.4} +- {u:.2e}"))
+            // A singular covariance (a parameter the data do not move) has no sigma.
+            .map(|(n, v, u)| {
+                if u.is_finite() {
+                    format!("{n} = {v:.4} +- {u:.2e}")
+                } else {
+                    format!("{n} = {v:.4} (no sigma: the data do not move it)")
+                }
+            })
             .collect();
         let _ = writeln!(
             s,

@@ -469,3 +469,34 @@ fn a_softer_batch_and_a_pure_drift_are_modulus_effects() {
         }
     }
 }
+
+/// Declared `[effects]` are the starting belief: a declared lag that is right stays (not
+/// named again, kept in the calibrated effects), and what the data add on top is named.
+#[test]
+fn declared_effects_are_kept_and_fitted_on_top() {
+    let mut declared = parse_actuator(ACTUATORS[0].1).unwrap().params;
+    declared.effects.lag_time_s = 0.6;
+    let truth = softworm_model::Effects {
+        lag_time_s: 0.6,
+        sensor_offset_pa: 3e3,
+        ..Default::default()
+    };
+    let protocol = Protocol::stepped(50e3);
+    let samples = generate(&declared, &truth, &protocol, &SynthNoise::default(), 21).unwrap();
+    let c = calibrate(&declared, &samples, &mut |_| {}).unwrap();
+    println!(
+        "{} {:?} {:?}",
+        c.report.identified_effect.as_str(),
+        c.report.parameters,
+        c.report.extra.get("declared_effects")
+    );
+    assert_eq!(c.report.identified_effect, Effect::SensorOffset);
+    assert_eq!(c.effects.lag_time_s, 0.6, "the declared lag is kept");
+    assert!((c.effects.sensor_offset_pa - 3e3).abs() < 300.0);
+    assert!(c.report.extra.contains_key("declared_effects"));
+    assert!(
+        c.diagnosis.iter().any(|d| d.contains("starting belief")),
+        "{:?}",
+        c.diagnosis
+    );
+}
