@@ -215,6 +215,10 @@ pub const MEMBERS: [Member; 9] = [
     Member::only(Effect::FiberSlack),
 ];
 
+/// Largest relaxation fraction fitted in the long-term reading (instantaneous modulus scale
+/// `1 / (1 - g)` up to 1.67).
+const LONG_TERM_FRACTION_MAX: f64 = 0.4;
+
 /// Most effects in one model.
 pub const MAX_EFFECTS: usize = 3;
 
@@ -1260,7 +1264,18 @@ fn calibrate_problem(
     let mut singles: Vec<CandidateFit> = Vec::new();
     for m in MEMBERS {
         progress(Stage::Fitting(m.effect));
-        let starts = spec(m.effect, problem.run_s, problem.sample_interval_s).starts;
+        let mut starts = spec(m.effect, problem.run_s, problem.sample_interval_s).starts;
+        // The long-term reading from the instantaneous one's optimum only: its every step
+        // visits another modulus scale (a table built for each, costly for a resolved
+        // segment), and the relaxation's time is the same in both readings.
+        if m.convention == Convention::LongTerm
+            && let Some(inst) = singles
+                .iter()
+                .find(|f| f.members[0].convention == Convention::Instantaneous)
+        {
+            let g = inst.theta[0].clamp(0.0, LONG_TERM_FRACTION_MAX);
+            starts = vec![vec![g.max(0.02), inst.theta[1]]];
+        }
         let Some(f) = fit_model(&problem, &[m], starts) else {
             continue;
         };
@@ -1827,7 +1842,14 @@ fn fit_model(
 ) -> Option<CandidateFit> {
     let mut bounds = Vec::new();
     for m in members {
-        bounds.extend(spec(m.effect, problem.run_s, problem.sample_interval_s).bounds);
+        let mut b = spec(m.effect, problem.run_s, problem.sample_interval_s).bounds;
+        if m.convention == Convention::LongTerm {
+            // The wall at most 1.67 x stiffer at the instant of loading than declared (a
+            // relaxation of 40 % of it): beyond, the modulus grid's tables would cost more
+            // than any data set here needs.
+            b[0].hi = LONG_TERM_FRACTION_MAX;
+        }
+        bounds.extend(b);
     }
     let k = bounds.len();
     starts.retain(|s| s.len() == k);
