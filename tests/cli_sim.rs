@@ -249,3 +249,57 @@ fn an_unwritable_output_is_refused_before_the_run() {
     assert!(!j.exists() && !csv.exists(), "nothing written");
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0, "no temp");
 }
+
+#[test]
+fn sim_limit_gives_the_plant_limited_speed_and_its_sweeps() {
+    let dir = tempfile::tempdir().unwrap();
+    let (j, csv, png) = (
+        dir.path().join("limit.json"),
+        dir.path().join("limit.csv"),
+        dir.path().join("limit.png"),
+    );
+    let out = wormctl()
+        .args(["sim", "limit", "--quiet", "--config"])
+        .arg(config("worm.toml"))
+        .arg("--json")
+        .arg(&j)
+        .arg("--csv")
+        .arg(&csv)
+        .arg("--plot")
+        .arg(&png)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("plant-limited crawl"), "{text}");
+    let rows = json(&j);
+    let rows = rows.as_array().unwrap();
+    let speed = |sweep: &str, value: f64| {
+        rows.iter()
+            .find(|r| r["sweep"] == sweep && r["value"].as_f64() == Some(value))
+            .and_then(|r| r["speed_m_per_s"].as_f64())
+    };
+    let base = speed("scenario", 0.0).unwrap();
+    // Overlap only removes time, and the transitions are the plant's, not a constant's.
+    let r0 = &rows[0];
+    assert!(r0["cycle_s"].as_f64().unwrap() <= r0["sequential_cycle_s"].as_f64().unwrap());
+    assert!(speed("stroke_mm", 8.0).unwrap() > base && base > speed("stroke_mm", 4.0).unwrap());
+    assert!(speed("safety_factor", 2.5).unwrap() < base);
+    assert!(speed("line_length_factor", 2.0).unwrap() < base);
+    // A stroke the plan refuses is a row with its reason, not a missing row or a crash.
+    let refused = rows
+        .iter()
+        .find(|r| r["sweep"] == "stroke_mm" && r["value"].as_f64() == Some(12.0))
+        .unwrap();
+    assert!(
+        refused["error"].as_str().unwrap().contains("stroke"),
+        "{refused}"
+    );
+    let csv_text = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(csv_text.lines().count(), rows.len() + 1);
+    assert!(std::fs::metadata(&png).unwrap().len() > 10_000);
+}

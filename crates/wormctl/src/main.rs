@@ -23,6 +23,7 @@ mod calibrate_source;
 mod characterize_cmd;
 mod drive_cmd;
 mod error;
+mod limit_cmd;
 mod model_cmd;
 mod ops_cmd;
 mod output;

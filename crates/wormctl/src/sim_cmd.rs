@@ -29,6 +29,10 @@ pub enum SimCommand {
     /// Run the stepped characterisation protocol on one segment of the simulated plant
     /// (its hidden `[plant_truth]` included) and write a rig-data folder.
     Characterize(crate::characterize_cmd::CharacterizeArgs),
+    /// The plant-limited crawl: the fastest cycle the plant's regulators, dump valves,
+    /// lines and cavities allow with every anchor's grip above its load times the safety
+    /// factor, and how it moves with stroke, safety factor, supply and line length.
+    Limit(crate::limit_cmd::LimitArgs),
 }
 
 /// Arguments of `wormctl sim tube-run`.
@@ -83,6 +87,7 @@ pub fn run_cmd(args: SimArgs) -> Result<()> {
     match args.command {
         SimCommand::TubeRun(a) => tube_run(a),
         SimCommand::Characterize(a) => crate::characterize_cmd::run(a),
+        SimCommand::Limit(a) => crate::limit_cmd::run(a),
     }
 }
 
