@@ -701,3 +701,49 @@ fn design_answers_how_long_an_anchor_must_be() {
         &["no [tube]", "--tube-mm"],
     );
 }
+
+#[test]
+fn model_grip_gives_the_anchors_holding_force_and_the_plans_pressure() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("grip.json");
+    let json_s = json.to_str().unwrap();
+    // The crawl's push (the extender's end-cap force, 3.22 N with the insertion's margin):
+    // the default plan anchors at 119.1 kPa for it (`sim tube-run`'s plan line).
+    let o = wormctl(&[
+        "model",
+        "grip",
+        "--pressure-kpa",
+        "100,130",
+        "--hold-n",
+        "3.224",
+        "--json",
+        json_s,
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let onset = v["contact_onset_kpa"].as_f64().unwrap();
+    assert!((onset - 91.1).abs() < 0.5, "{onset}");
+    let hold = v["hold"]["pressure_kpa"].as_f64().unwrap();
+    assert!((hold - 119.1).abs() < 0.3, "{hold}");
+    let rows = v["rows"].as_array().unwrap();
+    let f = |i: usize| rows[i]["holding_force_n"].as_f64().unwrap();
+    // More pressure presses harder; 0.6 of the normal force.
+    assert!(f(1) > f(0) && f(0) > 0.0);
+    let n0 = rows[0]["normal_force_n"].as_f64().unwrap();
+    assert!((f(0) - 0.6 * n0).abs() < 1e-9);
+    // A load beyond the limit, a NaN pressure, no tube: exit 2, one clear line.
+    let o = wormctl(&["model", "grip", "--hold-n", "500"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stderr).contains("cannot hold 500 N"),
+        "{}",
+        text(&o.stderr)
+    );
+    let o = wormctl(&["model", "grip", "--pressure-kpa", "nan"]);
+    assert_eq!(o.status.code(), Some(2));
+    let free = config("paper-alpha-30.toml");
+    let o = wormctl(&["model", "grip", "--actuator", free.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(text(&o.stderr).contains("--tube-mm"), "{}", text(&o.stderr));
+}

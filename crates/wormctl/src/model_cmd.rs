@@ -7,6 +7,7 @@
 mod compare;
 mod design;
 mod fig2a;
+mod grip;
 mod sweep;
 
 use crate::error::bad_input;
@@ -39,6 +40,9 @@ pub enum ModelCommand {
     /// Compare the nominal model with measured rig data (a folder with actuator.toml and
     /// samples.csv): RMS residual, bias and largest miss per output.
     Compare(compare::CompareArgs),
+    /// How hard an anchor holds in its tube: contact onset, normal and holding force at
+    /// each pressure, and the pressure at which it holds a load (--hold-n).
+    Grip(grip::GripArgs),
 }
 
 /// Runs one model command.
@@ -48,6 +52,7 @@ pub fn run(args: ModelArgs) -> Result<()> {
         ModelCommand::Fig2a(a) => fig2a::run(a),
         ModelCommand::Design(a) => design::run(a),
         ModelCommand::Compare(a) => compare::run(a),
+        ModelCommand::Grip(a) => grip::run(a),
     }
 }
 
