@@ -732,9 +732,12 @@ fn model_grip_gives_the_anchors_holding_force_and_the_plans_pressure() {
     assert!(f(1) > f(0) && f(0) > 0.0);
     let n0 = rows[0]["normal_force_n"].as_f64().unwrap();
     assert!((f(0) - 0.6 * n0).abs() < 1e-9);
-    // A load beyond the limit, a NaN pressure, no tube: exit 2, one clear line.
-    let o = wormctl(&["model", "grip", "--hold-n", "500"]);
-    assert_eq!(o.status.code(), Some(2), "{}", text(&o.stderr));
+    // A load beyond the limit: no result (exit 4), nothing written; a NaN pressure, no
+    // tube: bad input (exit 2), one clear line.
+    std::fs::remove_file(&json).unwrap();
+    let o = wormctl(&["model", "grip", "--hold-n", "500", "--json", json_s]);
+    assert_eq!(o.status.code(), Some(4), "{}", text(&o.stderr));
+    assert!(!json.exists());
     assert!(
         text(&o.stderr).contains("cannot hold 500 N"),
         "{}",

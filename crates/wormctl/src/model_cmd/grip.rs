@@ -202,6 +202,14 @@ pub fn run(a: GripArgs) -> Result<()> {
         }
         _ => serde_json::Value::Null,
     };
+    // No answer to --hold-n is no result (exit 4): nothing is written.
+    if let Some(Err(_)) = hold {
+        return Err(crate::error::no_result(format!(
+            "the anchor cannot hold {} N below {} kPa",
+            a.hold_n.unwrap_or_default(),
+            a.max_kpa
+        )));
+    }
     if let Some(p) = &a.json {
         let v = serde_json::json!({
             "actuator": name,
@@ -224,13 +232,6 @@ pub fn run(a: GripArgs) -> Result<()> {
         let text = serde_json::to_string_pretty(&v).context("serialising the answer")?;
         AtomicOutput::write_all_and_commit(p, (text + "\n").as_bytes())?;
         writeln!(o, "wrote {}", p.display())?;
-    }
-    if let Some(Err(_)) = hold {
-        return Err(bad_input(format!(
-            "the anchor cannot hold {} N below {} kPa",
-            a.hold_n.unwrap_or_default(),
-            a.max_kpa
-        )));
     }
     Ok(())
 }
