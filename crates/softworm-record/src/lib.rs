@@ -122,11 +122,47 @@ impl RecordError {
     /// Whether the disk (or the user's quota) is full: worth telling apart from other
     /// failures, since freeing space is what fixes it.
     pub fn is_disk_full(&self) -> bool {
-        let io = self.io_error();
-        // ENOSPC, EDQUOT.
-        io.is_some_and(|e| {
-            e.kind() == std::io::ErrorKind::StorageFull
-                || matches!(e.raw_os_error(), Some(28 | 122))
-        })
+        self.io_error().is_some_and(io_is_disk_full)
+    }
+}
+
+/// ENOSPC or EDQUOT, also when a compression stream has wrapped the OS error in an error of
+/// its own (then the kind is `Other` and the OS error is only the wrapped one's).
+fn io_is_disk_full(e: &std::io::Error) -> bool {
+    if e.kind() == std::io::ErrorKind::StorageFull
+        || e.kind() == std::io::ErrorKind::QuotaExceeded
+        || matches!(e.raw_os_error(), Some(28 | 122))
+    {
+        return true;
+    }
+    let mut inner: Option<&(dyn std::error::Error + 'static)> =
+        e.get_ref().map(|i| i as &(dyn std::error::Error + 'static));
+    while let Some(i) = inner {
+        if let Some(io) = i.downcast_ref::<std::io::Error>() {
+            return io_is_disk_full(io);
+        }
+        inner = i.source();
+    }
+    // A wrapper that kept only the text of the OS error.
+    let text = e.to_string();
+    text.contains("(os error 28)") || text.contains("(os error 122)")
+}
+
+#[cfg(test)]
+mod disk_full_tests {
+    use super::io_is_disk_full;
+    use std::io::Error;
+
+    #[test]
+    fn a_full_disk_is_seen_through_a_compression_streams_wrapper() {
+        assert!(io_is_disk_full(&Error::from_raw_os_error(28)));
+        assert!(io_is_disk_full(&Error::other(Error::from_raw_os_error(28))));
+        assert!(io_is_disk_full(&Error::other(
+            "No space left on device (os error 28)"
+        )));
+        assert!(!io_is_disk_full(&Error::from_raw_os_error(5)));
+        assert!(!io_is_disk_full(&Error::other(Error::from_raw_os_error(
+            13
+        ))));
     }
 }
