@@ -57,6 +57,41 @@ pub struct SegmentSpec {
     pub max_rate_pa_per_s: f64,
 }
 
+/// How the crawl cycle is timed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum GaitMode {
+    /// Each phase changes one segment and ends once the measured pressure has settled at
+    /// its target (a band, for a dwell); one phase after the other.
+    #[default]
+    Sequential,
+    /// Each phase ends on the model's state: an anchor on once the pressure the model says
+    /// holds the crawl's load is reached, an anchor off once it is below its contact onset,
+    /// the stroke at its pressure, the retraction at 2 % of the stroke left; judged on the
+    /// actuator's pressure as the supply line's lag (`line_time_s`) has it, with the reading
+    /// as the check. The anchor that goes on next fills to just below its contact onset
+    /// while the phase before it runs (it touches nothing until then).
+    Timed,
+}
+
+impl GaitMode {
+    /// The name in configs and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            GaitMode::Sequential => "sequential",
+            GaitMode::Timed => "timed",
+        }
+    }
+
+    /// Reads [`GaitMode::name`].
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "sequential" => Some(GaitMode::Sequential),
+            "timed" => Some(GaitMode::Timed),
+            _ => None,
+        }
+    }
+}
+
 /// How to walk, settle and watch for faults.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GaitConfig {
@@ -112,6 +147,14 @@ pub struct GaitConfig {
     /// A held reading must stay below `target - leak_margin_pa` this long to count as a
     /// leak (s): longer than a segment needs to catch up with its manifold after settling.
     pub leak_persist_s: f64,
+    /// How the cycle is timed.
+    pub mode: GaitMode,
+    /// Time constant of each segment's supply line behind its manifold (s), by role (rear
+    /// anchor, extender, front anchor, twister): the timed gait reads the actuator's
+    /// pressure through it. 0: the actuator is at the manifold's pressure.
+    pub line_time_s: [f64; 4],
+    /// The same lag while the segment vents (s), by role; 0: as `line_time_s`.
+    pub vent_time_s: [f64; 4],
 }
 
 impl Default for GaitConfig {
@@ -141,6 +184,9 @@ impl Default for GaitConfig {
             insert_margin_m: 1.5e-3,
             monitor_filter_s: 0.1,
             leak_persist_s: 0.5,
+            mode: GaitMode::Sequential,
+            line_time_s: [0.0; 4],
+            vent_time_s: [0.0; 4],
         }
     }
 }
@@ -190,6 +236,17 @@ impl GaitConfig {
             return Err(crate::PlanError::InvalidConfig {
                 field: "hole_offset_estimate_rad / hole_offset_tolerance_rad",
                 value: self.hole_offset_tolerance_rad,
+            });
+        }
+        if let Some(&t) = self
+            .line_time_s
+            .iter()
+            .chain(&self.vent_time_s)
+            .find(|t| !(t.is_finite() && (0.0..=10.0).contains(*t)))
+        {
+            return Err(crate::PlanError::InvalidConfig {
+                field: "line_time_s / vent_time_s (0 to 10 s)",
+                value: t,
             });
         }
         if self.confirm_samples < 1 {

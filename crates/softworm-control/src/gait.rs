@@ -46,9 +46,9 @@
 //! cut short by the plate is not counted). What the worm really moved is the rig's to tell
 //! (a simulated plant's truth).
 
-use crate::config::{GaitConfig, Role, SegmentSpec};
+use crate::config::{GaitConfig, GaitMode, Role, SegmentSpec};
 use crate::fault::Fault;
-use crate::plan::{Plan, PlanError, plan};
+use crate::plan::{CrawlThresholds, Plan, PlanError, crawl_thresholds, plan};
 use softworm_hal::{Command, MAX_CHANNELS, Sample};
 use softworm_model::{Characteristic, Effects, LeakState, Target, WallState};
 use std::f64::consts::PI;
@@ -325,6 +325,13 @@ struct Channel {
     /// The actuator's pressure as the belief has it: the reading through the believed lag
     /// (the model's lag stage, stepped on the samples' times); the reading when no lag.
     actuator_pa: f64,
+    /// The supply line's time constant the timed gait reads the actuator through (s).
+    line_time_s: f64,
+    /// ... while it vents (s).
+    vent_time_s: f64,
+    /// The reading through the supply line's lag (Pa): the actuator's pressure as the timed
+    /// gait has it when no pneumatic lag is believed.
+    line_est_pa: f64,
     meas_pa: Option<f64>,
     filt_pa: f64,
     last_valid_s: f64,
@@ -373,6 +380,14 @@ pub const LEAK_TOPUP_PA: f64 = 250.0;
 /// anything the wall notices.
 pub const LEAK_TOPUP_STEP_PA: f64 = 5.0;
 
+/// The timed gait's lead on the extender (see [`LAG_LEAD_GAIN`] for the anchors').
+pub const TIMED_STROKE_LEAD_GAIN: f64 = 0.5;
+
+/// The timed gait pre-fills the anchor that goes on next to this far below its contact
+/// onset (Pa): clear of the wall (about 0.3 mm of radius on the default anchor) whatever
+/// the reading's noise.
+pub const PREFILL_BELOW_ONSET_PA: f64 = 5e3;
+
 /// Largest number of twist angles tried at the plate.
 pub const MAX_CANDIDATES: usize = 64;
 
@@ -407,6 +422,8 @@ pub struct Status {
 pub struct Controller {
     gait: GaitConfig,
     plan: Option<Plan>,
+    /// What the crawl needs, from the model (the timed gait ends its phases on it).
+    thresholds: Option<CrawlThresholds>,
     chars: Vec<Characteristic>,
     ch: Vec<Channel>,
     mode: Mode,
@@ -486,6 +503,13 @@ impl Controller {
                     aim_pa: 0.0,
                     wall_target_pa: 0.0,
                     actuator_pa: 0.0,
+                    line_time_s: gait.line_time_s[r.index()],
+                    vent_time_s: if gait.vent_time_s[r.index()] > 0.0 {
+                        gait.vent_time_s[r.index()]
+                    } else {
+                        gait.line_time_s[r.index()]
+                    },
+                    line_est_pa: 0.0,
                     meas_pa: None,
                     filt_pa: 0.0,
                     last_valid_s: 0.0,
@@ -499,9 +523,40 @@ impl Controller {
                 }
             })
             .collect();
-        let (plan, chars, fault) = match plan(segments, &gait) {
+        let (plan, chars, mut fault) = match plan(segments, &gait) {
             Ok((p, c)) => (Some(p), c, None),
             Err(e) => (None, Vec::new(), Some(Fault::Plan(e.to_string()))),
+        };
+        // The timed gait needs the crawl's thresholds; the sequential one does not ask.
+        // ... and each crawling segment's line lag, or it would read a manifold's pressure
+        // as the actuator's and end its phases early.
+        let unlagged = [Role::RearAnchor, Role::Extender, Role::FrontAnchor]
+            .into_iter()
+            .find(|r| {
+                gait.line_time_s[r.index()] <= 0.0
+                    && segments
+                        .iter()
+                        .find(|s| s.role == *r)
+                        .is_some_and(|s| s.actuator.effects.lag_time_s <= 0.0)
+            });
+        let thresholds = match (&plan, gait.mode) {
+            (Some(_), GaitMode::Timed) if unlagged.is_some() => {
+                fault = Some(Fault::Plan(format!(
+                    "the timed gait reads each actuator through its supply line, and the {}'s \
+                     lag is not known: give gait.line_time_ms (a step test on the rig, or \
+                     the calibration's pneumatic_lag), or use gait.mode = \"sequential\"",
+                    unlagged.map_or("", Role::name)
+                )));
+                None
+            }
+            (Some(p), GaitMode::Timed) => match crawl_thresholds(p, &chars, segments, &gait) {
+                Ok(t) => Some(t),
+                Err(e) => {
+                    fault = Some(Fault::Plan(format!("the timed gait: {e}")));
+                    None
+                }
+            },
+            _ => None,
         };
         for c in &mut ch {
             c.goal = Goal::Vent;
@@ -512,8 +567,13 @@ impl Controller {
             } else {
                 Mode::Idle
             },
+            plan: if thresholds.is_none() && gait.mode == GaitMode::Timed {
+                None
+            } else {
+                plan
+            },
             gait,
-            plan,
+            thresholds,
             chars,
             ch,
             stage: Stage::Crawl(0),
@@ -1085,6 +1145,18 @@ impl Controller {
                 }
                 _ => v,
             };
+            let line_tau = if v < c.line_est_pa {
+                c.vent_time_s
+            } else {
+                c.line_time_s
+            };
+            c.line_est_pa = match c.last_time_s {
+                Some(t) if line_tau > 0.0 => {
+                    let dt = (s.time_s - t).max(0.0);
+                    v + (c.line_est_pa - v) * (-dt / line_tau).exp()
+                }
+                _ => v,
+            };
             if c.wall_on {
                 let dt = c.last_time_s.map_or(0.0, |t| (s.time_s - t).max(0.0));
                 let refill = std::mem::take(&mut c.refill_pending);
@@ -1218,6 +1290,60 @@ impl Controller {
             start_meas_pa: c.meas_pa.unwrap_or(0.0),
             settled_since_s: None,
         });
+        // The timed gait fills the anchor that goes on next to just below its contact
+        // onset while this phase runs: it touches nothing until then.
+        if let (GaitMode::Timed, Some(th)) = (self.gait.mode, self.thresholds) {
+            let prefill = match self.stage {
+                Stage::Crawl(2) => Some((Role::FrontAnchor, th.onset_pa[1])),
+                Stage::Crawl(5) if !self.hold_requested => Some((Role::RearAnchor, th.onset_pa[0])),
+                _ => None,
+            };
+            if let Some((r, onset_pa)) = prefill {
+                let c = &mut self.ch[r.index()];
+                if !c.wall_on {
+                    c.goal = Goal::Hold((onset_pa - PREFILL_BELOW_ONSET_PA).max(0.0));
+                    c.held = false;
+                }
+            }
+        }
+    }
+
+    /// The timed gait's end of a crawl phase, on the model's state: `Some(true)` done,
+    /// `Some(false)` not yet, `None` not a phase it times (the sequential rule applies).
+    fn timed_done(&self, a: &Action, meas: f64) -> Option<bool> {
+        let (GaitMode::Timed, Some(th), Some(plan), Stage::Crawl(k)) =
+            (self.gait.mode, self.thresholds, self.plan, self.stage)
+        else {
+            return None;
+        };
+        let c = &self.ch[a.role.index()];
+        if c.wall_on {
+            return None;
+        }
+        // The actuator's pressure: through a believed lag, else through the line.
+        let est = if c.lag_time_s > 0.0 {
+            c.actuator_pa
+        } else {
+            c.line_est_pa
+        };
+        let band = self.gait.settle_band_pa;
+        let on = |i: usize, target: f64| {
+            // Above what holds the load, by the band, and never above what is commanded.
+            let need = (th.hold_pa[i] + band).min(target - band);
+            est >= need && meas >= need
+        };
+        let off = |i: usize| {
+            let below = th.onset_pa[i] - band;
+            est <= below && meas <= below
+        };
+        Some(match k {
+            0 => on(0, plan.rear_anchor_pa),
+            1 => off(1),
+            2 => est >= plan.extend_pa - LAG_SETTLED_PA && (meas - plan.extend_pa).abs() <= band,
+            3 => on(1, plan.front_anchor_pa),
+            4 => off(0),
+            _ => est <= th.retracted_pa.max(LAG_SETTLED_PA) && meas <= self.gait.vent_below_pa,
+        })
     }
 
     /// Checks the current action and moves to the next stage when it is done.
@@ -1263,6 +1389,11 @@ impl Controller {
                 }
             }
         }
+        let timed = self.timed_done(&a, meas);
+        if timed == Some(true) {
+            self.ch[i].held = matches!(a.goal, Goal::Hold(_));
+            return self.on_settled(now_s);
+        }
         let lagged = self.ch[i].lag_time_s > 0.0;
         let actuator_pa = self.ch[i].actuator_pa;
         let c = &self.ch[i];
@@ -1270,24 +1401,26 @@ impl Controller {
         // less the deficit), against what the aim means them to add: free of the
         // reading's noise, which the gauge's band judges.
         let wall_gap_pa = (c.wall_pa - c.actuator_pa.max(0.0)) - (c.wall_target_pa - c.aim_pa);
-        let in_band = match a.goal {
-            Goal::Vent if c.wall_on => {
-                meas <= g.vent_below_pa
-                    && (!lagged || actuator_pa <= LAG_SETTLED_PA)
-                    && relaxed_pa(c) <= floor_release_pa(c)
-            }
-            Goal::Vent => meas <= g.vent_below_pa && (!lagged || actuator_pa <= LAG_SETTLED_PA),
-            Goal::Hold(_) if c.wall_on => {
-                (meas - c.aim_pa).abs() <= g.settle_band_pa
-                    && wall_gap_pa.abs() <= WALL_SETTLED_PA
-                    && (!lagged || (actuator_pa - c.aim_pa).abs() <= LAG_SETTLED_PA)
-            }
-            // With a lead the set-point is the target only once the actuator is there.
-            Goal::Hold(t) if lagged => {
-                (meas - t).abs() <= g.settle_band_pa && (actuator_pa - t).abs() <= LAG_SETTLED_PA
-            }
-            Goal::Hold(t) => cmd == t && (meas - t).abs() <= g.settle_band_pa,
-        };
+        let in_band = timed.is_none()
+            && match a.goal {
+                Goal::Vent if c.wall_on => {
+                    meas <= g.vent_below_pa
+                        && (!lagged || actuator_pa <= LAG_SETTLED_PA)
+                        && relaxed_pa(c) <= floor_release_pa(c)
+                }
+                Goal::Vent => meas <= g.vent_below_pa && (!lagged || actuator_pa <= LAG_SETTLED_PA),
+                Goal::Hold(_) if c.wall_on => {
+                    (meas - c.aim_pa).abs() <= g.settle_band_pa
+                        && wall_gap_pa.abs() <= WALL_SETTLED_PA
+                        && (!lagged || (actuator_pa - c.aim_pa).abs() <= LAG_SETTLED_PA)
+                }
+                // With a lead the set-point is the target only once the actuator is there.
+                Goal::Hold(t) if lagged => {
+                    (meas - t).abs() <= g.settle_band_pa
+                        && (actuator_pa - t).abs() <= LAG_SETTLED_PA
+                }
+                Goal::Hold(t) => cmd == t && (meas - t).abs() <= g.settle_band_pa,
+            };
         if in_band {
             let since = *a.settled_since_s.get_or_insert(now_s);
             self.action = Some(a);
@@ -1483,6 +1616,12 @@ impl Controller {
         let pt = self.model_pa(Role::Twister).max(0.0);
         match self.stage {
             Stage::Crawl(_) => {
+                // The insertion's pushes move the front: a pre-filled front anchor vents.
+                if self.gait.mode == GaitMode::Timed {
+                    let f = &mut self.ch[Role::FrontAnchor.index()];
+                    f.goal = Goal::Vent;
+                    f.held = false;
+                }
                 self.touch_pa = pe;
                 self.ref_set = false;
                 self.in_holes = false;
@@ -1692,6 +1831,13 @@ impl Controller {
             self.mode,
             Mode::Running | Mode::Paused | Mode::Holding | Mode::Done
         );
+        // The timed gait leads the segment whose crawl phase it is through its line's lag,
+        // as a believed pneumatic lag is led: the regulator opens wide until the actuator,
+        // as the lag has it, nears the target (within the segment's limit and rate).
+        let timed_lead = match (self.gait.mode, self.stage, self.action) {
+            (GaitMode::Timed, Stage::Crawl(_), Some(a)) if lead => Some(a.role.index()),
+            _ => None,
+        };
         for (i, c) in self.ch.iter_mut().enumerate() {
             if c.channel >= MAX_CHANNELS {
                 continue;
@@ -1731,6 +1877,15 @@ impl Controller {
                     }
                     if lead && c.lag_time_s > 0.0 {
                         t = (t + LAG_LEAD_GAIN * (t - c.actuator_pa)).clamp(0.0, c.max_pa);
+                    } else if timed_lead == Some(i) && c.line_time_s > 0.0 && !c.wall_on {
+                        // An anchor's overshoot only grips harder; the extender's would
+                        // push the worm past its stroke, so it is led more gently.
+                        let k = if Role::ALL[i] == Role::Extender {
+                            TIMED_STROKE_LEAD_GAIN
+                        } else {
+                            LAG_LEAD_GAIN
+                        };
+                        t = (t + k * (t - c.line_est_pa)).clamp(0.0, c.max_pa);
                     }
                     if !paused {
                         let max_step = c.rate_pa_per_s * dt;

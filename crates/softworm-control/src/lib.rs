@@ -36,9 +36,9 @@ pub mod fault;
 pub mod gait;
 pub mod plan;
 
-pub use config::{GaitConfig, Role, SegmentSpec};
+pub use config::{GaitConfig, GaitMode, Role, SegmentSpec};
 pub use fault::Fault;
 pub use gait::{
     Controller, MAX_CANDIDATES, Mode, Operation, Outcome, Refused, Request, Stage, Status,
 };
-pub use plan::{Plan, PlanError, plan};
+pub use plan::{CrawlThresholds, Plan, PlanError, crawl_thresholds, plan};

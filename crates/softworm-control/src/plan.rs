@@ -216,3 +216,93 @@ pub fn plan(
         chars,
     ))
 }
+
+/// Fraction of the stroke left at which the extender counts as retracted.
+pub const RETRACTED_FRACTION: f64 = 0.02;
+
+/// What the crawl needs of each segment, from the model: the pressures at which a phase is
+/// physically over.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CrawlThresholds {
+    /// The load each anchor holds while crawling: the extender's end-cap force at the
+    /// stroke's pressure (N).
+    pub load_n: f64,
+    /// Rear and front anchor pressures at which their grip, with the friction coefficient
+    /// divided by the safety factor, holds `load_n` (Pa).
+    pub hold_pa: [f64; 2],
+    /// Rear and front anchor contact onsets (Pa): below them an anchor touches nothing.
+    pub onset_pa: [f64; 2],
+    /// Extender pressure with [`RETRACTED_FRACTION`] of the stroke left (Pa).
+    pub retracted_pa: f64,
+}
+
+/// The crawl's thresholds for a plan and the characteristics it was made with (as
+/// [`plan`] returns them).
+pub fn crawl_thresholds(
+    p: &Plan,
+    chars: &[Characteristic],
+    segments: &[SegmentSpec],
+    gait: &GaitConfig,
+) -> Result<CrawlThresholds, PlanError> {
+    let seg = |r: Role| {
+        segments
+            .iter()
+            .find(|s| s.role == r)
+            .ok_or_else(|| PlanError::Segments(format!("no {}", r.name())))
+    };
+    let ext = &chars[Role::Extender.index()];
+    let e = seg(Role::Extender)?;
+    let at = ext.interpolate(p.extend_pa).ok_or_else(|| {
+        PlanError::Segments(format!("{}: the model ends below its stroke", e.name))
+    })?;
+    let load_n = p.extend_pa * PI * at.inner_radius_m * at.inner_radius_m;
+    let derated = gait.friction_coefficient / gait.friction_safety_factor;
+    let mut hold_pa = [0.0; 2];
+    let mut onset_pa = [0.0; 2];
+    for (k, r) in [Role::RearAnchor, Role::FrontAnchor]
+        .into_iter()
+        .enumerate()
+    {
+        let s = seg(r)?;
+        let c = &chars[r.index()];
+        hold_pa[k] = c
+            .inverse(
+                Target::AnchoringForceN {
+                    force_n: load_n,
+                    friction_coefficient: derated,
+                },
+                s.max_pressure_pa,
+            )
+            .map_err(|e| PlanError::CannotAnchor {
+                segment: s.name.clone(),
+                force_n: load_n * gait.friction_safety_factor,
+                push_n: load_n,
+                safety: gait.friction_safety_factor,
+                tube_mm: s.actuator.tube.map_or(f64::NAN, |t| 2e3 * t.inner_radius_m),
+                limit_kpa: s.max_pressure_pa / 1e3,
+                source: e,
+            })?
+            .pressure_pa;
+        onset_pa[k] = c.contact_onset_pa().ok_or_else(|| {
+            PlanError::Segments(format!(
+                "{}: never touches the tube below its limit",
+                s.name
+            ))
+        })?;
+    }
+    let retracted_pa = ext
+        .inverse(
+            Target::AxialStretch(
+                1.0 + RETRACTED_FRACTION * p.stroke_m / e.actuator.geometry.length_m,
+            ),
+            p.extend_pa,
+        )
+        .map(|r| r.pressure_pa)
+        .unwrap_or(0.0);
+    Ok(CrawlThresholds {
+        load_n,
+        hold_pa,
+        onset_pa,
+        retracted_pa,
+    })
+}

@@ -83,6 +83,13 @@ struct GaitSection {
     hole_offset_estimate_deg: Option<f64>,
     hole_offset_tolerance_deg: Option<f64>,
     insert_margin_mm: Option<f64>,
+    /// `sequential` (default) or `timed`.
+    mode: Option<String>,
+    /// The supply lines' time constants by role (rear anchor, extender, front anchor,
+    /// twister; ms) for the timed gait; absent: measured on the plant before the run.
+    line_time_ms: Option<[f64; 4]>,
+    /// The same while venting (ms); absent with `line_time_ms`: as `line_time_ms`.
+    vent_time_ms: Option<[f64; 4]>,
 }
 
 #[derive(Deserialize, Default)]
@@ -381,6 +388,26 @@ pub fn load_scenario_with_warnings(
 
     let g = &f.gait;
     let gc = &mut sc.gait;
+    if let Some(m) = &g.mode {
+        gc.mode = softworm_control::GaitMode::parse(m).ok_or_else(|| {
+            bad(
+                "gait.mode",
+                format!("{m:?} is not a gait: write \"sequential\" or \"timed\""),
+            )
+        })?;
+    }
+    for (name, ms, dst) in [
+        ("gait.line_time_ms", g.line_time_ms, &mut gc.line_time_s),
+        ("gait.vent_time_ms", g.vent_time_ms, &mut gc.vent_time_s),
+    ] {
+        if let Some(ms) = ms {
+            for (k, &v) in ms.iter().enumerate() {
+                if let Some(x) = num(name, Some(v), 0.0, 10e3)? {
+                    dst[k] = x / 1e3;
+                }
+            }
+        }
+    }
     // Conversions divide (mm -> m: / 1e3) or use to_radians, so that a value written in the
     // file converts to exactly the same double as the built-in default's literal.
     let set = |dst: &mut f64, v: Option<f64>, unit: Unit| {

@@ -28,7 +28,8 @@
 
 use crate::run::SimError;
 use crate::scenario::Scenario;
-use softworm_control::{Role, plan};
+use softworm_control::gait::LAG_SETTLED_PA;
+use softworm_control::{Role, crawl_thresholds, plan};
 use softworm_hal::{Command, MAX_CHANNELS, PressureRig};
 use softworm_model::{Characteristic, Target};
 use softworm_plant::Plant;
@@ -209,6 +210,71 @@ pub fn plant_limit(sc: &Scenario) -> Result<PlantLimit, SimError> {
         speed_m_per_s: p.stroke_m / cycle_s,
         sequential_cycle_s: times.sequential_s(),
     })
+}
+
+/// The supply lines' lags behind the manifolds, by role, as a bench step test on the plant
+/// measures them (what a lab measures once per rig): `(fill, vent)` time constants (s) of
+/// the first-order lag through which the timed gait reads each actuator, fitted to the very
+/// transitions the crawl makes. A fill is the set-point stepped from vented to the phase's
+/// pressure `T`, timed until the cavity passes the phase's threshold `X`:
+/// `tau = t / ln(T / (T - X))`; a vent from `T` until the cavity is below `X`:
+/// `tau = t / ln(T / X)`. The manifold itself moves less than a step, so the lag read
+/// through these is never ahead of the cavity on these transitions (the line's flow is
+/// choked going down, which no single time constant fits over the whole range).
+pub fn line_time_constants(sc: &Scenario) -> Result<([f64; 4], [f64; 4]), SimError> {
+    let (p, chars) = plan(&sc.segments, &sc.gait)
+        .map_err(|e| SimError::Scenario(format!("the gait cannot be planned: {e}")))?;
+    let th = crawl_thresholds(&p, &chars, &sc.segments, &sc.gait)
+        .map_err(|e| SimError::Scenario(format!("the timed gait: {e}")))?;
+    let band = sc.gait.settle_band_pa;
+    let mut cfg = sc.plant.clone();
+    cfg.faults.clear();
+    let mut b = Bench {
+        plant: Plant::new(cfg)?,
+        cmd: Command::VENT_ALL,
+    };
+    let (mut fill, mut vent) = ([0.0; 4], [0.0; 4]);
+    for (r, target, up, down) in [
+        (
+            Role::RearAnchor,
+            p.rear_anchor_pa,
+            (th.hold_pa[0] + band).min(p.rear_anchor_pa - band),
+            th.onset_pa[0] - band,
+        ),
+        (
+            Role::FrontAnchor,
+            p.front_anchor_pa,
+            (th.hold_pa[1] + band).min(p.front_anchor_pa - band),
+            th.onset_pa[1] - band,
+        ),
+        (
+            Role::Extender,
+            p.extend_pa,
+            p.extend_pa - LAG_SETTLED_PA,
+            th.retracted_pa.max(LAG_SETTLED_PA),
+        ),
+    ] {
+        let Some(s) = sc.segments.iter().find(|s| s.role == r) else {
+            continue;
+        };
+        let name = r.name();
+        let t_up = b.fill(s.channel, target, up, name)?;
+        // Let it settle at the target, as the phase's set-point would.
+        b.cmd.setpoint_pa[s.channel] = target;
+        b.until(
+            s.channel,
+            |c| (c - target).abs() < 0.1e3,
+            name,
+            "settle at",
+            target,
+        )?;
+        let top = b.plant.truth().segments[s.channel].cavity_pa;
+        let t_down = b.release(s.channel, down, name)?;
+        b.release(s.channel, 0.5e3, name)?;
+        fill[r.index()] = t_up / (target / (target - up)).ln();
+        vent[r.index()] = t_down / (top / down).ln();
+    }
+    Ok((fill, vent))
 }
 
 /// The plant with one command held and changed a channel at a time.

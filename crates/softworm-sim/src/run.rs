@@ -2,7 +2,7 @@
 
 use crate::scenario::Scenario;
 use serde::Serialize;
-use softworm_control::{Controller, Mode, Plan, Request, Role, Stage};
+use softworm_control::{Controller, GaitMode, Mode, Plan, Request, Role, Stage};
 use softworm_hal::{MAX_CHANNELS, PressureRig};
 use softworm_plant::{Plant, PlantError, Truth};
 
@@ -162,7 +162,20 @@ pub fn run(sc: &Scenario, progress: &mut dyn FnMut(f64, f64)) -> Result<Outcome,
         return Err(SimError::Scenario("the worm has four segments".into()));
     }
     let mut plant = Plant::new(sc.plant.clone())?;
-    let mut ctl = Controller::new(&sc.segments, sc.gait.clone());
+    let mut gait = sc.gait.clone();
+    // The timed gait reads each actuator through its supply line: unless the scenario
+    // gives the lines' time constants, they are measured as a lab would, by a step test
+    // on the rig (the plant), before the run.
+    if gait.mode == GaitMode::Timed
+        && gait
+            .line_time_s
+            .iter()
+            .chain(&gait.vent_time_s)
+            .all(|t| *t == 0.0)
+    {
+        (gait.line_time_s, gait.vent_time_s) = crate::limit::line_time_constants(sc)?;
+    }
+    let mut ctl = Controller::new(&sc.segments, gait);
     let dt = 1.0 / sc.control_rate_hz;
     let trace_every = ((sc.control_rate_hz / sc.trace_rate_hz.max(1e-3)).round() as u64).max(1);
     let end_m = sc.plant.route.end_m();

@@ -45,6 +45,11 @@ pub struct TubeRunArgs {
     /// 1000 kPa.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// How the crawl is timed (overrides the config's `gait.mode`): `sequential` (each
+    /// phase settles before the next) or `timed` (phases end on the model's state and the
+    /// next anchor pre-fills below its contact onset).
+    #[arg(long, value_name = "MODE")]
+    gait_mode: Option<String>,
     /// Sensor-noise seed (overrides the config).
     #[arg(long)]
     seed: Option<u64>,
@@ -133,6 +138,10 @@ fn scenario(a: &TubeRunArgs) -> Result<Scenario> {
     apply_beliefs(&mut sc, &a.actuators)?;
     if let Some(s) = a.seed {
         sc.plant.seed = s;
+    }
+    if let Some(m) = &a.gait_mode {
+        sc.gait.mode = softworm_control::GaitMode::parse(m)
+            .ok_or_else(|| bad_input(format!("--gait-mode {m:?}: write sequential or timed")))?;
     }
     if let Some(h) = a.hole_offset_deg {
         if !(h.is_finite() && h.abs() <= 360.0) {

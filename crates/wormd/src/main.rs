@@ -153,6 +153,31 @@ fn prepare(path: &Path) -> Result<Prepared> {
         scenario.believe(i, parsed.params);
         tracing::info!("{}: planned with the calibrated {}", names[i], p.display());
     }
+    // The timed gait reads each actuator through its supply line. On the simulated worm the
+    // lines are measured as a lab would, by a step test on the rig (the plant) before the
+    // run; a board's must be given (gait.line_time_ms) or the plan below refuses.
+    if scenario.gait.mode == softworm_control::GaitMode::Timed
+        && cfg.backend.kind == config::BackendKind::Sim
+        && scenario
+            .gait
+            .line_time_s
+            .iter()
+            .chain(&scenario.gait.vent_time_s)
+            .all(|t| *t == 0.0)
+    {
+        (scenario.gait.line_time_s, scenario.gait.vent_time_s) =
+            softworm_sim::line_time_constants(&scenario).map_err(|e| {
+                bad(format!(
+                    "{}: the timed gait: {e}",
+                    robot.as_deref().unwrap_or(path).display()
+                ))
+            })?;
+        tracing::info!(
+            "timed gait: supply-line lags measured on the simulated rig: fill {:?} s, vent {:?} s",
+            scenario.gait.line_time_s,
+            scenario.gait.vent_time_s
+        );
+    }
     // The controller must be able to plan with this robot before anything is connected.
     // (Planning includes the twister's angles, which `plan_error` alone does not check.)
     let ctl = softworm_control::Controller::new(&scenario.segments, scenario.gait.clone());

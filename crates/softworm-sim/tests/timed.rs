@@ -1,0 +1,54 @@
+//! The timed gait (`gait.mode = "timed"`): phases end on the model's state, the next anchor
+//! pre-fills below its contact onset, the lines' lags measured on the plant before the run.
+//! On the default tube with the set-point rate limit at 2,000 kPa/s (`config/worm-timed.toml`)
+//! it inserts on every seed and hole angle tried, never slips, crawls several times faster
+//! than the sequential gait and never faster than the plant-limited speed.
+
+use softworm_control::{Controller, GaitMode, Mode};
+use softworm_sim::{Scenario, plant_limit, run};
+
+fn timed() -> Scenario {
+    let mut sc = Scenario::paper_worm();
+    for s in &mut sc.segments {
+        s.max_rate_pa_per_s = 2_000e3;
+    }
+    sc.gait.mode = GaitMode::Timed;
+    sc
+}
+
+#[test]
+fn the_timed_gait_inserts_without_a_slip_faster_than_the_sequential_and_below_the_limit() {
+    let limit_mm_s = plant_limit(&timed()).unwrap().speed_m_per_s * 1e3;
+    let sequential_mm_s = run(&Scenario::paper_worm(), &mut |_, _| {})
+        .unwrap()
+        .report
+        .mean_speed_mm_s;
+    for (seed, hole_deg) in [(1, -30.0f64), (2, -12.0), (3, -50.0), (4, 140.0)] {
+        let mut sc = timed();
+        sc.plant.seed = seed;
+        sc.plant.route.plate.hole_offset_rad = hole_deg.to_radians();
+        let r = run(&sc, &mut |_, _| {}).unwrap().report;
+        println!(
+            "seed {seed}, holes {hole_deg} deg: {:.2} mm/s in {:.1} s, {} cycles, slips {:?}, \
+             attempts {}, faults {:?} (sequential {sequential_mm_s:.2} mm/s, limit \
+             {limit_mm_s:.2} mm/s)",
+            r.mean_speed_mm_s, r.sim_time_s, r.cycles, r.slips, r.insertion_attempts, r.faults
+        );
+        assert!(r.peg_inserted && r.controller_inserted, "{:?}", r.faults);
+        assert!(r.faults.is_empty(), "{:?}", r.faults);
+        assert_eq!(r.slips, [0; 4], "an anchor slid while gripping");
+        assert!(r.mean_speed_mm_s > 4.0 * sequential_mm_s);
+        assert!(r.mean_speed_mm_s < limit_mm_s);
+    }
+}
+
+#[test]
+fn the_timed_gait_refuses_to_run_without_knowing_the_lines() {
+    // The controller alone, with no measured lags: it would read the manifolds' pressures
+    // as the actuators' and end its phases early.
+    let sc = timed();
+    let ctl = Controller::new(&sc.segments, sc.gait.clone());
+    assert_eq!(ctl.mode(), Mode::Faulted);
+    let why = ctl.fault().unwrap().to_string();
+    assert!(why.contains("line_time_ms"), "{why}");
+}
