@@ -461,3 +461,71 @@ fn the_hil_launch_script_runs_the_rig_and_the_drive_and_cleans_up() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("serial or slcan"));
 }
+
+/// The timed gait over a real pty, as the sequential one above: the lines' lags measured
+/// once on the rig's bench (the default worm's plant, as a lab would by a step test) and
+/// given to the controller, the set-point rate limit at 2,000 kPa/s.
+#[test]
+fn the_timed_gait_completes_over_serial() {
+    let _one = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let link = link_in(dir.path());
+    let mut rig_proc = Rig::start(&["--transport", "serial", "--link", &link, "--seed", "5"]);
+    let mut sc = Scenario::paper_worm();
+    for s in &mut sc.segments {
+        s.max_rate_pa_per_s = 2_000e3;
+    }
+    sc.gait.mode = softworm_control::GaitMode::Timed;
+    (sc.gait.line_time_s, sc.gait.vent_time_s) =
+        softworm_sim::line_time_constants(&sc).expect("the bench step test");
+    let rt = runtime();
+    let driver =
+        BoardDriver::spawn_on(rt.handle(), SerialTransport::new(&link), driver_config(&sc))
+            .unwrap();
+    let mut rig = driver.rig();
+    assert!(
+        eventually(Duration::from_secs(10), || rig.is_connected()),
+        "not connected: {}",
+        rig.state()
+    );
+    let mut ctl = Controller::new(
+        &sc.segments,
+        GaitConfig {
+            route_length_m: 10.0,
+            sample_timeout_s: 0.5,
+            ..sc.gait.clone()
+        },
+    );
+    assert_eq!(ctl.mode(), Mode::Idle, "{:?}", ctl.fault());
+    let cycles = 6;
+    let t0 = Instant::now();
+    ctl.request(Request::Start, 0.0);
+    let mut next = t0;
+    while t0.elapsed() < Duration::from_secs(40)
+        && ctl.mode() == Mode::Running
+        && ctl.status().cycles < cycles
+    {
+        let now = t0.elapsed().as_secs_f64();
+        let sample = rig.poll().unwrap_or(None);
+        let cmd = ctl.step(now, sample.as_ref());
+        let _ = rig.send(&cmd);
+        next += Duration::from_millis(1);
+        if let Some(d) = next.checked_duration_since(Instant::now()) {
+            std::thread::sleep(d);
+        }
+    }
+    let _ = rig.send(&Command::VENT_ALL);
+    let st = ctl.status();
+    eprintln!(
+        "timed gait over {}: {} cycles in {:.2} s, mode {:?}, fault {:?}",
+        rig_proc.device.display(),
+        st.cycles,
+        t0.elapsed().as_secs_f64(),
+        st.mode,
+        st.fault
+    );
+    assert_eq!(st.fault, None);
+    assert!(st.cycles >= cycles, "{} of {cycles} cycles", st.cycles);
+    assert!(rig_proc.child.try_wait().unwrap().is_none());
+    rt.block_on(driver.shutdown());
+}

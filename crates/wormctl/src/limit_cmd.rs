@@ -6,7 +6,7 @@ use crate::plot::{Figure, Panel, Series, categorical_color, ensure_font, render_
 use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use softworm_sim::{PlantLimit, Scenario, plant_limit};
+use softworm_sim::{PlantLimit, Scenario, line_time_constants, plant_limit};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -183,6 +183,17 @@ pub fn run(a: LimitArgs) -> Result<()> {
         t.rear_off_s * 1e3,
         t.retract_s * 1e3
     )?;
+    // What the timed gait needs of a board: the lines' lags, from the same bench.
+    match line_time_constants(&base) {
+        Ok((fill, vent)) => writeln!(
+            o,
+            "  supply-line lags for the timed gait (gait.line_time_ms / vent_time_ms): \
+             [{}] / [{}] ms",
+            fill.map(|t| format!("{:.1}", t * 1e3)).join(", "),
+            vent.map(|t| format!("{:.1}", t * 1e3)).join(", ")
+        )?,
+        Err(e) => writeln!(o, "  supply-line lags: not measured: {e}")?,
+    }
     if !a.no_sweep {
         writeln!(
             o,
