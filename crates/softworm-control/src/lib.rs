@@ -2,7 +2,7 @@
 //!
 //! **Owns**: the gait of the four-segment worm (peristaltic crawl, twist-and-insert at the
 //! end plate; stop, pause, resume), the choice of every pressure from the reduced model's
-//! inverse ([`plan`]), closed-loop phase completion on measured pressure, fault detection
+//! inverse ([`plan()`]), closed-loop phase completion on measured pressure, fault detection
 //! ([`Fault`]) and the safe state (vent everything, say why).
 //!
 //! **Must not touch**: I/O, clocks, threads, logging. Time comes in as an argument to
@@ -13,6 +13,11 @@
 //! Limits: the commanded set-point of a segment never exceeds its `max_pressure_pa` and
 //! never changes faster than its `max_rate_pa_per_s` (venting, the safe direction, is
 //! immediate).
+//!
+//! Two timings of the crawl ([`GaitMode`]): sequential (each phase settles at its target for
+//! a dwell before the next) and timed (each phase ends on the model's state, the crawl's
+//! [`CrawlThresholds`], read through each supply line's lag, the next anchor pre-filled
+//! below its contact onset).
 //!
 //! Calibrated beliefs (an actuator's `[effects]`, e.g. from `wormctl calibrate`): the static
 //! effects are in the model it plans with; a believed gauge offset and gain turn every
