@@ -52,3 +52,39 @@ fn the_timed_gait_refuses_to_run_without_knowing_the_lines() {
     let why = ctl.fault().unwrap().to_string();
     assert!(why.contains("line_time_ms"), "{why}");
 }
+
+/// Under a wrong belief (the closed-loop cases' hidden-truth plants, the controller told
+/// the nominal worm) the timed gait stays safe: it inserts or ends vented, never commands
+/// above a limit; how often an anchor slips is printed (the calibrated belief is the
+/// closed loop's to give).
+#[test]
+fn under_a_wrong_belief_the_timed_gait_inserts_or_vents_and_never_exceeds_a_limit() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
+    for name in [
+        "worm-hidden-anchor.toml",
+        "worm-hidden-extender.toml",
+        "worm-hidden-twister.toml",
+    ] {
+        let text = std::fs::read_to_string(dir.join(name)).unwrap();
+        let mut sc = softworm_sim::load_scenario(&text, &|f| {
+            std::fs::read_to_string(dir.join(f)).map_err(|e| e.to_string())
+        })
+        .unwrap();
+        for s in &mut sc.segments {
+            s.max_rate_pa_per_s = 2_000e3;
+        }
+        sc.gait.mode = GaitMode::Timed;
+        let r = run(&sc, &mut |_, _| {}).unwrap().report;
+        println!(
+            "{name}, nominal belief: inserted {}, {:.2} mm/s, slips {:?}, faults {:?}",
+            r.peg_inserted, r.mean_speed_mm_s, r.slips, r.faults
+        );
+        assert!(r.peg_inserted || r.vented_at_end, "{name}: {:?}", r.faults);
+        for i in 0..4 {
+            assert!(
+                r.max_commanded_pa[i] <= r.limit_pa[i],
+                "{name}: segment {i}"
+            );
+        }
+    }
+}
