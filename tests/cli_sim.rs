@@ -302,4 +302,28 @@ fn sim_limit_gives_the_plant_limited_speed_and_its_sweeps() {
     let csv_text = std::fs::read_to_string(&csv).unwrap();
     assert_eq!(csv_text.lines().count(), rows.len() + 1);
     assert!(std::fs::metadata(&png).unwrap().len() > 10_000);
+
+    // --gait: the configured gait through the tube beside its limit (the timed worm here).
+    let out = wormctl()
+        .args([
+            "sim",
+            "limit",
+            "--quiet",
+            "--no-sweep",
+            "--gait",
+            "--config",
+        ])
+        .arg(config("worm-timed.toml"))
+        .arg("--json")
+        .arg(&j)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    assert!(text.contains("the gait (timed) through the tube"), "{text}");
+    let rows = json(&j);
+    let r0 = &rows.as_array().unwrap()[0];
+    let gait = r0["gait_speed_mm_s"].as_f64().unwrap();
+    assert!(gait > 0.0 && gait < r0["speed_m_per_s"].as_f64().unwrap() * 1e3);
+    assert_eq!(r0["gait_inserted"], true);
 }

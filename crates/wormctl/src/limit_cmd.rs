@@ -25,6 +25,10 @@ pub struct LimitArgs {
     /// Write the plant-limited speed against each swept quantity (PNG).
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// Also run the configured gait (`gait.mode`) through the tube at the scenario and at
+    /// each stroke and safety factor of the sweeps, for its speed against the limit.
+    #[arg(long)]
+    pub gait: bool,
     /// The scenario's limit only, no sweeps.
     #[arg(long)]
     pub no_sweep: bool,
@@ -51,6 +55,16 @@ struct Row {
     limit: Option<PlantLimit>,
     /// Why there is no limit (the gait cannot be planned, a transition never happens).
     error: Option<String>,
+    /// The configured gait's tube run here (with `--gait`).
+    gait: Option<GaitRun>,
+}
+
+/// What the configured gait did through the tube.
+#[derive(Clone, Copy)]
+struct GaitRun {
+    speed_mm_s: f64,
+    slips: u32,
+    inserted: bool,
 }
 
 fn row(sweep: &'static str, value: f64, sc: &Scenario) -> Row {
@@ -60,12 +74,14 @@ fn row(sweep: &'static str, value: f64, sc: &Scenario) -> Row {
             value,
             limit: Some(l),
             error: None,
+            gait: None,
         },
         Err(e) => Row {
             sweep,
             value,
             limit: None,
             error: Some(e.to_string()),
+            gait: None,
         },
     }
 }
@@ -135,7 +151,21 @@ pub fn run(a: LimitArgs) -> Result<()> {
         bar.set_message(format!("{sweep} {value}"));
         let mut sc = base.clone();
         edit(&mut sc);
-        rows.push(row(sweep, *value, &sc));
+        let mut r = row(sweep, *value, &sc);
+        if a.gait
+            && r.limit.is_some()
+            && matches!(*sweep, "scenario" | "stroke_mm" | "safety_factor")
+        {
+            bar.set_message(format!("{sweep} {value}: the gait through the tube"));
+            let out = softworm_sim::run(&sc, &mut |_, _| {})
+                .map_err(|e| crate::error::bad_input(e.to_string()))?;
+            r.gait = Some(GaitRun {
+                speed_mm_s: out.report.mean_speed_mm_s,
+                slips: out.report.slips.iter().sum(),
+                inserted: out.report.peg_inserted,
+            });
+        }
+        rows.push(r);
         bar.inc(1);
     }
     bar.finish_and_clear();
@@ -183,6 +213,21 @@ pub fn run(a: LimitArgs) -> Result<()> {
         t.rear_off_s * 1e3,
         t.retract_s * 1e3
     )?;
+    if let Some(g) = rows[0].gait {
+        writeln!(
+            o,
+            "  the gait ({}) through the tube: {:.2} mm/s, {:.0} % of the limit, {} slips, {}",
+            base.gait.mode.name(),
+            g.speed_mm_s,
+            100.0 * g.speed_mm_s / (scenario.speed_m_per_s * 1e3),
+            g.slips,
+            if g.inserted {
+                "inserted"
+            } else {
+                "NOT inserted"
+            }
+        )?;
+    }
     // What the timed gait needs of a board: the lines' lags, from the same bench.
     match line_time_constants(&base) {
         Ok((fill, vent)) => writeln!(
@@ -197,18 +242,32 @@ pub fn run(a: LimitArgs) -> Result<()> {
     if !a.no_sweep {
         writeln!(
             o,
-            "  {:<20} {:>8} {:>10} {:>12}",
-            "sweep", "value", "cycle [s]", "speed [mm/s]"
+            "  {:<20} {:>8} {:>10} {:>12} {:>14}",
+            "sweep",
+            "value",
+            "cycle [s]",
+            "speed [mm/s]",
+            if a.gait { "gait [mm/s]" } else { "" }
         )?;
         for r in &rows[1..] {
             match (&r.limit, &r.error) {
                 (Some(l), _) => writeln!(
                     o,
-                    "  {:<20} {:>8} {:>10.3} {:>12.2}",
+                    "  {:<20} {:>8} {:>10.3} {:>12.2} {:>14}",
                     r.sweep,
                     r.value,
                     l.cycle_s,
-                    l.speed_m_per_s * 1e3
+                    l.speed_m_per_s * 1e3,
+                    r.gait.map_or(String::new(), |g| format!(
+                        "{:.2}{}{}",
+                        g.speed_mm_s,
+                        if g.slips > 0 {
+                            format!(", {} slips", g.slips)
+                        } else {
+                            String::new()
+                        },
+                        if g.inserted { "" } else { ", not inserted" }
+                    ))
                 )?,
                 (None, e) => writeln!(
                     o,
@@ -232,6 +291,11 @@ pub fn run(a: LimitArgs) -> Result<()> {
                 };
                 v["sweep"] = r.sweep.into();
                 v["value"] = r.value.into();
+                if let Some(g) = r.gait {
+                    v["gait_speed_mm_s"] = g.speed_mm_s.into();
+                    v["gait_slips"] = g.slips.into();
+                    v["gait_inserted"] = g.inserted.into();
+                }
                 v
             })
             .collect();
@@ -244,13 +308,14 @@ pub fn run(a: LimitArgs) -> Result<()> {
         writeln!(
             w,
             "sweep,value,stroke_mm,safety_factor,supply_kpa,load_n,rear_hold_kpa,front_hold_kpa,\
-             extend_kpa,cycle_s,sequential_cycle_s,speed_mm_s,error"
+             extend_kpa,cycle_s,sequential_cycle_s,speed_mm_s,gait_speed_mm_s,gait_slips,\
+             gait_inserted,error"
         )?;
         for r in &rows {
             match &r.limit {
                 Some(l) => writeln!(
                     w,
-                    "{},{},{},{},{},{},{},{},{},{},{},{},",
+                    "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},",
                     r.sweep,
                     r.value,
                     l.stroke_m * 1e3,
@@ -262,11 +327,14 @@ pub fn run(a: LimitArgs) -> Result<()> {
                     l.extend_pa / 1e3,
                     l.cycle_s,
                     l.sequential_cycle_s,
-                    l.speed_m_per_s * 1e3
+                    l.speed_m_per_s * 1e3,
+                    r.gait.map_or(String::new(), |g| g.speed_mm_s.to_string()),
+                    r.gait.map_or(String::new(), |g| g.slips.to_string()),
+                    r.gait.map_or(String::new(), |g| g.inserted.to_string()),
                 )?,
                 None => writeln!(
                     w,
-                    "{},{},,,,,,,,,,,\"{}\"",
+                    "{},{},,,,,,,,,,,,,,\"{}\"",
                     r.sweep,
                     r.value,
                     r.error.as_deref().unwrap_or("").replace('"', "'")
@@ -277,26 +345,40 @@ pub fn run(a: LimitArgs) -> Result<()> {
         writeln!(o, "wrote {}", p.display())?;
     }
     if let Some(p) = &a.plot {
-        plot(&rows, p)?;
+        plot(&rows, base.gait.mode.name(), p)?;
         writeln!(o, "wrote {}", p.display())?;
     }
     Ok(())
 }
 
-fn plot(rows: &[Row], path: &Path) -> Result<()> {
+fn plot(rows: &[Row], gait_name: &str, path: &Path) -> Result<()> {
     let panel = |sweep: &str, x_label: &str, color: usize| Panel {
-        title: format!("plant-limited speed against {x_label}"),
+        title: format!("speed against {x_label}"),
         x_label: x_label.into(),
         y_label: "speed [mm/s]".into(),
-        series: vec![Series {
-            label: "plant limit".into(),
-            points: rows
-                .iter()
-                .filter(|r| r.sweep == sweep)
-                .filter_map(|r| r.limit.as_ref().map(|l| (r.value, l.speed_m_per_s * 1e3)))
-                .collect(),
-            color: Some(categorical_color(color)),
-        }],
+        series: [
+            Series {
+                label: "plant limit".into(),
+                points: rows
+                    .iter()
+                    .filter(|r| r.sweep == sweep)
+                    .filter_map(|r| r.limit.as_ref().map(|l| (r.value, l.speed_m_per_s * 1e3)))
+                    .collect(),
+                color: Some(categorical_color(color)),
+            },
+            Series {
+                label: format!("the gait ({gait_name})"),
+                points: rows
+                    .iter()
+                    .filter(|r| r.sweep == sweep)
+                    .filter_map(|r| r.gait.map(|g| (r.value, g.speed_mm_s)))
+                    .collect(),
+                color: Some(categorical_color(7)),
+            },
+        ]
+        .into_iter()
+        .filter(|s| !s.points.is_empty())
+        .collect(),
         markers: true,
         vertical_lines: vec![],
         x_range: None,
@@ -312,7 +394,7 @@ fn plot(rows: &[Row], path: &Path) -> Result<()> {
         ],
         columns: 2,
         panel_size_px: (700, 380),
-        legend_title: None,
+        legend_title: Some("speed".into()),
     };
     render_png(&fig, path)
 }
