@@ -57,8 +57,10 @@ fn prefix(test: &str) -> String {
     format!("swsup-{test}-{}", std::process::id())
 }
 
+/// A ROS domain per test and test process: 140 to 231 (ROS allows up to 232; 20-138 are
+/// `tests/wormd_ros.rs`'s).
 fn domain(test: u16) -> u16 {
-    140 + (std::process::id() % 20) as u16 * 5 + test
+    140 + (std::process::id() % 18) as u16 * 5 + test
 }
 
 /// These tests time real faults on a 2-core machine: one at a time.
