@@ -56,7 +56,11 @@ fn eventually(limit: Duration, mut f: impl FnMut() -> bool) -> bool {
 /// Runs the controller in real time at 1 kHz against `rig` until `cycles` crawl cycles are
 /// done (or a fault, or the time limit).
 fn walk(rig: &mut DriverRig, cycles: u32, limit: Duration) -> Controller {
-    let sc = Scenario::paper_worm();
+    walk_with(rig, &Scenario::paper_worm(), cycles, limit)
+}
+
+/// [`walk`] with the robot and gait of `sc`.
+fn walk_with(rig: &mut DriverRig, sc: &Scenario, cycles: u32, limit: Duration) -> Controller {
     let mut ctl = Controller::new(
         &sc.segments,
         GaitConfig {
@@ -488,33 +492,12 @@ fn the_timed_gait_completes_over_serial() {
         "not connected: {}",
         rig.state()
     );
-    let mut ctl = Controller::new(
-        &sc.segments,
-        GaitConfig {
-            route_length_m: 10.0,
-            sample_timeout_s: 0.5,
-            ..sc.gait.clone()
-        },
-    );
-    assert_eq!(ctl.mode(), Mode::Idle, "{:?}", ctl.fault());
+    // The timed gait plans (its lags are known) before anything moves.
+    let probe = Controller::new(&sc.segments, sc.gait.clone());
+    assert_eq!(probe.mode(), Mode::Idle, "{:?}", probe.fault());
     let cycles = 6;
     let t0 = Instant::now();
-    ctl.request(Request::Start, 0.0);
-    let mut next = t0;
-    while t0.elapsed() < Duration::from_secs(40)
-        && ctl.mode() == Mode::Running
-        && ctl.status().cycles < cycles
-    {
-        let now = t0.elapsed().as_secs_f64();
-        let sample = rig.poll().unwrap_or(None);
-        let cmd = ctl.step(now, sample.as_ref());
-        let _ = rig.send(&cmd);
-        next += Duration::from_millis(1);
-        if let Some(d) = next.checked_duration_since(Instant::now()) {
-            std::thread::sleep(d);
-        }
-    }
-    let _ = rig.send(&Command::VENT_ALL);
+    let ctl = walk_with(&mut rig, &sc, cycles, Duration::from_secs(40));
     let st = ctl.status();
     eprintln!(
         "timed gait over {}: {} cycles in {:.2} s, mode {:?}, fault {:?}",

@@ -13,6 +13,7 @@
 
 pub mod characterize;
 pub mod config;
+pub mod error;
 pub mod limit;
 pub mod run;
 pub mod scenario;

@@ -26,21 +26,17 @@
 //!
 //! Pure: no files, no clock; the plant's simulated time is the only time.
 
-use crate::run::SimError;
+use crate::error::SimError;
 use crate::scenario::Scenario;
 use softworm_control::gait::LAG_SETTLED_PA;
-use softworm_control::{Role, crawl_thresholds, plan};
+use softworm_control::{CrawlThresholds, Plan, Role, crawl_thresholds, plan};
 use softworm_hal::{Command, MAX_CHANNELS, PressureRig};
-use softworm_model::{Characteristic, Target};
 use softworm_plant::Plant;
-use std::f64::consts::PI;
 
 /// A transition that has not happened after this long is not one the plant can make (s).
 const TRANSITION_LIMIT_S: f64 = 10.0;
 /// Time step of the measurement (s): the plant's own sub-step.
 const STEP_S: f64 = 0.25e-3;
-/// Fraction of the stroke left at which the extender counts as retracted.
-const RETRACTED_FRACTION: f64 = 0.02;
 
 /// The six transitions of one cycle, as the plant makes them (s).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
@@ -115,8 +111,7 @@ pub struct PlantLimit {
 /// factor (`sc.gait`). Errors when the gait cannot be planned or a transition does not
 /// happen within 10 s.
 pub fn plant_limit(sc: &Scenario) -> Result<PlantLimit, SimError> {
-    let (p, chars) = plan(&sc.segments, &sc.gait)
-        .map_err(|e| SimError::Scenario(format!("the gait cannot be planned: {e}")))?;
+    let (p, th, mut b) = prepare(sc)?;
     let spec = |r: Role| {
         sc.segments
             .iter()
@@ -124,47 +119,12 @@ pub fn plant_limit(sc: &Scenario) -> Result<PlantLimit, SimError> {
             .expect("plan checked one per role")
     };
     let ch = |r: Role| spec(r).channel;
-    let char_of = |r: Role| -> &Characteristic { &chars[r.index()] };
-    let ext = char_of(Role::Extender);
-    let ext_resp = ext
-        .interpolate(p.extend_pa)
-        .ok_or_else(|| SimError::Scenario("the extender's model ends below its stroke".into()))?;
-    let load_n = p.extend_pa * PI * ext_resp.inner_radius_m * ext_resp.inner_radius_m;
-    let derated = sc.gait.friction_coefficient / sc.gait.friction_safety_factor;
-    let hold = |r: Role| -> Result<f64, SimError> {
-        char_of(r)
-            .inverse(
-                Target::AnchoringForceN {
-                    force_n: load_n,
-                    friction_coefficient: derated,
-                },
-                spec(r).max_pressure_pa,
-            )
-            .map(|x| x.pressure_pa)
-            .map_err(|e| SimError::Scenario(format!("{} cannot hold {load_n:.2} N: {e}", r.name())))
-    };
-    let onset = |r: Role| -> Result<f64, SimError> {
-        char_of(r)
-            .contact_onset_pa()
-            .ok_or_else(|| SimError::Scenario(format!("{} never touches the tube", r.name())))
-    };
-    let hold_pa = [hold(Role::RearAnchor)?, hold(Role::FrontAnchor)?];
-    let onset_pa = [onset(Role::RearAnchor)?, onset(Role::FrontAnchor)?];
-    let ext_len = spec(Role::Extender).actuator.geometry.length_m;
-    let retracted_pa = ext
-        .inverse(
-            Target::AxialStretch(1.0 + RETRACTED_FRACTION * p.stroke_m / ext_len),
-            p.extend_pa,
-        )
-        .map(|r| r.pressure_pa)
-        .unwrap_or(0.0);
-
-    let mut cfg = sc.plant.clone();
-    cfg.faults.clear();
-    let mut b = Bench {
-        plant: Plant::new(cfg)?,
-        cmd: Command::VENT_ALL,
-    };
+    let CrawlThresholds {
+        load_n,
+        hold_pa,
+        onset_pa,
+        retracted_pa,
+    } = th;
     let (rear, extender, front) = (
         ch(Role::RearAnchor),
         ch(Role::Extender),
@@ -222,17 +182,8 @@ pub fn plant_limit(sc: &Scenario) -> Result<PlantLimit, SimError> {
 /// through these is never ahead of the cavity on these transitions (the line's flow is
 /// choked going down, which no single time constant fits over the whole range).
 pub fn line_time_constants(sc: &Scenario) -> Result<([f64; 4], [f64; 4]), SimError> {
-    let (p, chars) = plan(&sc.segments, &sc.gait)
-        .map_err(|e| SimError::Scenario(format!("the gait cannot be planned: {e}")))?;
-    let th = crawl_thresholds(&p, &chars, &sc.segments, &sc.gait)
-        .map_err(|e| SimError::Scenario(format!("the timed gait: {e}")))?;
+    let (p, th, mut b) = prepare(sc)?;
     let band = sc.gait.settle_band_pa;
-    let mut cfg = sc.plant.clone();
-    cfg.faults.clear();
-    let mut b = Bench {
-        plant: Plant::new(cfg)?,
-        cmd: Command::VENT_ALL,
-    };
     let (mut fill, mut vent) = ([0.0; 4], [0.0; 4]);
     for (r, target, up, down) in [
         (
@@ -275,6 +226,22 @@ pub fn line_time_constants(sc: &Scenario) -> Result<([f64; 4], [f64; 4]), SimErr
         vent[r.index()] = t_down / (top / down).ln();
     }
     Ok((fill, vent))
+}
+
+/// The plan, the crawl's thresholds from the model, and a bench of the plant without its
+/// injected faults: what both the limit and the lines' step test start from.
+fn prepare(sc: &Scenario) -> Result<(Plan, CrawlThresholds, Bench), SimError> {
+    let (p, chars) = plan(&sc.segments, &sc.gait)
+        .map_err(|e| SimError::Scenario(format!("the gait cannot be planned: {e}")))?;
+    let th = crawl_thresholds(&p, &chars, &sc.segments, &sc.gait)
+        .map_err(|e| SimError::Scenario(format!("the crawl's thresholds: {e}")))?;
+    let mut cfg = sc.plant.clone();
+    cfg.faults.clear();
+    let bench = Bench {
+        plant: Plant::new(cfg)?,
+        cmd: Command::VENT_ALL,
+    };
+    Ok((p, th, bench))
 }
 
 /// The plant with one command held and changed a channel at a time.

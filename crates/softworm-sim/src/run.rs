@@ -4,7 +4,9 @@ use crate::scenario::Scenario;
 use serde::Serialize;
 use softworm_control::{Controller, GaitMode, Mode, Plan, Request, Role, Stage};
 use softworm_hal::{MAX_CHANNELS, PressureRig};
-use softworm_plant::{Plant, PlantError, Truth};
+use softworm_plant::{Plant, Truth};
+
+pub use crate::error::SimError;
 
 /// A cavity below this is vented (Pa).
 pub const VENTED_BELOW_PA: f64 = 2.5e3;
@@ -129,17 +131,6 @@ pub struct Outcome {
     pub trace: Vec<TraceRow>,
     /// Plant truth at the end.
     pub truth: Truth,
-}
-
-/// Why a run could not take place.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-pub enum SimError {
-    /// The plant rejected its configuration.
-    #[error("plant: {0}")]
-    Plant(#[from] PlantError),
-    /// The scenario's own settings are off.
-    #[error("scenario: {0}")]
-    Scenario(String),
 }
 
 /// Runs the scenario to the end: insertion, a fault, or the time limit. Deterministic: the

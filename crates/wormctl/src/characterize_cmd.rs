@@ -10,7 +10,7 @@
 //! tracking noise.
 
 use crate::error::bad_input;
-use crate::sim_cmd::load_scenario_file;
+use crate::scenario_file::load_scenario_file;
 use anyhow::{Context, Result};
 use clap::Args;
 use softworm_calibrate::synth::{Protocol, SynthNoise};

@@ -115,8 +115,8 @@ pub fn run(a: DriveArgs) -> Result<()> {
             a.rate_hz
         )));
     }
-    let mut sc = crate::sim_cmd::load_scenario_file(a.config.as_deref())?;
-    crate::sim_cmd::apply_beliefs(&mut sc, &a.actuators)?;
+    let mut sc = crate::scenario_file::load_scenario_file(a.config.as_deref())?;
+    crate::scenario_file::apply_beliefs(&mut sc, &a.actuators)?;
     let stepped = match a.protocol {
         DriveProtocol::Stepped => Some(stepped_schedule(&a, &sc)?),
         DriveProtocol::Crawl => {

@@ -94,7 +94,7 @@ pub fn run(a: LimitArgs) -> Result<()> {
         .collect();
     let inputs: Vec<&Path> = a.config.as_deref().into_iter().collect();
     check_outputs(&outputs, &inputs)?;
-    let mut base = crate::sim_cmd::load_scenario_file(a.config.as_deref())?;
+    let mut base = crate::scenario_file::load_scenario_file(a.config.as_deref())?;
     base.sync_gait_with_route();
     if a.plot.is_some() {
         ensure_font()?;

@@ -30,6 +30,7 @@ mod output;
 mod plot;
 mod recover_cmd;
 mod rig_cmd;
+mod scenario_file;
 mod sim_cmd;
 mod teleop_cmd;
 

@@ -1,14 +1,15 @@
 //! `wormctl sim ...`: simulated runs of the whole worm.
 
 use crate::error::bad_input;
-use crate::output::{AtomicOutput, MAX_TEXT_INPUT_BYTES, check_outputs, read_input};
+use crate::output::{AtomicOutput, check_outputs};
 use crate::plot::{Figure, Panel, Series, categorical_color, ensure_font, render_png};
+use crate::scenario_file::{apply_beliefs, load_scenario_file};
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use softworm_plant::FaultSpec;
 use softworm_sim::config::{DEFAULT_LEAK_DM3_PER_S_BAR, FAULT_NAMES, fault_kind, segment_index};
-use softworm_sim::{Outcome, Scenario, load_scenario_with_warnings, run};
+use softworm_sim::{Outcome, Scenario, run};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -94,43 +95,6 @@ pub fn run_cmd(args: SimArgs) -> Result<()> {
         SimCommand::Characterize(a) => crate::characterize_cmd::run(a),
         SimCommand::Limit(a) => crate::limit_cmd::run(a),
     }
-}
-
-/// Reads a `worm.toml` (relative actuator paths resolve against its folder), or the
-/// built-in worm without one. Every error is bad input and names the file.
-pub(crate) fn load_scenario_file(path: Option<&Path>) -> Result<Scenario> {
-    let Some(path) = path else {
-        return Ok(Scenario::paper_worm());
-    };
-    let text = read_input(path, MAX_TEXT_INPUT_BYTES, "config")?;
-    let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-    let (sc, warnings) = load_scenario_with_warnings(&text, &|p| {
-        read_input(&dir.join(p), MAX_TEXT_INPUT_BYTES, "").map_err(|e| e.to_string())
-    })
-    .map_err(|e| bad_input(format!("{}: {e}", path.display())))?;
-    // The same warnings `model sweep` prints for an actuator file, for every segment's.
-    for w in warnings {
-        eprintln!("warning: {}: {w}", path.display());
-    }
-    Ok(sc)
-}
-
-/// `--actuator SEGMENT=FILE` (repeatable): the controller's belief about those segments
-/// becomes the file's actuator (e.g. `wormctl calibrate --out-actuator`); the simulated
-/// plant keeps its own copy, and the tube is the scenario's.
-pub(crate) fn apply_beliefs(sc: &mut Scenario, specs: &[String]) -> Result<()> {
-    for spec in specs {
-        let (seg, file) = spec
-            .split_once('=')
-            .ok_or_else(|| bad_input(format!("--actuator {spec:?}: write SEGMENT=FILE")))?;
-        let i = softworm_sim::segment_index(sc, seg)
-            .ok_or_else(|| bad_input(format!("--actuator {spec:?}: no segment named {seg:?}")))?;
-        let text = read_input(Path::new(file), MAX_TEXT_INPUT_BYTES, "--actuator")?;
-        let parsed = softworm_formats::parse_actuator(&text)
-            .map_err(|e| bad_input(format!("--actuator {file}: {e}")))?;
-        sc.believe(i, parsed.params);
-    }
-    Ok(())
 }
 
 fn scenario(a: &TubeRunArgs) -> Result<Scenario> {

@@ -1,0 +1,45 @@
+//! Reading a scenario (`worm.toml`) and the controller's beliefs (`--actuator`) for the
+//! commands that run the simulated worm or drive a rig (`sim`, `drive`).
+
+use crate::error::bad_input;
+use crate::output::{MAX_TEXT_INPUT_BYTES, read_input};
+use anyhow::Result;
+use softworm_sim::{Scenario, load_scenario_with_warnings};
+use std::path::Path;
+
+/// Reads a `worm.toml` (relative actuator paths resolve against its folder), or the
+/// built-in worm without one. Every error is bad input and names the file.
+pub(crate) fn load_scenario_file(path: Option<&Path>) -> Result<Scenario> {
+    let Some(path) = path else {
+        return Ok(Scenario::paper_worm());
+    };
+    let text = read_input(path, MAX_TEXT_INPUT_BYTES, "config")?;
+    let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    let (sc, warnings) = load_scenario_with_warnings(&text, &|p| {
+        read_input(&dir.join(p), MAX_TEXT_INPUT_BYTES, "").map_err(|e| e.to_string())
+    })
+    .map_err(|e| bad_input(format!("{}: {e}", path.display())))?;
+    // The same warnings `model sweep` prints for an actuator file, for every segment's.
+    for w in warnings {
+        eprintln!("warning: {}: {w}", path.display());
+    }
+    Ok(sc)
+}
+
+/// `--actuator SEGMENT=FILE` (repeatable): the controller's belief about those segments
+/// becomes the file's actuator (e.g. `wormctl calibrate --out-actuator`); the simulated
+/// plant keeps its own copy, and the tube is the scenario's.
+pub(crate) fn apply_beliefs(sc: &mut Scenario, specs: &[String]) -> Result<()> {
+    for spec in specs {
+        let (seg, file) = spec
+            .split_once('=')
+            .ok_or_else(|| bad_input(format!("--actuator {spec:?}: write SEGMENT=FILE")))?;
+        let i = softworm_sim::segment_index(sc, seg)
+            .ok_or_else(|| bad_input(format!("--actuator {spec:?}: no segment named {seg:?}")))?;
+        let text = read_input(Path::new(file), MAX_TEXT_INPUT_BYTES, "--actuator")?;
+        let parsed = softworm_formats::parse_actuator(&text)
+            .map_err(|e| bad_input(format!("--actuator {file}: {e}")))?;
+        sc.believe(i, parsed.params);
+    }
+    Ok(())
+}
