@@ -2,7 +2,7 @@
 //! thread runs a single-threaded tokio executor with every task; a second thread carries the
 //! runtime's events (a std channel) into it.
 
-use crate::translate::{self, PARAMETERS, RecordingInfo};
+use crate::translate::{self, PARAMETERS, ParamValue, RecordingInfo};
 use crate::wire::*;
 use crate::{RosError, RosOptions};
 use ros2_client::action::{ActionServerQosPolicies, GoalEndStatus};
@@ -443,15 +443,27 @@ async fn ask_within(h: &Handle, r: Request, limit: Duration) -> Reply {
 }
 
 /// The parameter's value as a tunable, or why not.
-fn param_value(name: &str, value: &ParameterValue) -> Result<f64, String> {
+fn param_value(name: &str, value: &ParameterValue) -> Result<ParamValue, String> {
     match value {
-        ParameterValue::Double(v) => Ok(*v),
+        ParameterValue::Double(v) => Ok(ParamValue::Double(*v)),
+        ParameterValue::String(s) => Ok(ParamValue::Text(s.clone())),
         ParameterValue::NotSet => Err(format!(
             "{name} is one of the gait's tunables and cannot be undeclared"
+        )),
+        other if translate::is_text_parameter(name) => Err(format!(
+            "{name} is a string (\"sequential\" or \"timed\"), got {other:?}"
         )),
         other => Err(format!(
             "{name} is a double (for example 0.005), got {other:?}"
         )),
+    }
+}
+
+/// A tunable as the node shows it.
+fn ros_value(v: ParamValue) -> ParameterValue {
+    match v {
+        ParamValue::Double(v) => ParameterValue::Double(v),
+        ParamValue::Text(s) => ParameterValue::String(s),
     }
 }
 
@@ -465,15 +477,23 @@ fn apply_parameter(h: &Handle, name: &str, value: &ParameterValue) -> Result<(),
     }
     let v = param_value(name, value)?;
     let now = h.tunables();
-    if translate::tunable(&now, name) == Some(v) {
+    if translate::tunable(&now, name).as_ref() == Some(&v) {
         return Ok(());
     }
-    let t = translate::with_tunable(&now, name, v)?;
+    let t = translate::with_tunable(&now, name, &v)?;
     t.validate()?;
     match h.request_blocking(Request::SetTunables(t), REPLY_TIMEOUT) {
         Ok(r) if r.ok => Ok(()),
-        Ok(r) => Err(format!("{name} = {v} refused: {}", r.message)),
+        Ok(r) => Err(format!("{name} = {} refused: {}", shown(&v), r.message)),
         Err(e) => Err(e.to_string()),
+    }
+}
+
+/// A value as a user typed it.
+fn shown(v: &ParamValue) -> String {
+    match v {
+        ParamValue::Double(v) => v.to_string(),
+        ParamValue::Text(s) => format!("{s:?}"),
     }
 }
 
@@ -482,11 +502,11 @@ fn apply_parameter(h: &Handle, name: &str, value: &ParameterValue) -> Result<(),
 fn sync_parameters(node: &Node, h: &Handle) {
     let t = h.tunables();
     for p in PARAMETERS {
-        let Some(v) = translate::tunable(&t, p) else {
+        let Some(v) = translate::tunable(&t, p).map(ros_value) else {
             continue;
         };
-        if node.get_parameter(p) != Some(ParameterValue::Double(v))
-            && let Err(e) = node.set_parameter(p, ParameterValue::Double(v))
+        if node.get_parameter(p).as_ref() != Some(&v)
+            && let Err(e) = node.set_parameter(p, v)
         {
             tracing::warn!("parameter {p} not brought in line with the runtime: {e}");
         }
@@ -513,17 +533,15 @@ fn build(
         .enable_rosout(true)
         .start_parameter_services(true);
     for p in PARAMETERS {
-        let v = translate::tunable(&t, p).unwrap_or(f64::NAN);
-        node_opts = node_opts.declare_parameter(p, ParameterValue::Double(v));
+        let v = translate::tunable(&t, p).map_or(ParameterValue::NotSet, ros_value);
+        node_opts = node_opts.declare_parameter(p, v);
     }
     let vh = handle.clone();
     node_opts = node_opts
         .parameter_validator(Box::new(|name, value| {
             if PARAMETERS.contains(&name) {
-                let v = param_value(name, value)?;
-                if !v.is_finite() {
-                    return Err(format!("{name} must be a finite number, got {v}"));
-                }
+                // Type and range of the value alone (planning comes in the set action).
+                translate::check_value(name, &param_value(name, value)?)?;
             }
             Ok(())
         }))

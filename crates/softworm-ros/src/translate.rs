@@ -10,8 +10,8 @@ use softworm_record::{
     DiagnosticArray, DiagnosticStatus, FluidPressure, Header, KeyValue, Time, TransitionEvent,
 };
 use softworm_runtime::{
-    DistanceSource, GoalKind, GoalProgress, GoalResult, Lifecycle, RecordingState, Snapshot,
-    SurfaceState, Transition, Tunables,
+    DistanceSource, GaitMode, GoalKind, GoalProgress, GoalResult, Lifecycle, RecordingState,
+    Snapshot, SurfaceState, Transition, Tunables,
 };
 
 /// The `lifecycle_msgs/msg/State` id (the error state is 15,
@@ -520,44 +520,77 @@ pub fn insert_result(r: &GoalResult) -> InsertResult {
 }
 
 /// The ROS parameters of the gait, in the order `ros2 param list` shows them.
-pub const PARAMETERS: [&str; 5] = [
+pub const PARAMETERS: [&str; 6] = [
     "friction_safety_factor",
+    "gait_mode",
     "rate_limit_pa_per_s",
     "settle_band_pa",
     "settle_dwell_s",
     "stroke_m",
 ];
 
+/// A gait parameter's value as the node holds it (a double, or the mode's name).
+#[derive(Clone, Debug, PartialEq)]
+pub enum ParamValue {
+    /// A number in SI units.
+    Double(f64),
+    /// A name (`gait_mode`).
+    Text(String),
+}
+
 /// One tunable's value by parameter name.
-pub fn tunable(t: &Tunables, name: &str) -> Option<f64> {
+pub fn tunable(t: &Tunables, name: &str) -> Option<ParamValue> {
+    use ParamValue::Double;
     Some(match name {
-        "stroke_m" => t.stroke_m,
-        "rate_limit_pa_per_s" => t.rate_limit_pa_per_s,
-        "settle_dwell_s" => t.settle_dwell_s,
-        "settle_band_pa" => t.settle_band_pa,
-        "friction_safety_factor" => t.friction_safety_factor,
+        "stroke_m" => Double(t.stroke_m),
+        "rate_limit_pa_per_s" => Double(t.rate_limit_pa_per_s),
+        "settle_dwell_s" => Double(t.settle_dwell_s),
+        "settle_band_pa" => Double(t.settle_band_pa),
+        "friction_safety_factor" => Double(t.friction_safety_factor),
+        "gait_mode" => ParamValue::Text(t.gait_mode.name().to_string()),
         _ => return None,
     })
 }
 
-/// The tunables with one parameter changed; unknown names and non-finite values refused.
-pub fn with_tunable(t: &Tunables, name: &str, v: f64) -> Result<Tunables, String> {
-    if !v.is_finite() {
-        return Err(format!("{name} must be a finite number, got {v}"));
+/// Whether a gait parameter holds a name rather than a number.
+pub fn is_text_parameter(name: &str) -> bool {
+    name == "gait_mode"
+}
+
+/// A value's type and range for a parameter, before any planning: unknown names, values of
+/// the wrong type, non-finite numbers and unknown modes are refused with what to give.
+pub fn check_value(name: &str, v: &ParamValue) -> Result<(), String> {
+    if !PARAMETERS.contains(&name) {
+        return Err(format!(
+            "unknown parameter {name:?}; the node has {}",
+            PARAMETERS.join(", ")
+        ));
     }
+    let modes = "\"sequential\" or \"timed\"";
+    match (is_text_parameter(name), v) {
+        (true, ParamValue::Text(s)) => GaitMode::parse(s.trim())
+            .map(|_| ())
+            .ok_or_else(|| format!("{name} must be {modes}, got {s:?}")),
+        (true, _) => Err(format!("{name} is a string ({modes}), got {v:?}")),
+        (false, ParamValue::Double(x)) if x.is_finite() => Ok(()),
+        (false, ParamValue::Double(x)) => Err(format!("{name} must be a finite number, got {x}")),
+        (false, _) => Err(format!("{name} is a double (for example 0.005), got {v:?}")),
+    }
+}
+
+/// The tunables with one parameter changed (see [`check_value`] for what is refused).
+pub fn with_tunable(t: &Tunables, name: &str, v: &ParamValue) -> Result<Tunables, String> {
+    check_value(name, v)?;
     let mut n = *t;
-    match name {
-        "stroke_m" => n.stroke_m = v,
-        "rate_limit_pa_per_s" => n.rate_limit_pa_per_s = v,
-        "settle_dwell_s" => n.settle_dwell_s = v,
-        "settle_band_pa" => n.settle_band_pa = v,
-        "friction_safety_factor" => n.friction_safety_factor = v,
-        _ => {
-            return Err(format!(
-                "unknown parameter {name:?}; the node has {}",
-                PARAMETERS.join(", ")
-            ));
+    match (name, v) {
+        (_, ParamValue::Text(s)) => {
+            n.gait_mode = GaitMode::parse(s.trim()).unwrap_or(n.gait_mode);
         }
+        ("stroke_m", ParamValue::Double(v)) => n.stroke_m = *v,
+        ("rate_limit_pa_per_s", ParamValue::Double(v)) => n.rate_limit_pa_per_s = *v,
+        ("settle_dwell_s", ParamValue::Double(v)) => n.settle_dwell_s = *v,
+        ("settle_band_pa", ParamValue::Double(v)) => n.settle_band_pa = *v,
+        (_, ParamValue::Double(v)) => n.friction_safety_factor = *v,
     }
     Ok(n)
 }
@@ -812,6 +845,7 @@ mod tests {
             settle_dwell_s: 0.1,
             settle_band_pa: 2e3,
             friction_safety_factor: 1.5,
+            gait_mode: GaitMode::Sequential,
         }
     }
 
@@ -819,15 +853,24 @@ mod tests {
     fn tunables_by_parameter_name() {
         let t = tunables();
         for p in PARAMETERS {
-            let v = tunable(&t, p).unwrap();
-            let n = with_tunable(&t, p, v * 2.0).unwrap();
-            assert_eq!(tunable(&n, p), Some(v * 2.0), "{p}");
+            let want = match tunable(&t, p).unwrap() {
+                ParamValue::Double(v) => ParamValue::Double(v * 2.0),
+                ParamValue::Text(_) => ParamValue::Text("timed".into()),
+            };
+            let n = with_tunable(&t, p, &want).unwrap();
+            assert_eq!(tunable(&n, p), Some(want), "{p}");
         }
         assert!(tunable(&t, "gain").is_none());
-        let e = with_tunable(&t, "stroke_m", f64::NAN).unwrap_err();
+        let e = with_tunable(&t, "stroke_m", &ParamValue::Double(f64::NAN)).unwrap_err();
         assert!(e.contains("finite"), "{e}");
-        let e = with_tunable(&t, "gain", 1.0).unwrap_err();
+        let e = with_tunable(&t, "gain", &ParamValue::Double(1.0)).unwrap_err();
         assert!(e.contains("stroke_m"), "{e}");
+        let e = with_tunable(&t, "gait_mode", &ParamValue::Text("fast".into())).unwrap_err();
+        assert!(e.contains("sequential") && e.contains("\"fast\""), "{e}");
+        let e = with_tunable(&t, "gait_mode", &ParamValue::Double(1.0)).unwrap_err();
+        assert!(e.contains("string"), "{e}");
+        let e = with_tunable(&t, "stroke_m", &ParamValue::Text("5".into())).unwrap_err();
+        assert!(e.contains("double"), "{e}");
     }
 
     #[test]

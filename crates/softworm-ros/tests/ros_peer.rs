@@ -129,7 +129,12 @@ fn graph_lifecycle_topics_services_and_parameters_from_rclpy() {
         return;
     };
     let _one = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
-    let rt = runtime(4.0);
+    // The supply lines' lags measured on the plant, as wormd does on the simulated worm, so
+    // the timed gait can be chosen by parameter.
+    let mut sc = Scenario::paper_worm();
+    (sc.gait.line_time_s, sc.gait.vent_time_s) =
+        softworm_sim::line_time_constants(&sc).expect("the lines' step test");
+    let rt = runtime_of(sc, 4.0);
     let h = rt.handle();
     let d = domain(0);
     let n = node(h.clone(), d);
@@ -322,6 +327,26 @@ fn graph_lifecycle_topics_services_and_parameters_from_rclpy() {
     assert_eq!(
         r["params_after"]["friction_safety_factor"],
         r["params_before"]["friction_safety_factor"]
+    );
+    // gait_mode: a string (type 4), a bad name and a number refused, "timed" taken.
+    assert_eq!(r["gait_mode_before"], serde_json::json!([4, "sequential"]));
+    let mode = &r["gait_mode_results"];
+    println!("gait_mode answers: {mode}");
+    assert_eq!(mode[0][0], false, "{mode}");
+    assert!(
+        mode[0][1]
+            .as_str()
+            .unwrap()
+            .contains("\"sequential\" or \"timed\""),
+        "{mode}"
+    );
+    assert_eq!(mode[1][0], false, "{mode}");
+    assert_eq!(mode[2][0], true, "{mode}");
+    assert_eq!(r["gait_mode_after"], "timed");
+    assert_eq!(r["gait_mode_back"][0][0], true, "{}", r["gait_mode_back"]);
+    assert_eq!(
+        h.tunables().gait_mode,
+        softworm_runtime::GaitMode::Sequential
     );
 
     // Refusals reach /rosout with their reason.

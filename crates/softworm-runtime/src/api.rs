@@ -1,7 +1,7 @@
 //! What crosses between the loop and its surfaces (ROS node, iceoryx2, CLI): commands in,
 //! state and events out. Plain data; no transport.
 
-use softworm_control::Role;
+use softworm_control::{GaitMode, Role};
 pub use softworm_hal::LinkCounters;
 use softworm_hal::MAX_CHANNELS;
 use std::sync::Arc;
@@ -191,6 +191,8 @@ pub struct Tunables {
     pub settle_band_pa: f64,
     /// Anchor friction safety factor (>= 1).
     pub friction_safety_factor: f64,
+    /// How the crawl cycle is timed.
+    pub gait_mode: GaitMode,
 }
 
 /// What a goal is.

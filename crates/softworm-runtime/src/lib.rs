@@ -40,6 +40,8 @@ pub use limits::{ChannelLimit, LimitedRig, Violation};
 pub use realtime::{RealtimePolicy, promote_current_thread};
 pub use record_sink::{McapSink, ReportSlot, fresh_geometry};
 pub use sim::SimBackend;
+/// How the crawl cycle is timed (the [`Tunables::gait_mode`] surfaces set).
+pub use softworm_control::GaitMode;
 pub use supervisor::{
     RestartPolicy, SurfaceReporter, emergency_vent_all, in_supervised_surface, note_control_panic,
     panic_hook_should_vent, panic_message, spawn_supervised,
@@ -743,6 +745,7 @@ impl Tunables {
             settle_dwell_s: gait.settle_dwell_s,
             settle_band_pa: gait.settle_band_pa,
             friction_safety_factor: gait.friction_safety_factor,
+            gait_mode: gait.mode,
         }
     }
 
@@ -787,6 +790,7 @@ impl Tunables {
         gait.settle_dwell_s = self.settle_dwell_s;
         gait.settle_band_pa = self.settle_band_pa;
         gait.friction_safety_factor = self.friction_safety_factor;
+        gait.mode = self.gait_mode;
         for s in segments {
             s.max_rate_pa_per_s = self.rate_limit_pa_per_s;
         }

@@ -386,3 +386,59 @@ fn a_command_the_rig_rejects_is_a_fault_and_never_shown_as_the_set_point() {
         s.lifecycle == Lifecycle::Unconfigured
     });
 }
+
+#[test]
+fn the_gait_mode_is_a_tunable_and_the_timed_gait_needs_the_lines_lags() {
+    let rt = runtime(8.0);
+    let h = rt.handle();
+    assert_eq!(h.tunables().gait_mode, GaitMode::Sequential);
+    let mut t = h.tunables();
+    t.gait_mode = GaitMode::Timed;
+    // The built-in worm gives no supply-line lags: the timed gait cannot read its actuators.
+    let r = ask(&h, Request::SetTunables(t));
+    assert!(!r.ok && r.message.contains("line_time_ms"), "{r:?}");
+    assert_eq!(h.tunables().gait_mode, GaitMode::Sequential);
+    drop(rt);
+
+    // With the lags measured on the plant (as wormd does on the simulated worm) it is taken,
+    // and the crawl that follows is timed: a cycle well under the sequential gait's 3.55 s.
+    let mut sc = Scenario::paper_worm();
+    (sc.gait.line_time_s, sc.gait.vent_time_s) =
+        softworm_sim::line_time_constants(&sc).expect("the lines' step test");
+    let rt = Runtime::spawn(
+        RuntimeConfig {
+            segments: sc.segments.clone(),
+            gait: sc.gait.clone(),
+            rate_hz: 1000.0,
+            speed: 8.0,
+            realtime: RealtimePolicy::OFF,
+            recorder: None,
+            autostart: false,
+            supervision: Default::default(),
+            test_hooks: Default::default(),
+        },
+        Box::new(SimBackend::new(sc.plant.clone())),
+    )
+    .expect("runtime starts");
+    let h = rt.handle();
+    let r = ask(&h, Request::SetTunables(t));
+    assert!(r.ok, "{r:?}");
+    assert_eq!(h.tunables().gait_mode, GaitMode::Timed);
+    assert!(ask(&h, Request::Lifecycle(Transition::Configure)).ok);
+    assert!(ask(&h, Request::Lifecycle(Transition::Activate)).ok);
+    let r = ask(
+        &h,
+        Request::Crawl {
+            distance_m: 0.0,
+            cycles: 3,
+        },
+    );
+    assert!(r.ok, "{r:?}");
+    let t0 = h.snapshot().time_s;
+    let s = wait_for(&h, "three timed cycles", Duration::from_secs(60), |s| {
+        s.cycles >= 3
+    });
+    let per_cycle_s = (s.time_s - t0) / 3.0;
+    println!("timed cycle on the runtime: {per_cycle_s:.3} s (simulated)");
+    assert!(per_cycle_s < 2.0, "{per_cycle_s} s per cycle");
+}

@@ -105,6 +105,10 @@ pub struct Robot {
     /// `worm.toml` (the tube stays the world's). Relative to the daemon's config file.
     #[serde(default)]
     pub calibrated: std::collections::BTreeMap<String, String>,
+    /// How the crawl cycle is timed (`sequential` | `timed`), over `worm.toml`'s
+    /// `[gait] mode`; empty = as `worm.toml` says.
+    #[serde(default)]
+    pub gait_mode: String,
 }
 
 /// `[ros]`.
@@ -319,6 +323,14 @@ impl DaemonConfig {
                 b.kind
             ));
         }
+        let mode = self.robot.gait_mode.trim();
+        if !mode.is_empty() && softworm_control::GaitMode::parse(mode).is_none() {
+            return Err(format!(
+                "{}: robot.gait_mode must be \"sequential\" or \"timed\" (or empty: as worm.toml says), got {:?}",
+                line_of(text, "robot", "gait_mode"),
+                self.robot.gait_mode
+            ));
+        }
         if b.node_id > 15 {
             return Err(format!(
                 "{}: backend.node_id must be 0 to 15, got {}",
@@ -521,6 +533,15 @@ mod tests {
         let e = DaemonConfig::parse(&DEFAULT.replace("kind = \"sim\"", "kind = \"serial\""))
             .unwrap_err();
         assert!(e.contains("backend.device is required"), "{e}");
+        let e = DaemonConfig::parse(&DEFAULT.replace("gait_mode = \"\"", "gait_mode = \"fast\""))
+            .unwrap_err();
+        assert!(
+            e.contains(&line_of("gait_mode")) && e.contains("\"timed\"") && e.contains("fast"),
+            "{e}"
+        );
+        let c = DaemonConfig::parse(&DEFAULT.replace("gait_mode = \"\"", "gait_mode = \"timed\""))
+            .unwrap();
+        assert_eq!(c.robot.gait_mode, "timed");
         let e =
             DaemonConfig::parse(&DEFAULT.replace("flush_interval_s = 1.0", "flush_interval_s = 5"))
                 .unwrap_err();

@@ -153,11 +153,14 @@ fn prepare(path: &Path) -> Result<Prepared> {
         scenario.believe(i, parsed.params);
         tracing::info!("{}: planned with the calibrated {}", names[i], p.display());
     }
+    if let Some(mode) = softworm_control::GaitMode::parse(cfg.robot.gait_mode.trim()) {
+        scenario.gait.mode = mode;
+    }
     // The timed gait reads each actuator through its supply line. On the simulated worm the
     // lines are measured as a lab would, by a step test on the rig (the plant) before the
-    // run; a board's must be given (gait.line_time_ms) or the plan below refuses.
-    if scenario.gait.mode == softworm_control::GaitMode::Timed
-        && cfg.backend.kind == config::BackendKind::Sim
+    // run, whatever the mode (the `gait_mode` parameter may switch to the timed gait later);
+    // a board's must be given (gait.line_time_ms) or a timed plan is refused.
+    if cfg.backend.kind == config::BackendKind::Sim
         && scenario
             .gait
             .line_time_s
@@ -173,7 +176,7 @@ fn prepare(path: &Path) -> Result<Prepared> {
                 ))
             })?;
         tracing::info!(
-            "timed gait: supply-line lags measured on the simulated rig: fill {:?} s, vent {:?} s",
+            "supply-line lags measured on the simulated rig (for the timed gait): fill {:?} s, vent {:?} s",
             scenario.gait.line_time_s,
             scenario.gait.vent_time_s
         );

@@ -199,6 +199,25 @@ r, _ = call(node, getp, GetParameters.Request(names=names))
 out["params_after"] = {n: v.double_value for n, v in zip(names, r.values)}
 out["new_stroke"] = new_stroke
 
+
+def txt(name, v):
+    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=v))
+
+
+# The gait's timing by name: a string parameter.
+r, _ = call(node, getp, GetParameters.Request(names=["gait_mode"]))
+out["gait_mode_before"] = [r.values[0].type, r.values[0].string_value]
+r, _ = call(node, setp, SetParameters.Request(parameters=[
+    txt("gait_mode", "fast"),
+    dbl("gait_mode", 1.0),
+    txt("gait_mode", "timed"),
+]))
+out["gait_mode_results"] = [[x.successful, x.reason] for x in r.results]
+r, _ = call(node, getp, GetParameters.Request(names=["gait_mode"]))
+out["gait_mode_after"] = r.values[0].string_value
+r, _ = call(node, setp, SetParameters.Request(parameters=[txt("gait_mode", "sequential")]))
+out["gait_mode_back"] = [[x.successful, x.reason] for x in r.results]
+
 # 8. Back to inactive.
 out["deactivate"] = change_state(Transition.TRANSITION_DEACTIVATE)
 out["state_deactivated"] = state()
