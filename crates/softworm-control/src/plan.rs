@@ -136,7 +136,7 @@ pub fn plan(
                 source: e,
             }
         })?;
-        let c = Characteristic::new(act, s.max_pressure_pa).map_err(|e| PlanError::Solve {
+        let c = Characteristic::shared(act, s.max_pressure_pa).map_err(|e| PlanError::Solve {
             segment: s.name.clone(),
             source: e,
         })?;

@@ -154,7 +154,42 @@ pub struct Characteristic {
     onset: Option<(Response, Response)>,
 }
 
+/// Characteristics built in this process, by the actuator's content (its parameters and
+/// numerics, as their exact `Debug` text: every `f64` there round-trips) and the table's
+/// range. Building one costs thousands of solves; the plant, the controller, a sweep and a
+/// test all build the same few.
+static BUILT: std::sync::Mutex<Vec<(String, Characteristic)>> = std::sync::Mutex::new(Vec::new());
+
+/// Most characteristics [`Characteristic::shared`] keeps (the oldest goes first).
+pub const SHARED_CAPACITY: usize = 32;
+
 impl Characteristic {
+    /// [`Characteristic::new`], built once per process for each actuator content and range
+    /// and copied from then on: the copy is the same, bit for bit, as a fresh build (the
+    /// build is deterministic). Errors are not kept: a failing build is tried again.
+    pub fn shared(actuator: Actuator, max_pressure_pa: f64) -> Result<Self, SolveError> {
+        let key = format!(
+            "{:?}|{:?}|{:#x}",
+            actuator.params(),
+            actuator.numerics(),
+            max_pressure_pa.to_bits()
+        );
+        let lock = || BUILT.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some((_, c)) = lock().iter().find(|(k, _)| *k == key) {
+            return Ok(c.clone());
+        }
+        // Built outside the lock: two threads may both build the same one, never wait.
+        let c = Self::new(actuator, max_pressure_pa)?;
+        let mut built = lock();
+        if !built.iter().any(|(k, _)| *k == key) {
+            if built.len() >= SHARED_CAPACITY {
+                built.remove(0);
+            }
+            built.push((key, c.clone()));
+        }
+        Ok(c)
+    }
+
     /// Tabulates the path from rest to `max_pressure_pa` (or to the stability limit, if the
     /// path ends before).
     pub fn new(actuator: Actuator, max_pressure_pa: f64) -> Result<Self, SolveError> {

@@ -125,7 +125,7 @@ impl Hidden {
                 .with(FitParameter::ShearModulusPa, mu * k as f64 * MODULUS_GRID);
             let built = softworm_model::Actuator::new(p, Numerics::default())
                 .ok()
-                .and_then(|a| Characteristic::new(a, self.max_pressure_pa).ok())
+                .and_then(|a| Characteristic::shared(a, self.max_pressure_pa).ok())
                 .and_then(|c| ShapeTable::new(&c).ok());
             self.tables.insert(k, built);
         }

@@ -162,7 +162,7 @@ impl Plant {
                         reason: e.to_string(),
                     }
                 })?;
-            let c = Characteristic::new(act, max_p).map_err(model_err)?;
+            let c = Characteristic::shared(act, max_p).map_err(model_err)?;
             tables.push(ShapeTable::new(&c).map_err(model_err)?);
             characteristics.push(c);
         }
