@@ -167,6 +167,16 @@
 //! - A front-side move that would carry the tips past their limit stops at the limit; the
 //!   rest is retried (and then meets the infinite resistance).
 //! - The pneumatic volume follows the free characteristic even while a segment stalls.
+//! - A pull on the tether ([`Plant::set_tether_pull_n`], default 0: none) acts at the rear
+//!   end, backward, on the same footing as the tether's tension: it is added to the rear
+//!   side's resistance when that side would move forward and taken off it (down to 0)
+//!   when it would move backward. After the segments' length changes, if it exceeds the
+//!   whole body's resistance (the sum above over every segment: static friction, kinetic
+//!   for segments that slid in the last update), the body slides backward by
+//!   [`PULL_SLIDE_SPEED_M_PER_S`] times the sub-step: a slide of every gripping segment,
+//!   counted as a slip as above. The tether's own drag and capstan friction lie between
+//!   the puller and the rear end, so they are not on this side of the pull; a rear end
+//!   pulled out of the tube (`s < 0`) keeps its friction (the model has no tube mouth).
 //!
 //! Prongs: the last segment's end twist `theta` turns the prong pair (180 deg apart); they
 //! are aligned when `theta - hole_offset_rad`, reduced modulo pi to (-pi/2, pi/2], is
@@ -227,7 +237,10 @@ pub use config::{
     PlateConfig, SegmentConfig, SensorConfig, TubeRoute, ValveConfig,
 };
 pub use hidden::{MODULUS_GRID, NEW_COMMAND_TOLERANCE_PA};
-pub use mechanics::{CONTACT_TOLERANCE_M, SLIP_COUNT_MIN_M, SLIP_EPISODE_GAP_S, STALL_COUNT_MIN_M};
+pub use mechanics::{
+    CONTACT_TOLERANCE_M, PULL_SLIDE_SPEED_M_PER_S, SLIP_COUNT_MIN_M, SLIP_EPISODE_GAP_S,
+    STALL_COUNT_MIN_M,
+};
 pub use plant::{
     Plant, PlantError, SUPPLY_LOSS_TIME_CONSTANT_S, SegmentTruth, TABLE_HEADROOM, TABLE_MARGIN_PA,
     Truth,

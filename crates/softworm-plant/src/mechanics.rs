@@ -23,6 +23,12 @@ pub const SLIP_COUNT_MIN_M: f64 = 1e-4;
 /// Tolerance for "the tips are at the plate / the face is home" (m).
 pub const CONTACT_TOLERANCE_M: f64 = 1e-7;
 
+/// Speed at which the body slides backward while a tether pull
+/// ([`Plant::set_tether_pull_n`](crate::Plant::set_tether_pull_n)) exceeds everything that
+/// holds it (m/s). The body has no inertia to set a speed, so this is the puller's: the
+/// tether pays out at most this fast once the grip is lost (a pull-out rig's winch).
+pub const PULL_SLIDE_SPEED_M_PER_S: f64 = 0.01;
+
 #[derive(Clone, Debug)]
 pub(crate) struct Body {
     mech: MechanicsConfig,
@@ -50,6 +56,8 @@ pub(crate) struct Body {
     /// Rear position and tether tension at it (saves the exponential).
     tether_at_m: f64,
     tether_n: f64,
+    /// External pull on the tether at the rear end, backward (N, >= 0).
+    pub pull_n: f64,
     pub slips: [u32; MAX_CHANNELS],
     pub stalls: [u32; MAX_CHANNELS],
     pub aligned: bool,
@@ -82,6 +90,7 @@ impl Body {
             lined_up_seen: false,
             tether_at_m: f64::NAN,
             tether_n: 0.0,
+            pull_n: 0.0,
             slips: [0; MAX_CHANNELS],
             stalls: [0; MAX_CHANNELS],
             aligned: false,
@@ -184,11 +193,12 @@ impl Body {
         r
     }
 
-    /// One quasi-static update at time `now_s`: every segment tries to reach its free
-    /// length `shape.length_m` at its cavity pressure `p_pa` (gauge). Returns whether
-    /// anything moved; if nothing did and no shape changes, the next update would do
-    /// nothing either and may be skipped.
-    pub fn update(&mut self, shapes: &[Shape], p_pa: &[f64], now_s: f64) -> bool {
+    /// One quasi-static update over the sub-step `h_s` ending at time `now_s`: every
+    /// segment tries to reach its free length `shape.length_m` at its cavity pressure
+    /// `p_pa` (gauge), then the whole body slides backward if the tether pull exceeds what
+    /// holds it. Returns whether anything moved; if nothing did and neither a shape nor the
+    /// pull changes, the next update would do nothing either and may be skipped.
+    pub fn update(&mut self, shapes: &[Shape], p_pa: &[f64], now_s: f64, h_s: f64) -> bool {
         let n = self.n;
         let end = self.end_m;
         let mut tip = self.tip_m();
@@ -230,9 +240,17 @@ impl Body {
                 if tip >= limit - CONTACT_TOLERANCE_M {
                     front_res = f64::INFINITY;
                 }
+                // A pull on the tether helps the rear side backward.
+                if self.pull_n > 0.0 {
+                    rear_res = (rear_res - self.pull_n).max(0.0);
+                }
             } else {
-                // Shrinking: rear side forward (dragging the tether) or front side backward.
+                // Shrinking: rear side forward (dragging the tether, against any pull) or
+                // front side backward.
                 rear_res += self.tether_n();
+                if self.pull_n > 0.0 {
+                    rear_res += self.pull_n;
+                }
             }
             let capacity = p_pa[k].max(0.0) * shapes[k].volume_m3 / target;
             let front = front_res <= rear_res;
@@ -272,6 +290,15 @@ impl Body {
                 carried[k + 1..n].iter_mut().for_each(|c| *c += delta.abs());
                 changed = true;
             }
+        }
+        // A pull beyond the whole body's resistance (static, or kinetic for segments that
+        // slid in the last update) slides it backward, every segment with it.
+        if self.pull_n > 0.0 && self.pull_n > total {
+            let slide = PULL_SLIDE_SPEED_M_PER_S * h_s;
+            self.rear_m -= slide;
+            moved[..n].iter_mut().for_each(|m| *m = true);
+            carried[..n].iter_mut().for_each(|c| *c += slide);
+            changed = true;
         }
         for (j, shape) in shapes.iter().enumerate().take(n) {
             let slipping = moved[j] && shape.contact_force_n > 0.0;

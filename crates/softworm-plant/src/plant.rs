@@ -243,6 +243,31 @@ impl Plant {
         &self.truth
     }
 
+    /// Pulls the tether backward with `force_n` (N) at the body's rear end from now on,
+    /// as a pull-out rig does: the force the tether exerts on the rear anchor, on top of
+    /// its own drag (which resists the body moving forward, see the crate doc), so the
+    /// tether's friction in the tube lies between the puller and this point and is not part
+    /// of it. While it exceeds the whole body's friction and drag (static, kinetic once
+    /// sliding) the body slides backward at [`PULL_SLIDE_SPEED_M_PER_S`]: its gripping
+    /// segments count slips. It also helps a growing segment push the rear side backward
+    /// and resists a shrinking one pulling it forward. NaN and negative forces read as 0,
+    /// the default, with which the plant runs exactly as if the pull did not exist.
+    ///
+    /// [`PULL_SLIDE_SPEED_M_PER_S`]: crate::PULL_SLIDE_SPEED_M_PER_S
+    pub fn set_tether_pull_n(&mut self, force_n: f64) {
+        let f = if force_n > 0.0 { force_n } else { 0.0 };
+        if f.to_bits() != self.body.pull_n.to_bits() {
+            self.body.pull_n = f;
+            // The body at rest may start to slide (or stop): update it next sub-step.
+            self.body_active = true;
+        }
+    }
+
+    /// The tether pull in force (N); see [`Plant::set_tether_pull_n`].
+    pub fn tether_pull_n(&self) -> f64 {
+        self.body.pull_n
+    }
+
     /// Advances the simulation by `dt_s` seconds in sub-steps of at most `substep_s`
     /// (the last one shorter if `dt_s` is not a multiple). A non-positive or non-finite
     /// `dt_s` does nothing.
@@ -343,9 +368,9 @@ impl Plant {
         }
         self.time_s += h;
         if changed || self.body_active {
-            self.body_active = self
-                .body
-                .update(&self.shapes, &self.cavity_gauge_pa, self.time_s);
+            self.body_active =
+                self.body
+                    .update(&self.shapes, &self.cavity_gauge_pa, self.time_s, h);
         }
         if let Some((t0, p0)) = self.supply_lost {
             self.supply_gauge_pa = p0 * (-(self.time_s - t0) / SUPPLY_LOSS_TIME_CONSTANT_S).exp();

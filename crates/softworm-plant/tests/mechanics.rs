@@ -317,3 +317,79 @@ fn a_weak_anchor_slips() {
         assert_eq!(t.rear_m < rear0 - 1e-3, slips);
     }
 }
+
+#[test]
+fn a_tether_pull_slides_the_body_only_beyond_its_static_grip() {
+    let mut p = plant(PlantConfig::paper_worm());
+    hold(&mut p, &[(REAR, 110.0 * KPA)], 1.5);
+    let m = p.config().mechanics;
+    let grip = &p.truth().segments[REAR];
+    assert!(grip.gripping);
+    // What holds the body against a pull: the anchor's static friction and the drag of the
+    // three segments that do not touch the wall (no segment is in the bend at the start).
+    let holds_n = m.static_friction * grip.contact_force_n + 3.0 * m.segment_drag_n;
+    let rear0 = p.truth().rear_m;
+    p.set_tether_pull_n(0.99 * holds_n);
+    assert_eq!(p.tether_pull_n(), 0.99 * holds_n);
+    run(&mut p, 0.5);
+    assert_eq!(p.truth().rear_m, rear0, "held below its grip");
+    assert_eq!(p.truth().segments[REAR].slips, 0);
+    p.set_tether_pull_n(1.01 * holds_n);
+    run(&mut p, 0.1);
+    let slid = rear0 - p.truth().rear_m;
+    // 0.1 s at the puller's speed (the first sub-step's decision is taken before it ends).
+    let expected = softworm_plant::PULL_SLIDE_SPEED_M_PER_S * 0.1;
+    assert!(
+        (slid - expected).abs() < 1e-9,
+        "slid {slid} m, not {expected} m"
+    );
+    assert_eq!(p.truth().segments[REAR].slips, 1, "one slip episode");
+    // Kinetic friction is lower than static: a pull between the two keeps it sliding, and
+    // a pull below the kinetic friction stops it.
+    p.set_tether_pull_n(0.9 * holds_n);
+    run(&mut p, 0.1);
+    assert!(
+        rear0 - p.truth().rear_m > slid + 0.9 * expected,
+        "kept sliding"
+    );
+    p.set_tether_pull_n(0.5 * holds_n);
+    run(&mut p, 0.01);
+    let stopped = p.truth().rear_m;
+    run(&mut p, 0.2);
+    assert_eq!(
+        p.truth().rear_m,
+        stopped,
+        "stopped below the kinetic friction"
+    );
+    // NaN and negative pulls read as none.
+    p.set_tether_pull_n(f64::NAN);
+    assert_eq!(p.tether_pull_n(), 0.0);
+    p.set_tether_pull_n(-1.0);
+    assert_eq!(p.tether_pull_n(), 0.0);
+}
+
+#[test]
+fn a_tether_pull_resists_the_rear_being_drawn_forward() {
+    // The retraction of the gait cycle (front anchor on, rear off, extender venting) drags
+    // the rear forward; a pull larger than the extender's end-cap force stalls it.
+    let mut p = plant(PlantConfig::paper_worm());
+    hold(&mut p, &[(EXTENDER, 100.0 * KPA)], 1.5);
+    hold(
+        &mut p,
+        &[(EXTENDER, 100.0 * KPA), (FRONT, ANCHOR_KPA * KPA)],
+        1.5,
+    );
+    let rear0 = p.truth().rear_m;
+    p.set_tether_pull_n(5.0);
+    hold(
+        &mut p,
+        &[(EXTENDER, 50.0 * KPA), (FRONT, ANCHOR_KPA * KPA)],
+        1.5,
+    );
+    let t = p.truth();
+    assert!(
+        t.rear_m <= rear0,
+        "the rear was not drawn forward against 5 N"
+    );
+    assert!(t.segments[EXTENDER].stalled, "{:?}", t.segments[EXTENDER]);
+}
