@@ -239,19 +239,25 @@ pub fn pull_out_pressures(sc: &Scenario, anchor: Role) -> Result<Vec<f64>, PullO
     Ok(v)
 }
 
-/// Pulls `anchor` (a [`Role::RearAnchor`] or [`Role::FrontAnchor`] of `sc`) out of the
-/// tube at `pressure_pa` (gauge) with a pull rising at `rate_n_per_s`, on the plant of
-/// `sc` without its injected faults (its hidden truth kept), starting at its start
-/// position. The pressure must be within 0 and the anchor's limit
-/// (`max_pressure_pa`) and the supply; the rate within [`MIN_RATE_N_PER_S`] and
-/// [`MAX_RATE_N_PER_S`], and fast enough to reach the ramp's ceiling (twice the model's
-/// hold at the limit, plus 1 N) within [`RAMP_LIMIT_S`].
-pub fn pull_out(
+/// Checks a pull-out request as [`pull_out`] does before any simulated time passes: the
+/// anchor is one, the pressure and the rate within their bounds (see [`pull_out`]). Costs
+/// one tabulation of the anchor's model.
+pub fn check_pull_out(
     sc: &Scenario,
     anchor: Role,
     pressure_pa: f64,
     rate_n_per_s: f64,
-) -> Result<PullOut, PullOutError> {
+) -> Result<(), PullOutError> {
+    checked(sc, anchor, pressure_pa, rate_n_per_s).map(|_| ())
+}
+
+/// The request checked: the anchor's segment, its model and the ramp's ceiling (N).
+fn checked(
+    sc: &Scenario,
+    anchor: Role,
+    pressure_pa: f64,
+    rate_n_per_s: f64,
+) -> Result<(&SegmentSpec, Characteristic, f64), PullOutError> {
     let spec = anchor_spec(sc, anchor)?;
     let role = anchor.name();
     let bad_pressure = |reason: String| PullOutError::Pressure {
@@ -298,6 +304,25 @@ pub fn pull_out(
             ceiling_n / RAMP_LIMIT_S
         )));
     }
+    Ok((spec, model, ceiling_n))
+}
+
+/// Pulls `anchor` (a [`Role::RearAnchor`] or [`Role::FrontAnchor`] of `sc`) out of the
+/// tube at `pressure_pa` (gauge) with a pull rising at `rate_n_per_s`, on the plant of
+/// `sc` without its injected faults (its hidden truth kept), starting at its start
+/// position. The pressure must be within 0 and the anchor's limit
+/// (`max_pressure_pa`) and the supply; the rate within [`MIN_RATE_N_PER_S`] and
+/// [`MAX_RATE_N_PER_S`], and fast enough to reach the ramp's ceiling (twice the model's
+/// hold at the limit, plus 1 N) within [`RAMP_LIMIT_S`].
+pub fn pull_out(
+    sc: &Scenario,
+    anchor: Role,
+    pressure_pa: f64,
+    rate_n_per_s: f64,
+) -> Result<PullOut, PullOutError> {
+    let (spec, model, ceiling_n) = checked(sc, anchor, pressure_pa, rate_n_per_s)?;
+    let role = anchor.name();
+    let mu = sc.plant.mechanics.static_friction;
 
     let mut cfg = sc.plant.clone();
     cfg.faults.clear();
