@@ -327,3 +327,86 @@ fn sim_limit_gives_the_plant_limited_speed_and_its_sweeps() {
     assert!(gait > 0.0 && gait < r0["speed_m_per_s"].as_f64().unwrap() * 1e3);
     assert_eq!(r0["gait_inserted"], true);
 }
+
+#[test]
+fn sim_pull_out_sets_the_plants_grip_beside_the_models() {
+    let dir = tempfile::tempdir().unwrap();
+    let (j, csv) = (dir.path().join("pull.json"), dir.path().join("pull.csv"));
+    let out = wormctl()
+        .args(["sim", "pull-out", "--config"])
+        .arg(config("worm.toml"))
+        .args(["--anchor", "rear", "--pressure-kpa", "80,110,130", "--json"])
+        .arg(&j)
+        .arg("--csv")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("pull-out of the rear anchor"), "{text}");
+    assert!(text.contains("plant pull-out [N]"), "{text}");
+    let v = json(&j);
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 3);
+    let drag = v["segment_drag_n"].as_f64().unwrap();
+    // Below contact onset the model holds nothing and the plant only the four segments' drag.
+    assert_eq!(rows[0]["model_hold_n"].as_f64(), Some(0.0));
+    assert!(rows[0]["ratio"].is_null());
+    assert!((rows[0]["pull_out_n"].as_f64().unwrap() - 4.0 * drag).abs() < 2e-3);
+    // Above it the plant holds the model's grip plus the three vented segments' drag (the
+    // softworm-sim pull_out test gives the tolerance's reasons).
+    for r in &rows[1..] {
+        let model = r["model_hold_n"].as_f64().unwrap();
+        let plant = r["pull_out_n"].as_f64().unwrap();
+        assert!(model > 1.0, "{r}");
+        assert!((plant - model - 3.0 * drag).abs() < 0.02, "{r}");
+        assert!(r["ratio"].as_f64().unwrap() > 1.0);
+    }
+    let csv_text = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(csv_text.lines().count(), 4, "{csv_text}");
+    assert!(csv_text.starts_with("anchor,setpoint_kpa,cavity_kpa"));
+
+    // The default pressures: from below the onset to the anchor's limit.
+    let out = wormctl()
+        .args(["sim", "pull-out", "--anchor", "front", "--json"])
+        .arg(&j)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let rows = json(&j)["rows"].as_array().unwrap().clone();
+    assert!(rows.len() >= 4, "{rows:?}");
+    assert_eq!(rows.last().unwrap()["setpoint_pa"].as_f64(), Some(150e3));
+    assert_eq!(rows[0]["anchor"], "front anchor");
+}
+
+#[test]
+fn sim_pull_out_refuses_what_it_cannot_test_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let j = dir.path().join("pull.json");
+    for (args, says) in [
+        (&["--pressure-kpa", "160"][..], "limit of 150.0 kPa"),
+        (&["--pressure-kpa", "-5"][..], "must be a number >= 0"),
+        (&["--rate-n-per-s", "0"][..], "--rate-n-per-s"),
+        (&["--rate-n-per-s", "1000"][..], "within 0.01 and 100 N/s"),
+        (&["--rate-n-per-s", "0.015"][..], "too slow"),
+        (&["--anchor", "extender"][..], "possible values"),
+    ] {
+        let out = wormctl()
+            .args(["sim", "pull-out"])
+            .args(args)
+            .arg("--json")
+            .arg(&j)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(says), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        assert!(!j.exists(), "{args:?}: nothing written");
+    }
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0, "no temp");
+}

@@ -28,6 +28,7 @@ mod model_cmd;
 mod ops_cmd;
 mod output;
 mod plot;
+mod pull_out_cmd;
 mod recover_cmd;
 mod rig_cmd;
 mod scenario_file;

@@ -34,6 +34,10 @@ pub enum SimCommand {
     /// lines and cavities allow with every anchor's grip above its load times the safety
     /// factor, and how it moves with stroke, safety factor, supply and line length.
     Limit(crate::limit_cmd::LimitArgs),
+    /// Pull an anchor out of the tube on the simulated plant: fill it, vent the others,
+    /// pull the tether with a rising force until it slides, and set the force beside the
+    /// model's holding force at the same cavity pressure (as `model grip` gives it).
+    PullOut(crate::pull_out_cmd::PullOutArgs),
 }
 
 /// Arguments of `wormctl sim tube-run`.
@@ -94,6 +98,7 @@ pub fn run_cmd(args: SimArgs) -> Result<()> {
         SimCommand::TubeRun(a) => tube_run(a),
         SimCommand::Characterize(a) => crate::characterize_cmd::run(a),
         SimCommand::Limit(a) => crate::limit_cmd::run(a),
+        SimCommand::PullOut(a) => crate::pull_out_cmd::run(a),
     }
 }
 
