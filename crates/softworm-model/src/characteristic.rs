@@ -190,6 +190,12 @@ impl Characteristic {
         Ok(c)
     }
 
+    /// Forgets every table [`Characteristic::shared`] kept (their memory, or to time a
+    /// build from nothing); the next call builds again.
+    pub fn clear_shared() {
+        BUILT.lock().unwrap_or_else(|p| p.into_inner()).clear();
+    }
+
     /// Tabulates the path from rest to `max_pressure_pa` (or to the stability limit, if the
     /// path ends before).
     pub fn new(actuator: Actuator, max_pressure_pa: f64) -> Result<Self, SolveError> {

@@ -15,9 +15,21 @@ fn benches(c: &mut Criterion) {
     );
     let mut g = c.benchmark_group("tube run");
     g.sample_size(10);
+    // The model's tables are kept by content after the first build (as in any process that
+    // runs more than once: sweeps, the limit search, a daemon's replanning).
     g.bench_function("default worm, default tube, 1 kHz control", |b| {
         b.iter(|| run(black_box(&sc), &mut |_, _| {}).unwrap())
     });
+    // A process's first run: every table built (single thread).
+    g.bench_function(
+        "default worm, default tube, 1 kHz control, tables built",
+        |b| {
+            b.iter(|| {
+                softworm_model::Characteristic::clear_shared();
+                run(black_box(&sc), &mut |_, _| {}).unwrap()
+            })
+        },
+    );
     g.finish();
 }
 

@@ -228,6 +228,7 @@ fn tube_run(a: TubeRunArgs) -> Result<()> {
         .progress_chars("=> "),
     );
     let t0 = Instant::now();
+    prebuild_tables(&sc);
     let out = run(&sc, &mut |t, frac| {
         bar.set_position((frac * 1000.0) as u64);
         bar.set_message(format!("{t:.0} s simulated"));
@@ -479,4 +480,18 @@ fn plot(out: &Outcome, sc: &Scenario, path: &Path) -> Result<()> {
         legend_title: Some("curves".into()),
     };
     render_png(&fig, path)
+}
+
+/// Builds the plant's and the controller's model tables on two threads before the run
+/// (`softworm_model::Characteristic::shared` keeps them by content, so the run, which may not
+/// start threads, only copies them): most of a default run's wall time otherwise. Errors are
+/// left for the run to report.
+fn prebuild_tables(sc: &Scenario) {
+    std::thread::scope(|s| {
+        s.spawn(|| drop(softworm_plant::Plant::new(sc.plant.clone())));
+        drop(softworm_control::Controller::new(
+            &sc.segments,
+            sc.gait.clone(),
+        ));
+    });
 }
