@@ -40,6 +40,8 @@ use nalgebra::{Matrix2, Matrix3, SVector, Vector2, Vector3};
 use num_dual::{Dual2SVec64, DualNum, hessian};
 use std::f64::consts::PI;
 
+// The resolved element's former five-variable jets: the test oracle of its closed form.
+#[cfg(test)]
 mod jet;
 pub mod resolved;
 

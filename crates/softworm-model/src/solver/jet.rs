@@ -1,7 +1,8 @@
 //! A second-order jet in five variables with fixed-size storage: value, gradient and
 //! Hessian of a function, propagated through arithmetic. The resolved model's neo-Hookean
-//! element energy uses it instead of num-dual's general duals, whose derivative parts are
-//! optional matrices cloned at every operation (most of the solve's time went there).
+//! element energy was written with it (num-dual's general duals clone optional matrices at
+//! every operation); the closed form that replaced it is tested against that formulation,
+//! so it is built for tests only.
 
 // Index loops over parallel fixed-size arrays (unknowns, gradient, band rows) read
 // clearer than zipped iterators here.

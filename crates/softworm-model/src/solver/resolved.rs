@@ -15,7 +15,8 @@
 //! integrated at each element's midpoint. The unknowns `[b_0, lambda_0, gamma_0, b_1, ...,
 //! b_N, lambda_N]` couple only within an element, so the Hessian is banded (half-bandwidth 4)
 //! and a banded Cholesky solve keeps the cost linear in `N`. Derivatives of the element
-//! energy come from dual numbers (exact Newton tangent, as in the uniform model).
+//! energy are exact (closed form for the neo-Hookean wall, dual numbers otherwise): an exact
+//! Newton tangent, as in the uniform model.
 //!
 //! # Ends, load and contact
 //! Bonded to rigid plugs, the wall keeps `r = R` at both end faces: `b = B` and
@@ -38,11 +39,11 @@
 // clearer than zipped iterators here.
 #![allow(clippy::needless_range_loop)]
 
+#[cfg(test)]
 use super::jet::Jet;
 use super::*;
 use crate::material::Elastomer;
 use crate::params::MAX_SEGMENT_ELEMENTS;
-use nalgebra::{Matrix5, Vector5};
 
 /// Largest number of unknowns of the resolved model.
 pub(crate) const MAX_DOF: usize = 3 * MAX_SEGMENT_ELEMENTS + 2;
@@ -215,20 +216,73 @@ const fn l_dof(i: usize) -> usize {
 const GAUSS_Z: [f64; 1] = [0.0];
 
 /// Values `[b, lambda, gamma, b', lambda']` at `xi` in `[-1, 1]` from the element's five
-/// unknowns `[b_i, lambda_i, gamma, b_j, lambda_j]`.
-fn element_map(h: f64, xi: f64) -> Matrix5<f64> {
+/// unknowns `[b_i, lambda_i, gamma, b_j, lambda_j]`, by columns: unknown `k` enters value
+/// `map[k][m].0` with weight `map[k][m].1` (two entries each; gamma's second is a zero).
+/// Sparse, so the element's gradient and Hessian map to the unknowns without 5x5 products.
+type ElementMap = [[(usize, f64); 2]; 5];
+
+fn element_map(h: f64, xi: f64) -> ElementMap {
     let (ni, nj) = (0.5 * (1.0 - xi), 0.5 * (1.0 + xi));
-    let mut t = Matrix5::zeros();
-    t[(0, 0)] = ni;
-    t[(0, 3)] = nj;
-    t[(1, 1)] = ni;
-    t[(1, 4)] = nj;
-    t[(2, 2)] = 1.0;
-    t[(3, 0)] = -1.0 / h;
-    t[(3, 3)] = 1.0 / h;
-    t[(4, 1)] = -1.0 / h;
-    t[(4, 4)] = 1.0 / h;
-    t
+    [
+        [(0, ni), (3, -1.0 / h)],
+        [(1, ni), (4, -1.0 / h)],
+        [(2, 1.0), (2, 0.0)],
+        [(0, nj), (3, 1.0 / h)],
+        [(1, nj), (4, 1.0 / h)],
+    ]
+}
+
+/// Value, gradient and (symmetric) Hessian of an element's energy density in its five
+/// midpoint values.
+#[derive(Clone, Copy, Debug, Default)]
+struct ElementDerivs {
+    e: f64,
+    g: [f64; 5],
+    h: [[f64; 5]; 5],
+}
+
+impl ElementDerivs {
+    /// Adds `q(b, lambda) m(gamma, b', lambda')`, `q` a jet `[q, q_b, q_l, q_bb, q_bl, q_ll]`
+    /// and `m` given by its value, gradient and Hessian; upper triangle only.
+    #[inline]
+    fn add_jet(&mut self, q: &[f64; 6], m: f64, dm: [f64; 3], hm: [[f64; 3]; 3]) {
+        self.e += q[0] * m;
+        self.g[0] += q[1] * m;
+        self.g[1] += q[2] * m;
+        self.h[0][0] += q[3] * m;
+        self.h[0][1] += q[4] * m;
+        self.h[1][1] += q[5] * m;
+        for a in 0..3 {
+            self.g[2 + a] += q[0] * dm[a];
+            self.h[0][2 + a] += q[1] * dm[a];
+            self.h[1][2 + a] += q[2] * dm[a];
+            for c in a..3 {
+                self.h[2 + a][2 + c] += q[0] * hm[a][c];
+            }
+        }
+    }
+
+    /// Copies the upper triangle to the lower.
+    fn mirror(&mut self) {
+        for i in 0..5 {
+            for j in 0..i {
+                self.h[i][j] = self.h[j][i];
+            }
+        }
+    }
+}
+
+/// Product of two jets in `(b, lambda)` (layout as in [`ElementDerivs::add_jet`]).
+#[inline]
+fn j2_mul(a: &[f64; 6], c: &[f64; 6]) -> [f64; 6] {
+    [
+        a[0] * c[0],
+        a[1] * c[0] + a[0] * c[1],
+        a[2] * c[0] + a[0] * c[2],
+        a[3] * c[0] + 2.0 * a[1] * c[1] + a[0] * c[3],
+        a[4] * c[0] + a[1] * c[2] + a[2] * c[1] + a[0] * c[4],
+        a[5] * c[0] + 2.0 * a[2] * c[2] + a[0] * c[5],
+    ]
 }
 
 impl Actuator {
@@ -238,9 +292,150 @@ impl Actuator {
     /// For a neo-Hookean wall `W = mu/2 (I1 - 3)` is linear in `I1`, so the through-wall
     /// sum of [`Actuator::section_energy`] collapses to four sums `sum_q alpha_q / s_q` over
     /// the quadrature points (`s = (r/B)^2 = b^2 - c/lambda`), functions of `(b, lambda)`
-    /// alone whose derivatives are closed-form; only the few terms around them need the
-    /// five-variable duals. Other laws take the general path (the same energy, tested).
-    fn element_eval(&self, v: &Vector5<f64>, p_scaled: f64) -> (f64, Vector5<f64>, Matrix5<f64>) {
+    /// alone whose derivatives are closed-form. The energy is then
+    /// `P + gamma^2 F + b'^2 G00 + b' lambda' G01 + lambda'^2 G11` with `P, F, G..` functions
+    /// of `(b, lambda)` (two-variable jets), plus the fibers, each a function of one scalar
+    /// `u = lambda_f^2`: both have closed-form derivatives, an order of magnitude cheaper
+    /// than five-variable duals. Other laws take the general path (the same energy, tested).
+    fn element_eval(&self, v: &[f64; 5], p_scaled: f64) -> ElementDerivs {
+        let Elastomer::NeoHookean(m) = self.params.elastomer else {
+            return self.element_eval_general(v, p_scaled);
+        };
+        let [b, lam, gam, db, dl] = *v;
+        let half_mu = 0.5 * m.shear_modulus_pa;
+        // [A = sum w r2/s, S0 = sum w/s, S1 = sum w c/s, S2 = sum w c^2/s] as jets in (b, lam).
+        let mut sums = [[0.0; 6]; 4];
+        let (mut k_r, mut k_cr, mut w0, mut k_c) = (0.0, 0.0, 0.0, 0.0);
+        let inv_l = 1.0 / lam;
+        for q in 0..self.nq {
+            let (r2, c) = (self.q_r2[q], self.q_c[q]);
+            let w = self.q_w[q] * half_mu;
+            let s = b * b - c * inv_l;
+            let f = 1.0 / s;
+            let (sb, sl, sll) = (2.0 * b, c * inv_l * inv_l, -2.0 * c * inv_l * inv_l * inv_l);
+            let f2 = f * f;
+            let f3 = f2 * f;
+            let d = [
+                f,
+                -sb * f2,
+                -sl * f2,
+                2.0 * sb * sb * f3 - 2.0 * f2,
+                2.0 * sb * sl * f3,
+                2.0 * sl * sl * f3 - sll * f2,
+            ];
+            for (k, alpha) in [w * r2, w, w * c, w * c * c].into_iter().enumerate() {
+                for j in 0..6 {
+                    sums[k][j] += alpha * d[j];
+                }
+            }
+            k_r += w / r2;
+            k_cr += w * c / r2;
+            w0 += w;
+            k_c += w * c;
+        }
+        let [a, s0, s1, s2] = sums;
+        // Powers of lambda and b as jets.
+        let il2 = inv_l * inv_l;
+        let l_pow =
+            |k: f64, ik: f64| [ik, 0.0, -k * ik * inv_l, 0.0, 0.0, k * (k + 1.0) * ik * il2];
+        let inv_l2 = l_pow(2.0, il2);
+        let inv_l4 = l_pow(4.0, il2 * il2);
+        let pq = PI * p_scaled;
+        // sum_q w (I1 - 3), I1 = r2/(s lam^2) + s/r2 + s gamma^2 + lam^2 + t^2/s, with
+        // t = b b' + c lam' / (2 lam^2); minus the pressure's work.
+        let mut p_part = j2_mul(&a, &inv_l2);
+        let closed = [
+            k_r * b * b - k_cr * inv_l + w0 * lam * lam
+                - 3.0 * w0
+                - pq * (b * b * lam - self.wall_c),
+            2.0 * k_r * b - 2.0 * pq * b * lam,
+            k_cr * il2 + 2.0 * w0 * lam - pq * b * b,
+            2.0 * k_r - 2.0 * pq * lam,
+            -2.0 * pq * b,
+            -2.0 * k_cr * il2 * inv_l + 2.0 * w0,
+        ];
+        for j in 0..6 {
+            p_part[j] += closed[j];
+        }
+        let f_part = [
+            w0 * b * b - k_c * inv_l,
+            2.0 * w0 * b,
+            k_c * il2,
+            2.0 * w0,
+            0.0,
+            -2.0 * k_c * il2 * inv_l,
+        ];
+        let g00 = j2_mul(&[b * b, 2.0 * b, 0.0, 2.0, 0.0, 0.0], &s0);
+        let g01 = j2_mul(&j2_mul(&[b, 1.0, 0.0, 0.0, 0.0, 0.0], &s1), &inv_l2);
+        let g11 = j2_mul(&s2, &inv_l4).map(|x| 0.25 * x);
+        let mut out = ElementDerivs::default();
+        out.add_jet(&p_part, 1.0, [0.0; 3], [[0.0; 3]; 3]);
+        let z = 0.0;
+        out.add_jet(
+            &f_part,
+            gam * gam,
+            [2.0 * gam, z, z],
+            [[2.0, z, z], [z, z, z], [z, z, z]],
+        );
+        out.add_jet(
+            &g00,
+            db * db,
+            [z, 2.0 * db, z],
+            [[z, z, z], [z, 2.0, z], [z, z, z]],
+        );
+        out.add_jet(
+            &g01,
+            db * dl,
+            [z, dl, db],
+            [[z, z, z], [z, z, 1.0], [z, 1.0, z]],
+        );
+        out.add_jet(
+            &g11,
+            dl * dl,
+            [z, z, 2.0 * dl],
+            [[z, z, z], [z, z, z], [z, z, 2.0]],
+        );
+        // The fibers as in `add_fibers` (slope form): kappa R(sqrt(u) - 1)^2 with
+        // u = (b (gamma sin + cos))^2 + sin^2 (lam^2 + b'^2).
+        for f in 0..self.nf {
+            let (sn, cs) = (self.f_sin[f], self.f_cos[f]);
+            let hh = gam * sn + cs;
+            let sn2 = sn * sn;
+            let u = b * b * hh * hh + sn2 * (lam * lam + db * db);
+            let lf = u.sqrt();
+            let [r, dr, ddr] = super::slack_ramp(lf - 1.0, self.f_slack[f]);
+            let kf = self.f_kappa[f];
+            // d/du and d2/du2 of kappa R^2 through lf = sqrt(u).
+            let (e1, e2) = (2.0 * kf * r * dr, 2.0 * kf * (dr * dr + r * ddr));
+            let (l1, l2) = (0.5 / lf, -0.25 / (lf * u));
+            let (p1, p2) = (e1 * l1, e2 * l1 * l1 + e1 * l2);
+            let du = [
+                2.0 * b * hh * hh,
+                2.0 * sn2 * lam,
+                2.0 * b * b * hh * sn,
+                2.0 * sn2 * db,
+            ];
+            out.e += kf * r * r;
+            for i in 0..4 {
+                out.g[i] += p1 * du[i];
+                for j in i..4 {
+                    out.h[i][j] += p2 * du[i] * du[j];
+                }
+            }
+            out.h[0][0] += p1 * 2.0 * hh * hh;
+            out.h[0][2] += p1 * 4.0 * b * hh * sn;
+            out.h[1][1] += p1 * 2.0 * sn2;
+            out.h[2][2] += p1 * 2.0 * b * b * sn2;
+            out.h[3][3] += p1 * 2.0 * sn2;
+        }
+        out.mirror();
+        out
+    }
+
+    /// The five-variable-jet form of [`Actuator::element_eval`] (its former body): a
+    /// second, independent derivation the closed form is tested against.
+    #[cfg(test)]
+    fn element_eval_jet(&self, v: &[f64; 5], p_scaled: f64) -> ElementDerivs {
         let Elastomer::NeoHookean(m) = self.params.elastomer else {
             return self.element_eval_general(v, p_scaled);
         };
@@ -304,21 +499,26 @@ impl Actuator {
             e = e + (ext * ext).scale(self.f_kappa[f]);
         }
         e = e - (b2 * ld).plus(-self.wall_c).scale(PI * p_scaled);
-        (e.v, Vector5::from(e.g), Matrix5::from_fn(|i, j| e.h[i][j]))
+        ElementDerivs {
+            e: e.v,
+            g: e.g,
+            h: e.h,
+        }
     }
 
     /// [`Actuator::element_eval`] through the section energy with five-variable duals.
-    fn element_eval_general(
-        &self,
-        v: &Vector5<f64>,
-        p_scaled: f64,
-    ) -> (f64, Vector5<f64>, Matrix5<f64>) {
-        hessian(
+    fn element_eval_general(&self, v: &[f64; 5], p_scaled: f64) -> ElementDerivs {
+        let (e, g, h) = hessian(
             |y: SVector<Dual2SVec64<5>, 5>| {
                 self.section_energy(y[0], y[1], y[2], Some((y[3], y[4])), p_scaled)
             },
-            v,
-        )
+            &SVector::<f64, 5>::from(*v),
+        );
+        ElementDerivs {
+            e,
+            g: std::array::from_fn(|i| g[i]),
+            h: std::array::from_fn(|i| std::array::from_fn(|j| h[(i, j)])),
+        }
     }
 
     /// Total potential energy (J) of the state of `r`: strain energy minus the pressure's
@@ -341,15 +541,8 @@ impl Actuator {
         v: [f64; 5],
         pressure_pa: f64,
     ) -> [(f64, [f64; 5], [[f64; 5]; 5]); 2] {
-        let v = Vector5::from(v);
         let p = pressure_pa / self.mu_ref_pa;
-        let pack = |(e, g, h): (f64, Vector5<f64>, Matrix5<f64>)| {
-            (
-                e,
-                [0, 1, 2, 3, 4].map(|i| g[i]),
-                [0, 1, 2, 3, 4].map(|i| [0, 1, 2, 3, 4].map(|j| h[(i, j)])),
-            )
-        };
+        let pack = |d: ElementDerivs| (d.e, d.g, d.h);
         [
             pack(self.element_eval(&v, p)),
             pack(self.element_eval_general(&v, p)),
@@ -454,16 +647,18 @@ impl Actuator {
         for e in 0..self.n_el() {
             let o = 3 * e;
             for (xi, t) in &maps {
-                let v = Vector5::from(self.element_point(x, e, *xi));
-                let (ev, gv, hv) = self.element_eval(&v, p_scaled);
-                let tt = t.transpose();
-                let gu = tt * gv * w;
-                let hu = tt * hv * t * w;
-                energy += ev * w;
+                let v = self.element_point(x, e, *xi);
+                let d = self.element_eval(&v, p_scaled);
+                energy += d.e * w;
+                // T^T g w and T^T H T w, T the (sparse) element map.
                 for i in 0..5 {
-                    g[o + i] += gu[i];
+                    let [(ri, ci), (si, di)] = t[i];
+                    g[o + i] += (ci * d.g[ri] + di * d.g[si]) * w;
                     for j in i..5 {
-                        band.a[o + i][j - i] += hu[(i, j)];
+                        let [(rj, cj), (sj, dj)] = t[j];
+                        let hij = ci * (cj * d.h[ri][rj] + dj * d.h[ri][sj])
+                            + di * (cj * d.h[si][rj] + dj * d.h[si][sj]);
+                        band.a[o + i][j - i] += hij * w;
                     }
                 }
             }
@@ -485,10 +680,10 @@ impl Actuator {
             for xi in GAUSS_Z {
                 let t = element_map(h, xi);
                 let v = self.element_point(x, e, xi);
-                let dvv = Vector5::new(2.0 * PI * v[0] * v[1], PI * v[0] * v[0], 0.0, 0.0, 0.0);
-                let du = t.transpose() * dvv * (h / GAUSS_Z.len() as f64);
+                let dvv = [2.0 * PI * v[0] * v[1], PI * v[0] * v[0], 0.0, 0.0, 0.0];
                 for i in 0..5 {
-                    dv[3 * e + i] += du[i];
+                    let [(ri, ci), (si, di)] = t[i];
+                    dv[3 * e + i] += (ci * dvv[ri] + di * dvv[si]) * (h / GAUSS_Z.len() as f64);
                 }
             }
         }
@@ -1123,5 +1318,40 @@ impl Actuator {
             });
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{ActuatorParams, Ends, Geometry, Numerics};
+
+    #[test]
+    fn the_closed_form_element_matches_the_jet_one() {
+        let mut params = ActuatorParams::with_kevlar(Geometry::worm_section(25e-3), &[70.0, -30.0])
+            .with_ends(Ends::Plugged);
+        params.fibers[1].slack_strain = 0.02;
+        let act = Actuator::new(params, Numerics::default()).unwrap();
+        for v in [
+            [1.0, 1.0, 0.0, 0.0, 0.0],
+            [1.6, 0.9, 0.05, 0.4, -0.03],
+            [1.2, 1.1, -0.2, -0.7, 0.2],
+            [1.02, 1.02, 0.01, 0.1, -0.01],
+        ] {
+            let (a, b) = (act.element_eval(&v, 0.7), act.element_eval_jet(&v, 0.7));
+            let close = |x: f64, y: f64| (x - y).abs() <= 1e-13 * y.abs().max(1.0);
+            assert!(close(a.e, b.e), "{} vs {}", a.e, b.e);
+            for i in 0..5 {
+                assert!(close(a.g[i], b.g[i]), "g{i} {} vs {}", a.g[i], b.g[i]);
+                for j in 0..5 {
+                    assert!(
+                        close(a.h[i][j], b.h[i][j]),
+                        "h{i}{j} {} vs {}",
+                        a.h[i][j],
+                        b.h[i][j]
+                    );
+                }
+            }
+        }
     }
 }
