@@ -98,17 +98,19 @@ impl Band {
         }
     }
 
-    fn get(&self, i: usize, j: usize) -> f64 {
-        let (i, j) = if i <= j { (i, j) } else { (j, i) };
-        if j - i > HB { 0.0 } else { self.a[i][j - i] }
-    }
-
     /// `y = H x`.
     fn mul(&self, x: &[f64], y: &mut [f64]) {
-        for i in 0..self.n {
-            let lo = i.saturating_sub(HB);
-            let hi = (i + HB).min(self.n - 1);
-            y[i] = (lo..=hi).map(|j| self.get(i, j) * x[j]).sum();
+        let n = self.n;
+        let (a, x) = (&self.a[..n], &x[..n]);
+        for i in 0..n {
+            let mut s = a[i][0] * x[i];
+            for k in 1..HB.min(n - 1 - i) + 1 {
+                s += a[i][k] * x[i + k];
+            }
+            for k in 1..HB.min(i) + 1 {
+                s += a[i - k][k] * x[i - k];
+            }
+            y[i] = s;
         }
     }
 
@@ -134,29 +136,31 @@ impl Band {
         self.factor_in_place().then_some(self)
     }
 
-    /// In-place banded Cholesky `H = U^T U`; false unless positive definite.
+    /// In-place banded Cholesky `H = U^T U`; false unless positive definite. The diagonal
+    /// holds `1 / U_ii`: the solves multiply instead of divide.
     fn factor_in_place(&mut self) -> bool {
         let n = self.n;
+        let a = &mut self.a[..n];
         for i in 0..n {
-            let mut d = self.a[i][0];
-            for k in 1..=HB.min(i) {
-                d -= self.a[i - k][k] * self.a[i - k][k];
+            let mut d = a[i][0];
+            for k in 1..HB.min(i) + 1 {
+                d -= a[i - k][k] * a[i - k][k];
             }
             if !(d > 0.0 && d.is_finite()) {
                 return false;
             }
-            let d = d.sqrt();
-            self.a[i][0] = d;
+            let inv_d = 1.0 / d.sqrt();
+            a[i][0] = inv_d;
             for j in 1..=HB {
                 if i + j >= n {
-                    self.a[i][j] = 0.0;
+                    a[i][j] = 0.0;
                     continue;
                 }
-                let mut s = self.a[i][j];
-                for k in 1..=(HB - j).min(i) {
-                    s -= self.a[i - k][k] * self.a[i - k][k + j];
+                let mut s = a[i][j];
+                for k in 1..(HB - j).min(i) + 1 {
+                    s -= a[i - k][k] * a[i - k][k + j];
                 }
-                self.a[i][j] = s / d;
+                a[i][j] = s * inv_d;
             }
         }
         true
@@ -165,21 +169,22 @@ impl Band {
     /// Solves `U^T U x = rhs` in place with a factor from [`Band::cholesky`].
     fn solve(&self, x: &mut [f64]) {
         let n = self.n;
+        let (a, x) = (&self.a[..n], &mut x[..n]);
+        // The nearest unknown last: it is the one just computed, so the older terms
+        // accumulate while it is (a shorter dependency chain from row to row).
         for i in 0..n {
             let mut s = x[i];
-            for k in 1..=HB.min(i) {
-                s -= self.a[i - k][k] * x[i - k];
+            for k in (1..HB.min(i) + 1).rev() {
+                s -= a[i - k][k] * x[i - k];
             }
-            x[i] = s / self.a[i][0];
+            x[i] = s * a[i][0];
         }
         for i in (0..n).rev() {
             let mut s = x[i];
-            for j in 1..=HB {
-                if i + j < n {
-                    s -= self.a[i][j] * x[i + j];
-                }
+            for j in (1..HB.min(n - 1 - i) + 1).rev() {
+                s -= a[i][j] * x[i + j];
             }
-            x[i] = s / self.a[i][0];
+            x[i] = s * a[i][0];
         }
     }
 }
