@@ -50,6 +50,8 @@ pub(crate) const MAX_DOF: usize = 3 * MAX_SEGMENT_ELEMENTS + 2;
 const MAX_NODES: usize = MAX_SEGMENT_ELEMENTS + 1;
 /// Half-bandwidth of the Hessian.
 const HB: usize = 4;
+// The band solves carry the last four unknowns in locals.
+const _: () = assert!(HB == 4);
 /// Active-set passes per corrector before giving up.
 const MAX_ACTIVE_SET_PASSES: usize = 2 * MAX_SEGMENT_ELEMENTS;
 /// Inverse-iteration steps for the stability margin.
@@ -136,8 +138,10 @@ impl Band {
         self.factor_in_place().then_some(self)
     }
 
-    /// In-place banded Cholesky `H = U^T U`; false unless positive definite. The diagonal
-    /// holds `1 / U_ii`: the solves multiply instead of divide.
+    /// In-place banded Cholesky `H = U^T U`; false unless positive definite. Stored as
+    /// `H = V^T D V` with `V = diag(U)^-1 U` unit upper: the band holds `V` off the
+    /// diagonal and `1 / D_i = 1 / U_ii^2` on it, so each substitution step is one
+    /// multiply-subtract on the previous unknown (no division on the row-to-row chain).
     fn factor_in_place(&mut self) -> bool {
         let n = self.n;
         let a = &mut self.a[..n];
@@ -163,28 +167,58 @@ impl Band {
                 a[i][j] = s * inv_d;
             }
         }
+        // U to V and 1/D, once every row that reads U is done.
+        for row in a.iter_mut() {
+            let inv_d = row[0];
+            row[1..].iter_mut().for_each(|v| *v *= inv_d);
+            row[0] = inv_d * inv_d;
+        }
         true
     }
 
-    /// Solves `U^T U x = rhs` in place with a factor from [`Band::cholesky`].
+    /// Solves `V^T D V x = rhs` in place with a factor from [`Band::cholesky`].
     fn solve(&self, x: &mut [f64]) {
         let n = self.n;
         let (a, x) = (&self.a[..n], &mut x[..n]);
-        // The nearest unknown last: it is the one just computed, so the older terms
-        // accumulate while it is (a shorter dependency chain from row to row).
-        for i in 0..n {
+        let head = HB.min(n);
+        // V^T z = rhs. The nearest unknown is subtracted last (it was just computed) and the
+        // last four are carried in locals, so the chain from row to row is one step.
+        for i in 0..head {
             let mut s = x[i];
-            for k in (1..HB.min(i) + 1).rev() {
+            for k in (1..i + 1).rev() {
                 s -= a[i - k][k] * x[i - k];
             }
-            x[i] = s * a[i][0];
+            x[i] = s;
         }
-        for i in (0..n).rev() {
-            let mut s = x[i];
-            for j in (1..HB.min(n - 1 - i) + 1).rev() {
+        if n > HB {
+            let (mut z1, mut z2, mut z3, mut z4) = (x[HB - 1], x[HB - 2], x[HB - 3], x[HB - 4]);
+            for i in HB..n {
+                let z = x[i]
+                    - a[i - 4][4] * z4
+                    - a[i - 3][3] * z3
+                    - a[i - 2][2] * z2
+                    - a[i - 1][1] * z1;
+                x[i] = z;
+                (z4, z3, z2, z1) = (z3, z2, z1, z);
+            }
+        }
+        // V x = D^-1 z, from the last row up.
+        for i in (n - head..n).rev() {
+            let mut s = a[i][0] * x[i];
+            for j in (1..n - i).rev() {
                 s -= a[i][j] * x[i + j];
             }
-            x[i] = s * a[i][0];
+            x[i] = s;
+        }
+        if n > HB {
+            let (mut x1, mut x2, mut x3, mut x4) =
+                (x[n - HB], x[n - HB + 1], x[n - HB + 2], x[n - HB + 3]);
+            for i in (0..n - HB).rev() {
+                let r = &a[i];
+                let v = r[0] * x[i] - r[4] * x4 - r[3] * x3 - r[2] * x2 - r[1] * x1;
+                x[i] = v;
+                (x4, x3, x2, x1) = (x3, x2, x1, v);
+            }
         }
     }
 }
@@ -1330,6 +1364,38 @@ impl Actuator {
 mod tests {
     use super::*;
     use crate::{ActuatorParams, Ends, Geometry, Numerics};
+
+    #[test]
+    fn the_band_solve_inverts_the_band_product() {
+        for n in [1, 3, 4, 5, 9, 26] {
+            // Diagonally dominant, so positive definite; one pinned row.
+            let mut h = Band::zero(n);
+            for i in 0..n {
+                h.a[i][0] = 10.0 + i as f64;
+                for k in 1..=HB {
+                    h.a[i][k] = if i + k < n {
+                        1.0 / (1.0 + (i * k) as f64)
+                    } else {
+                        0.0
+                    };
+                }
+            }
+            h.pin(n / 2);
+            let rhs: Vec<f64> = (0..n).map(|i| (i as f64 * 0.7).sin() + 0.3).collect();
+            let mut x = rhs.clone();
+            h.cholesky().unwrap().solve(&mut x);
+            let mut back = vec![0.0; n];
+            h.mul(&x, &mut back);
+            for i in 0..n {
+                assert!(
+                    (back[i] - rhs[i]).abs() < 1e-13,
+                    "n {n} row {i}: {} vs {}",
+                    back[i],
+                    rhs[i]
+                );
+            }
+        }
+    }
 
     #[test]
     fn the_closed_form_element_matches_the_jet_one() {
