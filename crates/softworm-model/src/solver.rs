@@ -283,6 +283,9 @@ pub struct Actuator {
     q_c: [f64; MAX_QP],
     /// `2 pi w (R/B) / mu_ref` folded weight.
     q_w: [f64; MAX_QP],
+    /// `sum_q w/r2, sum_q w c/r2, sum_q w, sum_q w c` (`r2 = q_r2`, `c = q_c`, `w = q_w`):
+    /// the resolved neo-Hookean element's state-independent sums, once.
+    q_moments: [f64; 4],
     nf: usize,
     f_cos: [f64; MAX_FIBER_FAMILIES],
     f_sin: [f64; MAX_FIBER_FAMILIES],
@@ -350,6 +353,15 @@ impl Actuator {
             q_r2,
             q_c,
             q_w,
+            q_moments: (0..nq).fold([0.0; 4], |[a, b, c, d], q| {
+                let w = q_w[q];
+                [
+                    a + w / q_r2[q],
+                    b + w * q_c[q] / q_r2[q],
+                    c + w,
+                    d + w * q_c[q],
+                ]
+            }),
             f_cos,
             f_sin,
             f_kappa,

@@ -342,39 +342,58 @@ impl Actuator {
         };
         let [b, lam, gam, db, dl] = *v;
         let half_mu = 0.5 * m.shear_modulus_pa;
-        // [A = sum w r2/s, S0 = sum w/s, S1 = sum w c/s, S2 = sum w c^2/s] as jets in (b, lam).
-        let mut sums = [[0.0; 6]; 4];
-        let (mut k_r, mut k_cr, mut w0, mut k_c) = (0.0, 0.0, 0.0, 0.0);
         let inv_l = 1.0 / lam;
+        let il2 = inv_l * inv_l;
+        // Moments sum_q w c^m / s^n (t1, t2, t3 for n = 1, 2, 3) and, for A, sum_q w r2 c^m
+        // / s^n: the derivatives of 1/s = 1/(b^2 - c/lam) are these times powers of b and
+        // 1/lam, so the per-point work is the moments alone.
+        let (mut t1, mut t2, mut t3, mut ta) = ([0.0; 3], [0.0; 4], [0.0; 5], [0.0; 6]);
         for q in 0..self.nq {
-            let (r2, c) = (self.q_r2[q], self.q_c[q]);
+            let c = self.q_c[q];
             let w = self.q_w[q] * half_mu;
-            let s = b * b - c * inv_l;
-            let f = 1.0 / s;
-            let (sb, sl, sll) = (2.0 * b, c * inv_l * inv_l, -2.0 * c * inv_l * inv_l * inv_l);
-            let f2 = f * f;
-            let f3 = f2 * f;
-            let d = [
-                f,
-                -sb * f2,
-                -sl * f2,
-                2.0 * sb * sb * f3 - 2.0 * f2,
-                2.0 * sb * sl * f3,
-                2.0 * sl * sl * f3 - sll * f2,
-            ];
-            for (k, alpha) in [w * r2, w, w * c, w * c * c].into_iter().enumerate() {
-                for j in 0..6 {
-                    sums[k][j] += alpha * d[j];
-                }
+            let f = 1.0 / (b * b - c * inv_l);
+            let (f2, f3) = (f * f, f * f * f);
+            let mut wc = [w; 5];
+            for m in 1..5 {
+                wc[m] = wc[m - 1] * c;
             }
-            k_r += w / r2;
-            k_cr += w * c / r2;
-            w0 += w;
-            k_c += w * c;
+            for m in 0..3 {
+                t1[m] += wc[m] * f;
+            }
+            for m in 0..4 {
+                t2[m] += wc[m] * f2;
+            }
+            for m in 0..5 {
+                t3[m] += wc[m] * f3;
+            }
+            let wr = w * self.q_r2[q];
+            let wrc = wr * c;
+            let wa = [wr * f, wr * f2, wrc * f2, wr * f3, wrc * f3, wrc * c * f3];
+            for j in 0..6 {
+                ta[j] += wa[j];
+            }
         }
+        // [A = sum w r2/s, S0 = sum w/s, S1 = sum w c/s, S2 = sum w c^2/s] as jets in
+        // (b, lam): d/db (1/s) = -2b/s^2, d/dlam = -c/(lam^2 s^2), and so on.
+        let jet = |m1: f64, m2: f64, m2c: f64, m3: f64, m3c: f64, m3cc: f64| {
+            [
+                m1,
+                -2.0 * b * m2,
+                -il2 * m2c,
+                8.0 * b * b * m3 - 2.0 * m2,
+                4.0 * b * il2 * m3c,
+                2.0 * il2 * il2 * m3cc + 2.0 * il2 * inv_l * m2c,
+            ]
+        };
+        let sums = [
+            jet(ta[0], ta[1], ta[2], ta[3], ta[4], ta[5]),
+            jet(t1[0], t2[0], t2[1], t3[0], t3[1], t3[2]),
+            jet(t1[1], t2[1], t2[2], t3[1], t3[2], t3[3]),
+            jet(t1[2], t2[2], t2[3], t3[2], t3[3], t3[4]),
+        ];
+        let [k_r, k_cr, w0, k_c] = self.q_moments.map(|v| v * half_mu);
         let [a, s0, s1, s2] = sums;
         // Powers of lambda and b as jets.
-        let il2 = inv_l * inv_l;
         let l_pow =
             |k: f64, ik: f64| [ik, 0.0, -k * ik * inv_l, 0.0, 0.0, k * (k + 1.0) * ik * il2];
         let inv_l2 = l_pow(2.0, il2);
