@@ -138,40 +138,25 @@ impl Band {
         self.factor_in_place().then_some(self)
     }
 
-    /// In-place banded Cholesky `H = U^T U`; false unless positive definite. Stored as
-    /// `H = V^T D V` with `V = diag(U)^-1 U` unit upper: the band holds `V` off the
-    /// diagonal and `1 / D_i = 1 / U_ii^2` on it, so each substitution step is one
-    /// multiply-subtract on the previous unknown (no division on the row-to-row chain).
+    /// In-place banded factorisation `H = V^T D V`, `V` unit upper (the Cholesky factor
+    /// `U = D^1/2 V`); false unless positive definite (every pivot `D_i > 0`). The band
+    /// holds `V` off the diagonal and `1 / D_i` on it, so each substitution step is one
+    /// multiply-subtract on the previous unknown, and factoring needs no square roots.
     fn factor_in_place(&mut self) -> bool {
         let n = self.n;
         let a = &mut self.a[..n];
+        // Rows `W = D V` of the last HB rows (the products the next rows subtract).
+        let mut w = [[0.0; HB + 1]; HB];
         for i in 0..n {
-            let mut d = a[i][0];
-            for k in 1..HB.min(i) + 1 {
-                d -= a[i - k][k] * a[i - k][k];
-            }
-            if !(d > 0.0 && d.is_finite()) {
+            // Full-band rows with a constant trip count (unrolled); the first HB partial.
+            let ok = if i >= HB {
+                ldl_row(a, &mut w, i, HB)
+            } else {
+                ldl_row(a, &mut w, i, i)
+            };
+            if !ok {
                 return false;
             }
-            let inv_d = 1.0 / d.sqrt();
-            a[i][0] = inv_d;
-            for j in 1..=HB {
-                if i + j >= n {
-                    a[i][j] = 0.0;
-                    continue;
-                }
-                let mut s = a[i][j];
-                for k in 1..(HB - j).min(i) + 1 {
-                    s -= a[i - k][k] * a[i - k][k + j];
-                }
-                a[i][j] = s * inv_d;
-            }
-        }
-        // U to V and 1/D, once every row that reads U is done.
-        for row in a.iter_mut() {
-            let inv_d = row[0];
-            row[1..].iter_mut().for_each(|v| *v *= inv_d);
-            row[0] = inv_d * inv_d;
         }
         true
     }
@@ -221,6 +206,35 @@ impl Band {
             }
         }
     }
+}
+
+/// Row `i` of [`Band::factor_in_place`] from the `kmax` rows above it:
+/// `W_ij = H_ij - sum_k W_(i-k)i V_(i-k)j`, `D_i = W_ii`, `V_ij = W_ij / D_i`.
+#[inline(always)]
+fn ldl_row(a: &mut [[f64; HB + 1]], w: &mut [[f64; HB + 1]; HB], i: usize, kmax: usize) -> bool {
+    let n = a.len();
+    let mut s = a[i];
+    // The row just above last: its entries are the newest.
+    for k in (1..kmax + 1).rev() {
+        let (wk, v) = (w[(i - k) % HB][k], a[i - k]);
+        for j in 0..HB + 1 - k {
+            s[j] -= wk * v[k + j];
+        }
+    }
+    let d = s[0];
+    if !(d > 0.0 && d.is_finite()) {
+        return false;
+    }
+    let inv_d = 1.0 / d;
+    for j in 1..HB + 1 {
+        if i + j >= n {
+            s[j] = 0.0;
+        }
+        a[i][j] = s[j] * inv_d;
+    }
+    a[i][0] = inv_d;
+    w[i % HB] = s;
+    true
 }
 
 /// A converged resolved equilibrium.
