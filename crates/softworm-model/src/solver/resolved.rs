@@ -237,7 +237,8 @@ fn ldl_row(a: &mut [[f64; HB + 1]], w: &mut [[f64; HB + 1]; HB], i: usize, kmax:
     true
 }
 
-/// A converged resolved equilibrium.
+/// A converged resolved equilibrium (also the corrector's workspace: it iterates in place,
+/// so the matrices are neither zeroed nor copied per corrector pass).
 struct FieldCorrected {
     x: [f64; MAX_DOF],
     /// Gradient of the scaled energy at `x` (first-order updated to the final step).
@@ -249,6 +250,20 @@ struct FieldCorrected {
     active: [bool; MAX_NODES],
     iterations: usize,
     damped: bool,
+}
+
+impl FieldCorrected {
+    fn new(n: usize) -> Self {
+        Self {
+            x: [0.0; MAX_DOF],
+            g: [0.0; MAX_DOF],
+            h: Band::zero(n),
+            factor: Band::zero(n),
+            active: [false; MAX_NODES],
+            iterations: 0,
+            damped: false,
+        }
+    }
 }
 
 const fn b_dof(i: usize) -> usize {
@@ -772,16 +787,19 @@ impl Actuator {
         c.cholesky()
     }
 
-    /// Newton corrector at a fixed active set.
+    /// Newton corrector at a fixed active set, into `c`; false if it does not converge
+    /// (`c` then holds no equilibrium).
     fn field_correct(
         &self,
         x0: &[f64; MAX_DOF],
         p_scaled: f64,
         active: &[bool; MAX_NODES],
-    ) -> Option<FieldCorrected> {
+        c: &mut FieldCorrected,
+    ) -> bool {
         let n = self.n_dof();
         let rt = self.tube_rb.unwrap_or(f64::INFINITY);
-        let mut x = *x0;
+        let x = &mut c.x;
+        *x = *x0;
         for node in 0..=self.n_el() {
             if node == 0 || node == self.n_el() {
                 x[b_dof(node)] = 1.0;
@@ -790,16 +808,21 @@ impl Actuator {
                 x[b_dof(node)] = rt;
             }
         }
-        let mut g = [0.0; MAX_DOF];
-        let mut hband = Band::zero(n);
-        let mut factor = Band::zero(n);
+        c.g = [0.0; MAX_DOF];
+        c.active = *active;
+        let (g, hband, factor) = (&mut c.g, &mut c.h, &mut c.factor);
         let mut damped = false;
         let mut prev_step = f64::INFINITY;
+        let mut step = [0.0; MAX_DOF];
+        // Trial points; only the first n entries are read.
+        let mut xt = *x;
         for it in 0..self.numerics.max_newton_iterations {
-            if !self.field_admissible(&x) {
-                return None;
+            if !self.field_admissible(x) {
+                return false;
             }
-            self.field_eval_into(&x, p_scaled, &mut g, &mut hband)?;
+            if self.field_eval_into(x, p_scaled, g, hband).is_none() {
+                return false;
+            }
             factor.n = n;
             factor.a[..n].copy_from_slice(&hband.a[..n]);
             for i in 0..n {
@@ -808,16 +831,15 @@ impl Actuator {
                 }
             }
             if !factor.factor_in_place() {
-                return None;
+                return false;
             }
-            let mut step = [0.0; MAX_DOF];
             for i in 0..n {
                 step[i] = if self.pinned(i, active) { 0.0 } else { -g[i] };
             }
             factor.solve(&mut step[..n]);
             let nmax = step[..n].iter().fold(0.0f64, |m, v| m.max(v.abs()));
             if !nmax.is_finite() {
-                return None;
+                return false;
             }
             let mut scale = 1.0;
             if nmax > MAX_NEWTON_STEP {
@@ -825,11 +847,9 @@ impl Actuator {
                 damped = true;
             }
             let mut t = scale;
-            let mut xt;
             loop {
-                xt = x;
                 for i in 0..n {
-                    xt[i] += t * step[i];
+                    xt[i] = x[i] + t * step[i];
                 }
                 if self.field_admissible(&xt) && self.field_energy(&xt, p_scaled).is_finite() {
                     break;
@@ -837,10 +857,11 @@ impl Actuator {
                 t *= 0.5;
                 damped = true;
                 if t < 1e-6 * scale {
-                    return None;
+                    return false;
                 }
             }
-            x = xt;
+            // Unknowns past n stay as in x0 (they are not solved for).
+            x[..n].copy_from_slice(&xt[..n]);
             let moved = t * nmax;
             // Converged when the step is below the tolerance, or when, converging
             // quadratically, what remains after it (about step^2 / previous step) is: the
@@ -858,32 +879,34 @@ impl Actuator {
                 for i in 0..n {
                     g[i] += hs[i];
                 }
-                return Some(FieldCorrected {
-                    x,
-                    g,
-                    h: hband,
-                    factor,
-                    active: *active,
-                    iterations: it + 1,
-                    damped,
-                });
+                c.iterations = it + 1;
+                c.damped = damped;
+                return true;
             }
         }
-        None
+        false
     }
 
-    /// Equilibrium near `pred` with the contact active set found by passes of the corrector.
-    fn field_equilibrium(&self, p_scaled: f64, pred: &[f64; MAX_DOF]) -> Option<FieldCorrected> {
+    /// Equilibrium near `pred` with the contact active set found by passes of the corrector,
+    /// into `c`; false if there is none.
+    fn field_equilibrium(
+        &self,
+        p_scaled: f64,
+        pred: &[f64; MAX_DOF],
+        c: &mut FieldCorrected,
+    ) -> bool {
         let n = self.n_el();
         let mut active = [false; MAX_NODES];
         let Some(rt) = self.tube_rb else {
-            return self.field_correct(pred, p_scaled, &active);
+            return self.field_correct(pred, p_scaled, &active, c);
         };
         for (node, a) in active.iter_mut().enumerate().take(n).skip(1) {
             *a = pred[b_dof(node)] >= rt;
         }
         for _ in 0..MAX_ACTIVE_SET_PASSES {
-            let c = self.field_correct(pred, p_scaled, &active)?;
+            if !self.field_correct(pred, p_scaled, &active, c) {
+                return false;
+            }
             let mut changed = false;
             // Take on every node inside the tube; otherwise release the node pulling
             // hardest on it (one at a time, so the set does not oscillate).
@@ -905,10 +928,10 @@ impl Actuator {
                 changed = true;
             }
             if !changed {
-                return Some(c);
+                return true;
             }
         }
-        None
+        false
     }
 
     /// The unloaded resolved state.
@@ -979,6 +1002,7 @@ impl Actuator {
             return Err(SolveError::NotConverged { pressure_pa });
         }
         let mut h = target - cur_p;
+        let mut work = FieldCorrected::new(n);
         let unstable = |kind, last: f64| SolveError::Unstable {
             kind,
             last_stable_pressure_pa: last * mu,
@@ -1000,15 +1024,19 @@ impl Actuator {
             for i in 0..n {
                 pred[i] += cur_dx[i] * step;
             }
-            let accepted = self.field_equilibrium(pt, &pred).and_then(|c| {
-                let jump = (0..n).fold(0.0f64, |m, i| m.max((c.x[i] - pred[i]).abs()));
-                let ok =
-                    !c.damped && c.iterations <= ACCEPT_ITERATIONS && jump <= MAX_CORRECTOR_JUMP;
-                if !ok {
-                    return None;
-                }
-                self.field_response(pt * mu, &c)
-            });
+            let accepted = self
+                .field_equilibrium(pt, &pred, &mut work)
+                .then_some(&work)
+                .and_then(|c| {
+                    let jump = (0..n).fold(0.0f64, |m, i| m.max((c.x[i] - pred[i]).abs()));
+                    let ok = !c.damped
+                        && c.iterations <= ACCEPT_ITERATIONS
+                        && jump <= MAX_CORRECTOR_JUMP;
+                    if !ok {
+                        return None;
+                    }
+                    self.field_response(pt * mu, c)
+                });
             match accepted {
                 Some(r) => {
                     let bmax = (0..=self.n_el())
