@@ -279,6 +279,8 @@ pub struct Actuator {
     nq: usize,
     /// `(R/B)^2` at each quadrature point.
     q_r2: [f64; MAX_QP],
+    /// `1 / q_r2` (the same value the section energy divided for at every call).
+    q_inv_r2: [f64; MAX_QP],
     /// `1 - (R/B)^2`.
     q_c: [f64; MAX_QP],
     /// `2 pi w (R/B) / mu_ref` folded weight.
@@ -351,6 +353,7 @@ impl Actuator {
             wall_c: 1.0 - a0 * a0,
             nq,
             q_r2,
+            q_inv_r2: q_r2.map(|r2| 1.0 / r2),
             q_c,
             q_w,
             q_moments: (0..nq).fold([0.0; 4], |[a, b, c, d], q| {
@@ -439,12 +442,12 @@ impl Actuator {
         let uses_i2 = mat.uses_i2();
         let mut u = D::zero();
         for q in 0..self.nq {
-            let r2 = self.q_r2[q];
+            let (r2, inv_r2) = (self.q_r2[q], self.q_inv_r2[q]);
             let s = b2 - inv_lam * self.q_c[q]; // (r/B)^2
             let inv_s = s.recip();
-            let mut i1 = inv_s * inv_lam2 * r2 + s * (1.0 / r2) + s * g2 + lam2;
+            let mut i1 = inv_s * inv_lam2 * r2 + s * inv_r2 + s * g2 + lam2;
             let mut i2 = if uses_i2 {
-                lam2 * s * (1.0 / r2) + inv_s * r2 + g2 * inv_lam2 * r2 + inv_lam2
+                lam2 * s * inv_r2 + inv_s * r2 + g2 * inv_lam2 * r2 + inv_lam2
             } else {
                 D::from(3.0)
             };
@@ -454,7 +457,7 @@ impl Actuator {
                 let t2 = t * t;
                 i1 += t2 * inv_s;
                 if uses_i2 {
-                    i2 += t2 * (1.0 / r2);
+                    i2 += t2 * inv_r2;
                 }
             }
             u += mat.energy_density(i1, i2) * self.q_w[q];

@@ -494,7 +494,8 @@ impl Actuator {
             let kf = self.f_kappa[f];
             // d/du and d2/du2 of kappa R^2 through lf = sqrt(u).
             let (e1, e2) = (2.0 * kf * r * dr, 2.0 * kf * (dr * dr + r * ddr));
-            let (l1, l2) = (0.5 / lf, -0.25 / (lf * u));
+            let il = 1.0 / lf;
+            let (l1, l2) = (0.5 * il, -0.25 * il * il * il);
             let (p1, p2) = (e1 * l1, e2 * l1 * l1 + e1 * l2);
             let du = [
                 2.0 * b * hh * hh,
@@ -1077,11 +1078,14 @@ impl Actuator {
     /// iteration with its factor.
     fn field_margin(&self, factor: &Band, active: &[bool; MAX_NODES]) -> f64 {
         let n = self.n_dof();
+        // A smooth start with every sign pattern's component (the same for every solve: the
+        // sines once per process).
+        static START: std::sync::OnceLock<[f64; MAX_DOF]> = std::sync::OnceLock::new();
+        let start = START.get_or_init(|| std::array::from_fn(|i| 1.0 + 0.1 * (i as f64).sin()));
         let mut v = [0.0; MAX_DOF];
         for (i, vi) in v.iter_mut().enumerate().take(n) {
             if !self.pinned(i, active) {
-                // A smooth start with every sign pattern's component.
-                *vi = 1.0 + 0.1 * (i as f64).sin();
+                *vi = start[i];
             }
         }
         let mut est = f64::INFINITY;
