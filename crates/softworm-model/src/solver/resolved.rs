@@ -310,23 +310,32 @@ struct ElementDerivs {
 }
 
 impl ElementDerivs {
-    /// Adds `q(b, lambda) m(gamma, b', lambda')`, `q` a jet `[q, q_b, q_l, q_bb, q_bl, q_ll]`
-    /// and `m` given by its value, gradient and Hessian; upper triangle only.
-    #[inline]
-    fn add_jet(&mut self, q: &[f64; 6], m: f64, dm: [f64; 3], hm: [[f64; 3]; 3]) {
+    /// Adds `q(b, lambda) y_i y_j` (`i <= j` among gamma, b', lambda': 2, 3, 4), `q` a jet
+    /// `[q, q_b, q_l, q_bb, q_bl, q_ll]`; upper triangle only, and only the entries the
+    /// product reaches.
+    #[inline(always)]
+    fn add_product(&mut self, q: &[f64; 6], i: usize, j: usize, yi: f64, yj: f64) {
+        let m = yi * yj;
         self.e += q[0] * m;
         self.g[0] += q[1] * m;
         self.g[1] += q[2] * m;
         self.h[0][0] += q[3] * m;
         self.h[0][1] += q[4] * m;
         self.h[1][1] += q[5] * m;
-        for a in 0..3 {
-            self.g[2 + a] += q[0] * dm[a];
-            self.h[0][2 + a] += q[1] * dm[a];
-            self.h[1][2 + a] += q[2] * dm[a];
-            for c in a..3 {
-                self.h[2 + a][2 + c] += q[0] * hm[a][c];
-            }
+        if i == j {
+            let d = 2.0 * yi;
+            self.g[i] += q[0] * d;
+            self.h[0][i] += q[1] * d;
+            self.h[1][i] += q[2] * d;
+            self.h[i][i] += 2.0 * q[0];
+        } else {
+            self.g[i] += q[0] * yj;
+            self.g[j] += q[0] * yi;
+            self.h[0][i] += q[1] * yj;
+            self.h[0][j] += q[1] * yi;
+            self.h[1][i] += q[2] * yj;
+            self.h[1][j] += q[2] * yi;
+            self.h[i][j] += q[0];
         }
     }
 
@@ -455,33 +464,16 @@ impl Actuator {
         let g00 = j2_mul(&[b * b, 2.0 * b, 0.0, 2.0, 0.0, 0.0], &s0);
         let g01 = j2_mul(&j2_mul(&[b, 1.0, 0.0, 0.0, 0.0, 0.0], &s1), &inv_l2);
         let g11 = j2_mul(&s2, &inv_l4).map(|x| 0.25 * x);
-        let mut out = ElementDerivs::default();
-        out.add_jet(&p_part, 1.0, [0.0; 3], [[0.0; 3]; 3]);
-        let z = 0.0;
-        out.add_jet(
-            &f_part,
-            gam * gam,
-            [2.0 * gam, z, z],
-            [[2.0, z, z], [z, z, z], [z, z, z]],
-        );
-        out.add_jet(
-            &g00,
-            db * db,
-            [z, 2.0 * db, z],
-            [[z, z, z], [z, 2.0, z], [z, z, z]],
-        );
-        out.add_jet(
-            &g01,
-            db * dl,
-            [z, dl, db],
-            [[z, z, z], [z, z, 1.0], [z, 1.0, z]],
-        );
-        out.add_jet(
-            &g11,
-            dl * dl,
-            [z, z, 2.0 * dl],
-            [[z, z, z], [z, z, z], [z, z, 2.0]],
-        );
+        let mut out = ElementDerivs {
+            e: p_part[0],
+            g: [p_part[1], p_part[2], 0.0, 0.0, 0.0],
+            h: [[0.0; 5]; 5],
+        };
+        (out.h[0][0], out.h[0][1], out.h[1][1]) = (p_part[3], p_part[4], p_part[5]);
+        out.add_product(&f_part, 2, 2, gam, gam);
+        out.add_product(&g00, 3, 3, db, db);
+        out.add_product(&g01, 3, 4, db, dl);
+        out.add_product(&g11, 4, 4, dl, dl);
         // The fibers as in `add_fibers` (slope form): kappa R(sqrt(u) - 1)^2 with
         // u = (b (gamma sin + cos))^2 + sin^2 (lam^2 + b'^2).
         for f in 0..self.nf {
