@@ -284,19 +284,20 @@ const fn l_dof(i: usize) -> usize {
 const GAUSS_Z: [f64; 1] = [0.0];
 
 /// Values `[b, lambda, gamma, b', lambda']` at `xi` in `[-1, 1]` from the element's five
-/// unknowns `[b_i, lambda_i, gamma, b_j, lambda_j]`, by columns: unknown `k` enters value
-/// `map[k][m].0` with weight `map[k][m].1` (two entries each; gamma's second is a zero).
-/// Sparse, so the element's gradient and Hessian map to the unknowns without 5x5 products.
-type ElementMap = [[(usize, f64); 2]; 5];
+/// unknowns `[b_i, lambda_i, gamma, b_j, lambda_j]`, by columns: unknown `k` enters values
+/// `MAP_ROWS[k]` with weights `element_map(h, xi)[k]` (two each; gamma's second is a zero).
+/// Sparse, and the rows constant, so the element's gradient and Hessian map to the unknowns
+/// without 5x5 products or index lookups.
+const MAP_ROWS: [[usize; 2]; 5] = [[0, 3], [1, 4], [2, 2], [0, 3], [1, 4]];
 
-fn element_map(h: f64, xi: f64) -> ElementMap {
+fn element_map(h: f64, xi: f64) -> [[f64; 2]; 5] {
     let (ni, nj) = (0.5 * (1.0 - xi), 0.5 * (1.0 + xi));
     [
-        [(0, ni), (3, -1.0 / h)],
-        [(1, ni), (4, -1.0 / h)],
-        [(2, 1.0), (2, 0.0)],
-        [(0, nj), (3, 1.0 / h)],
-        [(1, nj), (4, 1.0 / h)],
+        [ni, -1.0 / h],
+        [ni, -1.0 / h],
+        [1.0, 0.0],
+        [nj, 1.0 / h],
+        [nj, 1.0 / h],
     ]
 }
 
@@ -732,10 +733,10 @@ impl Actuator {
                 energy += d.e * w;
                 // T^T g w and T^T H T w, T the (sparse) element map.
                 for i in 0..5 {
-                    let [(ri, ci), (si, di)] = t[i];
+                    let ([ri, si], [ci, di]) = (MAP_ROWS[i], t[i]);
                     g[o + i] += (ci * d.g[ri] + di * d.g[si]) * w;
                     for j in i..5 {
-                        let [(rj, cj), (sj, dj)] = t[j];
+                        let ([rj, sj], [cj, dj]) = (MAP_ROWS[j], t[j]);
                         let hij = ci * (cj * d.h[ri][rj] + dj * d.h[ri][sj])
                             + di * (cj * d.h[si][rj] + dj * d.h[si][sj]);
                         band.a[o + i][j - i] += hij * w;
@@ -762,7 +763,7 @@ impl Actuator {
                 let v = self.element_point(x, e, xi);
                 let dvv = [2.0 * PI * v[0] * v[1], PI * v[0] * v[0], 0.0, 0.0, 0.0];
                 for i in 0..5 {
-                    let [(ri, ci), (si, di)] = t[i];
+                    let ([ri, si], [ci, di]) = (MAP_ROWS[i], t[i]);
                     dv[3 * e + i] += (ci * dvv[ri] + di * dvv[si]) * (h / GAUSS_Z.len() as f64);
                 }
             }
