@@ -188,21 +188,41 @@ impl Band {
             }
         }
         // V x = D^-1 z, from the last row up.
-        for i in (n - head..n).rev() {
-            let mut s = a[i][0] * x[i];
-            for j in (1..n - i).rev() {
-                s -= a[i][j] * x[i + j];
+        if n <= HB {
+            for i in (0..n).rev() {
+                let mut s = a[i][0] * x[i];
+                for j in (1..n - i).rev() {
+                    s -= a[i][j] * x[i + j];
+                }
+                x[i] = s;
             }
-            x[i] = s;
+            return;
         }
-        if n > HB {
-            let (mut x1, mut x2, mut x3, mut x4) =
-                (x[n - HB], x[n - HB + 1], x[n - HB + 2], x[n - HB + 3]);
-            for i in (0..n - HB).rev() {
-                let r = &a[i];
-                let v = r[0] * x[i] - r[4] * x4 - r[3] * x3 - r[2] * x2 - r[1] * x1;
-                x[i] = v;
-                (x4, x3, x2, x1) = (x3, x2, x1, v);
+        // By columns: each new unknown is subtracted at once from the four rows above it,
+        // whose partial sums are carried in `q` (row i, i - 1, ...). Every row still
+        // subtracts its farthest term first; reading V by columns keeps the compiler from
+        // pairing the row's entries into vectors, which put a shuffle on the chain.
+        let mut q = [
+            a[n - 1][0] * x[n - 1],
+            a[n - 2][0] * x[n - 2],
+            a[n - 3][0] * x[n - 3],
+            a[n - 4][0] * x[n - 4],
+        ];
+        for i in (HB..n).rev() {
+            let xi = q[0];
+            x[i] = xi;
+            q = [
+                q[1] - a[i - 1][1] * xi,
+                q[2] - a[i - 2][2] * xi,
+                q[3] - a[i - 3][3] * xi,
+                a[i - 4][0] * x[i - 4] - a[i - 4][4] * xi,
+            ];
+        }
+        for i in (0..HB).rev() {
+            let xi = q[0];
+            x[i] = xi;
+            for k in 1..i + 1 {
+                q[k - 1] = q[k] - a[i - k][k] * xi;
             }
         }
     }
