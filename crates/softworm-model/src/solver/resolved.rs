@@ -15,7 +15,8 @@
 //! integrated at each element's midpoint. The unknowns `[b_0, lambda_0, gamma_0, b_1, ...,
 //! b_N, lambda_N]` couple only within an element, so the Hessian is banded (half-bandwidth 4)
 //! and a banded Cholesky solve keeps the cost linear in `N`. Derivatives of the element
-//! energy come from dual numbers (exact Newton tangent, as in the uniform model).
+//! energy are exact (closed form for the neo-Hookean wall, dual numbers otherwise): an exact
+//! Newton tangent, as in the uniform model.
 //!
 //! # Ends, load and contact
 //! Bonded to rigid plugs, the wall keeps `r = R` at both end faces: `b = B` and
@@ -38,17 +39,19 @@
 // clearer than zipped iterators here.
 #![allow(clippy::needless_range_loop)]
 
+#[cfg(test)]
 use super::jet::Jet;
 use super::*;
 use crate::material::Elastomer;
 use crate::params::MAX_SEGMENT_ELEMENTS;
-use nalgebra::{Matrix5, Vector5};
 
 /// Largest number of unknowns of the resolved model.
 pub(crate) const MAX_DOF: usize = 3 * MAX_SEGMENT_ELEMENTS + 2;
 const MAX_NODES: usize = MAX_SEGMENT_ELEMENTS + 1;
 /// Half-bandwidth of the Hessian.
 const HB: usize = 4;
+// The band solves carry the last four unknowns in locals.
+const _: () = assert!(HB == 4);
 /// Active-set passes per corrector before giving up.
 const MAX_ACTIVE_SET_PASSES: usize = 2 * MAX_SEGMENT_ELEMENTS;
 /// Inverse-iteration steps for the stability margin.
@@ -97,17 +100,19 @@ impl Band {
         }
     }
 
-    fn get(&self, i: usize, j: usize) -> f64 {
-        let (i, j) = if i <= j { (i, j) } else { (j, i) };
-        if j - i > HB { 0.0 } else { self.a[i][j - i] }
-    }
-
     /// `y = H x`.
     fn mul(&self, x: &[f64], y: &mut [f64]) {
-        for i in 0..self.n {
-            let lo = i.saturating_sub(HB);
-            let hi = (i + HB).min(self.n - 1);
-            y[i] = (lo..=hi).map(|j| self.get(i, j) * x[j]).sum();
+        let n = self.n;
+        let (a, x) = (&self.a[..n], &x[..n]);
+        for i in 0..n {
+            let mut s = a[i][0] * x[i];
+            for k in 1..HB.min(n - 1 - i) + 1 {
+                s += a[i][k] * x[i + k];
+            }
+            for k in 1..HB.min(i) + 1 {
+                s += a[i - k][k] * x[i - k];
+            }
+            y[i] = s;
         }
     }
 
@@ -133,57 +138,127 @@ impl Band {
         self.factor_in_place().then_some(self)
     }
 
-    /// In-place banded Cholesky `H = U^T U`; false unless positive definite.
+    /// In-place banded factorisation `H = V^T D V`, `V` unit upper (the Cholesky factor
+    /// `U = D^1/2 V`); false unless positive definite (every pivot `D_i > 0`). The band
+    /// holds `V` off the diagonal and `1 / D_i` on it, so each substitution step is one
+    /// multiply-subtract on the previous unknown, and factoring needs no square roots.
     fn factor_in_place(&mut self) -> bool {
         let n = self.n;
+        let a = &mut self.a[..n];
+        // Rows `W = D V` of the last HB rows (the products the next rows subtract).
+        let mut w = [[0.0; HB + 1]; HB];
         for i in 0..n {
-            let mut d = self.a[i][0];
-            for k in 1..=HB.min(i) {
-                d -= self.a[i - k][k] * self.a[i - k][k];
-            }
-            if !(d > 0.0 && d.is_finite()) {
+            // Full-band rows with a constant trip count (unrolled); the first HB partial.
+            let ok = if i >= HB {
+                ldl_row(a, &mut w, i, HB)
+            } else {
+                ldl_row(a, &mut w, i, i)
+            };
+            if !ok {
                 return false;
-            }
-            let d = d.sqrt();
-            self.a[i][0] = d;
-            for j in 1..=HB {
-                if i + j >= n {
-                    self.a[i][j] = 0.0;
-                    continue;
-                }
-                let mut s = self.a[i][j];
-                for k in 1..=(HB - j).min(i) {
-                    s -= self.a[i - k][k] * self.a[i - k][k + j];
-                }
-                self.a[i][j] = s / d;
             }
         }
         true
     }
 
-    /// Solves `U^T U x = rhs` in place with a factor from [`Band::cholesky`].
+    /// Solves `V^T D V x = rhs` in place with a factor from [`Band::cholesky`].
     fn solve(&self, x: &mut [f64]) {
         let n = self.n;
-        for i in 0..n {
+        let (a, x) = (&self.a[..n], &mut x[..n]);
+        let head = HB.min(n);
+        // V^T z = rhs. The nearest unknown is subtracted last (it was just computed) and the
+        // last four are carried in locals, so the chain from row to row is one step.
+        for i in 0..head {
             let mut s = x[i];
-            for k in 1..=HB.min(i) {
-                s -= self.a[i - k][k] * x[i - k];
+            for k in (1..i + 1).rev() {
+                s -= a[i - k][k] * x[i - k];
             }
-            x[i] = s / self.a[i][0];
+            x[i] = s;
         }
-        for i in (0..n).rev() {
-            let mut s = x[i];
-            for j in 1..=HB {
-                if i + j < n {
-                    s -= self.a[i][j] * x[i + j];
-                }
+        if n > HB {
+            let (mut z1, mut z2, mut z3, mut z4) = (x[HB - 1], x[HB - 2], x[HB - 3], x[HB - 4]);
+            for i in HB..n {
+                let z = x[i]
+                    - a[i - 4][4] * z4
+                    - a[i - 3][3] * z3
+                    - a[i - 2][2] * z2
+                    - a[i - 1][1] * z1;
+                x[i] = z;
+                (z4, z3, z2, z1) = (z3, z2, z1, z);
             }
-            x[i] = s / self.a[i][0];
+        }
+        // V x = D^-1 z, from the last row up.
+        if n <= HB {
+            for i in (0..n).rev() {
+                let mut s = a[i][0] * x[i];
+                for j in (1..n - i).rev() {
+                    s -= a[i][j] * x[i + j];
+                }
+                x[i] = s;
+            }
+            return;
+        }
+        // By columns: each new unknown is subtracted at once from the four rows above it,
+        // whose partial sums are carried in `q` (row i, i - 1, ...). Every row still
+        // subtracts its farthest term first; reading V by columns keeps the compiler from
+        // pairing the row's entries into vectors, which put a shuffle on the chain.
+        let mut q = [
+            a[n - 1][0] * x[n - 1],
+            a[n - 2][0] * x[n - 2],
+            a[n - 3][0] * x[n - 3],
+            a[n - 4][0] * x[n - 4],
+        ];
+        for i in (HB..n).rev() {
+            let xi = q[0];
+            x[i] = xi;
+            q = [
+                q[1] - a[i - 1][1] * xi,
+                q[2] - a[i - 2][2] * xi,
+                q[3] - a[i - 3][3] * xi,
+                a[i - 4][0] * x[i - 4] - a[i - 4][4] * xi,
+            ];
+        }
+        for i in (0..HB).rev() {
+            let xi = q[0];
+            x[i] = xi;
+            for k in 1..i + 1 {
+                q[k - 1] = q[k] - a[i - k][k] * xi;
+            }
         }
     }
 }
 
-/// A converged resolved equilibrium.
+/// Row `i` of [`Band::factor_in_place`] from the `kmax` rows above it:
+/// `W_ij = H_ij - sum_k W_(i-k)i V_(i-k)j`, `D_i = W_ii`, `V_ij = W_ij / D_i`.
+#[inline(always)]
+fn ldl_row(a: &mut [[f64; HB + 1]], w: &mut [[f64; HB + 1]; HB], i: usize, kmax: usize) -> bool {
+    let n = a.len();
+    let mut s = a[i];
+    // The row just above last: its entries are the newest.
+    for k in (1..kmax + 1).rev() {
+        let (wk, v) = (w[(i - k) % HB][k], a[i - k]);
+        for j in 0..HB + 1 - k {
+            s[j] -= wk * v[k + j];
+        }
+    }
+    let d = s[0];
+    if !(d > 0.0 && d.is_finite()) {
+        return false;
+    }
+    let inv_d = 1.0 / d;
+    for j in 1..HB + 1 {
+        if i + j >= n {
+            s[j] = 0.0;
+        }
+        a[i][j] = s[j] * inv_d;
+    }
+    a[i][0] = inv_d;
+    w[i % HB] = s;
+    true
+}
+
+/// A converged resolved equilibrium (also the corrector's workspace: it iterates in place,
+/// so the matrices are neither zeroed nor copied per corrector pass).
 struct FieldCorrected {
     x: [f64; MAX_DOF],
     /// Gradient of the scaled energy at `x` (first-order updated to the final step).
@@ -195,6 +270,20 @@ struct FieldCorrected {
     active: [bool; MAX_NODES],
     iterations: usize,
     damped: bool,
+}
+
+impl FieldCorrected {
+    fn new(n: usize) -> Self {
+        Self {
+            x: [0.0; MAX_DOF],
+            g: [0.0; MAX_DOF],
+            h: Band::zero(n),
+            factor: Band::zero(n),
+            active: [false; MAX_NODES],
+            iterations: 0,
+            damped: false,
+        }
+    }
 }
 
 const fn b_dof(i: usize) -> usize {
@@ -215,20 +304,83 @@ const fn l_dof(i: usize) -> usize {
 const GAUSS_Z: [f64; 1] = [0.0];
 
 /// Values `[b, lambda, gamma, b', lambda']` at `xi` in `[-1, 1]` from the element's five
-/// unknowns `[b_i, lambda_i, gamma, b_j, lambda_j]`.
-fn element_map(h: f64, xi: f64) -> Matrix5<f64> {
+/// unknowns `[b_i, lambda_i, gamma, b_j, lambda_j]`, by columns: unknown `k` enters values
+/// `MAP_ROWS[k]` with weights `element_map(h, xi)[k]` (two each; gamma's second is a zero).
+/// Sparse, and the rows constant, so the element's gradient and Hessian map to the unknowns
+/// without 5x5 products or index lookups.
+const MAP_ROWS: [[usize; 2]; 5] = [[0, 3], [1, 4], [2, 2], [0, 3], [1, 4]];
+
+fn element_map(h: f64, xi: f64) -> [[f64; 2]; 5] {
     let (ni, nj) = (0.5 * (1.0 - xi), 0.5 * (1.0 + xi));
-    let mut t = Matrix5::zeros();
-    t[(0, 0)] = ni;
-    t[(0, 3)] = nj;
-    t[(1, 1)] = ni;
-    t[(1, 4)] = nj;
-    t[(2, 2)] = 1.0;
-    t[(3, 0)] = -1.0 / h;
-    t[(3, 3)] = 1.0 / h;
-    t[(4, 1)] = -1.0 / h;
-    t[(4, 4)] = 1.0 / h;
-    t
+    [
+        [ni, -1.0 / h],
+        [ni, -1.0 / h],
+        [1.0, 0.0],
+        [nj, 1.0 / h],
+        [nj, 1.0 / h],
+    ]
+}
+
+/// Value, gradient and (symmetric) Hessian of an element's energy density in its five
+/// midpoint values.
+#[derive(Clone, Copy, Debug, Default)]
+struct ElementDerivs {
+    e: f64,
+    g: [f64; 5],
+    h: [[f64; 5]; 5],
+}
+
+impl ElementDerivs {
+    /// Adds `q(b, lambda) y_i y_j` (`i <= j` among gamma, b', lambda': 2, 3, 4), `q` a jet
+    /// `[q, q_b, q_l, q_bb, q_bl, q_ll]`; upper triangle only, and only the entries the
+    /// product reaches.
+    #[inline(always)]
+    fn add_product(&mut self, q: &[f64; 6], i: usize, j: usize, yi: f64, yj: f64) {
+        let m = yi * yj;
+        self.e += q[0] * m;
+        self.g[0] += q[1] * m;
+        self.g[1] += q[2] * m;
+        self.h[0][0] += q[3] * m;
+        self.h[0][1] += q[4] * m;
+        self.h[1][1] += q[5] * m;
+        if i == j {
+            let d = 2.0 * yi;
+            self.g[i] += q[0] * d;
+            self.h[0][i] += q[1] * d;
+            self.h[1][i] += q[2] * d;
+            self.h[i][i] += 2.0 * q[0];
+        } else {
+            self.g[i] += q[0] * yj;
+            self.g[j] += q[0] * yi;
+            self.h[0][i] += q[1] * yj;
+            self.h[0][j] += q[1] * yi;
+            self.h[1][i] += q[2] * yj;
+            self.h[1][j] += q[2] * yi;
+            self.h[i][j] += q[0];
+        }
+    }
+
+    /// Copies the upper triangle to the lower.
+    fn mirror(&mut self) {
+        for i in 0..5 {
+            for j in 0..i {
+                self.h[i][j] = self.h[j][i];
+            }
+        }
+    }
+}
+
+/// Product of two jets in `(b, lambda)` (layout as in [`ElementDerivs::add_jet`]).
+#[inline]
+fn j2_mul(a: &[f64; 6], c: &[f64; 6]) -> [f64; 6] {
+    [
+        a[0] * c[0],
+        a[1] * c[0] + a[0] * c[1],
+        a[2] * c[0] + a[0] * c[2],
+        a[3] * c[0] + 2.0 * a[1] * c[1] + a[0] * c[3],
+        a[4] * c[0] + a[1] * c[2] + a[2] * c[1] + a[0] * c[4],
+        a[5] * c[0] + 2.0 * a[2] * c[2] + a[0] * c[5],
+    ]
 }
 
 impl Actuator {
@@ -238,9 +390,153 @@ impl Actuator {
     /// For a neo-Hookean wall `W = mu/2 (I1 - 3)` is linear in `I1`, so the through-wall
     /// sum of [`Actuator::section_energy`] collapses to four sums `sum_q alpha_q / s_q` over
     /// the quadrature points (`s = (r/B)^2 = b^2 - c/lambda`), functions of `(b, lambda)`
-    /// alone whose derivatives are closed-form; only the few terms around them need the
-    /// five-variable duals. Other laws take the general path (the same energy, tested).
-    fn element_eval(&self, v: &Vector5<f64>, p_scaled: f64) -> (f64, Vector5<f64>, Matrix5<f64>) {
+    /// alone whose derivatives are closed-form. The energy is then
+    /// `P + gamma^2 F + b'^2 G00 + b' lambda' G01 + lambda'^2 G11` with `P, F, G..` functions
+    /// of `(b, lambda)` (two-variable jets), plus the fibers, each a function of one scalar
+    /// `u = lambda_f^2`: both have closed-form derivatives, an order of magnitude cheaper
+    /// than five-variable duals. Other laws take the general path (the same energy, tested).
+    fn element_eval(&self, v: &[f64; 5], p_scaled: f64) -> ElementDerivs {
+        let Elastomer::NeoHookean(m) = self.params.elastomer else {
+            return self.element_eval_general(v, p_scaled);
+        };
+        let [b, lam, gam, db, dl] = *v;
+        let half_mu = 0.5 * m.shear_modulus_pa;
+        let inv_l = 1.0 / lam;
+        let il2 = inv_l * inv_l;
+        // Moments sum_q w c^m / s^n (t1, t2, t3 for n = 1, 2, 3) and, for A, sum_q w r2 c^m
+        // / s^n: the derivatives of 1/s = 1/(b^2 - c/lam) are these times powers of b and
+        // 1/lam, so the per-point work is the moments alone.
+        let (mut t1, mut t2, mut t3, mut ta) = ([0.0; 3], [0.0; 4], [0.0; 5], [0.0; 6]);
+        for q in 0..self.nq {
+            let c = self.q_c[q];
+            let w = self.q_w[q] * half_mu;
+            let f = 1.0 / (b * b - c * inv_l);
+            let (f2, f3) = (f * f, f * f * f);
+            let mut wc = [w; 5];
+            for m in 1..5 {
+                wc[m] = wc[m - 1] * c;
+            }
+            for m in 0..3 {
+                t1[m] += wc[m] * f;
+            }
+            for m in 0..4 {
+                t2[m] += wc[m] * f2;
+            }
+            for m in 0..5 {
+                t3[m] += wc[m] * f3;
+            }
+            let wr = w * self.q_r2[q];
+            let wrc = wr * c;
+            let wa = [wr * f, wr * f2, wrc * f2, wr * f3, wrc * f3, wrc * c * f3];
+            for j in 0..6 {
+                ta[j] += wa[j];
+            }
+        }
+        // [A = sum w r2/s, S0 = sum w/s, S1 = sum w c/s, S2 = sum w c^2/s] as jets in
+        // (b, lam): d/db (1/s) = -2b/s^2, d/dlam = -c/(lam^2 s^2), and so on.
+        let jet = |m1: f64, m2: f64, m2c: f64, m3: f64, m3c: f64, m3cc: f64| {
+            [
+                m1,
+                -2.0 * b * m2,
+                -il2 * m2c,
+                8.0 * b * b * m3 - 2.0 * m2,
+                4.0 * b * il2 * m3c,
+                2.0 * il2 * il2 * m3cc + 2.0 * il2 * inv_l * m2c,
+            ]
+        };
+        let sums = [
+            jet(ta[0], ta[1], ta[2], ta[3], ta[4], ta[5]),
+            jet(t1[0], t2[0], t2[1], t3[0], t3[1], t3[2]),
+            jet(t1[1], t2[1], t2[2], t3[1], t3[2], t3[3]),
+            jet(t1[2], t2[2], t2[3], t3[2], t3[3], t3[4]),
+        ];
+        let [k_r, k_cr, w0, k_c] = self.q_moments.map(|v| v * half_mu);
+        let [a, s0, s1, s2] = sums;
+        // Powers of lambda and b as jets.
+        let l_pow =
+            |k: f64, ik: f64| [ik, 0.0, -k * ik * inv_l, 0.0, 0.0, k * (k + 1.0) * ik * il2];
+        let inv_l2 = l_pow(2.0, il2);
+        let inv_l4 = l_pow(4.0, il2 * il2);
+        let pq = PI * p_scaled;
+        // sum_q w (I1 - 3), I1 = r2/(s lam^2) + s/r2 + s gamma^2 + lam^2 + t^2/s, with
+        // t = b b' + c lam' / (2 lam^2); minus the pressure's work.
+        let mut p_part = j2_mul(&a, &inv_l2);
+        let closed = [
+            k_r * b * b - k_cr * inv_l + w0 * lam * lam
+                - 3.0 * w0
+                - pq * (b * b * lam - self.wall_c),
+            2.0 * k_r * b - 2.0 * pq * b * lam,
+            k_cr * il2 + 2.0 * w0 * lam - pq * b * b,
+            2.0 * k_r - 2.0 * pq * lam,
+            -2.0 * pq * b,
+            -2.0 * k_cr * il2 * inv_l + 2.0 * w0,
+        ];
+        for j in 0..6 {
+            p_part[j] += closed[j];
+        }
+        let f_part = [
+            w0 * b * b - k_c * inv_l,
+            2.0 * w0 * b,
+            k_c * il2,
+            2.0 * w0,
+            0.0,
+            -2.0 * k_c * il2 * inv_l,
+        ];
+        let g00 = j2_mul(&[b * b, 2.0 * b, 0.0, 2.0, 0.0, 0.0], &s0);
+        let g01 = j2_mul(&j2_mul(&[b, 1.0, 0.0, 0.0, 0.0, 0.0], &s1), &inv_l2);
+        let g11 = j2_mul(&s2, &inv_l4).map(|x| 0.25 * x);
+        let mut out = ElementDerivs {
+            e: p_part[0],
+            g: [p_part[1], p_part[2], 0.0, 0.0, 0.0],
+            h: [[0.0; 5]; 5],
+        };
+        (out.h[0][0], out.h[0][1], out.h[1][1]) = (p_part[3], p_part[4], p_part[5]);
+        out.add_product(&f_part, 2, 2, gam, gam);
+        out.add_product(&g00, 3, 3, db, db);
+        out.add_product(&g01, 3, 4, db, dl);
+        out.add_product(&g11, 4, 4, dl, dl);
+        // The fibers as in `add_fibers` (slope form): kappa R(sqrt(u) - 1)^2 with
+        // u = (b (gamma sin + cos))^2 + sin^2 (lam^2 + b'^2).
+        for f in 0..self.nf {
+            let (sn, cs) = (self.f_sin[f], self.f_cos[f]);
+            let hh = gam * sn + cs;
+            let sn2 = sn * sn;
+            let u = b * b * hh * hh + sn2 * (lam * lam + db * db);
+            let lf = u.sqrt();
+            let [r, dr, ddr] = super::slack_ramp(lf - 1.0, self.f_slack[f]);
+            let kf = self.f_kappa[f];
+            // d/du and d2/du2 of kappa R^2 through lf = sqrt(u).
+            let (e1, e2) = (2.0 * kf * r * dr, 2.0 * kf * (dr * dr + r * ddr));
+            let il = 1.0 / lf;
+            let (l1, l2) = (0.5 * il, -0.25 * il * il * il);
+            let (p1, p2) = (e1 * l1, e2 * l1 * l1 + e1 * l2);
+            let du = [
+                2.0 * b * hh * hh,
+                2.0 * sn2 * lam,
+                2.0 * b * b * hh * sn,
+                2.0 * sn2 * db,
+            ];
+            out.e += kf * r * r;
+            for i in 0..4 {
+                out.g[i] += p1 * du[i];
+                for j in i..4 {
+                    out.h[i][j] += p2 * du[i] * du[j];
+                }
+            }
+            out.h[0][0] += p1 * 2.0 * hh * hh;
+            out.h[0][2] += p1 * 4.0 * b * hh * sn;
+            out.h[1][1] += p1 * 2.0 * sn2;
+            out.h[2][2] += p1 * 2.0 * b * b * sn2;
+            out.h[3][3] += p1 * 2.0 * sn2;
+        }
+        out.mirror();
+        out
+    }
+
+    /// The five-variable-jet form of [`Actuator::element_eval`] (its former body): a
+    /// second, independent derivation the closed form is tested against.
+    #[cfg(test)]
+    fn element_eval_jet(&self, v: &[f64; 5], p_scaled: f64) -> ElementDerivs {
         let Elastomer::NeoHookean(m) = self.params.elastomer else {
             return self.element_eval_general(v, p_scaled);
         };
@@ -304,21 +600,26 @@ impl Actuator {
             e = e + (ext * ext).scale(self.f_kappa[f]);
         }
         e = e - (b2 * ld).plus(-self.wall_c).scale(PI * p_scaled);
-        (e.v, Vector5::from(e.g), Matrix5::from_fn(|i, j| e.h[i][j]))
+        ElementDerivs {
+            e: e.v,
+            g: e.g,
+            h: e.h,
+        }
     }
 
     /// [`Actuator::element_eval`] through the section energy with five-variable duals.
-    fn element_eval_general(
-        &self,
-        v: &Vector5<f64>,
-        p_scaled: f64,
-    ) -> (f64, Vector5<f64>, Matrix5<f64>) {
-        hessian(
+    fn element_eval_general(&self, v: &[f64; 5], p_scaled: f64) -> ElementDerivs {
+        let (e, g, h) = hessian(
             |y: SVector<Dual2SVec64<5>, 5>| {
                 self.section_energy(y[0], y[1], y[2], Some((y[3], y[4])), p_scaled)
             },
-            v,
-        )
+            &SVector::<f64, 5>::from(*v),
+        );
+        ElementDerivs {
+            e,
+            g: std::array::from_fn(|i| g[i]),
+            h: std::array::from_fn(|i| std::array::from_fn(|j| h[(i, j)])),
+        }
     }
 
     /// Total potential energy (J) of the state of `r`: strain energy minus the pressure's
@@ -341,15 +642,8 @@ impl Actuator {
         v: [f64; 5],
         pressure_pa: f64,
     ) -> [(f64, [f64; 5], [[f64; 5]; 5]); 2] {
-        let v = Vector5::from(v);
         let p = pressure_pa / self.mu_ref_pa;
-        let pack = |(e, g, h): (f64, Vector5<f64>, Matrix5<f64>)| {
-            (
-                e,
-                [0, 1, 2, 3, 4].map(|i| g[i]),
-                [0, 1, 2, 3, 4].map(|i| [0, 1, 2, 3, 4].map(|j| h[(i, j)])),
-            )
-        };
+        let pack = |d: ElementDerivs| (d.e, d.g, d.h);
         [
             pack(self.element_eval(&v, p)),
             pack(self.element_eval_general(&v, p)),
@@ -454,16 +748,18 @@ impl Actuator {
         for e in 0..self.n_el() {
             let o = 3 * e;
             for (xi, t) in &maps {
-                let v = Vector5::from(self.element_point(x, e, *xi));
-                let (ev, gv, hv) = self.element_eval(&v, p_scaled);
-                let tt = t.transpose();
-                let gu = tt * gv * w;
-                let hu = tt * hv * t * w;
-                energy += ev * w;
+                let v = self.element_point(x, e, *xi);
+                let d = self.element_eval(&v, p_scaled);
+                energy += d.e * w;
+                // T^T g w and T^T H T w, T the (sparse) element map.
                 for i in 0..5 {
-                    g[o + i] += gu[i];
+                    let ([ri, si], [ci, di]) = (MAP_ROWS[i], t[i]);
+                    g[o + i] += (ci * d.g[ri] + di * d.g[si]) * w;
                     for j in i..5 {
-                        band.a[o + i][j - i] += hu[(i, j)];
+                        let ([rj, sj], [cj, dj]) = (MAP_ROWS[j], t[j]);
+                        let hij = ci * (cj * d.h[ri][rj] + dj * d.h[ri][sj])
+                            + di * (cj * d.h[si][rj] + dj * d.h[si][sj]);
+                        band.a[o + i][j - i] += hij * w;
                     }
                 }
             }
@@ -485,10 +781,10 @@ impl Actuator {
             for xi in GAUSS_Z {
                 let t = element_map(h, xi);
                 let v = self.element_point(x, e, xi);
-                let dvv = Vector5::new(2.0 * PI * v[0] * v[1], PI * v[0] * v[0], 0.0, 0.0, 0.0);
-                let du = t.transpose() * dvv * (h / GAUSS_Z.len() as f64);
+                let dvv = [2.0 * PI * v[0] * v[1], PI * v[0] * v[0], 0.0, 0.0, 0.0];
                 for i in 0..5 {
-                    dv[3 * e + i] += du[i];
+                    let ([ri, si], [ci, di]) = (MAP_ROWS[i], t[i]);
+                    dv[3 * e + i] += (ci * dvv[ri] + di * dvv[si]) * (h / GAUSS_Z.len() as f64);
                 }
             }
         }
@@ -505,16 +801,19 @@ impl Actuator {
         c.cholesky()
     }
 
-    /// Newton corrector at a fixed active set.
+    /// Newton corrector at a fixed active set, into `c`; false if it does not converge
+    /// (`c` then holds no equilibrium).
     fn field_correct(
         &self,
         x0: &[f64; MAX_DOF],
         p_scaled: f64,
         active: &[bool; MAX_NODES],
-    ) -> Option<FieldCorrected> {
+        c: &mut FieldCorrected,
+    ) -> bool {
         let n = self.n_dof();
         let rt = self.tube_rb.unwrap_or(f64::INFINITY);
-        let mut x = *x0;
+        let x = &mut c.x;
+        *x = *x0;
         for node in 0..=self.n_el() {
             if node == 0 || node == self.n_el() {
                 x[b_dof(node)] = 1.0;
@@ -523,16 +822,21 @@ impl Actuator {
                 x[b_dof(node)] = rt;
             }
         }
-        let mut g = [0.0; MAX_DOF];
-        let mut hband = Band::zero(n);
-        let mut factor = Band::zero(n);
+        c.g = [0.0; MAX_DOF];
+        c.active = *active;
+        let (g, hband, factor) = (&mut c.g, &mut c.h, &mut c.factor);
         let mut damped = false;
         let mut prev_step = f64::INFINITY;
+        let mut step = [0.0; MAX_DOF];
+        // Trial points; only the first n entries are read.
+        let mut xt = *x;
         for it in 0..self.numerics.max_newton_iterations {
-            if !self.field_admissible(&x) {
-                return None;
+            if !self.field_admissible(x) {
+                return false;
             }
-            self.field_eval_into(&x, p_scaled, &mut g, &mut hband)?;
+            if self.field_eval_into(x, p_scaled, g, hband).is_none() {
+                return false;
+            }
             factor.n = n;
             factor.a[..n].copy_from_slice(&hband.a[..n]);
             for i in 0..n {
@@ -541,16 +845,15 @@ impl Actuator {
                 }
             }
             if !factor.factor_in_place() {
-                return None;
+                return false;
             }
-            let mut step = [0.0; MAX_DOF];
             for i in 0..n {
                 step[i] = if self.pinned(i, active) { 0.0 } else { -g[i] };
             }
             factor.solve(&mut step[..n]);
             let nmax = step[..n].iter().fold(0.0f64, |m, v| m.max(v.abs()));
             if !nmax.is_finite() {
-                return None;
+                return false;
             }
             let mut scale = 1.0;
             if nmax > MAX_NEWTON_STEP {
@@ -558,11 +861,9 @@ impl Actuator {
                 damped = true;
             }
             let mut t = scale;
-            let mut xt;
             loop {
-                xt = x;
                 for i in 0..n {
-                    xt[i] += t * step[i];
+                    xt[i] = x[i] + t * step[i];
                 }
                 if self.field_admissible(&xt) && self.field_energy(&xt, p_scaled).is_finite() {
                     break;
@@ -570,10 +871,11 @@ impl Actuator {
                 t *= 0.5;
                 damped = true;
                 if t < 1e-6 * scale {
-                    return None;
+                    return false;
                 }
             }
-            x = xt;
+            // Unknowns past n stay as in x0 (they are not solved for).
+            x[..n].copy_from_slice(&xt[..n]);
             let moved = t * nmax;
             // Converged when the step is below the tolerance, or when, converging
             // quadratically, what remains after it (about step^2 / previous step) is: the
@@ -591,32 +893,34 @@ impl Actuator {
                 for i in 0..n {
                     g[i] += hs[i];
                 }
-                return Some(FieldCorrected {
-                    x,
-                    g,
-                    h: hband,
-                    factor,
-                    active: *active,
-                    iterations: it + 1,
-                    damped,
-                });
+                c.iterations = it + 1;
+                c.damped = damped;
+                return true;
             }
         }
-        None
+        false
     }
 
-    /// Equilibrium near `pred` with the contact active set found by passes of the corrector.
-    fn field_equilibrium(&self, p_scaled: f64, pred: &[f64; MAX_DOF]) -> Option<FieldCorrected> {
+    /// Equilibrium near `pred` with the contact active set found by passes of the corrector,
+    /// into `c`; false if there is none.
+    fn field_equilibrium(
+        &self,
+        p_scaled: f64,
+        pred: &[f64; MAX_DOF],
+        c: &mut FieldCorrected,
+    ) -> bool {
         let n = self.n_el();
         let mut active = [false; MAX_NODES];
         let Some(rt) = self.tube_rb else {
-            return self.field_correct(pred, p_scaled, &active);
+            return self.field_correct(pred, p_scaled, &active, c);
         };
         for (node, a) in active.iter_mut().enumerate().take(n).skip(1) {
             *a = pred[b_dof(node)] >= rt;
         }
         for _ in 0..MAX_ACTIVE_SET_PASSES {
-            let c = self.field_correct(pred, p_scaled, &active)?;
+            if !self.field_correct(pred, p_scaled, &active, c) {
+                return false;
+            }
             let mut changed = false;
             // Take on every node inside the tube; otherwise release the node pulling
             // hardest on it (one at a time, so the set does not oscillate).
@@ -638,10 +942,10 @@ impl Actuator {
                 changed = true;
             }
             if !changed {
-                return Some(c);
+                return true;
             }
         }
-        None
+        false
     }
 
     /// The unloaded resolved state.
@@ -712,6 +1016,7 @@ impl Actuator {
             return Err(SolveError::NotConverged { pressure_pa });
         }
         let mut h = target - cur_p;
+        let mut work = FieldCorrected::new(n);
         let unstable = |kind, last: f64| SolveError::Unstable {
             kind,
             last_stable_pressure_pa: last * mu,
@@ -733,15 +1038,19 @@ impl Actuator {
             for i in 0..n {
                 pred[i] += cur_dx[i] * step;
             }
-            let accepted = self.field_equilibrium(pt, &pred).and_then(|c| {
-                let jump = (0..n).fold(0.0f64, |m, i| m.max((c.x[i] - pred[i]).abs()));
-                let ok =
-                    !c.damped && c.iterations <= ACCEPT_ITERATIONS && jump <= MAX_CORRECTOR_JUMP;
-                if !ok {
-                    return None;
-                }
-                self.field_response(pt * mu, &c)
-            });
+            let accepted = self
+                .field_equilibrium(pt, &pred, &mut work)
+                .then_some(&work)
+                .and_then(|c| {
+                    let jump = (0..n).fold(0.0f64, |m, i| m.max((c.x[i] - pred[i]).abs()));
+                    let ok = !c.damped
+                        && c.iterations <= ACCEPT_ITERATIONS
+                        && jump <= MAX_CORRECTOR_JUMP;
+                    if !ok {
+                        return None;
+                    }
+                    self.field_response(pt * mu, c)
+                });
             match accepted {
                 Some(r) => {
                     let bmax = (0..=self.n_el())
@@ -782,11 +1091,14 @@ impl Actuator {
     /// iteration with its factor.
     fn field_margin(&self, factor: &Band, active: &[bool; MAX_NODES]) -> f64 {
         let n = self.n_dof();
+        // A smooth start with every sign pattern's component (the same for every solve: the
+        // sines once per process).
+        static START: std::sync::OnceLock<[f64; MAX_DOF]> = std::sync::OnceLock::new();
+        let start = START.get_or_init(|| std::array::from_fn(|i| 1.0 + 0.1 * (i as f64).sin()));
         let mut v = [0.0; MAX_DOF];
         for (i, vi) in v.iter_mut().enumerate().take(n) {
             if !self.pinned(i, active) {
-                // A smooth start with every sign pattern's component.
-                *vi = 1.0 + 0.1 * (i as f64).sin();
+                *vi = start[i];
             }
         }
         let mut est = f64::INFINITY;
@@ -1123,5 +1435,72 @@ impl Actuator {
             });
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{ActuatorParams, Ends, Geometry, Numerics};
+
+    #[test]
+    fn the_band_solve_inverts_the_band_product() {
+        for n in [1, 3, 4, 5, 9, 26] {
+            // Diagonally dominant, so positive definite; one pinned row.
+            let mut h = Band::zero(n);
+            for i in 0..n {
+                h.a[i][0] = 10.0 + i as f64;
+                for k in 1..=HB {
+                    h.a[i][k] = if i + k < n {
+                        1.0 / (1.0 + (i * k) as f64)
+                    } else {
+                        0.0
+                    };
+                }
+            }
+            h.pin(n / 2);
+            let rhs: Vec<f64> = (0..n).map(|i| (i as f64 * 0.7).sin() + 0.3).collect();
+            let mut x = rhs.clone();
+            h.cholesky().unwrap().solve(&mut x);
+            let mut back = vec![0.0; n];
+            h.mul(&x, &mut back);
+            for i in 0..n {
+                assert!(
+                    (back[i] - rhs[i]).abs() < 1e-13,
+                    "n {n} row {i}: {} vs {}",
+                    back[i],
+                    rhs[i]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn the_closed_form_element_matches_the_jet_one() {
+        let mut params = ActuatorParams::with_kevlar(Geometry::worm_section(25e-3), &[70.0, -30.0])
+            .with_ends(Ends::Plugged);
+        params.fibers[1].slack_strain = 0.02;
+        let act = Actuator::new(params, Numerics::default()).unwrap();
+        for v in [
+            [1.0, 1.0, 0.0, 0.0, 0.0],
+            [1.6, 0.9, 0.05, 0.4, -0.03],
+            [1.2, 1.1, -0.2, -0.7, 0.2],
+            [1.02, 1.02, 0.01, 0.1, -0.01],
+        ] {
+            let (a, b) = (act.element_eval(&v, 0.7), act.element_eval_jet(&v, 0.7));
+            let close = |x: f64, y: f64| (x - y).abs() <= 1e-13 * y.abs().max(1.0);
+            assert!(close(a.e, b.e), "{} vs {}", a.e, b.e);
+            for i in 0..5 {
+                assert!(close(a.g[i], b.g[i]), "g{i} {} vs {}", a.g[i], b.g[i]);
+                for j in 0..5 {
+                    assert!(
+                        close(a.h[i][j], b.h[i][j]),
+                        "h{i}{j} {} vs {}",
+                        a.h[i][j],
+                        b.h[i][j]
+                    );
+                }
+            }
+        }
     }
 }
