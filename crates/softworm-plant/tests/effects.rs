@@ -54,8 +54,11 @@ fn fingerprint(cfg: PlantConfig) -> u64 {
 }
 
 /// The fingerprint of the run above on the plant as it was before any time-dependent
-/// effect could act (commit 6981022): a plant with no hidden truth must not change.
-const NOMINAL_FINGERPRINT: u64 = 0x0db7_69de_2e40_5c4c;
+/// effect could act (commit 6981022): a plant with no hidden truth must not change. Taken
+/// again once, when the resolved solver's arithmetic was reordered for speed (closed-form
+/// element, `V^T D V` band factor): its results moved by rounding only (the default tube
+/// run's report agrees to 1e-15, its times, cycles and slips exactly).
+const NOMINAL_FINGERPRINT: u64 = 0x443b_79e1_25ee_7fb8;
 
 #[test]
 fn the_nominal_plant_is_unchanged_bit_for_bit() {
