@@ -62,3 +62,61 @@ fn a_hidden_extender_offset_and_lag_are_found_and_the_calibrated_run_inserts() {
     let md = std::fs::read_to_string(dir.path().join("closed-loop.md")).unwrap();
     assert!(md.contains("| extender-offset-lag |"), "{md}");
 }
+
+/// The timed gait (`config/worm-timed.toml` as every case's base) under the calibrated
+/// belief, on the two extender cases that went wrong before the gait waited for the
+/// extender to let go of the front and stopped venting the front at the plate: a lag of
+/// 0.6 s (the front anchor dragged back 7 times as it was released) and a softer extender
+/// (holes not found). Calibrated, both insert without a slip.
+#[test]
+fn the_timed_gait_under_the_calibrated_belief_inserts_without_a_slip() {
+    if Command::new("python3").arg("--version").output().is_err() {
+        eprintln!("skipped: python3 is not installed (the script gathers its reports with it)");
+        return;
+    }
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let dir = tempfile::tempdir().unwrap();
+    let o = Command::new(root.join("launch-scripts/closed-loop"))
+        .arg(dir.path())
+        .args(["extender-lag", "extender-softer"])
+        .env("WORMCTL", env!("CARGO_BIN_EXE_wormctl"))
+        .env("CLOSED_LOOP_BASE", root.join("config/worm-timed.toml"))
+        .env_remove("RUST_LOG")
+        .output()
+        .expect("the script runs");
+    assert!(
+        o.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let text = std::fs::read_to_string(dir.path().join("closed-loop.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let cases = v["cases"].as_array().unwrap();
+    assert_eq!(cases.len(), 2, "{text}");
+    for c in cases {
+        let cal = &c["calibrated"];
+        println!(
+            "{}: nominal inserted {} slips {}; calibrated inserted {} slips {} in {} s",
+            c["case"],
+            c["nominal"]["inserted"],
+            c["nominal"]["slips"],
+            cal["inserted"],
+            cal["slips"],
+            cal["sim_time_s"]
+        );
+        assert_eq!(cal["inserted"], true, "{}: {text}", c["case"]);
+        assert_eq!(
+            cal["slips"],
+            serde_json::json!([0, 0, 0, 0]),
+            "{}: {text}",
+            c["case"]
+        );
+        assert_eq!(
+            cal["faults"],
+            serde_json::json!([]),
+            "{}: {text}",
+            c["case"]
+        );
+    }
+}

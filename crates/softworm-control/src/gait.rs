@@ -1251,9 +1251,13 @@ impl Controller {
     /// Starts the action of the current stage.
     fn begin_stage(&mut self, now_s: f64) {
         let Some(plan) = self.plan else { return };
+        let timed = self.gait.mode == GaitMode::Timed;
         let (role, goal, until_contact) = match self.stage {
             Stage::Crawl(0) => (Role::RearAnchor, Goal::Hold(plan.rear_anchor_pa), false),
-            Stage::Crawl(1) => (Role::FrontAnchor, Goal::Vent, false),
+            // Released, the front anchor lengthens: in the timed gait, whose cycle may bring
+            // the tips to the plate here, a touch ends the crawl at once (the front then
+            // stops deflating, see `on_contact`).
+            Stage::Crawl(1) => (Role::FrontAnchor, Goal::Vent, timed),
             Stage::Crawl(2) => (Role::Extender, Goal::Hold(plan.extend_pa), true),
             Stage::Crawl(3) => (Role::FrontAnchor, Goal::Hold(plan.front_anchor_pa), false),
             Stage::Crawl(4) => (Role::RearAnchor, Goal::Vent, false),
@@ -1336,8 +1340,17 @@ impl Controller {
             let below = th.onset_pa[i] - band;
             est <= below && meas <= below
         };
+        // The extender's actuator pressure, read the same way.
+        let e = &self.ch[Role::Extender.index()];
+        let ext_est = if e.lag_time_s > 0.0 {
+            e.actuator_pa
+        } else {
+            e.line_est_pa
+        };
         Some(match k {
-            0 => on(0, plan.rear_anchor_pa),
+            // The rear holds, and the extender has let go of the front: what is left of
+            // its retraction would drag the front back as it is released.
+            0 => on(0, plan.rear_anchor_pa) && ext_est <= th.released_pa.max(LAG_SETTLED_PA),
             1 => off(1),
             2 => est >= plan.extend_pa - LAG_SETTLED_PA && (meas - plan.extend_pa).abs() <= band,
             3 => on(1, plan.front_anchor_pa),
@@ -1505,6 +1518,12 @@ impl Controller {
 
     fn on_settled(&mut self, now_s: f64) -> Result<(), Fault> {
         let plan = self.plan.expect("running implies planned");
+        if self.stage == Stage::Backoff
+            && self.gait.mode == GaitMode::Timed
+            && !self.front_vented_after_backoff()
+        {
+            return Ok(());
+        }
         match self.stage {
             Stage::Crawl(2) => {
                 // Distance from the model at the pressure the extender actually holds.
@@ -1580,6 +1599,20 @@ impl Controller {
         }
     }
 
+    /// The timed gait held the front anchor below its onset when the tips touched the plate
+    /// (venting it there would push the body back over the rear anchor); backed off, it
+    /// vents now, before the insertion: false until it has.
+    fn front_vented_after_backoff(&mut self) -> bool {
+        let vent_below = self.gait.vent_below_pa;
+        let f = &mut self.ch[Role::FrontAnchor.index()];
+        if f.goal != Goal::Vent {
+            f.goal = Goal::Vent;
+            f.held = false;
+            return false;
+        }
+        f.meas_pa.unwrap_or(0.0) <= vent_below
+    }
+
     /// What a crawl's hold at the start of a cycle (rear anchor just on, extender retracted)
     /// keeps: both anchors, unless the front one never went on (the first cycle).
     fn crawl_hold_words(&self) -> &'static str {
@@ -1616,10 +1649,17 @@ impl Controller {
         let pt = self.model_pa(Role::Twister).max(0.0);
         match self.stage {
             Stage::Crawl(_) => {
-                // The insertion's pushes move the front: a pre-filled front anchor vents.
-                if self.gait.mode == GaitMode::Timed {
+                // The insertion's pushes move the front, so a pre-filled front anchor must
+                // not touch the tube; nor may it vent with the tips on the plate: deflating,
+                // it lengthens, and with the tips blocked that pushes the body back over
+                // the gripping rear anchor. It stays where it is, below its onset.
+                if self.gait.mode == GaitMode::Timed
+                    && let Some(th) = self.thresholds
+                {
+                    let band = self.gait.settle_band_pa;
                     let f = &mut self.ch[Role::FrontAnchor.index()];
-                    f.goal = Goal::Vent;
+                    let keep = f.meas_pa.unwrap_or(0.0).min(th.onset_pa[1] - band).max(0.0);
+                    f.goal = Goal::Hold(keep);
                     f.held = false;
                 }
                 self.touch_pa = pe;

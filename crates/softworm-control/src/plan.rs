@@ -220,6 +220,11 @@ pub fn plan(
 /// Fraction of the stroke left at which the extender counts as retracted.
 pub const RETRACTED_FRACTION: f64 = 0.02;
 
+/// Fraction of the stroke left at which the extender has let go of the front anchor: the
+/// front may be released (the rest of the retraction would drag it back while it still
+/// touches).
+pub const RELEASED_FRACTION: f64 = 0.002;
+
 /// What the crawl needs of each segment, from the model: the pressures at which a phase is
 /// physically over.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -234,6 +239,8 @@ pub struct CrawlThresholds {
     pub onset_pa: [f64; 2],
     /// Extender pressure with [`RETRACTED_FRACTION`] of the stroke left (Pa).
     pub retracted_pa: f64,
+    /// Extender pressure with [`RELEASED_FRACTION`] of the stroke left (Pa).
+    pub released_pa: f64,
 }
 
 /// The crawl's thresholds for a plan and the characteristics it was made with (as
@@ -290,19 +297,19 @@ pub fn crawl_thresholds(
             ))
         })?;
     }
-    let retracted_pa = ext
-        .inverse(
-            Target::AxialStretch(
-                1.0 + RETRACTED_FRACTION * p.stroke_m / e.actuator.geometry.length_m,
-            ),
+    let left_pa = |fraction: f64| {
+        ext.inverse(
+            Target::AxialStretch(1.0 + fraction * p.stroke_m / e.actuator.geometry.length_m),
             p.extend_pa,
         )
         .map(|r| r.pressure_pa)
-        .unwrap_or(0.0);
+        .unwrap_or(0.0)
+    };
     Ok(CrawlThresholds {
         load_n,
         hold_pa,
         onset_pa,
-        retracted_pa,
+        retracted_pa: left_pa(RETRACTED_FRACTION),
+        released_pa: left_pa(RELEASED_FRACTION),
     })
 }

@@ -124,6 +124,7 @@ pub fn plant_limit(sc: &Scenario) -> Result<PlantLimit, SimError> {
         hold_pa,
         onset_pa,
         retracted_pa,
+        ..
     } = th;
     let (rear, extender, front) = (
         ch(Role::RearAnchor),
