@@ -209,8 +209,9 @@
 //! 6.5 mm inner radius, 220 mm straight, 40 mm-radius 90 deg bend, 100 mm straight; holes
 //! at -30 deg, 6 deg tolerance, 4 mm deep. `mu_s = 0.6`, `mu_k = 0.45`, drag 0.02 N per
 //! segment and 0.05 N extra in the bend, tether 0.3 N/m with capstan coefficient 0.3,
-//! 5 mm prongs, rear end at 5 mm. The anchors touch the 13 mm tube at 80.4 kPa (then
-//! ~0.47 N/kPa of normal force) and shorten by 2.9 mm; the extender lengthens by 11.8 mm
+//! 5 mm prongs, rear end at 5 mm. The anchors (plugged ends) touch the 13 mm tube at
+//! 91.06 kPa (then 0.24-0.32 N/kPa of normal force: 2.17 N at 100 kPa, 8.37 N at 120;
+//! `wormctl model grip`; the uniform model said 80.4 kPa and 0.47 N/kPa) and shorten by 2.9 mm; the extender lengthens by 11.8 mm
 //! at 100 kPa; the twister turns -78 deg at 62.5 kPa. Filling a segment to 110 kPa takes
 //! ~0.3 s; venting it below 1 kPa about as long.
 //!
