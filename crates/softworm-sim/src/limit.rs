@@ -5,7 +5,13 @@
 //! anchor off, retract), each transition driven as fast as the plant can: a fill with the
 //! set-point stepped to the segment's limit (the regulator wide open) until the cavity
 //! reaches the pressure the phase needs, a release with the dump valve open until the
-//! cavity is below the pressure where the phase is over. The times are measured on the
+//! cavity is below the pressure where the phase is over. The extender is the exception:
+//! its set-point is stepped to the stroke's pressure, and the fill ends within
+//! [`LAG_SETTLED_PA`] of it. Driven at its limit it would overshoot the stroke, and the
+//! overshoot would push with more force than the anchors are planned to hold. The rest
+//! of the stroke, arriving while the front anchor is gripping, drags it. The timed gait
+//! slips at every earlier end it was tried with (1.5, 3 and 6 kPa short: 47-94 slips per
+//! run). The times are measured on the
 //! plant itself (its regulator, dump valve, supply line, cavity volumes from the model,
 //! contact with the tube), one transition at a time, from the state the cycle leaves it in.
 //!
@@ -15,8 +21,8 @@
 //!   plan's bound on the push; the tether and the bend drag are below it on this route);
 //! - an anchor off: the pressure below its contact onset (no normal force, no grip, no
 //!   drag);
-//! - extend: the pressure of the stroke; retract: the pressure at which 2 % of the stroke
-//!   is left.
+//! - extend: the pressure of the stroke, to within [`LAG_SETTLED_PA`]; retract: the
+//!   pressure at which 2 % of the stroke is left.
 //!
 //! What may overlap without any grip falling below its load: an anchor that must go on
 //! next may fill up to its contact onset while the phase before it runs (it touches
@@ -140,7 +146,12 @@ pub fn plant_limit(sc: &Scenario) -> Result<PlantLimit, SimError> {
         rear_to_onset_s + b.fill(rear, limit(Role::RearAnchor), hold_pa[0], "rear anchor")?;
     let front_off_s = b.release(front, onset_pa[1], "front anchor")?;
     b.release(front, 0.02 * onset_pa[1], "front anchor")?;
-    let extend_s = b.fill(extender, limit(Role::Extender), p.extend_pa, "extender")?;
+    let extend_s = b.fill(
+        extender,
+        p.extend_pa,
+        p.extend_pa - LAG_SETTLED_PA,
+        "extender",
+    )?;
     let front_to_onset_s = b.fill(front, limit(Role::FrontAnchor), onset_pa[1], "front anchor")?;
     let front_on_s =
         front_to_onset_s + b.fill(front, limit(Role::FrontAnchor), hold_pa[1], "front anchor")?;
