@@ -1282,6 +1282,23 @@ impl Controller {
         if let Stage::CalibrationTwist | Stage::Twist(_) = self.stage {
             self.pressed_in_twist = self.tip_contact;
         }
+        // The timed gait fills an anchor toward the plan's pressure (the fastest fill) and,
+        // once it holds, keeps it at the crawl's (see `crawl_anchor_pa`): it lets go from
+        // there sooner.
+        if timed {
+            let gripping = match self.stage {
+                Stage::Crawl(1) => Some(0),
+                Stage::Crawl(4) => Some(1),
+                _ => None,
+            };
+            if let Some(k) = gripping {
+                let keep = self.crawl_anchor_pa(k);
+                let c = &mut self.ch[[Role::RearAnchor, Role::FrontAnchor][k].index()];
+                if matches!(c.goal, Goal::Hold(_)) {
+                    c.goal = Goal::Hold(keep);
+                }
+            }
+        }
         let c = &mut self.ch[role.index()];
         c.goal = goal;
         c.held = false;
@@ -1599,18 +1616,44 @@ impl Controller {
         }
     }
 
+    /// The pressure an anchor (0 rear, 1 front) goes to while crawling. The plan's holds
+    /// the insertion's push, the largest; the timed gait's crawl only needs the crawl's load
+    /// held (with the safety factor), plus two settle bands, and an anchor filled less
+    /// also lets go sooner. The sequential gait keeps the plan's.
+    fn crawl_anchor_pa(&self, k: usize) -> f64 {
+        let Some(plan) = self.plan else { return 0.0 };
+        let planned = if k == 0 {
+            plan.rear_anchor_pa
+        } else {
+            plan.front_anchor_pa
+        };
+        match (self.gait.mode, self.thresholds) {
+            (GaitMode::Timed, Some(th)) => {
+                (th.hold_pa[k] + 2.0 * self.gait.settle_band_pa).min(planned)
+            }
+            _ => planned,
+        }
+    }
+
     /// The timed gait held the front anchor below its onset when the tips touched the plate
     /// (venting it there would push the body back over the rear anchor); backed off, it
     /// vents now, before the insertion: false until it has.
     fn front_vented_after_backoff(&mut self) -> bool {
         let vent_below = self.gait.vent_below_pa;
+        let band = self.gait.settle_band_pa;
+        let rear_ready = match (self.plan, &self.ch[Role::RearAnchor.index()]) {
+            (Some(plan), r) if r.goal != Goal::Vent => {
+                r.meas_pa.unwrap_or(0.0) >= plan.rear_anchor_pa - band
+            }
+            _ => true,
+        };
         let f = &mut self.ch[Role::FrontAnchor.index()];
         if f.goal != Goal::Vent {
             f.goal = Goal::Vent;
             f.held = false;
             return false;
         }
-        f.meas_pa.unwrap_or(0.0) <= vent_below
+        f.meas_pa.unwrap_or(0.0) <= vent_below && rear_ready
     }
 
     /// What a crawl's hold at the start of a cycle (rear anchor just on, extender retracted)
@@ -1661,6 +1704,15 @@ impl Controller {
                     let keep = f.meas_pa.unwrap_or(0.0).min(th.onset_pa[1] - band).max(0.0);
                     f.goal = Goal::Hold(keep);
                     f.held = false;
+                    // The insertion's pushes are the largest load: the rear anchor goes to
+                    // the plan's pressure for them (the crawl's is lower).
+                    if let Some(plan) = self.plan {
+                        let r = &mut self.ch[Role::RearAnchor.index()];
+                        if r.goal != Goal::Vent {
+                            r.goal = Goal::Hold(plan.rear_anchor_pa);
+                            r.held = false;
+                        }
+                    }
                 }
                 self.touch_pa = pe;
                 self.ref_set = false;

@@ -232,12 +232,53 @@ pub fn line_time_constants(sc: &Scenario) -> Result<([f64; 4], [f64; 4]), SimErr
             target,
         )?;
         let top = b.plant.truth().segments[s.channel].cavity_pa;
+        b.manifold_trace = Some(Vec::new());
         let t_down = b.release(s.channel, down, name)?;
+        let trace = b.manifold_trace.take().unwrap_or_default();
         b.release(s.channel, 0.5e3, name)?;
         fill[r.index()] = t_up / (target / (target - up)).ln();
-        vent[r.index()] = t_down / (top / down).ln();
+        vent[r.index()] = vent_time_constant(&trace, top, down, t_down);
     }
     Ok((fill, vent))
+}
+
+/// The vent time constant through which the controller, filtering the manifold's readings
+/// (not the command: a venting manifold stays above atmosphere while the line drains into
+/// it), sees the cavity fall below `down_pa` when the cavity does, `t_cross_s` after the
+/// dump valve opened at `top_pa`. The largest such constant, found by bisection: the
+/// filter is then never earlier than the cavity on this transition. `trace` holds
+/// `(time since the valve opened, manifold pressure)`.
+fn vent_time_constant(trace: &[(f64, f64)], top_pa: f64, down_pa: f64, t_cross_s: f64) -> f64 {
+    let crosses_by = |tau: f64| {
+        let (mut est, mut prev) = (top_pa, 0.0);
+        for &(t, m) in trace {
+            est = m + (est - m) * (-(t - prev) / tau).exp();
+            prev = t;
+            if est < down_pa {
+                return t <= t_cross_s;
+            }
+        }
+        false
+    };
+    // The first-order step from the top (the manifold at atmosphere) is the slowest a
+    // filter of these readings can be and still cross in time: an upper bound.
+    let step = t_cross_s / (top_pa / down_pa).ln();
+    let (mut lo, mut hi) = (1e-5, step);
+    if crosses_by(hi) {
+        return hi;
+    }
+    if !crosses_by(lo) {
+        return step;
+    }
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if crosses_by(mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    lo
 }
 
 /// The plan, the crawl's thresholds from the model, and a bench of the plant without its
@@ -252,6 +293,7 @@ fn prepare(sc: &Scenario) -> Result<(Plan, CrawlThresholds, Bench), SimError> {
     let bench = Bench {
         plant: Plant::new(cfg)?,
         cmd: Command::VENT_ALL,
+        manifold_trace: None,
     };
     Ok((p, th, bench))
 }
@@ -260,6 +302,8 @@ fn prepare(sc: &Scenario) -> Result<(Plan, CrawlThresholds, Bench), SimError> {
 struct Bench {
     plant: Plant,
     cmd: Command,
+    /// While `Some`, [`Bench::until`] records `(time, manifold pressure)` of its channel.
+    manifold_trace: Option<Vec<(f64, f64)>>,
 }
 
 impl Bench {
@@ -315,6 +359,12 @@ impl Bench {
                 )));
             }
             self.plant.advance(STEP_S);
+            if let Some(tr) = &mut self.manifold_trace {
+                tr.push((
+                    self.plant.time_s() - t0,
+                    self.plant.truth().segments[ch].manifold_pa,
+                ));
+            }
             // Readings are not needed here; drain them so none pile up.
             while let Ok(Some(_)) = self.plant.poll() {}
         }
