@@ -17,7 +17,9 @@
 //! Two timings of the crawl ([`GaitMode`]): sequential (each phase settles at its target for
 //! a dwell before the next) and timed (each phase ends on the model's state, the crawl's
 //! [`CrawlThresholds`], read through each supply line's lag, the next anchor pre-filled
-//! below its contact onset).
+//! below its contact onset, a gripping anchor kept at the crawl's pressure rather than the
+//! insertion's, the rear released only once the extender has let go of the front, and the
+//! front held, not vented, while the tips are on the plate).
 //!
 //! Calibrated beliefs (an actuator's `[effects]`, e.g. from `wormctl calibrate`): the static
 //! effects are in the model it plans with; a believed gauge offset and gain turn every
