@@ -7,29 +7,44 @@
 use std::path::Path;
 use std::process::Command;
 
-#[test]
-fn a_hidden_extender_offset_and_lag_are_found_and_the_calibrated_run_inserts() {
+/// Runs the script on `cases` (with `base` as every case's worm, if given) into `dir` and
+/// returns the report's JSON text and value; `None` (said out loud) without python3.
+fn closed_loop(
+    dir: &Path,
+    cases: &[&str],
+    base: Option<&str>,
+) -> Option<(String, serde_json::Value)> {
     if Command::new("python3").arg("--version").output().is_err() {
         eprintln!("skipped: python3 is not installed (the script gathers its reports with it)");
-        return;
+        return None;
     }
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let dir = tempfile::tempdir().unwrap();
-    let o = Command::new(root.join("launch-scripts/closed-loop"))
-        .arg(dir.path())
-        .arg("extender-offset-lag")
+    let mut cmd = Command::new(root.join("launch-scripts/closed-loop"));
+    cmd.arg(dir)
+        .args(cases)
         .env("WORMCTL", env!("CARGO_BIN_EXE_wormctl"))
-        .env_remove("RUST_LOG")
-        .output()
-        .expect("the script runs");
+        .env_remove("RUST_LOG");
+    if let Some(b) = base {
+        cmd.env("CLOSED_LOOP_BASE", root.join(b));
+    }
+    let o = cmd.output().expect("the script runs");
     assert!(
         o.status.success(),
         "{}\n{}",
         String::from_utf8_lossy(&o.stdout),
         String::from_utf8_lossy(&o.stderr)
     );
-    let text = std::fs::read_to_string(dir.path().join("closed-loop.json")).unwrap();
-    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let text = std::fs::read_to_string(dir.join("closed-loop.json")).unwrap();
+    let v = serde_json::from_str(&text).unwrap();
+    Some((text, v))
+}
+
+#[test]
+fn a_hidden_extender_offset_and_lag_are_found_and_the_calibrated_run_inserts() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some((text, v)) = closed_loop(dir.path(), &["extender-offset-lag"], None) else {
+        return;
+    };
     let cases = v["cases"].as_array().unwrap();
     assert_eq!(cases.len(), 1, "only the case asked for: {text}");
     let c = &cases[0];
@@ -70,28 +85,14 @@ fn a_hidden_extender_offset_and_lag_are_found_and_the_calibrated_run_inserts() {
 /// (holes not found). Calibrated, both insert without a slip.
 #[test]
 fn the_timed_gait_under_the_calibrated_belief_inserts_without_a_slip() {
-    if Command::new("python3").arg("--version").output().is_err() {
-        eprintln!("skipped: python3 is not installed (the script gathers its reports with it)");
-        return;
-    }
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let dir = tempfile::tempdir().unwrap();
-    let o = Command::new(root.join("launch-scripts/closed-loop"))
-        .arg(dir.path())
-        .args(["extender-lag", "extender-softer"])
-        .env("WORMCTL", env!("CARGO_BIN_EXE_wormctl"))
-        .env("CLOSED_LOOP_BASE", root.join("config/worm-timed.toml"))
-        .env_remove("RUST_LOG")
-        .output()
-        .expect("the script runs");
-    assert!(
-        o.status.success(),
-        "{}\n{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let text = std::fs::read_to_string(dir.path().join("closed-loop.json")).unwrap();
-    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let Some((text, v)) = closed_loop(
+        dir.path(),
+        &["extender-lag", "extender-softer"],
+        Some("config/worm-timed.toml"),
+    ) else {
+        return;
+    };
     let cases = v["cases"].as_array().unwrap();
     assert_eq!(cases.len(), 2, "{text}");
     for c in cases {

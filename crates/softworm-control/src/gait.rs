@@ -345,6 +345,18 @@ struct Channel {
     cmd_pa: f64,
 }
 
+impl Channel {
+    /// The actuator's pressure as the timed gait judges it: through a believed pneumatic
+    /// lag, else through the supply line's.
+    fn timed_actuator_pa(&self) -> f64 {
+        if self.lag_time_s > 0.0 {
+            self.actuator_pa
+        } else {
+            self.line_est_pa
+        }
+    }
+}
+
 /// Lead on a segment with a believed pneumatic lag, while the gait runs: the set-point
 /// is `t + K (t - p_a)`, `p_a` the believed actuator pressure behind the lag (within the
 /// segment's limit and rate), so the actuator approaches the target with `tau / (1 + K)`
@@ -1341,12 +1353,7 @@ impl Controller {
         if c.wall_on {
             return None;
         }
-        // The actuator's pressure: through a believed lag, else through the line.
-        let est = if c.lag_time_s > 0.0 {
-            c.actuator_pa
-        } else {
-            c.line_est_pa
-        };
+        let est = c.timed_actuator_pa();
         let band = self.gait.settle_band_pa;
         let on = |i: usize, target: f64| {
             // Above what holds the load, by the band, and never above what is commanded.
@@ -1357,13 +1364,7 @@ impl Controller {
             let below = th.onset_pa[i] - band;
             est <= below && meas <= below
         };
-        // The extender's actuator pressure, read the same way.
-        let e = &self.ch[Role::Extender.index()];
-        let ext_est = if e.lag_time_s > 0.0 {
-            e.actuator_pa
-        } else {
-            e.line_est_pa
-        };
+        let ext_est = self.ch[Role::Extender.index()].timed_actuator_pa();
         Some(match k {
             // The rear holds, and the extender has let go of the front: what is left of
             // its retraction would drag the front back as it is released.

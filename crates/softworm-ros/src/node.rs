@@ -450,12 +450,7 @@ fn param_value(name: &str, value: &ParameterValue) -> Result<ParamValue, String>
         ParameterValue::NotSet => Err(format!(
             "{name} is one of the gait's tunables and cannot be undeclared"
         )),
-        other if translate::is_text_parameter(name) => Err(format!(
-            "{name} is a string (\"sequential\" or \"timed\"), got {other:?}"
-        )),
-        other => Err(format!(
-            "{name} is a double (for example 0.005), got {other:?}"
-        )),
+        other => Err(translate::wrong_type(name, other)),
     }
 }
 

@@ -557,6 +557,15 @@ pub fn is_text_parameter(name: &str) -> bool {
     name == "gait_mode"
 }
 
+/// Why a value of the wrong type is refused for a parameter (`got`: the value as shown).
+pub fn wrong_type(name: &str, got: &dyn std::fmt::Debug) -> String {
+    if is_text_parameter(name) {
+        format!("{name} is a string (\"sequential\" or \"timed\"), got {got:?}")
+    } else {
+        format!("{name} is a double (for example 0.005), got {got:?}")
+    }
+}
+
 /// A value's type and range for a parameter, before any planning: unknown names, values of
 /// the wrong type, non-finite numbers and unknown modes are refused with what to give.
 pub fn check_value(name: &str, v: &ParamValue) -> Result<(), String> {
@@ -566,15 +575,13 @@ pub fn check_value(name: &str, v: &ParamValue) -> Result<(), String> {
             PARAMETERS.join(", ")
         ));
     }
-    let modes = "\"sequential\" or \"timed\"";
     match (is_text_parameter(name), v) {
         (true, ParamValue::Text(s)) => GaitMode::parse(s.trim())
             .map(|_| ())
-            .ok_or_else(|| format!("{name} must be {modes}, got {s:?}")),
-        (true, _) => Err(format!("{name} is a string ({modes}), got {v:?}")),
+            .ok_or_else(|| format!("{name} must be \"sequential\" or \"timed\", got {s:?}")),
         (false, ParamValue::Double(x)) if x.is_finite() => Ok(()),
         (false, ParamValue::Double(x)) => Err(format!("{name} must be a finite number, got {x}")),
-        (false, _) => Err(format!("{name} is a double (for example 0.005), got {v:?}")),
+        _ => Err(wrong_type(name, v)),
     }
 }
 

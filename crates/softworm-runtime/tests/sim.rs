@@ -5,7 +5,10 @@ use softworm_sim::Scenario;
 use std::time::{Duration, Instant};
 
 fn runtime(speed: f64) -> Runtime {
-    let sc = Scenario::paper_worm();
+    runtime_of(Scenario::paper_worm(), speed)
+}
+
+fn runtime_of(sc: Scenario, speed: f64) -> Runtime {
     Runtime::spawn(
         RuntimeConfig {
             segments: sc.segments.clone(),
@@ -405,21 +408,7 @@ fn the_gait_mode_is_a_tunable_and_the_timed_gait_needs_the_lines_lags() {
     let mut sc = Scenario::paper_worm();
     (sc.gait.line_time_s, sc.gait.vent_time_s) =
         softworm_sim::line_time_constants(&sc).expect("the lines' step test");
-    let rt = Runtime::spawn(
-        RuntimeConfig {
-            segments: sc.segments.clone(),
-            gait: sc.gait.clone(),
-            rate_hz: 1000.0,
-            speed: 8.0,
-            realtime: RealtimePolicy::OFF,
-            recorder: None,
-            autostart: false,
-            supervision: Default::default(),
-            test_hooks: Default::default(),
-        },
-        Box::new(SimBackend::new(sc.plant.clone())),
-    )
-    .expect("runtime starts");
+    let rt = runtime_of(sc, 8.0);
     let h = rt.handle();
     let r = ask(&h, Request::SetTunables(t));
     assert!(r.ok, "{r:?}");

@@ -200,7 +200,8 @@ fn anchor_model(spec: &SegmentSpec, role: Role) -> Result<Characteristic, PullOu
     }
     let act = Actuator::new(spec.actuator.clone(), Numerics::default())
         .map_err(|e| model_err(e.to_string()))?;
-    Characteristic::new(act, 1.25 * spec.max_pressure_pa + 10e3)
+    // Built once and shared: every row's check and run reads the same table.
+    Characteristic::shared(act, 1.25 * spec.max_pressure_pa + 10e3)
         .map_err(|e| model_err(e.to_string()))
 }
 
