@@ -20,6 +20,7 @@ fn sample(t: f64, p: [f64; 4], contact: bool) -> Sample {
         pressure_pa,
         supply_pa: Some(200e3),
         tip_contact: contact,
+        travel_m: None,
     }
 }
 

@@ -400,6 +400,18 @@ pub const TIMED_STROKE_LEAD_GAIN: f64 = 0.5;
 /// the reading's noise.
 pub const PREFILL_BELOW_ONSET_PA: f64 = 5e3;
 
+/// The rear anchor's grip point (the tether's rear end plus half the anchor's length) that
+/// moved back by more than this while it held (m) is a slip:
+/// twice what the plant counts as one (0.1 mm), twenty times the simulated tether
+/// encoder's resolution; the default run's grip points stay within 0.02 mm of where they
+/// went on.
+pub const SLIP_DETECT_M: f64 = 2e-4;
+
+/// The timed gait's back-off levels after detected slips: at the first the anchors fill to
+/// the plan's pressure (the insertion's grip) and the other anchor lets go only once it is
+/// there; at the second, to their limit (less two settle bands).
+pub const MAX_BACKOFF: u8 = 2;
+
 /// Largest number of twist angles tried at the plate.
 pub const MAX_CANDIDATES: usize = 64;
 
@@ -426,6 +438,11 @@ pub struct Status {
     pub operation: Option<Operation>,
     /// The tips have touched the end plate (the insertion can begin).
     pub at_plate: bool,
+    /// Slips seen on the rig's tether encoder (an anchor's grip point moved back while it
+    /// held); always 0 on a rig without one.
+    pub slips_detected: u32,
+    /// How far the timed gait has backed off after slips (0 none, [`MAX_BACKOFF`] at most).
+    pub backoff: u8,
 }
 
 /// The gait controller. Pure: call [`Controller::step`] every control period with the time
@@ -460,6 +477,16 @@ pub struct Controller {
     /// The plate's reference (`tip_ref_m`) has been measured in this insertion.
     ref_set: bool,
     supply_pa: Option<f64>,
+    /// The rear end's position from the rig's tether encoder (m), if it has one.
+    travel_m: Option<f64>,
+    /// The rear anchor's grip point when it went on to hold the body, by the tether and
+    /// the model's length (m): see [`SLIP_DETECT_M`].
+    rear_grip_ref_m: Option<f64>,
+    slips_detected: u32,
+    backoff: u8,
+    /// A slip was seen: the back-off rises when the next crawl cycle begins (a level never
+    /// changes within a cycle, whose plate rules follow the timing it began with).
+    backoff_pending: bool,
     /// Consecutive supply readings below the minimum.
     supply_low_readings: u32,
     touch_pa: f64,
@@ -602,6 +629,11 @@ impl Controller {
             in_holes: false,
             ref_set: false,
             supply_pa: None,
+            travel_m: None,
+            rear_grip_ref_m: None,
+            slips_detected: 0,
+            backoff: 0,
+            backoff_pending: false,
             supply_low_readings: 0,
             touch_pa: 0.0,
             push_pa: 0.0,
@@ -652,8 +684,20 @@ impl Controller {
             attempts: self.attempts,
             operation: self.operation,
             at_plate: self.at_plate,
+            slips_detected: self.slips_detected,
+            backoff: self.backoff,
         }
     }
+    /// Slips seen on the tether encoder so far (see [`Status::slips_detected`]).
+    pub fn slips_detected(&self) -> u32 {
+        self.slips_detected
+    }
+
+    /// The back-off level (see [`Status::backoff`]).
+    pub fn backoff(&self) -> u8 {
+        self.backoff
+    }
+
     /// The fault, if any (without cloning it: [`Controller::status`] clones).
     pub fn fault(&self) -> Option<&Fault> {
         self.fault.as_ref()
@@ -759,6 +803,9 @@ impl Controller {
 
     fn begin_goal(&mut self, op: Operation) {
         self.operation = Some(op);
+        // A goal starts from a hold or from vented: where the anchors gripped before is
+        // not known to have been kept.
+        self.rear_grip_ref_m = None;
         self.hold_requested = false;
         self.cancel_requested = false;
         self.goal_start_cycles = self.cycles;
@@ -1074,6 +1121,9 @@ impl Controller {
         self.last_now_s = Some(now_s);
         if let Some(s) = sample {
             self.ingest(s, now_s);
+            if self.mode == Mode::Running {
+                self.watch_rear_grip();
+            }
         }
         if matches!(
             self.mode,
@@ -1114,6 +1164,7 @@ impl Controller {
         self.contact_fell |= !s.tip_contact && self.tip_contact;
         self.tip_contact = s.tip_contact;
         self.supply_pa = s.supply_pa;
+        self.travel_m = s.travel_m.filter(|t| t.is_finite());
         if let Some(sup) = s.supply_pa {
             self.supply_low_readings = if sup < self.gait.min_supply_pa {
                 self.supply_low_readings.saturating_add(1)
@@ -1263,15 +1314,15 @@ impl Controller {
     /// Starts the action of the current stage.
     fn begin_stage(&mut self, now_s: f64) {
         let Some(plan) = self.plan else { return };
-        let timed = self.gait.mode == GaitMode::Timed;
+        let timed = self.timed();
         let (role, goal, until_contact) = match self.stage {
-            Stage::Crawl(0) => (Role::RearAnchor, Goal::Hold(plan.rear_anchor_pa), false),
+            Stage::Crawl(0) => (Role::RearAnchor, Goal::Hold(self.anchor_fill_pa(0)), false),
             // Released, the front anchor lengthens: in the timed gait, whose cycle may bring
             // the tips to the plate here, a touch ends the crawl at once (the front then
             // stops deflating, see `on_contact`).
             Stage::Crawl(1) => (Role::FrontAnchor, Goal::Vent, timed),
             Stage::Crawl(2) => (Role::Extender, Goal::Hold(plan.extend_pa), true),
-            Stage::Crawl(3) => (Role::FrontAnchor, Goal::Hold(plan.front_anchor_pa), false),
+            Stage::Crawl(3) => (Role::FrontAnchor, Goal::Hold(self.anchor_fill_pa(1)), false),
             Stage::Crawl(4) => (Role::RearAnchor, Goal::Vent, false),
             Stage::Crawl(_) => (Role::Extender, Goal::Vent, false),
             Stage::Backoff | Stage::CalibrationRetract | Stage::Retract(_) => {
@@ -1325,7 +1376,7 @@ impl Controller {
         });
         // The timed gait fills the anchor that goes on next to just below its contact
         // onset while this phase runs: it touches nothing until then.
-        if let (GaitMode::Timed, Some(th)) = (self.gait.mode, self.thresholds) {
+        if let (true, Some(th)) = (self.timed(), self.thresholds) {
             let prefill = match self.stage {
                 Stage::Crawl(2) => Some((Role::FrontAnchor, th.onset_pa[1])),
                 Stage::Crawl(5) if !self.hold_requested => Some((Role::RearAnchor, th.onset_pa[0])),
@@ -1344,8 +1395,8 @@ impl Controller {
     /// The timed gait's end of a crawl phase, on the model's state: `Some(true)` done,
     /// `Some(false)` not yet, `None` not a phase it times (the sequential rule applies).
     fn timed_done(&self, a: &Action, meas: f64) -> Option<bool> {
-        let (GaitMode::Timed, Some(th), Some(plan), Stage::Crawl(k)) =
-            (self.gait.mode, self.thresholds, self.plan, self.stage)
+        let (true, Some(th), Some(plan), Stage::Crawl(k)) =
+            (self.timed(), self.thresholds, self.plan, self.stage)
         else {
             return None;
         };
@@ -1355,9 +1406,15 @@ impl Controller {
         }
         let est = c.timed_actuator_pa();
         let band = self.gait.settle_band_pa;
+        let backed_off = self.backoff > 0;
         let on = |i: usize, target: f64| {
-            // Above what holds the load, by the band, and never above what is commanded.
-            let need = (th.hold_pa[i] + band).min(target - band);
+            // Above what holds the load, by the band, and never above what is commanded;
+            // backed off after a slip, the plan's own pressure.
+            let need = if backed_off {
+                target - band
+            } else {
+                (th.hold_pa[i] + band).min(target - band)
+            };
             est >= need && meas >= need
         };
         let off = |i: usize| {
@@ -1368,10 +1425,10 @@ impl Controller {
         Some(match k {
             // The rear holds, and the extender has let go of the front: what is left of
             // its retraction would drag the front back as it is released.
-            0 => on(0, plan.rear_anchor_pa) && ext_est <= th.released_pa.max(LAG_SETTLED_PA),
+            0 => on(0, self.anchor_fill_pa(0)) && ext_est <= th.released_pa.max(LAG_SETTLED_PA),
             1 => off(1),
             2 => est >= plan.extend_pa - LAG_SETTLED_PA && (meas - plan.extend_pa).abs() <= band,
-            3 => on(1, plan.front_anchor_pa),
+            3 => on(1, self.anchor_fill_pa(1)),
             4 => off(0),
             _ => est <= th.retracted_pa.max(LAG_SETTLED_PA) && meas <= self.gait.vent_below_pa,
         })
@@ -1529,6 +1586,7 @@ impl Controller {
     }
 
     fn next(&mut self, stage: Stage, now_s: f64) -> Result<(), Fault> {
+        self.watch_slips(stage);
         self.stage = stage;
         self.begin_stage(now_s);
         Ok(())
@@ -1536,10 +1594,7 @@ impl Controller {
 
     fn on_settled(&mut self, now_s: f64) -> Result<(), Fault> {
         let plan = self.plan.expect("running implies planned");
-        if self.stage == Stage::Backoff
-            && self.gait.mode == GaitMode::Timed
-            && !self.front_vented_after_backoff()
-        {
+        if self.stage == Stage::Backoff && self.timed() && !self.front_vented_after_backoff() {
             return Ok(());
         }
         match self.stage {
@@ -1617,19 +1672,115 @@ impl Controller {
         }
     }
 
+    /// The timed gait's rules apply (it is the configured mode, and it has not backed off
+    /// to the sequential timing after slips).
+    fn timed(&self) -> bool {
+        self.gait.mode == GaitMode::Timed
+    }
+
+    /// The pressure an anchor (0 rear, 1 front) fills toward as it goes on: the plan's, or
+    /// backed off to [`MAX_BACKOFF`], its limit less two settle bands.
+    fn anchor_fill_pa(&self, k: usize) -> f64 {
+        let Some(plan) = self.plan else { return 0.0 };
+        let (planned, role) = if k == 0 {
+            (plan.rear_anchor_pa, Role::RearAnchor)
+        } else {
+            (plan.front_anchor_pa, Role::FrontAnchor)
+        };
+        if self.backoff >= MAX_BACKOFF {
+            let limit = self.ch[role.index()].max_pa - 2.0 * self.gait.settle_band_pa;
+            planned.max(limit)
+        } else {
+            planned
+        }
+    }
+
+    /// Where the rear anchor meets the wall, along the path (m): the tether's rear end plus
+    /// half the anchor's length by the model, at the pressure believed now. `None` without
+    /// a tether encoder.
+    ///
+    /// The front anchor's grip point is not judged: read through the extender's length it
+    /// is not where the model puts it whenever the extender is held back (the tether's pull
+    /// stretches a nearly vented one: 0.43 mm by the end of the default tube, 1.1 mm on a
+    /// relaxing extender, several mm against a heavy tether, with no slip at all), so a
+    /// front slip needs a sensor at the front.
+    fn rear_grip_point_m(&self) -> Option<f64> {
+        let travel = self.travel_m?;
+        let c = &self.ch[Role::RearAnchor.index()];
+        // Through the supply line's lag as the timed gait reads it: the manifold's reading
+        // leads the cavity by it while the anchor fills or vents.
+        let p = if c.wall_on {
+            self.model_pa(Role::RearAnchor)
+        } else {
+            c.timed_actuator_pa()
+        };
+        let p = p.clamp(0.0, c.max_pa);
+        let len = self
+            .chars
+            .get(Role::RearAnchor.index())
+            .and_then(|m| m.interpolate(p))
+            .map_or(c.length_m, |s| s.axial_stretch * c.length_m);
+        Some(travel + 0.5 * len)
+    }
+
+    /// At a phase end (entering `to`): the rear anchor's reference is taken as it goes on
+    /// (between settled states, where the model's length holds) and dropped as it lets go.
+    /// A back-off asked for in the crawl rises when the next cycle begins (a cycle keeps
+    /// the rules it began with).
+    fn watch_slips(&mut self, to: Stage) {
+        self.watch_rear_grip();
+        match to {
+            // The rear anchor went on; the front one lets go.
+            Stage::Crawl(1) if self.rear_grip_ref_m.is_none() => {
+                self.rear_grip_ref_m = self.rear_grip_point_m();
+            }
+            // The front anchor went on; the rear one lets go.
+            Stage::Crawl(4) => self.rear_grip_ref_m = None,
+            Stage::Crawl(0) if self.backoff_pending => {
+                self.backoff_pending = false;
+                self.backoff = (self.backoff + 1).min(MAX_BACKOFF);
+            }
+            _ => {}
+        }
+    }
+
+    /// On every sample and at every phase end while the rear anchor holds: its grip point
+    /// gone back by more than [`SLIP_DETECT_M`] since it went on is a slip. In the crawl
+    /// the back-off rises by one at the next cycle; at the plate, where the insertion's
+    /// pushes are the largest load the rear anchor holds, it goes to [`MAX_BACKOFF`] at once
+    /// and the rear anchor to its limit for the pushes that follow.
+    fn watch_rear_grip(&mut self) {
+        let (Some(r), Some(now)) = (self.rear_grip_ref_m, self.rear_grip_point_m()) else {
+            return;
+        };
+        if now >= r - SLIP_DETECT_M {
+            return;
+        }
+        self.slips_detected = self.slips_detected.saturating_add(1);
+        self.rear_grip_ref_m = Some(now);
+        if matches!(self.stage, Stage::Crawl(_)) {
+            self.backoff_pending = true;
+        } else {
+            self.backoff = MAX_BACKOFF;
+            let fill_pa = self.anchor_fill_pa(0);
+            let r = &mut self.ch[Role::RearAnchor.index()];
+            if let Goal::Hold(p) = r.goal
+                && p < fill_pa
+            {
+                r.goal = Goal::Hold(fill_pa);
+                r.held = false;
+            }
+        }
+    }
+
     /// The pressure an anchor (0 rear, 1 front) goes to while crawling. The plan's holds
     /// the insertion's push, the largest; the timed gait's crawl only needs the crawl's load
     /// held (with the safety factor), plus two settle bands, and an anchor filled less
     /// also lets go sooner. The sequential gait keeps the plan's.
     fn crawl_anchor_pa(&self, k: usize) -> f64 {
-        let Some(plan) = self.plan else { return 0.0 };
-        let planned = if k == 0 {
-            plan.rear_anchor_pa
-        } else {
-            plan.front_anchor_pa
-        };
-        match (self.gait.mode, self.thresholds) {
-            (GaitMode::Timed, Some(th)) => {
+        let planned = self.anchor_fill_pa(k);
+        match self.thresholds {
+            Some(th) if self.timed() && self.backoff == 0 => {
                 (th.hold_pa[k] + 2.0 * self.gait.settle_band_pa).min(planned)
             }
             _ => planned,
@@ -1697,7 +1848,7 @@ impl Controller {
                 // not touch the tube; nor may it vent with the tips on the plate: deflating,
                 // it lengthens, and with the tips blocked that pushes the body back over
                 // the gripping rear anchor. It stays where it is, below its onset.
-                if self.gait.mode == GaitMode::Timed
+                if self.timed()
                     && let Some(th) = self.thresholds
                 {
                     let band = self.gait.settle_band_pa;
@@ -1707,12 +1858,11 @@ impl Controller {
                     f.held = false;
                     // The insertion's pushes are the largest load: the rear anchor goes to
                     // the plan's pressure for them (the crawl's is lower).
-                    if let Some(plan) = self.plan {
-                        let r = &mut self.ch[Role::RearAnchor.index()];
-                        if r.goal != Goal::Vent {
-                            r.goal = Goal::Hold(plan.rear_anchor_pa);
-                            r.held = false;
-                        }
+                    let fill_pa = self.anchor_fill_pa(0);
+                    let r = &mut self.ch[Role::RearAnchor.index()];
+                    if r.goal != Goal::Vent {
+                        r.goal = Goal::Hold(fill_pa);
+                        r.held = false;
                     }
                 }
                 self.touch_pa = pe;
@@ -1927,8 +2077,8 @@ impl Controller {
         // The timed gait leads the segment whose crawl phase it is through its line's lag,
         // as a believed pneumatic lag is led: the regulator opens wide until the actuator,
         // as the lag has it, nears the target (within the segment's limit and rate).
-        let timed_lead = match (self.gait.mode, self.stage, self.action) {
-            (GaitMode::Timed, Stage::Crawl(_), Some(a)) if lead => Some(a.role.index()),
+        let timed_lead = match (self.timed(), self.stage, self.action) {
+            (true, Stage::Crawl(_), Some(a)) if lead => Some(a.role.index()),
             _ => None,
         };
         for (i, c) in self.ch.iter_mut().enumerate() {

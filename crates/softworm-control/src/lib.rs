@@ -21,6 +21,16 @@
 //! insertion's, the rear released only once the extender has let go of the front, and the
 //! front held, not vented, while the tips are on the plate).
 //!
+//! Slips: on a rig with a tether encoder ([`softworm_hal::Sample::travel_m`]) the rear
+//! anchor's grip point (the tether's rear end plus half the anchor's length by the model)
+//! is watched while it holds; gone back by more than [`SLIP_DETECT_M`] it has slipped
+//! ([`Status::slips_detected`]), and the gait backs off instead of faulting
+//! ([`Status::backoff`], up to [`MAX_BACKOFF`]): in the crawl, from the next cycle, the
+//! anchors fill to the plan's pressure and the other anchor lets go only once it is there,
+//! then to their limit; at the plate, the rear anchor goes to its limit at once. The front
+//! anchor is not judged: read through the extender's length it is not where the model
+//! puts it whenever the extender is held back, so that needs a sensor at the front.
+//!
 //! Calibrated beliefs (an actuator's `[effects]`, e.g. from `wormctl calibrate`): the static
 //! effects are in the model it plans with; a believed gauge offset and gain turn every
 //! reading back into the manifold's pressure on arrival; a believed pneumatic lag makes the
@@ -46,6 +56,7 @@ pub mod plan;
 pub use config::{GaitConfig, GaitMode, Role, SegmentSpec};
 pub use fault::Fault;
 pub use gait::{
-    Controller, MAX_CANDIDATES, Mode, Operation, Outcome, Refused, Request, Stage, Status,
+    Controller, MAX_BACKOFF, MAX_CANDIDATES, Mode, Operation, Outcome, Refused, Request,
+    SLIP_DETECT_M, Stage, Status,
 };
 pub use plan::{CrawlThresholds, Plan, PlanError, crawl_thresholds, plan};

@@ -23,6 +23,8 @@ struct FakeRig {
     tau_s: f64,
     /// The gauges read this much high (Pa).
     gauge_offset_pa: f64,
+    /// The tether encoder's reading (m), if the rig has one.
+    travel_m: Option<f64>,
 }
 
 impl FakeRig {
@@ -40,6 +42,7 @@ impl FakeRig {
             noise: 1,
             tau_s: 0.04,
             gauge_offset_pa: 0.0,
+            travel_m: None,
         }
     }
     fn advance(&mut self, cmd: &Command, dt: f64) {
@@ -85,6 +88,7 @@ impl FakeRig {
             pressure_pa,
             supply_pa: Some(self.supply_pa),
             tip_contact: self.contact,
+            travel_m: self.travel_m,
         }
     }
 }
@@ -680,7 +684,7 @@ proptest! {
             }
             let mut p = [None; MAX_CHANNELS];
             p[..4].copy_from_slice(&pressures);
-            let s = Sample { time_s: t, seq: i as u32, pressure_pa: p, supply_pa: Some(supply), tip_contact: contact };
+            let s = Sample { time_s: t, seq: i as u32, pressure_pa: p, supply_pa: Some(supply), tip_contact: contact, travel_m: None };
             let cmd = ctl.step(t, Some(&s));
             for (k, seg) in segs.iter().enumerate() {
                 let sp = if cmd.vented(seg.channel) { 0.0 } else { cmd.setpoint_pa[seg.channel] };
@@ -693,4 +697,75 @@ proptest! {
             t += seed_gap;
         }
     }
+}
+
+/// Steps until the controller enters `stage` (at most `max_s` seconds).
+fn run_until(r: &mut Run, stage: Stage, max_s: f64) {
+    for _ in 0..(max_s / 1e-3) as usize {
+        r.run_for(1e-3, |_| {});
+        if r.ctl.stage() == stage {
+            return;
+        }
+    }
+    panic!("never reached {stage:?}: at {:?}", r.ctl.stage());
+}
+
+#[test]
+fn a_rear_slip_on_the_tether_encoder_is_seen_and_the_gait_backs_off_instead_of_faulting() {
+    let mut r = Run::new(6.5e-3);
+    r.rig.travel_m = Some(0.10);
+    let band = GaitConfig::default().settle_band_pa;
+    let limit = r.ctl.limit_pa(Role::RearAnchor);
+    let plan = *r.ctl.plan().expect("planned");
+    // A held rear anchor with a still tether: nothing is seen, whatever the rest does.
+    r.run_for(12.0, |_| {});
+    assert!(r.ctl.cycles() >= 1, "{:?}", r.ctl.stage());
+    assert_eq!(r.ctl.status().slips_detected, 0);
+    // The rear end goes back 0.5 mm while the rear anchor holds the extension: one slip.
+    run_until(&mut r, Stage::Crawl(2), 15.0);
+    r.rig.travel_m = Some(0.0995);
+    r.run_for(0.05, |_| {});
+    let st = r.ctl.status();
+    assert_eq!(st.slips_detected, 1);
+    assert_eq!(
+        st.mode,
+        Mode::Running,
+        "backs off, does not fault: {:?}",
+        st.fault
+    );
+    assert_eq!(st.backoff, 0, "a cycle keeps the rules it began with");
+    run_until(&mut r, Stage::Crawl(1), 15.0);
+    assert_eq!(r.ctl.status().backoff, 1);
+    // Another slip: from the next cycle the anchors fill to their limit (less two bands).
+    run_until(&mut r, Stage::Crawl(2), 15.0);
+    r.rig.travel_m = Some(0.0990);
+    r.run_for(0.05, |_| {});
+    assert_eq!(r.ctl.status().slips_detected, 2);
+    run_until(&mut r, Stage::Crawl(1), 15.0);
+    assert_eq!(r.ctl.status().backoff, 2);
+    assert!(
+        (r.ctl.commanded_pa(Role::RearAnchor) - (limit - 2.0 * band)).abs() < 1.0,
+        "rear at {} Pa, limit {limit}, plan {}",
+        r.ctl.commanded_pa(Role::RearAnchor),
+        plan.rear_anchor_pa
+    );
+    // Never above the limit, and still crawling.
+    r.run_for(10.0, |_| {});
+    assert!(r.max_seen[0] <= limit + 1e-9, "{:?}", r.max_seen);
+    assert_eq!(r.ctl.mode(), Mode::Running, "{:?}", r.ctl.status().fault);
+    assert_eq!(r.ctl.status().backoff, 2, "at most two levels");
+}
+
+#[test]
+fn without_a_tether_encoder_nothing_is_judged() {
+    let mut r = Run::new(6.5e-3);
+    r.run_for(20.0, |_| {});
+    let st = r.ctl.status();
+    assert_eq!((st.slips_detected, st.backoff), (0, 0));
+    // A reading that is not a number is no reading.
+    let mut r = Run::new(6.5e-3);
+    r.rig.travel_m = Some(f64::NAN);
+    r.run_for(20.0, |_| {});
+    assert_eq!(r.ctl.status().slips_detected, 0);
+    assert_eq!(r.ctl.mode(), Mode::Running);
 }

@@ -82,6 +82,7 @@ impl WallRig {
             pressure_pa,
             supply_pa: Some(200e3),
             tip_contact: false,
+            travel_m: None,
         }
     }
 }

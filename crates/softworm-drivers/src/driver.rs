@@ -1537,6 +1537,8 @@ impl<'a> Session<'a> {
             pressure_pa: [None; softworm_hal::MAX_CHANNELS],
             supply_pa: s.supply.to_pa_f64(),
             tip_contact: s.flags.tip_contact(),
+            // Protocol 1.1 has no tether encoder channel.
+            travel_m: None,
         };
         for (i, c) in self.shared.config.channels.iter().enumerate() {
             out.pressure_pa[i] = s.pressures[usize::from(c.board_channel)].to_pa_f64();

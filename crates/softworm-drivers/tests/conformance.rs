@@ -212,6 +212,7 @@ impl softworm_hal::PressureRig for BrokenRig {
             pressure_pa: p,
             supply_pa: None,
             tip_contact: false,
+            travel_m: None,
         }))
     }
 }

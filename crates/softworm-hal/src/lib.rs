@@ -64,6 +64,10 @@ pub struct Sample {
     pub supply_pa: Option<f64>,
     /// The prong contact switch at the front of the robot is closed (pressing on a surface).
     pub tip_contact: bool,
+    /// Where the robot's rear end is along its path (m), from a tether encoder (the tether
+    /// paid out), if the rig has one: the gait reads slips from it. Protocol 1.1 carries
+    /// none, so serial and CAN rigs give `None`.
+    pub travel_m: Option<f64>,
 }
 
 /// Why a rig could not take a command or give a sample. The texts are shared, so passing an

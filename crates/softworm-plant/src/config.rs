@@ -118,6 +118,9 @@ pub struct SensorConfig {
     pub rate_hz: f64,
     /// Whether the supply pressure is measured too.
     pub supply_sensor: bool,
+    /// The tether encoder's resolution (m), which measures where the rear end is (the
+    /// tether paid out); `None`: the rig has no tether encoder.
+    pub tether_quantum_m: Option<f64>,
 }
 
 /// The end plate at the end of the tube with two holes for the prongs.
@@ -316,6 +319,7 @@ impl PlantConfig {
                 quantum_pa: 100.0,
                 rate_hz: 500.0,
                 supply_sensor: true,
+                tether_quantum_m: Some(1e-5),
             },
             route: TubeRoute {
                 inner_radius_m: 6.5e-3,

@@ -394,6 +394,7 @@ impl Plant {
                 }),
                 self.supply_gauge_pa,
                 tip,
+                self.body.rear_m,
             );
         }
     }

@@ -68,7 +68,14 @@ impl Sensors {
     /// Takes the sample that is due, from gauge manifold pressures and the gauge supply.
     /// Every sample draws one normal per channel (and one for the supply sensor), faulty
     /// or not, so a fault on one channel does not change the noise of the others.
-    pub fn take(&mut self, manifold_pa: impl Iterator<Item = f64>, supply_pa: f64, tip: bool) {
+    /// The tether encoder (if any) reads `rear_m` without noise, to its resolution.
+    pub fn take(
+        &mut self,
+        manifold_pa: impl Iterator<Item = f64>,
+        supply_pa: f64,
+        tip: bool,
+        rear_m: f64,
+    ) {
         let mut pressure_pa = [None; MAX_CHANNELS];
         for (ch, p) in manifold_pa.enumerate().take(self.channels) {
             let v = self.read(p);
@@ -90,6 +97,13 @@ impl Sensors {
             pressure_pa,
             supply_pa: supply,
             tip_contact: tip,
+            travel_m: self.cfg.tether_quantum_m.map(|q| {
+                if q > 0.0 {
+                    (rear_m / q).round() * q
+                } else {
+                    rear_m
+                }
+            }),
         });
         self.seq = self.seq.wrapping_add(1);
         self.next_index += 1;

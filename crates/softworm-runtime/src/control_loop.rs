@@ -185,6 +185,8 @@ struct Loop {
     outer_radius_m: Vec<f64>,
     lifecycle: Lifecycle,
     latched: Vec<String>,
+    /// Slips the controller has seen that were said (a warning each).
+    slips_said: u32,
     error_since_s: Option<f64>,
     next_goal_id: u64,
     goal: Option<(u64, GoalKind)>,
@@ -263,6 +265,7 @@ pub(crate) fn run(
         segments: config.segments,
         lifecycle: Lifecycle::Unconfigured,
         latched: Vec::new(),
+        slips_said: 0,
         error_since_s: None,
         next_goal_id: 1,
         goal: None,
@@ -443,6 +446,7 @@ impl Loop {
     /// A controller planned on the connecting thread, for the freshly configured rig.
     fn adopt_controller(&mut self, ctl: Controller, segments: Vec<SegmentSpec>) {
         self.ctl = ctl;
+        self.slips_said = 0;
         self.segments = segments;
         self.goal = None;
         self.tip0_m = None;
@@ -980,6 +984,21 @@ impl Loop {
             self.fault(f);
         }
         let mut cmd = self.ctl.step(now_s, sample.as_ref());
+        if self.ctl.slips_detected() > self.slips_said {
+            self.slips_said = self.ctl.slips_detected();
+            self.emit(Event::Info {
+                warning: true,
+                message: format!(
+                    "slip: the rear anchor went back more than {:.1} mm on the tether encoder \
+                     while it held ({} seen); back-off level {} of {} (in the crawl it rises \
+                     as the next cycle begins)",
+                    softworm_control::SLIP_DETECT_M * 1e3,
+                    self.slips_said,
+                    self.ctl.backoff(),
+                    softworm_control::MAX_BACKOFF
+                ),
+            });
+        }
         if self.lifecycle != Lifecycle::Active || self.ctl.mode() == Mode::Faulted {
             cmd = Command::VENT_ALL;
         }

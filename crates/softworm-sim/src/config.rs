@@ -127,6 +127,8 @@ struct SensorSection {
     quantum_kpa: Option<f64>,
     rate_hz: Option<f64>,
     supply_sensor: Option<bool>,
+    tether_encoder: Option<bool>,
+    tether_quantum_mm: Option<f64>,
 }
 
 #[derive(Deserialize, Default)]
@@ -644,6 +646,12 @@ pub fn load_scenario_with_warnings(
     );
     if let Some(b) = s.supply_sensor {
         sc.plant.sensor.supply_sensor = b;
+    }
+    if let Some(q) = num("sensor.tether_quantum_mm", s.tether_quantum_mm, 0.0, 10.0)? {
+        sc.plant.sensor.tether_quantum_m = Some(q * 1e-3);
+    }
+    if s.tether_encoder == Some(false) {
+        sc.plant.sensor.tether_quantum_m = None;
     }
 
     let m = &f.mechanics;

@@ -76,6 +76,14 @@ pub struct RunReport {
     pub limit_pa: [f64; 4],
     /// Episodes per segment in which it slid along the wall while gripping (plant truth).
     pub slips: [u32; 4],
+    /// Each slip episode as the plant counted it, in order (plant truth; at most
+    /// [`MAX_SLIP_EVENTS`] are listed, `slips` counts them all).
+    pub slip_events: Vec<SlipEvent>,
+    /// Slips the controller saw on the tether encoder (0 without one: `sensor.tether_encoder
+    /// = false`).
+    pub slips_detected: u32,
+    /// The timed gait's back-off level at the end (see `softworm_control::MAX_BACKOFF`).
+    pub backoff: u8,
     /// Episodes per segment in which its length change could move neither end of the body,
     /// so its shape lagged the pressure (plant truth).
     pub stalls: [u32; 4],
@@ -90,6 +98,22 @@ pub struct RunReport {
     pub time_by_stage: Vec<(String, f64)>,
     /// Sensor-noise seed.
     pub seed: u64,
+}
+
+/// Most slip episodes a report lists one by one.
+pub const MAX_SLIP_EVENTS: usize = 100;
+
+/// One slip episode: when the plant counted it, which segment, in which gait stage.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SlipEvent {
+    /// Simulated time the episode was counted (s).
+    pub time_s: f64,
+    /// Segment index, rear to front.
+    pub segment: usize,
+    /// The gait stage then (its name).
+    pub stage: String,
+    /// The tips were on the end plate (contact switch closed).
+    pub tip_contact: bool,
 }
 
 /// The controller's plan, in the report's units.
@@ -188,6 +212,8 @@ pub fn run(sc: &Scenario, progress: &mut dyn FnMut(f64, f64)) -> Result<Outcome,
     let twister = sc.segments.iter().position(|s| s.role == Role::Twister);
     let mut twist_error_rad: Option<f64> = None;
     let mut prev_stage = ctl.stage();
+    let mut slips_seen = [0u32; 4];
+    let mut slip_events = Vec::new();
     ctl.request(Request::Start, 0.0);
     let mut k: u64 = 0;
     loop {
@@ -245,6 +271,20 @@ pub fn run(sc: &Scenario, progress: &mut dyn FnMut(f64, f64)) -> Result<Outcome,
             twist_error_rad = Some(twist_error_rad.map_or(e, |m: f64| m.max(e)));
         }
         prev_stage = stage_now;
+        for (i, seen) in slips_seen.iter_mut().enumerate() {
+            let n = tr.segments[i].slips;
+            if n > *seen {
+                *seen = n;
+                if slip_events.len() < MAX_SLIP_EVENTS {
+                    slip_events.push(SlipEvent {
+                        time_s: t,
+                        segment: i,
+                        stage: stage_now.name().to_string(),
+                        tip_contact: tr.tip_contact,
+                    });
+                }
+            }
+        }
         stage_time[ctl.stage().code() as usize] += dt;
         if t >= next_progress {
             progress(
@@ -318,6 +358,9 @@ pub fn run(sc: &Scenario, progress: &mut dyn FnMut(f64, f64)) -> Result<Outcome,
         max_commanded_pa: max_cmd,
         limit_pa: std::array::from_fn(|i| sc.segments[i].max_pressure_pa),
         slips: std::array::from_fn(|i| tr.segments[i].slips),
+        slip_events,
+        slips_detected: st.slips_detected,
+        backoff: st.backoff,
         stalls: std::array::from_fn(|i| tr.segments[i].stalls),
         plan: ctl.plan().map(PlanReport::from),
         twist_error_deg: twist_error_rad.map(f64::to_degrees),

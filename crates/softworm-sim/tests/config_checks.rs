@@ -132,3 +132,31 @@ fn actuator_file_typos_are_warned_about() {
         "{w:?}"
     );
 }
+
+#[test]
+fn the_tether_encoder_is_on_by_default_and_can_be_taken_off() {
+    let load = |from: &str, to: &str| {
+        let text = shipped();
+        assert!(text.contains(from), "{from:?} not in worm.toml");
+        let dir = config_dir();
+        load_scenario_with_warnings(&text.replacen(from, to, 1), &|p| {
+            std::fs::read_to_string(dir.join(p)).map_err(|e| format!("cannot read {p}: {e}"))
+        })
+        .map(|(sc, _)| sc.plant.sensor.tether_quantum_m)
+        .map_err(|e| e.to_string())
+    };
+    assert_eq!(load("", ""), Ok(Some(1e-5)));
+    assert_eq!(
+        load("tether_quantum_mm = 0.01", "tether_quantum_mm = 0.1"),
+        Ok(Some(1e-4))
+    );
+    assert_eq!(
+        load("tether_encoder = true", "tether_encoder = false"),
+        Ok(None)
+    );
+    refused(
+        "tether_quantum_mm = 0.01",
+        "tether_quantum_mm = -1",
+        &["sensor.tether_quantum_mm", "[0, 10]"],
+    );
+}

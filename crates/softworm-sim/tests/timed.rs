@@ -37,6 +37,11 @@ fn the_timed_gait_inserts_without_a_slip_faster_than_the_sequential_and_below_th
         assert!(r.peg_inserted && r.controller_inserted, "{:?}", r.faults);
         assert!(r.faults.is_empty(), "{:?}", r.faults);
         assert_eq!(r.slips, [0; 4], "an anchor slid while gripping");
+        assert_eq!(
+            (r.slips_detected, r.backoff),
+            (0, 0),
+            "a slip seen where none was"
+        );
         assert!(r.mean_speed_mm_s > 4.0 * sequential_mm_s);
         assert!(r.mean_speed_mm_s < limit_mm_s);
     }
@@ -87,4 +92,62 @@ fn under_a_wrong_belief_the_timed_gait_inserts_or_vents_and_never_exceeds_a_limi
             );
         }
     }
+}
+
+/// A tube far more slippery than the controller believes (friction 0.25 against 0.6): the
+/// insertion's pushes slide the rear anchor. With the tether encoder the gait sees the first
+/// slip and raises the rear anchor to its limit, and the next push holds; without one it
+/// sees nothing, and slips again. It never faults for it, never exceeds a limit.
+#[test]
+fn a_slip_seen_on_the_tether_encoder_backs_the_gait_off_and_the_next_push_holds() {
+    let slippery = |encoder: bool| {
+        let mut sc = timed();
+        sc.plant.mechanics.static_friction = 0.25;
+        sc.plant.mechanics.kinetic_friction = 0.19;
+        if !encoder {
+            sc.plant.sensor.tether_quantum_m = None;
+        }
+        let r = run(&sc, &mut |_, _| {}).unwrap().report;
+        println!(
+            "encoder {encoder}: slips {:?} at {:?}, seen {}, back-off {}, inserted {}, {:.2} mm/s, \
+             highest set-points {:?} kPa",
+            r.slips,
+            r.slip_events
+                .iter()
+                .map(|e| (e.time_s, e.stage.as_str()))
+                .collect::<Vec<_>>(),
+            r.slips_detected,
+            r.backoff,
+            r.peg_inserted,
+            r.mean_speed_mm_s,
+            r.max_commanded_pa.map(|p| (p / 1e3).round())
+        );
+        assert!(r.faults.is_empty(), "{:?}", r.faults);
+        assert!(r.peg_inserted && r.controller_inserted);
+        for (p, l) in r.max_commanded_pa.iter().zip(r.limit_pa) {
+            assert!(*p <= l + 1e-6, "{p} > {l}");
+        }
+        r
+    };
+    let seen = slippery(true);
+    let blind = slippery(false);
+    assert_eq!((blind.slips_detected, blind.backoff), (0, 0));
+    assert!(seen.slips_detected >= 1);
+    assert_eq!(seen.backoff, softworm_control::MAX_BACKOFF);
+    let total = |r: &softworm_sim::RunReport| r.slips.iter().sum::<u32>();
+    assert!(
+        total(&blind) >= 2,
+        "the blind run slips more than once: {:?}",
+        blind.slips
+    );
+    assert!(
+        total(&seen) < total(&blind),
+        "{:?} against {:?}",
+        seen.slips,
+        blind.slips
+    );
+    // At the limit less two settle bands after the slip (the plan's pressure is lower).
+    let limit = seen.limit_pa[0];
+    assert!(seen.max_commanded_pa[0] > seen.plan.unwrap().rear_anchor_kpa * 1e3 + 1e3);
+    assert!(seen.max_commanded_pa[0] <= limit);
 }

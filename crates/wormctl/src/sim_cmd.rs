@@ -285,6 +285,15 @@ fn tube_run(a: TubeRunArgs) -> Result<()> {
         "  slips/stalls  {:?} / {:?} (per segment: slid while gripping / could not move)",
         r.slips, r.stalls
     )?;
+    if r.slips_detected > 0 || r.backoff > 0 {
+        writeln!(
+            o,
+            "  slips seen    {} on the tether encoder; the gait backed off to level {} of {}",
+            r.slips_detected,
+            r.backoff,
+            softworm_control::MAX_BACKOFF
+        )?;
+    }
     writeln!(o, "  wall time     {:.3} s ({:.0} x real time)", wall, rtf)?;
     for f in &r.faults {
         writeln!(o, "  FAULT         {f}")?;
