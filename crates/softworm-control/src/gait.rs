@@ -438,8 +438,8 @@ pub struct Status {
     pub operation: Option<Operation>,
     /// The tips have touched the end plate (the insertion can begin).
     pub at_plate: bool,
-    /// Slips seen on the rig's tether encoder (an anchor's grip point moved back while it
-    /// held); always 0 on a rig without one.
+    /// Slips seen on the rig's tether encoder (the rear anchor's grip point went back while
+    /// it held; one per stage it goes on in); always 0 on a rig without one.
     pub slips_detected: u32,
     /// How far the timed gait has backed off after slips (0 none, [`MAX_BACKOFF`] at most).
     pub backoff: u8,
@@ -483,6 +483,9 @@ pub struct Controller {
     /// the model's length (m): see [`SLIP_DETECT_M`].
     rear_grip_ref_m: Option<f64>,
     slips_detected: u32,
+    /// The stage (and cycle) the last slip was seen in: a slide that goes on within one
+    /// stage is one slip, however many times [`SLIP_DETECT_M`] it goes back.
+    slip_stage: Option<(Stage, u32)>,
     backoff: u8,
     /// A slip was seen: the back-off rises when the next crawl cycle begins (a level never
     /// changes within a cycle, whose plate rules follow the timing it began with).
@@ -632,6 +635,7 @@ impl Controller {
             travel_m: None,
             rear_grip_ref_m: None,
             slips_detected: 0,
+            slip_stage: None,
             backoff: 0,
             backoff_pending: false,
             supply_low_readings: 0,
@@ -806,6 +810,7 @@ impl Controller {
         // A goal starts from a hold or from vented: where the anchors gripped before is
         // not known to have been kept.
         self.rear_grip_ref_m = None;
+        self.slip_stage = None;
         self.hold_requested = false;
         self.cancel_requested = false;
         self.goal_start_cycles = self.cycles;
@@ -1756,7 +1761,10 @@ impl Controller {
         if now >= r - SLIP_DETECT_M {
             return;
         }
-        self.slips_detected = self.slips_detected.saturating_add(1);
+        if self.slip_stage != Some((self.stage, self.cycles)) {
+            self.slips_detected = self.slips_detected.saturating_add(1);
+            self.slip_stage = Some((self.stage, self.cycles));
+        }
         self.rear_grip_ref_m = Some(now);
         if matches!(self.stage, Stage::Crawl(_)) {
             self.backoff_pending = true;
@@ -1774,13 +1782,18 @@ impl Controller {
     }
 
     /// The pressure an anchor (0 rear, 1 front) goes to while crawling. The plan's holds
-    /// the insertion's push, the largest; the timed gait's crawl only needs the crawl's load
-    /// held (with the safety factor), plus two settle bands, and an anchor filled less
-    /// also lets go sooner. The sequential gait keeps the plan's.
+    /// the insertion's push, the largest. The timed gait's front anchor only needs the
+    /// crawl's load held (with the safety factor), plus two settle bands, and filled less it
+    /// also lets go sooner. The rear anchor keeps the plan's: it is the one holding when the
+    /// tips meet the plate, whose place is only estimated, and a blocked extension (with a
+    /// front anchor still lengthening as it vents) loads it with the push at once (held at
+    /// the crawl's, it slid 0.07-0.12 mm there in the calibrated extender-drift case; the
+    /// plan's costs the default run 1.3 % of its speed). The sequential gait keeps the plan's
+    /// for both.
     fn crawl_anchor_pa(&self, k: usize) -> f64 {
         let planned = self.anchor_fill_pa(k);
         match self.thresholds {
-            Some(th) if self.timed() && self.backoff == 0 => {
+            Some(th) if self.timed() && self.backoff == 0 && k == 1 => {
                 (th.hold_pa[k] + 2.0 * self.gait.settle_band_pa).min(planned)
             }
             _ => planned,
@@ -1856,8 +1869,8 @@ impl Controller {
                     let keep = f.meas_pa.unwrap_or(0.0).min(th.onset_pa[1] - band).max(0.0);
                     f.goal = Goal::Hold(keep);
                     f.held = false;
-                    // The insertion's pushes are the largest load: the rear anchor goes to
-                    // the plan's pressure for them (the crawl's is lower).
+                    // The insertion's pushes are the largest load: the rear anchor holds at
+                    // what it fills to for them (the plan's, or its limit backed off).
                     let fill_pa = self.anchor_fill_pa(0);
                     let r = &mut self.ch[Role::RearAnchor.index()];
                     if r.goal != Goal::Vent {

@@ -17,8 +17,9 @@
 //! Two timings of the crawl ([`GaitMode`]): sequential (each phase settles at its target for
 //! a dwell before the next) and timed (each phase ends on the model's state, the crawl's
 //! [`CrawlThresholds`], read through each supply line's lag, the next anchor pre-filled
-//! below its contact onset, a gripping anchor kept at the crawl's pressure rather than the
-//! insertion's, the rear released only once the extender has let go of the front, and the
+//! below its contact onset, the front anchor kept at the crawl's pressure rather than the
+//! insertion's (the rear anchor keeps the insertion's: it holds when the tips meet the
+//! plate), the rear released only once the extender has let go of the front, and the
 //! front held, not vented, while the tips are on the plate).
 //!
 //! Slips: on a rig with a tether encoder ([`softworm_hal::Sample::travel_m`]) the rear

@@ -206,3 +206,49 @@ proptest! {
         }
     }
 }
+
+/// The sequential gait, believing the nominal worm, on a rear anchor that leaks 30 % of its
+/// pressure a second while held (the closed loop's `anchor-leak-fast`): blind, the anchor
+/// slides at every push and the end is never found; with the tether encoder the gait sees
+/// the grip point go back (a leaking anchor lengthens as it deflates, a slipping one slides:
+/// either way it holds less than planned), backs off to the anchors' limit and inserts.
+#[test]
+fn a_leaking_anchor_seen_on_the_tether_encoder_is_backed_off_to_its_limit_and_inserts() {
+    let leaking = |encoder: bool| {
+        let mut sc = Scenario::paper_worm();
+        sc.plant.segments[0].actuator.effects.leak_rate_per_s = 0.3;
+        if !encoder {
+            sc.plant.sensor.tether_quantum_m = None;
+        }
+        let r = run(&sc, &mut |_, _| {}).unwrap().report;
+        println!(
+            "encoder {encoder}: inserted {}, {} cycles, {:.1} s, slips {:?}, seen {}, back-off \
+             {}, faults {:?}, highest set-points {:?} kPa",
+            r.peg_inserted,
+            r.cycles,
+            r.sim_time_s,
+            r.slips,
+            r.slips_detected,
+            r.backoff,
+            r.fault_kinds,
+            r.max_commanded_pa.map(|p| (p / 1e3).round())
+        );
+        for (p, l) in r.max_commanded_pa.iter().zip(r.limit_pa) {
+            assert!(*p <= l + 1e-6, "{p} > {l}");
+        }
+        r
+    };
+    let blind = leaking(false);
+    assert!(!blind.peg_inserted);
+    assert!(blind.slips[0] > 10, "{:?}", blind.slips);
+    let seen = leaking(true);
+    assert!(
+        seen.peg_inserted && seen.controller_inserted,
+        "{:?}",
+        seen.faults
+    );
+    assert!(seen.faults.is_empty(), "{:?}", seen.faults);
+    assert!(seen.slips_detected >= 1);
+    assert_eq!(seen.backoff, softworm_control::MAX_BACKOFF);
+    assert!(seen.slips[0] <= 2, "{:?}", seen.slips);
+}
