@@ -197,7 +197,9 @@
 //! a gap in `seq`). Dropout makes a channel's reading `None`; freeze repeats its last
 //! reported value. The noise comes from a ChaCha8 generator seeded with
 //! [`PlantConfig::seed`], one normal per channel and sample (faulty or not), so the seed
-//! changes the readings and nothing else.
+//! changes the readings and nothing else. A tether encoder (`tether_quantum_m`, on by
+//! default at 0.01 mm) reads the rear end's path coordinate without noise, rounded to its
+//! resolution, into `Sample::travel_m`.
 //!
 //! # The default worm ([`PlantConfig::paper_worm`])
 //! Rear to front: rear anchor (fibers +-70 deg, 25 mm), extender (+-7 deg, 40 mm), front
