@@ -1964,10 +1964,17 @@ impl Controller {
     /// actuator's pressure as believed; with believed wall effects the wall's load over
     /// the drift's modulus factor (for stiff fibers the modulus acts as a gain on the
     /// load, as the calibration also finds).
+    ///
+    /// The timed gait reads the actuator through its supply line's lag as well: its ramps
+    /// are fast enough for the manifold to lead the cavity by tens of kPa (an insertion's
+    /// push touching the plate read the extender 20 kPa above its cavity, and with an 8 mm
+    /// stroke the tips' advance it gave called a miss "in").
     fn model_pa(&self, role: Role) -> f64 {
         let c = &self.ch[role.index()];
         if c.wall_on {
             c.wall_pa / c.modulus_factor
+        } else if self.timed() {
+            c.timed_actuator_pa()
         } else {
             c.actuator_pa
         }

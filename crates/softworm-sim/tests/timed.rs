@@ -151,3 +151,28 @@ fn a_slip_seen_on_the_tether_encoder_backs_the_gait_off_and_the_next_push_holds(
     assert!(seen.max_commanded_pa[0] > seen.plan.unwrap().rear_anchor_kpa * 1e3 + 1e3);
     assert!(seen.max_commanded_pa[0] <= limit);
 }
+
+/// Longer strokes bring the tips to the plate in other places; the insertion's pushes then
+/// judge "in" from the model's tip advance, read through the supply line's lag (the timed
+/// gait's ramps let the manifold lead the extender's cavity by 20 kPa at the touch, which
+/// once called these misses "in"). Where the gait believes the prongs are in, they are.
+#[test]
+fn at_longer_strokes_the_gait_believes_the_prongs_in_only_when_they_are() {
+    for (stroke_mm, hole_deg) in [(7.5, -20.0f64), (8.0, -20.0), (7.5, 140.0)] {
+        let mut sc = timed();
+        sc.gait.stroke_m = stroke_mm * 1e-3;
+        sc.plant.route.plate.hole_offset_rad = hole_deg.to_radians();
+        let r = run(&sc, &mut |_, _| {}).unwrap().report;
+        println!(
+            "stroke {stroke_mm} mm, holes {hole_deg} deg: controller {}, plant {}, {} attempts, \
+             {:.2} mm/s, faults {:?}",
+            r.controller_inserted,
+            r.peg_inserted,
+            r.insertion_attempts,
+            r.mean_speed_mm_s,
+            r.faults
+        );
+        assert_eq!(r.controller_inserted, r.peg_inserted, "a false \"in\"");
+        assert!(r.peg_inserted, "{:?}", r.faults);
+    }
+}
