@@ -26,6 +26,7 @@
 pub mod api;
 mod control_loop;
 mod guard;
+pub mod input;
 mod limits;
 mod realtime;
 mod record_sink;

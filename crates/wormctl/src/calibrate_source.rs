@@ -535,7 +535,7 @@ pub fn settled(samples: &[RigSample], settle_s: f64) -> Vec<RigSample> {
 
 /// A whole file, refused (bad input) beyond `limit` bytes.
 fn read_capped(path: &Path, limit: u64) -> Result<Vec<u8>> {
-    let f = std::fs::File::open(path)
+    let f = softworm_runtime::input::open_regular(path)
         .map_err(|e| bad_input(format!("cannot read {}: {e}", path.display())))?;
     let mut buf = Vec::new();
     f.take(limit.saturating_add(1))

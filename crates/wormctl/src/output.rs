@@ -31,14 +31,9 @@ pub fn read_input(path: &Path, limit: u64, what: &str) -> Result<String> {
     } else {
         format!("{what} ")
     };
-    let f = File::open(path)
+    // Regular files only, checked without blocking: a FIFO would wait for a writer.
+    let f = softworm_runtime::input::open_regular(path)
         .map_err(|e| bad_input(format!("cannot read {what}{}: {e}", path.display())))?;
-    if f.metadata().is_ok_and(|m| m.is_dir()) {
-        return Err(bad_input(format!(
-            "cannot read {what}{}: it is a folder",
-            path.display()
-        )));
-    }
     softworm_formats::limits::read_text_capped(f, limit)
         .map_err(|e| bad_input(format!("{what}{} {e}", path.display())))
 }

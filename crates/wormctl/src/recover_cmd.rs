@@ -22,15 +22,14 @@ pub struct RecoverArgs {
 
 /// Runs `wormctl recover`.
 pub fn run(a: RecoverArgs) -> Result<()> {
-    let input = File::open(&a.input)
-        .map_err(|e| bad_input(format!("cannot open {}: {e}", a.input.display())))?;
-    // A recording is a file; a device or a pipe (/dev/zero) could be read for ever.
-    if !input.metadata().is_ok_and(|m| m.is_file()) {
-        return Err(bad_input(format!(
-            "{} is not a regular file; give the recording's file",
+    // A recording is a file; a device or a pipe (/dev/zero, a FIFO) could be read, or
+    // waited on, for ever.
+    let input = softworm_runtime::input::open_regular(&a.input).map_err(|e| {
+        bad_input(format!(
+            "cannot open {}: {e}; give the recording's file",
             a.input.display()
-        )));
-    }
+        ))
+    })?;
     if same_file(&a.input, &a.output) {
         return Err(bad_input(format!(
             "the output {} is the input: recover writes a new file and never touches the \

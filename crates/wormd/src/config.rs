@@ -249,14 +249,7 @@ impl DaemonConfig {
     pub fn load(path: &Path) -> Result<DaemonConfig, ConfigError> {
         const MAX_BYTES: u64 = 1 << 20;
         let shown = path.display();
-        let meta = std::fs::metadata(path)
-            .map_err(|e| ConfigError(format!("cannot read {shown}: {e}")))?;
-        if !meta.is_file() || meta.len() > MAX_BYTES {
-            return Err(ConfigError(format!(
-                "{shown}: not a regular file of at most 1 MiB"
-            )));
-        }
-        let text = std::fs::read_to_string(path)
+        let text = softworm_runtime::input::read_text_file(path, MAX_BYTES)
             .map_err(|e| ConfigError(format!("cannot read {shown}: {e}")))?;
         Self::parse(&text).map_err(|e| ConfigError(format!("{shown}: {e}")))
     }

@@ -104,9 +104,8 @@ struct Prepared {
 
 /// A configuration file's text, refused past the formats' input cap (1 MiB) with the path.
 fn read_capped(p: &Path) -> Result<String, String> {
-    let f = std::fs::File::open(p).map_err(|e| format!("cannot read {}: {e}", p.display()))?;
-    softworm_formats::limits::read_text_capped(f, softworm_formats::limits::MAX_TEXT_INPUT_BYTES)
-        .map_err(|e| format!("{}: {e}", p.display()))
+    softworm_runtime::input::read_text_file(p, softworm_formats::limits::MAX_TEXT_INPUT_BYTES)
+        .map_err(|e| format!("cannot read {}: {e}", p.display()))
 }
 
 fn prepare(path: &Path) -> Result<Prepared> {
