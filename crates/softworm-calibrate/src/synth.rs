@@ -45,6 +45,15 @@ impl Protocol {
         }
     }
 
+    /// How many samples [`Protocol::commands`] gives, counted without making them (in
+    /// floating point, so absurd numbers give a large count, not an overflow): check it
+    /// against a limit before running a protocol sized by a user's numbers.
+    pub fn sample_count(&self) -> f64 {
+        let levels = 1.0 + 2.0 * self.cycles as f64 * self.steps as f64;
+        let per_hold = (self.hold_s * self.sample_hz).round().max(1.0);
+        levels * per_hold
+    }
+
     /// The commanded pressure at every sample time: `(time_s, command_pa)`.
     pub fn commands(&self) -> Vec<(f64, f64)> {
         let mut levels = vec![0.0];

@@ -28,6 +28,16 @@ pub enum CharacterizeError {
         "protocol: {0} (it needs a maximum above 0, at least one step and cycle, a hold and a sampling rate above 0)"
     )]
     Protocol(String),
+    /// The protocol would make more samples than a rig-data folder may hold.
+    #[error(
+        "the protocol makes {samples:.0} samples ((2 x cycles x steps + 1) holds x hold x rate), more than the rig-data limit of {limit}: fewer cycles or steps, shorter holds or a lower rate"
+    )]
+    TooManySamples {
+        /// Samples the protocol would make.
+        samples: f64,
+        /// The limit ([`softworm_formats::limits::MAX_RIG_SAMPLES`]).
+        limit: usize,
+    },
     /// The bench line's fraction is unusable.
     #[error("the bench line's fraction of the tube run's line must lie in (0, 100], got {0}")]
     LineFraction(f64),
@@ -69,6 +79,12 @@ pub fn characterize(
     }
     if !(line_fraction.is_finite() && line_fraction > 0.0 && line_fraction <= 100.0) {
         return Err(CharacterizeError::LineFraction(line_fraction));
+    }
+    // Bounded before anything is allocated: the samples are what a rig-data folder holds.
+    let limit = softworm_formats::limits::MAX_RIG_SAMPLES;
+    let samples = protocol.sample_count();
+    if !(samples <= limit as f64) {
+        return Err(CharacterizeError::TooManySamples { samples, limit });
     }
     let mut cfg = plant
         .bench(segment)

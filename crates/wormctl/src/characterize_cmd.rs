@@ -10,7 +10,8 @@
 //! tracking noise.
 
 use crate::error::bad_input;
-use crate::scenario_file::load_scenario_file;
+use crate::output::{AtomicOutput, check_outputs};
+use crate::scenario_file::load_scenario_with_inputs;
 use anyhow::{Context, Result};
 use clap::Args;
 use softworm_calibrate::synth::{Protocol, SynthNoise};
@@ -58,7 +59,7 @@ pub struct CharacterizeArgs {
 
 /// Runs the characterisation.
 pub fn run(a: CharacterizeArgs) -> Result<()> {
-    let sc = load_scenario_file(a.config.as_deref())?;
+    let (sc, inputs) = load_scenario_with_inputs(a.config.as_deref())?;
     let i = softworm_sim::segment_index(&sc, &a.segment)
         .ok_or_else(|| bad_input(format!("--segment: no segment named {:?}", a.segment)))?;
     let spec = &sc.segments[i];
@@ -105,14 +106,32 @@ pub fn run(a: CharacterizeArgs) -> Result<()> {
         // Not used: the plant's valve and line are simulated.
         regulator_s: 0.03,
     };
+    // Where the folder goes is checked before the work: neither file may be one the
+    // scenario was read from, nor anything but a file.
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))?;
+    let (actuator_path, samples_path) = (a.out.join("actuator.toml"), a.out.join("samples.csv"));
+    let inputs: Vec<&std::path::Path> = inputs.iter().map(|p| p.as_path()).collect();
+    check_outputs(
+        &[
+            ("--out's actuator.toml", &actuator_path),
+            ("--out's samples.csv", &samples_path),
+        ],
+        &inputs,
+    )?;
     // Tracking noise of the geometry; the pressure's noise is the plant's sensor's.
     let tracking = SynthNoise::default();
     let samples =
         softworm_sim::characterize(&sc.plant, i, &protocol, &tracking, a.line_fraction, a.seed)
-            .map_err(|e| anyhow::anyhow!("segment {}: {e}", spec.name))?;
+            .map_err(|e| match e {
+                // The user's numbers: bad input, said in the flags' terms.
+                softworm_sim::CharacterizeError::TooManySamples { .. } => bad_input(format!(
+                    "--cycles {} --steps {} --hold-s {} --rate-hz {}: {e}",
+                    a.cycles, a.steps, a.hold_s, a.rate_hz
+                )),
+                e => anyhow::anyhow!("segment {}: {e}", spec.name),
+            })?;
 
-    std::fs::create_dir_all(&a.out)
-        .with_context(|| format!("cannot create {}", a.out.display()))?;
     let mut file = ActuatorFile::from_params(&declared);
     file.name = Some(spec.name.clone());
     let toml = format!(
@@ -125,13 +144,10 @@ pub fn run(a: CharacterizeArgs) -> Result<()> {
         csv.write(s)?;
     }
     let csv = csv.into_inner()?;
-    // The folder is whole only once both files are in place: samples last, renamed.
-    std::fs::write(a.out.join("actuator.toml"), toml)
-        .with_context(|| format!("cannot write {}", a.out.display()))?;
-    let tmp = a.out.join("samples.csv.partial");
-    std::fs::write(&tmp, csv).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, a.out.join("samples.csv"))
-        .with_context(|| format!("cannot write {}", a.out.display()))?;
+    // The folder is whole only once both files are in place: samples last. Each is written
+    // atomically, and neither may be a file the scenario was read from.
+    AtomicOutput::write_all_and_commit(&actuator_path, toml.as_bytes())?;
+    AtomicOutput::write_all_and_commit(&samples_path, &csv)?;
     writeln!(
         std::io::stdout(),
         "{}: {} samples of {} ({} cycles to {max_kpa:.1} kPa) written to {}",

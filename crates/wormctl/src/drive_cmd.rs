@@ -103,20 +103,23 @@ pub fn run(a: DriveArgs) -> Result<()> {
         Event, GoalKind, Handle, McapSink, RealtimePolicy, ReportSlot, Request, Runtime,
         RuntimeConfig, Transition,
     };
-    // The recording streams while the gait runs (a killed drive leaves a file `wormctl
-    // recover` can repair), so it is not staged; its path is still checked first.
-    if let Some(p) = &a.mcap {
-        let inputs: Vec<&std::path::Path> = a.config.as_deref().into_iter().collect();
-        crate::output::check_outputs(&[("--mcap", p)], &inputs)?;
-    }
     if !(a.rate_hz.is_finite() && (10.0..=10_000.0).contains(&a.rate_hz)) {
         return Err(bad_input(format!(
             "--rate-hz must be 10 to 10000, got {}",
             a.rate_hz
         )));
     }
-    let mut sc = crate::scenario_file::load_scenario_file(a.config.as_deref())?;
+    let (mut sc, mut inputs) =
+        crate::scenario_file::load_scenario_with_inputs(a.config.as_deref())?;
     crate::scenario_file::apply_beliefs(&mut sc, &a.actuators)?;
+    inputs.extend(crate::scenario_file::belief_files(&a.actuators));
+    // The recording streams while the gait runs (a killed drive leaves a file `wormctl
+    // recover` can repair), so it is not staged; its path is still checked first, against
+    // every file the scenario was read from.
+    if let Some(p) = &a.mcap {
+        let inputs: Vec<&std::path::Path> = inputs.iter().map(|p| p.as_path()).collect();
+        crate::output::check_outputs(&[("--mcap", p)], &inputs)?;
+    }
     let stepped = match a.protocol {
         DriveProtocol::Stepped => Some(stepped_schedule(&a, &sc)?),
         DriveProtocol::Crawl => {

@@ -92,9 +92,9 @@ pub fn run(a: LimitArgs) -> Result<()> {
         .into_iter()
         .filter_map(|(f, p)| p.as_deref().map(|p| (f, p)))
         .collect();
-    let inputs: Vec<&Path> = a.config.as_deref().into_iter().collect();
+    let (mut base, inputs) = crate::scenario_file::load_scenario_with_inputs(a.config.as_deref())?;
+    let inputs: Vec<&Path> = inputs.iter().map(|p| p.as_path()).collect();
     check_outputs(&outputs, &inputs)?;
-    let mut base = crate::scenario_file::load_scenario_file(a.config.as_deref())?;
     base.sync_gait_with_route();
     if a.plot.is_some() {
         ensure_font()?;

@@ -71,7 +71,8 @@ pub fn run(a: PullOutArgs) -> Result<()> {
         .into_iter()
         .filter_map(|(f, p)| p.as_deref().map(|p| (f, p)))
         .collect();
-    let inputs: Vec<&Path> = a.config.as_deref().into_iter().collect();
+    let (mut sc, inputs) = crate::scenario_file::load_scenario_with_inputs(a.config.as_deref())?;
+    let inputs: Vec<&Path> = inputs.iter().map(|p| p.as_path()).collect();
     check_outputs(&outputs, &inputs)?;
     if a.pressure_kpa.len() > MAX_PRESSURES {
         return Err(bad_input(format!(
@@ -79,7 +80,6 @@ pub fn run(a: PullOutArgs) -> Result<()> {
             a.pressure_kpa.len()
         )));
     }
-    let mut sc = crate::scenario_file::load_scenario_file(a.config.as_deref())?;
     sc.sync_gait_with_route();
     let role = a.anchor.role();
     let pressures_pa: Vec<f64> = if a.pressure_kpa.is_empty() {

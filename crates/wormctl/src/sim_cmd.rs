@@ -3,7 +3,7 @@
 use crate::error::bad_input;
 use crate::output::{AtomicOutput, check_outputs};
 use crate::plot::{Figure, Panel, Series, categorical_color, ensure_font, render_png};
-use crate::scenario_file::{apply_beliefs, load_scenario_file};
+use crate::scenario_file::{apply_beliefs, belief_files, load_scenario_with_inputs};
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -102,9 +102,12 @@ pub fn run_cmd(args: SimArgs) -> Result<()> {
     }
 }
 
-fn scenario(a: &TubeRunArgs) -> Result<Scenario> {
-    let mut sc = load_scenario_file(a.config.as_deref())?;
+/// The run's scenario and every file it was read from (the `worm.toml`, the actuator files
+/// it names, the `--actuator` beliefs).
+fn scenario(a: &TubeRunArgs) -> Result<(Scenario, Vec<PathBuf>)> {
+    let (mut sc, mut inputs) = load_scenario_with_inputs(a.config.as_deref())?;
     apply_beliefs(&mut sc, &a.actuators)?;
+    inputs.extend(belief_files(&a.actuators));
     if let Some(s) = a.seed {
         sc.plant.seed = s;
     }
@@ -196,7 +199,7 @@ fn scenario(a: &TubeRunArgs) -> Result<Scenario> {
     sc.sync_gait_with_route();
     softworm_sim::config::check_physical(&sc).map_err(|e| bad_input(e.to_string()))?;
     sc.plant.validate().map_err(|e| bad_input(e.to_string()))?;
-    Ok(sc)
+    Ok((sc, inputs))
 }
 
 fn tube_run(a: TubeRunArgs) -> Result<()> {
@@ -209,9 +212,10 @@ fn tube_run(a: TubeRunArgs) -> Result<()> {
     .into_iter()
     .filter_map(|(f, p)| p.as_deref().map(|p| (f, p)))
     .collect();
-    let inputs: Vec<&Path> = a.config.as_deref().into_iter().collect();
+    // Reading the scenario writes nothing; its files are all inputs the outputs must spare.
+    let (sc, inputs) = scenario(&a)?;
+    let inputs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
     check_outputs(&outputs, &inputs)?;
-    let sc = scenario(&a)?;
     if a.plot.is_some() {
         ensure_font()?;
     }
