@@ -94,6 +94,22 @@ fn main() -> ExitCode {
         Err(e) => return clap_error(e),
     };
     init_tracing();
+    // The commands that write files end cleanly when interrupted: the temporary files of
+    // their outputs are removed (the old files stay). `drive`, `rig` and `teleop` handle
+    // the signals themselves (a worm to vent, a board to stop, a terminal to restore).
+    if !matches!(
+        cli.command,
+        Command::Drive(_) | Command::Rig(_) | Command::Teleop(_)
+    ) {
+        let _ = ctrlc::set_handler(|| {
+            output::remove_temporaries();
+            let _ = writeln!(
+                std::io::stderr(),
+                "error: interrupted: outputs not finished were not written (the files there are unchanged)"
+            );
+            std::process::exit(i32::from(error::EXIT_FAILURE));
+        });
+    }
     let result = match cli.command {
         Command::Model(args) => model_cmd::run(args),
         Command::Sim(args) => sim_cmd::run_cmd(args),

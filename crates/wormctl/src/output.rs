@@ -120,6 +120,26 @@ pub struct AtomicOutput {
 
 static COUNTER: AtomicU64 = AtomicU64::new(0);
 
+/// The temporary files of outputs being written, for [`remove_temporaries`].
+static LIVE: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+fn live() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
+    // A panic while holding it leaves a list that is still right.
+    LIVE.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// Removes the temporary file of every output still being written: a command interrupted
+/// (SIGINT, SIGTERM, SIGHUP) leaves the old files, or none, and no hidden partial one.
+pub fn remove_temporaries() {
+    for p in live().drain(..) {
+        let _ = std::fs::remove_file(p);
+    }
+}
+
+fn forget(tmp: &Path) {
+    live().retain(|p| p != tmp);
+}
+
 impl AtomicOutput {
     /// Starts writing `dest` (a symlink there is followed, so its target is replaced).
     pub fn create(dest: &Path) -> Result<Self> {
@@ -139,6 +159,7 @@ impl AtomicOutput {
                     dest.display()
                 )
             })?;
+        live().push(tmp.clone());
         Ok(Self {
             dest,
             tmp,
@@ -181,6 +202,7 @@ impl AtomicOutput {
                 .with_context(what)?;
         }
         std::fs::rename(&self.tmp, &self.dest).with_context(what)?;
+        forget(&self.tmp);
         // The rename is durable once the folder is synced; a failure here loses nothing
         // already visible, so it is not an error.
         if let Some(dir) = self.dest.parent()
@@ -235,6 +257,7 @@ impl Drop for AtomicOutput {
         if !self.tmp.as_os_str().is_empty() {
             self.file = None;
             let _ = std::fs::remove_file(&self.tmp);
+            forget(&self.tmp);
         }
     }
 }

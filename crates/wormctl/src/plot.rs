@@ -377,6 +377,10 @@ fn padded_range(values: impl Iterator<Item = f64>, pad: f64) -> Range<f64> {
     if !(lo.is_finite() && hi.is_finite()) {
         return 0.0..1.0;
     }
+    // Glitches near +-1e308 would overflow the span to infinity, and plotters' search for
+    // tick positions never ends on an infinite range: the axis stops at a quarter of the
+    // largest number, so the span and its padding stay finite.
+    let (lo, hi) = (lo.max(-f64::MAX / 4.0), hi.min(f64::MAX / 4.0));
     let span = hi - lo;
     let scale = lo.abs().max(hi.abs());
     if span <= 1e-9 * scale.max(1.0) {
@@ -432,6 +436,9 @@ mod tests {
         assert!(r.end > r.start);
         let r = padded_range([1.0, 3.0].into_iter(), 0.5);
         assert_eq!(r, 0.0..4.0);
+        // Glitches at +-1e308: a finite span (plotters' tick search loops on an infinite).
+        let r = padded_range([1e308, -1e308, 0.0].into_iter(), 0.05);
+        assert!((r.end - r.start).is_finite() && r.end > r.start, "{r:?}");
     }
 
     #[test]
