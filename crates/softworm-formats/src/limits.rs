@@ -57,13 +57,30 @@ pub fn shorten_numbers(message: &str) -> String {
     out
 }
 
-/// A name from a file made safe to print: control characters (terminal escape codes,
-/// line breaks) become `?`, and it is cut to 64 characters.
+/// Characters that must not reach a terminal from a file: control characters (escape
+/// codes, line breaks) and the invisible format characters that reorder or hide text
+/// (U+202E RIGHT-TO-LEFT OVERRIDE and the other bidirectional controls, zero-width
+/// characters, the byte-order mark).
+pub fn is_unprintable(c: char) -> bool {
+    c.is_control()
+        || matches!(
+            c,
+            '\u{061C}'
+                | '\u{180E}'
+                | '\u{200B}'..='\u{200F}'
+                | '\u{2028}'..='\u{202E}'
+                | '\u{2060}'..='\u{2069}'
+                | '\u{FEFF}'
+        )
+}
+
+/// A name from a file made safe to print: unprintable characters ([`is_unprintable`])
+/// become `?`, and it is cut to 64 characters.
 pub fn printable(name: &str) -> String {
     let mut s: String = name
         .chars()
         .take(64)
-        .map(|c| if c.is_control() { '?' } else { c })
+        .map(|c| if is_unprintable(c) { '?' } else { c })
         .collect();
     if name.chars().count() > 64 {
         s.push_str("...");
@@ -119,6 +136,8 @@ mod tests {
         );
         assert_eq!(printable("a\u{1b}[31mb\n"), "a?[31mb?");
         assert_eq!(printable(&"x".repeat(70)), format!("{}...", "x".repeat(64)));
+        assert_eq!(printable("rear\u{202e}rohcna"), "rear?rohcna");
+        assert_eq!(printable("a\u{200b}b\u{feff}"), "a?b?");
     }
 
     #[test]

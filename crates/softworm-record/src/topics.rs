@@ -62,6 +62,14 @@ pub fn component(name: &str) -> String {
     out
 }
 
+/// Whether two segment names are the same segment, as every command and surface reads a
+/// name a user types: the same ROS name component, letters compared without case (`rear
+/// anchor`, `rear_anchor`, `REAR-ANCHOR`). Configured names must differ by this, so each
+/// segment has topics of its own.
+pub fn same_segment(a: &str, b: &str) -> bool {
+    component(a.trim()).eq_ignore_ascii_case(&component(b.trim()))
+}
+
 /// `/softworm/<segment>/<what>`.
 pub fn segment(segment_name: &str, what: &str) -> String {
     format!("{NAMESPACE}/{}/{what}", component(segment_name))

@@ -574,9 +574,9 @@ pub enum Event {
 
 /// Maps a segment name as a user may type it (`rear anchor`, `rear_anchor`) to its index.
 pub fn find_segment(names: &[String], wanted: &str) -> Option<usize> {
-    let norm = |s: &str| s.trim().to_ascii_lowercase().replace([' ', '-'], "_");
-    let w = norm(wanted);
-    names.iter().position(|n| norm(n) == w)
+    names
+        .iter()
+        .position(|n| softworm_record::topics::same_segment(n, wanted))
 }
 
 /// A role's index in a fixed-size per-channel array.

@@ -192,7 +192,8 @@ pub const DEFAULT_LEAK_DM3_PER_S_BAR: f64 = 0.03;
 
 /// Finds a segment by name or role name.
 pub fn segment_index(sc: &Scenario, key: &str) -> Option<usize> {
-    sc.segments.iter().position(|s| s.name == key).or_else(|| {
+    let same = softworm_record::topics::same_segment;
+    sc.segments.iter().position(|s| same(&s.name, key)).or_else(|| {
         ROLE_NAMES
             .iter()
             .position(|r| *r == key)
@@ -317,13 +318,26 @@ pub fn load_scenario_with_warnings(
                 ));
             }
             check_name(&field("name"), &s.name)?;
-            if let Some(j) = segs[..i].iter().position(|o| o.name == s.name) {
+            // Names are told apart as every command and topic reads them: one ROS name
+            // each (`rear anchor` and `rear_anchor` would record onto the same topics).
+            let same = softworm_record::topics::same_segment;
+            if let Some(j) = segs[..i].iter().position(|o| same(&o.name, &s.name)) {
+                let topic = softworm_record::topics::component(s.name.trim());
                 return Err(bad(
                     &field("name"),
-                    format!(
-                        "{:?} is also segments[{j}]'s name; every segment needs its own",
-                        s.name
-                    ),
+                    if segs[j].name == s.name {
+                        format!(
+                            "{:?} is also segments[{j}]'s name; every segment needs its own",
+                            printable(&s.name)
+                        )
+                    } else {
+                        format!(
+                            "{:?} is the same segment as segments[{j}]'s {:?} (one ROS name, \
+                             /softworm/{topic}): names must differ in letters or digits",
+                            printable(&s.name),
+                            printable(&segs[j].name)
+                        )
+                    },
                 ));
             }
             let text = read(&s.actuator).map_err(|e| bad(&field("actuator"), e))?;
@@ -793,11 +807,11 @@ fn check_name(field: &str, name: &str) -> Result<(), ConfigError> {
     if name.trim().is_empty() {
         return Err(bad(field, "must not be empty"));
     }
-    if name.chars().any(char::is_control) || name.chars().count() > 64 {
+    if name.chars().any(softworm_formats::limits::is_unprintable) || name.chars().count() > 64 {
         return Err(bad(
             field,
             format!(
-                "{:?} has control characters or is over 64 characters; use letters, digits, - and _",
+                "{:?} has control characters (or invisible ones that reorder text, e.g. U+202E) or is over 64 characters; use letters, digits, spaces, - and _",
                 printable(name)
             ),
         ));

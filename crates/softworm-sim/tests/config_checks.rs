@@ -117,9 +117,23 @@ fn segment_names_are_unique_and_printable() {
         "name = \"rear anchor\"",
         &["segments[1].name", "also segments[0]'s name"],
     );
+    // Two names, one ROS topic: refused, and told apart as every command reads them.
+    refused(
+        "name = \"extender\"",
+        "name = \"Rear_Anchor\"",
+        &[
+            "segments[1].name",
+            "same segment as segments[0]'s \"rear anchor\"",
+            "/softworm/Rear_Anchor",
+        ],
+    );
     let e = load_with("name = \"extender\"", "name = \"ext\\u001b[2J\"").unwrap_err();
     assert!(e.contains("control characters"), "{e}");
     assert!(!e.contains('\u{1b}'), "escape code printed: {e:?}");
+    // A right-to-left override would show "rear anchor" reversed in every report.
+    let e = load_with("name = \"extender\"", "name = \"ext\\u202Erednetxe\"").unwrap_err();
+    assert!(e.contains("U+202E"), "{e}");
+    assert!(!e.contains('\u{202e}'), "override printed: {e:?}");
 }
 
 #[test]

@@ -493,7 +493,7 @@ fn choose_segment(rec: &ScalarRecording, wanted: Option<&str>, source: &Path) ->
     match wanted {
         Some(w) => names
             .iter()
-            .find(|n| n.as_str() == w || topics::component(n) == w)
+            .find(|n| topics::same_segment(n, w))
             .cloned()
             .ok_or_else(|| {
                 bad_input(format!(

@@ -526,7 +526,7 @@ fn stepped_schedule(
     let seg = sc
         .segments
         .iter()
-        .find(|s| s.name == *name || softworm_record::topics::component(&s.name) == *name)
+        .find(|s| softworm_record::topics::same_segment(&s.name, name))
         .ok_or_else(|| {
             bad_input(format!(
                 "--segment {name:?}: the worm has {}",
