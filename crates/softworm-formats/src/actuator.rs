@@ -433,9 +433,9 @@ impl ActuatorFile {
     /// Checks every value in file units and converts to the model's SI parameters.
     pub fn to_params(&self) -> Result<ActuatorParams, ActuatorError> {
         let g = &self.geometry;
-        let inner_radius_mm = positive("geometry.inner_radius_mm", g.inner_radius_mm)?;
-        let wall_mm = positive("geometry.wall_mm", g.wall_mm)?;
-        let length_mm = positive("geometry.length_mm", g.length_mm)?;
+        let inner_radius_mm = up_to("geometry.inner_radius_mm", g.inner_radius_mm, 1e3)?;
+        let wall_mm = up_to("geometry.wall_mm", g.wall_mm, 1e3)?;
+        let length_mm = up_to("geometry.length_mm", g.length_mm, 1e5)?;
         let elastomer = self.material.to_elastomer()?;
         if self.fibers.is_empty() {
             return Err(ActuatorError::NoFibers);
@@ -455,10 +455,10 @@ impl ActuatorFile {
                     format!("must lie in [-90, 90], got {}", num(f.angle_deg)),
                 ));
             }
-            let modulus_mpa = positive(&format!("fibers[{n}].modulus_mpa"), f.modulus_mpa)?;
-            let diameter_mm = positive(&format!("fibers[{n}].diameter_mm"), f.diameter_mm)?;
+            let modulus_mpa = up_to(&format!("fibers[{n}].modulus_mpa"), f.modulus_mpa, 1e7)?;
+            let diameter_mm = up_to(&format!("fibers[{n}].diameter_mm"), f.diameter_mm, 1e2)?;
             let density_per_mm =
-                positive(&format!("fibers[{n}].density_per_mm"), f.density_per_mm)?;
+                up_to(&format!("fibers[{n}].density_per_mm"), f.density_per_mm, 1e4)?;
             fibers.push(FiberFamily {
                 angle_rad: f.angle_deg.to_radians(),
                 modulus_pa: converted(
@@ -492,7 +492,7 @@ impl ActuatorFile {
         let tube = match self.tube {
             None => None,
             Some(t) => {
-                let tube_mm = positive("tube.inner_radius_mm", t.inner_radius_mm)?;
+                let tube_mm = up_to("tube.inner_radius_mm", t.inner_radius_mm, 1e3)?;
                 let outer_radius_mm = inner_radius_mm + wall_mm;
                 if tube_mm < outer_radius_mm {
                     return Err(ActuatorError::TubeTooNarrow {
@@ -620,7 +620,7 @@ impl ActuatorFile {
 
 impl MaterialSection {
     fn to_elastomer(&self) -> Result<Elastomer, ActuatorError> {
-        let mu_kpa = positive("material.shear_modulus_kpa", self.shear_modulus_kpa)?;
+        let mu_kpa = up_to("material.shear_modulus_kpa", self.shear_modulus_kpa, 1e7)?;
         let mu_pa = converted("material.shear_modulus_kpa", mu_kpa, mu_kpa * 1e3)?;
         match self.model.as_str() {
             "neo-hookean" => Ok(Elastomer::NeoHookean(NeoHookean {
@@ -630,7 +630,7 @@ impl MaterialSection {
                 let jm = self.jm.ok_or_else(|| {
                     ActuatorError::field("material.jm", "is required for the gent law")
                 })?;
-                let jm = positive("material.jm", jm)?;
+                let jm = up_to("material.jm", jm, 1e6)?;
                 Ok(Elastomer::Gent(Gent {
                     shear_modulus_pa: mu_pa,
                     locking_jm: jm,
@@ -706,6 +706,27 @@ fn positive(field: &str, value: f64) -> Result<f64, ActuatorError> {
         Err(ActuatorError::field(
             field,
             format!("must be a positive finite number, got {}", num(value)),
+        ))
+    }
+}
+
+/// [`positive`] and at most `max` in the file's unit: far above any real actuator (a
+/// 100 m segment, a 1 m bore, a 10 GPa elastomer, a 10 TPa fiber, a Gent `Jm` of a
+/// million, where the law is the neo-Hookean), and low enough that the model's volumes,
+/// forces and energies stay finite, so the message names the key rather than the model
+/// failing later.
+fn up_to(field: &str, value: f64, max: f64) -> Result<f64, ActuatorError> {
+    let v = positive(field, value)?;
+    if v <= max {
+        Ok(v)
+    } else {
+        Err(ActuatorError::field(
+            field,
+            format!(
+                "must be at most {} (no actuator comes near it), got {}",
+                num(max),
+                num(value)
+            ),
         ))
     }
 }

@@ -166,7 +166,7 @@ pub enum DesignError {
     Params(#[from] crate::ParamError),
 }
 
-/// Most candidate designs one search evaluates: 200,000 (two families at a 0.29 deg step,
+/// Most candidate designs one search evaluates: 200,000 (two families at a 0.2853 deg step,
 /// 12 times the default grid). Work is sized by the user's step, so it is estimated and
 /// refused before anything is allocated.
 pub const MAX_DESIGN_CANDIDATES: u64 = 200_000;
@@ -206,14 +206,26 @@ pub fn candidate_count(families: usize, step_deg: f64) -> Option<u64> {
     })
 }
 
-/// Smallest angle step whose grid stays within `limit` candidates.
+/// The angle step at and below which the grid holds more than `limit` candidates: a step
+/// just above it fits (a grid of `P` points per family needs `180 / step < P`).
 pub fn min_step_deg(families: usize, limit: u64) -> f64 {
     let points = match families {
         1 => limit as f64,
         // points (points + 1) / 2 <= limit
         _ => ((8.0 * limit as f64 + 1.0).sqrt() - 1.0) / 2.0,
     };
-    180.0 / (points.floor() - 1.0)
+    180.0 / points.floor()
+}
+
+/// The smallest step of 4 decimals whose grid fits `limit` (what a refusal suggests and
+/// the documentation gives).
+pub fn smallest_step_deg(families: usize, limit: u64) -> f64 {
+    let mut step = (min_step_deg(families, limit) * 1e4).ceil() / 1e4;
+    // Rounding can land on the bound itself, which does not fit.
+    while candidate_count(families, step).is_none_or(|n| n > limit) {
+        step += 1e-4;
+    }
+    step
 }
 
 impl DesignQuery {

@@ -115,3 +115,25 @@ fn grids_beyond_the_limit_are_refused_before_they_are_built() {
     q.angle_step_deg = 1.0;
     assert_eq!(q.candidates().unwrap().len(), 181 * 182 / 2);
 }
+
+/// The smallest steps the README and `--help` give are the real ones: they fit the
+/// limits, and 0.0001 deg less does not.
+#[test]
+fn the_documented_smallest_steps_are_the_real_ones() {
+    use softworm_model::design::{
+        MAX_DESIGN_CANDIDATES, MAX_RESOLVED_DESIGN_CANDIDATES, candidate_count, smallest_step_deg,
+    };
+    for (families, limit, documented) in [
+        (2, MAX_DESIGN_CANDIDATES, 0.2853),
+        (1, MAX_DESIGN_CANDIDATES, 0.0010),
+        (2, MAX_RESOLVED_DESIGN_CANDIDATES, 0.9046),
+        (1, MAX_RESOLVED_DESIGN_CANDIDATES, 0.0091),
+    ] {
+        let step = smallest_step_deg(families, limit);
+        assert!((step - documented).abs() < 1e-9, "{families} families, {limit}: {step}");
+        let fits = candidate_count(families, step).unwrap();
+        assert!(fits <= limit, "{families} families at {step}: {fits} > {limit}");
+        let over = candidate_count(families, step - 1e-4).unwrap();
+        assert!(over > limit, "{families} families at {}: {over}", step - 1e-4);
+    }
+}

@@ -643,14 +643,17 @@ pub fn load_scenario_with_warnings(
     }
 
     let s = &f.sensor;
+    // A gauge coarser or noisier than 10 kPa cannot tell the worm's pressures apart (an
+    // anchor's contact onset is 28 kPa below its plan; a 1,000 kPa step reads the supply
+    // as 0 and the run ends as "supply lost"), so it is refused here, by its key.
     set(
         &mut sc.plant.sensor.noise_pa,
-        num("sensor.noise_kpa", s.noise_kpa, 0.0, 1e3)?,
+        num("sensor.noise_kpa", s.noise_kpa, 0.0, 10.0)?,
         Unit::Kilo,
     );
     set(
         &mut sc.plant.sensor.quantum_pa,
-        num("sensor.quantum_kpa", s.quantum_kpa, 0.0, 1e3)?,
+        num("sensor.quantum_kpa", s.quantum_kpa, 0.0, 10.0)?,
         Unit::Kilo,
     );
     set(

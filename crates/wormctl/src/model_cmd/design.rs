@@ -37,8 +37,8 @@ pub struct DesignArgs {
     #[arg(long = "bound")]
     bounds: Vec<String>,
     /// Angle grid spacing (degrees). The grid may hold at most 200,000 designs (two
-    /// families: a step of at least 0.29 deg; one: 0.0009 deg), or 20,000 for an actuator
-    /// with plugged ends (two families: 0.9 deg; one: 0.009 deg).
+    /// families: a step of at least 0.2853 deg; one: 0.001 deg), or 20,000 for an actuator
+    /// with plugged ends (two families: 0.9046 deg; one: 0.0091 deg).
     #[arg(long, default_value_t = 1.0)]
     step_deg: f64,
     /// How many designs to print.
@@ -234,7 +234,7 @@ pub fn run(a: DesignArgs) -> Result<()> {
             } else {
                 ""
             },
-            short_num((softworm_model::design::min_step_deg(a.families, limit) * 1e4).ceil() / 1e4)
+            short_num(softworm_model::design::smallest_step_deg(a.families, limit))
         )));
     }
     let query = DesignQuery {
