@@ -299,6 +299,18 @@ fn endless_and_oversized_inputs_are_refused_with_the_limit() {
         &["o.csv"],
     );
     assert_eq!(r.code, 2);
+    assert!(r.stderr.contains("character device"), "{}", r.stderr);
+    // A regular file past the cap (sparse, so nothing is written to disk).
+    std::fs::File::create(d.path().join("big.toml"))
+        .unwrap()
+        .set_len(2 << 20)
+        .unwrap();
+    let r = run_with_outputs(
+        d.path(),
+        &s(&["model", "sweep", "--actuator", "big.toml", "--csv", "o.csv"]),
+        &["o.csv"],
+    );
+    assert_eq!(r.code, 2);
     assert!(r.stderr.contains("limit of 1048576 bytes"), "{}", r.stderr);
     let r = run_with_outputs(
         d.path(),
@@ -322,7 +334,7 @@ fn endless_and_oversized_inputs_are_refused_with_the_limit() {
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2), "{out:?}");
-    assert!(String::from_utf8_lossy(&out.stderr).contains("too large for a font"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("character device"));
     assert_eq!(
         std::fs::read_to_string(d.path().join("o.png")).unwrap(),
         SENTINEL

@@ -40,3 +40,59 @@ pub fn text(o: &Output) -> String {
         String::from_utf8_lossy(&o.stderr)
     )
 }
+
+/// A run of [`wormctl_bounded`]: its exit code, what it printed and its peak memory.
+#[derive(Debug)]
+pub struct Bounded {
+    /// Exit code (`None`: ended by a signal).
+    pub code: Option<i32>,
+    /// stdout.
+    pub stdout: String,
+    /// stderr.
+    pub stderr: String,
+    /// Peak resident memory (KiB): the kernel's `getrusage(RUSAGE_CHILDREN)` once the run
+    /// has been reaped, the largest of this test process's children so far, so an upper
+    /// bound on this run's own.
+    pub peak_kib: i64,
+}
+
+/// Runs `wormctl` in `dir` with `args`, killing it after `bound` (a run that takes longer
+/// fails the test: a FIFO opened for reading waits for ever), and reports peak memory.
+pub fn wormctl_bounded(dir: &Path, args: &[&str], bound: std::time::Duration) -> Bounded {
+    use std::process::Stdio;
+    let out = dir.join(".bounded.stdout");
+    let err = dir.join(".bounded.stderr");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_wormctl"))
+        .args(args)
+        .current_dir(dir)
+        .env_remove("RUST_LOG")
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(&out).unwrap())
+        .stderr(std::fs::File::create(&err).unwrap())
+        .spawn()
+        .expect("wormctl starts");
+    let t0 = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if t0.elapsed() > bound {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{args:?}: still running after {bound:?}");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    };
+    let usage = nix::sys::resource::getrusage(nix::sys::resource::UsageWho::RUSAGE_CHILDREN)
+        .expect("getrusage");
+    let read = |p: &Path| std::fs::read_to_string(p).unwrap_or_default();
+    let b = Bounded {
+        code: status.code(),
+        stdout: read(&out),
+        stderr: read(&err),
+        peak_kib: usage.max_rss(),
+    };
+    let _ = std::fs::remove_file(&out);
+    let _ = std::fs::remove_file(&err);
+    b
+}

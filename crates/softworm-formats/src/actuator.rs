@@ -457,8 +457,11 @@ impl ActuatorFile {
             }
             let modulus_mpa = up_to(&format!("fibers[{n}].modulus_mpa"), f.modulus_mpa, 1e7)?;
             let diameter_mm = up_to(&format!("fibers[{n}].diameter_mm"), f.diameter_mm, 1e2)?;
-            let density_per_mm =
-                up_to(&format!("fibers[{n}].density_per_mm"), f.density_per_mm, 1e4)?;
+            let density_per_mm = up_to(
+                &format!("fibers[{n}].density_per_mm"),
+                f.density_per_mm,
+                1e4,
+            )?;
             fibers.push(FiberFamily {
                 angle_rad: f.angle_deg.to_radians(),
                 modulus_pa: converted(

@@ -34,26 +34,40 @@ pub fn short_num(x: f64) -> String {
 }
 
 /// `message` with every number of more than 16 characters (a library's rendering of
-/// `1e308` as 309 digits) rounded by [`short_num`].
+/// `1e308` as 309 digits) rounded by [`short_num`]. Digits that belong to a word (a file
+/// name such as `run-12345678901234567890123.toml`, an id) are left as they are: a number
+/// stands alone, with no letter, `_`, `/` or word-joining `-` touching it.
 pub fn shorten_numbers(message: &str) -> String {
+    let word = |c: char| c.is_alphanumeric() || matches!(c, '_' | '/' | '\\');
     let mut out = String::with_capacity(message.len());
     let mut run = String::new();
-    let flush = |run: &mut String, out: &mut String| {
+    // Whether the run began inside a word (known when it starts).
+    let mut in_word = false;
+    let flush = |run: &mut String, out: &mut String, in_word: bool, next: Option<char>| {
+        let touches = in_word || next.is_some_and(|c| word(c) || c == '-');
         match run.parse::<f64>() {
-            Ok(x) if run.len() > 16 => out.push_str(&short_num(x)),
+            Ok(x) if run.len() > 16 && !touches => out.push_str(&short_num(x)),
             _ => out.push_str(run),
         }
         run.clear();
     };
-    for c in message.chars() {
+    let chars: Vec<char> = message.chars().collect();
+    for (i, &c) in chars.iter().enumerate() {
         if c.is_ascii_digit() || (c == '.' && !run.is_empty()) {
+            if run.is_empty() {
+                let before = i.checked_sub(1).map(|j| chars[j]);
+                let before2 = i.checked_sub(2).map(|j| chars[j]);
+                // `-` joins a word (`run-123`) after a letter or digit, else it is a sign.
+                in_word =
+                    before.is_some_and(word) || (before == Some('-') && before2.is_some_and(word));
+            }
             run.push(c);
         } else {
-            flush(&mut run, &mut out);
+            flush(&mut run, &mut out, in_word, Some(c));
             out.push(c);
         }
     }
-    flush(&mut run, &mut out);
+    flush(&mut run, &mut out, in_word, None);
     out
 }
 
@@ -133,6 +147,17 @@ mod tests {
         assert_eq!(
             shorten_numbers("line 3, column 12: 2.5"),
             "line 3, column 12: 2.5"
+        );
+        // Digits inside a name are the user's, not a number to round.
+        let name = "cannot read run-12345678901234567890123.toml: gone";
+        assert_eq!(shorten_numbers(name), name);
+        assert_eq!(
+            shorten_numbers("id_123456789012345678901"),
+            "id_123456789012345678901"
+        );
+        assert_eq!(
+            shorten_numbers("got -100000000000000000000 Pa"),
+            "got -1.000e20 Pa"
         );
         assert_eq!(printable("a\u{1b}[31mb\n"), "a?[31mb?");
         assert_eq!(printable(&"x".repeat(70)), format!("{}...", "x".repeat(64)));

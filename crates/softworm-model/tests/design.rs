@@ -130,10 +130,20 @@ fn the_documented_smallest_steps_are_the_real_ones() {
         (1, MAX_RESOLVED_DESIGN_CANDIDATES, 0.0091),
     ] {
         let step = smallest_step_deg(families, limit);
-        assert!((step - documented).abs() < 1e-9, "{families} families, {limit}: {step}");
+        assert!(
+            (step - documented).abs() < 1e-9,
+            "{families} families, {limit}: {step}"
+        );
         let fits = candidate_count(families, step).unwrap();
-        assert!(fits <= limit, "{families} families at {step}: {fits} > {limit}");
+        assert!(
+            fits <= limit,
+            "{families} families at {step}: {fits} > {limit}"
+        );
         let over = candidate_count(families, step - 1e-4).unwrap();
-        assert!(over > limit, "{families} families at {}: {over}", step - 1e-4);
+        assert!(
+            over > limit,
+            "{families} families at {}: {over}",
+            step - 1e-4
+        );
     }
 }

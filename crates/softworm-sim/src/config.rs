@@ -193,12 +193,15 @@ pub const DEFAULT_LEAK_DM3_PER_S_BAR: f64 = 0.03;
 /// Finds a segment by name or role name.
 pub fn segment_index(sc: &Scenario, key: &str) -> Option<usize> {
     let same = softworm_record::topics::same_segment;
-    sc.segments.iter().position(|s| same(&s.name, key)).or_else(|| {
-        ROLE_NAMES
-            .iter()
-            .position(|r| *r == key)
-            .and_then(|ri| sc.segments.iter().position(|s| s.role == Role::ALL[ri]))
-    })
+    sc.segments
+        .iter()
+        .position(|s| same(&s.name, key))
+        .or_else(|| {
+            ROLE_NAMES
+                .iter()
+                .position(|r| *r == key)
+                .and_then(|ri| sc.segments.iter().position(|s| s.role == Role::ALL[ri]))
+        })
 }
 
 /// Most control steps one run may take (`sim.max_time_s` x `control.rate_hz`): 20 million,

@@ -111,22 +111,55 @@ pub fn exit_code(error: &anyhow::Error) -> u8 {
 
 pub use softworm_formats::limits::short_num;
 
+/// Longest error line printed (characters): a message that echoes a 10,000-character
+/// name, or lists a recording's 200,000 segments, is cut here and says how much was left.
+pub const MAX_ERROR_CHARS: usize = 2_000;
+
 /// An error as one line: the context chain joined by `: `, and any line breaks a library
-/// message may contain folded in.
+/// message may contain folded in; unprintable characters shown as `?`, at most
+/// [`MAX_ERROR_CHARS`].
 pub fn one_line(error: &anyhow::Error) -> String {
     // Numbers rounded wherever a library spelled one out in hundreds of digits.
-    softworm_formats::limits::shorten_numbers(&format!("{error:#}"))
+    let line = softworm_formats::limits::shorten_numbers(&format!("{error:#}"))
         .lines()
         .map(str::trim)
         .filter(|l| !l.is_empty())
         .collect::<Vec<_>>()
-        .join("; ")
+        .join("; ");
+    let total = line.chars().count();
+    let mut out: String = line
+        .chars()
+        .take(MAX_ERROR_CHARS)
+        .map(|c| {
+            if softworm_formats::limits::is_unprintable(c) {
+                '?'
+            } else {
+                c
+            }
+        })
+        .collect();
+    if total > MAX_ERROR_CHARS {
+        out.push_str(&format!(
+            "... ({} more characters)",
+            total - MAX_ERROR_CHARS
+        ));
+    }
+    out
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use anyhow::Context;
+
+    #[test]
+    fn a_huge_or_invisible_message_is_cut_and_shown_safely() {
+        let e = bad_input(format!("no segment named {:?}", "x".repeat(10_000)));
+        let l = one_line(&e);
+        assert!(l.chars().count() < MAX_ERROR_CHARS + 40, "{}", l.len());
+        assert!(l.ends_with("more characters)"), "{l}");
+        assert_eq!(one_line(&bad_input("a\u{202e}b")), "a?b");
+    }
 
     #[test]
     fn marker_is_found_through_context() {

@@ -104,9 +104,30 @@ pub fn check_outputs(outputs: &[(&str, &Path)], inputs: &[&Path]) -> Result<()> 
                 input.display()
             )));
         }
+        probe_writable(flag, path, &resolved)?;
         seen.push((resolved, flag));
     }
     Ok(())
+}
+
+/// Creates and removes a temporary file where the output's will go: a folder that cannot
+/// take one (read-only, immutable, `/proc`) is found now, before the work, not after it.
+fn probe_writable(flag: &str, path: &Path, resolved: &Path) -> Result<()> {
+    let probe = AtomicOutput::temp_path(resolved);
+    match std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&probe)
+    {
+        Ok(_) => {
+            let _ = std::fs::remove_file(&probe);
+            Ok(())
+        }
+        Err(e) => Err(bad_input(format!(
+            "{flag} {}: cannot be written there ({e}); give a path in a folder you can write",
+            path.display()
+        ))),
+    }
 }
 
 /// An output file being written: a temporary file beside the destination that replaces
@@ -125,7 +146,8 @@ static LIVE: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
 
 fn live() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
     // A panic while holding it leaves a list that is still right.
-    LIVE.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    LIVE.lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 /// Removes the temporary file of every output still being written: a command interrupted
@@ -271,8 +293,17 @@ mod tests {
     fn inputs_are_capped() {
         let e = read_input(Path::new("/dev/zero"), 4096, "").unwrap_err();
         assert_eq!(exit_code(&e), EXIT_BAD_INPUT);
+        assert!(e.to_string().contains("character device"), "{e}");
+        // A regular file past the cap (sparse: nothing is written to disk).
+        let d = tempfile::tempdir().unwrap();
+        let big = d.path().join("big.toml");
+        std::fs::File::create(&big)
+            .unwrap()
+            .set_len(1 << 20)
+            .unwrap();
+        let e = read_input(&big, 4096, "").unwrap_err();
         assert!(
-            e.to_string().contains("/dev/zero is larger than the limit"),
+            e.to_string().contains("big.toml is larger than the limit"),
             "{e}"
         );
         let e = read_input(Path::new("/"), 4096, "").unwrap_err();
@@ -308,6 +339,13 @@ mod tests {
         assert!(e.to_string().contains("same file as --csv"), "{e}");
         let e = check_outputs(&[("--csv", &input)], &[&input]).unwrap_err();
         assert!(e.to_string().contains("overwrite the input"), "{e}");
+        let e = check_outputs(&[("--csv", Path::new("/proc/version"))], &[]).unwrap_err();
+        assert!(e.to_string().contains("cannot be written there"), "{e}");
+        assert_eq!(
+            std::fs::read_dir(d.path()).unwrap().count(),
+            1,
+            "no probe left"
+        );
         let e = check_outputs(&[("--csv", Path::new("/dev/null"))], &[]).unwrap_err();
         assert!(e.to_string().contains("not a regular file"), "{e}");
         let e = check_outputs(&[("--csv", &d.path().join("no/such/x.csv"))], &[]).unwrap_err();

@@ -123,7 +123,7 @@ fn register_font() -> Result<PathBuf, (bool, String)> {
     };
     // Capped: SOFTWORM_FONT=/dev/zero must not read until memory runs out.
     let mut bytes = Vec::new();
-    std::fs::File::open(&path)
+    softworm_runtime::input::open_regular(&path)
         .and_then(|f| f.take(MAX_FONT_BYTES + 1).read_to_end(&mut bytes))
         .map_err(|e| (from_env, format!("cannot read font {source}: {e}")))?;
     if bytes.len() as u64 > MAX_FONT_BYTES {
