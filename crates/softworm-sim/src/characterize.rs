@@ -83,7 +83,7 @@ pub fn characterize(
     // Bounded before anything is allocated: the samples are what a rig-data folder holds.
     let limit = softworm_formats::limits::MAX_RIG_SAMPLES;
     let samples = protocol.sample_count();
-    if !(samples <= limit as f64) {
+    if samples.is_nan() || samples > limit as f64 {
         return Err(CharacterizeError::TooManySamples { samples, limit });
     }
     let mut cfg = plant
