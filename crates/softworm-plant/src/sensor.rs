@@ -82,7 +82,10 @@ impl Sensors {
             pressure_pa[ch] = match self.mode[ch] {
                 Mode::Ok => Some(v),
                 Mode::Dropout => None,
-                Mode::Frozen => self.last[ch],
+                // A frozen gauge repeats what it last read; one that froze before it had
+                // read anything repeats its first reading (a frozen sensor is not a
+                // silent one: None here reported a dropout nobody injected).
+                Mode::Frozen => self.last[ch].or(Some(v)),
             };
             self.last[ch] = pressure_pa[ch];
         }

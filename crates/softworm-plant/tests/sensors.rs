@@ -142,6 +142,24 @@ fn freeze_repeats_the_last_value_while_the_pressure_changes() {
     assert!(ext.iter().any(|&v| v != ext[0]));
 }
 
+/// A gauge frozen before its first reading is frozen, not silent: it repeats its first
+/// reading (it gave None before, which the gait reported as a dropout nobody injected).
+#[test]
+fn a_gauge_frozen_from_the_start_repeats_its_first_reading() {
+    let mut cfg = PlantConfig::paper_worm();
+    cfg.faults.push(FaultSpec {
+        at_time_s: 0.0,
+        channel: REAR,
+        kind: FaultKind::SensorFreeze,
+    });
+    let mut p = plant(cfg);
+    p.send(&command(&[(REAR, 100.0 * KPA)])).unwrap();
+    let s = collect(&mut p, 0.5);
+    let first = s[0].pressure_pa[REAR].expect("a frozen gauge still reads");
+    assert!(s.iter().all(|x| x.pressure_pa[REAR] == Some(first)));
+    assert!(p.truth().segments[REAR].manifold_pa > 50.0 * KPA);
+}
+
 /// A busy run: gait-like commands, faults, partial steps; returns the truth after every
 /// step and every sample.
 fn busy_run(seed: u64) -> (Vec<Truth>, Vec<Sample>) {
