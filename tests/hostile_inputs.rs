@@ -411,3 +411,24 @@ fn the_help_lists_every_exit_code() {
         assert!(help.contains(code), "{code:?} missing from --help");
     }
 }
+
+#[test]
+fn faults_injected_are_the_faults_reported() {
+    let d = scratch();
+    // A stuck valve and a gauge frozen from the start: before, a dropout was reported.
+    let r = run(
+        d.path(),
+        &[
+            "sim",
+            "tube-run",
+            "--quiet",
+            "--fault",
+            "stuck-valve:rear-anchor:0",
+            "--fault",
+            "sensor-freeze:rear-anchor:0",
+        ],
+    );
+    assert_eq!(r.code, Some(3), "{}", r.stderr);
+    assert!(r.stdout.contains("sensor_frozen"), "{}", r.stdout);
+    assert!(!r.stdout.contains("dropout"), "{}", r.stdout);
+}
