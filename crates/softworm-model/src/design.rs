@@ -151,14 +151,14 @@ pub enum DesignError {
     Invalid(&'static str),
     /// The grid is larger than [`max_candidates`].
     #[error(
-        "design query: {count} candidate designs is more than the limit of {limit}; use a coarser angle step (at least {min_step_deg:.3} deg for this many families)"
+        "design query: {count} candidate designs is more than the limit of {limit}; use a coarser angle step (at least {min_step_deg:.4} deg for this many families)"
     )]
     TooMany {
         /// Candidates the query would evaluate (saturating).
         count: u64,
         /// The limit.
         limit: u64,
-        /// Smallest angle step within the limit.
+        /// Smallest angle step of 4 decimals within the limit ([`smallest_step_deg`]).
         min_step_deg: f64,
     },
     /// The template actuator is invalid.
@@ -248,7 +248,7 @@ impl DesignQuery {
             return Err(DesignError::TooMany {
                 count,
                 limit,
-                min_step_deg: min_step_deg(self.families, limit),
+                min_step_deg: smallest_step_deg(self.families, limit),
             });
         }
         let n = (180.0 / step).floor() as usize;
