@@ -170,55 +170,72 @@ fn no_output_may_overwrite_a_file_the_command_reads() {
     std::fs::copy(dir.join("actuators/worm-twister.toml"), dir.join("c.toml")).unwrap();
     let twister = std::fs::read(dir.join("c.toml")).unwrap();
     let named = std::fs::read(dir.join("actuators/worm-extender.toml")).unwrap();
-    let cases: [&[&str]; 5] = [
-        &[
-            "sim",
-            "tube-run",
-            "--quiet",
-            "--actuator",
-            "twister=c.toml",
-            "--json",
-            "c.toml",
-        ],
-        // An actuator file worm.toml names.
-        &[
-            "sim",
-            "tube-run",
-            "--quiet",
-            "--config",
-            "worm.toml",
-            "--json",
-            "actuators/worm-extender.toml",
-        ],
-        &[
-            "drive",
-            "--transport",
-            "sim",
-            "--actuator",
-            "twister=c.toml",
-            "--mcap",
-            "c.toml",
-        ],
-        &[
-            "sim",
-            "limit",
-            "--config",
-            "worm.toml",
-            "--csv",
-            "actuators/worm-extender.toml",
-        ],
-        &[
-            "sim",
-            "pull-out",
-            "--config",
-            "worm.toml",
-            "--json",
-            "actuators/worm-extender.toml",
-        ],
+    // Every command that reads a scenario, every file it reads, every output flag it has.
+    let scenario_files = [
+        "worm.toml",
+        "actuators/worm-rear-anchor.toml",
+        "actuators/worm-extender.toml",
+        "actuators/worm-front-anchor.toml",
+        "actuators/worm-twister.toml",
     ];
-    for args in cases {
-        refused(dir, args, "would overwrite the input");
+    let commands: [(&[&str], &[&str]); 5] = [
+        (
+            &[
+                "sim",
+                "tube-run",
+                "--quiet",
+                "--config",
+                "worm.toml",
+                "--actuator",
+                "twister=c.toml",
+            ],
+            &["--json", "--csv", "--plot", "--mcap"],
+        ),
+        (
+            &["sim", "limit", "--config", "worm.toml"],
+            &["--json", "--csv", "--plot"],
+        ),
+        (
+            &["sim", "pull-out", "--config", "worm.toml"],
+            &["--json", "--csv"],
+        ),
+        (
+            &[
+                "drive",
+                "--transport",
+                "sim",
+                "--config",
+                "worm.toml",
+                "--actuator",
+                "twister=c.toml",
+            ],
+            &["--mcap"],
+        ),
+        (
+            &["model", "sweep", "--actuator", "c.toml"],
+            &["--csv", "--plot"],
+        ),
+    ];
+    let mut runs = 0;
+    for (command, outputs) in commands {
+        let reads: Vec<&str> = if command.contains(&"--config") {
+            scenario_files
+                .iter()
+                .copied()
+                .chain(command.contains(&"twister=c.toml").then_some("c.toml"))
+                .collect()
+        } else {
+            vec!["c.toml"]
+        };
+        for input in &reads {
+            for flag in outputs {
+                let args: Vec<&str> = command.iter().copied().chain([*flag, *input]).collect();
+                refused(dir, &args, "would overwrite the input");
+                runs += 1;
+            }
+        }
     }
+    assert_eq!(runs, 24 + 15 + 10 + 6 + 2);
     // characterize's folder onto the folder of the actuators it read.
     let worm = std::fs::read_to_string(dir.join("worm.toml")).unwrap();
     std::fs::create_dir(dir.join("bench")).unwrap();
