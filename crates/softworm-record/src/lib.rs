@@ -29,7 +29,7 @@ pub mod topics;
 mod worm;
 
 pub use attachment::Attachment;
-pub use recover::{Damage, RecoverError, RecoverReport, recover};
+pub use recover::{Damage, MAX_CHUNK_DECODED_BYTES, RecoverError, RecoverReport, recover};
 pub use rotate::{
     FileSummary, LIVE_FLUSH_INTERVAL_NS, ROTATION_METADATA, RotatingRecorder, RotationPolicy,
     SinkFactory,

@@ -6,9 +6,9 @@
 //! recover` would, and the caller is told so ([`ScalarRecording::recovered`]).
 
 use crate::msgs::{Float64, FluidPressure, RosMessage, decode};
-use crate::{recover, topics};
-use std::collections::BTreeMap;
-use std::io::Cursor;
+use crate::recover::{Visit, check_magic, scan};
+use crate::{RecoverReport, topics};
+use std::collections::{BTreeMap, HashMap};
 
 /// Why recordings could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -30,6 +30,18 @@ pub enum ReadError {
         topic: String,
         /// The decoder's reason.
         why: String,
+    },
+    /// Decoding stopped at a cap of [`ReadLimits`].
+    #[error(
+        "file {file}: more than {limit} {what}, the limit; calibrate a shorter stretch of the run"
+    )]
+    TooMany {
+        /// Index of the file.
+        file: usize,
+        /// What was counted.
+        what: String,
+        /// The cap.
+        limit: usize,
     },
 }
 
@@ -64,6 +76,25 @@ pub struct ScalarRecording {
     pub recovered: Vec<RecoveredFile>,
 }
 
+/// Caps on what reading recordings keeps, so memory follows what is decoded and asked
+/// for, never the input's word (a small compressed chunk can hold millions of messages).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ReadLimits {
+    /// The most messages kept on one tracked-geometry topic (each is a tracker frame).
+    pub max_frames_per_topic: usize,
+    /// The most values kept over all kept topics and files together (each costs 16 bytes,
+    /// up to twice that while its series grows).
+    pub max_values: usize,
+}
+
+impl ReadLimits {
+    /// No cap (for callers that bound their input otherwise, such as tests).
+    pub const NONE: ReadLimits = ReadLimits {
+        max_frames_per_topic: usize::MAX,
+        max_values: usize::MAX,
+    };
+}
+
 /// Reads the files of one run, in the order given, into one [`ScalarRecording`], keeping
 /// the series of the topics `keep` accepts (every topic is listed in
 /// [`ScalarRecording::topics`] all the same), so memory grows with what is asked for.
@@ -71,26 +102,47 @@ pub fn read_scalars(
     files: &[&[u8]],
     keep: &dyn Fn(&str) -> bool,
 ) -> Result<ScalarRecording, ReadError> {
+    read_scalars_limited(files, keep, ReadLimits::NONE)
+}
+
+/// [`read_scalars`] within `limits`: decoding stops at the first value past a cap, with
+/// [`ReadError::TooMany`]. Each file is read in one pass as [`crate::recover`] reads it
+/// (a file without its footer or with damage gets a [`RecoveredFile`]): at most one chunk
+/// is decoded at a time and no message is held but the kept values.
+pub fn read_scalars_limited(
+    files: &[&[u8]],
+    keep: &dyn Fn(&str) -> bool,
+    limits: ReadLimits,
+) -> Result<ScalarRecording, ReadError> {
     let mut out = ScalarRecording::default();
+    let mut kept = 0usize;
     for (i, bytes) in files.iter().enumerate() {
+        check_magic(bytes).map_err(|e| ReadError::NotMcap {
+            file: i,
+            why: e.to_string(),
+        })?;
         let mut part = ScalarRecording::default();
-        let whole = bytes.ends_with(mcap::MAGIC) && read_one(i, bytes, keep, &mut part).is_ok();
-        if !whole {
-            part = ScalarRecording::default();
-            let mut fixed = Cursor::new(Vec::new());
-            let report = recover(*bytes, &mut fixed).map_err(|e| ReadError::NotMcap {
-                file: i,
-                why: e.to_string(),
-            })?;
-            out.recovered.push(RecoveredFile {
+        let mut v = Scalars {
+            file: i,
+            keep,
+            limits,
+            kept: &mut kept,
+            schemas: HashMap::new(),
+            channels: HashMap::new(),
+            out: &mut part,
+        };
+        let mut report = RecoverReport::default();
+        scan(bytes, &mut v, &mut report)?;
+        if !report.had_footer || report.bytes_discarded > 0 || report.chunks_discarded > 0 {
+            part.recovered.push(RecoveredFile {
                 file: i,
                 had_footer: report.had_footer,
                 messages: report.messages,
                 chunks_discarded: report.chunks_discarded,
                 bytes_discarded: report.bytes_discarded,
             });
-            read_one(i, fixed.get_ref(), keep, &mut part)?;
         }
+        out.recovered.append(&mut part.recovered);
         for (name, m) in part.metadata {
             out.metadata.entry(name).or_insert(m);
         }
@@ -108,56 +160,98 @@ pub fn read_scalars(
     Ok(out)
 }
 
-fn read_one(
+/// How a channel's messages are read.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Pressure,
+    Float64,
+    /// Listed, not decoded.
+    Other,
+}
+
+/// One file's scalars, collected as the scan hands its records on.
+struct Scalars<'a, 'k> {
     file: usize,
-    bytes: &[u8],
-    keep: &dyn Fn(&str) -> bool,
-    out: &mut ScalarRecording,
-) -> Result<(), ReadError> {
-    let not_mcap = |e: mcap::McapError| ReadError::NotMcap {
-        file,
-        why: e.to_string(),
-    };
-    for r in mcap::read::LinearReader::new(bytes).map_err(not_mcap)? {
-        if let mcap::records::Record::Metadata(m) = r.map_err(not_mcap)? {
-            out.metadata.entry(m.name).or_insert(m.metadata);
-        }
+    keep: &'k dyn Fn(&str) -> bool,
+    limits: ReadLimits,
+    kept: &'a mut usize,
+    schemas: HashMap<u16, String>,
+    /// Topic, schema name, how to read, whether kept.
+    channels: HashMap<u16, (String, String, Kind, bool)>,
+    out: &'a mut ScalarRecording,
+}
+
+impl Visit for Scalars<'_, '_> {
+    type Error = ReadError;
+    fn schema(&mut self, h: &mcap::records::SchemaHeader, _: &[u8]) -> Result<(), ReadError> {
+        self.schemas.insert(h.id, h.name.clone());
+        Ok(())
     }
-    for m in mcap::MessageStream::new(bytes).map_err(not_mcap)? {
-        let m = m.map_err(not_mcap)?;
-        let schema = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
-        let value = if !keep(&m.channel.topic) {
-            if !out.topics.contains_key(&m.channel.topic) {
-                out.topics
-                    .insert(m.channel.topic.clone(), schema.to_string());
-            }
-            continue;
-        } else if schema == FluidPressure::TYPE_NAME {
-            decode::<FluidPressure>(&m.data).map(|p| p.fluid_pressure)
+    fn channel(&mut self, c: &mcap::records::Channel) -> Result<(), ReadError> {
+        let schema = self.schemas.get(&c.schema_id).map_or("", String::as_str);
+        let kind = if schema == FluidPressure::TYPE_NAME {
+            Kind::Pressure
         } else if schema == Float64::TYPE_NAME {
-            decode::<Float64>(&m.data).map(|p| p.data)
+            Kind::Float64
         } else {
-            if !out.topics.contains_key(&m.channel.topic) {
-                out.topics
-                    .insert(m.channel.topic.clone(), schema.to_string());
-            }
-            continue;
+            Kind::Other
         };
-        let value = value.map_err(|e| ReadError::Decode {
-            file,
-            topic: m.channel.topic.clone(),
+        let keep = kind != Kind::Other && (self.keep)(&c.topic);
+        self.channels
+            .insert(c.id, (c.topic.clone(), schema.to_string(), kind, keep));
+        Ok(())
+    }
+    fn message(&mut self, h: &mcap::records::MessageHeader, data: &[u8]) -> Result<(), ReadError> {
+        let Some((topic, schema, kind, keep)) = self.channels.get(&h.channel_id) else {
+            return Ok(());
+        };
+        if !self.out.topics.contains_key(topic) {
+            self.out.topics.insert(topic.clone(), schema.clone());
+        }
+        if !*keep {
+            return Ok(());
+        }
+        let value = match kind {
+            Kind::Pressure => decode::<FluidPressure>(data).map(|p| p.fluid_pressure),
+            _ => decode::<Float64>(data).map(|p| p.data),
+        }
+        .map_err(|e| ReadError::Decode {
+            file: self.file,
+            topic: topic.clone(),
             why: e.to_string(),
         })?;
-        if !out.topics.contains_key(&m.channel.topic) {
-            out.topics
-                .insert(m.channel.topic.clone(), schema.to_string());
+        let series = self.out.series.entry(topic.clone()).or_default();
+        let geometry = topic
+            .rsplit('/')
+            .next()
+            .is_some_and(|w| topics::GEOMETRY.contains(&w));
+        if geometry && series.len() >= self.limits.max_frames_per_topic {
+            return Err(ReadError::TooMany {
+                file: self.file,
+                what: format!("tracker frames on {topic}"),
+                limit: self.limits.max_frames_per_topic,
+            });
         }
-        out.series
-            .entry(m.channel.topic.clone())
-            .or_default()
-            .push((m.log_time, value));
+        if *self.kept >= self.limits.max_values {
+            return Err(ReadError::TooMany {
+                file: self.file,
+                what: "values on the kept topics (all files together)".into(),
+                limit: self.limits.max_values,
+            });
+        }
+        *self.kept += 1;
+        series.push((h.log_time, value));
+        Ok(())
     }
-    Ok(())
+    fn attachment(&mut self, _: &mcap::Attachment<'_>) -> Result<(), ReadError> {
+        Ok(())
+    }
+    fn metadata(&mut self, m: &mcap::records::Metadata) -> Result<(), ReadError> {
+        if !self.out.metadata.contains_key(&m.name) {
+            self.out.metadata.insert(m.name.clone(), m.metadata.clone());
+        }
+        Ok(())
+    }
 }
 
 /// One sample of a segment for calibration: at a tracker frame, the set-point in force and
@@ -338,6 +432,7 @@ impl ScalarRecording {
 mod tests {
     use super::*;
     use crate::{WormFrame, WormRecorder};
+    use std::io::Cursor;
 
     fn recording(with_geometry: bool) -> Vec<u8> {
         let mut rec = WormRecorder::new(

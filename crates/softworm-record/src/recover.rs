@@ -10,13 +10,25 @@
 //! yields half-trusted messages. After damage the pass looks for the next record it can
 //! verify by CRC (a chunk or an attachment, or a metadata record whose fields fill it
 //! exactly) and carries on from there. Schemas, channels, messages (with their sequence
-//! numbers and times), metadata and attachments are copied with their original ids; the
-//! output's summary and indexes are built anew. The input is read into memory whole (a
-//! rotated file is as large as its policy allows), the output is written as it goes.
+//! numbers and times), metadata and attachments are copied; the output's summary and
+//! indexes are built anew.
+//!
+//! Every intact declaration counts: besides those in the data section, the schemas and
+//! channels of each summary section whose CRC matches are used for a channel whose own
+//! declaration was lost (MCAP declares a channel once, in the chunk of its first message,
+//! and repeats it in the summary). Several recordings one after the other (`cat a.mcap
+//! b.mcap`) are all recovered: after a footer and its magic, a new file's magic and header
+//! start a new scope of ids, and ids that clash with an earlier file's get fresh ones.
+//!
+//! Memory: the magic is checked before anything else is read; then the input is held
+//! whole (a rotated file is as large as its policy allows) and at most one chunk is
+//! decoded at a time, at most [`MAX_CHUNK_DECODED_BYTES`]; its messages are handed on one
+//! by one, never collected, so a chunk of millions of tiny messages costs its decoded
+//! bytes and nothing per message.
 //!
 //! What cannot come back: the open chunk of a killed writer (its bytes are an unfinished
 //! zstd frame without size or CRC), and messages whose channel was declared only in a
-//! chunk that was lost (MCAP declares a channel once, in the chunk of its first message).
+//! chunk that was lost in a file without an intact summary.
 
 use crate::RecordError;
 use mcap::records::{self, MessageHeader, Record};
@@ -36,9 +48,12 @@ const OP_METADATA: u8 = 0x0C;
 const OP_DATA_END: u8 = 0x0F;
 /// Opening and length of every record.
 const RECORD_HEAD: usize = 9;
-/// A chunk that claims more than this uncompressed is not believed (the recorder writes
-/// chunks of about 1 MiB).
-const MAX_CHUNK_BYTES: u64 = 1 << 30;
+/// Footer body: summary start, summary offset start, summary CRC.
+const FOOTER_BODY: usize = 20;
+/// The most bytes one chunk may decode to (what it claims and what it gives): the one
+/// buffer recovery allocates by the input's word. The recorder writes chunks of about
+/// 1 MiB and other MCAP writers a few MiB; a chunk claiming more is taken as damaged.
+pub const MAX_CHUNK_DECODED_BYTES: u64 = 256 << 20;
 /// How many damaged places the report lists one by one (all are counted).
 const MAX_DAMAGE_LISTED: usize = 64;
 
@@ -82,12 +97,21 @@ pub struct RecoverReport {
     pub bytes_in: u64,
     /// Whether the input ended properly (data-end record, then a footer).
     pub had_footer: bool,
+    /// Recordings found one after the other in the input (2 for `cat a.mcap b.mcap`).
+    pub recordings: u64,
     /// Messages written to the output.
     pub messages: u64,
     /// Messages left out because their channel was never declared in what survived.
     pub messages_without_channel: u64,
-    /// Schema or channel ids declared again with other content (the first is kept).
+    /// Schema or channel ids declared again with other content within one recording (the
+    /// first is kept).
     pub conflicting_declarations: u64,
+    /// Schemas and channels taken from a summary section because their declaration in the
+    /// data section was lost.
+    pub declarations_from_summary: u64,
+    /// Schema or channel ids of a later recording in the input given another id in the
+    /// output because an earlier recording used theirs for something else.
+    pub ids_renumbered: u64,
     /// Chunks whose messages were kept.
     pub chunks: u64,
     /// Chunks left out (torn, failing their CRC or not decompressing).
@@ -133,6 +157,13 @@ impl fmt::Display for RecoverReport {
             "schemas {}, channels {}, metadata {}, attachments {}",
             self.schemas, self.channels, self.metadata, self.attachments
         )?;
+        if self.recordings > 1 {
+            writeln!(
+                f,
+                "recordings in the input, one after the other: {} (all recovered into one file)",
+                self.recordings
+            )?;
+        }
         match self.time_range_ns {
             Some((a, b)) => writeln!(
                 f,
@@ -152,6 +183,20 @@ impl fmt::Display for RecoverReport {
                 "had no footer (unfinished)"
             }
         )?;
+        if self.declarations_from_summary > 0 {
+            writeln!(
+                f,
+                "schemas and channels taken from the summary (their first declaration was lost): {}",
+                self.declarations_from_summary
+            )?;
+        }
+        if self.ids_renumbered > 0 {
+            writeln!(
+                f,
+                "ids of a later recording renumbered (used by an earlier one): {}",
+                self.ids_renumbered
+            )?;
+        }
         if self.messages_without_channel > 0 {
             writeln!(
                 f,
@@ -173,13 +218,29 @@ impl fmt::Display for RecoverReport {
     }
 }
 
-/// A record read from the input, owned.
-enum Item {
-    Schema(records::SchemaHeader, Vec<u8>),
+/// What a scan keeps, handed on record by record with the output's ids (see [`scan`]).
+pub(crate) trait Visit {
+    /// Why the receiver stopped the scan.
+    type Error;
+    /// A schema, under the id it has in the output.
+    fn schema(&mut self, header: &records::SchemaHeader, data: &[u8]) -> Result<(), Self::Error>;
+    /// A channel, its id and schema id those of the output.
+    fn channel(&mut self, channel: &records::Channel) -> Result<(), Self::Error>;
+    /// A message on a channel declared before.
+    fn message(&mut self, header: &MessageHeader, data: &[u8]) -> Result<(), Self::Error>;
+    /// An attachment.
+    fn attachment(&mut self, attachment: &mcap::Attachment<'_>) -> Result<(), Self::Error>;
+    /// A metadata record.
+    fn metadata(&mut self, metadata: &records::Metadata) -> Result<(), Self::Error>;
+}
+
+/// A record read from the input.
+enum Item<'a> {
+    Schema(records::SchemaHeader, std::borrow::Cow<'a, [u8]>),
     Channel(records::Channel),
-    Message(MessageHeader, Vec<u8>),
-    /// The records of a verified chunk, in order (schemas, channels, messages).
-    Chunk(Vec<Item>),
+    Message(MessageHeader, std::borrow::Cow<'a, [u8]>),
+    /// A verified chunk's decoded records (every one parses).
+    Chunk(Vec<u8>),
     Attachment(mcap::Attachment<'static>),
     Metadata(records::Metadata),
     DataEnd,
@@ -188,20 +249,21 @@ enum Item {
     Skip,
 }
 
-/// Reads `reader` to its end and writes every complete record it holds to `writer` as a
-/// new MCAP file (see the module documentation). Fails only if the input cannot be read,
-/// does not start like an MCAP file, or the output cannot be written; damage inside the
-/// file is reported, not an error.
-pub fn recover<R: Read, W: Write + Seek>(
-    mut reader: R,
-    writer: W,
-) -> Result<RecoverReport, RecoverError> {
+/// Checks the 8-byte magic at the start of `reader` before reading anything else, then
+/// reads the rest.
+pub(crate) fn read_mcap<R: Read>(mut reader: R) -> Result<Vec<u8>, RecoverError> {
     let mut buf = Vec::new();
+    (&mut reader)
+        .take(MAGIC.len() as u64)
+        .read_to_end(&mut buf)
+        .map_err(RecoverError::Read)?;
+    check_magic(&buf)?;
     reader.read_to_end(&mut buf).map_err(RecoverError::Read)?;
-    let mut report = RecoverReport {
-        bytes_in: buf.len() as u64,
-        ..RecoverReport::default()
-    };
+    Ok(buf)
+}
+
+/// Refuses bytes that do not start with the MCAP magic.
+pub(crate) fn check_magic(buf: &[u8]) -> Result<(), RecoverError> {
     if buf.len() < MAGIC.len() {
         return Err(RecoverError::NotMcap(format!(
             "{} bytes, shorter than the 8-byte MCAP magic",
@@ -213,49 +275,117 @@ pub fn recover<R: Read, W: Write + Seek>(
             "it does not start with the MCAP magic (\\x89MCAP0\\r\\n)".into(),
         ));
     }
-    let mut pos = MAGIC.len();
-    let mut library = String::new();
-    if let Some((OP_HEADER, body, next)) = record_at(&buf, pos) {
-        match mcap::parse_record(OP_HEADER, body) {
-            Ok(Record::Header(h)) if 8 + h.profile.len() + h.library.len() == body.len() => {
-                report.profile = h.profile;
-                library = h.library;
-                pos = next;
-            }
-            _ => {
+    Ok(())
+}
+
+/// Reads `reader` to its end and writes every complete record it holds to `writer` as a
+/// new MCAP file (see the module documentation). Fails only if the input cannot be read,
+/// does not start like an MCAP file (checked before the rest is read), or the output
+/// cannot be written; damage inside the file is reported, not an error.
+pub fn recover<R: Read, W: Write + Seek>(
+    reader: R,
+    writer: W,
+) -> Result<RecoverReport, RecoverError> {
+    let buf = read_mcap(reader)?;
+    let (profile, library) = match header_at(&buf, 0) {
+        Some((h, _)) => (h.profile, h.library),
+        None => (String::new(), String::new()),
+    };
+    let mut out = Output::new(writer, &profile, &library)?;
+    let mut report = RecoverReport::default();
+    scan(&buf, &mut out, &mut report)?;
+    out.finish()?;
+    Ok(report)
+}
+
+/// The file start at `pos`: the magic, then a header record its fields fill exactly.
+fn header_at(buf: &[u8], pos: usize) -> Option<(records::Header, usize)> {
+    if !buf.get(pos..)?.starts_with(MAGIC) {
+        return None;
+    }
+    let (op, body, next) = record_at(buf, pos + MAGIC.len())?;
+    if op != OP_HEADER {
+        return None;
+    }
+    match mcap::parse_record(OP_HEADER, body) {
+        Ok(Record::Header(h)) if 8 + h.profile.len() + h.library.len() == body.len() => {
+            Some((h, next))
+        }
+        _ => None,
+    }
+}
+
+/// One linear pass over `buf` (which starts with the MCAP magic): every record that
+/// proves itself complete is handed to `v`, damage is reported (see the module
+/// documentation). Stops early only when `v` returns an error.
+pub(crate) fn scan<V: Visit>(
+    buf: &[u8],
+    v: &mut V,
+    report: &mut RecoverReport,
+) -> Result<(), V::Error> {
+    report.bytes_in = buf.len() as u64;
+    report.recordings = 1;
+    let mut ids = Ids::new(buf);
+    let mut pos = MAGIC.len().min(buf.len());
+    match header_at(buf, 0) {
+        Some((h, next)) => {
+            report.profile = h.profile;
+            pos = next;
+        }
+        None => {
+            if record_at(buf, pos).is_some_and(|(op, _, _)| op == OP_HEADER) {
                 // Its length may be what is damaged: look for the next record that proves
                 // itself rather than trusting it.
-                let next = resync(&buf, pos + 1, pos);
+                let next = resync(buf, pos + 1, pos);
                 report.discard(pos, next - pos, "the header record does not parse");
                 pos = next;
             }
         }
     }
-    let mut out = Output::new(writer, &report.profile, &library)?;
-
     // The end of the last record that proved itself (CRC or exact fill). Records after it
     // (indexes, plain schemas, channels, messages) carry lengths nothing checks: when one
     // leads into garbage, the damaged length may be any of them, so the search for a place
     // to resume starts here and can find a chunk that a bad length stepped over.
     let mut anchor = pos;
+    // Between a data-end record and the footer: the summary, whose copies are used only
+    // through `Ids` (the output gets its own summary).
+    let mut in_summary = false;
+    let mut ended = false;
     while pos < buf.len() {
-        match item_at(&buf, pos, false) {
-            Ok((item, next)) => {
-                let ended = matches!(item, Item::DataEnd | Item::Footer);
+        if pos > 0
+            && let Some((_, next)) = header_at(buf, pos)
+        {
+            // The next recording of a concatenation.
+            ids.scope = pos;
+            report.recordings += 1;
+            pos = next;
+            anchor = next;
+            in_summary = false;
+            ended = false;
+            continue;
+        }
+        match item_at(buf, pos, false) {
+            Ok((item, mut next)) => {
                 let proven = matches!(
                     item,
                     Item::Chunk(_) | Item::Attachment(_) | Item::Metadata(_) | Item::DataEnd
                 );
-                out.apply(item, &mut report)?;
+                match item {
+                    Item::DataEnd => in_summary = true,
+                    Item::Footer => {
+                        in_summary = false;
+                        ended = true;
+                        // The closing magic, unless it opens the next recording.
+                        if buf[next..].starts_with(MAGIC) && header_at(buf, next).is_none() {
+                            next += MAGIC.len();
+                        }
+                    }
+                    _ if in_summary => {}
+                    item => ids.apply(item, v, report)?,
+                }
                 pos = next;
                 if proven {
                     anchor = next;
-                }
-                if ended {
-                    // After the data section come the summary and footer, which are not
-                    // copied: the output gets its own.
-                    report.had_footer = ends_with_footer(&buf);
-                    break;
                 }
             }
             Err(why) => {
@@ -263,21 +393,25 @@ pub fn recover<R: Read, W: Write + Seek>(
                     report.chunks_discarded += 1;
                 }
                 // Resume at the first proven record after the anchor that is not this one.
-                let next = resync(&buf, anchor, pos);
+                let next = resync(buf, anchor, pos);
                 report.discard(pos, next.saturating_sub(pos), why.text);
                 pos = next;
                 anchor = next;
+                ended = false;
             }
         }
     }
-    out.finish()?;
-    Ok(report)
+    report.had_footer = ended && ends_with_footer(buf);
+    Ok(())
 }
 
 /// Whether the file ends with a footer record and the closing magic.
 fn ends_with_footer(buf: &[u8]) -> bool {
     // Footer: opcode, length 20, a 20-byte body, then the magic.
-    let Some(start) = buf.len().checked_sub(RECORD_HEAD + 20 + MAGIC.len()) else {
+    let Some(start) = buf
+        .len()
+        .checked_sub(RECORD_HEAD + FOOTER_BODY + MAGIC.len())
+    else {
         return false;
     };
     buf.ends_with(MAGIC) && record_at(buf, start).is_some_and(|(op, _, _)| op == OP_FOOTER)
@@ -308,7 +442,7 @@ fn why(text: impl Into<String>) -> Why {
 /// The record at `pos`, checked. With `strict` (looking for a place to resume after
 /// damage) only records that prove themselves are accepted: a chunk or attachment with a
 /// CRC that matches, a metadata record its fields fill exactly, a data-end record.
-fn item_at(buf: &[u8], pos: usize, strict: bool) -> Result<(Item, usize), Why> {
+fn item_at(buf: &[u8], pos: usize, strict: bool) -> Result<(Item<'_>, usize), Why> {
     if buf.len() - pos < RECORD_HEAD {
         return Err(why(format!(
             "a torn record: {} bytes at the end, fewer than a record's 9-byte opening",
@@ -342,7 +476,8 @@ fn item_at(buf: &[u8], pos: usize, strict: bool) -> Result<(Item, usize), Why> {
         },
         OP_DATA_END if body.len() == 4 => Item::DataEnd,
         OP_DATA_END => return Err(why("a data-end record of the wrong length")),
-        OP_FOOTER => Item::Footer,
+        OP_FOOTER if body.len() == FOOTER_BODY => Item::Footer,
+        OP_FOOTER => return Err(why("a footer of the wrong length")),
         OP_SCHEMA | OP_CHANNEL | OP_MESSAGE => plain(op, body).map_err(why)?,
         // The header belongs at the start only; indexes, statistics and summary records
         // are rebuilt; unknown opcodes are to be skipped (MCAP specification).
@@ -353,7 +488,7 @@ fn item_at(buf: &[u8], pos: usize, strict: bool) -> Result<(Item, usize), Why> {
 
 /// A schema, channel or message record. Schemas and channels must fill their record
 /// exactly: a record that parses but leaves bytes over had its length damaged.
-fn plain(op: u8, body: &[u8]) -> Result<Item, String> {
+fn plain(op: u8, body: &[u8]) -> Result<Item<'_>, String> {
     let unfilled = || format!("record 0x{op:02x} is not filled by its fields (damaged)");
     match mcap::parse_record(op, body) {
         Ok(Record::Schema { header, data }) => {
@@ -361,7 +496,7 @@ fn plain(op: u8, body: &[u8]) -> Result<Item, String> {
             {
                 return Err(unfilled());
             }
-            Ok(Item::Schema(header, data.into_owned()))
+            Ok(Item::Schema(header, data))
         }
         Ok(Record::Channel(c)) => {
             let map: usize = c.metadata.iter().map(|(k, v)| 8 + k.len() + v.len()).sum();
@@ -370,15 +505,42 @@ fn plain(op: u8, body: &[u8]) -> Result<Item, String> {
             }
             Ok(Item::Channel(c))
         }
-        Ok(Record::Message { header, data }) => Ok(Item::Message(header, data.into_owned())),
+        Ok(Record::Message { header, data }) => Ok(Item::Message(header, data)),
         Ok(_) => Err(format!("record 0x{op:02x} parsed as another kind")),
         Err(e) => Err(format!("record 0x{op:02x} does not parse: {e}")),
     }
 }
 
-/// A chunk's records, if the chunk is whole: it decompresses to exactly its declared size
-/// and (unless its writer left the CRC at 0) matches its CRC.
-fn chunk(body: &[u8], strict: bool) -> Result<Vec<Item>, String> {
+/// The records of a decoded chunk, in order: schemas, channels and messages (nothing else
+/// belongs in a chunk; skipping it is what readers do); `Err` at the first that is torn or
+/// does not parse.
+fn chunk_records(raw: &[u8]) -> impl Iterator<Item = Result<Item<'_>, String>> {
+    let mut pos = 0;
+    std::iter::from_fn(move || {
+        loop {
+            if pos >= raw.len() {
+                return None;
+            }
+            let Some((op, body, next)) = record_at(raw, pos) else {
+                pos = raw.len();
+                return Some(Err("a chunk whose last record is torn".into()));
+            };
+            pos = next;
+            if matches!(op, OP_SCHEMA | OP_CHANNEL | OP_MESSAGE) {
+                let r = plain(op, body);
+                if r.is_err() {
+                    pos = raw.len();
+                }
+                return Some(r);
+            }
+        }
+    })
+}
+
+/// A chunk's decoded records, if the chunk is whole: it decompresses to exactly its
+/// declared size (at most [`MAX_CHUNK_DECODED_BYTES`]), (unless its writer left the CRC
+/// at 0) matches its CRC, and every record in it parses.
+fn chunk(body: &[u8], strict: bool) -> Result<Vec<u8>, String> {
     let (header, data) = match mcap::parse_record(OP_CHUNK, body) {
         Ok(Record::Chunk { header, data }) => (header, data),
         Ok(_) => return Err("a chunk that parses as another record".into()),
@@ -387,10 +549,12 @@ fn chunk(body: &[u8], strict: bool) -> Result<Vec<Item>, String> {
     if 8 * 4 + 4 + 4 + header.compression.len() + data.len() != body.len() {
         return Err("a chunk whose fields do not fill it (damaged)".into());
     }
-    if header.uncompressed_size > MAX_CHUNK_BYTES {
+    if header.uncompressed_size > MAX_CHUNK_DECODED_BYTES {
         return Err(format!(
-            "a chunk claiming {} bytes uncompressed (more than 1 GiB: damaged)",
-            header.uncompressed_size
+            "a chunk claiming {} bytes uncompressed, more than the limit of {} MiB per chunk \
+             (damaged, or written with chunks too large to recover)",
+            header.uncompressed_size,
+            MAX_CHUNK_DECODED_BYTES >> 20
         ));
     }
     if strict && header.uncompressed_crc == 0 {
@@ -399,7 +563,11 @@ fn chunk(body: &[u8], strict: bool) -> Result<Vec<Item>, String> {
     let raw: Vec<u8> = match header.compression.as_str() {
         "" => data.into_owned(),
         "zstd" => {
+            // Reserved once at the size claimed (within the limit): no doubling, and
+            // pages never written cost nothing.
             let mut out = Vec::new();
+            out.try_reserve_exact(header.uncompressed_size as usize + 1)
+                .map_err(|e| format!("a zstd chunk whose buffer cannot be allocated: {e}"))?;
             let decoder = zstd::stream::read::Decoder::with_buffer(&data[..])
                 .map_err(|e| format!("a zstd chunk that cannot be opened: {e}"))?;
             decoder
@@ -424,20 +592,11 @@ fn chunk(body: &[u8], strict: bool) -> Result<Vec<Item>, String> {
     if header.uncompressed_crc != 0 && crc32fast::hash(&raw) != header.uncompressed_crc {
         return Err("a chunk whose CRC does not match (damaged)".into());
     }
-    let mut items = Vec::new();
-    let mut pos = 0;
-    while pos < raw.len() {
-        let Some((op, body, next)) = record_at(&raw, pos) else {
-            return Err("a chunk whose last record is torn".into());
-        };
-        match op {
-            OP_SCHEMA | OP_CHANNEL | OP_MESSAGE => items.push(plain(op, body)?),
-            // Nothing else belongs in a chunk; skipping it is what readers do.
-            _ => {}
-        }
-        pos = next;
+    // Checked whole before any of it is used: a damaged chunk yields nothing.
+    if let Some(Err(e)) = chunk_records(&raw).find(Result::is_err) {
+        return Err(e);
     }
-    Ok(items)
+    Ok(raw)
 }
 
 /// An attachment record, parsed here because its CRC is the proof that it is whole.
@@ -507,23 +666,291 @@ fn metadata_len(m: &records::Metadata) -> usize {
 }
 
 /// The first position at or after `from`, other than `failed`, where a record proves
-/// itself (see [`item_at`]), or the end of the file.
+/// itself (see [`item_at`]) or a recording starts, or the end of the file.
 fn resync(buf: &[u8], from: usize, failed: usize) -> usize {
     (from..buf.len())
         .find(|&p| {
             p != failed
-                && matches!(buf[p], OP_CHUNK | OP_ATTACHMENT | OP_METADATA | OP_DATA_END)
-                && record_at(buf, p).is_some()
-                && item_at(buf, p, true).is_ok()
+                && ((matches!(buf[p], OP_CHUNK | OP_ATTACHMENT | OP_METADATA | OP_DATA_END)
+                    && record_at(buf, p).is_some()
+                    && item_at(buf, p, true).is_ok())
+                    || (p > 0 && buf[p] == MAGIC[0] && header_at(buf, p).is_some()))
         })
         .unwrap_or(buf.len())
 }
 
-/// The recovered file being written, with the schemas and channels it holds.
+/// Ids are per recording: the offset of its magic in the input.
+type Scope = usize;
+
+/// The declarations seen, and the ids they have in the output.
+struct Ids {
+    /// The recording being read.
+    scope: Scope,
+    /// Declarations of the data sections, by recording and input id (the first kept).
+    schemas: HashMap<(Scope, u16), (records::SchemaHeader, Vec<u8>)>,
+    channels: HashMap<(Scope, u16), records::Channel>,
+    /// Copies from intact summary sections, for ids whose declaration did not survive.
+    spare_schemas: HashMap<(Scope, u16), (records::SchemaHeader, Vec<u8>)>,
+    spare_channels: HashMap<(Scope, u16), records::Channel>,
+    /// Output id of each input id.
+    schema_out: HashMap<(Scope, u16), u16>,
+    channel_out: HashMap<(Scope, u16), u16>,
+    /// What the output declares under each id.
+    out_schemas: HashMap<u16, (records::SchemaHeader, Vec<u8>)>,
+    out_channels: HashMap<u16, records::Channel>,
+}
+
+impl Ids {
+    fn new(buf: &[u8]) -> Ids {
+        let mut ids = Ids {
+            scope: 0,
+            schemas: HashMap::new(),
+            channels: HashMap::new(),
+            spare_schemas: HashMap::new(),
+            spare_channels: HashMap::new(),
+            schema_out: HashMap::new(),
+            channel_out: HashMap::new(),
+            out_schemas: HashMap::new(),
+            out_channels: HashMap::new(),
+        };
+        ids.read_summaries(buf);
+        ids
+    }
+
+    /// Collects the schemas and channels of every summary section whose CRC matches (a
+    /// summary without a CRC: each record must fill itself exactly). Found from each
+    /// footer: its record, then the closing magic.
+    fn read_summaries(&mut self, buf: &[u8]) {
+        let starts: Vec<usize> = std::iter::once(0)
+            .chain((1..buf.len()).filter(|&p| buf[p] == MAGIC[0] && header_at(buf, p).is_some()))
+            .collect();
+        let tail = RECORD_HEAD + FOOTER_BODY;
+        for end in (tail..buf.len()).filter(|&p| buf[p] == MAGIC[0] && buf[p..].starts_with(MAGIC))
+        {
+            let f = end - tail;
+            let Some((OP_FOOTER, body, _)) = record_at(buf, f) else {
+                continue;
+            };
+            if body.len() != FOOTER_BODY {
+                continue;
+            }
+            let summary_start = u64::from_le_bytes(body[0..8].try_into().unwrap_or_default());
+            let crc = u32::from_le_bytes(body[16..20].try_into().unwrap_or_default());
+            if summary_start == 0 {
+                continue; // no summary
+            }
+            // The recording this footer ends: the last start whose summary proves itself.
+            for &s in starts.iter().rev().filter(|&&s| s < f) {
+                let Some(a) = usize::try_from(summary_start)
+                    .ok()
+                    .and_then(|x| x.checked_add(s))
+                    .filter(|&a| a < f)
+                else {
+                    continue;
+                };
+                // The CRC covers the summary and the footer up to the CRC itself.
+                if crc != 0 && crc32fast::hash(&buf[a..f + RECORD_HEAD + 16]) != crc {
+                    continue;
+                }
+                self.spares(&buf[a..f], s);
+                break;
+            }
+        }
+    }
+
+    fn spares(&mut self, summary: &[u8], scope: Scope) {
+        let mut pos = 0;
+        while let Some((op, body, next)) = record_at(summary, pos) {
+            match plain(op, body) {
+                Ok(Item::Schema(h, data)) if matches!(op, OP_SCHEMA) => {
+                    self.spare_schemas
+                        .entry((scope, h.id))
+                        .or_insert((h, data.into_owned()));
+                }
+                Ok(Item::Channel(c)) => {
+                    self.spare_channels.entry((scope, c.id)).or_insert(c);
+                }
+                _ => {}
+            }
+            pos = next;
+        }
+    }
+
+    /// The output id of schema `id` of the current recording, declaring it on first use
+    /// (from its data-section declaration, else its summary copy); `None` if neither
+    /// survived. 0 means "no schema".
+    fn schema<V: Visit>(
+        &mut self,
+        id: u16,
+        v: &mut V,
+        report: &mut RecoverReport,
+    ) -> Result<Option<u16>, V::Error> {
+        let key = (self.scope, id);
+        if id == 0 {
+            return Ok(Some(0));
+        }
+        if let Some(&o) = self.schema_out.get(&key) {
+            return Ok(Some(o));
+        }
+        let (header, data) = match self.schemas.get(&key) {
+            Some(s) => s.clone(),
+            None => match self.spare_schemas.get(&key) {
+                Some(s) => {
+                    report.declarations_from_summary += 1;
+                    s.clone()
+                }
+                None => return Ok(None),
+            },
+        };
+        let same = |k: &(records::SchemaHeader, Vec<u8>)| {
+            k.0.name == header.name && k.0.encoding == header.encoding && k.1 == data
+        };
+        let o = match self.out_schemas.get(&id) {
+            Some(k) if same(k) => id,
+            None => id,
+            Some(_) => {
+                report.ids_renumbered += 1;
+                match (1..=u16::MAX).find(|i| !self.out_schemas.contains_key(i)) {
+                    Some(i) => i,
+                    None => return Ok(None),
+                }
+            }
+        };
+        if !self.out_schemas.contains_key(&o) {
+            let h = records::SchemaHeader { id: o, ..header };
+            v.schema(&h, &data)?;
+            self.out_schemas.insert(o, (h, data));
+            report.schemas += 1;
+        }
+        self.schema_out.insert(key, o);
+        Ok(Some(o))
+    }
+
+    /// The output id of channel `id` of the current recording, declaring it (and its
+    /// schema) on first use; `None` if its declaration or its schema's did not survive.
+    fn channel<V: Visit>(
+        &mut self,
+        id: u16,
+        v: &mut V,
+        report: &mut RecoverReport,
+    ) -> Result<Option<u16>, V::Error> {
+        let key = (self.scope, id);
+        if let Some(&o) = self.channel_out.get(&key) {
+            return Ok(Some(o));
+        }
+        let (c, spare) = match self.channels.get(&key) {
+            Some(c) => (c.clone(), false),
+            None => match self.spare_channels.get(&key) {
+                Some(c) => (c.clone(), true),
+                None => return Ok(None),
+            },
+        };
+        let Some(schema_id) = self.schema(c.schema_id, v, report)? else {
+            return Ok(None);
+        };
+        if spare {
+            report.declarations_from_summary += 1;
+        }
+        let c = records::Channel { schema_id, ..c };
+        let same = |k: &records::Channel| {
+            k.schema_id == c.schema_id
+                && k.topic == c.topic
+                && k.message_encoding == c.message_encoding
+                && k.metadata == c.metadata
+        };
+        let o = match self.out_channels.get(&id) {
+            Some(k) if same(k) => id,
+            None => id,
+            Some(_) => {
+                report.ids_renumbered += 1;
+                match (0..=u16::MAX).find(|i| !self.out_channels.contains_key(i)) {
+                    Some(i) => i,
+                    None => return Ok(None),
+                }
+            }
+        };
+        if !self.out_channels.contains_key(&o) {
+            let c = records::Channel { id: o, ..c };
+            v.channel(&c)?;
+            self.out_channels.insert(o, c);
+            report.channels += 1;
+        }
+        self.channel_out.insert(key, o);
+        Ok(Some(o))
+    }
+
+    fn apply<V: Visit>(
+        &mut self,
+        item: Item<'_>,
+        v: &mut V,
+        report: &mut RecoverReport,
+    ) -> Result<(), V::Error> {
+        match item {
+            Item::Chunk(raw) => {
+                report.chunks += 1;
+                // Verified by `chunk`: every record parses.
+                for i in chunk_records(&raw).flatten() {
+                    self.apply(i, v, report)?;
+                }
+            }
+            Item::Schema(header, data) => {
+                if header.id == 0 {
+                    return Ok(()); // 0 means "no schema" and cannot be declared
+                }
+                let key = (self.scope, header.id);
+                if let Some(known) = self.schemas.get(&key) {
+                    // A repeat (as in a later chunk) is fine; a different schema under
+                    // the same id would make the messages ambiguous.
+                    if known.0 != header || known.1[..] != data[..] {
+                        report.conflicting_declarations += 1;
+                    }
+                    return Ok(());
+                }
+                self.schemas.insert(key, (header, data.into_owned()));
+                self.schema(key.1, v, report)?;
+            }
+            Item::Channel(c) => {
+                let key = (self.scope, c.id);
+                if let Some(known) = self.channels.get(&key) {
+                    if *known != c {
+                        report.conflicting_declarations += 1;
+                    }
+                    return Ok(());
+                }
+                self.channels.insert(key, c);
+                // Without its schema its messages will count as without a channel.
+                self.channel(key.1, v, report)?;
+            }
+            Item::Message(mut header, data) => {
+                let Some(o) = self.channel(header.channel_id, v, report)? else {
+                    report.messages_without_channel += 1;
+                    return Ok(());
+                };
+                header.channel_id = o;
+                v.message(&header, &data)?;
+                report.messages += 1;
+                report.time_range_ns = Some(match report.time_range_ns {
+                    None => (header.log_time, header.log_time),
+                    Some((a, b)) => (a.min(header.log_time), b.max(header.log_time)),
+                });
+            }
+            Item::Attachment(a) => {
+                v.attachment(&a)?;
+                report.attachments += 1;
+            }
+            Item::Metadata(m) => {
+                v.metadata(&m)?;
+                report.metadata += 1;
+            }
+            Item::DataEnd | Item::Footer | Item::Skip => {}
+        }
+        Ok(())
+    }
+}
+
+/// The recovered file being written.
 struct Output<W: Write + Seek> {
     writer: mcap::Writer<W>,
-    schemas: HashMap<u16, (records::SchemaHeader, Vec<u8>)>,
-    channels: HashMap<u16, records::Channel>,
 }
 
 impl<W: Write + Seek> Output<W> {
@@ -542,82 +969,7 @@ impl<W: Write + Seek> Output<W> {
             .compression(Some(mcap::Compression::Zstd))
             .compression_threads(0)
             .create(sink)?;
-        Ok(Output {
-            writer,
-            schemas: HashMap::new(),
-            channels: HashMap::new(),
-        })
-    }
-
-    fn apply(&mut self, item: Item, report: &mut RecoverReport) -> Result<(), RecoverError> {
-        match item {
-            Item::Chunk(items) => {
-                report.chunks += 1;
-                for i in items {
-                    self.apply(i, report)?;
-                }
-            }
-            Item::Schema(header, data) => {
-                if header.id == 0 {
-                    return Ok(()); // 0 means "no schema" and cannot be declared
-                }
-                if let Some(known) = self.schemas.get(&header.id) {
-                    // A repeat (as in a summary or a later file) is fine; a different
-                    // schema under the same id would make the messages ambiguous.
-                    if known.0 != header || known.1 != data {
-                        report.conflicting_declarations += 1;
-                    }
-                    return Ok(());
-                }
-                self.writer
-                    .add_schema_with_id(header.id, &header.name, &header.encoding, &data)?;
-                self.schemas.insert(header.id, (header, data));
-                report.schemas += 1;
-            }
-            Item::Channel(c) => {
-                if let Some(known) = self.channels.get(&c.id) {
-                    if *known != c {
-                        report.conflicting_declarations += 1;
-                    }
-                    return Ok(());
-                }
-                if c.schema_id != 0 && !self.schemas.contains_key(&c.schema_id) {
-                    // Its messages will count as without a channel.
-                    return Ok(());
-                }
-                self.writer.add_channel_with_id(
-                    c.id,
-                    c.schema_id,
-                    &c.topic,
-                    &c.message_encoding,
-                    &c.metadata,
-                )?;
-                self.channels.insert(c.id, c);
-                report.channels += 1;
-            }
-            Item::Message(header, data) => {
-                if !self.channels.contains_key(&header.channel_id) {
-                    report.messages_without_channel += 1;
-                    return Ok(());
-                }
-                self.writer.write_to_known_channel(&header, &data)?;
-                report.messages += 1;
-                report.time_range_ns = Some(match report.time_range_ns {
-                    None => (header.log_time, header.log_time),
-                    Some((a, b)) => (a.min(header.log_time), b.max(header.log_time)),
-                });
-            }
-            Item::Attachment(a) => {
-                self.writer.attach(&a)?;
-                report.attachments += 1;
-            }
-            Item::Metadata(m) => {
-                self.writer.write_metadata(&m)?;
-                report.metadata += 1;
-            }
-            Item::DataEnd | Item::Footer | Item::Skip => {}
-        }
-        Ok(())
+        Ok(Output { writer })
     }
 
     fn finish(mut self) -> Result<W, RecoverError> {
@@ -625,5 +977,36 @@ impl<W: Write + Seek> Output<W> {
         let mut sink = self.writer.into_inner();
         sink.flush().map_err(RecordError::Sink)?;
         Ok(sink)
+    }
+}
+
+impl<W: Write + Seek> Visit for Output<W> {
+    type Error = RecoverError;
+    fn schema(&mut self, h: &records::SchemaHeader, data: &[u8]) -> Result<(), RecoverError> {
+        self.writer
+            .add_schema_with_id(h.id, &h.name, &h.encoding, data)?;
+        Ok(())
+    }
+    fn channel(&mut self, c: &records::Channel) -> Result<(), RecoverError> {
+        self.writer.add_channel_with_id(
+            c.id,
+            c.schema_id,
+            &c.topic,
+            &c.message_encoding,
+            &c.metadata,
+        )?;
+        Ok(())
+    }
+    fn message(&mut self, header: &MessageHeader, data: &[u8]) -> Result<(), RecoverError> {
+        self.writer.write_to_known_channel(header, data)?;
+        Ok(())
+    }
+    fn attachment(&mut self, a: &mcap::Attachment<'_>) -> Result<(), RecoverError> {
+        self.writer.attach(a)?;
+        Ok(())
+    }
+    fn metadata(&mut self, m: &records::Metadata) -> Result<(), RecoverError> {
+        self.writer.write_metadata(m)?;
+        Ok(())
     }
 }
