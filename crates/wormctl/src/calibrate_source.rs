@@ -17,7 +17,9 @@ use softworm_formats::limits::short_num;
 use softworm_formats::{
     ParsedActuator, RigSample, SampleError, check_sample, parse_actuator, parse_rig_data,
 };
-use softworm_record::read::{ScalarRecording, TrackedSample, read_scalars};
+use softworm_record::read::{
+    ReadLimits, ScalarRecording, TrackedSample, read_scalars, read_scalars_limited,
+};
 use softworm_record::topics;
 use std::collections::BTreeMap;
 use std::io::Read;
@@ -25,8 +27,19 @@ use std::path::{Path, PathBuf};
 
 /// The most bytes of MCAP read for one calibration (all files together).
 pub const MAX_RECORDING_BYTES: u64 = 1 << 30;
-/// The most samples taken from a recording (as for `samples.csv`).
+/// The most samples taken from a recording (as for `samples.csv`); decoding stops at the
+/// first tracker frame past it on any geometry topic.
 pub const MAX_RECORDING_SAMPLES: usize = softworm_formats::limits::MAX_RIG_SAMPLES;
+/// The most values kept from a recording (the chosen segment's set-point, pressure and
+/// geometry topics together, 16 bytes each): room for a set-point and a pressure at 5 times
+/// the tracker's rate at the sample limit, and a bound of 256 MiB however small the file's
+/// chunks compress.
+pub const MAX_RECORDING_VALUES: usize = 16 * MAX_RECORDING_SAMPLES;
+/// The caps [`load`] reads recordings with.
+const RECORDING_LIMITS: ReadLimits = ReadLimits {
+    max_frames_per_topic: MAX_RECORDING_SAMPLES,
+    max_values: MAX_RECORDING_VALUES,
+};
 
 /// What the data came from.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -140,7 +153,8 @@ pub fn load(source: &Path, segment: Option<&str>, actuator: Option<&Path>) -> Re
         check_one_run(&files, &slices, source)?;
     }
     let read = |keep: &dyn Fn(&str) -> bool| {
-        read_scalars(&slices, keep).map_err(|e| read_error(e, &files, source))
+        read_scalars_limited(&slices, keep, RECORDING_LIMITS)
+            .map_err(|e| read_error(e, &files, source))
     };
     // Only the chosen segment's series are kept (memory grows with one segment, not the
     // whole recording); without --segment, a first pass reads only the metadata and names.
@@ -463,7 +477,8 @@ fn read_error(
 ) -> anyhow::Error {
     let which = match &e {
         softworm_record::read::ReadError::NotMcap { file, .. }
-        | softworm_record::read::ReadError::Decode { file, .. } => *file,
+        | softworm_record::read::ReadError::Decode { file, .. }
+        | softworm_record::read::ReadError::TooMany { file, .. } => *file,
     };
     let path = files.get(which).map_or(source, PathBuf::as_path);
     // The error names the file by index; the path says it better.
@@ -537,10 +552,23 @@ pub fn settled(samples: &[RigSample], settle_s: f64) -> Vec<RigSample> {
 fn read_capped(path: &Path, limit: u64) -> Result<Vec<u8>> {
     let f = softworm_runtime::input::open_regular(path)
         .map_err(|e| bad_input(format!("cannot read {}: {e}", path.display())))?;
+    let cannot = |e: std::io::Error| bad_input(format!("cannot read {}: {e}", path.display()));
+    let mut f = f.take(limit.saturating_add(1));
+    // The magic first: anything else is refused before the rest is read.
     let mut buf = Vec::new();
-    f.take(limit.saturating_add(1))
-        .read_to_end(&mut buf)
-        .map_err(|e| bad_input(format!("cannot read {}: {e}", path.display())))?;
+    (&mut f).take(8).read_to_end(&mut buf).map_err(cannot)?;
+    if !buf.starts_with(b"\x89MCAP0\r\n") {
+        return Err(bad_input(format!(
+            "{}: not an MCAP recording (it does not start with the 8-byte MCAP magic); give a \
+             recording written by `wormctl drive --mcap` or wormd",
+            path.display()
+        )));
+    }
+    // Sized once from the file's length (within the cap), so the buffer never doubles.
+    let expected = f.get_ref().metadata().map_or(0, |m| m.len()).min(limit);
+    buf.try_reserve_exact(expected.saturating_sub(8) as usize + 1)
+        .map_err(|e| bad_input(format!("{}: cannot hold the recording: {e}", path.display())))?;
+    f.read_to_end(&mut buf).map_err(cannot)?;
     if buf.len() as u64 > limit {
         return Err(bad_input(format!(
             "{}: the recording is larger than the limit of {} MiB for one calibration",

@@ -3,7 +3,7 @@
 //! (`softworm_record::recover` does the work; this is the shell: files, the atomic write,
 //! the report, exit codes).
 
-use crate::error::bad_input;
+use crate::error::{bad_input, no_result};
 use anyhow::{Context, Result};
 use clap::Args;
 use std::fs::{File, OpenOptions};
@@ -56,6 +56,22 @@ pub fn run(a: RecoverArgs) -> Result<()> {
     ));
     let result = write_via(&tmp, input, &a);
     match result {
+        Ok(report) if report.messages == 0 => {
+            // Nothing to give back: no file, as for every command that finds nothing.
+            let _ = std::fs::remove_file(&tmp);
+            Err(no_result(format!(
+                "{}: no complete message could be recovered ({} bytes read, {} left out{}); \
+                 nothing written",
+                a.input.display(),
+                report.bytes_in,
+                report.bytes_discarded,
+                report
+                    .damage
+                    .first()
+                    .map(|d| format!("; first damage at byte {}: {}", d.offset, d.why))
+                    .unwrap_or_default()
+            )))
+        }
         Ok(report) => {
             std::fs::rename(&tmp, &a.output).with_context(|| {
                 format!("cannot move {} to {}", tmp.display(), a.output.display())
@@ -63,9 +79,6 @@ pub fn run(a: RecoverArgs) -> Result<()> {
             let mut out = std::io::stdout().lock();
             writeln!(out, "{} -> {}", a.input.display(), a.output.display())?;
             write!(out, "{report}")?;
-            if report.messages == 0 {
-                tracing::warn!("no complete message in {}", a.input.display());
-            }
             Ok(())
         }
         Err(e) => {
