@@ -592,3 +592,472 @@ fn calibrate_on_hostile_cells_exits_0_or_2_and_writes_only_finite_numbers() {
         }
     }
 }
+
+// ---- Issue 18: MCAP recordings given to `recover` and `calibrate` ----
+
+/// Fixed memory of a wormctl run before it holds any recording (the binary, its
+/// libraries, the allocator's arenas, the output writer's buffers), in KiB: measured about
+/// 10 MiB for `recover` on a tiny file, with room for the allocator's slack.
+const BASE_RSS_KIB: u64 = 48 * 1024;
+/// Peak memory may be at most this many times the decoded bytes of the largest chunk plus
+/// the input, over the base: the input and one decoded chunk are held (once each) and
+/// nothing per message, so 1.5 leaves room for allocator rounding and the output's chunk,
+/// well below what collecting the messages costs (about 100 bytes each besides the chunk).
+const RSS_FACTOR: f64 = 1.5;
+
+/// [`wormctl`], also giving its peak resident memory (KiB). Measured in a helper process
+/// (this test binary again, running [`peak_helper`]) whose only child is wormctl: a child's
+/// peak counts the memory of the process it was spawned from, and getrusage's
+/// RUSAGE_CHILDREN here would mix in the other tests' children.
+fn wormctl_peak(dir: &Path, args: &[String]) -> (Run, u64) {
+    let report = dir.join(".peak.json");
+    let helper = Command::new(std::env::current_exe().unwrap())
+        .args(["--ignored", "--exact", "peak_helper", "--test-threads=1"])
+        .env("HOSTILE_PEAK_DIR", dir)
+        .env("HOSTILE_PEAK_ARGS", args.join("\u{1f}"))
+        .env("HOSTILE_PEAK_REPORT", &report)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(
+        helper.status.success(),
+        "{args:?}: the helper failed: {}",
+        String::from_utf8_lossy(&helper.stdout)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    std::fs::remove_file(&report).unwrap();
+    (
+        Run {
+            code: v["code"].as_i64().unwrap() as i32,
+            stdout: v["stdout"].as_str().unwrap().to_string(),
+            stderr: v["stderr"].as_str().unwrap().to_string(),
+        },
+        v["peak_kib"].as_u64().unwrap(),
+    )
+}
+
+/// The helper of [`wormctl_peak`]: runs wormctl with the checks of [`wormctl`] and writes
+/// the outcome and the peak of its one child.
+#[test]
+#[ignore = "the helper process of wormctl_peak; run by it"]
+fn peak_helper() {
+    let (Ok(dir), Ok(args), Ok(report)) = (
+        std::env::var("HOSTILE_PEAK_DIR"),
+        std::env::var("HOSTILE_PEAK_ARGS"),
+        std::env::var("HOSTILE_PEAK_REPORT"),
+    ) else {
+        return;
+    };
+    let args: Vec<String> = args.split('\u{1f}').map(str::to_string).collect();
+    let r = wormctl(Path::new(&dir), &args);
+    let usage =
+        nix::sys::resource::getrusage(nix::sys::resource::UsageWho::RUSAGE_CHILDREN).unwrap();
+    let v = serde_json::json!({
+        "code": r.code,
+        "stdout": r.stdout,
+        "stderr": r.stderr,
+        // Linux gives ru_maxrss in KiB.
+        "peak_kib": usage.max_rss(),
+    });
+    std::fs::write(report, v.to_string()).unwrap();
+}
+
+/// MCAP records written by hand, so a test can say exactly what each one claims.
+mod craft {
+    pub const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+
+    pub fn record(op: u8, body: &[u8]) -> Vec<u8> {
+        let mut r = vec![op];
+        r.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        r.extend_from_slice(body);
+        r
+    }
+    fn text(b: &mut Vec<u8>, s: &str) {
+        b.extend_from_slice(&(s.len() as u32).to_le_bytes());
+        b.extend_from_slice(s.as_bytes());
+    }
+    fn map(b: &mut Vec<u8>, kv: &[(&str, &str)]) {
+        let mut m = Vec::new();
+        for (k, v) in kv {
+            text(&mut m, k);
+            text(&mut m, v);
+        }
+        b.extend_from_slice(&(m.len() as u32).to_le_bytes());
+        b.extend_from_slice(&m);
+    }
+    pub fn header() -> Vec<u8> {
+        let mut b = Vec::new();
+        text(&mut b, "ros2");
+        text(&mut b, "hostile test");
+        let mut r = MAGIC.to_vec();
+        r.extend(record(0x01, &b));
+        r
+    }
+    pub fn schema(id: u16, name: &str) -> Vec<u8> {
+        let mut b = id.to_le_bytes().to_vec();
+        text(&mut b, name);
+        text(&mut b, "ros2msg");
+        let data = b"float64 data";
+        b.extend_from_slice(&(data.len() as u32).to_le_bytes());
+        b.extend_from_slice(data);
+        record(0x03, &b)
+    }
+    pub fn channel(id: u16, schema: u16, topic: &str) -> Vec<u8> {
+        let mut b = id.to_le_bytes().to_vec();
+        b.extend_from_slice(&schema.to_le_bytes());
+        text(&mut b, topic);
+        text(&mut b, "cdr");
+        map(&mut b, &[]);
+        record(0x04, &b)
+    }
+    pub fn message(channel: u16, seq: u32, t_ns: u64, data: &[u8]) -> Vec<u8> {
+        let mut b = channel.to_le_bytes().to_vec();
+        b.extend_from_slice(&seq.to_le_bytes());
+        b.extend_from_slice(&t_ns.to_le_bytes());
+        b.extend_from_slice(&t_ns.to_le_bytes());
+        b.extend_from_slice(data);
+        record(0x05, &b)
+    }
+    pub fn metadata(name: &str, kv: &[(&str, &str)]) -> Vec<u8> {
+        let mut b = Vec::new();
+        text(&mut b, name);
+        map(&mut b, kv);
+        record(0x0C, &b)
+    }
+    /// A zstd chunk of `raw` records, claiming `claimed` bytes uncompressed.
+    pub fn chunk(raw: &[u8], claimed: u64) -> Vec<u8> {
+        let data = zstd::bulk::compress(raw, 19).unwrap();
+        let mut b = 0u64.to_le_bytes().to_vec();
+        b.extend_from_slice(&u64::MAX.to_le_bytes());
+        b.extend_from_slice(&claimed.to_le_bytes());
+        b.extend_from_slice(&crc32fast::hash(raw).to_le_bytes());
+        text(&mut b, "zstd");
+        b.extend_from_slice(&(data.len() as u64).to_le_bytes());
+        b.extend_from_slice(&data);
+        record(0x06, &b)
+    }
+    /// Data end, a footer without a summary, the closing magic.
+    pub fn end() -> Vec<u8> {
+        let mut r = record(0x0F, &0u32.to_le_bytes());
+        r.extend(record(0x02, &[0u8; 20]));
+        r.extend_from_slice(MAGIC);
+        r
+    }
+    /// `n` copies of one message record (same stamp: the test is about their number).
+    pub fn repeated(channel: u16, payload: &[u8], n: usize) -> Vec<u8> {
+        message(channel, 0, 1_000_000_000, payload).repeat(n)
+    }
+}
+
+/// The count in the report's first line.
+fn recovered_count(stdout: &str) -> u64 {
+    stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("messages recovered: "))
+        .and_then(|l| l.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no message count in {stdout}"))
+}
+
+#[test]
+fn a_chunk_of_a_million_tiny_messages_costs_its_bytes_not_per_message() {
+    let d = scratch();
+    let n = 1_000_000;
+    let raw = craft::repeated(1, &[], n);
+    let mut file = craft::header();
+    file.extend(craft::schema(1, "std_msgs/msg/Float64"));
+    file.extend(craft::channel(1, 1, "/softworm/x/tiny"));
+    file.extend(craft::chunk(&raw, raw.len() as u64));
+    file.extend(craft::end());
+    assert!(file.len() < 200_000, "a small file: {} bytes", file.len());
+    std::fs::write(d.path().join("bomb.mcap"), &file).unwrap();
+    let (r, peak_kib) = wormctl_peak(d.path(), &s(&["recover", "bomb.mcap", "o.mcap"]));
+    println!(
+        "recover, {n} messages in {} file bytes ({} decoded): peak {peak_kib} KiB",
+        file.len(),
+        raw.len()
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert_eq!(recovered_count(&r.stdout), n as u64, "{}", r.stdout);
+    let bound = BASE_RSS_KIB + (RSS_FACTOR * (raw.len() + file.len()) as f64 / 1024.0) as u64;
+    assert!(
+        peak_kib < bound,
+        "peak {peak_kib} KiB for {} decoded bytes, above {bound} KiB",
+        raw.len()
+    );
+}
+
+#[test]
+fn a_chunk_claiming_a_huge_size_is_refused_and_nothing_recoverable_is_no_result() {
+    let d = scratch();
+    let raw = craft::repeated(1, &[], 10);
+    for claimed in [1u64 << 40, 200 << 20, raw.len() as u64 + 1] {
+        let mut file = craft::header();
+        file.extend(craft::schema(1, "std_msgs/msg/Float64"));
+        file.extend(craft::channel(1, 1, "/softworm/x/tiny"));
+        file.extend(craft::chunk(&raw, claimed));
+        file.extend(craft::end());
+        std::fs::write(d.path().join("lie.mcap"), &file).unwrap();
+        std::fs::write(d.path().join("o.mcap"), SENTINEL).unwrap();
+        let (r, peak_kib) = wormctl_peak(d.path(), &s(&["recover", "lie.mcap", "o.mcap"]));
+        assert_eq!(r.code, 4, "claimed {claimed}: {}{}", r.stdout, r.stderr);
+        assert!(r.stderr.contains("no complete message"), "{}", r.stderr);
+        assert!(
+            peak_kib < BASE_RSS_KIB,
+            "claimed {claimed}: peak {peak_kib} KiB"
+        );
+        assert_eq!(
+            std::fs::read_to_string(d.path().join("o.mcap")).unwrap(),
+            SENTINEL
+        );
+    }
+    // The magic alone, and garbage after it: nothing, so no file.
+    for tail in [&b""[..], &[0x55; 4096][..]] {
+        let mut file = craft::MAGIC.to_vec();
+        file.extend_from_slice(tail);
+        std::fs::write(d.path().join("empty.mcap"), &file).unwrap();
+        let r = run_with_outputs(
+            d.path(),
+            &s(&["recover", "empty.mcap", "o.mcap"]),
+            &["o.mcap"],
+        );
+        assert_eq!(r.code, 4, "{}", r.stderr);
+    }
+}
+
+#[test]
+fn a_huge_file_that_is_not_mcap_is_refused_before_it_is_read() {
+    let d = scratch();
+    // Sparse: 3 GiB that take no disk, and would take 3 GiB of memory if read whole.
+    let f = std::fs::File::create(d.path().join("big.mcap")).unwrap();
+    f.set_len(3 << 30).unwrap();
+    drop(f);
+    for args in [
+        s(&["recover", "big.mcap", "o.mcap"]),
+        s(&["calibrate", "big.mcap", "--actuator", "a.toml"]),
+    ] {
+        let (r, peak_kib) = wormctl_peak(d.path(), &args);
+        assert_eq!(r.code, 2, "{args:?}: {}", r.stderr);
+        assert!(r.stderr.contains("MCAP"), "{}", r.stderr);
+        assert!(peak_kib < BASE_RSS_KIB, "{args:?}: peak {peak_kib} KiB");
+        assert!(!d.path().join("o.mcap").exists());
+    }
+}
+
+#[test]
+fn calibrate_stops_decoding_at_the_frame_limit() {
+    let d = scratch();
+    // 3 M tracker frames of one geometry topic in one small chunk.
+    let n = 3_000_000;
+    let mut payload = vec![0, 1, 0, 0];
+    payload.extend_from_slice(&1.0f64.to_le_bytes());
+    let raw = craft::repeated(1, &payload, n);
+    let mut file = craft::header();
+    file.extend(craft::metadata(
+        "softworm.run",
+        &[("segments", "rear anchor")],
+    ));
+    file.extend(craft::schema(1, "std_msgs/msg/Float64"));
+    file.extend(craft::channel(1, 1, "/softworm/rear_anchor/axial_stretch"));
+    file.extend(craft::chunk(&raw, raw.len() as u64));
+    file.extend(craft::end());
+    std::fs::write(d.path().join("frames.mcap"), &file).unwrap();
+    let (r, peak_kib) = wormctl_peak(
+        d.path(),
+        &s(&[
+            "calibrate",
+            "frames.mcap",
+            "--segment",
+            "rear anchor",
+            "--actuator",
+            "a.toml",
+        ]),
+    );
+    println!(
+        "calibrate, {n} frames in {} file bytes ({} decoded): peak {peak_kib} KiB",
+        file.len(),
+        raw.len()
+    );
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("more than 500000 tracker frames"),
+        "{}",
+        r.stderr
+    );
+    // The chunk and the frames up to the limit (16 bytes each, doubled while growing).
+    let kept = 2 * 16 * 500_000;
+    let bound =
+        BASE_RSS_KIB + (RSS_FACTOR * (raw.len() + file.len() + kept) as f64 / 1024.0) as u64;
+    assert!(
+        peak_kib < bound,
+        "peak {peak_kib} KiB for {} decoded bytes, above {bound} KiB",
+        raw.len()
+    );
+}
+
+/// A real recording (`sim tube-run --mcap`) with its sections: (what, start, end) byte
+/// ranges, and the messages of each chunk.
+fn real_recording(dir: &Path) -> (Vec<u8>, Vec<(String, usize, usize, u64)>, u64) {
+    let r = wormctl(
+        dir,
+        &s(&["sim", "tube-run", "--quiet", "--mcap", "run.mcap"]),
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let bytes = std::fs::read(dir.join("run.mcap")).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let total = summary.stats.as_ref().unwrap().message_count;
+    let mut sections = Vec::new();
+    let header_end = 8 + 9 + u64::from_le_bytes(bytes[9..17].try_into().unwrap()) as usize;
+    sections.push(("header".to_string(), 8, header_end, 0));
+    let n = summary.chunk_indexes.len();
+    for (k, c) in summary.chunk_indexes.iter().enumerate() {
+        // Every chunk for a short file; first, middle and last of a long one (seconds).
+        if n > 6 && ![0, 1, n / 2, n - 1].contains(&k) {
+            continue;
+        }
+        let count = summary.stream_chunk(&bytes, c).unwrap().count() as u64;
+        let start = c.chunk_start_offset as usize;
+        sections.push((
+            format!("chunk {k}"),
+            start,
+            start + c.chunk_length as usize,
+            count,
+        ));
+        if c.message_index_length > 0 {
+            let mi = start + c.chunk_length as usize;
+            sections.push((
+                format!("message indexes of chunk {k}"),
+                mi,
+                mi + c.message_index_length as usize,
+                0,
+            ));
+        }
+    }
+    let footer = bytes.len() - 8 - 29;
+    let summary_start = u64::from_le_bytes(bytes[footer + 9..footer + 17].try_into().unwrap());
+    sections.push(("summary".into(), summary_start as usize, footer, 0));
+    sections.push(("footer".into(), footer, bytes.len() - 8, 0));
+    (bytes, sections, total)
+}
+
+#[test]
+fn a_bit_flip_in_any_section_of_a_recording_costs_at_most_its_chunk() {
+    let d = scratch();
+    let (bytes, sections, total) = real_recording(d.path());
+    for (what, start, end, count) in &sections {
+        // Deterministic: the middle byte of the section, and one a quarter in.
+        for at in [(start + end) / 2, start + (end - start) / 4] {
+            let mut damaged = bytes.clone();
+            damaged[at] ^= 0x10;
+            std::fs::write(d.path().join("flip.mcap"), &damaged).unwrap();
+            let r = wormctl(d.path(), &s(&["recover", "flip.mcap", "o.mcap"]));
+            assert_eq!(r.code, 0, "{what} at {at}: {}", r.stderr);
+            let kept = recovered_count(&r.stdout);
+            println!("flip in {what} at {at}: kept {kept} of {total}");
+            assert!(
+                kept >= total - count && kept <= total,
+                "a flip in {what} (byte {at}) kept {kept} of {total} messages (the chunk holds {count}): {}",
+                r.stdout
+            );
+            let back = std::fs::read(d.path().join("o.mcap")).unwrap();
+            let stats = mcap::Summary::read(&back).unwrap().unwrap().stats.unwrap();
+            assert_eq!(stats.message_count, kept);
+        }
+    }
+}
+
+#[test]
+fn calibrate_reads_a_recording_whose_first_chunk_is_damaged() {
+    let d = scratch();
+    let r = wormctl(
+        d.path(),
+        &s(&[
+            "drive",
+            "--transport",
+            "sim",
+            "--config",
+            repo("config/worm-hidden-anchor.toml").to_str().unwrap(),
+            "--protocol",
+            "stepped",
+            "--segment",
+            "rear anchor",
+            "--cycles",
+            "3",
+            "--hold-s",
+            "1.5",
+            "--no-realtime",
+            "--mcap",
+            "run.mcap",
+        ]),
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let mut bytes = std::fs::read(d.path().join("run.mcap")).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let c = &summary.chunk_indexes[0];
+    let at = (c.chunk_start_offset + c.chunk_length / 2) as usize;
+    bytes[at] ^= 0x10;
+    std::fs::write(d.path().join("flip.mcap"), &bytes).unwrap();
+    let r = wormctl(
+        d.path(),
+        &s(&[
+            "calibrate",
+            "flip.mcap",
+            "--segment",
+            "rear anchor",
+            "--settle-s",
+            "0.5",
+            "--json",
+            "c.json",
+        ]),
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(d.path().join("c.json").exists());
+    assert!(
+        r.stderr.contains("damaged") || r.stdout.contains("damaged"),
+        "the damage is reported: {}{}",
+        r.stdout,
+        r.stderr
+    );
+}
+
+#[test]
+fn two_recordings_one_after_the_other_are_both_recovered() {
+    let d = scratch();
+    let (a, _, total_a) = real_recording(d.path());
+    // The second: other messages under the same ids (ids clash), from a crafted file.
+    let mut b = craft::header();
+    b.extend(craft::schema(1, "std_msgs/msg/Float64"));
+    b.extend(craft::channel(1, 1, "/second/recording"));
+    let mut payload = vec![0, 1, 0, 0];
+    payload.extend_from_slice(&2.0f64.to_le_bytes());
+    let raw = craft::repeated(1, &payload, 1000);
+    b.extend(craft::chunk(&raw, raw.len() as u64));
+    b.extend(craft::end());
+    let mut both = a.clone();
+    both.extend_from_slice(&b);
+    std::fs::write(d.path().join("both.mcap"), &both).unwrap();
+    let r = wormctl(d.path(), &s(&["recover", "both.mcap", "o.mcap"]));
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert_eq!(recovered_count(&r.stdout), total_a + 1000, "{}", r.stdout);
+    assert!(r.stdout.contains("recordings in the input"), "{}", r.stdout);
+    let back = std::fs::read(d.path().join("o.mcap")).unwrap();
+    let mut second = 0;
+    let mut first_topics = std::collections::BTreeSet::new();
+    for m in mcap::MessageStream::new(&back).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic == "/second/recording" {
+            second += 1;
+            assert_eq!(&m.data[4..], &2.0f64.to_le_bytes());
+        } else {
+            first_topics.insert(m.channel.topic.clone());
+        }
+    }
+    assert_eq!(second, 1000);
+    // The first recording's channel 1 kept its own topic.
+    let orig: std::collections::BTreeSet<String> = mcap::MessageStream::new(&a)
+        .unwrap()
+        .map(|m| m.unwrap().channel.topic.clone())
+        .collect();
+    assert_eq!(first_topics, orig);
+}

@@ -567,7 +567,12 @@ fn read_capped(path: &Path, limit: u64) -> Result<Vec<u8>> {
     // Sized once from the file's length (within the cap), so the buffer never doubles.
     let expected = f.get_ref().metadata().map_or(0, |m| m.len()).min(limit);
     buf.try_reserve_exact(expected.saturating_sub(8) as usize + 1)
-        .map_err(|e| bad_input(format!("{}: cannot hold the recording: {e}", path.display())))?;
+        .map_err(|e| {
+            bad_input(format!(
+                "{}: cannot hold the recording: {e}",
+                path.display()
+            ))
+        })?;
     f.read_to_end(&mut buf).map_err(cannot)?;
     if buf.len() as u64 > limit {
         return Err(bad_input(format!(
