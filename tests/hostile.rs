@@ -599,11 +599,14 @@ fn calibrate_on_hostile_cells_exits_0_or_2_and_writes_only_finite_numbers() {
 /// libraries, the allocator's arenas, the output writer's buffers), in KiB: measured about
 /// 10 MiB for `recover` on a tiny file, with room for the allocator's slack.
 const BASE_RSS_KIB: u64 = 48 * 1024;
-/// Peak memory may be at most this many times the decoded bytes of the largest chunk plus
-/// the input, over the base: the input and one decoded chunk are held (once each) and
-/// nothing per message, so 1.5 leaves room for allocator rounding and the output's chunk,
-/// well below what collecting the messages costs (about 100 bytes each besides the chunk).
+/// Peak memory may be at most this many times what is held, over the base: the input
+/// once, the kept values (calibrate) and one record at a time of a chunk decoded as a
+/// stream, never the decoded chunk or anything per message. 1.5 leaves room for the
+/// allocator's rounding and a growing series' spare capacity; collecting the messages
+/// costs about 100 bytes each, which the tests' millions of messages would far exceed.
 const RSS_FACTOR: f64 = 1.5;
+/// The zstd window a chunk's stream may need (softworm_record's cap: 32 MiB), in KiB.
+const ZSTD_WINDOW_KIB: u64 = 32 * 1024;
 
 /// [`wormctl`], also giving its peak resident memory (KiB). Measured in a helper process
 /// (this test binary again, running [`peak_helper`]) whose only child is wormctl: a child's
@@ -780,7 +783,7 @@ fn a_chunk_of_a_million_tiny_messages_costs_its_bytes_not_per_message() {
     );
     assert_eq!(r.code, 0, "{}", r.stderr);
     assert_eq!(recovered_count(&r.stdout), n as u64, "{}", r.stdout);
-    let bound = BASE_RSS_KIB + (RSS_FACTOR * (raw.len() + file.len()) as f64 / 1024.0) as u64;
+    let bound = BASE_RSS_KIB + ZSTD_WINDOW_KIB + (RSS_FACTOR * file.len() as f64 / 1024.0) as u64;
     assert!(
         peak_kib < bound,
         "peak {peak_kib} KiB for {} decoded bytes, above {bound} KiB",
@@ -792,7 +795,7 @@ fn a_chunk_of_a_million_tiny_messages_costs_its_bytes_not_per_message() {
 fn a_chunk_claiming_a_huge_size_is_refused_and_nothing_recoverable_is_no_result() {
     let d = scratch();
     let raw = craft::repeated(1, &[], 10);
-    for claimed in [1u64 << 40, 200 << 20, raw.len() as u64 + 1] {
+    for claimed in [1u64 << 40, 900 << 20, raw.len() as u64 + 1] {
         let mut file = craft::header();
         file.extend(craft::schema(1, "std_msgs/msg/Float64"));
         file.extend(craft::channel(1, 1, "/softworm/x/tiny"));
@@ -860,6 +863,9 @@ fn calibrate_stops_decoding_at_the_frame_limit() {
     ));
     file.extend(craft::schema(1, "std_msgs/msg/Float64"));
     file.extend(craft::channel(1, 1, "/softworm/rear_anchor/axial_stretch"));
+    // A set-point before the frames, so that nothing but the frames' number is wrong.
+    file.extend(craft::channel(2, 1, "/softworm/rear_anchor/setpoint"));
+    file.extend(craft::message(2, 0, 1, &payload));
     file.extend(craft::chunk(&raw, raw.len() as u64));
     file.extend(craft::end());
     std::fs::write(d.path().join("frames.mcap"), &file).unwrap();
@@ -885,10 +891,10 @@ fn calibrate_stops_decoding_at_the_frame_limit() {
         "{}",
         r.stderr
     );
-    // The chunk and the frames up to the limit (16 bytes each, doubled while growing).
+    // The frames up to the limit (16 bytes each, doubled while growing).
     let kept = 2 * 16 * 500_000;
     let bound =
-        BASE_RSS_KIB + (RSS_FACTOR * (raw.len() + file.len() + kept) as f64 / 1024.0) as u64;
+        BASE_RSS_KIB + ZSTD_WINDOW_KIB + (RSS_FACTOR * (file.len() + kept) as f64 / 1024.0) as u64;
     assert!(
         peak_kib < bound,
         "peak {peak_kib} KiB for {} decoded bytes, above {bound} KiB",

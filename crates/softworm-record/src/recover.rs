@@ -21,10 +21,11 @@
 //! start a new scope of ids, and ids that clash with an earlier file's get fresh ones.
 //!
 //! Memory: the magic is checked before anything else is read; then the input is held
-//! whole (a rotated file is as large as its policy allows) and at most one chunk is
-//! decoded at a time, at most [`MAX_CHUNK_DECODED_BYTES`]; its messages are handed on one
-//! by one, never collected, so a chunk of millions of tiny messages costs its decoded
-//! bytes and nothing per message.
+//! whole (a rotated file is as large as its policy allows). A chunk is decoded as a stream,
+//! twice (once to check its size, CRC and records, once to hand its records on one by
+//! one), so what it costs is the zstd window (at most 32 MiB) and its largest record, never
+//! its decoded size or its number of messages; a chunk may decode to at most
+//! [`MAX_CHUNK_DECODED_BYTES`].
 //!
 //! What cannot come back: the open chunk of a killed writer (its bytes are an unfinished
 //! zstd frame without size or CRC), and messages whose channel was declared only in a
@@ -50,10 +51,10 @@ const OP_DATA_END: u8 = 0x0F;
 const RECORD_HEAD: usize = 9;
 /// Footer body: summary start, summary offset start, summary CRC.
 const FOOTER_BODY: usize = 20;
-/// The most bytes one chunk may decode to (what it claims and what it gives): the one
-/// buffer recovery allocates by the input's word. The recorder writes chunks of about
-/// 1 MiB and other MCAP writers a few MiB; a chunk claiming more is taken as damaged.
-pub const MAX_CHUNK_DECODED_BYTES: u64 = 256 << 20;
+/// The most bytes one chunk may decode to (what it claims and what it gives). Decoding is
+/// streamed, so this bounds the work, not the memory; the recorder writes chunks of about
+/// 1 MiB and other MCAP writers a few MiB, so a chunk claiming more is taken as damaged.
+pub const MAX_CHUNK_DECODED_BYTES: u64 = 1 << 30;
 /// How many damaged places the report lists one by one (all are counted).
 const MAX_DAMAGE_LISTED: usize = 64;
 
@@ -239,8 +240,8 @@ enum Item<'a> {
     Schema(records::SchemaHeader, std::borrow::Cow<'a, [u8]>),
     Channel(records::Channel),
     Message(MessageHeader, std::borrow::Cow<'a, [u8]>),
-    /// A verified chunk's decoded records (every one parses).
-    Chunk(Vec<u8>),
+    /// A verified chunk (decoded again, record by record, when applied).
+    Chunk(ChunkRef<'a>),
     Attachment(mcap::Attachment<'static>),
     Metadata(records::Metadata),
     DataEnd,
@@ -511,36 +512,123 @@ fn plain(op: u8, body: &[u8]) -> Result<Item<'_>, String> {
     }
 }
 
-/// The records of a decoded chunk, in order: schemas, channels and messages (nothing else
-/// belongs in a chunk; skipping it is what readers do); `Err` at the first that is torn or
-/// does not parse.
-fn chunk_records(raw: &[u8]) -> impl Iterator<Item = Result<Item<'_>, String>> {
-    let mut pos = 0;
-    std::iter::from_fn(move || {
-        loop {
-            if pos >= raw.len() {
-                return None;
-            }
-            let Some((op, body, next)) = record_at(raw, pos) else {
-                pos = raw.len();
-                return Some(Err("a chunk whose last record is torn".into()));
-            };
-            pos = next;
-            if matches!(op, OP_SCHEMA | OP_CHANNEL | OP_MESSAGE) {
-                let r = plain(op, body);
-                if r.is_err() {
-                    pos = raw.len();
-                }
-                return Some(r);
-            }
-        }
-    })
+/// A chunk whose header and length check out; its records are decoded only as they are
+/// used (see [`chunk_records`]).
+struct ChunkRef<'a> {
+    compression: String,
+    uncompressed_size: u64,
+    uncompressed_crc: u32,
+    data: std::borrow::Cow<'a, [u8]>,
 }
 
-/// A chunk's decoded records, if the chunk is whole: it decompresses to exactly its
-/// declared size (at most [`MAX_CHUNK_DECODED_BYTES`]), (unless its writer left the CRC
-/// at 0) matches its CRC, and every record in it parses.
-fn chunk(body: &[u8], strict: bool) -> Result<Vec<u8>, String> {
+/// The zstd window a chunk may ask for (32 MiB): the decoder's buffer is the one fixed
+/// cost of decoding a chunk, and a chunk compressed whole, as MCAP writers do, needs no
+/// more than its own size (at most 32 MiB of history is needed for chunks up to that size).
+const MAX_ZSTD_WINDOW_LOG: u32 = 25;
+
+/// Reads exactly `buf.len()` bytes unless the stream ends first; how many were read.
+fn read_up_to(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut n = 0;
+    while n < buf.len() {
+        match r.read(&mut buf[n..]) {
+            Ok(0) => break,
+            Ok(k) => n += k,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(n)
+}
+
+/// Decodes `c` as a stream, hands each schema, channel and message record to `f` in order
+/// and checks the whole: decoded size, CRC, every record whole and parsing. Holds one
+/// record at a time (at most the chunk's claimed size), never the decoded chunk, so a
+/// chunk of millions of tiny messages costs nothing per message. `Err` says why the chunk
+/// is damaged (records may have been handed on before: check with a first pass whose `f`
+/// does nothing); `Ok(Err)` is `f`'s error.
+fn chunk_records<E>(
+    c: &ChunkRef<'_>,
+    mut f: impl FnMut(Item<'_>) -> Result<(), E>,
+) -> Result<Result<(), E>, String> {
+    let inflate = |e: std::io::Error| format!("a zstd chunk that does not decompress: {e}");
+    let stream: Box<dyn Read + '_> = match c.compression.as_str() {
+        "" => Box::new(&c.data[..]),
+        "zstd" => {
+            let mut d = zstd::stream::read::Decoder::with_buffer(&c.data[..])
+                .map_err(|e| format!("a zstd chunk that cannot be opened: {e}"))?;
+            d.window_log_max(MAX_ZSTD_WINDOW_LOG)
+                .map_err(|e| format!("a zstd chunk that cannot be opened: {e}"))?;
+            Box::new(d)
+        }
+        other => {
+            return Err(format!(
+                "a chunk compressed with {other:?}, which this build does not read (zstd or none)"
+            ));
+        }
+    };
+    // One byte past the claim, to see a chunk that decodes to more than it says.
+    let mut r = stream.take(c.uncompressed_size + 1);
+    let mut crc = crc32fast::Hasher::new();
+    let mut decoded = 0u64;
+    let mut head = [0u8; RECORD_HEAD];
+    let mut body = Vec::new();
+    loop {
+        let n = read_up_to(&mut r, &mut head).map_err(inflate)?;
+        if n == 0 {
+            break;
+        }
+        decoded += n as u64;
+        if decoded > c.uncompressed_size {
+            return Err(format!(
+                "a chunk that decompresses to more than the {} bytes it declares",
+                c.uncompressed_size
+            ));
+        }
+        if n < RECORD_HEAD {
+            return Err("a chunk whose last record is torn".into());
+        }
+        crc.update(&head);
+        let len = u64::from_le_bytes(head[1..9].try_into().unwrap_or_default());
+        if len > c.uncompressed_size - decoded {
+            return Err("a chunk holding a record longer than the chunk (damaged)".into());
+        }
+        body.clear();
+        // Grows with what is decoded, not with the length the record claims.
+        (&mut r).take(len).read_to_end(&mut body).map_err(inflate)?;
+        if body.len() as u64 != len {
+            return Err(format!(
+                "a chunk that decompresses to {} bytes, not the {} it declares",
+                decoded + body.len() as u64,
+                c.uncompressed_size
+            ));
+        }
+        decoded += len;
+        crc.update(&body);
+        let op = head[0];
+        // Nothing else belongs in a chunk; skipping it is what readers do.
+        if matches!(op, OP_SCHEMA | OP_CHANNEL | OP_MESSAGE) {
+            let item = plain(op, &body)?;
+            if let Err(e) = f(item) {
+                return Ok(Err(e));
+            }
+        }
+    }
+    if decoded != c.uncompressed_size {
+        return Err(format!(
+            "a chunk that decompresses to {decoded} bytes, not the {} it declares",
+            c.uncompressed_size
+        ));
+    }
+    if c.uncompressed_crc != 0 && crc.finalize() != c.uncompressed_crc {
+        return Err("a chunk whose CRC does not match (damaged)".into());
+    }
+    Ok(Ok(()))
+}
+
+/// A chunk, if it is whole: it decompresses to exactly its declared size (at most
+/// [`MAX_CHUNK_DECODED_BYTES`]), (unless its writer left the CRC at 0) matches its CRC,
+/// and every record in it parses. Checked in a first pass that keeps nothing.
+fn chunk(body: &[u8], strict: bool) -> Result<ChunkRef<'_>, String> {
     let (header, data) = match mcap::parse_record(OP_CHUNK, body) {
         Ok(Record::Chunk { header, data }) => (header, data),
         Ok(_) => return Err("a chunk that parses as another record".into()),
@@ -560,43 +648,15 @@ fn chunk(body: &[u8], strict: bool) -> Result<Vec<u8>, String> {
     if strict && header.uncompressed_crc == 0 {
         return Err("a chunk without a CRC cannot prove itself".into());
     }
-    let raw: Vec<u8> = match header.compression.as_str() {
-        "" => data.into_owned(),
-        "zstd" => {
-            // Reserved once at the size claimed (within the limit): no doubling, and
-            // pages never written cost nothing.
-            let mut out = Vec::new();
-            out.try_reserve_exact(header.uncompressed_size as usize + 1)
-                .map_err(|e| format!("a zstd chunk whose buffer cannot be allocated: {e}"))?;
-            let decoder = zstd::stream::read::Decoder::with_buffer(&data[..])
-                .map_err(|e| format!("a zstd chunk that cannot be opened: {e}"))?;
-            decoder
-                .take(header.uncompressed_size + 1)
-                .read_to_end(&mut out)
-                .map_err(|e| format!("a zstd chunk that does not decompress: {e}"))?;
-            out
-        }
-        other => {
-            return Err(format!(
-                "a chunk compressed with {other:?}, which this build does not read (zstd or none)"
-            ));
-        }
+    let c = ChunkRef {
+        compression: header.compression,
+        uncompressed_size: header.uncompressed_size,
+        uncompressed_crc: header.uncompressed_crc,
+        data,
     };
-    if raw.len() as u64 != header.uncompressed_size {
-        return Err(format!(
-            "a chunk that decompresses to {} bytes, not the {} it declares",
-            raw.len(),
-            header.uncompressed_size
-        ));
-    }
-    if header.uncompressed_crc != 0 && crc32fast::hash(&raw) != header.uncompressed_crc {
-        return Err("a chunk whose CRC does not match (damaged)".into());
-    }
     // Checked whole before any of it is used: a damaged chunk yields nothing.
-    if let Some(Err(e)) = chunk_records(&raw).find(Result::is_err) {
-        return Err(e);
-    }
-    Ok(raw)
+    chunk_records(&c, |_| Ok::<(), std::convert::Infallible>(()))?;
+    Ok(c)
 }
 
 /// An attachment record, parsed here because its CRC is the proof that it is whole.
@@ -886,11 +946,11 @@ impl Ids {
         report: &mut RecoverReport,
     ) -> Result<(), V::Error> {
         match item {
-            Item::Chunk(raw) => {
+            Item::Chunk(c) => {
                 report.chunks += 1;
-                // Verified by `chunk`: every record parses.
-                for i in chunk_records(&raw).flatten() {
-                    self.apply(i, v, report)?;
+                // Verified by `chunk`: decoding it again gives the same records.
+                if let Ok(Err(e)) = chunk_records(&c, |i| self.apply(i, v, report)) {
+                    return Err(e);
                 }
             }
             Item::Schema(header, data) => {

@@ -347,8 +347,8 @@ proptest! {
             let got = got.expect("only the magic's bytes make it not an MCAP file");
             let hit = chunks.iter().position(|c| c.0 <= at as u64 && (at as u64) < c.1);
             match hit {
-                // The first chunk holds the channel declarations: without it, nothing.
-                Some(0) => {}
+                // The first chunk holds the channel declarations; without it, the
+                // summary's copies declare them.
                 Some(i) => prop_assert!(got >= n - chunks[i].2, "{got} at {at} (chunk {i})"),
                 None => prop_assert!(got == n, "{got} at {at}"),
             }
