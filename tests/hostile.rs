@@ -902,9 +902,11 @@ fn calibrate_stops_decoding_at_the_frame_limit() {
     );
 }
 
-/// A real recording (`sim tube-run --mcap`) with its sections: (what, start, end) byte
-/// ranges, and the messages of each chunk.
-fn real_recording(dir: &Path) -> (Vec<u8>, Vec<(String, usize, usize, u64)>, u64) {
+/// A section of a recording: what it is, its byte range, the messages it holds.
+type Section = (String, usize, usize, u64);
+
+/// A real recording (`sim tube-run --mcap`) with its sections and its message count.
+fn real_recording(dir: &Path) -> (Vec<u8>, Vec<Section>, u64) {
     let r = wormctl(
         dir,
         &s(&["sim", "tube-run", "--quiet", "--mcap", "run.mcap"]),

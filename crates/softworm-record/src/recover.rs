@@ -34,6 +34,7 @@
 use crate::RecordError;
 use mcap::records::{self, MessageHeader, Record};
 use std::collections::HashMap;
+use std::collections::hash_map::Entry;
 use std::fmt;
 use std::io::{Read, Seek, Write};
 
@@ -876,10 +877,10 @@ impl Ids {
                 }
             }
         };
-        if !self.out_schemas.contains_key(&o) {
+        if let Entry::Vacant(e) = self.out_schemas.entry(o) {
             let h = records::SchemaHeader { id: o, ..header };
             v.schema(&h, &data)?;
-            self.out_schemas.insert(o, (h, data));
+            e.insert((h, data));
             report.schemas += 1;
         }
         self.schema_out.insert(key, o);
@@ -929,10 +930,10 @@ impl Ids {
                 }
             }
         };
-        if !self.out_channels.contains_key(&o) {
+        if let Entry::Vacant(e) = self.out_channels.entry(o) {
             let c = records::Channel { id: o, ..c };
             v.channel(&c)?;
-            self.out_channels.insert(o, c);
+            e.insert(c);
             report.channels += 1;
         }
         self.channel_out.insert(key, o);
