@@ -845,7 +845,20 @@ fn a_huge_file_that_is_not_mcap_is_refused_before_it_is_read() {
         assert!(r.stderr.contains("MCAP"), "{}", r.stderr);
         assert!(peak_kib < BASE_RSS_KIB, "{args:?}: peak {peak_kib} KiB");
         assert!(!d.path().join("o.mcap").exists());
-    }
+    } // An MCAP start on 3 GiB: calibrate refuses it by its size, before reading on.
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .open(d.path().join("big.mcap"))
+        .unwrap();
+    std::io::Write::write_all(&mut f, craft::MAGIC).unwrap();
+    drop(f);
+    let (r, peak_kib) = wormctl_peak(
+        d.path(),
+        &s(&["calibrate", "big.mcap", "--actuator", "a.toml"]),
+    );
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("limit of 1024 MiB"), "{}", r.stderr);
+    assert!(peak_kib < BASE_RSS_KIB, "peak {peak_kib} KiB");
 }
 
 #[test]

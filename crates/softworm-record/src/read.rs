@@ -1,9 +1,11 @@
 //! Reading recordings back: the scalar series of one or more MCAP files (one run, e.g. a
 //! daemon's rotated files in order) and, from them, one segment's calibration samples.
 //!
-//! Pure: the caller hands in the files' bytes. A file without its footer (a killed run) or
-//! that the reader rejects is first made whole by [`crate::recover`], exactly as `wormctl
-//! recover` would, and the caller is told so ([`ScalarRecording::recovered`]).
+//! Pure: the caller hands in the files' bytes. Every file is read in one pass by the scan
+//! of [`crate::recover`], so a file without its footer (a killed run) or with damage gives
+//! exactly what `wormctl recover` would keep, and the caller is told so
+//! ([`ScalarRecording::recovered`]); chunks are decoded as streams and only the kept
+//! topics' values are held, within [`ReadLimits`].
 
 use crate::msgs::{Float64, FluidPressure, RosMessage, decode};
 use crate::recover::{Visit, check_magic, scan};

@@ -553,6 +553,14 @@ fn read_capped(path: &Path, limit: u64) -> Result<Vec<u8>> {
     let f = softworm_runtime::input::open_regular(path)
         .map_err(|e| bad_input(format!("cannot read {}: {e}", path.display())))?;
     let cannot = |e: std::io::Error| bad_input(format!("cannot read {}: {e}", path.display()));
+    let too_large = || {
+        bad_input(format!(
+            "{}: the recording is larger than the limit of {} MiB for one calibration",
+            path.display(),
+            MAX_RECORDING_BYTES >> 20
+        ))
+    };
+    let size = f.metadata().map_or(0, |m| m.len());
     let mut f = f.take(limit.saturating_add(1));
     // The magic first: anything else is refused before the rest is read.
     let mut buf = Vec::new();
@@ -564,9 +572,12 @@ fn read_capped(path: &Path, limit: u64) -> Result<Vec<u8>> {
             path.display()
         )));
     }
-    // Sized once from the file's length (within the cap), so the buffer never doubles.
-    let expected = f.get_ref().metadata().map_or(0, |m| m.len()).min(limit);
-    buf.try_reserve_exact(expected.saturating_sub(8) as usize + 1)
+    // Then its size, before the rest is read.
+    if size > limit {
+        return Err(too_large());
+    }
+    // Sized once from the file's length, so the buffer never doubles.
+    buf.try_reserve_exact(size.saturating_sub(8) as usize + 1)
         .map_err(|e| {
             bad_input(format!(
                 "{}: cannot hold the recording: {e}",
@@ -575,11 +586,7 @@ fn read_capped(path: &Path, limit: u64) -> Result<Vec<u8>> {
         })?;
     f.read_to_end(&mut buf).map_err(cannot)?;
     if buf.len() as u64 > limit {
-        return Err(bad_input(format!(
-            "{}: the recording is larger than the limit of {} MiB for one calibration",
-            path.display(),
-            MAX_RECORDING_BYTES >> 20
-        )));
+        return Err(too_large());
     }
     Ok(buf)
 }
