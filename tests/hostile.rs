@@ -1034,12 +1034,30 @@ fn calibrate_reads_a_recording_whose_first_chunk_is_damaged() {
     );
     assert_eq!(r.code, 0, "{}", r.stderr);
     assert!(d.path().join("c.json").exists());
+    // The damage is reported, and only the damaged chunk's messages are missing: the
+    // channels it declared come from the summary.
+    let total = summary.stats.as_ref().unwrap().message_count;
+    // Counted in the original (the drive recorder's first chunk may hold only the
+    // declarations, and then every message must be kept).
+    let original = std::fs::read(d.path().join("run.mcap")).unwrap();
+    let in_chunk = summary
+        .stream_chunk(&original, c)
+        .unwrap()
+        .filter(Result::is_ok)
+        .count() as u64;
+    let kept: u64 = r
+        .stderr
+        .split("recover` would: ")
+        .nth(1)
+        .and_then(|t| t.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("the damage is reported with what was kept: {}", r.stderr));
+    assert!(r.stderr.contains("damaged"), "{}", r.stderr);
     assert!(
-        r.stderr.contains("damaged") || r.stdout.contains("damaged"),
-        "the damage is reported: {}{}",
-        r.stdout,
-        r.stderr
+        kept >= total - in_chunk,
+        "kept {kept} of {total} ({in_chunk} in the damaged chunk)"
     );
+    println!("calibrate on a flipped first chunk: kept {kept} of {total} ({in_chunk} in it)");
 }
 
 #[test]
