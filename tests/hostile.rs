@@ -598,7 +598,7 @@ fn calibrate_on_hostile_cells_exits_0_or_2_and_writes_only_finite_numbers() {
 /// Fixed memory of a wormctl run before it holds any recording (the binary, its
 /// libraries, the allocator's arenas, the output writer's buffers), in KiB: measured about
 /// 10 MiB for `recover` on a tiny file, with room for the allocator's slack.
-const BASE_RSS_KIB: u64 = 48 * 1024;
+const BASE_RSS_KIB: u64 = 32 * 1024;
 /// Peak memory may be at most this many times what is held, over the base: the input
 /// once, the kept values (calibrate) and one record at a time of a chunk decoded as a
 /// stream, never the decoded chunk or anything per message. 1.5 leaves room for the
@@ -730,7 +730,7 @@ mod craft {
     }
     /// A zstd chunk of `raw` records, claiming `claimed` bytes uncompressed.
     pub fn chunk(raw: &[u8], claimed: u64) -> Vec<u8> {
-        let data = zstd::bulk::compress(raw, 19).unwrap();
+        let data = zstd::bulk::compress(raw, 3).unwrap();
         let mut b = 0u64.to_le_bytes().to_vec();
         b.extend_from_slice(&u64::MAX.to_le_bytes());
         b.extend_from_slice(&claimed.to_le_bytes());
@@ -746,6 +746,19 @@ mod craft {
         r.extend(record(0x02, &[0u8; 20]));
         r.extend_from_slice(MAGIC);
         r
+    }
+    /// `n` message records a millisecond apart from 1 s (as a tracker's frames).
+    pub fn frames(channel: u16, payload: &[u8], n: usize) -> Vec<u8> {
+        let mut raw = Vec::with_capacity(n * (31 + payload.len()));
+        for k in 0..n {
+            raw.extend(message(
+                channel,
+                k as u32,
+                1_000_000_000 + k as u64 * 1_000_000,
+                payload,
+            ));
+        }
+        raw
     }
     /// `n` copies of one message record (same stamp: the test is about their number).
     pub fn repeated(channel: u16, payload: &[u8], n: usize) -> Vec<u8> {
@@ -864,11 +877,11 @@ fn a_huge_file_that_is_not_mcap_is_refused_before_it_is_read() {
 #[test]
 fn calibrate_stops_decoding_at_the_frame_limit() {
     let d = scratch();
-    // 3 M tracker frames of one geometry topic in one small chunk.
-    let n = 3_000_000;
+    // 1 M tracker frames (twice the limit) of one geometry topic in one small chunk.
+    let n = 1_000_000;
     let mut payload = vec![0, 1, 0, 0];
     payload.extend_from_slice(&1.0f64.to_le_bytes());
-    let raw = craft::repeated(1, &payload, n);
+    let raw = craft::frames(1, &payload, n);
     let mut file = craft::header();
     file.extend(craft::metadata(
         "softworm.run",
