@@ -1125,3 +1125,126 @@ fn two_recordings_one_after_the_other_are_both_recovered() {
         .collect();
     assert_eq!(first_topics, orig);
 }
+
+/// A small recording of one segment's tracker frames, its run record naming `segments`.
+fn named_recording(segments: &str) -> Vec<u8> {
+    let mut payload = vec![0, 1, 0, 0];
+    payload.extend_from_slice(&1.0f64.to_le_bytes());
+    let raw = craft::frames(1, &payload, 10);
+    let mut file = craft::header();
+    file.extend(craft::metadata("softworm.run", &[("segments", segments)]));
+    file.extend(craft::schema(1, "std_msgs/msg/Float64"));
+    file.extend(craft::channel(1, 1, "/softworm/rear_anchor/axial_stretch"));
+    file.extend(craft::chunk(&raw, raw.len() as u64));
+    file.extend(craft::end());
+    file
+}
+
+#[test]
+fn a_recording_naming_200000_segments_gives_one_short_error_line() {
+    let d = scratch();
+    // Before: the refusal listed every name, a 2.6 MB line.
+    let names: Vec<String> = (0..200_000).map(|k| format!("segment-{k}")).collect();
+    std::fs::write(
+        d.path().join("many.mcap"),
+        named_recording(&names.join(",")),
+    )
+    .unwrap();
+    let r = wormctl(
+        d.path(),
+        &s(&[
+            "calibrate",
+            "many.mcap",
+            "--segment",
+            "nope",
+            "--actuator",
+            "a.toml",
+        ]),
+    );
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("more characters)"),
+        "{}",
+        &r.stderr[..200]
+    );
+    assert!(r.stderr.len() < 2_200, "{} bytes", r.stderr.len());
+}
+
+#[test]
+fn calibrate_takes_a_segment_by_every_form_of_its_name() {
+    let d = scratch();
+    std::fs::write(d.path().join("one.mcap"), named_recording("rear anchor")).unwrap();
+    // Before: `--segment "REAR ANCHOR"` (what set-pressure takes) was "not in" the recording.
+    for form in ["rear anchor", "rear_anchor", "REAR ANCHOR", "Rear-Anchor"] {
+        let r = wormctl(
+            d.path(),
+            &s(&[
+                "calibrate",
+                "one.mcap",
+                "--segment",
+                form,
+                "--actuator",
+                "a.toml",
+            ]),
+        );
+        assert!(!r.stderr.contains("is not in"), "{form}: {}", r.stderr);
+    }
+}
+
+#[test]
+fn an_interrupted_run_leaves_the_old_file_and_no_temporary_one() {
+    let d = scratch();
+    // A run long enough to be interrupted while its recording streams into the hidden file.
+    let worm = std::fs::read_to_string(repo("config/worm.toml")).unwrap();
+    std::fs::write(
+        d.path().join("worm.toml"),
+        worm.replacen("trace_rate_hz = 50.0", "trace_rate_hz = 10000.0", 1),
+    )
+    .unwrap();
+    std::os::unix::fs::symlink(repo("config/actuators"), d.path().join("actuators")).unwrap();
+    std::fs::write(d.path().join("run.mcap"), SENTINEL).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_wormctl"))
+        .args([
+            "sim",
+            "tube-run",
+            "--quiet",
+            "--config",
+            "worm.toml",
+            "--mcap",
+            "run.mcap",
+        ])
+        .current_dir(d.path())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let hidden = |dir: &Path| {
+        std::fs::read_dir(dir)
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .any(|e| e.file_name().to_string_lossy().starts_with(".run.mcap"))
+    };
+    let t0 = Instant::now();
+    while !hidden(d.path()) {
+        assert!(t0.elapsed() < TIME_BOUND, "no temporary file appeared");
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended too soon"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(child.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    )
+    .unwrap();
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("error: interrupted"), "{stderr}");
+    assert!(!hidden(d.path()), "the temporary file was left");
+    assert_eq!(
+        std::fs::read_to_string(d.path().join("run.mcap")).unwrap(),
+        SENTINEL
+    );
+}
