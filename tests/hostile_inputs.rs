@@ -449,3 +449,65 @@ fn faults_injected_are_the_faults_reported() {
     assert!(r.stdout.contains("sensor_frozen"), "{}", r.stdout);
     assert!(!r.stdout.contains("dropout"), "{}", r.stdout);
 }
+
+/// A characterised twister's rig data with two one-sample twist glitches of `+-glitch`.
+fn glitched_rig_data(dir: &Path, glitch: &str) {
+    let r = run(
+        dir,
+        &[
+            "sim",
+            "characterize",
+            "--segment",
+            "twister",
+            "--out",
+            "rig",
+        ],
+    );
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let csv = std::fs::read_to_string(dir.join("rig/samples.csv")).unwrap();
+    let mut lines: Vec<String> = csv.lines().map(str::to_string).collect();
+    let column = lines[0]
+        .split(',')
+        .position(|c| c == "twist_rad_per_m")
+        .unwrap();
+    for (row, sign) in [(400, ""), (800, "-")] {
+        let mut cells: Vec<String> = lines[row].split(',').map(str::to_string).collect();
+        cells[column] = format!("{sign}{glitch}");
+        lines[row] = cells.join(",");
+    }
+    std::fs::write(dir.join("rig/samples.csv"), lines.join("\n") + "\n").unwrap();
+}
+
+#[test]
+fn glitches_near_the_largest_number_neither_hang_a_plot_nor_leave_files() {
+    // Before: `calibrate --plots` on glitches of +1e308 and -1e308 never ended (the plot's
+    // range overflowed to inf) and left 0-byte temporary plots.
+    let d = scratch();
+    glitched_rig_data(d.path(), "1e308");
+    let r = refused(
+        d.path(),
+        &["calibrate", "rig", "--plots", "plots"],
+        "not a finite number",
+    );
+    assert!(r.stderr.lines().count() == 1, "{}", r.stderr);
+    assert!(
+        !d.path().join("plots").exists(),
+        "plots written on a refusal"
+    );
+
+    // Glitches the analysis can still compute with are plotted, on finite axes.
+    let d = scratch();
+    glitched_rig_data(d.path(), "1e150");
+    let r = run(d.path(), &["calibrate", "rig", "--plots", "plots"]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let plots: Vec<_> = std::fs::read_dir(d.path().join("plots"))
+        .unwrap()
+        .map(|e| e.unwrap())
+        .collect();
+    assert!(!plots.is_empty());
+    for p in &plots {
+        let name = p.file_name().to_string_lossy().into_owned();
+        assert!(!name.starts_with('.'), "temporary {name} left");
+        assert!(p.metadata().unwrap().len() > 1_000, "{name} is empty");
+    }
+}
