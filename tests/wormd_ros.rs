@@ -543,3 +543,123 @@ fn over_the_virtual_rig_a_killed_rig_is_reported_vented_and_recovered_from() {
         );
     }
 }
+
+/// The values the rclpy peer reads back, as JSON numbers and strings.
+fn params_seen(r: &Value) -> Vec<(String, Value)> {
+    let mut v: Vec<(String, Value)> = r["values"]
+        .as_object()
+        .unwrap()
+        .iter()
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
+}
+
+#[test]
+fn ros_args_and_parameter_files_name_the_node_and_set_its_parameters() {
+    let _one = one_at_a_time();
+    let Some(py) = peer_python() else {
+        println!("skipped: no rclpy peer with softworm_interfaces (run tests/setup-python)");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    // The standard YAML: a wildcard for every node, and this node by its full name; a
+    // value for another node is left alone.
+    std::fs::write(
+        dir.path().join("params.yaml"),
+        "/**:\n  ros__parameters:\n    settle_dwell_s: 0.2\n    stroke_m: 0.005\n    \
+         use_sim_time: false\n/worm2/worm:\n  ros__parameters:\n    friction_safety_factor: 2.0\n\
+         /other/node:\n  ros__parameters:\n    settle_band_pa: 9000.0\n",
+    )
+    .unwrap();
+    let d = domain(3);
+    let params = dir.path().join("params.yaml");
+    let mut wormd = daemon(
+        dir.path(),
+        "wormd.toml",
+        // wormd.toml's [parameters] sit under the command line's.
+        |t| t + "\n[parameters]\nstroke_m = 0.004\nsettle_band_pa = 1500.0\n",
+        d,
+        &[
+            "--ros-args",
+            "-p",
+            "stroke_m:=0.007",
+            "-r",
+            "__ns:=/worm2",
+            "-r",
+            "__node:=worm",
+            "--params-file",
+            params.to_str().unwrap(),
+            "-p",
+            "gait_mode:=timed",
+        ],
+    );
+    let r = peer(
+        &py,
+        "ros_params.py",
+        d,
+        &[
+            "30",
+            "/worm2",
+            "worm",
+            "stroke_m",
+            "settle_dwell_s",
+            "settle_band_pa",
+            "friction_safety_factor",
+            "gait_mode",
+        ],
+        Duration::from_secs(60),
+        || {},
+    );
+    assert_eq!(r["seen"], true, "{r}");
+    assert!(
+        !r["nodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|n| n == "/softworm/wormd"),
+        "{r}"
+    );
+    let seen = params_seen(&r);
+    let want: Vec<(String, Value)> = [
+        ("friction_safety_factor", serde_json::json!(2.0)),
+        ("gait_mode", serde_json::json!("timed")),
+        // wormd.toml's, nothing later sets it.
+        ("settle_band_pa", serde_json::json!(1500.0)),
+        ("settle_dwell_s", serde_json::json!(0.2)),
+        // -p 7 mm, then the file's 5 mm (given after it): the file's stands.
+        ("stroke_m", serde_json::json!(0.005)),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect();
+    assert_eq!(seen, want, "{r}");
+    assert!(wormd.terminate().success());
+}
+
+#[test]
+fn a_parameter_the_model_cannot_honour_stops_the_start_with_its_source() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_wormd"))
+        .arg("--check-config")
+        .arg(root().join("config/wormd.toml"))
+        .args(["--ros-args", "-p", "stroke_m:=0.02"])
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("-p stroke_m:=0.02") && err.contains("cannot give a 20.00 mm stroke"),
+        "{err}"
+    );
+    let out = Command::new(env!("CARGO_BIN_EXE_wormd"))
+        .arg("--check-config")
+        .arg(root().join("config/wormd.toml"))
+        .args(["--ros-args", "-r", "chatter:=talk"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("__node:= and __ns:="));
+}

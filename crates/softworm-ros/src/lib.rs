@@ -36,6 +36,7 @@
 mod dds_watch;
 mod node;
 mod options;
+pub mod ros_args;
 pub mod translate;
 pub mod wire;
 

@@ -686,18 +686,11 @@ impl Handle {
     /// Plans with changed tunables, outside the control thread; the loop only adopts the
     /// result.
     fn prepare(&self, t: &Tunables) -> Result<Controller, String> {
-        t.validate()?;
-        let (mut segments, mut gait) = {
+        let (segments, gait) = {
             let c = self.shared.config.lock().unwrap_or_else(|p| p.into_inner());
             (c.0.clone(), c.1.clone())
         };
-        t.apply(&mut segments, &mut gait);
-        gait.validate().map_err(|e| e.to_string())?;
-        let ctl = Controller::new(&segments, gait);
-        if let Some(f) = &ctl.status().fault {
-            return Err(format!("the model cannot honour these values: {f}"));
-        }
-        Ok(ctl)
+        t.planned(&segments, &gait).map(|(_, _, ctl)| ctl)
     }
 
     /// Holds every lock the control thread shares (snapshot, robot config, event
@@ -783,6 +776,25 @@ impl Tunables {
             "",
             1.0,
         )
+    }
+
+    /// The robot and gait with these values and the controller planned from them, or why
+    /// not: out of range, or a value the model cannot honour (the checks a parameter set at
+    /// run time passes, for a shell to apply values before the start).
+    pub fn planned(
+        &self,
+        segments: &[SegmentSpec],
+        gait: &GaitConfig,
+    ) -> Result<(Vec<SegmentSpec>, GaitConfig, Controller), String> {
+        self.validate()?;
+        let (mut segments, mut gait) = (segments.to_vec(), gait.clone());
+        self.apply(&mut segments, &mut gait);
+        gait.validate().map_err(|e| e.to_string())?;
+        let ctl = Controller::new(&segments, gait.clone());
+        if let Some(f) = &ctl.status().fault {
+            return Err(format!("the model cannot honour these values: {f}"));
+        }
+        Ok((segments, gait, ctl))
     }
 
     /// Writes these values into a robot and gait.

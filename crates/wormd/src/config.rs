@@ -25,6 +25,10 @@ pub struct DaemonConfig {
     /// Stalls, the dead-man guard's timeouts, surface restarts.
     #[serde(default)]
     pub supervision: Supervision,
+    /// `[parameters]`: the ROS parameters' start values, by their ROS names (`stroke_m =
+    /// 0.007`); over `worm.toml`'s and `robot.gait_mode`, under the command line's.
+    #[serde(default)]
+    pub parameters: toml::Table,
 }
 
 /// `[supervision]` (optional: every key has a default).
@@ -281,6 +285,18 @@ impl DaemonConfig {
         }
     }
 
+    /// `ros.node_name` is one ROS name component.
+    pub fn check_node_name(&self, text: &str) -> Result<(), String> {
+        if !ros_name(&self.ros.node_name) || self.ros.node_name.contains('/') {
+            return Err(format!(
+                "{}: ros.node_name must be letters, digits and '_', got {:?}",
+                line_of(text, "ros", "node_name"),
+                self.ros.node_name
+            ));
+        }
+        Ok(())
+    }
+
     fn check(&self, text: &str) -> Result<(), String> {
         let range = |table: &str, key: &str, v: f64, lo: f64, hi: f64, unit: &str| {
             if v.is_finite() && v >= lo && v <= hi {
@@ -336,13 +352,7 @@ impl DaemonConfig {
         range("ros", "state_hz", r.state_hz, 0.1, 1000.0, "Hz")?;
         range("ros", "diagnostics_hz", r.diagnostics_hz, 0.01, 100.0, "Hz")?;
         self.check_namespace(text)?;
-        if !ros_name(&self.ros.node_name) || self.ros.node_name.contains('/') {
-            return Err(format!(
-                "{}: ros.node_name must be letters, digits and '_', got {:?}",
-                line_of(text, "ros", "node_name"),
-                self.ros.node_name
-            ));
-        }
+        self.check_node_name(text)?;
         range(
             "loop",
             "rate_hz",

@@ -18,6 +18,7 @@
 mod config;
 mod locks;
 mod record;
+mod ros_cli;
 mod signals;
 
 use anyhow::{Context, Result};
@@ -30,9 +31,10 @@ use softworm_drivers::{
 };
 use softworm_firmware_proto::NodeId;
 use softworm_hal::RigBackend;
+use softworm_ros::ros_args;
 use softworm_runtime::{
     Handle, Lifecycle, RealtimePolicy, Request, RestartPolicy, Runtime, RuntimeConfig, Supervision,
-    TestHooks, Transition,
+    TestHooks, Transition, Tunables,
 };
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -44,7 +46,20 @@ const EXIT_FATAL: i32 = 70;
 /// The softworm daemon: runs the worm (the simulated one by default) and offers it as the
 /// ROS 2 managed node `wormd` (lifecycle, topics, services, actions, parameters).
 #[derive(Debug, Parser)]
-#[command(version, about, long_about = None)]
+#[command(
+    version,
+    about,
+    long_about = None,
+    after_help = "ROS 2 arguments, as a ROS 2 node takes them (after the daemon's own):\n  \
+    --ros-args [-p NAME:=VALUE] [--params-file FILE.yaml] [-r __node:=NAME] [-r __ns:=/NS] \
+    [--log-level LEVEL] [--]\n\
+    Parameters: stroke_m, rate_limit_pa_per_s, settle_dwell_s, settle_band_pa, \
+    friction_safety_factor (doubles, SI), gait_mode (sequential | timed). Later values win: \
+    worm.toml, wormd.toml's robot.gait_mode and [parameters], then -p and --params-file in \
+    the order given.\n\
+    Exit codes: 0 stopped by a signal or a shutdown (vented), 1 a failure at start (said), \
+    2 bad config or argument, 70 could not go on (vented)."
+)]
 struct Args {
     /// The daemon's configuration (default: config/wormd.toml, the simulated worm).
     #[arg(long)]
@@ -323,9 +338,35 @@ enum End {
     Fatal(String),
 }
 
-fn run(args: Args, signals: &Signals) -> Result<i32> {
+/// `--ros-args` over the prepared config: the node's name and namespace, then the
+/// parameters (with `wormd.toml`'s `[parameters]`), planned with the model as a
+/// `set_parameters` call would be; a value it refuses is exit 2 with its source.
+fn apply_ros_args(prep: &mut Prepared, items: &[ros_args::Item]) -> Result<()> {
+    ros_cli::apply_names(&mut prep.cfg, items).map_err(bad)?;
+    if !items.is_empty() {
+        check_names(prep, Path::new("--ros-args"))?;
+    }
+    let base = Tunables::of(&prep.scenario.segments, &prep.scenario.gait);
+    let (t, applied) =
+        ros_cli::apply_parameters(&prep.cfg, base, items, &|p: &Path| read_capped(p))
+            .map_err(bad)?;
+    if t != base {
+        let (segments, gait, _) = t
+            .planned(&prep.scenario.segments, &prep.scenario.gait)
+            .map_err(|e| bad(format!("parameters ({}): {e}", applied.join("; "))))?;
+        prep.scenario.segments = segments;
+        prep.scenario.gait = gait;
+    }
+    for a in &applied {
+        tracing::info!("parameter {a}");
+    }
+    Ok(())
+}
+
+fn run(args: Args, ros_items: &[ros_args::Item], signals: &Signals) -> Result<i32> {
     if let Some(p) = &args.check_config {
-        let prep = prepare(p)?;
+        let mut prep = prepare(p)?;
+        apply_ros_args(&mut prep, ros_items)?;
         println!(
             "{}: valid ({:?} backend, {} segments, ROS 2 {}, iceoryx2 {}, recording {})",
             p.display(),
@@ -372,6 +413,7 @@ fn run(args: Args, signals: &Signals) -> Result<i32> {
         prep.cfg.ros.namespace = ns.clone();
         check_names(&prep, Path::new("--namespace"))?;
     }
+    apply_ros_args(&mut prep, ros_items)?;
     let hooks = match std::env::var("SOFTWORM_TEST_HOOKS") {
         Ok(v) if !v.trim().is_empty() => {
             let h = TestHooks::parse(&v).map_err(|e| bad(format!("SOFTWORM_TEST_HOOKS: {e}")))?;
@@ -761,10 +803,14 @@ fn panic_text(info: &std::panic::PanicHookInfo<'_>) -> String {
     softworm_runtime::panic_message(info.payload())
 }
 
-fn init_log() {
+/// Logging to stderr: `filter` (from `--ros-args --log-level`) over `RUST_LOG`, over the
+/// default (info, DDS chatter only when it is an error).
+fn init_log(filter: Option<String>) {
     let log = tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
+            filter
+                .map(tracing_subscriber::EnvFilter::new)
+                .map_or_else(tracing_subscriber::EnvFilter::try_from_default_env, Ok)
                 // DDS discovery chatter (RustDDS, ros2-client) only when it is an error.
                 .unwrap_or_else(|_| {
                     tracing_subscriber::EnvFilter::new(
@@ -780,8 +826,11 @@ fn init_log() {
 fn main() {
     // The relay process (`wormd --ipc-relay`, started by the daemon): iceoryx2 on its
     // standard input and output, and nothing else.
-    if std::env::args().nth(1).as_deref() == Some("--ipc-relay") {
-        init_log();
+    if std::env::args_os()
+        .nth(1)
+        .is_some_and(|a| a == "--ipc-relay")
+    {
+        init_log(None);
         // Stopping signals are the daemon's to handle: the relay ends when its input does.
         let _ = Signals::block_only();
         let code = match softworm_ipc::relay::run(std::io::stdin(), std::io::stdout()) {
@@ -802,9 +851,24 @@ fn main() {
         }
     };
     install_panic_hook();
-    init_log();
-    let args = Args::parse();
-    let code = match run(args, &signals) {
+    // `--ros-args ... [--]` as a ROS 2 node takes it; the rest is wormd's own.
+    let argv: Result<Vec<String>, _> = std::env::args_os()
+        .skip(1)
+        .map(std::ffi::OsString::into_string)
+        .collect();
+    let split = argv
+        .map_err(|a| format!("an argument is not UTF-8: {a:?}"))
+        .and_then(|a| ros_args::split(&a));
+    let (own, ros_items) = match split {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("wormd: {e}");
+            std::process::exit(2);
+        }
+    };
+    init_log(ros_cli::log_filter(&ros_items, "wormd"));
+    let args = Args::parse_from(std::iter::once("wormd".to_string()).chain(own));
+    let code = match run(args, &ros_items, &signals) {
         Ok(code) => code,
         Err(e) => {
             eprintln!("wormd: {e:#}");
