@@ -113,7 +113,7 @@ spec.loader.exec_module(module)
 ld = module.generate_launch_description()
 assert isinstance(ld, LaunchDescription), ld
 names = [a.name for a in ld.get_launch_arguments()]
-assert names == ["wormd", "config", "speed", "namespace", "ros_domain_id", "autostart", "record_dir"], names
+assert names == ["wormd", "config", "speed", "namespace", "ros_domain_id", "autostart", "record_dir", "name", "parameters"], names
 EOF
     pass "wormd.launch.py evaluates with ROS 2 launch"
   else

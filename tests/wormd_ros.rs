@@ -663,3 +663,101 @@ fn a_parameter_the_model_cannot_honour_stops_the_start_with_its_source() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("__node:= and __ns:="));
 }
+
+#[test]
+fn the_launch_files_command_line_names_the_node_and_sets_its_parameters() {
+    let _one = one_at_a_time();
+    let Some(py) = peer_python() else {
+        println!("skipped: no rclpy peer with softworm_interfaces (run tests/setup-python)");
+        return;
+    };
+    // The ROS 2 launch package is not on the package registry, so launch itself cannot run
+    // here: the launch file's node_command builds the command line as launch_ros's Node
+    // does (a dict and a YAML path as --params-file, the name and namespace as remaps).
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(root().join("config/wormd.toml")).unwrap();
+    let cfg = dir.path().join("wormd.toml");
+    std::fs::write(
+        &cfg,
+        text.replace(
+            "worm = \"worm.toml\"",
+            &format!("worm = {:?}", root().join("config/worm.toml")),
+        )
+        .replace("[ipc]\nenabled = true", "[ipc]\nenabled = false"),
+    )
+    .unwrap();
+    let yaml = dir.path().join("params.yaml");
+    std::fs::write(
+        &yaml,
+        "/**/launched:\n  ros__parameters:\n    settle_dwell_s: 0.3\n    stroke_m: 0.0055\n",
+    )
+    .unwrap();
+    let build = Command::new(&py)
+        .arg("-c")
+        .arg(
+            "import importlib.util, json, sys\n\
+             spec = importlib.util.spec_from_file_location('wormd_launch', sys.argv[1])\n\
+             m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m)\n\
+             print(json.dumps(m.node_command(sys.argv[2], sys.argv[3], \
+             parameters=[{'stroke_m': 0.007, 'gait_mode': 'timed'}, sys.argv[4]], \
+             name='launched', namespace='/worm3', record_dir=sys.argv[5], \
+             params_folder=sys.argv[6])))",
+        )
+        .arg(root().join("launch-scripts/wormd.launch.py"))
+        .arg(env!("CARGO_BIN_EXE_wormd"))
+        .arg(&cfg)
+        .arg(&yaml)
+        .arg(dir.path().join("rec"))
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(
+        build.status.success(),
+        "{}",
+        String::from_utf8_lossy(&build.stderr)
+    );
+    let cmd: Vec<String> = serde_json::from_slice(&build.stdout).unwrap();
+    let ros = cmd.iter().position(|a| a == "--ros-args").unwrap();
+    assert_eq!(
+        cmd[ros + 1..ros + 5],
+        ["-r", "__node:=launched", "-r", "__ns:=/worm3"]
+    );
+    let d = domain(3);
+    let (child, _) = daemon::spawn_until(
+        Command::new(&cmd[0])
+            .args(&cmd[1..])
+            .env("ROS_DOMAIN_ID", d.to_string())
+            .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+            .stderr(Stdio::inherit()),
+        "wormd: ready",
+    );
+    let mut wormd = Daemon(child);
+    let r = peer(
+        &py,
+        "ros_params.py",
+        d,
+        &[
+            "30",
+            "/worm3",
+            "launched",
+            "stroke_m",
+            "settle_dwell_s",
+            "gait_mode",
+        ],
+        Duration::from_secs(60),
+        || {},
+    );
+    assert_eq!(r["seen"], true, "{r}");
+    let seen = params_seen(&r);
+    assert_eq!(
+        seen,
+        [
+            ("gait_mode".to_string(), serde_json::json!("timed")),
+            ("settle_dwell_s".to_string(), serde_json::json!(0.3)),
+            // The dict, then the file: the file (given after it) wins.
+            ("stroke_m".to_string(), serde_json::json!(0.0055)),
+        ],
+        "{r}"
+    );
+    assert!(wormd.terminate().success());
+}
