@@ -60,8 +60,13 @@ fn bench(c: &mut Criterion) {
     c.bench_function("diagnostics tick: DiagnosticArray as CDR", |b| {
         b.iter(|| {
             black_box(
-                softworm_record::encode(&translate::diagnostics(black_box(&s), "wormd", &rec))
-                    .unwrap(),
+                softworm_record::encode(&translate::diagnostics(
+                    black_box(&s),
+                    "wormd",
+                    &rec,
+                    &Default::default(),
+                ))
+                .unwrap(),
             )
         })
     });

@@ -791,9 +791,10 @@ fn build(
         let rec = RecordingInfo {
             target: opts.recording.clone().unwrap_or_default(),
         };
+        let hw = opts.hardware.clone();
         every(opts.rates.diagnostics_hz, move || {
             let s = h.snapshot();
-            let _ = diag_pub.publish(Wire(translate::diagnostics(&s, &node_label, &rec)));
+            let _ = diag_pub.publish(Wire(translate::diagnostics(&s, &node_label, &rec, &hw)));
         });
     }
 

@@ -57,6 +57,8 @@ pub struct RosOptions {
     pub duplicate_check: std::time::Duration,
     /// How a node whose DDS participant died comes back.
     pub restart: softworm_runtime::RestartPolicy,
+    /// The board and the segments' channels, for `/diagnostics`' hardware ids.
+    pub hardware: crate::translate::Hardware,
 }
 
 impl Default for RosOptions {
@@ -70,6 +72,7 @@ impl Default for RosOptions {
             recording: None,
             duplicate_check: std::time::Duration::from_millis(1500),
             restart: softworm_runtime::RestartPolicy::default(),
+            hardware: crate::translate::Hardware::default(),
         }
     }
 }

@@ -254,6 +254,139 @@ pub struct RecordingInfo {
     pub target: String,
 }
 
+/// What the node is told about the hardware, for `/diagnostics`' `hardware_id`s: the board
+/// (or the simulated worm) and each segment's channel and limit, in the segments' order.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Hardware {
+    /// The board: `sim` (the simulated worm), `serial:/dev/ttyACM0`, `slcan:/dev/ttyUSB0#3`
+    /// ("" = not known).
+    pub board: String,
+    /// Each segment's valve channel and pressure limit (Pa).
+    pub segments: Vec<SegmentHardware>,
+}
+
+/// One segment's place on the board.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SegmentHardware {
+    /// Valve channel.
+    pub channel: u8,
+    /// Configured pressure limit (Pa).
+    pub max_pressure_pa: f64,
+}
+
+/// Above this share of its limit a segment's status is a warning.
+pub const NEAR_LIMIT: f64 = 0.95;
+
+/// One status per segment (`wormd: segment rear_anchor`, its hardware id the board and the
+/// channel): ERROR while a fault names it, WARN with no reading while linked or above
+/// [`NEAR_LIMIT`] of its limit, else OK.
+fn segment_statuses(s: &Snapshot, node_name: &str, hw: &Hardware) -> Vec<DiagnosticStatus> {
+    let linked = matches!(s.lifecycle, Lifecycle::Inactive | Lifecycle::Active);
+    let kpa = |x: f64| {
+        if x.is_finite() {
+            format!("{:.2}", x * 1e-3)
+        } else {
+            "-".into()
+        }
+    };
+    s.segment_names
+        .iter()
+        .zip(&s.segments)
+        .enumerate()
+        .map(|(i, (name, seg))| {
+            let ros = component(name);
+            let h = hw.segments.get(i).copied();
+            let limit = h.map_or(f64::NAN, |h| h.max_pressure_pa);
+            let faults: Vec<&String> = s
+                .faults
+                .iter()
+                .filter(|f| owner(f, &s.segment_names) == Some(i))
+                .collect();
+            let (level, message) = if !faults.is_empty() {
+                (
+                    DiagnosticStatus::ERROR,
+                    faults
+                        .iter()
+                        .map(|f| f.as_str())
+                        .collect::<Vec<_>>()
+                        .join("; "),
+                )
+            } else if linked && !seg.pressure_pa.is_finite() {
+                (DiagnosticStatus::WARN, "no pressure reading".to_string())
+            } else if limit.is_finite() && seg.pressure_pa > NEAR_LIMIT * limit {
+                (
+                    DiagnosticStatus::WARN,
+                    format!(
+                        "{} kPa: within {:.0} % of its {} kPa limit",
+                        kpa(seg.pressure_pa),
+                        (1.0 - NEAR_LIMIT) * 100.0,
+                        kpa(limit)
+                    ),
+                )
+            } else if seg.vented {
+                (
+                    DiagnosticStatus::OK,
+                    format!("vented ({} kPa)", kpa(seg.pressure_pa)),
+                )
+            } else {
+                (
+                    DiagnosticStatus::OK,
+                    format!(
+                        "{} kPa, set-point {} kPa",
+                        kpa(seg.pressure_pa),
+                        kpa(seg.setpoint_pa)
+                    ),
+                )
+            };
+            DiagnosticStatus {
+                level,
+                name: format!("{node_name}: segment {ros}"),
+                message,
+                hardware_id: match h {
+                    Some(h) if !hw.board.is_empty() => {
+                        format!("{} channel {}", hw.board, h.channel)
+                    }
+                    Some(h) => format!("channel {}", h.channel),
+                    None => ros.clone(),
+                },
+                values: vec![
+                    kv("pressure_kpa", kpa(seg.pressure_pa)),
+                    kv("setpoint_kpa", kpa(seg.setpoint_pa)),
+                    kv("commanded_kpa", kpa(seg.commanded_pa)),
+                    kv("limit_kpa", kpa(limit)),
+                    kv("vented", seg.vented),
+                    kv("contact", seg.contact),
+                    kv("axial_stretch", format!("{:.4}", seg.stretch)),
+                    kv("diameter_mm", format!("{:.3}", seg.diameter_m * 1e3)),
+                    kv("twist_deg", format!("{:.2}", seg.twist_rad.to_degrees())),
+                ],
+            }
+        })
+        .collect()
+}
+
+/// The segment a fault's text names ("leak on rear anchor: ...", "extender did not settle
+/// ..."): the longest name found in it as whole words, so a segment `anchor` does not take
+/// `rear anchor`'s faults.
+fn owner(fault: &str, segments: &[String]) -> Option<usize> {
+    segments
+        .iter()
+        .enumerate()
+        .filter(|(_, n)| names(fault, n))
+        .max_by_key(|(_, n)| n.len())
+        .map(|(i, _)| i)
+}
+
+/// Whether a fault's text holds a segment's name as whole words.
+fn names(fault: &str, segment: &str) -> bool {
+    let (f, n) = (fault.to_lowercase(), segment.to_lowercase());
+    f.match_indices(&n).any(|(i, _)| {
+        let before = f[..i].chars().next_back();
+        let after = f[i + n.len()..].chars().next();
+        before.is_none_or(|c| c == ' ') && after.is_none_or(|c| c == ' ' || c == ':')
+    })
+}
+
 fn kv(key: &str, value: impl ToString) -> KeyValue {
     KeyValue {
         key: key.into(),
@@ -263,7 +396,12 @@ fn kv(key: &str, value: impl ToString) -> KeyValue {
 
 /// `/diagnostics`: the control loop, the link, the gait, the recording and the
 /// supervision (surfaces, fatal conditions).
-pub fn diagnostics(s: &Snapshot, node_name: &str, rec: &RecordingInfo) -> DiagnosticArray {
+pub fn diagnostics(
+    s: &Snapshot,
+    node_name: &str,
+    rec: &RecordingInfo,
+    hw: &Hardware,
+) -> DiagnosticArray {
     let t = &s.timing;
     let us = |x: f64| format!("{:.1}", x * 1e6);
     let (loop_level, loop_msg) = if s.health.fatal.is_some() {
@@ -359,7 +497,7 @@ pub fn diagnostics(s: &Snapshot, node_name: &str, rec: &RecordingInfo) -> Diagno
         } else {
             s.link.status.to_string()
         },
-        hardware_id: s.link.status.to_string(),
+        hardware_id: hw.board.clone(),
         values: link_values,
     };
     let gait = DiagnosticStatus {
@@ -463,9 +601,11 @@ pub fn diagnostics(s: &Snapshot, node_name: &str, rec: &RecordingInfo) -> Diagno
         hardware_id: String::new(),
         values: sup_values,
     };
+    let mut status = vec![control, link, gait, recording, supervision];
+    status.extend(segment_statuses(s, node_name, hw));
     DiagnosticArray {
         header: header(s, ""),
-        status: vec![control, link, gait, recording, supervision],
+        status,
     }
 }
 
@@ -756,6 +896,7 @@ mod tests {
             &RecordingInfo {
                 target: "/var/log/worm".into(),
             },
+            &Hardware::default(),
         );
         let by = |n: &str| {
             d.status
@@ -786,12 +927,70 @@ mod tests {
     }
 
     #[test]
+    fn each_segment_has_a_status_by_board_and_channel_whose_level_moves_with_it() {
+        let mut s = snapshot();
+        s.faults.clear();
+        let hw = Hardware {
+            board: "serial:/dev/ttyACM0".into(),
+            segments: vec![
+                SegmentHardware {
+                    channel: 0,
+                    max_pressure_pa: 150e3,
+                },
+                SegmentHardware {
+                    channel: 3,
+                    max_pressure_pa: 120e3,
+                },
+            ],
+        };
+        let seg = |s: &Snapshot, n: &str| {
+            diagnostics(s, "wormd", &RecordingInfo::default(), &hw)
+                .status
+                .into_iter()
+                .find(|x| x.name == format!("wormd: segment {n}"))
+                .unwrap()
+        };
+        let rear = seg(&s, "rear_anchor");
+        assert_eq!(rear.hardware_id, "serial:/dev/ttyACM0 channel 0");
+        assert_eq!(rear.level, DiagnosticStatus::OK, "{}", rear.message);
+        assert!(
+            rear.values
+                .iter()
+                .any(|kv| kv.key == "limit_kpa" && kv.value == "150.00")
+        );
+        let ext = seg(&s, "extender");
+        assert_eq!(ext.hardware_id, "serial:/dev/ttyACM0 channel 3");
+        assert_eq!(ext.level, DiagnosticStatus::WARN, "active, no reading");
+        s.segments[0].pressure_pa = 145e3;
+        assert_eq!(seg(&s, "rear_anchor").level, DiagnosticStatus::WARN);
+        s.faults = vec!["over-pressure on rear anchor: 151.0 kPa > limit 150.0 kPa".into()];
+        let rear = seg(&s, "rear_anchor");
+        assert_eq!(rear.level, DiagnosticStatus::ERROR);
+        assert!(rear.message.contains("over-pressure"), "{}", rear.message);
+        let two = ["anchor".to_string(), "rear anchor".to_string()];
+        assert_eq!(owner("leak on rear anchor: ...", &two), Some(1));
+        assert_eq!(owner("leak on anchor: ...", &two), Some(0));
+        assert_eq!(owner("supply pressure lost", &two), None);
+        assert!(names("extender did not settle at 60.0 kPa", "Extender"));
+        assert!(!names("extenders did not settle", "extender"));
+        s.faults.clear();
+        s.segments[0].pressure_pa = 10e3;
+        assert_eq!(seg(&s, "rear_anchor").level, DiagnosticStatus::OK);
+        let link = diagnostics(&s, "wormd", &RecordingInfo::default(), &hw)
+            .status
+            .into_iter()
+            .find(|x| x.name == "wormd: link")
+            .unwrap();
+        assert_eq!(link.hardware_id, "serial:/dev/ttyACM0");
+    }
+
+    #[test]
     fn supervision_shows_on_diagnostics_at_the_right_level() {
         use softworm_runtime::{SurfaceHealth, SurfaceState};
         let mut s = snapshot();
         let rec = RecordingInfo::default();
         let level = |s: &Snapshot, n: &str| {
-            let d = diagnostics(s, "wormd", &rec);
+            let d = diagnostics(s, "wormd", &rec, &Hardware::default());
             let st = d
                 .status
                 .into_iter()

@@ -53,6 +53,18 @@ fn node(h: Handle, domain_id: u16) -> RosNode {
         RosOptions {
             domain_id,
             localhost_only: true,
+            // As wormd tells it: the simulated worm's board and the paper worm's channels.
+            hardware: softworm_ros::translate::Hardware {
+                board: "sim".into(),
+                segments: Scenario::paper_worm()
+                    .segments
+                    .iter()
+                    .map(|s| softworm_ros::translate::SegmentHardware {
+                        channel: s.channel as u8,
+                        max_pressure_pa: s.max_pressure_pa,
+                    })
+                    .collect(),
+            },
             ..RosOptions::default()
         },
     )
@@ -277,6 +289,19 @@ fn graph_lifecycle_topics_services_and_parameters_from_rclpy() {
             .as_str()
             .is_some()
     );
+    // A status per segment, grouped as `wormd: <part>`, its hardware id the board and channel.
+    for (seg, ch) in [
+        ("rear_anchor", 0),
+        ("extender", 1),
+        ("front_anchor", 2),
+        ("twister", 3),
+    ] {
+        let st = &diag[format!("wormd: segment {seg}")];
+        assert_eq!(st["hardware_id"], format!("sim channel {ch}"), "{diag}");
+        assert_eq!(st["level"], 0, "{diag}");
+        assert!(st["values"]["limit_kpa"].as_str().is_some(), "{diag}");
+    }
+    assert_eq!(diag["wormd: link"]["hardware_id"], "sim", "{diag}");
 
     // Every Trigger service answers with the loop's words.
     let trig = &r["triggers"];
@@ -561,6 +586,20 @@ fn a_fault_shows_as_the_error_state_and_is_recovered_from_rclpy() {
         "vented: {sf}"
     );
     assert_eq!(r["diag_gait"]["level"], 2, "{}", r["diag_gait"]);
+    // The faulted segment's own status is an error, by its board and channel; the others not.
+    let segs = &r["diag_segments"];
+    assert_eq!(segs["wormd: segment rear_anchor"]["level"], 2, "{segs}");
+    assert_eq!(
+        segs["wormd: segment rear_anchor"]["hardware_id"], "sim channel 0",
+        "{segs}"
+    );
+    assert!(
+        segs["wormd: segment rear_anchor"]["message"]
+            .as_str()
+            .is_some_and(|m| m.contains("sensor dropout")),
+        "{segs}"
+    );
+    assert_eq!(segs["wormd: segment extender"]["level"], 0, "{segs}");
     let ev = r["transition_events"].as_array().unwrap();
     assert!(
         ev.iter()

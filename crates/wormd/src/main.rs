@@ -660,6 +660,30 @@ fn say(line: &str) {
     let _ = out.flush();
 }
 
+/// The board and the segments' channels as `/diagnostics` names them: `sim` (the simulated
+/// worm), `serial:DEVICE`, `slcan:DEVICE#NODE`, `socketcan:IFACE#NODE`.
+fn hardware(p: &Prepared) -> softworm_ros::translate::Hardware {
+    let b = &p.cfg.backend;
+    let board = match b.kind {
+        BackendKind::Sim => "sim".to_string(),
+        BackendKind::Serial => format!("serial:{}", b.device),
+        BackendKind::Slcan => format!("slcan:{}#{}", b.device, b.node_id),
+        BackendKind::Socketcan => format!("socketcan:{}#{}", b.device, b.node_id),
+    };
+    softworm_ros::translate::Hardware {
+        board,
+        segments: p
+            .scenario
+            .segments
+            .iter()
+            .map(|s| softworm_ros::translate::SegmentHardware {
+                channel: u8::try_from(s.channel).unwrap_or(u8::MAX),
+                max_pressure_pa: s.max_pressure_pa,
+            })
+            .collect(),
+    }
+}
+
 /// The ROS 2 node, if enabled: the config's names and rates, the environment's domain and
 /// discovery range (as a ROS user expects). Another node of the same name on the domain is
 /// exit 2.
@@ -686,6 +710,7 @@ fn start_ros(
         .then(|| p.cfg.recording.folder.display().to_string());
     o.duplicate_check = Duration::from_secs_f64(p.cfg.supervision.ros_duplicate_check_s);
     o.restart = restart;
+    o.hardware = hardware(p);
     tracing::info!(
         "ROS 2 node {}/{} on domain {}{}",
         o.namespace,

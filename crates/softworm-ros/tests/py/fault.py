@@ -61,6 +61,11 @@ wait_until(node, "a diagnostics message after the fault",
 d = next(d for d in diags if any(s.name.endswith("gait") and s.message.startswith("faulted") for s in d.status))
 g = next(s for s in d.status if s.name.endswith("gait"))
 out["diag_gait"] = {"level": int.from_bytes(g.level, "little") if isinstance(g.level, bytes) else int(g.level), "message": g.message}
+out["diag_segments"] = {
+    s.name: {"level": int.from_bytes(s.level, "little") if isinstance(s.level, bytes) else int(s.level),
+             "message": s.message, "hardware_id": s.hardware_id}
+    for s in d.status if " segment " in s.name
+}
 r, _ = call(node, get_state, GetState.Request())
 out["state_during"] = [r.current_state.id, r.current_state.label]
 

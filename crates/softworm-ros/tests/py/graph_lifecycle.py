@@ -136,7 +136,8 @@ out["pressure_frame"] = p.header.frame_id if p else None
 d = last.get("diagnostics")
 out["diagnostics"] = (
     {s.name: {"level": int.from_bytes(s.level, "little") if isinstance(s.level, bytes) else int(s.level),
-              "message": s.message, "values": {kv.key: kv.value for kv in s.values}} for s in d.status}
+              "message": s.message, "hardware_id": s.hardware_id,
+              "values": {kv.key: kv.value for kv in s.values}} for s in d.status}
     if d else None
 )
 
