@@ -761,3 +761,49 @@ fn the_launch_files_command_line_names_the_node_and_sets_its_parameters() {
     );
     assert!(wormd.terminate().success());
 }
+
+#[test]
+fn the_simulated_worm_publishes_clock_and_stamps_with_it_under_use_sim_time() {
+    let _one = one_at_a_time();
+    let Some(py) = peer_python() else {
+        println!("skipped: no rclpy peer with softworm_interfaces (run tests/setup-python)");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain(3);
+    let mut wormd = daemon(
+        dir.path(),
+        "wormd.toml",
+        |t| t,
+        d,
+        &["--speed", "5", "--ros-args", "-p", "use_sim_time:=true"],
+    );
+    let r = peer(
+        &py,
+        "ros_clock.py",
+        d,
+        &["30", "3"],
+        Duration::from_secs(60),
+        || {},
+    );
+    println!("{r}");
+    assert_eq!(r["clock_seen"], true, "{r}");
+    // Five simulated seconds per second, as --speed 5 runs the loop; a busy machine may run
+    // it slower, never faster.
+    let ratio = r["sim_per_wall"].as_f64().unwrap();
+    assert!((3.0..=5.5).contains(&ratio), "{ratio} simulated s per s");
+    // wormd's stamps are on the same clock (simulated seconds since the start, not the
+    // epoch), within a few of its publishing periods.
+    let lag = r["state_minus_clock_s"].as_f64().unwrap();
+    assert!(lag.abs() < 0.5, "state - /clock = {lag} s");
+    assert!(r["state_stamp_s"].as_f64().unwrap() < 1e6, "{r}");
+    // The publisher has the standard type.
+    let pubs: Vec<&str> = r["clock_publishers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|v| v.as_str())
+        .collect();
+    assert_eq!(pubs, ["/softworm/wormd rosgraph_msgs/msg/Clock"], "{r}");
+    assert!(wormd.terminate().success());
+}

@@ -24,7 +24,8 @@
 //! |---|---|---|
 //! | `<segment>/pressure`, `<segment>/setpoint` | topic, 100 Hz | `sensor_msgs/msg/FluidPressure` (Pa) |
 //! | `state` | topic, 50 Hz | `softworm_interfaces/msg/WormState` |
-//! | `/diagnostics` | topic, 1 Hz | `diagnostic_msgs/msg/DiagnosticArray` |
+//! | `/clock` | topic (simulated worm) | `rosgraph_msgs/msg/Clock` |
+//! | `/diagnostics` | topic, 1 Hz | `diagnostic_msgs/msg/DiagnosticArray` (a status per part and per segment) |
 //! | `/rosout` | topic | `rcl_interfaces/msg/Log` (events, faults, refusals) |
 //! | `<node>/transition_event` | topic | `lifecycle_msgs/msg/TransitionEvent` |
 //! | `<node>/change_state`, `get_state`, `get_available_states`, `get_available_transitions` | services | `lifecycle_msgs/srv/*` |

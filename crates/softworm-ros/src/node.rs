@@ -163,7 +163,7 @@ fn run_once(
     let (node, result) =
         local.block_on(&rt, async {
             let before = crate::dds_watch::rustdds_threads();
-            let node = match build(
+            let (node, sim_stamps) = match build(
                 handle.clone(),
                 opts,
                 node_name.clone(),
@@ -222,6 +222,7 @@ fn run_once(
                         if stop.load(Ordering::SeqCst) {
                             break Ok(());
                         }
+                        follow_sim_time(&node, opts, &sim_stamps);
                         handle.test_hook_surface("ros");
                         if let Some(why) = watch.dead() {
                             break Err(why);
@@ -339,12 +340,15 @@ fn service_qos() -> QosProfile {
 struct Log {
     handle: Rc<NodeLoggingHandle>,
     name: String,
+    clock: Stamps,
 }
 
 impl Log {
     fn log(&self, level: LogLevel, msg: &str) {
         self.handle.rosout_raw(
-            ros2_client::builtin_interfaces::Time::now(),
+            ros2_client::builtin_interfaces::Time::from_nanos(
+                self.clock.now_ns().min(i64::MAX as u64) as i64,
+            ),
             level,
             &self.name,
             msg,
@@ -508,6 +512,66 @@ fn sync_parameters(node: &Node, h: &Handle) {
     }
 }
 
+/// The node's clock for its stamps: the wall's, or the simulated worm's while
+/// `use_sim_time` is true there (the same time `/clock` carries).
+#[derive(Clone)]
+struct Stamps {
+    handle: Handle,
+    sim: Arc<AtomicBool>,
+}
+
+impl Stamps {
+    /// Whether stamps are simulated time.
+    fn simulated(&self) -> bool {
+        self.sim.load(Ordering::Relaxed)
+    }
+
+    /// Now, in nanoseconds on the node's clock.
+    fn now_ns(&self) -> u64 {
+        if self.simulated() {
+            sim_ns(self.handle.snapshot().time_s)
+        } else {
+            unix_ns()
+        }
+    }
+
+    /// The snapshot with its stamp on the node's clock.
+    fn snapshot(&self) -> softworm_runtime::Snapshot {
+        let mut s = self.handle.snapshot();
+        if self.simulated() {
+            s.unix_ns = sim_ns(s.time_s);
+        }
+        s
+    }
+}
+
+/// Simulated seconds as the nanoseconds of a stamp.
+fn sim_ns(time_s: f64) -> u64 {
+    if time_s.is_finite() && time_s > 0.0 {
+        (time_s * 1e9) as u64
+    } else {
+        0
+    }
+}
+
+/// `use_sim_time` as the node's parameter has it now: followed on the simulated worm; on a
+/// board there is no simulated clock to follow, which is said once.
+fn follow_sim_time(node: &Node, opts: &RosOptions, sim: &AtomicBool) {
+    let wanted = matches!(
+        node.get_parameter("use_sim_time"),
+        Some(ParameterValue::Boolean(true))
+    );
+    let was = sim.swap(wanted && opts.sim_clock, Ordering::Relaxed);
+    if wanted && !opts.sim_clock && !was {
+        static SAID: AtomicBool = AtomicBool::new(false);
+        if !SAID.swap(true, Ordering::Relaxed) {
+            tracing::warn!(
+                "use_sim_time is true, but this node runs a board: its stamps stay wall time and it publishes no /clock"
+            );
+        }
+    }
+}
+
 /// Builds the node and spawns its tasks on the current `LocalSet`.
 fn build(
     handle: Handle,
@@ -515,7 +579,7 @@ fn build(
     node_name: NodeName,
     events: UnboundedReceiver<Event>,
     goals: Rc<RosGoals>,
-) -> Result<Node, RosError> {
+) -> Result<(Node, Arc<AtomicBool>), RosError> {
     let mut builder = DomainParticipantBuilder::new(opts.domain_id);
     if opts.localhost_only {
         builder = builder.with_only_networks([Ipv4Addr::LOCALHOST]);
@@ -547,12 +611,22 @@ fn build(
         .new_node(node_name, node_opts)
         .map_err(dds("node"))?;
 
+    if opts.use_sim_time {
+        node.set_parameter("use_sim_time", ParameterValue::Boolean(true))
+            .map_err(|e| RosError::Options(format!("use_sim_time: {e}")))?;
+    }
+    let sim_stamps = Arc::new(AtomicBool::new(opts.sim_clock && opts.use_sim_time));
+    let stamps = Stamps {
+        handle: handle.clone(),
+        sim: sim_stamps.clone(),
+    };
     let log = Log {
         handle: Rc::new(node.logging_handle()),
         name: node
             .fully_qualified_name()
             .trim_start_matches('/')
             .replace('/', "."),
+        clock: stamps.clone(),
     };
     let private = opts.node_name.as_str();
 
@@ -763,9 +837,30 @@ fn build(
         );
     }
 
+    // /clock at the simulated worm's time (the standard type, as a simulator publishes it).
+    if opts.sim_clock {
+        let clock_pub = publisher::<Clock>(
+            &mut node,
+            &name("/", "clock")?,
+            "rosgraph_msgs",
+            "Clock",
+            QosProfile::publisher_default()
+                .reliability_best_effort()
+                .durability(Durability::Volatile)
+                .history(History::KeepLast { depth: 1 }),
+        )?;
+        let h = handle.clone();
+        every(opts.rates.pressure_hz, move || {
+            let t = sim_ns(h.snapshot().time_s);
+            let _ = clock_pub.publish(Wire(Clock {
+                clock: softworm_record::Time::from_nanos(t),
+            }));
+        });
+    }
+
     // Publishing on timers.
     {
-        let h = handle.clone();
+        let h = stamps.clone();
         let names = seg_names.clone();
         every(opts.rates.pressure_hz, move || {
             let s = h.snapshot();
@@ -777,7 +872,7 @@ fn build(
         });
     }
     {
-        let h = handle.clone();
+        let h = stamps.clone();
         let names = seg_names.clone();
         let node_label = opts.node_name.clone();
         every(opts.rates.state_hz, move || {
@@ -786,7 +881,7 @@ fn build(
         });
     }
     {
-        let h = handle.clone();
+        let h = stamps.clone();
         let node_label = opts.node_name.clone();
         let rec = RecordingInfo {
             target: opts.recording.clone().unwrap_or_default(),
@@ -803,6 +898,7 @@ fn build(
     let (insert_tx, insert_rx) = unbounded_channel();
     {
         let log = log.clone();
+        let clock = stamps.clone();
         let mut events = events;
         spawn_local(async move {
             while let Some(e) = events.recv().await {
@@ -812,7 +908,7 @@ fn build(
                         to,
                         transition,
                     } => {
-                        let now = unix_ns();
+                        let now = clock.now_ns();
                         let _ = transition_pub
                             .publish(Wire(translate::transition_event(now, from, to, transition)));
                         log.info(&format!(
@@ -916,7 +1012,7 @@ fn build(
             ""
         }
     ));
-    Ok(node)
+    Ok((node, sim_stamps))
 }
 
 fn unix_ns() -> u64 {

@@ -59,6 +59,12 @@ pub struct RosOptions {
     pub restart: softworm_runtime::RestartPolicy,
     /// The board and the segments' channels, for `/diagnostics`' hardware ids.
     pub hardware: crate::translate::Hardware,
+    /// The loop's clock is a simulation's (the simulated worm): the node publishes `/clock`
+    /// (`rosgraph_msgs/msg/Clock`) at it, and stamps with it while `use_sim_time` is true.
+    /// On a board: wall time, no `/clock`.
+    pub sim_clock: bool,
+    /// `use_sim_time`'s start value (a ROS parameter from then on).
+    pub use_sim_time: bool,
 }
 
 impl Default for RosOptions {
@@ -73,6 +79,8 @@ impl Default for RosOptions {
             duplicate_check: std::time::Duration::from_millis(1500),
             restart: softworm_runtime::RestartPolicy::default(),
             hardware: crate::translate::Hardware::default(),
+            sim_clock: false,
+            use_sim_time: false,
         }
     }
 }

@@ -14,6 +14,13 @@ pub struct Wire<T>(pub T);
 
 impl<T: Serialize + DeserializeOwned> ros2_client::Message for Wire<T> {}
 
+/// `rosgraph_msgs/msg/Clock`: the simulated time, on `/clock`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Clock {
+    /// The time.
+    pub clock: softworm_record::Time,
+}
+
 /// An empty ROS request: IDL needs at least one member, so rosidl adds one `uint8`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Empty {

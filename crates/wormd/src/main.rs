@@ -112,6 +112,8 @@ fn default_config() -> PathBuf {
 /// Everything a run needs, checked.
 struct Prepared {
     cfg: DaemonConfig,
+    /// `use_sim_time`'s start value (`--ros-args`, `[parameters]`).
+    use_sim_time: bool,
     scenario: softworm_sim::Scenario,
     config_text: String,
     robot_text: Option<(String, String)>,
@@ -206,6 +208,7 @@ fn prepare(path: &Path) -> Result<Prepared> {
     }
     let prep = Prepared {
         cfg,
+        use_sim_time: false,
         scenario,
         config_text,
         robot_text,
@@ -347,9 +350,10 @@ fn apply_ros_args(prep: &mut Prepared, items: &[ros_args::Item]) -> Result<()> {
         check_names(prep, Path::new("--ros-args"))?;
     }
     let base = Tunables::of(&prep.scenario.segments, &prep.scenario.gait);
-    let (t, applied) =
-        ros_cli::apply_parameters(&prep.cfg, base, items, &|p: &Path| read_capped(p))
-            .map_err(bad)?;
+    let a = ros_cli::apply_parameters(&prep.cfg, base, items, &|p: &Path| read_capped(p))
+        .map_err(bad)?;
+    prep.use_sim_time = a.use_sim_time;
+    let (t, applied) = (a.tunables, a.lines);
     if t != base {
         let (segments, gait, _) = t
             .planned(&prep.scenario.segments, &prep.scenario.gait)
@@ -711,6 +715,8 @@ fn start_ros(
     o.duplicate_check = Duration::from_secs_f64(p.cfg.supervision.ros_duplicate_check_s);
     o.restart = restart;
     o.hardware = hardware(p);
+    o.sim_clock = p.cfg.backend.kind == BackendKind::Sim;
+    o.use_sim_time = p.use_sim_time;
     tracing::info!(
         "ROS 2 node {}/{} on domain {}{}",
         o.namespace,

@@ -9,7 +9,7 @@
 //! `set_parameters` changes them again. For the name: `[ros]`, then `--namespace`, then
 //! `-r __ns:=` / `-r __node:=`.
 
-use crate::config::DaemonConfig;
+use crate::config::{BackendKind, DaemonConfig};
 use softworm_ros::ros_args::{self, Item, Value};
 use softworm_ros::translate::{self, PARAMETERS, ParamValue};
 use softworm_runtime::Tunables;
@@ -83,7 +83,7 @@ pub fn apply_parameters(
     base: Tunables,
     items: &[Item],
     read: &dyn Fn(&Path) -> Result<String, String>,
-) -> Result<(Tunables, Vec<String>), String> {
+) -> Result<Applied, String> {
     let fqn = format!(
         "{}/{}",
         cfg.ros.namespace.trim_end_matches('/'),
@@ -128,21 +128,26 @@ pub fn apply_parameters(
     }
     let mut t = base;
     let mut applied = Vec::new();
+    let mut use_sim_time = false;
     for g in given {
         if g.name == "use_sim_time" {
-            // The node's stamps are the loop's clock, which on the simulated worm runs at
-            // the wall's rate times the speed; a node that follows /clock does not exist yet.
+            // On the simulated worm the node publishes /clock and stamps with it; a board
+            // has no simulated clock to follow.
             match g.value {
-                Value::Bool(false) => continue,
-                Value::Bool(true) => {
+                Value::Bool(true) if cfg.backend.kind != BackendKind::Sim => {
                     return Err(format!(
-                        "{}: use_sim_time = true is not supported yet: wormd stamps with its own clock and publishes no /clock",
+                        "{}: use_sim_time = true needs the simulated worm (backend.kind = \"sim\"): a board runs on wall time and there is no /clock",
                         g.source
                     ));
                 }
+                Value::Bool(b) => {
+                    use_sim_time = b;
+                    applied.push(format!("use_sim_time = {b} ({})", g.source));
+                    continue;
+                }
                 other => {
                     return Err(format!(
-                        "{}: use_sim_time is a bool, got {other:?}",
+                        "{}: use_sim_time is a bool (true or false), got {other:?}",
                         g.source
                     ));
                 }
@@ -199,7 +204,22 @@ pub fn apply_parameters(
         t.validate().map_err(|e| format!("{}: {e}", g.source))?;
         applied.push(format!("{} = {} ({})", g.name, shown(&v), g.source));
     }
-    Ok((t, applied))
+    Ok(Applied {
+        tunables: t,
+        lines: applied,
+        use_sim_time,
+    })
+}
+
+/// What [`apply_parameters`] found.
+#[derive(Debug)]
+pub struct Applied {
+    /// The tunables in force.
+    pub tunables: Tunables,
+    /// A line per value applied, with its source.
+    pub lines: Vec<String>,
+    /// `use_sim_time`'s start value.
+    pub use_sim_time: bool,
 }
 
 fn shown(v: &ParamValue) -> String {
@@ -251,26 +271,30 @@ mod tests {
         let c = cfg("[parameters]\nstroke_m = 0.004\nsettle_dwell_s = 0.2\n");
         let file = "/**:\n  ros__parameters:\n    stroke_m: 0.005\n    other_nodes_value: 3\n";
         let read = |_: &Path| Ok(file.to_string());
-        let (t, applied) = apply_parameters(
+        let a = apply_parameters(
             &c,
             base(),
-            &items("--ros-args -p stroke_m:=0.0065 --params-file p.yaml -p friction_safety_factor:=2.0"),
+            &items(
+                "--ros-args -p stroke_m:=0.0065 --params-file p.yaml -p friction_safety_factor:=2.0",
+            ),
             &read,
         )
         .unwrap();
+        let (t, applied) = (a.tunables, a.lines);
         // The file comes after the -p: its 5 mm stands.
         assert_eq!(t.stroke_m, 0.005);
         assert_eq!(t.settle_dwell_s, 0.2);
         assert_eq!(t.friction_safety_factor, 2.0);
         assert_eq!(applied.len(), 5, "{applied:?}");
-        let (t, _) = apply_parameters(
+        let a = apply_parameters(
             &c,
             base(),
             &items("--ros-args --params-file p.yaml -p stroke_m:=0.0065"),
             &read,
         )
         .unwrap();
-        assert_eq!(t.stroke_m, 0.0065);
+        assert_eq!(a.tunables.stroke_m, 0.0065);
+        assert!(!a.use_sim_time);
     }
 
     #[test]
@@ -287,10 +311,7 @@ mod tests {
                 "--ros-args -p strok_m:=0.005",
                 "unknown parameter \"strok_m\"",
             ),
-            (
-                "--ros-args -p use_sim_time:=true",
-                "use_sim_time = true is not supported",
-            ),
+            ("--ros-args -p use_sim_time:=1", "use_sim_time is a bool"),
             ("--ros-args --params-file nowhere.yaml", "no file"),
         ] {
             let e = apply_parameters(&c, base(), &items(args), &no_file).unwrap_err();
@@ -303,15 +324,30 @@ mod tests {
             "{e}"
         );
         // Another node's parameters are left alone.
-        let (t, applied) = apply_parameters(
+        let a = apply_parameters(
             &c,
             base(),
-            &items("--ros-args -p other:stroke_m:=0.004 -p use_sim_time:=false"),
+            &items("--ros-args -p other:stroke_m:=0.004 -p use_sim_time:=true"),
             &no_file,
         )
         .unwrap();
-        assert_eq!(t, base());
-        assert!(applied.is_empty());
+        assert_eq!(a.tunables, base());
+        assert!(a.use_sim_time);
+        // A board has no simulated clock.
+        let board = DaemonConfig::parse(
+            &DEFAULT
+                .replace("kind = \"sim\"", "kind = \"serial\"")
+                .replace("device = \"\"", "device = \"/dev/ttyACM0\""),
+        )
+        .unwrap();
+        let e = apply_parameters(
+            &board,
+            base(),
+            &items("--ros-args -p use_sim_time:=true"),
+            &no_file,
+        )
+        .unwrap_err();
+        assert!(e.contains("needs the simulated worm"), "{e}");
     }
 
     #[test]
