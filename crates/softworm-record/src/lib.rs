@@ -24,6 +24,7 @@ pub mod read;
 mod recorder;
 mod recover;
 mod rotate;
+pub mod scene;
 mod target;
 pub mod topics;
 mod worm;

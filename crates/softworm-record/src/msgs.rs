@@ -145,6 +145,8 @@ macro_rules! header_msg {
         "builtin_interfaces/Time stamp\nstring frame_id\n"
     };
 }
+// For the definitions of other modules (the 3D scene's).
+pub(crate) use {header_msg, separator, time_msg};
 
 impl RosMessage for FluidPressure {
     const TYPE_NAME: &'static str = "sensor_msgs/msg/FluidPressure";
