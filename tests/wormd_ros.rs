@@ -247,6 +247,57 @@ fn a_whole_tube_run_through_ros_2_reaches_the_outcome_of_sim_tube_run() {
         c["/softworm/events/action_results"] >= 2,
         "crawl and insert results: {c:?}"
     );
+    // The worm in 3D, recorded as the live node publishes it: every frame chains to `tube`,
+    // the segment frames move with the tip, and both readers decode it alike.
+    assert!(c.get("/tf").copied().unwrap_or(0) > 100, "{c:?}");
+    assert_eq!(c.get("/tf"), c.get("/softworm/scene"), "{c:?}");
+    assert_eq!(
+        a.iter().filter(|(t, _)| t == "/tf").collect::<Vec<_>>(),
+        b.iter().filter(|(t, _)| t == "/tf").collect::<Vec<_>>(),
+        "the readers agree on /tf"
+    );
+    let tfs: Vec<&Value> = a
+        .iter()
+        .filter(|(t, _)| t == "/tf")
+        .map(|(_, v)| &v["tf"])
+        .collect();
+    let frames = ["rear_anchor", "extender", "front_anchor", "twister", "tip"];
+    for tf in &tfs {
+        for f in frames {
+            assert_eq!(tf[f][0], "tube", "{f} in {tf}");
+        }
+        // The twister's middle stays within its own length, connector and prongs of the tip.
+        let d = ((tf["tip"][1].as_f64().unwrap() - tf["twister"][1].as_f64().unwrap()).powi(2)
+            + (tf["tip"][2].as_f64().unwrap() - tf["twister"][2].as_f64().unwrap()).powi(2))
+        .sqrt();
+        assert!(d > 0.005 && d < 0.04, "tip - twister {d} m in {tf}");
+    }
+    let (first, last) = (tfs[0], tfs[tfs.len() - 1]);
+    let moved = |f: &str| {
+        ((last[f][1].as_f64().unwrap() - first[f][1].as_f64().unwrap()).powi(2)
+            + (last[f][2].as_f64().unwrap() - first[f][2].as_f64().unwrap()).powi(2))
+        .sqrt()
+    };
+    // Through the bend the chord is shorter than the path: at least half the crawl.
+    for f in frames {
+        assert!(moved(f) > 0.5 * sim_mm * 1e-3, "{f} moved {} m", moved(f));
+    }
+    // The tip ends at the plate, after the bend: it runs along +y there.
+    assert!(last["tip"][2].as_f64().unwrap() > 0.03, "{last}");
+    let scene = a
+        .iter()
+        .rev()
+        .find(|(t, _)| t == "/softworm/scene")
+        .map(|(_, v)| v)
+        .unwrap();
+    assert_eq!(scene["frames"], serde_json::json!(["tube"]), "{scene}");
+    for ns in ["tube", "plate", "holes", "segments", "contact", "prongs"] {
+        assert!(
+            scene["markers"].as_array().unwrap().iter().any(|m| m == ns),
+            "{ns} missing: {scene}"
+        );
+    }
+    assert_eq!(scene["segment_lengths_m"].as_array().unwrap().len(), 4);
     let goals = events(&a, "/softworm/events/action_goals");
     let accepted: Vec<&str> = goals
         .iter()

@@ -1,7 +1,8 @@
 """Lists every message of one or more MCAP recordings with two independent readers, Python
 `mcap` + `mcap-ros2-support` (decoding from the embedded ros2msg schemas) and `rosbags`
 (its own CDR deserialiser), as JSON: per file and reader, [topic, log_time_ns, value] in
-file order, where value is `fluid_pressure`, `data` or, for other types, null; plus the
+file order, where value is `fluid_pressure`, `data`, a TFMessage's frames, a MarkerArray's
+summary or, for other types, null; plus the
 profile, metadata and attachments the mcap reader found. Exits non-zero if a reader fails.
 
 Usage: python mcap_messages.py FILE.mcap [FILE.mcap ...]
@@ -15,6 +16,26 @@ from pathlib import Path
 def value_of(msg):
     if hasattr(msg, "fluid_pressure"):
         return msg.fluid_pressure
+    if hasattr(msg, "transforms"):
+        # tf2_msgs/TFMessage: child -> [parent, x, y, z]
+        return {
+            "tf": {
+                t.child_frame_id: [
+                    t.header.frame_id,
+                    t.transform.translation.x,
+                    t.transform.translation.y,
+                    t.transform.translation.z,
+                ]
+                for t in msg.transforms
+            }
+        }
+    if hasattr(msg, "markers"):
+        # visualization_msgs/MarkerArray: how many per namespace, the segments' lengths
+        return {
+            "markers": sorted({m.ns for m in msg.markers}),
+            "segment_lengths_m": [m.scale.z for m in msg.markers if m.ns == "segments"],
+            "frames": sorted({m.header.frame_id for m in msg.markers}),
+        }
     return getattr(msg, "data", None)
 
 

@@ -18,7 +18,7 @@ use softworm_record::interfaces::{
     CrawlFeedback, CrawlGoal, CrawlResult, InsertFeedback, InsertGoal, InsertResult,
     SetSegmentPressureRequest, SetSegmentPressureResponse, WormState,
 };
-use softworm_record::{DiagnosticArray, FluidPressure, TransitionEvent};
+use softworm_record::{DiagnosticArray, FluidPressure, TransitionEvent, scene};
 use softworm_runtime::{
     Event, GoalKind, GoalProgress, GoalResult, Handle, Reply, Request, RuntimeError, Snapshot,
 };
@@ -41,6 +41,9 @@ const RESULT_WAIT: Duration = Duration::from_secs(600);
 /// How often the parameters are brought in line with the runtime's tunables (another
 /// surface may have changed them).
 const PARAMETER_SYNC: Duration = Duration::from_secs(1);
+/// Rate of `/tf` and the `scene` markers (Hz): enough for a smooth view of a worm that moves
+/// millimetres per second.
+const SCENE_HZ: f64 = 10.0;
 /// Events queued between the loop and the node (the loop drops and counts beyond this).
 const EVENT_QUEUE: usize = 4096;
 
@@ -855,6 +858,34 @@ fn build(
             let _ = clock_pub.publish(Wire(Clock {
                 clock: softworm_record::Time::from_nanos(t),
             }));
+        });
+    }
+
+    // The worm in 3D: its frames on /tf and its bodies as markers.
+    if let Some(shape) = opts.scene.clone() {
+        let tf_pub = publisher::<scene::TfMessage>(
+            &mut node,
+            &name("/", "tf")?,
+            "tf2_msgs",
+            "TFMessage",
+            QosProfile::publisher_default()
+                .reliability_reliable(WhenFull::Fail)
+                .durability(Durability::Volatile)
+                .history(History::KeepLast { depth: 100 }),
+        )?;
+        let scene_pub = publisher::<scene::MarkerArray>(
+            &mut node,
+            &name("", "scene")?,
+            "visualization_msgs",
+            "MarkerArray",
+            topic_qos(),
+        )?;
+        let h = stamps.clone();
+        every(SCENE_HZ, move || {
+            let s = h.snapshot();
+            let (tf, markers) = translate::scene(&s, &shape);
+            let _ = tf_pub.publish(Wire(tf));
+            let _ = scene_pub.publish(Wire(markers));
         });
     }
 

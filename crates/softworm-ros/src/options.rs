@@ -65,6 +65,8 @@ pub struct RosOptions {
     pub sim_clock: bool,
     /// `use_sim_time`'s start value (a ROS parameter from then on).
     pub use_sim_time: bool,
+    /// The worm and its tube for the 3D topics (`/tf`, `scene`); `None`: not published.
+    pub scene: Option<softworm_record::scene::WormShape>,
 }
 
 impl Default for RosOptions {
@@ -81,6 +83,7 @@ impl Default for RosOptions {
             hardware: crate::translate::Hardware::default(),
             sim_clock: false,
             use_sim_time: false,
+            scene: None,
         }
     }
 }

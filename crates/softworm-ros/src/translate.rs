@@ -247,6 +247,25 @@ pub fn worm_state(s: &Snapshot, names: &[String], node_name: &str) -> WormState 
     }
 }
 
+/// The worm in 3D now (`/tf` and the `scene` markers), stamped as the snapshot.
+pub fn scene(
+    s: &Snapshot,
+    shape: &softworm_record::scene::WormShape,
+) -> (softworm_record::scene::TfMessage, softworm_record::scene::MarkerArray) {
+    let now: Vec<softworm_record::scene::SegmentNow> = s
+        .segments
+        .iter()
+        .map(|g| softworm_record::scene::SegmentNow {
+            pressure_pa: g.pressure_pa,
+            stretch: g.stretch,
+            diameter_m: g.diameter_m,
+            twist_rad: g.twist_rad,
+            contact: g.contact,
+        })
+        .collect();
+    softworm_record::scene::scene(shape, &now, s.distance_m, Time::from_nanos(s.unix_ns))
+}
+
 /// What the node knows about the recording, for `/diagnostics`.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct RecordingInfo {

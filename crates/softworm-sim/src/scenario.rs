@@ -27,6 +27,53 @@ pub const DEFAULT_LIMITS_PA: [f64; 4] = [150e3, 120e3, 150e3, 100e3];
 pub const DEFAULT_RATE_PA_PER_S: f64 = 200e3;
 
 impl Scenario {
+    /// The worm and its tube as the 3D scene draws them (`softworm_record::scene`): the
+    /// route, each segment's rest length and diameter, connector, limit and kind, and where
+    /// the prong tips start. The segments pair with the plant's by position (rear to front),
+    /// as the plant is built from them.
+    pub fn worm_shape(&self) -> softworm_record::scene::WormShape {
+        use softworm_record::scene::{BodyShape, TubeShape, WormShape};
+        let r = &self.plant.route;
+        let bodies: Vec<BodyShape> = self
+            .segments
+            .iter()
+            .enumerate()
+            .map(|(i, s)| BodyShape {
+                name: softworm_record::topics::component(&s.name),
+                length_m: s.actuator.geometry.length_m,
+                diameter_m: 2.0 * s.actuator.geometry.outer_radius_m(),
+                connector_m: self
+                    .plant
+                    .segments
+                    .get(i)
+                    .map_or(0.0, |p| p.connector_length_m),
+                max_pressure_pa: s.max_pressure_pa,
+                anchor: matches!(s.role, Role::RearAnchor | Role::FrontAnchor),
+                twister: s.role == Role::Twister,
+            })
+            .collect();
+        let prong = self.plant.mechanics.prong_length_m;
+        let start_tip_m = self.plant.mechanics.start_rear_m
+            + bodies
+                .iter()
+                .map(|b| b.length_m + b.connector_m)
+                .sum::<f64>()
+            + prong;
+        WormShape {
+            tube: TubeShape {
+                inner_radius_m: r.inner_radius_m,
+                straight_in_m: r.straight_in_m,
+                bend_radius_m: r.bend_radius_m,
+                bend_angle_rad: r.bend_angle_rad,
+                straight_out_m: r.straight_out_m,
+                hole_offset_rad: r.plate.hole_offset_rad,
+            },
+            bodies,
+            prong_length_m: prong,
+            start_tip_m,
+        }
+    }
+
     /// Makes `actuator` the controller's belief about segment `i` (e.g. a calibrated
     /// actuator file): the plant keeps its own copy, and the tube stays the scenario's (the
     /// belief changes, the world does not).

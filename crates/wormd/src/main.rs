@@ -572,6 +572,7 @@ fn start_and_serve(
             &names,
             prep.cfg.ros.state_hz,
             att,
+            Some(prep.scenario.worm_shape()),
             h.clone(),
         )?;
         sink.declare_actuators(declared_actuators(&prep.scenario.segments))?;
@@ -716,6 +717,7 @@ fn start_ros(
     o.restart = restart;
     o.hardware = hardware(p);
     o.sim_clock = p.cfg.backend.kind == BackendKind::Sim;
+    o.scene = Some(p.scenario.worm_shape());
     o.use_sim_time = p.use_sim_time;
     tracing::info!(
         "ROS 2 node {}/{} on domain {}{}",

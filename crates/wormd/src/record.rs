@@ -10,6 +10,7 @@ use crate::config::Recording;
 use softworm_record::events::Event as RecEvent;
 use softworm_record::interfaces::WormState;
 use softworm_record::msgs::{Float64, FluidPressure, Header, RosString, Time};
+use softworm_record::scene::{MarkerArray, TfMessage, WormShape};
 use softworm_record::{Attachment, Channel, RecordError, RotatingRecorder, RotationPolicy, topics};
 use softworm_runtime::{Event, Frame, FrameSink, GoalKind, GoalRequest, Handle, RecordingState};
 use std::collections::BTreeMap;
@@ -115,12 +116,25 @@ pub struct DaemonSink {
     last_stage: &'static str,
     state_every_ns: u64,
     last_state_ns: u64,
+    /// The worm in 3D (`/tf`, `<ns>/scene`), as the live node publishes it.
+    scene: Option<Scene>,
     handle: Handle,
     error: Option<String>,
     disk_full: bool,
     /// Where the files go, for the log.
     pub folder: PathBuf,
 }
+
+/// The 3D topics' channels and what they are drawn from.
+struct Scene {
+    shape: WormShape,
+    tf: Channel<TfMessage>,
+    markers: Channel<MarkerArray>,
+    last_ns: u64,
+}
+
+/// The 3D topics' rate in a recording (Hz), as the live node's.
+const SCENE_EVERY_NS: u64 = 100_000_000;
 
 /// The action a goal of this kind is served on (under the namespace).
 fn action_name(kind: GoalKind) -> &'static str {
@@ -162,6 +176,7 @@ impl DaemonSink {
         segment_names: &[String],
         state_hz: f64,
         attachments: Vec<(String, String)>,
+        scene: Option<WormShape>,
         handle: Handle,
     ) -> anyhow::Result<DaemonSink> {
         use anyhow::Context;
@@ -226,6 +241,17 @@ impl DaemonSink {
         let stage = rec
             .channel(&format!("{ns}/gait/stage"))
             .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let scene = match scene {
+            Some(shape) => Some(Scene {
+                shape,
+                tf: rec.channel("/tf").map_err(|e| anyhow::anyhow!("{e}"))?,
+                markers: rec
+                    .channel(&format!("{ns}/scene"))
+                    .map_err(|e| anyhow::anyhow!("{e}"))?,
+                last_ns: 0,
+            }),
+            None => None,
+        };
         Ok(DaemonSink {
             rec: Some(rec),
             namespace: ns,
@@ -239,6 +265,7 @@ impl DaemonSink {
             last_stage: "",
             state_every_ns: (1e9 / state_hz.max(0.1)) as u64,
             last_state_ns: 0,
+            scene,
             handle,
             error: None,
             disk_full: false,
@@ -351,6 +378,16 @@ impl FrameSink for DaemonSink {
                 t,
                 &softworm_ros::translate::worm_state(&s, &names, &self.node),
             ));
+        }
+        if let Some(sc) = &mut self.scene
+            && t >= sc.last_ns + SCENE_EVERY_NS
+        {
+            sc.last_ns = t;
+            let s = self.handle.snapshot();
+            let (tf, markers) = softworm_ros::translate::scene(&s, &sc.shape);
+            result = result
+                .and(rec.write(sc.tf, t, &tf))
+                .and(rec.write(sc.markers, t, &markers));
         }
         if let Err(e) = result {
             self.fail(e);
