@@ -37,6 +37,8 @@ fn default_tube_run_reaches_the_end_and_writes_json_plot_and_csv() {
         .arg(&png)
         .arg("--csv")
         .arg(&csv)
+        .arg("--scene-png")
+        .arg(dir.path().join("scene.png"))
         .output()
         .unwrap();
     assert!(
@@ -44,6 +46,12 @@ fn default_tube_run_reaches_the_end_and_writes_json_plot_and_csv() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    // The scene: a PNG of six panels (two columns of 640 px, three rows of 430 px and a
+    // title line).
+    let scene = std::fs::read(dir.path().join("scene.png")).unwrap();
+    assert_eq!(&scene[1..4], b"PNG");
+    let dim = |at: usize| u32::from_be_bytes(scene[at..at + 4].try_into().unwrap());
+    assert_eq!((dim(16), dim(20)), (1280, 3 * 430 + 60));
     let v = json(&j);
     for key in [
         "reached_end",

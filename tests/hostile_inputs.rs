@@ -189,7 +189,7 @@ fn no_output_may_overwrite_a_file_the_command_reads() {
                 "--actuator",
                 "twister=c.toml",
             ],
-            &["--json", "--csv", "--plot", "--mcap"],
+            &["--json", "--csv", "--plot", "--scene-png", "--mcap"],
         ),
         (
             &["sim", "limit", "--config", "worm.toml"],
@@ -235,7 +235,7 @@ fn no_output_may_overwrite_a_file_the_command_reads() {
             }
         }
     }
-    assert_eq!(runs, 24 + 15 + 10 + 6 + 2);
+    assert_eq!(runs, 30 + 15 + 10 + 6 + 2);
     // characterize's folder onto the folder of the actuators it read.
     let worm = std::fs::read_to_string(dir.join("worm.toml")).unwrap();
     std::fs::create_dir(dir.join("bench")).unwrap();

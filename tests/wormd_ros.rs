@@ -858,3 +858,41 @@ fn the_simulated_worm_publishes_clock_and_stamps_with_it_under_use_sim_time() {
     assert_eq!(pubs, ["/softworm/wormd rosgraph_msgs/msg/Clock"], "{r}");
     assert!(wormd.terminate().success());
 }
+
+#[test]
+fn the_worm_in_3d_is_published_as_markers_rviz_and_foxglove_read() {
+    let _one = one_at_a_time();
+    let Some(py) = python::python_with("rclpy, softworm_interfaces.action, visualization_msgs.msg")
+    else {
+        println!("skipped: no rclpy peer with visualization_msgs (run tests/setup-python)");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain(3);
+    let mut wormd = daemon(dir.path(), "wormd.toml", |t| t, d, &["--autostart"]);
+    let r = peer(
+        &py,
+        "ros_scene.py",
+        d,
+        &["30", "/softworm/scene"],
+        Duration::from_secs(60),
+        || {},
+    );
+    assert_eq!(r["messages"], 3, "{r}");
+    assert_eq!(
+        r["types_on_graph"],
+        serde_json::json!([["visualization_msgs/msg/MarkerArray"]]),
+        "{r}"
+    );
+    assert_eq!(r["frames"], serde_json::json!(["tube"]), "{r}");
+    let segs = r["segments"].as_array().unwrap();
+    assert_eq!(segs.len(), 4, "{r}");
+    // Vented, each segment at its rest length and the 8 mm diameter of the default worm.
+    for (s, rest_mm) in segs.iter().zip([25.0, 40.0, 25.0, 30.0]) {
+        let len_mm = s[1].as_f64().unwrap() * 1e3;
+        let dia_mm = s[2].as_f64().unwrap() * 1e3;
+        assert!((len_mm - rest_mm).abs() < 0.5, "{s} vs {rest_mm} mm");
+        assert!((dia_mm - 8.0).abs() < 0.3, "{s}");
+    }
+    assert!(wormd.terminate().success());
+}

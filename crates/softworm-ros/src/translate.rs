@@ -251,7 +251,10 @@ pub fn worm_state(s: &Snapshot, names: &[String], node_name: &str) -> WormState 
 pub fn scene(
     s: &Snapshot,
     shape: &softworm_record::scene::WormShape,
-) -> (softworm_record::scene::TfMessage, softworm_record::scene::MarkerArray) {
+) -> (
+    softworm_record::scene::TfMessage,
+    softworm_record::scene::MarkerArray,
+) {
     let now: Vec<softworm_record::scene::SegmentNow> = s
         .segments
         .iter()

@@ -32,6 +32,7 @@ mod pull_out_cmd;
 mod recover_cmd;
 mod rig_cmd;
 mod scenario_file;
+mod scene_png;
 mod sim_cmd;
 mod teleop_cmd;
 

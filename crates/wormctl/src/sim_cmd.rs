@@ -75,6 +75,11 @@ pub struct TubeRunArgs {
     /// Write a plot of position, pressures and gait phase against time (PNG).
     #[arg(long)]
     plot: Option<PathBuf>,
+    /// Write the worm in its tube seen from above at six moments of the run (PNG): each
+    /// segment at the model's length and diameter at its measured pressure, coloured by
+    /// pressure, the anchors that press on the tube outlined.
+    #[arg(long, value_name = "F.png")]
+    scene_png: Option<PathBuf>,
     /// Write the trace as CSV.
     #[arg(long)]
     csv: Option<PathBuf>,
@@ -206,6 +211,7 @@ fn tube_run(a: TubeRunArgs) -> Result<()> {
     let outputs: Vec<(&str, &Path)> = [
         ("--json", &a.json),
         ("--plot", &a.plot),
+        ("--scene-png", &a.scene_png),
         ("--csv", &a.csv),
         ("--mcap", &a.mcap),
     ]
@@ -216,7 +222,7 @@ fn tube_run(a: TubeRunArgs) -> Result<()> {
     let (sc, inputs) = scenario(&a)?;
     let inputs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
     check_outputs(&outputs, &inputs)?;
-    if a.plot.is_some() {
+    if a.plot.is_some() || a.scene_png.is_some() {
         ensure_font()?;
     }
     let bar = if a.quiet {
@@ -341,6 +347,9 @@ fn tube_run(a: TubeRunArgs) -> Result<()> {
     }
     if let Some(p) = &a.plot {
         done(p, plot(&out, &sc, p))?;
+    }
+    if let Some(p) = &a.scene_png {
+        done(p, crate::scene_png::render(&out, &sc, p))?;
     }
     let mut failures = failures.into_iter();
     if let Some(first) = failures.next() {

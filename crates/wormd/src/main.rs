@@ -572,9 +572,9 @@ fn start_and_serve(
             &names,
             prep.cfg.ros.state_hz,
             att,
-            Some(prep.scenario.worm_shape()),
             h.clone(),
         )?;
+        sink.record_scene(prep.scenario.worm_shape())?;
         sink.declare_actuators(declared_actuators(&prep.scenario.segments))?;
         tracing::info!("recording into {}", sink.folder.display());
         let r = h

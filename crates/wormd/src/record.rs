@@ -176,7 +176,6 @@ impl DaemonSink {
         segment_names: &[String],
         state_hz: f64,
         attachments: Vec<(String, String)>,
-        scene: Option<WormShape>,
         handle: Handle,
     ) -> anyhow::Result<DaemonSink> {
         use anyhow::Context;
@@ -241,17 +240,7 @@ impl DaemonSink {
         let stage = rec
             .channel(&format!("{ns}/gait/stage"))
             .map_err(|e| anyhow::anyhow!("{e}"))?;
-        let scene = match scene {
-            Some(shape) => Some(Scene {
-                shape,
-                tf: rec.channel("/tf").map_err(|e| anyhow::anyhow!("{e}"))?,
-                markers: rec
-                    .channel(&format!("{ns}/scene"))
-                    .map_err(|e| anyhow::anyhow!("{e}"))?,
-                last_ns: 0,
-            }),
-            None => None,
-        };
+
         Ok(DaemonSink {
             rec: Some(rec),
             namespace: ns,
@@ -265,12 +254,28 @@ impl DaemonSink {
             last_stage: "",
             state_every_ns: (1e9 / state_hz.max(0.1)) as u64,
             last_state_ns: 0,
-            scene,
+            scene: None,
             handle,
             error: None,
             disk_full: false,
             folder,
         })
+    }
+
+    /// Also records the worm in 3D (`/tf`, `<ns>/scene`) as the live node publishes it.
+    pub fn record_scene(&mut self, shape: WormShape) -> anyhow::Result<()> {
+        let Some(rec) = &mut self.rec else {
+            return Ok(());
+        };
+        self.scene = Some(Scene {
+            shape,
+            tf: rec.channel("/tf").map_err(|e| anyhow::anyhow!("{e}"))?,
+            markers: rec
+                .channel(&format!("{}/scene", self.namespace))
+                .map_err(|e| anyhow::anyhow!("{e}"))?,
+            last_ns: 0,
+        });
+        Ok(())
     }
 
     /// Records every segment's declared actuator (segment name -> actuator TOML text) as
