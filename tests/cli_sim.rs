@@ -229,6 +229,31 @@ fn the_mcap_recording_opens_in_python_mcap_and_rosbags_and_matches_the_trace() {
     assert_eq!(report["peg_inserted"], json(&j)["peg_inserted"]);
     assert_eq!(report["cycles"], json(&j)["cycles"]);
     assert_eq!(m["metadata"]["softworm.run"]["seed"], "2");
+    // The worm in 3D at 10 Hz: one /tf and one scene per 0.1 s of the run, every frame a
+    // child of `tube`, the tip at the plate's y after the bend.
+    assert_eq!(m["types"]["/tf"], "tf2_msgs/msg/TFMessage");
+    assert_eq!(
+        m["types"]["/softworm/scene"],
+        "visualization_msgs/msg/MarkerArray"
+    );
+    let end_s = rows.last().unwrap()[0].parse::<f64>().unwrap();
+    let n = m["counts"]["/tf"].as_u64().unwrap() as f64;
+    assert!((n - end_s / 0.1).abs() <= 2.0, "{n} /tf in {end_s} s");
+    assert_eq!(m["counts"]["/tf"], m["counts"]["/softworm/scene"]);
+    let tf = &m["last"]["/tf"];
+    for f in ["rear_anchor", "extender", "front_anchor", "twister", "tip"] {
+        assert_eq!(tf[f][0], "tube", "{tf}");
+    }
+    assert!(tf["tip"][2].as_f64().unwrap() > 0.13, "{tf}");
+    assert_eq!(
+        m["last"]["/softworm/scene"],
+        serde_json::json!(["contact", "holes", "plate", "prongs", "segments", "tube"])
+    );
+    assert!(
+        v["problems"].as_array().unwrap().is_empty(),
+        "{}",
+        v["problems"]
+    );
 }
 
 /// An output that cannot be written is found before the run (issue 11: outputs are

@@ -12,6 +12,18 @@ from collections import Counter
 from pathlib import Path
 
 
+def summary_of(msg):
+    """A std_msgs value's data; the 3D topics by what a test compares."""
+    if hasattr(msg, "transforms"):
+        return {
+            t.child_frame_id: [t.header.frame_id, t.transform.translation.x, t.transform.translation.y]
+            for t in msg.transforms
+        }
+    if hasattr(msg, "markers"):
+        return sorted({m.ns for m in msg.markers})
+    return msg.data
+
+
 def with_mcap(path):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
@@ -34,7 +46,7 @@ def with_mcap(path):
                     "log_time_ns": message.log_time,
                 }
             else:
-                value = decoded.data
+                value = summary_of(decoded)
             first.setdefault(channel.topic, value)
             last[channel.topic] = value
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
@@ -59,7 +71,9 @@ def with_rosbags(path):
             msg = reader.deserialize(raw, conn.msgtype)
             counts[conn.topic] += 1
             last[conn.topic] = (
-                msg.fluid_pressure if conn.msgtype == "sensor_msgs/msg/FluidPressure" else msg.data
+                msg.fluid_pressure
+                if conn.msgtype == "sensor_msgs/msg/FluidPressure"
+                else summary_of(msg)
             )
     return {"types": types, "counts": dict(counts), "last": last}
 
@@ -75,7 +89,7 @@ def main():
         problems.append(f"counts differ: {a['counts']} vs {b['counts']}")
     for topic, value in b["last"].items():
         mine = a["last"].get(topic)
-        mine = mine["pa"] if isinstance(mine, dict) else mine
+        mine = mine["pa"] if isinstance(mine, dict) and "pa" in mine else mine
         if mine != value:
             problems.append(f"{topic}: last value {mine!r} vs {value!r}")
     print(json.dumps({"mcap": a, "rosbags": b, "problems": problems}))

@@ -20,6 +20,10 @@ def message_class(type_name):
 def fields(m):
     if hasattr(m, "get_fields_and_field_types"):
         return {f: fields(getattr(m, f)) for f in m.get_fields_and_field_types()}
+    if isinstance(m, (list, tuple)) or type(m).__name__ == "array":
+        return [fields(x) for x in m]
+    if isinstance(m, bytes):
+        return list(m)
     return m
 
 

@@ -114,3 +114,102 @@ fn rclpy_reads_what_this_crate_writes_and_back() {
     assert_eq!(back::<Bool>(&v[3]), b);
     assert_eq!(back::<RosString>(&v[4]), s);
 }
+
+#[test]
+fn rclpy_reads_the_scene_markers_byte_for_byte() {
+    use softworm_record::scene::{BodyShape, MarkerArray, SegmentNow, TubeShape, WormShape, scene};
+    let Some(py) = python::python_with("rclpy.serialization, visualization_msgs.msg") else {
+        println!("skipped: no rclpy with visualization_msgs (tests/setup-python installs it)");
+        return;
+    };
+    let body = |name: &str, anchor: bool, twister: bool| BodyShape {
+        name: name.into(),
+        length_m: 0.03,
+        diameter_m: 8e-3,
+        connector_m: 4e-3,
+        max_pressure_pa: 150e3,
+        anchor,
+        twister,
+    };
+    let shape = WormShape {
+        tube: TubeShape {
+            inner_radius_m: 6.5e-3,
+            straight_in_m: 0.22,
+            bend_radius_m: 0.04,
+            bend_angle_rad: std::f64::consts::FRAC_PI_2,
+            straight_out_m: 0.1,
+            hole_offset_rad: -0.5,
+        },
+        bodies: vec![
+            body("rear_anchor", true, false),
+            body("twister", false, true),
+        ],
+        prong_length_m: 5e-3,
+        start_tip_m: 0.08,
+    };
+    let now = [
+        SegmentNow {
+            pressure_pa: 120e3,
+            stretch: 1.0,
+            diameter_m: 13e-3,
+            twist_rad: 0.0,
+            contact: true,
+        },
+        SegmentNow {
+            pressure_pa: 40e3,
+            stretch: 1.1,
+            diameter_m: 8.5e-3,
+            twist_rad: -0.7,
+            contact: false,
+        },
+    ];
+    let (_, markers) = scene(
+        &shape,
+        &now,
+        0.2,
+        Time {
+            sec: 12,
+            nanosec: 5,
+        },
+    );
+    let request = serde_json::json!([item(&markers)]);
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/py/ros_cdr.py");
+    let mut child = Command::new(&py)
+        .arg(script)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(request.to_string().as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // rclpy's own bytes for what it read are ours: the layout is the ROS one, field for field.
+    assert_eq!(v[0]["cdr"], item(&markers)["cdr"]);
+    let m = &v[0]["fields"]["markers"];
+    assert_eq!(m.as_array().unwrap().len(), markers.markers.len());
+    let body = m
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|x| x["ns"] == "segments" && x["id"] == 1)
+        .unwrap();
+    assert_eq!(body["type"], 3);
+    assert_eq!(body["header"]["frame_id"], "tube");
+    assert_eq!(body["header"]["stamp"]["sec"], 12);
+    assert!(
+        (body["scale"]["z"].as_f64().unwrap() - 0.033).abs() < 1e-12,
+        "{body}"
+    );
+    assert_eq!(back::<MarkerArray>(&v[0]), markers);
+}

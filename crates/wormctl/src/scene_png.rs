@@ -42,15 +42,7 @@ fn moments<'a>(trace: &'a [TraceRow], shape: &WormShape) -> Vec<&'a TraceRow> {
 pub fn render(out: &Outcome, sc: &Scenario, path: &Path) -> Result<()> {
     ensure_font()?;
     let shape = sc.worm_shape();
-    let tables: Vec<Option<Characteristic>> = sc
-        .segments
-        .iter()
-        .map(|s| {
-            Actuator::new(s.actuator.clone(), Numerics::default())
-                .ok()
-                .and_then(|a| Characteristic::shared(a, s.max_pressure_pa).ok())
-        })
-        .collect();
+    let tables = tables(sc);
     let rows = moments(&out.trace, &shape);
     anyhow::ensure!(!rows.is_empty(), "the run has no trace to draw");
     let columns = 2;
@@ -79,8 +71,20 @@ pub fn render(out: &Outcome, sc: &Scenario, path: &Path) -> Result<()> {
     staged.commit()
 }
 
+/// Each segment's model table (the controller's belief, shared by content).
+pub fn tables(sc: &Scenario) -> Vec<Option<Characteristic>> {
+    sc.segments
+        .iter()
+        .map(|s| {
+            Actuator::new(s.actuator.clone(), Numerics::default())
+                .ok()
+                .and_then(|a| Characteristic::shared(a, s.max_pressure_pa).ok())
+        })
+        .collect()
+}
+
 /// Each segment's shape by the model at its measured pressure.
-fn state_at(row: &TraceRow, tables: &[Option<Characteristic>]) -> Vec<SegmentNow> {
+pub fn state_at(row: &TraceRow, tables: &[Option<Characteristic>]) -> Vec<SegmentNow> {
     tables
         .iter()
         .enumerate()

@@ -389,7 +389,28 @@ fn write_mcap(out: &Outcome, sc: &Scenario, report: &serde_json::Value, path: &P
     .collect();
     let mut rec = WormRecorder::new(file, &names, meta)
         .with_context(|| format!("cannot start {}", path.display()))?;
+    // The worm in 3D at 10 Hz, as the daemon records it (here along the plant's true tip).
+    let shape = sc.worm_shape();
+    let tables = crate::scene_png::tables(sc);
+    let tf_ch = rec.target().channel::<softworm_record::scene::TfMessage>("/tf")?;
+    let scene_ch = rec
+        .target()
+        .channel::<softworm_record::scene::MarkerArray>("/softworm/scene")?;
+    let mut next_scene_s = 0.0;
     for row in &out.trace {
+        // On a 0.1 s grid (the rows' times carry rounding).
+        if row.time_s + 1e-9 >= next_scene_s {
+            next_scene_s += 0.1;
+            let t = secs_to_nanos(row.time_s);
+            let (tf, markers) = softworm_record::scene::scene(
+                &shape,
+                &crate::scene_png::state_at(row, &tables),
+                row.tip_m - shape.start_tip_m,
+                softworm_record::Time::from_nanos(t),
+            );
+            rec.target().write(tf_ch, t, &tf)?;
+            rec.target().write(scene_ch, t, &markers)?;
+        }
         let measured = row.measured_pa.map(|p| p.is_finite().then_some(p));
         rec.write(&WormFrame {
             geometry: None,
