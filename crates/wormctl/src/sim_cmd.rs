@@ -392,7 +392,9 @@ fn write_mcap(out: &Outcome, sc: &Scenario, report: &serde_json::Value, path: &P
     // The worm in 3D at 10 Hz, as the daemon records it (here along the plant's true tip).
     let shape = sc.worm_shape();
     let tables = crate::scene_png::tables(sc);
-    let tf_ch = rec.target().channel::<softworm_record::scene::TfMessage>("/tf")?;
+    let tf_ch = rec
+        .target()
+        .channel::<softworm_record::scene::TfMessage>("/tf")?;
     let scene_ch = rec
         .target()
         .channel::<softworm_record::scene::MarkerArray>("/softworm/scene")?;
