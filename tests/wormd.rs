@@ -296,3 +296,100 @@ fn after_kill_9_everything_older_than_one_second_is_recovered() {
     assert!(lost_s < 1.2, "lost {lost_s:.3} s of recording");
     assert!(a["/softworm/extender/pressure"] > 500, "{a:?}");
 }
+
+#[test]
+fn hostile_ros_arguments_and_parameter_files_are_refused_at_once_with_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // A FIFO would block a reader for ever; a file over 1 MiB and an alias bomb would cost
+    // memory; a document that is not a mapping, a non-UTF-8 argument, an unknown flag.
+    assert!(
+        Command::new("mkfifo")
+            .arg(d.join("fifo.yaml"))
+            .status()
+            .unwrap()
+            .success()
+    );
+    std::fs::write(d.join("big.yaml"), "#".repeat(2 << 20)).unwrap();
+    let mut bomb = String::from("a0: &a0 [x, x, x, x, x, x, x, x, x, x]\n");
+    for k in 1..30 {
+        bomb += &format!(
+            "a{k}: &a{k} [*a{p}, *a{p}, *a{p}, *a{p}, *a{p}, *a{p}, *a{p}, *a{p}, *a{p}, *a{p}]\n",
+            p = k - 1
+        );
+    }
+    std::fs::write(d.join("bomb.yaml"), bomb).unwrap();
+    std::fs::write(d.join("list.yaml"), "- 1\n- 2\n").unwrap();
+    std::fs::write(
+        d.join("typo.yaml"),
+        "/**/wormd:\n  ros__parameters:\n    strok_m: 0.005\n",
+    )
+    .unwrap();
+    let p = |f: &str| d.join(f).to_str().unwrap().to_string();
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (
+            vec!["--params-file".into(), p("fifo.yaml")],
+            "not a regular file",
+        ),
+        (vec!["--params-file".into(), p("big.yaml")], "1048576"),
+        (vec!["--params-file".into(), p("bomb.yaml")], "aliases"),
+        (
+            vec!["--params-file".into(), p("list.yaml")],
+            "a mapping of node names",
+        ),
+        (
+            vec!["--params-file".into(), p("typo.yaml")],
+            "unknown parameter \"strok_m\"",
+        ),
+        (
+            vec!["--params-file".into(), p("missing.yaml")],
+            "missing.yaml",
+        ),
+        (vec!["-p".into(), "stroke_m:=.nan".into()], "finite"),
+        (
+            vec!["-p".into(), "stroke_m:=nan".into()],
+            "got the string \"nan\"",
+        ),
+        (vec!["-p".into(), "stroke_m:=1e400".into()], "stroke"),
+        (
+            vec!["-p".into(), "gait_mode:=7".into()],
+            "gait_mode is a string",
+        ),
+        (vec!["-r".into(), "__ns:=/a//b".into()], "absolute ROS name"),
+        (
+            vec!["-r".into(), format!("__node:={}", "w".repeat(300))],
+            "wormd",
+        ),
+        (vec!["--enclave".into(), "/x".into()], "not supported"),
+        (vec!["-p".into()], "needs a value"),
+    ];
+    for (args, want) in cases {
+        let t0 = Instant::now();
+        let out = wormd()
+            .arg("--check-config")
+            .arg(config())
+            .arg("--ros-args")
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: {want:?} not in {err}");
+        assert!(!err.contains("panicked"), "{err}");
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "{args:?} took {:?}",
+            t0.elapsed()
+        );
+    }
+    // A non-UTF-8 argument is said, not a panic.
+    use std::os::unix::ffi::OsStrExt;
+    let out = wormd()
+        .arg("--check-config")
+        .arg(config())
+        .arg(std::ffi::OsStr::from_bytes(b"\xff\xfe"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not UTF-8"));
+}

@@ -75,8 +75,8 @@ pub struct Found {
     pub value: Value,
     /// The node key that matched (`/**`, `/softworm/wormd`, ...).
     pub key: String,
-    /// Whether the key names the node itself (no wildcard): an unknown name there is a
-    /// mistake, while a wildcard's parameters may be for other nodes.
+    /// Whether the key ends in the node's own name (`/softworm/wormd`, `/**/wormd`): an
+    /// unknown name there is a mistake, while `/**`'s parameters may be for other nodes.
     pub exact: bool,
 }
 
@@ -261,7 +261,10 @@ fn walk(
                 return Err(format!("{pattern}: ros__parameters must be a mapping"));
             };
             if matches(&pattern, fqn) {
-                flatten(params, "", &pattern, !pattern.contains('*'), out)?;
+                // A key that ends in the node's own name (`/**/wormd` too) is for this
+                // node; one that ends in a wildcard is for every node.
+                let named = path.last().is_some_and(|t| t != "*" && t != "**");
+                flatten(params, "", &pattern, named, out)?;
             }
             continue;
         }

@@ -171,6 +171,12 @@ pub fn apply_parameters(
         }
         let v = match &g.value {
             Value::Double(x) => ParamValue::Double(*x),
+            Value::Text(s) if !translate::is_text_parameter(&g.name) => {
+                return Err(format!(
+                    "{}: {} is a double (for example 0.005), got the string {s:?} (YAML reads 0.005, 1e-3, .nan and .inf as doubles)",
+                    g.source, g.name
+                ));
+            }
             Value::Text(s) => ParamValue::Text(s.clone()),
             Value::Integer(i) if !translate::is_text_parameter(&g.name) => {
                 return Err(format!(
