@@ -358,7 +358,7 @@ fn hostile_ros_arguments_and_parameter_files_are_refused_at_once_with_exit_2() {
         (vec!["-r".into(), "__ns:=/a//b".into()], "absolute ROS name"),
         (
             vec!["-r".into(), format!("__node:={}", "w".repeat(300))],
-            "wormd",
+            "more than the 255 a DDS peer carries",
         ),
         (vec!["--enclave".into(), "/x".into()], "not supported"),
         (vec!["-p".into()], "needs a value"),
