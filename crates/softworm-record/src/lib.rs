@@ -8,7 +8,8 @@
 //! with flushing on the caller's clock, metadata and [`Attachment`]s; [`RotatingRecorder`],
 //! which decides when a recording moves to its next file; and [`recover`], which makes an
 //! unfinished or damaged file (a killed daemon's) valid again; [`read`], which reads
-//! recordings back (scalar series, a segment's calibration samples). What it must not touch:
+//! recordings back (scalar series, a segment's calibration samples); and [`scene`], the worm
+//! in its tube as `/tf` frames and markers (the shapes in, the messages out). What it must not touch:
 //! opening files, clocks, threads or ROS itself. The caller hands in any `Write + Seek` sink
 //! (or a [`SinkFactory`] that makes file N) and every time stamp, so a simulated run, a
 //! replay and the live daemon record the same way.

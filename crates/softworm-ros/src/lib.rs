@@ -24,6 +24,7 @@
 //! |---|---|---|
 //! | `<segment>/pressure`, `<segment>/setpoint` | topic, 100 Hz | `sensor_msgs/msg/FluidPressure` (Pa) |
 //! | `state` | topic, 50 Hz | `softworm_interfaces/msg/WormState` |
+//! | `/tf`, `scene` | topics, 10 Hz | `tf2_msgs/msg/TFMessage`, `visualization_msgs/msg/MarkerArray` (the worm in 3D) |
 //! | `/clock` | topic (simulated worm) | `rosgraph_msgs/msg/Clock` |
 //! | `/diagnostics` | topic, 1 Hz | `diagnostic_msgs/msg/DiagnosticArray` (a status per part and per segment) |
 //! | `/rosout` | topic | `rcl_interfaces/msg/Log` (events, faults, refusals) |
@@ -32,7 +33,10 @@
 //! | `vent`, `stop`, `clear_faults` | services | `std_srvs/srv/Trigger` |
 //! | `set_segment_pressure` | service | `softworm_interfaces/srv/SetSegmentPressure` |
 //! | `crawl`, `insert` | actions | `softworm_interfaces/action/Crawl`, `Insert` |
-//! | `<node>/get_parameters` ... and `/parameter_events` | parameters | the gait's tunables |
+//! | `<node>/get_parameters` ... and `/parameter_events` | parameters | the gait's tunables, `use_sim_time` |
+//!
+//! Start values come from the command line as a ROS 2 node takes it ([`ros_args`]: `--ros-args
+//! -p`, `--params-file`, `-r __node:=`/`__ns:=`), parsed here and applied by the shell.
 
 mod dds_watch;
 mod node;
