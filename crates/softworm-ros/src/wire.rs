@@ -1,6 +1,6 @@
 //! What goes on the wire that `softworm-record` does not already define: the standard
 //! services' requests and responses (std_srvs, lifecycle_msgs), and a wrapper that makes any
-//! serde message a ros2-client [`Message`].
+//! serde message a ros2-client [`Message`](ros2_client::Message).
 
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
