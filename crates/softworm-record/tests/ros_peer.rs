@@ -33,6 +33,32 @@ fn unhex(s: &str) -> Vec<u8> {
         .collect()
 }
 
+/// Has `tests/py/ros_cdr.py` read each payload of `request` with rclpy and write it again;
+/// per payload, the fields as rclpy read them and rclpy's bytes.
+fn rclpy_round_trip(py: &str, request: &serde_json::Value) -> serde_json::Value {
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/py/ros_cdr.py");
+    let mut child = Command::new(py)
+        .arg(script)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(request.to_string().as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 fn back<M: DeserializeOwned>(v: &serde_json::Value) -> M {
     decode(&unhex(v["cdr"].as_str().unwrap())).unwrap()
 }
@@ -72,27 +98,7 @@ fn rclpy_reads_what_this_crate_writes_and_back() {
         item(&b),
         item(&s)
     ]);
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/py/ros_cdr.py");
-    let mut child = Command::new(&py)
-        .arg(script)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(request.to_string().as_bytes())
-        .unwrap();
-    let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = rclpy_round_trip(&py, &request);
 
     // rclpy's reading of our bytes.
     let fp = &v[0]["fields"];
@@ -173,27 +179,7 @@ fn rclpy_reads_the_scene_markers_byte_for_byte() {
         },
     );
     let request = serde_json::json!([item(&markers)]);
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/py/ros_cdr.py");
-    let mut child = Command::new(&py)
-        .arg(script)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(request.to_string().as_bytes())
-        .unwrap();
-    let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = rclpy_round_trip(&py, &request);
     // rclpy's own bytes for what it read are ours: the layout is the ROS one, field for field.
     assert_eq!(v[0]["cdr"], item(&markers)["cdr"]);
     let m = &v[0]["fields"]["markers"];
