@@ -122,7 +122,7 @@ fn rclpy_reads_what_this_crate_writes_and_back() {
 }
 
 #[test]
-fn rclpy_reads_the_scene_markers_byte_for_byte() {
+fn rclpy_reads_the_scene_markers_and_writes_them_back_alike() {
     use softworm_record::scene::{BodyShape, MarkerArray, SegmentNow, TubeShape, WormShape, scene};
     let Some(py) = python::python_with("rclpy.serialization, visualization_msgs.msg") else {
         println!("skipped: no rclpy with visualization_msgs (tests/setup-python installs it)");
@@ -180,8 +180,13 @@ fn rclpy_reads_the_scene_markers_byte_for_byte() {
     );
     let request = serde_json::json!([item(&markers)]);
     let v = rclpy_round_trip(&py, &request);
-    // rclpy's own bytes for what it read are ours: the layout is the ROS one, field for field.
-    assert_eq!(v[0]["cdr"], item(&markers)["cdr"]);
+    // rclpy's bytes for what it read are as long as ours and decode to the same markers (its
+    // padding bytes are not initialised, so they are compared through decoding): the layout
+    // is the ROS one, field for field.
+    assert_eq!(
+        v[0]["cdr"].as_str().unwrap().len(),
+        item(&markers)["cdr"].as_str().unwrap().len()
+    );
     let m = &v[0]["fields"]["markers"];
     assert_eq!(m.as_array().unwrap().len(), markers.markers.len());
     let body = m
