@@ -321,13 +321,7 @@ pub struct SegmentNow {
 
 /// Where each segment is along the centre line now: `(rear_m, front_m)`, rear to front.
 pub fn spans(shape: &WormShape, now: &[SegmentNow], distance_m: f64) -> Vec<(f64, f64)> {
-    let tip = shape.start_tip_m
-        + if distance_m.is_finite() {
-            distance_m
-        } else {
-            0.0
-        };
-    let mut cursor = tip - shape.prong_length_m;
+    let mut cursor = tip_m(shape, distance_m) - shape.prong_length_m;
     let mut out = vec![(0.0, 0.0); shape.bodies.len()];
     for (i, b) in shape.bodies.iter().enumerate().rev() {
         let front = cursor - b.connector_m;
@@ -336,6 +330,16 @@ pub fn spans(shape: &WormShape, now: &[SegmentNow], distance_m: f64) -> Vec<(f64
         cursor = rear;
     }
     out
+}
+
+/// The prong tips' path coordinate after `distance_m` (none known: the start).
+pub fn tip_m(shape: &WormShape, distance_m: f64) -> f64 {
+    shape.start_tip_m
+        + if distance_m.is_finite() {
+            distance_m
+        } else {
+            0.0
+        }
 }
 
 fn length(b: &BodyShape, now: Option<&SegmentNow>) -> f64 {
@@ -451,18 +455,14 @@ pub fn scene(
     markers.push(plate);
     let ring = 0.55 * tube.inner_radius_m;
     for (id, side) in [(0, 1.0), (1, -1.0)] {
-        // In the plate's plane: across the tube (the plane's normal) and up.
-        let a = tube.hole_offset_rad;
-        let (across, up) = (side * ring * a.cos(), side * ring * a.sin());
         let mut hole = marker("holes", id, Marker::CYLINDER);
-        hole.pose = Pose {
-            position: point(
-                px - across * ph.sin() + 0.6e-3 * ph.cos(),
-                py + across * ph.cos() + 0.6e-3 * ph.sin(),
-                up,
-            ),
-            orientation: Quaternion::axis_along(ph),
-        };
+        hole.pose = pin_pose(
+            tube,
+            tube.end_m(),
+            side * ring,
+            tube.hole_offset_rad,
+            0.6e-3,
+        );
         hole.scale = point(1.6e-3, 1.6e-3, 1.2e-3);
         hole.color = ColorRgba {
             r: 0.05,
@@ -501,13 +501,14 @@ pub fn scene(
             position: point(x, y, 0.0),
             orientation: Quaternion::axis_along(h),
         };
+        let body_pose = body.pose;
         body.scale = point(dia, dia, len.max(1e-4));
         body.color = pressure_colour(now_i.map_or(f64::NAN, |n| n.pressure_pa), b.max_pressure_pa);
         markers.push(body);
         if b.anchor {
             let mut grip = marker("contact", i as i32, Marker::CYLINDER);
             if now_i.is_some_and(|n| n.contact) {
-                grip.pose = body_pose(tube, mid);
+                grip.pose = body_pose;
                 grip.scale = point(dia + 0.8e-3, dia + 0.8e-3, 0.8 * len.max(1e-4));
                 grip.color = ColorRgba {
                     r: 1.0,
@@ -522,22 +523,11 @@ pub fn scene(
         }
     }
     // The prongs: two pins ahead of the last connector, at the twister's angle.
-    let tip = shape.start_tip_m
-        + if distance_m.is_finite() {
-            distance_m
-        } else {
-            0.0
-        };
-    let base = tip - shape.prong_length_m;
-    let mid = base + 0.5 * shape.prong_length_m;
-    let (x, y, h) = tube.at(mid);
+    let tip = tip_m(shape, distance_m);
+    let mid = (tip - shape.prong_length_m) + 0.5 * shape.prong_length_m;
     for (id, side) in [(0, 1.0), (1, -1.0)] {
-        let (across, up) = (side * ring * twist.cos(), side * ring * twist.sin());
         let mut prong = marker("prongs", id, Marker::CYLINDER);
-        prong.pose = Pose {
-            position: point(x - across * h.sin(), y + across * h.cos(), up),
-            orientation: Quaternion::axis_along(h),
-        };
+        prong.pose = pin_pose(tube, mid, side * ring, twist, 0.0);
         prong.scale = point(1.2e-3, 1.2e-3, shape.prong_length_m.max(1e-4));
         prong.color = ColorRgba {
             r: 0.8,
@@ -559,10 +549,17 @@ pub fn scene(
     (TfMessage { transforms }, MarkerArray { markers })
 }
 
-fn body_pose(tube: &TubeShape, s: f64) -> Pose {
+/// A pin along the tube at path coordinate `s` (moved `forward_m` further), `radius` off the
+/// axis at `angle` about it (0: across the tube in the plane, pi/2: up).
+fn pin_pose(tube: &TubeShape, s: f64, radius: f64, angle: f64, forward_m: f64) -> Pose {
     let (x, y, h) = tube.at(s);
+    let (across, up) = (radius * angle.cos(), radius * angle.sin());
     Pose {
-        position: point(x, y, 0.0),
+        position: point(
+            x - across * h.sin() + forward_m * h.cos(),
+            y + across * h.cos() + forward_m * h.sin(),
+            up,
+        ),
         orientation: Quaternion::axis_along(h),
     }
 }
