@@ -240,13 +240,13 @@ fn the_mcap_recording_opens_in_python_mcap_and_rosbags_and_matches_the_trace() {
     let n = m["counts"]["/tf"].as_u64().unwrap() as f64;
     assert!((n - end_s / 0.1).abs() <= 2.0, "{n} /tf in {end_s} s");
     assert_eq!(m["counts"]["/tf"], m["counts"]["/softworm/scene"]);
-    let tf = &m["last"]["/tf"];
+    let tf = &m["last"]["/tf"]["tf"];
     for f in ["rear_anchor", "extender", "front_anchor", "twister", "tip"] {
         assert_eq!(tf[f][0], "tube", "{tf}");
     }
     assert!(tf["tip"][2].as_f64().unwrap() > 0.13, "{tf}");
     assert_eq!(
-        m["last"]["/softworm/scene"],
+        m["last"]["/softworm/scene"]["markers"],
         serde_json::json!(["contact", "holes", "plate", "prongs", "segments", "tube"])
     );
     assert!(

@@ -11,17 +11,8 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-
-def summary_of(msg):
-    """A std_msgs value's data; the 3D topics by what a test compares."""
-    if hasattr(msg, "transforms"):
-        return {
-            t.child_frame_id: [t.header.frame_id, t.transform.translation.x, t.transform.translation.y]
-            for t in msg.transforms
-        }
-    if hasattr(msg, "markers"):
-        return sorted({m.ns for m in msg.markers})
-    return msg.data
+# One summary of a message for both readers and both scripts (the 3D topics included).
+from mcap_messages import value_of
 
 
 def with_mcap(path):
@@ -46,7 +37,7 @@ def with_mcap(path):
                     "log_time_ns": message.log_time,
                 }
             else:
-                value = summary_of(decoded)
+                value = value_of(decoded)
             first.setdefault(channel.topic, value)
             last[channel.topic] = value
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
@@ -70,11 +61,7 @@ def with_rosbags(path):
         for conn, _t, raw in reader.messages():
             msg = reader.deserialize(raw, conn.msgtype)
             counts[conn.topic] += 1
-            last[conn.topic] = (
-                msg.fluid_pressure
-                if conn.msgtype == "sensor_msgs/msg/FluidPressure"
-                else summary_of(msg)
-            )
+            last[conn.topic] = value_of(msg)
     return {"types": types, "counts": dict(counts), "last": last}
 
 
