@@ -19,7 +19,7 @@ use std::path::Path;
 /// config), checked as the file's keys are.
 pub fn apply_names(cfg: &mut DaemonConfig, items: &[Item]) -> Result<(), String> {
     let own = cfg.ros.node_name.clone();
-    let mine = |node: &Option<String>| node.as_ref().is_none_or(|n| *n == own);
+    let mine = |node: &Option<String>| for_node(node, &own);
     for item in items {
         match item {
             Item::NodeName { node, name } if mine(node) => {
@@ -43,6 +43,12 @@ pub fn apply_names(cfg: &mut DaemonConfig, items: &[Item]) -> Result<(), String>
         }
     }
     Ok(())
+}
+
+/// Whether an item with this node prefix (`wormd:__ns:=...`) is for the node named `own` (its
+/// name in the config, before any remap, as rcl matches prefixes); no prefix: every node.
+fn for_node(prefix: &Option<String>, own: &str) -> bool {
+    prefix.as_deref().is_none_or(|n| n == own)
 }
 
 /// The log filter `--log-level` asks for (the last one for all loggers or for this node), in
@@ -106,7 +112,7 @@ pub fn apply_parameters(
                 name,
                 value,
                 text,
-            } if node.as_ref().is_none_or(|n| *n == own) => given.push(Given {
+            } if for_node(node, &own) => given.push(Given {
                 source: format!("--ros-args -p {text}"),
                 name: name.clone(),
                 value: value.clone(),
