@@ -3,7 +3,7 @@
 //! `ros2msg` definitions are the package's files themselves, so a recording's schema and the
 //! package cannot drift apart.
 
-use crate::msgs::{Header, RosMessage};
+use crate::msgs::{Header, RosMessage, header_deps, separator};
 use serde::{Deserialize, Serialize};
 
 macro_rules! iface {
@@ -12,11 +12,6 @@ macro_rules! iface {
             "../../softworm-ros/ros/softworm_interfaces/",
             $path
         ))
-    };
-}
-macro_rules! sep {
-    () => {
-        "================================================================================\n"
     };
 }
 
@@ -116,13 +111,8 @@ impl RosMessage for WormState {
     const TYPE_NAME: &'static str = "softworm_interfaces/msg/WormState";
     const DEFINITION: &'static str = concat!(
         iface!("msg/WormState.msg"),
-        sep!(),
-        "MSG: std_msgs/Header\n",
-        "builtin_interfaces/Time stamp\nstring frame_id\n",
-        sep!(),
-        "MSG: builtin_interfaces/Time\n",
-        "int32 sec\nuint32 nanosec\n",
-        sep!(),
+        header_deps!(),
+        separator!(),
         "MSG: softworm_interfaces/SegmentState\n",
         iface!("msg/SegmentState.msg"),
     );

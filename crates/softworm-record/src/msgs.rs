@@ -145,19 +145,27 @@ macro_rules! header_msg {
         "builtin_interfaces/Time stamp\nstring frame_id\n"
     };
 }
-// For the definitions of other modules (the 3D scene's).
-pub(crate) use {header_msg, separator, time_msg};
+/// A `std_msgs/Header` field's nested definitions: the Header and its Time.
+macro_rules! header_deps {
+    () => {
+        concat!(
+            $crate::msgs::separator!(),
+            "MSG: std_msgs/Header\n",
+            $crate::msgs::header_msg!(),
+            $crate::msgs::separator!(),
+            "MSG: builtin_interfaces/Time\n",
+            $crate::msgs::time_msg!(),
+        )
+    };
+}
+// For the definitions of other modules (the 3D scene's, the softworm interfaces').
+pub(crate) use {header_deps, header_msg, separator, time_msg};
 
 impl RosMessage for FluidPressure {
     const TYPE_NAME: &'static str = "sensor_msgs/msg/FluidPressure";
     const DEFINITION: &'static str = concat!(
         "std_msgs/Header header\nfloat64 fluid_pressure\nfloat64 variance\n",
-        separator!(),
-        "MSG: std_msgs/Header\n",
-        header_msg!(),
-        separator!(),
-        "MSG: builtin_interfaces/Time\n",
-        time_msg!(),
+        header_deps!(),
     );
 }
 
@@ -274,12 +282,7 @@ impl RosMessage for DiagnosticArray {
     const TYPE_NAME: &'static str = "diagnostic_msgs/msg/DiagnosticArray";
     const DEFINITION: &'static str = concat!(
         "std_msgs/Header header\nDiagnosticStatus[] status\n",
-        separator!(),
-        "MSG: std_msgs/Header\n",
-        header_msg!(),
-        separator!(),
-        "MSG: builtin_interfaces/Time\n",
-        time_msg!(),
+        header_deps!(),
         separator!(),
         "MSG: diagnostic_msgs/DiagnosticStatus\n",
         diagnostic_status_msg!(),

@@ -12,7 +12,7 @@
 //! limit, a ring on each anchor that presses on the tube, and the two prongs at the
 //! twister's angle are markers in the `tube` frame.
 
-use crate::msgs::{Header, RosMessage, Time, header_msg, separator, time_msg};
+use crate::msgs::{Header, RosMessage, Time, header_deps, separator};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -582,12 +582,7 @@ impl RosMessage for TfMessage {
         separator!(),
         "MSG: geometry_msgs/TransformStamped\n",
         "std_msgs/Header header\nstring child_frame_id\nTransform transform\n",
-        separator!(),
-        "MSG: std_msgs/Header\n",
-        header_msg!(),
-        separator!(),
-        "MSG: builtin_interfaces/Time\n",
-        time_msg!(),
+        header_deps!(),
         separator!(),
         "MSG: geometry_msgs/Transform\n",
         "Vector3 translation\nQuaternion rotation\n",
@@ -616,12 +611,7 @@ impl RosMessage for MarkerArray {
         "std_msgs/ColorRGBA[] colors\nstring texture_resource\nsensor_msgs/CompressedImage texture\n",
         "UVCoordinate[] uv_coordinates\nstring text\nstring mesh_resource\nMeshFile mesh_file\n",
         "bool mesh_use_embedded_materials\n",
-        separator!(),
-        "MSG: std_msgs/Header\n",
-        header_msg!(),
-        separator!(),
-        "MSG: builtin_interfaces/Time\n",
-        time_msg!(),
+        header_deps!(),
         separator!(),
         "MSG: geometry_msgs/Pose\n",
         "Point position\nQuaternion orientation\n",
