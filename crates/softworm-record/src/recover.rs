@@ -761,6 +761,25 @@ struct Ids {
     out_channels: HashMap<u16, records::Channel>,
 }
 
+/// The output id of a declaration that had `id` in its recording: `id` itself when the
+/// output has nothing there or the same declaration, else the first free id from `first`
+/// (counted in the report); `None` when every id is taken.
+fn out_id<T>(
+    out: &HashMap<u16, T>,
+    id: u16,
+    first: u16,
+    same: impl Fn(&T) -> bool,
+    report: &mut RecoverReport,
+) -> Option<u16> {
+    match out.get(&id) {
+        Some(k) if !same(k) => {
+            report.ids_renumbered += 1;
+            (first..=u16::MAX).find(|i| !out.contains_key(i))
+        }
+        _ => Some(id),
+    }
+}
+
 impl Ids {
     fn new(buf: &[u8]) -> Ids {
         let mut ids = Ids {
@@ -866,16 +885,9 @@ impl Ids {
         let same = |k: &(records::SchemaHeader, Vec<u8>)| {
             k.0.name == header.name && k.0.encoding == header.encoding && k.1 == data
         };
-        let o = match self.out_schemas.get(&id) {
-            Some(k) if same(k) => id,
-            None => id,
-            Some(_) => {
-                report.ids_renumbered += 1;
-                match (1..=u16::MAX).find(|i| !self.out_schemas.contains_key(i)) {
-                    Some(i) => i,
-                    None => return Ok(None),
-                }
-            }
+        // Schema id 0 means "no schema": a renumbered schema starts at 1.
+        let Some(o) = out_id(&self.out_schemas, id, 1, same, report) else {
+            return Ok(None);
         };
         if let Entry::Vacant(e) = self.out_schemas.entry(o) {
             let h = records::SchemaHeader { id: o, ..header };
@@ -919,16 +931,8 @@ impl Ids {
                 && k.message_encoding == c.message_encoding
                 && k.metadata == c.metadata
         };
-        let o = match self.out_channels.get(&id) {
-            Some(k) if same(k) => id,
-            None => id,
-            Some(_) => {
-                report.ids_renumbered += 1;
-                match (0..=u16::MAX).find(|i| !self.out_channels.contains_key(i)) {
-                    Some(i) => i,
-                    None => return Ok(None),
-                }
-            }
+        let Some(o) = out_id(&self.out_channels, id, 0, same, report) else {
+            return Ok(None);
         };
         if let Entry::Vacant(e) = self.out_channels.entry(o) {
             let c = records::Channel { id: o, ..c };
