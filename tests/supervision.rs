@@ -811,6 +811,52 @@ fn a_surface_that_panics_is_restarted_and_reported() {
     }
 }
 
+#[test]
+fn the_ros_node_that_panics_is_rebuilt_and_the_worm_stays_under_control() {
+    // The ROS node's thread carries the /clock, /tf and scene timers too: a panic there is
+    // a surface's, restarted and reported, while the loop holds what it was told.
+    let _one = one_at_a_time();
+    let Some(py) = python::python_with("rclpy, lifecycle_msgs.srv") else {
+        println!("skipped: no rclpy peer (run tests/setup-python)");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let p = prefix("rospanic");
+    let cfg = config(dir.path(), &p, |t| t);
+    let dom = domain(2);
+    let env = [
+        ("ROS_DOMAIN_ID", dom.to_string()),
+        ("SOFTWORM_TEST_HOOKS", "surface_panic=ros:4".to_string()),
+    ];
+    let mut d = wormd(&cfg, &["--no-record", "--autostart"], &env);
+    d.wait_line("wormd: ready", Duration::from_secs(60));
+    let o = ctl(&p, &["set-pressure", "rear anchor", "30"]);
+    assert!(o.status.success(), "{}", out(&o));
+    d.wait_line("ros: died: panicked", Duration::from_secs(20));
+    let s = wait_status(&p, "restarted", Duration::from_secs(30), |s| {
+        s["health"]["surfaces"]["ros"]["restarts"] == 1
+            && s["health"]["surfaces"]["ros"]["state"] == "up"
+    });
+    assert!(pressure_kpa(&s, 0) > 25.0, "under control: {s}");
+    // The rebuilt node is on the graph again and answers.
+    let o = Command::new(&py)
+        .arg(root().join("tests/py/ros_node_seen.py"))
+        .arg("20")
+        .env("ROS_DOMAIN_ID", dom.to_string())
+        .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("\"seen\": true") && text.contains("\"state\": \"active\""),
+        "{}",
+        out(&o)
+    );
+    assert!(d.child.try_wait().unwrap().is_none());
+    d.signal("-INT");
+    assert_eq!(d.wait(Duration::from_secs(20)), Some(0), "{}", d.text());
+}
+
 /// Runs `cmd` inside a mount namespace of its own with a `size` tmpfs on `at`; `None` when
 /// this machine cannot (said by the caller).
 fn in_small_disk(at: &Path, size: &str, cmd: &[String]) -> Option<Command> {
