@@ -493,6 +493,10 @@ pub struct Controller {
     /// Consecutive supply readings below the minimum.
     supply_low_readings: u32,
     touch_pa: f64,
+    /// Where the tips met the plate at the crawl's end, as the insertion's tip advance
+    /// (extender plus twister by the model, the front anchor vented): the plate's place
+    /// before any push has measured it.
+    touch_tip_m: f64,
     push_pa: f64,
     tip_ref_m: f64,
     cal_twist_pa: f64,
@@ -640,6 +644,7 @@ impl Controller {
             backoff_pending: false,
             supply_low_readings: 0,
             touch_pa: 0.0,
+            touch_tip_m: 0.0,
             push_pa: 0.0,
             tip_ref_m: 0.0,
             cal_twist_pa: 0.0,
@@ -1879,10 +1884,25 @@ impl Controller {
                     }
                 }
                 self.touch_pa = pe;
+                // The front anchor vents before the pushes: it lengthens by what it is
+                // shorter now, and the tips with it.
+                let pf = self.model_pa(Role::FrontAnchor).max(0.0);
+                self.touch_tip_m = self.tip_advance_m(pe, pt)
+                    + self.segment_length_m(Role::FrontAnchor, pf)
+                    - self.segment_length_m(Role::FrontAnchor, 0.0);
                 self.ref_set = false;
                 self.in_holes = false;
                 self.plan_insertion()?;
                 self.next(Stage::Backoff, now_s)
+            }
+            Stage::CalibrationPush if self.contact_rose && self.past_touch(pe, pt) => {
+                // The tips reached the plate during the calibration twist, aligned as it
+                // turned past the holes, and dropped in without closing the switch: this
+                // is the face home, not the plate.
+                let c = &mut self.ch[Role::Extender.index()];
+                c.goal = Goal::Hold(c.cmd_pa);
+                self.finish_inserted();
+                Ok(())
             }
             Stage::CalibrationPush => {
                 // Already measured if the calibration twist pressed the tips on the plate
@@ -1931,6 +1951,11 @@ impl Controller {
         let meas = |r: Role| self.model_pa(r).max(0.0);
         let tip = self.tip_advance_m(meas(Role::Extender), meas(Role::Twister));
         match self.stage {
+            Stage::CalibrationTwist if tip - self.touch_tip_m >= 0.5 * self.gait.insert_depth_m => {
+                // In the holes already (see `past_touch`): the face is home.
+                self.finish_inserted();
+                Some(Ok(()))
+            }
             Stage::CalibrationTwist => {
                 self.tip_ref_m = tip;
                 self.ref_set = true;
@@ -1983,12 +2008,26 @@ impl Controller {
     /// Advance of the prong tips (relative, m) from the extender and twister lengths the
     /// model gives at these pressures; the rear anchor holds throughout the insertion.
     fn tip_advance_m(&self, extender_pa: f64, twister_pa: f64) -> f64 {
-        let len = |r: Role, p: f64| {
-            let c = &self.chars[r.index()];
-            let p = p.min(self.ch[r.index()].max_pa);
-            c.interpolate(p).map_or(1.0, |s| s.axial_stretch) * self.ch[r.index()].length_m
-        };
-        len(Role::Extender, extender_pa) + len(Role::Twister, twister_pa)
+        self.segment_length_m(Role::Extender, extender_pa)
+            + self.segment_length_m(Role::Twister, twister_pa)
+    }
+
+    /// A segment's length by the model at a pressure (m; its rest length where the model
+    /// has no answer).
+    fn segment_length_m(&self, role: Role, pressure_pa: f64) -> f64 {
+        let c = &self.chars[role.index()];
+        let p = pressure_pa.min(self.ch[role.index()].max_pa);
+        c.interpolate(p).map_or(1.0, |s| s.axial_stretch) * self.ch[role.index()].length_m
+    }
+
+    /// The tips, by the model at these pressures, are half an insertion depth or more past
+    /// where they met the plate at the crawl's end: a contact there is the twister's face
+    /// home, the prongs in. The calibration push needs this: a calibration twist that starts
+    /// clear of the plate (a long stroke backs off further) can bring the tips to it while
+    /// they turn past the holes, and they drop in with no contact to say so.
+    fn past_touch(&self, extender_pa: f64, twister_pa: f64) -> bool {
+        self.tip_advance_m(extender_pa, twister_pa) - self.touch_tip_m
+            >= 0.5 * self.gait.insert_depth_m
     }
 
     fn stroke_m(&self, extender_pa: f64) -> f64 {

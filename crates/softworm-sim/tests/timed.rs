@@ -176,3 +176,36 @@ fn at_longer_strokes_the_gait_believes_the_prongs_in_only_when_they_are() {
         assert!(r.peg_inserted, "{:?}", r.faults);
     }
 }
+
+/// An 8 mm stroke leaves the tips 2.7 mm clear of the plate after the back-off, less than the
+/// calibration twist lengthens the twister (4 mm): they reach the plate while turning past
+/// the holes and drop in with no contact. The calibration push then meets the twister's face,
+/// an insertion depth past where the crawl touched the plate; taken for the plate, it made
+/// every later push look short (`holes_not_found` at 140 and -40 deg, seed 1). The gait now
+/// knows it from the crawl's touch, read through the model (the front anchor's lengthening
+/// as it vents included), and stops there with the prongs in.
+#[test]
+fn a_calibration_twist_that_drops_the_prongs_in_is_seen_as_in() {
+    for (seed, hole_deg) in [(1, 140.0f64), (1, -40.0), (3, 140.0), (5, -40.0)] {
+        let mut sc = timed();
+        sc.gait.stroke_m = 8e-3;
+        sc.plant.seed = seed;
+        sc.plant.route.plate.hole_offset_rad = hole_deg.to_radians();
+        let r = run(&sc, &mut |_, _| {}).unwrap().report;
+        println!(
+            "seed {seed}, holes {hole_deg} deg: controller {}, plant {}, {} attempts, \
+             {:.2} mm/s, slips {:?}, faults {:?}",
+            r.controller_inserted,
+            r.peg_inserted,
+            r.insertion_attempts,
+            r.mean_speed_mm_s,
+            r.slips,
+            r.faults
+        );
+        assert!(r.peg_inserted && r.controller_inserted, "{:?}", r.faults);
+        assert!(r.faults.is_empty(), "{:?}", r.faults);
+        assert_eq!(r.slips, [0; 4], "an anchor slid while gripping");
+        // In during the calibration twist: no candidate angle was needed.
+        assert_eq!(r.insertion_attempts, 0);
+    }
+}
