@@ -3,7 +3,7 @@
 use softworm_model::ActuatorParams;
 
 /// The job of a segment in the worm.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub enum Role {
     /// Segment 1: expands to anchor the back of the worm.
     RearAnchor,
@@ -41,7 +41,7 @@ impl Role {
 }
 
 /// One segment as the controller sees it.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SegmentSpec {
     /// Free-text name (for messages).
     pub name: String,
@@ -58,7 +58,7 @@ pub struct SegmentSpec {
 }
 
 /// How the crawl cycle is timed.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum GaitMode {
     /// Each phase changes one segment and ends once the measured pressure has settled at
     /// its target (a band, for a dwell); one phase after the other.
@@ -93,7 +93,7 @@ impl GaitMode {
 }
 
 /// How to walk, settle and watch for faults.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct GaitConfig {
     /// Static friction coefficient assumed between anchor and tube.
     pub friction_coefficient: f64,

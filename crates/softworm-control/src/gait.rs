@@ -54,7 +54,7 @@ use softworm_model::{Characteristic, Effects, LeakState, Target, WallState};
 use std::f64::consts::PI;
 
 /// Operator requests.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Request {
     /// Start walking from the vented state: crawl to the end plate, then insert (the whole
     /// autonomous run of `sim tube-run`).

@@ -10,6 +10,9 @@
 //! [`softworm_hal::Command`]: the same code drives the simulated plant, the virtual rig and a
 //! real valve board.
 //!
+//! Replay ([`replay`]): the steps of a recorded run fed through a controller built from the
+//! recorded [`replay::Setup`], its commands compared with the recorded ones bit for bit.
+//!
 //! Limits: the commanded set-point of a segment never exceeds its `max_pressure_pa` and
 //! never changes faster than its `max_rate_pa_per_s` (venting, the safe direction, is
 //! immediate).
@@ -53,6 +56,7 @@ pub mod config;
 pub mod fault;
 pub mod gait;
 pub mod plan;
+pub mod replay;
 
 pub use config::{GaitConfig, GaitMode, Role, SegmentSpec};
 pub use fault::Fault;

@@ -20,7 +20,7 @@ use std::sync::Arc;
 pub const MAX_CHANNELS: usize = 8;
 
 /// What the controller asks of the rig at one instant.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Command {
     /// Pressure set-point per channel (Pa, gauge). Ignored for vented channels.
     pub setpoint_pa: [f64; MAX_CHANNELS],
@@ -51,7 +51,7 @@ impl Command {
 }
 
 /// One measurement from the rig.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Sample {
     /// Time of the measurement on the rig's clock (s).
     pub time_s: f64,

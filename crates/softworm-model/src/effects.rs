@@ -37,7 +37,7 @@ use crate::material::{Elastomer, Gent, StrainEnergy};
 use crate::params::{ActuatorParams, FitParameter, ParamError};
 
 /// Parameters of every effect; [`Effects::default`] is the nominal model (none of them).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Effects {
     /// Sensor offset: what the gauge reads at zero pressure (Pa).
     pub sensor_offset_pa: f64,

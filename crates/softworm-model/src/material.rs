@@ -23,7 +23,7 @@ pub trait StrainEnergy {
 }
 
 /// Incompressible neo-Hookean solid: `W = mu/2 (I1 - 3)`.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct NeoHookean {
     /// Shear modulus `mu` (Pa).
     pub shear_modulus_pa: f64,
@@ -40,7 +40,7 @@ impl StrainEnergy for NeoHookean {
 
 /// Gent solid with limiting chain extensibility:
 /// `W = -mu Jm / 2 ln(1 - (I1 - 3) / Jm)`; tends to neo-Hookean as `Jm -> inf`.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Gent {
     /// Shear modulus `mu` (Pa).
     pub shear_modulus_pa: f64,
@@ -61,7 +61,7 @@ impl StrainEnergy for Gent {
 }
 
 /// Two-term Mooney-Rivlin solid: `W = C10 (I1 - 3) + C01 (I2 - 3)`, `mu = 2 (C10 + C01)`.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MooneyRivlin {
     /// `C10` (Pa).
     pub c10_pa: f64,
@@ -82,7 +82,7 @@ impl StrainEnergy for MooneyRivlin {
 }
 
 /// The elastomer laws a configuration can name; dispatches to the concrete law.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Elastomer {
     /// See [`NeoHookean`].
     NeoHookean(NeoHookean),

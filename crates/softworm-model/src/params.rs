@@ -10,7 +10,7 @@ use crate::material::Elastomer;
 pub const MAX_FIBER_FAMILIES: usize = 4;
 
 /// Undeformed geometry of the tube.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Geometry {
     /// Inner (cavity) radius `A` (m).
     pub inner_radius_m: f64,
@@ -56,7 +56,7 @@ impl Geometry {
 /// the beam elements tied to the elastomer in the paper's Abaqus model are, unless they
 /// have slack ([`FiberFamily::slack_strain`]): then they carry load only once stretched
 /// past `1 + slack`, through a smooth (C2) onset (see [`crate::solver::slack_ramp`]).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FiberFamily {
     /// Angle from the hoop direction (rad); 0 = hoop, pi/2 = axial. Positive angles make a
     /// pressurised single-family actuator twist negatively.
@@ -97,14 +97,14 @@ impl FiberFamily {
 }
 
 /// A rigid tube around the segment that its outer surface may press against.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Tube {
     /// Inner radius of the surrounding tube (m); at least the segment's outer radius.
     pub inner_radius_m: f64,
 }
 
 /// How the segment's ends are held (format section 1, `[ends]`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Ends {
     /// No end effects: the middle section of an infinitely long tube, solved as one uniform
     /// section (3 unknowns). The long-segment limit of [`Ends::Plugged`].
@@ -127,7 +127,7 @@ impl Ends {
 }
 
 /// All physical parameters of one segment.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ActuatorParams {
     /// Undeformed geometry.
     pub geometry: Geometry,

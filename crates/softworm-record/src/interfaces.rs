@@ -230,3 +230,51 @@ mod tests {
         assert_eq!(crate::msgs::decode::<WormState>(&b).unwrap(), m);
     }
 }
+
+/// `softworm_interfaces/msg/ControllerStep`: one control step, what the controller read and
+/// what it commanded (see [`CONTROLLER_STEPS_TOPIC`]).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ControllerStep {
+    /// Step index from 0.
+    pub step: u64,
+    /// The step's time on the controller's clock (s).
+    pub time_s: f64,
+    /// Operator requests taken since the step before, each as JSON with its time.
+    pub requests: Vec<String>,
+    /// A new sample was read at this step.
+    pub has_sample: bool,
+    /// The sample's counter.
+    pub seq: u32,
+    /// The sample's time on the rig's clock (s).
+    pub sample_time_s: f64,
+    /// Manifold pressure per rig channel (Pa).
+    pub pressure_pa: [f64; 8],
+    /// Bit `i` set: channel `i` has a reading.
+    pub pressure_valid: u8,
+    /// The sample has a supply reading.
+    pub has_supply: bool,
+    /// Supply pressure (Pa).
+    pub supply_pa: f64,
+    /// The prong contact switch.
+    pub tip_contact: bool,
+    /// The sample has a tether-encoder reading.
+    pub has_travel: bool,
+    /// The rear end's travel (m).
+    pub travel_m: f64,
+    /// Set-point per rig channel (Pa).
+    pub setpoint_pa: [f64; 8],
+    /// Bit `i` set: channel `i` vented.
+    pub vent_mask: u8,
+}
+
+impl RosMessage for ControllerStep {
+    const TYPE_NAME: &'static str = "softworm_interfaces/msg/ControllerStep";
+    const DEFINITION: &'static str = iface!("msg/ControllerStep.msg");
+}
+
+/// The topic a recording carries every control step on, for `wormctl replay`.
+pub const CONTROLLER_STEPS_TOPIC: &str = "/softworm/controller_steps";
+
+/// The attachment with what the controller was built from (JSON), beside
+/// [`CONTROLLER_STEPS_TOPIC`].
+pub const CONTROLLER_SETUP_ATTACHMENT: &str = "softworm-controller.json";

@@ -7,6 +7,7 @@
 //! ([`ScalarRecording::recovered`]); chunks are decoded as streams and only the kept
 //! topics' values are held, within [`ReadLimits`].
 
+use crate::interfaces::{CONTROLLER_SETUP_ATTACHMENT, CONTROLLER_STEPS_TOPIC, ControllerStep};
 use crate::msgs::{Float64, FluidPressure, RosMessage, decode};
 use crate::recover::{Visit, check_magic, scan};
 use crate::{RecoverReport, topics};
@@ -521,5 +522,95 @@ mod tests {
         let e = r.segment_samples("rear anchor").unwrap_err().to_string();
         assert!(e.contains("/softworm/rear_anchor/pressure"), "{e}");
         assert!(e.contains("axial_stretch"), "{e}");
+    }
+}
+
+/// A recording's control steps and the controller's setup (see
+/// [`crate::interfaces::CONTROLLER_STEPS_TOPIC`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ControllerLog {
+    /// The setup attachment's text, if there is one.
+    pub setup_json: Option<String>,
+    /// The steps, in the file's order.
+    pub steps: Vec<ControllerStep>,
+    /// The file did not read as a whole (see [`RecoveredFile`]).
+    pub recovered: Option<RecoveredFile>,
+}
+
+/// Reads a recording's control steps (at most `max_steps`, else [`ReadError::TooMany`]) and
+/// the setup attachment, in one pass as [`read_scalars`] reads (a chunk at a time).
+pub fn read_controller_log(bytes: &[u8], max_steps: usize) -> Result<ControllerLog, ReadError> {
+    check_magic(bytes).map_err(|e| ReadError::NotMcap {
+        file: 0,
+        why: e.to_string(),
+    })?;
+    let mut v = Steps {
+        max_steps,
+        schemas: HashMap::new(),
+        channels: std::collections::HashSet::new(),
+        out: ControllerLog::default(),
+    };
+    let mut report = RecoverReport::default();
+    scan(bytes, &mut v, &mut report)?;
+    if !report.had_footer || report.bytes_discarded > 0 || report.chunks_discarded > 0 {
+        v.out.recovered = Some(RecoveredFile {
+            file: 0,
+            had_footer: report.had_footer,
+            messages: report.messages,
+            chunks_discarded: report.chunks_discarded,
+            bytes_discarded: report.bytes_discarded,
+        });
+    }
+    Ok(v.out)
+}
+
+struct Steps {
+    max_steps: usize,
+    schemas: HashMap<u16, String>,
+    /// Channels on the steps topic with the steps' type.
+    channels: std::collections::HashSet<u16>,
+    out: ControllerLog,
+}
+
+impl Visit for Steps {
+    type Error = ReadError;
+    fn schema(&mut self, h: &mcap::records::SchemaHeader, _: &[u8]) -> Result<(), ReadError> {
+        self.schemas.insert(h.id, h.name.clone());
+        Ok(())
+    }
+    fn channel(&mut self, c: &mcap::records::Channel) -> Result<(), ReadError> {
+        let schema = self.schemas.get(&c.schema_id).map_or("", String::as_str);
+        if c.topic == CONTROLLER_STEPS_TOPIC && schema == ControllerStep::TYPE_NAME {
+            self.channels.insert(c.id);
+        }
+        Ok(())
+    }
+    fn message(&mut self, h: &mcap::records::MessageHeader, data: &[u8]) -> Result<(), ReadError> {
+        if !self.channels.contains(&h.channel_id) {
+            return Ok(());
+        }
+        if self.out.steps.len() >= self.max_steps {
+            return Err(ReadError::TooMany {
+                file: 0,
+                what: format!("messages on {CONTROLLER_STEPS_TOPIC}"),
+                limit: self.max_steps,
+            });
+        }
+        let step = decode::<ControllerStep>(data).map_err(|e| ReadError::Decode {
+            file: 0,
+            topic: CONTROLLER_STEPS_TOPIC.into(),
+            why: e.to_string(),
+        })?;
+        self.out.steps.push(step);
+        Ok(())
+    }
+    fn attachment(&mut self, a: &mcap::Attachment<'_>) -> Result<(), ReadError> {
+        if a.name == CONTROLLER_SETUP_ATTACHMENT && self.out.setup_json.is_none() {
+            self.out.setup_json = Some(String::from_utf8_lossy(&a.data).into_owned());
+        }
+        Ok(())
+    }
+    fn metadata(&mut self, _: &mcap::records::Metadata) -> Result<(), ReadError> {
+        Ok(())
     }
 }

@@ -2,6 +2,7 @@
 
 use crate::scenario::Scenario;
 use serde::Serialize;
+use softworm_control::replay::{Setup, Step};
 use softworm_control::{Controller, GaitMode, Mode, Plan, Request, Role, Stage};
 use softworm_hal::{MAX_CHANNELS, PressureRig};
 use softworm_plant::{Plant, Truth};
@@ -155,12 +156,26 @@ pub struct Outcome {
     pub trace: Vec<TraceRow>,
     /// Plant truth at the end.
     pub truth: Truth,
+    /// What the controller was built from (the timed gait's measured line constants
+    /// included): with the steps [`run_logged`] gives, enough to replay the run.
+    pub setup: Setup,
 }
 
 /// Runs the scenario to the end: insertion, a fault, or the time limit. Deterministic: the
 /// same scenario gives the same outcome, bit for bit. `progress(sim_time_s, fraction)` is
 /// called once per simulated second with the fraction of the route the tips have covered.
 pub fn run(sc: &Scenario, progress: &mut dyn FnMut(f64, f64)) -> Result<Outcome, SimError> {
+    run_logged(sc, progress, &mut |_| {})
+}
+
+/// [`run`], handing every control step to `on_step` as it happens: its time, the requests
+/// the controller took since the step before, the sample it read and the command it gave
+/// (what [`softworm_control::replay`] feeds back).
+pub fn run_logged(
+    sc: &Scenario,
+    progress: &mut dyn FnMut(f64, f64),
+    on_step: &mut dyn FnMut(&Step),
+) -> Result<Outcome, SimError> {
     if !(sc.control_rate_hz.is_finite()
         && sc.control_rate_hz >= 10.0
         && sc.control_rate_hz <= 100e3)
@@ -190,7 +205,11 @@ pub fn run(sc: &Scenario, progress: &mut dyn FnMut(f64, f64)) -> Result<Outcome,
     {
         (gait.line_time_s, gait.vent_time_s) = crate::limit::line_time_constants(sc)?;
     }
-    let mut ctl = Controller::new(&sc.segments, gait);
+    let setup = Setup {
+        segments: sc.segments.clone(),
+        gait,
+    };
+    let mut ctl = Controller::new(&setup.segments, setup.gait.clone());
     let dt = 1.0 / sc.control_rate_hz;
     let trace_every = ((sc.control_rate_hz / sc.trace_rate_hz.max(1e-3)).round() as u64).max(1);
     let end_m = sc.plant.route.end_m();
@@ -215,6 +234,7 @@ pub fn run(sc: &Scenario, progress: &mut dyn FnMut(f64, f64)) -> Result<Outcome,
     let mut slips_seen = [0u32; 4];
     let mut slip_events = Vec::new();
     ctl.request(Request::Start, 0.0);
+    let mut requests = vec![(Request::Start, 0.0)];
     let mut k: u64 = 0;
     loop {
         let t = k as f64 * dt;
@@ -228,6 +248,12 @@ pub fn run(sc: &Scenario, progress: &mut dyn FnMut(f64, f64)) -> Result<Outcome,
             }
         }
         let cmd = ctl.step(t, sample.as_ref());
+        on_step(&Step {
+            time_s: t,
+            requests: std::mem::take(&mut requests),
+            sample,
+            command: cmd,
+        });
         for (i, &c) in chan.iter().enumerate() {
             if !cmd.vented(c) {
                 max_cmd[i] = max_cmd[i].max(cmd.setpoint_pa[c]);
@@ -311,6 +337,7 @@ pub fn run(sc: &Scenario, progress: &mut dyn FnMut(f64, f64)) -> Result<Outcome,
                 if t >= sc.max_sim_time_s {
                     timed_out = true;
                     ctl.request(Request::Stop, t);
+                    requests.push((Request::Stop, t));
                 }
             }
         }
@@ -380,5 +407,6 @@ pub fn run(sc: &Scenario, progress: &mut dyn FnMut(f64, f64)) -> Result<Outcome,
         report,
         trace,
         truth: tr,
+        setup,
     })
 }

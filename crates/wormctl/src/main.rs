@@ -30,6 +30,7 @@ mod output;
 mod plot;
 mod pull_out_cmd;
 mod recover_cmd;
+mod replay_cmd;
 mod rig_cmd;
 mod scenario_file;
 mod scene_png;
@@ -69,6 +70,9 @@ enum Command {
     /// Make an unfinished or damaged MCAP recording (e.g. of a killed daemon) into a valid,
     /// indexed file: every complete message, schema, channel, metadata record and attachment.
     Recover(recover_cmd::RecoverArgs),
+    /// Feed a recorded run (`sim tube-run --mcap`) back through the controller and check it
+    /// gives the same commands at the same steps, bit for bit; lists where it does not.
+    Replay(replay_cmd::ReplayArgs),
     /// Show a running wormd's state (over iceoryx2).
     Status(ops_cmd::StatusArgs),
     /// Vent every segment of a running wormd (always accepted).
@@ -117,6 +121,7 @@ fn main() -> ExitCode {
         Command::Drive(args) => drive_cmd::run(args),
         Command::Rig(args) => rig_cmd::run(args),
         Command::Recover(args) => recover_cmd::run(args),
+        Command::Replay(args) => replay_cmd::run(args),
         Command::Status(args) => ops_cmd::status(args),
         Command::Vent(args) => ops_cmd::vent(args),
         Command::Stop(args) => ops_cmd::stop(args),

@@ -9,7 +9,7 @@ use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use softworm_plant::FaultSpec;
 use softworm_sim::config::{DEFAULT_LEAK_DM3_PER_S_BAR, FAULT_NAMES, fault_kind, segment_index};
-use softworm_sim::{Outcome, Scenario, run};
+use softworm_sim::{Outcome, Scenario};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -239,10 +239,28 @@ fn tube_run(a: TubeRunArgs) -> Result<()> {
     );
     let t0 = Instant::now();
     prebuild_tables(&sc);
-    let out = run(&sc, &mut |t, frac| {
-        bar.set_position((frac * 1000.0) as u64);
-        bar.set_message(format!("{t:.0} s simulated"));
-    })
+    // A recording carries every control step for `wormctl replay`, up to a bound (about
+    // 300 bytes a step are held until the run ends).
+    let mut steps: Vec<softworm_control::replay::Step> = Vec::new();
+    let mut steps_overflow = false;
+    let keep_steps = a.mcap.is_some();
+    let out = softworm_sim::run_logged(
+        &sc,
+        &mut |t, frac| {
+            bar.set_position((frac * 1000.0) as u64);
+            bar.set_message(format!("{t:.0} s simulated"));
+        },
+        &mut |s| {
+            if keep_steps && !steps_overflow {
+                if steps.len() < MAX_REPLAY_STEPS {
+                    steps.push(s.clone());
+                } else {
+                    steps_overflow = true;
+                    steps = Vec::new();
+                }
+            }
+        },
+    )
     .map_err(|e| bad_input(e.to_string()))?;
     let wall = t0.elapsed().as_secs_f64();
     bar.finish_and_clear();
@@ -340,7 +358,14 @@ fn tube_run(a: TubeRunArgs) -> Result<()> {
         done(p, r)?;
     }
     if let Some(p) = &a.mcap {
-        done(p, write_mcap(&out, &sc, &report, p))?;
+        if steps_overflow {
+            eprintln!(
+                "note: the run took more than {MAX_REPLAY_STEPS} control steps: {} is recorded \
+                 without them, so `wormctl replay` cannot replay it",
+                p.display()
+            );
+        }
+        done(p, write_mcap(&out, &sc, &report, &steps, p))?;
     }
     if let Some(p) = &a.csv {
         done(p, write_trace_csv(&out, p))?;
@@ -376,7 +401,17 @@ fn tube_run(a: TubeRunArgs) -> Result<()> {
 /// measured and commanded pressure and (simulation truth) the cavity pressure; the tips' and
 /// rear's path coordinates; the gait stage and the contact switch on change; the report as
 /// JSON text at the end. Stamps are simulated time since the start.
-fn write_mcap(out: &Outcome, sc: &Scenario, report: &serde_json::Value, path: &Path) -> Result<()> {
+/// Most control steps a tube run's recording carries for `wormctl replay` (1,000 s at the
+/// default 1 kHz).
+const MAX_REPLAY_STEPS: usize = 1_000_000;
+
+fn write_mcap(
+    out: &Outcome,
+    sc: &Scenario,
+    report: &serde_json::Value,
+    steps: &[softworm_control::replay::Step],
+    path: &Path,
+) -> Result<()> {
     use softworm_record::{WormFrame, WormRecorder, secs_to_nanos};
     let file = AtomicOutput::create(path)?;
     let names: Vec<&str> = sc.segments.iter().map(|s| s.name.as_str()).collect();
@@ -398,6 +433,26 @@ fn write_mcap(out: &Outcome, sc: &Scenario, report: &serde_json::Value, path: &P
     let scene_ch = rec
         .target()
         .channel::<softworm_record::scene::MarkerArray>("/softworm/scene")?;
+    if !steps.is_empty() {
+        use softworm_record::interfaces::{
+            CONTROLLER_SETUP_ATTACHMENT, CONTROLLER_STEPS_TOPIC, ControllerStep,
+        };
+        rec.target().attach(&softworm_record::Attachment {
+            name: CONTROLLER_SETUP_ATTACHMENT.into(),
+            media_type: "application/json".into(),
+            log_time_ns: 0,
+            create_time_ns: 0,
+            data: crate::replay_cmd::setup_json(&out.setup)?.into_bytes(),
+        })?;
+        let ch = rec
+            .target()
+            .channel::<ControllerStep>(CONTROLLER_STEPS_TOPIC)?;
+        for (k, s) in steps.iter().enumerate() {
+            let m = crate::replay_cmd::to_message(k as u64, s)?;
+            rec.target()
+                .write(ch, secs_to_nanos(s.time_s.max(0.0)), &m)?;
+        }
+    }
     let mut next_scene_s = 0.0;
     for row in &out.trace {
         // On a 0.1 s grid (the rows' times carry rounding).

@@ -10,6 +10,7 @@ find_package(action_msgs REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/SegmentState.msg"
   "msg/WormState.msg"
+  "msg/ControllerStep.msg"
   "srv/SetSegmentPressure.srv"
   "action/Crawl.action"
   "action/Insert.action"

@@ -1,0 +1,265 @@
+//! `wormctl replay RECORDING.mcap`: a recorded run's control steps fed back through a new
+//! controller built from the recorded setup, and its commands compared with the recorded
+//! ones bit for bit (`softworm_control::replay` does the work; this is the shell: the file,
+//! the conversions, the report, exit codes). Also the conversions `sim tube-run --mcap`
+//! records with.
+
+use crate::error::{bad_input, run_failed};
+use anyhow::{Context, Result};
+use clap::Args;
+use softworm_control::Request;
+use softworm_control::replay::{Replayer, Setup, Step};
+use softworm_hal::{Command, MAX_CHANNELS, Sample};
+use softworm_record::interfaces::ControllerStep;
+use std::io::Write;
+use std::path::PathBuf;
+
+/// Largest recording `replay` reads (bytes): a 20-million-step run (the simulator's own
+/// limit) is about 3 GiB before compression, well under a GiB in zstd chunks.
+pub const MAX_RECORDING_BYTES: u64 = 2 << 30;
+/// Most steps `replay` takes (the simulator's limit per run).
+pub const MAX_STEPS: usize = 20_000_000;
+
+/// Arguments of `wormctl replay`.
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// A recording made with `wormctl sim tube-run --mcap` (it carries every control step on
+    /// /softworm/controller_steps and the controller's setup as an attachment; at most 2 GiB).
+    recording: PathBuf,
+    /// Write the result as JSON (steps, differing steps, the first differences).
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+/// A step as the recording carries it.
+pub fn to_message(k: u64, s: &Step) -> Result<ControllerStep> {
+    let mut m = ControllerStep {
+        step: k,
+        time_s: s.time_s,
+        setpoint_pa: s.command.setpoint_pa,
+        vent_mask: s.command.vent_mask,
+        ..Default::default()
+    };
+    for (r, t) in &s.requests {
+        m.requests.push(
+            serde_json::to_string(&(r, t)).context("serialising a request for the recording")?,
+        );
+    }
+    if let Some(x) = &s.sample {
+        m.has_sample = true;
+        m.seq = x.seq;
+        m.sample_time_s = x.time_s;
+        for (i, p) in x.pressure_pa.iter().enumerate() {
+            if let Some(p) = p {
+                m.pressure_pa[i] = *p;
+                m.pressure_valid |= 1 << i;
+            }
+        }
+        m.has_supply = x.supply_pa.is_some();
+        m.supply_pa = x.supply_pa.unwrap_or(0.0);
+        m.tip_contact = x.tip_contact;
+        m.has_travel = x.travel_m.is_some();
+        m.travel_m = x.travel_m.unwrap_or(0.0);
+    }
+    Ok(m)
+}
+
+/// The inverse of [`to_message`].
+pub fn from_message(m: &ControllerStep) -> Result<Step> {
+    let requests = m
+        .requests
+        .iter()
+        .map(|j| {
+            serde_json::from_str::<(Request, f64)>(j).map_err(|e| {
+                bad_input(format!(
+                    "step {}: the request {j:?} does not read: {e}",
+                    m.step
+                ))
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let sample = m.has_sample.then(|| Sample {
+        time_s: m.sample_time_s,
+        seq: m.seq,
+        pressure_pa: std::array::from_fn(|i| {
+            (m.pressure_valid & (1 << i) != 0).then_some(m.pressure_pa[i])
+        }),
+        supply_pa: m.has_supply.then_some(m.supply_pa),
+        tip_contact: m.tip_contact,
+        travel_m: m.has_travel.then_some(m.travel_m),
+    });
+    Ok(Step {
+        time_s: m.time_s,
+        requests,
+        sample,
+        command: Command {
+            setpoint_pa: m.setpoint_pa,
+            vent_mask: m.vent_mask,
+        },
+    })
+}
+
+/// The setup as the recording carries it: JSON that reads back to exactly this setup
+/// (checked here, so a setup that would not replay is never recorded as if it would).
+pub fn setup_json(setup: &Setup) -> Result<String> {
+    let text = serde_json::to_string(setup).context("serialising the controller's setup")?;
+    let back: Setup = serde_json::from_str(&text)
+        .context("the controller's setup does not read back from its JSON")?;
+    anyhow::ensure!(
+        &back == setup,
+        "the controller's setup does not read back from JSON exactly (a value that is not a \
+         finite number?)"
+    );
+    Ok(text)
+}
+
+fn kpa(p: Option<f64>) -> String {
+    p.map_or_else(|| "vented".to_string(), |p| format!("{:.4} kPa", p / 1e3))
+}
+
+/// Runs `wormctl replay`.
+pub fn run(a: ReplayArgs) -> Result<()> {
+    if let Some(j) = &a.json {
+        crate::output::check_outputs(&[("--json", j)], &[&a.recording])?;
+    }
+    let bytes = softworm_runtime::input::read_file_capped(&a.recording, MAX_RECORDING_BYTES)
+        .map_err(|e| {
+            bad_input(format!(
+                "cannot read {}: {e}; give the recording's file (at most 2 GiB)",
+                a.recording.display()
+            ))
+        })?;
+    let log = softworm_record::read::read_controller_log(&bytes, MAX_STEPS)
+        .map_err(|e| bad_input(format!("{}: {e}", a.recording.display())))?;
+    drop(bytes);
+    let name = a.recording.display();
+    let setup_text = log.setup_json.as_deref().ok_or_else(|| {
+        bad_input(format!(
+            "{name} carries no controller setup ({}): it was not recorded for replay; record \
+             the run with `wormctl sim tube-run --mcap` (wormd's recordings do not carry the \
+             controller's steps yet)",
+            softworm_record::interfaces::CONTROLLER_SETUP_ATTACHMENT
+        ))
+    })?;
+    if log.steps.is_empty() {
+        return Err(bad_input(format!(
+            "{name} carries no control steps on {}: nothing to replay",
+            softworm_record::interfaces::CONTROLLER_STEPS_TOPIC
+        )));
+    }
+    let setup: Setup = serde_json::from_str(setup_text).map_err(|e| {
+        bad_input(format!(
+            "{name}: the controller setup does not read: {e}; was it written by another \
+             version of wormctl?"
+        ))
+    })?;
+    if let Some(s) = setup.segments.iter().find(|s| s.channel >= MAX_CHANNELS) {
+        return Err(bad_input(format!(
+            "{name}: segment {} is on channel {}, beyond the rig's {MAX_CHANNELS}",
+            softworm_formats::limits::printable(&s.name),
+            s.channel
+        )));
+    }
+    let mut r = Replayer::new(&setup);
+    let mut gaps = 0u64;
+    for (k, m) in log.steps.iter().enumerate() {
+        gaps += u64::from(m.step != k as u64);
+        r.feed(&from_message(m)?);
+    }
+    let ctl_mode = format!("{:?}", r.controller().mode());
+    let inserted = r.controller().inserted();
+    let rep = r.finish();
+    let mut o = std::io::stdout().lock();
+    if let Some(rec) = &log.recovered {
+        writeln!(
+            o,
+            "note: {name} did not read as a whole (footer {}, {} chunks and {} bytes left \
+             out): the steps kept are replayed",
+            if rec.had_footer { "present" } else { "missing" },
+            rec.chunks_discarded,
+            rec.bytes_discarded
+        )?;
+    }
+    if gaps > 0 {
+        writeln!(
+            o,
+            "note: {gaps} steps out of sequence (lost from the recording): the replay \
+             differs from there on"
+        )?;
+    }
+    if rep.identical() {
+        writeln!(
+            o,
+            "replay of {name}: {} steps, every command the same bit for bit; the replayed \
+             controller ends {ctl_mode}{}",
+            rep.steps,
+            if inserted { ", prongs in" } else { "" }
+        )?;
+    } else {
+        writeln!(
+            o,
+            "replay of {name}: {} steps, {} with a different command; the first {}:",
+            rep.steps,
+            rep.differing_steps,
+            rep.differences.len()
+        )?;
+        for d in &rep.differences {
+            let seg = setup
+                .segments
+                .iter()
+                .find(|s| s.channel == d.channel)
+                .map_or_else(
+                    || format!("channel {}", d.channel),
+                    |s| softworm_formats::limits::printable(&s.name),
+                );
+            writeln!(
+                o,
+                "  step {} (t = {:.3} s), {seg}: recorded {}, replayed {}",
+                d.step,
+                d.time_s,
+                kpa(d.recorded_pa),
+                kpa(d.replayed_pa)
+            )?;
+        }
+    }
+    if let Some(j) = &a.json {
+        let diffs: Vec<serde_json::Value> = rep
+            .differences
+            .iter()
+            .map(|d| {
+                serde_json::json!({
+                    "step": d.step,
+                    "time_s": d.time_s,
+                    "channel": d.channel,
+                    "recorded_pa": d.recorded_pa,
+                    "replayed_pa": d.replayed_pa,
+                })
+            })
+            .collect();
+        let v = serde_json::json!({
+            "recording": a.recording.display().to_string(),
+            "steps": rep.steps,
+            "differing_steps": rep.differing_steps,
+            "identical": rep.identical(),
+            "out_of_sequence": gaps,
+            "differences": diffs,
+            "replayed_mode": ctl_mode,
+            "replayed_inserted": inserted,
+        });
+        crate::output::AtomicOutput::write_all_and_commit(
+            j,
+            (serde_json::to_string_pretty(&v)? + "\n").as_bytes(),
+        )?;
+        writeln!(o, "wrote {}", j.display())?;
+    }
+    if rep.identical() {
+        Ok(())
+    } else {
+        Err(run_failed(format!(
+            "the replay differs from the recording at {} of {} steps (the first at step {})",
+            rep.differing_steps,
+            rep.steps,
+            rep.differences.first().map_or(0, |d| d.step)
+        )))
+    }
+}
