@@ -156,15 +156,29 @@ fn a_hidden_fiber_slack_is_found_and_the_calibrated_extender_closes_the_loop() {
             .unwrap()
             .contains("fiber_slack_strain")
     );
-    // The nominal controller plans the extender's stroke with taut fibers: it falls short
-    // and the prongs miss the holes; with the calibrated extender they go in.
+    // The slack is the model's error on the bench: on held-out cycles, 4x less in axial
+    // and 18x less in radial stretch with it.
+    let (b, a) = (&r.heldout_rms_before, &r.heldout_rms_after);
+    let shrunk = |x: Option<f64>, y: Option<f64>, by: f64| x.unwrap() < by * y.unwrap();
+    assert!(
+        shrunk(a.axial_stretch, b.axial_stretch, 0.5),
+        "{b:?} -> {a:?}"
+    );
+    assert!(
+        shrunk(a.radial_stretch, b.radial_stretch, 0.2),
+        "{b:?} -> {a:?}"
+    );
+    // In the tube both beliefs insert. The nominal run used to end `holes_not_found`: its
+    // calibration twist dropped the prongs into the holes unseen, and the calibration push
+    // took the twister's face for the plate (the plate rule's miss, not the slack's). The
+    // gait now judges that contact against where the crawl touched the plate.
     let run = |extra: &[&str]| {
         let cfg = repo(config);
         let mut args = vec!["sim", "tube-run", "--quiet", "--config", s(&cfg)];
         args.extend_from_slice(extra);
         wormctl(&args).status.code()
     };
-    assert_eq!(run(&[]), Some(3), "the nominal controller should miss");
+    assert_eq!(run(&[]), Some(0));
     let belief = format!("extender={}", s(&cal));
     assert_eq!(run(&["--actuator", &belief]), Some(0));
 }

@@ -289,10 +289,25 @@ fn recover_replaces_an_existing_output_only_on_success() {
         .and_then(|l| l.split(' ').next())
         .and_then(|n| n.parse().ok())
         .expect("the report counts the messages");
-    // The simulated run has 95,483 messages; 60 % of the file holds roughly that share.
+    // 60 % of the file holds roughly that share of the whole run's messages (counted by
+    // recovering the complete file the same way).
+    let whole = dir.path().join("whole.mcap");
+    let w = wormctl()
+        .arg("recover")
+        .arg(&mcap)
+        .arg(&whole)
+        .output()
+        .unwrap();
+    assert!(w.status.success(), "{}", String::from_utf8_lossy(&w.stderr));
+    let total: u64 = String::from_utf8_lossy(&w.stdout)
+        .lines()
+        .find_map(|l| l.strip_prefix("messages recovered: "))
+        .and_then(|l| l.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .expect("the report counts the messages");
     assert!(
-        (30_000..95_483).contains(&recovered),
-        "{recovered} messages from 60 % of the file: {report}"
+        (total * 3 / 10..total).contains(&recovered),
+        "{recovered} of {total} messages from 60 % of the file: {report}"
     );
     let py = python_with_mcap_readers();
     if let Some(py) = py {
