@@ -1,7 +1,8 @@
 //! `wormctl replay`: a tube run recorded with `--mcap` replays bit for bit (both gaits); a
-//! recording whose controller setup was changed (rewritten by Python's `mcap` writer) is
-//! replayed with its differences listed and exit 3; a recording with nothing to replay, or
-//! not a recording, is refused with exit 2.
+//! recording whose controller setup was changed (the first step re-encoded by Python's
+//! `mcap_ros2`, the file written by Python's `mcap`) is replayed with its differences listed
+//! and exit 3; a recording with nothing to replay, or not a recording, is refused with
+//! exit 2. (wormd's recordings: tests/wormd.rs.)
 
 mod support;
 
@@ -123,9 +124,9 @@ fn a_changed_setup_is_replayed_with_its_differences_and_nothing_to_replay_is_ref
         text.contains("recorded") && text.contains("replayed"),
         "{text}"
     );
-    // Without the setup there is nothing to build the controller from.
+    // Without the first step's events nothing builds the controller.
     let (code, text, _) = replay(&copy("no-setup"), &dir.path().join("none.json"));
     assert_eq!(code, Some(2), "{text}");
-    assert!(text.contains("not recorded for replay"), "{text}");
+    assert!(text.contains("nothing to replay"), "{text}");
     assert!(!dir.path().join("none.json").exists());
 }

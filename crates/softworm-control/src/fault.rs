@@ -1,7 +1,7 @@
 //! Faults the controller detects, each named for what it saw.
 
 /// A fault ends the run: the controller vents every segment and reports this.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[derive(Clone, Debug, PartialEq, thiserror::Error, serde::Serialize, serde::Deserialize)]
 pub enum Fault {
     /// The gait could not be planned (e.g. the tube is too wide to anchor in).
     #[error("cannot plan the gait: {0}")]

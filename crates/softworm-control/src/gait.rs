@@ -449,6 +449,8 @@ pub struct Status {
 /// and the newest sample; send the command it returns.
 #[derive(Clone, Debug)]
 pub struct Controller {
+    /// What it was built from (for a recording that replays it).
+    built_from: crate::replay::Setup,
     gait: GaitConfig,
     plan: Option<Plan>,
     /// What the crawl needs, from the model (the timed gait ends its phases on it).
@@ -608,6 +610,10 @@ impl Controller {
             c.goal = Goal::Vent;
         }
         let mut ctl = Self {
+            built_from: crate::replay::Setup {
+                segments: segments.to_vec(),
+                gait: gait.clone(),
+            },
             mode: if fault.is_some() {
                 Mode::Faulted
             } else {
@@ -771,6 +777,12 @@ impl Controller {
     /// A segment's pressure limit (Pa).
     pub fn limit_pa(&self, role: Role) -> f64 {
         self.ch[role.index()].max_pa
+    }
+
+    /// The segments and gait configuration it was built from ([`Controller::new`]'s
+    /// arguments; an adopted plan does not change them).
+    pub fn built_from(&self) -> &crate::replay::Setup {
+        &self.built_from
     }
 
     /// Takes over the plan, tables, gait configuration and segment limits of `other` (a

@@ -1,6 +1,7 @@
-//! Replay: a recorded run's inputs (every control step's time, the sample it read and the
-//! operator requests it took) fed through a new controller built from the recorded setup,
-//! and its commands compared with the recorded ones, bit for bit.
+//! Replay: a recorded run's inputs (every control step's time, the sample it read, and what
+//! was done to the controller between steps: built, asked, given a plan, faulted from
+//! outside) fed through a new controller, and its commands compared with the recorded ones,
+//! bit for bit.
 //!
 //! The controller is deterministic: time comes in as an argument, and nothing else is read.
 //! So a run on the simulated plant replays exactly; where a command differs, the controller,
@@ -8,6 +9,7 @@
 //! Pure: the caller reads the recording.
 
 use crate::config::{GaitConfig, SegmentSpec};
+use crate::fault::Fault;
 use crate::gait::{Controller, Request};
 use softworm_hal::{Command, MAX_CHANNELS, Sample};
 
@@ -21,13 +23,70 @@ pub struct Setup {
     pub gait: GaitConfig,
 }
 
+/// What was done to the controller between two steps (every call that changes it but
+/// [`Controller::step`]).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Event {
+    /// A new controller, built from this setup, took over ([`Controller::new`]).
+    Build(Setup),
+    /// [`Controller::request`].
+    Request {
+        /// The request.
+        request: Request,
+        /// Its time (s).
+        time_s: f64,
+    },
+    /// [`Controller::try_request`] (refused or not: a replay gives the same answer).
+    TryRequest {
+        /// The request.
+        request: Request,
+        /// Its time (s).
+        time_s: f64,
+    },
+    /// [`Controller::adopt_plan`] of a controller built from this setup.
+    Adopt(Setup),
+    /// [`Controller::fault_from_outside`].
+    Fault(Fault),
+}
+
+/// Why an event cannot be recorded for replay.
+#[derive(Debug, thiserror::Error)]
+pub enum EventError {
+    /// JSON could not hold it.
+    #[error("a controller event does not serialise: {0}")]
+    Json(#[from] serde_json::Error),
+    /// It does not read back as itself (a value that is not a finite number?).
+    #[error(
+        "a controller event does not read back from JSON exactly (a value that is not a finite number?)"
+    )]
+    NotExact,
+}
+
+impl Event {
+    /// The event as JSON that reads back to exactly this event (checked).
+    pub fn to_json(&self) -> Result<String, EventError> {
+        let text = serde_json::to_string(self)?;
+        let back: Event = serde_json::from_str(&text)?;
+        if &back != self {
+            return Err(EventError::NotExact);
+        }
+        Ok(text)
+    }
+
+    /// The inverse of [`Event::to_json`].
+    pub fn from_json(text: &str) -> Result<Event, serde_json::Error> {
+        serde_json::from_str(text)
+    }
+}
+
 /// One control step as recorded.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Step {
     /// The step's time on the controller's clock (s).
     pub time_s: f64,
-    /// Operator requests taken since the previous step, each with the time it was given.
-    pub requests: Vec<(Request, f64)>,
+    /// What was done to the controller since the previous step, in order.
+    pub events: Vec<Event>,
     /// The sample the step read (`None`: none new).
     pub sample: Option<Sample>,
     /// The command the step gave.
@@ -35,6 +94,7 @@ pub struct Step {
 }
 
 /// One channel of one step whose replayed command differs from the recorded one.
+/// (`step` counts every recorded step, replayed or skipped.)
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Difference {
     /// Step index (from 0).
@@ -52,10 +112,13 @@ pub struct Difference {
 /// Most differences a replay lists one by one ([`Replay::differing_steps`] counts them all).
 pub const MAX_LISTED: usize = 20;
 
-/// Feeds recorded steps through a controller built from the recorded setup.
+/// Feeds recorded steps through a controller built as the recording says.
+#[derive(Default)]
 pub struct Replayer {
-    ctl: Controller,
+    ctl: Option<Controller>,
     channels: usize,
+    /// Steps before the first [`Event::Build`] (a recording begun mid-run): not replayed.
+    skipped: u64,
     steps: u64,
     differing_steps: u64,
     differences: Vec<Difference>,
@@ -66,6 +129,8 @@ pub struct Replayer {
 pub struct Replay {
     /// Steps replayed.
     pub steps: u64,
+    /// Steps before the recording's first [`Event::Build`]: nothing to replay them with.
+    pub skipped: u64,
     /// Steps with at least one differing channel.
     pub differing_steps: u64,
     /// The first [`MAX_LISTED`] differences, in order.
@@ -73,9 +138,9 @@ pub struct Replay {
 }
 
 impl Replay {
-    /// Every command was the same, bit for bit.
+    /// Every command replayed was the same, bit for bit (and at least one was).
     pub fn identical(&self) -> bool {
-        self.differing_steps == 0
+        self.differing_steps == 0 && self.steps > 0
     }
 }
 
@@ -86,30 +151,57 @@ fn channel_command(c: &Command, ch: usize) -> Option<f64> {
 }
 
 impl Replayer {
-    /// A fresh controller from the setup.
-    pub fn new(setup: &Setup) -> Replayer {
-        let channels = setup
-            .segments
-            .iter()
-            .map(|s| s.channel + 1)
-            .max()
-            .unwrap_or(0)
-            .min(MAX_CHANNELS);
-        Replayer {
-            ctl: Controller::new(&setup.segments, setup.gait.clone()),
-            channels,
-            steps: 0,
-            differing_steps: 0,
-            differences: Vec::new(),
+    /// A replayer with no controller yet: the first [`Event::Build`] makes one.
+    pub fn new() -> Replayer {
+        Replayer::default()
+    }
+
+    /// Applies one event.
+    fn apply(&mut self, e: &Event) {
+        match e {
+            Event::Build(setup) => {
+                self.channels = setup
+                    .segments
+                    .iter()
+                    .map(|s| s.channel.saturating_add(1))
+                    .max()
+                    .unwrap_or(0)
+                    .min(MAX_CHANNELS);
+                self.ctl = Some(Controller::new(&setup.segments, setup.gait.clone()));
+            }
+            Event::Request { request, time_s } => {
+                if let Some(c) = &mut self.ctl {
+                    c.request(*request, *time_s);
+                }
+            }
+            Event::TryRequest { request, time_s } => {
+                if let Some(c) = &mut self.ctl {
+                    let _ = c.try_request(*request, *time_s);
+                }
+            }
+            Event::Adopt(setup) => {
+                if let Some(c) = &mut self.ctl {
+                    let _ = c.adopt_plan(&Controller::new(&setup.segments, setup.gait.clone()));
+                }
+            }
+            Event::Fault(f) => {
+                if let Some(c) = &mut self.ctl {
+                    c.fault_from_outside(f.clone());
+                }
+            }
         }
     }
 
-    /// Replays one step: its requests, then the step, then the comparison.
+    /// Replays one step: its events, then the step, then the comparison.
     pub fn feed(&mut self, s: &Step) {
-        for (r, t) in &s.requests {
-            self.ctl.request(*r, *t);
+        for e in &s.events {
+            self.apply(e);
         }
-        let cmd = self.ctl.step(s.time_s, s.sample.as_ref());
+        let Some(ctl) = &mut self.ctl else {
+            self.skipped += 1;
+            return;
+        };
+        let cmd = ctl.step(s.time_s, s.sample.as_ref());
         let mut differs = false;
         for ch in 0..self.channels {
             let (rec, rep) = (channel_command(&s.command, ch), channel_command(&cmd, ch));
@@ -117,7 +209,7 @@ impl Replayer {
                 differs = true;
                 if self.differences.len() < MAX_LISTED {
                     self.differences.push(Difference {
-                        step: self.steps,
+                        step: self.skipped + self.steps,
                         time_s: s.time_s,
                         channel: ch,
                         recorded_pa: rec,
@@ -130,15 +222,16 @@ impl Replayer {
         self.steps += 1;
     }
 
-    /// The controller as the replay left it (its mode, stage, outcome).
-    pub fn controller(&self) -> &Controller {
-        &self.ctl
+    /// The controller as the replay left it (its mode, stage, outcome), once built.
+    pub fn controller(&self) -> Option<&Controller> {
+        self.ctl.as_ref()
     }
 
     /// What the replay found.
     pub fn finish(self) -> Replay {
         Replay {
             steps: self.steps,
+            skipped: self.skipped,
             differing_steps: self.differing_steps,
             differences: self.differences,
         }

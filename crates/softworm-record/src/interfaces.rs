@@ -239,8 +239,8 @@ pub struct ControllerStep {
     pub step: u64,
     /// The step's time on the controller's clock (s).
     pub time_s: f64,
-    /// Operator requests taken since the step before, each as JSON with its time.
-    pub requests: Vec<String>,
+    /// What was done to the controller since the step before, each as JSON.
+    pub events: Vec<String>,
     /// A new sample was read at this step.
     pub has_sample: bool,
     /// The sample's counter.
@@ -272,9 +272,11 @@ impl RosMessage for ControllerStep {
     const DEFINITION: &'static str = iface!("msg/ControllerStep.msg");
 }
 
-/// The topic a recording carries every control step on, for `wormctl replay`.
-pub const CONTROLLER_STEPS_TOPIC: &str = "/softworm/controller_steps";
+/// The topic a recording carries every control step on, for `wormctl replay`, under the
+/// recording's namespace (`/softworm` unless remapped).
+pub const CONTROLLER_STEPS: &str = "controller_steps";
 
-/// The attachment with what the controller was built from (JSON), beside
-/// [`CONTROLLER_STEPS_TOPIC`].
-pub const CONTROLLER_SETUP_ATTACHMENT: &str = "softworm-controller.json";
+/// The topic for the steps in `namespace` (`/softworm` -> `/softworm/controller_steps`).
+pub fn controller_steps_topic(namespace: &str) -> String {
+    format!("{}/{CONTROLLER_STEPS}", namespace.trim_end_matches('/'))
+}

@@ -7,7 +7,7 @@
 //! ([`ScalarRecording::recovered`]); chunks are decoded as streams and only the kept
 //! topics' values are held, within [`ReadLimits`].
 
-use crate::interfaces::{CONTROLLER_SETUP_ATTACHMENT, CONTROLLER_STEPS_TOPIC, ControllerStep};
+use crate::interfaces::ControllerStep;
 use crate::msgs::{Float64, FluidPressure, RosMessage, decode};
 use crate::recover::{Visit, check_magic, scan};
 use crate::{RecoverReport, topics};
@@ -525,20 +525,20 @@ mod tests {
     }
 }
 
-/// A recording's control steps and the controller's setup (see
-/// [`crate::interfaces::CONTROLLER_STEPS_TOPIC`]).
+/// A recording's control steps (see [`crate::interfaces::CONTROLLER_STEPS`]).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ControllerLog {
-    /// The setup attachment's text, if there is one.
-    pub setup_json: Option<String>,
+    /// The topic they were on (the first channel of their type).
+    pub topic: Option<String>,
     /// The steps, in the file's order.
     pub steps: Vec<ControllerStep>,
     /// The file did not read as a whole (see [`RecoveredFile`]).
     pub recovered: Option<RecoveredFile>,
 }
 
-/// Reads a recording's control steps (at most `max_steps`, else [`ReadError::TooMany`]) and
-/// the setup attachment, in one pass as [`read_scalars`] reads (a chunk at a time).
+/// Reads a recording's control steps, the messages of type [`ControllerStep`] on the first
+/// channel that has them (at most `max_steps`, else [`ReadError::TooMany`]), in one pass as
+/// [`read_scalars`] reads (a chunk at a time).
 pub fn read_controller_log(bytes: &[u8], max_steps: usize) -> Result<ControllerLog, ReadError> {
     check_magic(bytes).map_err(|e| ReadError::NotMcap {
         file: 0,
@@ -580,8 +580,11 @@ impl Visit for Steps {
     }
     fn channel(&mut self, c: &mcap::records::Channel) -> Result<(), ReadError> {
         let schema = self.schemas.get(&c.schema_id).map_or("", String::as_str);
-        if c.topic == CONTROLLER_STEPS_TOPIC && schema == ControllerStep::TYPE_NAME {
-            self.channels.insert(c.id);
+        if schema == ControllerStep::TYPE_NAME {
+            let topic = self.out.topic.get_or_insert_with(|| c.topic.clone());
+            if *topic == c.topic {
+                self.channels.insert(c.id);
+            }
         }
         Ok(())
     }
@@ -592,22 +595,22 @@ impl Visit for Steps {
         if self.out.steps.len() >= self.max_steps {
             return Err(ReadError::TooMany {
                 file: 0,
-                what: format!("messages on {CONTROLLER_STEPS_TOPIC}"),
+                what: format!(
+                    "control steps on {}",
+                    self.out.topic.as_deref().unwrap_or("?")
+                ),
                 limit: self.max_steps,
             });
         }
         let step = decode::<ControllerStep>(data).map_err(|e| ReadError::Decode {
             file: 0,
-            topic: CONTROLLER_STEPS_TOPIC.into(),
+            topic: self.out.topic.clone().unwrap_or_default(),
             why: e.to_string(),
         })?;
         self.out.steps.push(step);
         Ok(())
     }
-    fn attachment(&mut self, a: &mcap::Attachment<'_>) -> Result<(), ReadError> {
-        if a.name == CONTROLLER_SETUP_ATTACHMENT && self.out.setup_json.is_none() {
-            self.out.setup_json = Some(String::from_utf8_lossy(&a.data).into_owned());
-        }
+    fn attachment(&mut self, _: &mcap::Attachment<'_>) -> Result<(), ReadError> {
         Ok(())
     }
     fn metadata(&mut self, _: &mcap::records::Metadata) -> Result<(), ReadError> {

@@ -2,7 +2,7 @@
 
 use crate::scenario::Scenario;
 use serde::Serialize;
-use softworm_control::replay::{Setup, Step};
+use softworm_control::replay::{Event, Setup, Step};
 use softworm_control::{Controller, GaitMode, Mode, Plan, Request, Role, Stage};
 use softworm_hal::{MAX_CHANNELS, PressureRig};
 use softworm_plant::{Plant, Truth};
@@ -234,7 +234,13 @@ pub fn run_logged(
     let mut slips_seen = [0u32; 4];
     let mut slip_events = Vec::new();
     ctl.request(Request::Start, 0.0);
-    let mut requests = vec![(Request::Start, 0.0)];
+    let mut events = vec![
+        Event::Build(setup.clone()),
+        Event::Request {
+            request: Request::Start,
+            time_s: 0.0,
+        },
+    ];
     let mut k: u64 = 0;
     loop {
         let t = k as f64 * dt;
@@ -250,7 +256,7 @@ pub fn run_logged(
         let cmd = ctl.step(t, sample.as_ref());
         on_step(&Step {
             time_s: t,
-            requests: std::mem::take(&mut requests),
+            events: std::mem::take(&mut events),
             sample,
             command: cmd,
         });
@@ -337,7 +343,10 @@ pub fn run_logged(
                 if t >= sc.max_sim_time_s {
                     timed_out = true;
                     ctl.request(Request::Stop, t);
-                    requests.push((Request::Stop, t));
+                    events.push(Event::Request {
+                        request: Request::Stop,
+                        time_s: t,
+                    });
                 }
             }
         }

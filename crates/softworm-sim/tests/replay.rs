@@ -21,17 +21,25 @@ fn both_gaits_replay_bit_for_bit_and_a_changed_input_is_found_where_it_changed()
     for (name, sc) in [("sequential", Scenario::paper_worm()), ("timed", timed)] {
         let (out, steps) = logged(&sc);
         assert!(out.report.peg_inserted, "{name}: {:?}", out.report.faults);
-        let mut r = Replayer::new(&out.setup);
+        let mut r = Replayer::new();
         for s in &steps {
             r.feed(s);
         }
-        assert!(r.controller().inserted(), "{name}: the replay inserted too");
+        assert!(
+            r.controller().is_some_and(|c| c.inserted()),
+            "{name}: the replay inserted too"
+        );
         let rep = r.finish();
         println!(
             "{name}: {} steps, {} differing",
             rep.steps, rep.differing_steps
         );
-        assert_eq!(rep.steps, steps.len() as u64);
+        assert_eq!((rep.steps, rep.skipped), (steps.len() as u64, 0));
+        // The run's first step builds the controller from the setup it reports.
+        assert_eq!(
+            steps[0].events[0],
+            softworm_control::replay::Event::Build(out.setup.clone())
+        );
         assert!(rep.identical(), "{name}: {:?}", rep.differences);
 
         // The extender's gauge silent from the middle of the run on: a dropout, so the
@@ -45,7 +53,7 @@ fn both_gaits_replay_bit_for_bit_and_a_changed_input_is_found_where_it_changed()
         for s in changed[at..].iter_mut().filter_map(|s| s.sample.as_mut()) {
             s.pressure_pa[1] = None;
         }
-        let mut r = Replayer::new(&out.setup);
+        let mut r = Replayer::new();
         for s in &changed {
             r.feed(s);
         }

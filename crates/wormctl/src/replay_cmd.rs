@@ -7,10 +7,10 @@
 use crate::error::{bad_input, run_failed};
 use anyhow::{Context, Result};
 use clap::Args;
-use softworm_control::Request;
-use softworm_control::replay::{Replayer, Setup, Step};
+use softworm_control::replay::{Event, Replayer, Step};
 use softworm_hal::{Command, MAX_CHANNELS, Sample};
 use softworm_record::interfaces::ControllerStep;
+use softworm_record::msgs::RosMessage;
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -23,8 +23,9 @@ pub const MAX_STEPS: usize = 20_000_000;
 /// Arguments of `wormctl replay`.
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
-    /// A recording made with `wormctl sim tube-run --mcap` (it carries every control step on
-    /// /softworm/controller_steps and the controller's setup as an attachment; at most 2 GiB).
+    /// A recording made by `wormctl sim tube-run --mcap` or by wormd (it carries every control
+    /// step on <namespace>/controller_steps, the controller's setup in the first; at most
+    /// 2 GiB).
     recording: PathBuf,
     /// Write the result as JSON (steps, differing steps, the first differences).
     #[arg(long)]
@@ -40,10 +41,9 @@ pub fn to_message(k: u64, s: &Step) -> Result<ControllerStep> {
         vent_mask: s.command.vent_mask,
         ..Default::default()
     };
-    for (r, t) in &s.requests {
-        m.requests.push(
-            serde_json::to_string(&(r, t)).context("serialising a request for the recording")?,
-        );
+    for e in &s.events {
+        m.events
+            .push(e.to_json().context("recording the controller's events")?);
     }
     if let Some(x) = &s.sample {
         m.has_sample = true;
@@ -66,13 +66,14 @@ pub fn to_message(k: u64, s: &Step) -> Result<ControllerStep> {
 
 /// The inverse of [`to_message`].
 pub fn from_message(m: &ControllerStep) -> Result<Step> {
-    let requests = m
-        .requests
+    let events = m
+        .events
         .iter()
         .map(|j| {
-            serde_json::from_str::<(Request, f64)>(j).map_err(|e| {
+            Event::from_json(j).map_err(|e| {
                 bad_input(format!(
-                    "step {}: the request {j:?} does not read: {e}",
+                    "step {}: a controller event does not read: {e}; was it recorded by \
+                     another version?",
                     m.step
                 ))
             })
@@ -90,27 +91,13 @@ pub fn from_message(m: &ControllerStep) -> Result<Step> {
     });
     Ok(Step {
         time_s: m.time_s,
-        requests,
+        events,
         sample,
         command: Command {
             setpoint_pa: m.setpoint_pa,
             vent_mask: m.vent_mask,
         },
     })
-}
-
-/// The setup as the recording carries it: JSON that reads back to exactly this setup
-/// (checked here, so a setup that would not replay is never recorded as if it would).
-pub fn setup_json(setup: &Setup) -> Result<String> {
-    let text = serde_json::to_string(setup).context("serialising the controller's setup")?;
-    let back: Setup = serde_json::from_str(&text)
-        .context("the controller's setup does not read back from its JSON")?;
-    anyhow::ensure!(
-        &back == setup,
-        "the controller's setup does not read back from JSON exactly (a value that is not a \
-         finite number?)"
-    );
-    Ok(text)
 }
 
 fn kpa(p: Option<f64>) -> String {
@@ -133,41 +120,50 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         .map_err(|e| bad_input(format!("{}: {e}", a.recording.display())))?;
     drop(bytes);
     let name = a.recording.display();
-    let setup_text = log.setup_json.as_deref().ok_or_else(|| {
-        bad_input(format!(
-            "{name} carries no controller setup ({}): it was not recorded for replay; record \
-             the run with `wormctl sim tube-run --mcap` (wormd's recordings do not carry the \
-             controller's steps yet)",
-            softworm_record::interfaces::CONTROLLER_SETUP_ATTACHMENT
-        ))
-    })?;
-    if log.steps.is_empty() {
+    let Some(topic) = log.topic.clone() else {
         return Err(bad_input(format!(
-            "{name} carries no control steps on {}: nothing to replay",
-            softworm_record::interfaces::CONTROLLER_STEPS_TOPIC
+            "{name} carries no control steps (no {} channel): it was not recorded for \
+             replay; record with `wormctl sim tube-run --mcap`, or with wormd",
+            ControllerStep::TYPE_NAME
         )));
-    }
-    let setup: Setup = serde_json::from_str(setup_text).map_err(|e| {
-        bad_input(format!(
-            "{name}: the controller setup does not read: {e}; was it written by another \
-             version of wormctl?"
-        ))
-    })?;
-    if let Some(s) = setup.segments.iter().find(|s| s.channel >= MAX_CHANNELS) {
-        return Err(bad_input(format!(
-            "{name}: segment {} is on channel {}, beyond the rig's {MAX_CHANNELS}",
-            softworm_formats::limits::printable(&s.name),
-            s.channel
-        )));
-    }
-    let mut r = Replayer::new(&setup);
+    };
+    let mut r = Replayer::new();
     let mut gaps = 0u64;
+    let mut names: Vec<(usize, String)> = Vec::new();
     for (k, m) in log.steps.iter().enumerate() {
         gaps += u64::from(m.step != k as u64);
-        r.feed(&from_message(m)?);
+        let step = from_message(m)?;
+        for e in &step.events {
+            if let Event::Build(s) = e {
+                if let Some(bad) = s.segments.iter().find(|s| s.channel >= MAX_CHANNELS) {
+                    return Err(bad_input(format!(
+                        "{name}: step {}: segment {} is on channel {}, beyond the rig's \
+                         {MAX_CHANNELS}",
+                        m.step,
+                        softworm_formats::limits::printable(&bad.name),
+                        bad.channel
+                    )));
+                }
+                names = s
+                    .segments
+                    .iter()
+                    .map(|s| (s.channel, softworm_formats::limits::printable(&s.name)))
+                    .collect();
+            }
+        }
+        r.feed(&step);
     }
-    let ctl_mode = format!("{:?}", r.controller().mode());
-    let inserted = r.controller().inserted();
+    if r.controller().is_none() {
+        return Err(bad_input(format!(
+            "{name}: none of its {} control steps on {topic} builds the controller (the \
+             recording began after the daemon configured): nothing to replay; start the \
+             recording before configure",
+            log.steps.len()
+        )));
+    }
+    let ctl = r.controller().expect("built above");
+    let ctl_mode = format!("{:?}", ctl.mode());
+    let inserted = ctl.inserted();
     let rep = r.finish();
     let mut o = std::io::stdout().lock();
     if let Some(rec) = &log.recovered {
@@ -187,6 +183,14 @@ pub fn run(a: ReplayArgs) -> Result<()> {
              differs from there on"
         )?;
     }
+    if rep.skipped > 0 {
+        writeln!(
+            o,
+            "note: the first {} steps came before the controller was built (the recording \
+             began mid-run): not replayed",
+            rep.skipped
+        )?;
+    }
     if rep.identical() {
         writeln!(
             o,
@@ -204,14 +208,10 @@ pub fn run(a: ReplayArgs) -> Result<()> {
             rep.differences.len()
         )?;
         for d in &rep.differences {
-            let seg = setup
-                .segments
+            let seg = names
                 .iter()
-                .find(|s| s.channel == d.channel)
-                .map_or_else(
-                    || format!("channel {}", d.channel),
-                    |s| softworm_formats::limits::printable(&s.name),
-                );
+                .find(|(c, _)| *c == d.channel)
+                .map_or_else(|| format!("channel {}", d.channel), |(_, n)| n.clone());
             writeln!(
                 o,
                 "  step {} (t = {:.3} s), {seg}: recorded {}, replayed {}",
@@ -238,7 +238,9 @@ pub fn run(a: ReplayArgs) -> Result<()> {
             .collect();
         let v = serde_json::json!({
             "recording": a.recording.display().to_string(),
+            "topic": topic,
             "steps": rep.steps,
+            "skipped": rep.skipped,
             "differing_steps": rep.differing_steps,
             "identical": rep.identical(),
             "out_of_sequence": gaps,

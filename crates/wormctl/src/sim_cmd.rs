@@ -434,19 +434,10 @@ fn write_mcap(
         .target()
         .channel::<softworm_record::scene::MarkerArray>("/softworm/scene")?;
     if !steps.is_empty() {
-        use softworm_record::interfaces::{
-            CONTROLLER_SETUP_ATTACHMENT, CONTROLLER_STEPS_TOPIC, ControllerStep,
-        };
-        rec.target().attach(&softworm_record::Attachment {
-            name: CONTROLLER_SETUP_ATTACHMENT.into(),
-            media_type: "application/json".into(),
-            log_time_ns: 0,
-            create_time_ns: 0,
-            data: crate::replay_cmd::setup_json(&out.setup)?.into_bytes(),
-        })?;
+        use softworm_record::interfaces::{ControllerStep, controller_steps_topic};
         let ch = rec
             .target()
-            .channel::<ControllerStep>(CONTROLLER_STEPS_TOPIC)?;
+            .channel::<ControllerStep>(&controller_steps_topic("/softworm"))?;
         for (k, s) in steps.iter().enumerate() {
             let m = crate::replay_cmd::to_message(k as u64, s)?;
             rec.target()

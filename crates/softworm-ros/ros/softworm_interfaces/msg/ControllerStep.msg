@@ -1,12 +1,13 @@
 # One control step of softworm's gait controller: what it read and what it commanded.
-# Recorded on /softworm/controller_steps by `wormctl sim tube-run --mcap`, with the
-# controller's setup attached (softworm-controller.json), so `wormctl replay` can feed the
-# run back through the controller and compare its commands bit for bit.
+# Recorded on <namespace>/controller_steps by `wormctl sim tube-run --mcap` and by wormd,
+# so `wormctl replay` can feed the run back through the controller and compare its
+# commands bit for bit.
 uint64 step
 # The step's time on the controller's clock (s).
 float64 time_s
-# Operator requests taken since the step before, each as JSON with its time.
-string[] requests
+# What was done to the controller since the step before, in order, each as JSON: built
+# (with its whole setup), a request, a plan adopted, a fault from outside.
+string[] events
 # A new sample was read at this step; the sample's fields follow.
 bool has_sample
 uint32 seq
