@@ -412,6 +412,19 @@ fn wormctl_drive_walks_the_virtual_rig_and_refuses_a_missing_socketcan() {
     } else {
         println!("skipped: reading the drive's MCAP (no Python MCAP readers)");
     }
+    // The board run replays: every step's reading through a new controller gives the
+    // commands the drive gave, bit for bit (the hardware's run, debugged after the fact).
+    let replay = std::process::Command::new(env!("CARGO_BIN_EXE_wormctl"))
+        .arg("replay")
+        .arg(dir.path().join("drive.mcap"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&replay.stdout);
+    assert!(
+        replay.status.success() && text.contains("bit for bit"),
+        "{text}{}",
+        String::from_utf8_lossy(&replay.stderr)
+    );
     // This kernel may lack SocketCAN: the command must say so at once, as bad input.
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_wormctl"))
         .args(["drive", "--transport", "socketcan", "--device", "vcan0"])

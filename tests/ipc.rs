@@ -378,3 +378,73 @@ fn a_websocket_client_subscribes_to_a_live_topic_and_decodes_it() {
         "stamped now, not replayed"
     );
 }
+
+/// A daemon's recording replays: wormd on the simulated worm, recording; over iceoryx2 a
+/// hold, a vent, a crawl and a cancelled one; then SIGTERM. `wormctl replay` rebuilds the
+/// controller from the recorded build, applies every request at its recorded time and gives
+/// the same command at every step, bit for bit. A hold while no goal runs, the goals and
+/// their refusals all travel as the controller's events.
+#[test]
+fn a_daemon_recording_replays_bit_for_bit() {
+    let p = prefix("replay");
+    let rec = tempfile::tempdir().unwrap();
+    let rec_dir = rec.path().to_str().unwrap().to_string();
+    let mut d = start(
+        &p,
+        &["--autostart", "--speed", "4", "--record-dir", &rec_dir],
+    );
+    for args in [
+        &["set-pressure", "rear anchor", "40"][..],
+        &["vent"][..],
+        &["crawl", "--distance-mm", "3", "--wait"][..],
+        // Refused while the worm is not at the plate: an event all the same.
+        &["insert"][..],
+        &["crawl", "--distance-mm", "0"][..],
+    ] {
+        let o = ctl(&p, args);
+        assert!(
+            o.status.success() || args == ["insert"],
+            "{args:?}: {}",
+            out(&o)
+        );
+    }
+    std::thread::sleep(Duration::from_millis(800));
+    let o = ctl(&p, &["stop"]);
+    assert!(o.status.success(), "{}", out(&o));
+    let ok = std::process::Command::new("kill")
+        .args(["-TERM", &d.child.id().to_string()])
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok);
+    let t0 = Instant::now();
+    while d.child.try_wait().unwrap().is_none() {
+        assert!(t0.elapsed() < Duration::from_secs(10), "wormd did not exit");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut files: Vec<_> = std::fs::read_dir(rec.path())
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    files.sort();
+    assert!(!files.is_empty());
+    let json = rec.path().join("replay.json");
+    let o = std::process::Command::new(daemon::wormctl())
+        .arg("replay")
+        .args(&files)
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    println!("{}", out(&o));
+    assert!(o.status.success(), "{}", out(&o));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["identical"], true, "{v}");
+    assert_eq!(v["out_of_sequence"], 0, "{v}");
+    assert_eq!(v["topic"], "/softworm/controller_steps");
+    // A step per period of the 1 kHz loop for the 2 s or so the run took.
+    assert!(v["steps"].as_u64().unwrap() > 1_000, "{v}");
+    assert_eq!(v["replayed_mode"], "Stopped", "{v}");
+}

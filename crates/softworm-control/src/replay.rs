@@ -74,6 +74,12 @@ impl Event {
         Ok(text)
     }
 
+    /// The event as JSON, not checked (for an event [`Event::to_json`] refused: recorded all
+    /// the same, the replay says where it parts).
+    pub fn to_json_unchecked(&self) -> Result<String, EventError> {
+        Ok(serde_json::to_string(self)?)
+    }
+
     /// The inverse of [`Event::to_json`].
     pub fn from_json(text: &str) -> Result<Event, serde_json::Error> {
         serde_json::from_str(text)

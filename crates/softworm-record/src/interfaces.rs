@@ -267,6 +267,74 @@ pub struct ControllerStep {
     pub vent_mask: u8,
 }
 
+impl ControllerStep {
+    /// Step `step` at `time_s`: what was done to the controller before it (`events`, JSON
+    /// each), the sample it read and the command it gave.
+    pub fn new(
+        step: u64,
+        time_s: f64,
+        events: Vec<String>,
+        sample: Option<&softworm_hal::Sample>,
+        command: &softworm_hal::Command,
+    ) -> ControllerStep {
+        let mut pressure_pa = [0.0; 8];
+        let mut pressure_valid = 0u8;
+        if let Some(x) = sample {
+            for (i, p) in x.pressure_pa.iter().enumerate().take(8) {
+                if let Some(p) = p {
+                    pressure_pa[i] = *p;
+                    pressure_valid |= 1 << i;
+                }
+            }
+        }
+        let mut setpoint_pa = [0.0; 8];
+        for (d, s) in setpoint_pa.iter_mut().zip(&command.setpoint_pa) {
+            *d = *s;
+        }
+        ControllerStep {
+            step,
+            time_s,
+            events,
+            has_sample: sample.is_some(),
+            seq: sample.map_or(0, |x| x.seq),
+            sample_time_s: sample.map_or(0.0, |x| x.time_s),
+            pressure_pa,
+            pressure_valid,
+            has_supply: sample.is_some_and(|x| x.supply_pa.is_some()),
+            supply_pa: sample.and_then(|x| x.supply_pa).unwrap_or(0.0),
+            tip_contact: sample.is_some_and(|x| x.tip_contact),
+            has_travel: sample.is_some_and(|x| x.travel_m.is_some()),
+            travel_m: sample.and_then(|x| x.travel_m).unwrap_or(0.0),
+            setpoint_pa,
+            vent_mask: command.vent_mask,
+        }
+    }
+
+    /// The sample the step read, if any.
+    pub fn sample(&self) -> Option<softworm_hal::Sample> {
+        self.has_sample.then(|| softworm_hal::Sample {
+            time_s: self.sample_time_s,
+            seq: self.seq,
+            pressure_pa: std::array::from_fn(|i| {
+                (i < 8 && self.pressure_valid & (1 << i) != 0).then(|| self.pressure_pa[i])
+            }),
+            supply_pa: self.has_supply.then_some(self.supply_pa),
+            tip_contact: self.tip_contact,
+            travel_m: self.has_travel.then_some(self.travel_m),
+        })
+    }
+
+    /// The command the step gave.
+    pub fn command(&self) -> softworm_hal::Command {
+        let mut c = softworm_hal::Command::VENT_ALL;
+        for (d, s) in c.setpoint_pa.iter_mut().zip(&self.setpoint_pa) {
+            *d = *s;
+        }
+        c.vent_mask = self.vent_mask;
+        c
+    }
+}
+
 impl RosMessage for ControllerStep {
     const TYPE_NAME: &'static str = "softworm_interfaces/msg/ControllerStep";
     const DEFINITION: &'static str = iface!("msg/ControllerStep.msg");

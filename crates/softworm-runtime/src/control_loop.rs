@@ -12,6 +12,7 @@ use crate::guard::{Expiry, Guard};
 use crate::limits::{ChannelLimit, LimitedRig, Violation};
 use crate::timing::PeriodStats;
 use crate::{Envelope, RuntimeConfig, Shared, TestHooks};
+use softworm_control::replay::Event as ReplayEvent;
 use softworm_control::{Controller, Fault, Mode, Request as Ctl, Role, SegmentSpec};
 use softworm_hal::{
     Command, MAX_CHANNELS, PressureRig, RigBackend, RigError, SimTruth, TrackedGeometry,
@@ -52,6 +53,22 @@ pub struct Frame {
     /// The rig's newest geometry-tracker frame, if it has a tracker (recorded once per
     /// [`TrackedGeometry::frame`]).
     pub geometry: Option<TrackedGeometry>,
+    /// The controller's side of the step, for `wormctl replay`: `None` when the controller
+    /// did not step (no rig connected).
+    pub control: Option<ControlIo>,
+}
+
+/// What the controller read and gave at one step (before the loop's own vent, when it is
+/// not active), numbered from its last build: with the [`ReplayEvent`]s sent before it,
+/// enough to replay the run.
+#[derive(Clone, Copy, Debug)]
+pub struct ControlIo {
+    /// Steps since the controller was built (from 0).
+    pub step: u64,
+    /// The sample it read.
+    pub sample: Option<softworm_hal::Sample>,
+    /// The command it gave.
+    pub command: Command,
 }
 
 /// Where the recorder thread puts frames and events (an MCAP writer, in the shells).
@@ -61,6 +78,9 @@ pub trait FrameSink: Send {
     fn frame(&mut self, f: &Frame);
     /// An event, stamped with Unix time (ns).
     fn event(&mut self, unix_ns: u64, e: &Event);
+    /// Something done to the controller (built, asked, given a plan, faulted from outside),
+    /// before the [`Frame::control`] of the step it precedes. Default: not kept.
+    fn control_event(&mut self, _e: &ReplayEvent) {}
     /// Called after each message with the wall clock (Unix ns): flush what is due.
     fn tick(&mut self, unix_ns: u64);
     /// The run ended: write what is left and close. The error says what was lost.
@@ -77,6 +97,7 @@ pub trait FrameSink: Send {
 pub(crate) enum ToRecorder {
     Frame(Frame),
     Event(u64, Event),
+    Control(Box<ReplayEvent>),
     Finish,
 }
 
@@ -126,6 +147,7 @@ fn spawn_recorder(
                             sink.event(t, &e);
                             sink.tick(t);
                         }
+                        ToRecorder::Control(e) => sink.control_event(&e),
                         ToRecorder::Finish => {}
                     }
                 }));
@@ -195,6 +217,8 @@ struct Loop {
     tip0_m: Option<f64>,
     recorder: Option<SyncSender<ToRecorder>>,
     dropped_frames: u64,
+    /// Steps of the controller since it was built.
+    ctl_steps: u64,
     shared: Arc<Shared>,
     unix_start_ns: u64,
     started: Instant,
@@ -274,6 +298,7 @@ pub(crate) fn run(
         tip0_m: None,
         recorder,
         dropped_frames: 0,
+        ctl_steps: 0,
         shared,
         unix_start_ns,
         // The epoch `unix_start_ns` was read at: frames' and events' Unix stamps are right.
@@ -445,7 +470,9 @@ impl Loop {
 
     /// A controller planned on the connecting thread, for the freshly configured rig.
     fn adopt_controller(&mut self, ctl: Controller, segments: Vec<SegmentSpec>) {
+        self.note(|| ReplayEvent::Build(ctl.built_from().clone()));
         self.ctl = ctl;
+        self.ctl_steps = 0;
         self.slips_said = 0;
         self.segments = segments;
         self.goal = None;
@@ -734,7 +761,7 @@ impl Loop {
             Request::ClearFaults => {
                 let had = !self.latched.is_empty();
                 self.latched.clear();
-                match self.ctl.try_request(Ctl::ClearFaults, now_s) {
+                match self.ctl_try(Ctl::ClearFaults, now_s) {
                     Ok(()) => Self::accept("fault cleared; everything vented"),
                     Err(_) if had => Self::accept("fault cleared"),
                     Err(e) => Self::refuse(e.0),
@@ -754,7 +781,7 @@ impl Loop {
                         self.names.join(", ")
                     ));
                 };
-                match self.ctl.try_request(
+                match self.ctl_try(
                     Ctl::SetPressure {
                         role: self.roles[i],
                         pressure_pa,
@@ -802,7 +829,7 @@ impl Loop {
                 } else {
                     (Ctl::Resume, "resumed")
                 };
-                match self.ctl.try_request(ctl, now_s) {
+                match self.ctl_try(ctl, now_s) {
                     Ok(()) => Self::accept(done),
                     Err(e) => Self::refuse(e.0),
                 }
@@ -815,12 +842,12 @@ impl Loop {
                         self.names.join(", ")
                     ));
                 };
-                match self.ctl.try_request(Ctl::VentSegment(self.roles[i]), now_s) {
+                match self.ctl_try(Ctl::VentSegment(self.roles[i]), now_s) {
                     Ok(()) => Self::accept(format!("{} vented", self.names[i])),
                     Err(e) => Self::refuse(e.0),
                 }
             }
-            Request::CancelGoal => match self.ctl.try_request(Ctl::Cancel, now_s) {
+            Request::CancelGoal => match self.ctl_try(Ctl::Cancel, now_s) {
                 Ok(()) => Self::accept("cancelling: ending at a safe state"),
                 Err(e) => Self::refuse(e.0),
             },
@@ -828,6 +855,7 @@ impl Loop {
                 let Some(p) = prepared else {
                     return Self::refuse("tunables were not planned");
                 };
+                self.note(|| ReplayEvent::Adopt(p.built_from().clone()));
                 match self.ctl.adopt_plan(&p) {
                     Ok(()) => {
                         let mut segments = self.segments.clone();
@@ -885,7 +913,7 @@ impl Loop {
         if self.goal.is_some() {
             return Self::refuse("a goal is already running: cancel it first");
         }
-        match self.ctl.try_request(r, now_s) {
+        match self.ctl_try(r, now_s) {
             Ok(()) => {
                 let id = self.next_goal_id;
                 self.next_goal_id += 1;
@@ -909,7 +937,7 @@ impl Loop {
     /// Stops the controller (venting); a running goal ends with a result saying why.
     fn end_goal_by_stop(&mut self, now_s: f64, why: &str) {
         if self.ctl.mode() != Mode::Faulted {
-            self.ctl.request(Ctl::Stop, now_s);
+            self.ctl_request(Ctl::Stop, now_s);
         }
         self.take_outcome(Some(why));
     }
@@ -958,7 +986,36 @@ impl Loop {
     /// A fault from outside the controller: the controller vents and ends its goal, the
     /// lifecycle goes through errorprocessing (as for its own faults).
     fn fault(&mut self, f: Fault) {
+        self.note(|| ReplayEvent::Fault(f.clone()));
         self.ctl.fault_from_outside(f);
+    }
+
+    /// Tells the recorder (if there is one) what was done to the controller, for a replay.
+    /// Only then is the event made: without a recorder nothing is allocated.
+    fn note(&mut self, e: impl FnOnce() -> ReplayEvent) {
+        if let Some(tx) = &self.recorder
+            && tx.try_send(ToRecorder::Control(Box::new(e()))).is_err()
+        {
+            self.dropped_frames += 1;
+        }
+    }
+
+    /// [`Controller::try_request`], noted for a replay.
+    fn ctl_try(&mut self, r: Ctl, now_s: f64) -> Result<(), softworm_control::Refused> {
+        self.note(|| ReplayEvent::TryRequest {
+            request: r,
+            time_s: now_s,
+        });
+        self.ctl.try_request(r, now_s)
+    }
+
+    /// [`Controller::request`], noted for a replay.
+    fn ctl_request(&mut self, r: Ctl, now_s: f64) {
+        self.note(|| ReplayEvent::Request {
+            request: r,
+            time_s: now_s,
+        });
+        self.ctl.request(r, now_s);
     }
 
     fn step(&mut self, now_s: f64) {
@@ -984,6 +1041,12 @@ impl Loop {
             self.fault(f);
         }
         let mut cmd = self.ctl.step(now_s, sample.as_ref());
+        let control = ControlIo {
+            step: self.ctl_steps,
+            sample,
+            command: cmd,
+        };
+        self.ctl_steps += 1;
         if self.ctl.slips_detected() > self.slips_said {
             self.slips_said = self.ctl.slips_detected();
             self.emit(Event::Info {
@@ -1094,6 +1157,7 @@ impl Loop {
                 tip_contact: self.tip_contact,
                 truth,
                 geometry,
+                control: Some(control),
             };
             for (i, seg) in self.segments.iter().take(n).enumerate() {
                 if let Some(s) = &sample {

@@ -35,14 +35,15 @@ mod supervisor;
 mod timing;
 
 pub use api::*;
-pub use control_loop::{Frame, FrameSink};
+pub use control_loop::{ControlIo, Frame, FrameSink};
 pub use guard::{Expiry, Guard};
 pub use limits::{ChannelLimit, LimitedRig, Violation};
 pub use realtime::{RealtimePolicy, promote_current_thread};
-pub use record_sink::{McapSink, ReportSlot, fresh_geometry};
+pub use record_sink::{McapSink, ReplaySteps, ReportSlot, fresh_geometry};
 pub use sim::SimBackend;
 /// How the crawl cycle is timed (the [`Tunables::gait_mode`] surfaces set).
 pub use softworm_control::GaitMode;
+pub use softworm_control::replay::Event as ReplayEvent;
 pub use supervisor::{
     RestartPolicy, SurfaceReporter, emergency_vent_all, in_supervised_surface, note_control_panic,
     panic_hook_should_vent, panic_message, spawn_supervised,

@@ -9,6 +9,46 @@ use std::collections::BTreeMap;
 use std::io::{Seek, Write};
 use std::sync::{Arc, Mutex};
 
+/// What a sink keeps for `wormctl replay`: the controller's events since the last step
+/// (JSON), handed over with the next step's message.
+#[derive(Default)]
+pub struct ReplaySteps {
+    pending: Vec<String>,
+    inexact: u64,
+}
+
+impl ReplaySteps {
+    /// Keeps an event for the next step.
+    pub fn event(&mut self, e: &crate::ReplayEvent) {
+        match e.to_json() {
+            Ok(j) => self.pending.push(j),
+            Err(err) => {
+                // Recorded all the same: the replay runs and says where it parts.
+                if self.inexact == 0 {
+                    tracing::warn!("recording for replay: {err}; the replay may differ");
+                }
+                self.inexact += 1;
+                if let Ok(j) = e.to_json_unchecked() {
+                    self.pending.push(j);
+                }
+            }
+        }
+    }
+
+    /// The step message of `f`, with the events since the last one (`None`: the controller
+    /// did not step).
+    pub fn message(&mut self, f: &Frame) -> Option<softworm_record::interfaces::ControllerStep> {
+        let c = f.control?;
+        Some(softworm_record::interfaces::ControllerStep::new(
+            c.step,
+            f.time_s,
+            std::mem::take(&mut self.pending),
+            c.sample.as_ref(),
+            &c.command,
+        ))
+    }
+}
+
 /// The run report the shell fills in before shutting the runtime down (JSON text); the sink
 /// writes it last.
 pub type ReportSlot = Arc<Mutex<String>>;
@@ -24,6 +64,8 @@ pub struct McapSink<W: Write + Seek + Send> {
     written: u64,
     /// The tracker frame recorded last.
     last_geometry_frame: Option<u64>,
+    replay: ReplaySteps,
+    steps: Option<softworm_record::Channel<softworm_record::interfaces::ControllerStep>>,
 }
 
 impl<W: Write + Seek + Send> McapSink<W> {
@@ -46,6 +88,8 @@ impl<W: Write + Seek + Send> McapSink<W> {
             disk_full: false,
             written: 0,
             last_geometry_frame: None,
+            replay: ReplaySteps::default(),
+            steps: None,
         })
     }
 
@@ -82,10 +126,34 @@ pub fn fresh_geometry(
 
 impl<W: Write + Seek + Send> FrameSink for McapSink<W> {
     fn frame(&mut self, f: &Frame) {
-        if !f.fresh_sample || self.error.is_some() {
+        if self.error.is_some() {
             return;
         }
         let Some(rec) = &mut self.rec else { return };
+        if let Some(m) = self.replay.message(f) {
+            let ch = match self.steps {
+                Some(c) => Ok(c),
+                None => rec
+                    .target()
+                    .channel(&softworm_record::interfaces::controller_steps_topic(
+                        "/softworm",
+                    )),
+            };
+            match ch.and_then(|c| {
+                self.steps = Some(c);
+                rec.target().write(c, f.unix_ns, &m)
+            }) {
+                Ok(()) => {}
+                Err(e) => {
+                    self.disk_full = e.is_disk_full();
+                    self.error = Some(format!("recording stopped: {e}"));
+                    return;
+                }
+            }
+        }
+        if !f.fresh_sample {
+            return;
+        }
         let n = f.segments.min(MAX_CHANNELS);
         let cavity = f.truth.map(|t| t.cavity_pa);
         let geometry = fresh_geometry(f, &mut self.last_geometry_frame);
@@ -115,6 +183,10 @@ impl<W: Write + Seek + Send> FrameSink for McapSink<W> {
     }
 
     fn event(&mut self, _unix_ns: u64, _e: &Event) {}
+
+    fn control_event(&mut self, e: &crate::ReplayEvent) {
+        self.replay.event(e);
+    }
 
     fn tick(&mut self, unix_ns: u64) {
         if self.error.is_some() {

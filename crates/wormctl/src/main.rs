@@ -48,7 +48,7 @@ use std::process::ExitCode;
     version,
     about,
     propagate_version = true,
-    after_help = "Exit codes: 0 ok; 1 program failure (solver, writing an output); 2 bad input or configuration; 3 run completed but failed (faulted, not inserted), or a request the daemon refused; 4 no result (nothing met the bounds, nothing recoverable; no file written); 5 no daemon answered (status, vent, stop, crawl, insert, set-pressure, teleop).\nLimits: input files 1 MiB (samples.csv 64 MiB, 500,000 rows; MCAP for calibrate 1 GiB, 500,000 tracker frames, 8,000,000 values); design grid 200,000 candidates; see each command's --help."
+    after_help = "Exit codes: 0 ok; 1 program failure (solver, writing an output); 2 bad input or configuration; 3 run completed but failed (faulted, not inserted), or a request the daemon refused; 4 no result (nothing met the bounds, nothing recoverable; no file written); 5 no daemon answered (status, vent, stop, crawl, insert, set-pressure, teleop).\nLimits: input files 1 MiB (samples.csv 64 MiB, 500,000 rows; MCAP for calibrate 1 GiB, 500,000 tracker frames, 8,000,000 values; MCAP for replay 2 GiB each, 20,000,000 steps); design grid 200,000 candidates; see each command's --help."
 )]
 struct Cli {
     #[command(subcommand)]

@@ -8,7 +8,7 @@ use crate::error::{bad_input, run_failed};
 use anyhow::{Context, Result};
 use clap::Args;
 use softworm_control::replay::{Event, Replayer, Step};
-use softworm_hal::{Command, MAX_CHANNELS, Sample};
+use softworm_hal::MAX_CHANNELS;
 use softworm_record::interfaces::ControllerStep;
 use softworm_record::msgs::RosMessage;
 use std::io::Write;
@@ -23,10 +23,12 @@ pub const MAX_STEPS: usize = 20_000_000;
 /// Arguments of `wormctl replay`.
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
-    /// A recording made by `wormctl sim tube-run --mcap` or by wormd (it carries every control
-    /// step on <namespace>/controller_steps, the controller's setup in the first; at most
-    /// 2 GiB).
-    recording: PathBuf,
+    /// Recordings of one run, in order (a daemon's rotated files), made by `wormctl sim
+    /// tube-run --mcap`, `wormctl drive --mcap` or wormd: they carry every control step on
+    /// <namespace>/controller_steps, with the controller's setup where it was built. At most
+    /// 2 GiB each.
+    #[arg(required = true)]
+    recordings: Vec<PathBuf>,
     /// Write the result as JSON (steps, differing steps, the first differences).
     #[arg(long)]
     json: Option<PathBuf>,
@@ -34,34 +36,18 @@ pub struct ReplayArgs {
 
 /// A step as the recording carries it.
 pub fn to_message(k: u64, s: &Step) -> Result<ControllerStep> {
-    let mut m = ControllerStep {
-        step: k,
-        time_s: s.time_s,
-        setpoint_pa: s.command.setpoint_pa,
-        vent_mask: s.command.vent_mask,
-        ..Default::default()
-    };
-    for e in &s.events {
-        m.events
-            .push(e.to_json().context("recording the controller's events")?);
-    }
-    if let Some(x) = &s.sample {
-        m.has_sample = true;
-        m.seq = x.seq;
-        m.sample_time_s = x.time_s;
-        for (i, p) in x.pressure_pa.iter().enumerate() {
-            if let Some(p) = p {
-                m.pressure_pa[i] = *p;
-                m.pressure_valid |= 1 << i;
-            }
-        }
-        m.has_supply = x.supply_pa.is_some();
-        m.supply_pa = x.supply_pa.unwrap_or(0.0);
-        m.tip_contact = x.tip_contact;
-        m.has_travel = x.travel_m.is_some();
-        m.travel_m = x.travel_m.unwrap_or(0.0);
-    }
-    Ok(m)
+    let events = s
+        .events
+        .iter()
+        .map(|e| e.to_json().context("recording the controller's events"))
+        .collect::<Result<Vec<_>>>()?;
+    Ok(ControllerStep::new(
+        k,
+        s.time_s,
+        events,
+        s.sample.as_ref(),
+        &s.command,
+    ))
 }
 
 /// The inverse of [`to_message`].
@@ -79,24 +65,11 @@ pub fn from_message(m: &ControllerStep) -> Result<Step> {
             })
         })
         .collect::<Result<Vec<_>>>()?;
-    let sample = m.has_sample.then(|| Sample {
-        time_s: m.sample_time_s,
-        seq: m.seq,
-        pressure_pa: std::array::from_fn(|i| {
-            (m.pressure_valid & (1 << i) != 0).then_some(m.pressure_pa[i])
-        }),
-        supply_pa: m.has_supply.then_some(m.supply_pa),
-        tip_contact: m.tip_contact,
-        travel_m: m.has_travel.then_some(m.travel_m),
-    });
     Ok(Step {
         time_s: m.time_s,
         events,
-        sample,
-        command: Command {
-            setpoint_pa: m.setpoint_pa,
-            vent_mask: m.vent_mask,
-        },
+        sample: m.sample(),
+        command: m.command(),
     })
 }
 
@@ -106,33 +79,64 @@ fn kpa(p: Option<f64>) -> String {
 
 /// Runs `wormctl replay`.
 pub fn run(a: ReplayArgs) -> Result<()> {
+    let inputs: Vec<&std::path::Path> = a.recordings.iter().map(PathBuf::as_path).collect();
     if let Some(j) = &a.json {
-        crate::output::check_outputs(&[("--json", j)], &[&a.recording])?;
+        crate::output::check_outputs(&[("--json", j)], &inputs)?;
     }
-    let bytes = softworm_runtime::input::read_file_capped(&a.recording, MAX_RECORDING_BYTES)
-        .map_err(|e| {
-            bad_input(format!(
-                "cannot read {}: {e}; give the recording's file (at most 2 GiB)",
-                a.recording.display()
-            ))
-        })?;
-    let log = softworm_record::read::read_controller_log(&bytes, MAX_STEPS)
-        .map_err(|e| bad_input(format!("{}: {e}", a.recording.display())))?;
-    drop(bytes);
-    let name = a.recording.display();
-    let Some(topic) = log.topic.clone() else {
+    let mut steps = Vec::new();
+    let mut topic: Option<String> = None;
+    let mut recovered = Vec::new();
+    for path in &a.recordings {
+        let bytes =
+            softworm_runtime::input::read_file_capped(path, MAX_RECORDING_BYTES).map_err(|e| {
+                bad_input(format!(
+                    "cannot read {}: {e}; give the recording's file (at most 2 GiB)",
+                    path.display()
+                ))
+            })?;
+        let log = softworm_record::read::read_controller_log(
+            &bytes,
+            MAX_STEPS.saturating_sub(steps.len()),
+        )
+        .map_err(|e| bad_input(format!("{}: {e}", path.display())))?;
+        if let Some(rec) = log.recovered {
+            recovered.push((path.display().to_string(), rec));
+        }
+        if topic.is_none() {
+            topic = log.topic;
+        }
+        steps.extend(log.steps);
+    }
+    let name = if a.recordings.len() == 1 {
+        a.recordings[0].display().to_string()
+    } else {
+        format!(
+            "{} recordings ({} ...)",
+            a.recordings.len(),
+            a.recordings[0].display()
+        )
+    };
+    let Some(topic) = topic else {
         return Err(bad_input(format!(
             "{name} carries no control steps (no {} channel): it was not recorded for \
-             replay; record with `wormctl sim tube-run --mcap`, or with wormd",
+             replay; record with `wormctl sim tube-run --mcap`, `wormctl drive --mcap` or \
+             wormd",
             ControllerStep::TYPE_NAME
         )));
     };
     let mut r = Replayer::new();
     let mut gaps = 0u64;
     let mut names: Vec<(usize, String)> = Vec::new();
-    for (k, m) in log.steps.iter().enumerate() {
-        gaps += u64::from(m.step != k as u64);
+    // Steps count from each build of the controller.
+    let mut expected: Option<u64> = None;
+    for m in &steps {
         let step = from_message(m)?;
+        let built = step.events.iter().any(|e| matches!(e, Event::Build(_)));
+        if built {
+            expected = Some(0);
+        }
+        gaps += u64::from(expected.is_some_and(|k| k != m.step));
+        expected = Some(m.step + 1);
         for e in &step.events {
             if let Event::Build(s) = e {
                 if let Some(bad) = s.segments.iter().find(|s| s.channel >= MAX_CHANNELS) {
@@ -158,7 +162,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
             "{name}: none of its {} control steps on {topic} builds the controller (the \
              recording began after the daemon configured): nothing to replay; start the \
              recording before configure",
-            log.steps.len()
+            steps.len()
         )));
     }
     let ctl = r.controller().expect("built above");
@@ -166,10 +170,10 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     let inserted = ctl.inserted();
     let rep = r.finish();
     let mut o = std::io::stdout().lock();
-    if let Some(rec) = &log.recovered {
+    for (file, rec) in &recovered {
         writeln!(
             o,
-            "note: {name} did not read as a whole (footer {}, {} chunks and {} bytes left \
+            "note: {file} did not read as a whole (footer {}, {} chunks and {} bytes left \
              out): the steps kept are replayed",
             if rec.had_footer { "present" } else { "missing" },
             rec.chunks_discarded,
@@ -237,7 +241,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
             })
             .collect();
         let v = serde_json::json!({
-            "recording": a.recording.display().to_string(),
+            "recordings": a.recordings.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
             "topic": topic,
             "steps": rep.steps,
             "skipped": rep.skipped,

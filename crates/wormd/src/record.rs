@@ -118,6 +118,9 @@ pub struct DaemonSink {
     last_state_ns: u64,
     /// The worm in 3D (`/tf`, `<ns>/scene`), as the live node publishes it.
     scene: Option<Scene>,
+    /// Every control step with the controller's events, for `wormctl replay`.
+    steps: Channel<softworm_record::interfaces::ControllerStep>,
+    replay: softworm_runtime::ReplaySteps,
     handle: Handle,
     error: Option<String>,
     disk_full: bool,
@@ -240,6 +243,9 @@ impl DaemonSink {
         let stage = rec
             .channel(&format!("{ns}/gait/stage"))
             .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let steps = rec
+            .channel(&softworm_record::interfaces::controller_steps_topic(&ns))
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
 
         Ok(DaemonSink {
             rec: Some(rec),
@@ -255,6 +261,8 @@ impl DaemonSink {
             state_every_ns: (1e9 / state_hz.max(0.1)) as u64,
             last_state_ns: 0,
             scene: None,
+            steps,
+            replay: softworm_runtime::ReplaySteps::default(),
             handle,
             error: None,
             disk_full: false,
@@ -311,6 +319,9 @@ impl FrameSink for DaemonSink {
         let Some(rec) = &mut self.rec else { return };
         let t = f.unix_ns;
         let mut result = Ok(());
+        if let Some(m) = self.replay.message(f) {
+            result = rec.write(self.steps, t, &m);
+        }
         if f.fresh_sample {
             for (i, (p, s)) in self.pressure.iter().enumerate().take(f.segments) {
                 let msg = |pa: f64| FluidPressure {
@@ -397,6 +408,10 @@ impl FrameSink for DaemonSink {
         if let Err(e) = result {
             self.fail(e);
         }
+    }
+
+    fn control_event(&mut self, e: &softworm_runtime::ReplayEvent) {
+        self.replay.event(e);
     }
 
     fn event(&mut self, unix_ns: u64, e: &Event) {
