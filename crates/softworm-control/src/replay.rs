@@ -99,23 +99,31 @@ pub struct Step {
     pub command: Command,
 }
 
-/// One channel of one step whose replayed command differs from the recorded one.
-/// (`step` counts every recorded step, replayed or skipped.)
+/// A stretch of consecutive steps in which one channel's replayed command differs from the
+/// recorded one. (Steps count every recorded step, replayed or skipped.)
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Difference {
-    /// Step index (from 0).
+    /// The first differing step (from 0).
     pub step: u64,
-    /// The step's time (s).
+    /// Its time (s).
     pub time_s: f64,
+    /// The last differing step of the stretch.
+    pub last_step: u64,
+    /// Its time (s).
+    pub last_time_s: f64,
     /// Rig channel.
     pub channel: usize,
-    /// Recorded set-point (Pa; `None`: vented).
+    /// Recorded set-point at the first step (Pa; `None`: vented).
     pub recorded_pa: Option<f64>,
-    /// Replayed set-point (Pa; `None`: vented).
+    /// Replayed set-point at the first step (Pa; `None`: vented).
     pub replayed_pa: Option<f64>,
+    /// The largest |recorded - replayed| over the stretch where both set a pressure (Pa;
+    /// 0 when every difference was vented against not vented).
+    pub largest_gap_pa: f64,
 }
 
-/// Most differences a replay lists one by one ([`Replay::differing_steps`] counts them all).
+/// Most stretches of differences a replay lists ([`Replay::differing_steps`] counts every
+/// differing step).
 pub const MAX_LISTED: usize = 20;
 
 /// Feeds recorded steps through a controller built as the recording says.
@@ -128,6 +136,8 @@ pub struct Replayer {
     steps: u64,
     differing_steps: u64,
     differences: Vec<Difference>,
+    /// Per channel, the listed stretch that the last step extended.
+    open: [Option<usize>; MAX_CHANNELS],
 }
 
 /// What a replay found.
@@ -139,7 +149,7 @@ pub struct Replay {
     pub skipped: u64,
     /// Steps with at least one differing channel.
     pub differing_steps: u64,
-    /// The first [`MAX_LISTED`] differences, in order.
+    /// The first [`MAX_LISTED`] stretches of differences, in the order they began.
     pub differences: Vec<Difference>,
 }
 
@@ -166,6 +176,7 @@ impl Replayer {
     fn apply(&mut self, e: &Event) {
         match e {
             Event::Build(setup) => {
+                self.open = [None; MAX_CHANNELS];
                 self.channels = setup
                     .segments
                     .iter()
@@ -209,19 +220,39 @@ impl Replayer {
         };
         let cmd = ctl.step(s.time_s, s.sample.as_ref());
         let mut differs = false;
+        let step = self.skipped + self.steps;
         for ch in 0..self.channels {
             let (rec, rep) = (channel_command(&s.command, ch), channel_command(&cmd, ch));
-            if rec.map(f64::to_bits) != rep.map(f64::to_bits) {
-                differs = true;
-                if self.differences.len() < MAX_LISTED {
+            if rec.map(f64::to_bits) == rep.map(f64::to_bits) {
+                self.open[ch] = None;
+                continue;
+            }
+            differs = true;
+            let gap = match (rec, rep) {
+                (Some(a), Some(b)) => (a - b).abs(),
+                _ => 0.0,
+            };
+            match self.open[ch] {
+                Some(i) => {
+                    let d = &mut self.differences[i];
+                    d.last_step = step;
+                    d.last_time_s = s.time_s;
+                    d.largest_gap_pa = d.largest_gap_pa.max(gap);
+                }
+                None if self.differences.len() < MAX_LISTED => {
+                    self.open[ch] = Some(self.differences.len());
                     self.differences.push(Difference {
-                        step: self.skipped + self.steps,
+                        step,
                         time_s: s.time_s,
+                        last_step: step,
+                        last_time_s: s.time_s,
                         channel: ch,
                         recorded_pa: rec,
                         replayed_pa: rep,
+                        largest_gap_pa: gap,
                     });
                 }
+                None => {}
             }
         }
         self.differing_steps += u64::from(differs);

@@ -232,7 +232,7 @@ mod tests {
 }
 
 /// `softworm_interfaces/msg/ControllerStep`: one control step, what the controller read and
-/// what it commanded (see [`CONTROLLER_STEPS_TOPIC`]).
+/// what it commanded (see [`CONTROLLER_STEPS`]).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ControllerStep {
     /// Step index from 0.

@@ -68,5 +68,16 @@ fn both_gaits_replay_bit_for_bit_and_a_changed_input_is_found_where_it_changed()
             rep.differences[0]
         );
         assert!(rep.differences.len() <= softworm_control::replay::MAX_LISTED);
+        // Stretches: each from its first to its last differing step, one channel's never
+        // overlapping.
+        for (i, d) in rep.differences.iter().enumerate() {
+            assert!(d.last_step >= d.step && d.last_time_s >= d.time_s, "{d:?}");
+            for e in &rep.differences[i + 1..] {
+                assert!(
+                    e.channel != d.channel || e.step > d.last_step,
+                    "{d:?} {e:?}"
+                );
+            }
+        }
     }
 }

@@ -206,7 +206,8 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     } else {
         writeln!(
             o,
-            "replay of {name}: {} steps, {} with a different command; the first {}:",
+            "replay of {name}: {} steps, {} with a different command; where they differ \
+             (the first {} stretches):",
             rep.steps,
             rep.differing_steps,
             rep.differences.len()
@@ -216,13 +217,22 @@ pub fn run(a: ReplayArgs) -> Result<()> {
                 .iter()
                 .find(|(c, _)| *c == d.channel)
                 .map_or_else(|| format!("channel {}", d.channel), |(_, n)| n.clone());
+            let gap = if d.largest_gap_pa > 0.0 {
+                format!("largest gap {:.4} kPa", d.largest_gap_pa / 1e3)
+            } else {
+                "vented against a set-point throughout".to_string()
+            };
             writeln!(
                 o,
-                "  step {} (t = {:.3} s), {seg}: recorded {}, replayed {}",
+                "  {seg}: steps {}-{} (t = {:.3}-{:.3} s, {} steps): from recorded {}, \
+                 replayed {}; {gap}",
                 d.step,
+                d.last_step,
                 d.time_s,
+                d.last_time_s,
+                d.last_step - d.step + 1,
                 kpa(d.recorded_pa),
-                kpa(d.replayed_pa)
+                kpa(d.replayed_pa),
             )?;
         }
     }
@@ -234,9 +244,12 @@ pub fn run(a: ReplayArgs) -> Result<()> {
                 serde_json::json!({
                     "step": d.step,
                     "time_s": d.time_s,
+                    "last_step": d.last_step,
+                    "last_time_s": d.last_time_s,
                     "channel": d.channel,
                     "recorded_pa": d.recorded_pa,
                     "replayed_pa": d.replayed_pa,
+                    "largest_gap_pa": d.largest_gap_pa,
                 })
             })
             .collect();
