@@ -107,7 +107,8 @@ fn main() -> ExitCode {
         Command::Drive(_) | Command::Rig(_) | Command::Teleop(_)
     ) {
         let _ = ctrlc::set_handler(|| {
-            output::remove_temporaries();
+            // Held to the exit: nothing makes a new temporary file after these are gone.
+            let _held = output::remove_temporaries();
             let _ = writeln!(
                 std::io::stderr(),
                 "error: interrupted: outputs not finished were not written (the files there are unchanged)"

@@ -114,15 +114,21 @@ pub fn check_outputs(outputs: &[(&str, &Path)], inputs: &[&Path]) -> Result<()> 
 /// take one (read-only, immutable, `/proc`) is found now, before the work, not after it.
 fn probe_writable(flag: &str, path: &Path, resolved: &Path) -> Result<()> {
     let probe = AtomicOutput::temp_path(resolved);
-    match std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(&probe)
-    {
-        Ok(_) => {
+    // Made and removed under the list's lock: an interruption (which takes the lock, see
+    // `remove_temporaries`) comes before the probe exists or after it is gone.
+    let made = {
+        let _held = live();
+        let made = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&probe);
+        if made.is_ok() {
             let _ = std::fs::remove_file(&probe);
-            Ok(())
         }
+        made
+    };
+    match made {
+        Ok(_) => Ok(()),
         Err(e) => Err(bad_input(format!(
             "{flag} {}: cannot be written there ({e}); give a path in a folder you can write",
             path.display()
@@ -151,11 +157,15 @@ fn live() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
 }
 
 /// Removes the temporary file of every output still being written: a command interrupted
-/// (SIGINT, SIGTERM, SIGHUP) leaves the old files, or none, and no hidden partial one.
-pub fn remove_temporaries() {
-    for p in live().drain(..) {
+/// (SIGINT, SIGTERM, SIGHUP) leaves the old files, or none, and no hidden partial one. The
+/// list stays locked in the returned guard: held until the process exits, no output can
+/// make a new temporary file meanwhile.
+pub fn remove_temporaries() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
+    let mut listed = live();
+    for p in listed.drain(..) {
         let _ = std::fs::remove_file(p);
     }
+    listed
 }
 
 fn forget(tmp: &Path) {
@@ -170,18 +180,24 @@ impl AtomicOutput {
             _ => dest.to_path_buf(),
         };
         let tmp = Self::temp_path(&dest);
-        let file = std::fs::OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .open(&tmp)
-            .with_context(|| {
-                format!(
-                    "cannot create {} (the temporary file for {})",
-                    tmp.display(),
-                    dest.display()
-                )
-            })?;
-        live().push(tmp.clone());
+        // Created and listed under the list's lock: an interruption (which takes the lock,
+        // see `remove_temporaries`) comes before the file exists or finds it listed.
+        let file = {
+            let mut listed = live();
+            let file = std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&tmp)
+                .with_context(|| {
+                    format!(
+                        "cannot create {} (the temporary file for {})",
+                        tmp.display(),
+                        dest.display()
+                    )
+                })?;
+            listed.push(tmp.clone());
+            file
+        };
         Ok(Self {
             dest,
             tmp,
