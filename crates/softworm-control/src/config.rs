@@ -264,3 +264,13 @@ impl GaitConfig {
         Ok(())
     }
 }
+
+/// What a controller is built from: [`Controller::new`]'s arguments, as the run used them
+/// (the timed gait's supply-line constants included, measured or given).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Setup {
+    /// The segments, rear to front.
+    pub segments: Vec<SegmentSpec>,
+    /// The gait's configuration.
+    pub gait: GaitConfig,
+}

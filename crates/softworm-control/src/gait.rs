@@ -450,7 +450,7 @@ pub struct Status {
 #[derive(Clone, Debug)]
 pub struct Controller {
     /// What it was built from (for a recording that replays it).
-    built_from: crate::replay::Setup,
+    built_from: crate::config::Setup,
     gait: GaitConfig,
     plan: Option<Plan>,
     /// What the crawl needs, from the model (the timed gait ends its phases on it).
@@ -610,7 +610,7 @@ impl Controller {
             c.goal = Goal::Vent;
         }
         let mut ctl = Self {
-            built_from: crate::replay::Setup {
+            built_from: crate::config::Setup {
                 segments: segments.to_vec(),
                 gait: gait.clone(),
             },
@@ -781,7 +781,7 @@ impl Controller {
 
     /// The segments and gait configuration it was built from ([`Controller::new`]'s
     /// arguments; an adopted plan does not change them).
-    pub fn built_from(&self) -> &crate::replay::Setup {
+    pub fn built_from(&self) -> &crate::config::Setup {
         &self.built_from
     }
 

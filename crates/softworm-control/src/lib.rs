@@ -58,7 +58,7 @@ pub mod gait;
 pub mod plan;
 pub mod replay;
 
-pub use config::{GaitConfig, GaitMode, Role, SegmentSpec};
+pub use config::{GaitConfig, GaitMode, Role, SegmentSpec, Setup};
 pub use fault::Fault;
 pub use gait::{
     Controller, MAX_BACKOFF, MAX_CANDIDATES, Mode, Operation, Outcome, Refused, Request,

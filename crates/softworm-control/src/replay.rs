@@ -8,20 +8,10 @@
 //! its setup or the recording changed, and the first differing step says where to look.
 //! Pure: the caller reads the recording.
 
-use crate::config::{GaitConfig, SegmentSpec};
+pub use crate::config::Setup;
 use crate::fault::Fault;
 use crate::gait::{Controller, Request};
 use softworm_hal::{Command, MAX_CHANNELS, Sample};
-
-/// What a controller is built from: [`Controller::new`]'s arguments, as the run used them
-/// (the timed gait's supply-line constants included, measured or given).
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Setup {
-    /// The segments, rear to front.
-    pub segments: Vec<SegmentSpec>,
-    /// The gait's configuration.
-    pub gait: GaitConfig,
-}
 
 /// What was done to the controller between two steps (every call that changes it but
 /// [`Controller::step`]).

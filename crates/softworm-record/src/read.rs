@@ -63,6 +63,21 @@ pub struct RecoveredFile {
     pub bytes_discarded: u64,
 }
 
+impl RecoveredFile {
+    /// What the scan of file `file` reported, if it did not read as a whole.
+    fn of(file: usize, report: &RecoverReport) -> Option<RecoveredFile> {
+        let whole =
+            report.had_footer && report.bytes_discarded == 0 && report.chunks_discarded == 0;
+        (!whole).then_some(RecoveredFile {
+            file,
+            had_footer: report.had_footer,
+            messages: report.messages,
+            chunks_discarded: report.chunks_discarded,
+            bytes_discarded: report.bytes_discarded,
+        })
+    }
+}
+
 /// The scalar messages of a recording (`sensor_msgs/FluidPressure` and `std_msgs/Float64`
 /// topics), with its metadata.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -136,15 +151,7 @@ pub fn read_scalars_limited(
         };
         let mut report = RecoverReport::default();
         scan(bytes, &mut v, &mut report)?;
-        if !report.had_footer || report.bytes_discarded > 0 || report.chunks_discarded > 0 {
-            part.recovered.push(RecoveredFile {
-                file: i,
-                had_footer: report.had_footer,
-                messages: report.messages,
-                chunks_discarded: report.chunks_discarded,
-                bytes_discarded: report.bytes_discarded,
-            });
-        }
+        part.recovered.extend(RecoveredFile::of(i, &report));
         out.recovered.append(&mut part.recovered);
         for (name, m) in part.metadata {
             out.metadata.entry(name).or_insert(m);
@@ -552,15 +559,7 @@ pub fn read_controller_log(bytes: &[u8], max_steps: usize) -> Result<ControllerL
     };
     let mut report = RecoverReport::default();
     scan(bytes, &mut v, &mut report)?;
-    if !report.had_footer || report.bytes_discarded > 0 || report.chunks_discarded > 0 {
-        v.out.recovered = Some(RecoveredFile {
-            file: 0,
-            had_footer: report.had_footer,
-            messages: report.messages,
-            chunks_discarded: report.chunks_discarded,
-            bytes_discarded: report.bytes_discarded,
-        });
-    }
+    v.out.recovered = RecoveredFile::of(0, &report);
     Ok(v.out)
 }
 
