@@ -155,6 +155,29 @@ pub struct GaitConfig {
     pub line_time_s: [f64; 4],
     /// The same lag while the segment vents (s), by role; 0: as `line_time_s`.
     pub vent_time_s: [f64; 4],
+    /// Each segment's supply line as a restriction into the line's and the cavity's gas,
+    /// by role, where the rig gives it: the timed gait then reads the model at the
+    /// cavity's pressure as that flow fills it from the measured manifold (what the tips'
+    /// advance at a contact needs), not through the first-order lag. `None`: the lag.
+    #[serde(default)]
+    pub supply_lines: [Option<SupplyLine>; 4],
+}
+
+/// A segment's supply line: an ISO 6358 restriction from the manifold (where the gauge
+/// is) with the line's gas volume lumped at the segment's end, as the simulated plant has
+/// it and a rig's tubing gives it.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SupplyLine {
+    /// Gas volume of the line (m^3).
+    pub volume_m3: f64,
+    /// ISO 6358 sonic conductance (m^3/(s Pa)).
+    pub conductance_m3_per_s_pa: f64,
+    /// ISO 6358 critical pressure ratio, in [0, 1).
+    pub critical_ratio: f64,
+    /// Gas temperature (K).
+    pub temperature_k: f64,
+    /// Atmospheric pressure, to which the gauges read (Pa).
+    pub atmosphere_pa: f64,
 }
 
 impl Default for GaitConfig {
@@ -187,6 +210,7 @@ impl Default for GaitConfig {
             mode: GaitMode::Sequential,
             line_time_s: [0.0; 4],
             vent_time_s: [0.0; 4],
+            supply_lines: [None; 4],
         }
     }
 }
@@ -248,6 +272,40 @@ impl GaitConfig {
                 field: "line_time_s / vent_time_s (0 to 10 s)",
                 value: t,
             });
+        }
+        for l in self.supply_lines.iter().flatten() {
+            let bad = [
+                (
+                    "supply_lines: volume_m3 (> 0)",
+                    l.volume_m3,
+                    l.volume_m3 > 0.0,
+                ),
+                (
+                    "supply_lines: conductance_m3_per_s_pa (> 0)",
+                    l.conductance_m3_per_s_pa,
+                    l.conductance_m3_per_s_pa > 0.0,
+                ),
+                (
+                    "supply_lines: critical_ratio (0 to 1)",
+                    l.critical_ratio,
+                    (0.0..1.0).contains(&l.critical_ratio),
+                ),
+                (
+                    "supply_lines: temperature_k (> 0)",
+                    l.temperature_k,
+                    l.temperature_k > 0.0,
+                ),
+                (
+                    "supply_lines: atmosphere_pa (> 0)",
+                    l.atmosphere_pa,
+                    l.atmosphere_pa > 0.0,
+                ),
+            ]
+            .into_iter()
+            .find(|(_, v, ok)| !(v.is_finite() && *ok));
+            if let Some((field, value, _)) = bad {
+                return Err(crate::PlanError::InvalidConfig { field, value });
+            }
         }
         if self.confirm_samples < 1 {
             return Err(crate::PlanError::InvalidConfig {

@@ -46,10 +46,11 @@
 //! cut short by the plate is not counted). What the worm really moved is the rig's to tell
 //! (a simulated plant's truth).
 
-use crate::config::{GaitConfig, GaitMode, Role, SegmentSpec};
+use crate::config::{GaitConfig, GaitMode, Role, SegmentSpec, SupplyLine};
 use crate::fault::Fault;
 use crate::plan::{CrawlThresholds, Plan, PlanError, crawl_thresholds, plan};
 use softworm_hal::{Command, MAX_CHANNELS, Sample};
+use softworm_model::orifice::{GAS_CONSTANT_J_PER_KG_K, Orifice, limit};
 use softworm_model::{Characteristic, Effects, LeakState, Target, WallState};
 use std::f64::consts::PI;
 
@@ -200,7 +201,16 @@ pub enum Stage {
     Retract(u16),
     /// Prongs in.
     Inserted,
+    /// A crawl cycle backward, step 0..6 (front anchor on, rear anchor off, extend, rear
+    /// anchor on, front anchor off, retract), before a second calibration: the timed gait's
+    /// search failed with the back-off having left the tips less than an insertion depth
+    /// and its margin behind where they touched, which may have been the twister's face
+    /// with the prongs already in.
+    Withdraw(u8),
 }
+
+/// How many [`Stage::code`]s there are (one past the largest).
+pub const STAGE_CODES: usize = 20;
 
 impl Stage {
     /// Short name for telemetry and plots.
@@ -220,6 +230,12 @@ impl Stage {
             Stage::Push(_) => "push",
             Stage::Retract(_) => "retract (insert)",
             Stage::Inserted => "inserted",
+            Stage::Withdraw(0) => "withdraw: front anchor on",
+            Stage::Withdraw(1) => "withdraw: rear anchor off",
+            Stage::Withdraw(2) => "withdraw: extend",
+            Stage::Withdraw(3) => "withdraw: rear anchor on",
+            Stage::Withdraw(4) => "withdraw: front anchor off",
+            Stage::Withdraw(_) => "withdraw: retract",
         }
     }
 
@@ -234,6 +250,7 @@ impl Stage {
             10 => Stage::Twist(0),
             11 => Stage::Push(0),
             12 => Stage::Retract(0),
+            14..=19 => Stage::Withdraw(code - 14),
             _ => Stage::Inserted,
         }
     }
@@ -250,6 +267,7 @@ impl Stage {
             Stage::Push(_) => 11,
             Stage::Retract(_) => 12,
             Stage::Inserted => 13,
+            Stage::Withdraw(k) => 14 + k.min(5),
         }
     }
 }
@@ -332,6 +350,11 @@ struct Channel {
     /// The reading through the supply line's lag (Pa): the actuator's pressure as the timed
     /// gait has it when no pneumatic lag is believed.
     line_est_pa: f64,
+    /// The supply line's flow, where the rig gives the line ([`GaitConfig::supply_lines`]).
+    line: Option<LineFlow>,
+    /// The cavity's pressure as that flow fills and drains it from the measured manifold
+    /// (Pa, gauge; the reading where no line is given).
+    cavity_est_pa: f64,
     meas_pa: Option<f64>,
     filt_pa: f64,
     last_valid_s: f64,
@@ -354,6 +377,78 @@ impl Channel {
         } else {
             self.line_est_pa
         }
+    }
+
+    /// The actuator's pressure as the timed gait reads the model at it: through a believed
+    /// pneumatic lag; else, where the rig gives the supply line, as its flow fills the
+    /// cavity; else through the line's first-order lag. The lag's constants are fitted so
+    /// that a phase never ends before the cavity gets there: right for ending a phase,
+    /// ahead of or behind the cavity in between (a push that touched the plate read 57 kPa
+    /// by the lag for a 32 kPa cavity). The flow follows the cavity itself, which is what
+    /// the tips' advance at a contact needs.
+    fn model_cavity_pa(&self) -> f64 {
+        if self.lag_time_s > 0.0 {
+            self.actuator_pa
+        } else if self.line.is_some() {
+            self.cavity_est_pa
+        } else {
+            self.line_est_pa
+        }
+    }
+}
+
+/// A supply line's flow into the cavity's gas, as the controller integrates it from the
+/// measured manifold pressure: [`SupplyLine`] with its constants folded.
+#[derive(Clone, Copy, Debug)]
+struct LineFlow {
+    orifice: Orifice,
+    volume_m3: f64,
+    /// `1 / (R T)` (kg/J).
+    inv_rt: f64,
+    atmosphere_pa: f64,
+}
+
+/// The line's integration step (s): the plant's sub-step, far below the lines' 30-120 ms.
+const LINE_STEP_S: f64 = 2.5e-4;
+
+impl LineFlow {
+    fn new(l: &SupplyLine) -> Self {
+        Self {
+            orifice: Orifice::new(l.conductance_m3_per_s_pa, l.critical_ratio, l.temperature_k),
+            volume_m3: l.volume_m3,
+            inv_rt: 1.0 / (GAS_CONSTANT_J_PER_KG_K * l.temperature_k),
+            atmosphere_pa: l.atmosphere_pa,
+        }
+    }
+
+    /// The cavity's gauge pressure `dt_s` after `cavity_pa`, the manifold held at
+    /// `manifold_pa` (gauge) meanwhile: the ISO 6358 flow into the line's and the cavity's
+    /// gas capacity, `(V_line + V(p) + p_abs dV/dp) / (R T)`, the cavity's from the model.
+    /// Bounded work: at most 400 steps (0.1 s) whatever the gap between samples.
+    fn step(
+        &self,
+        model: Option<&Characteristic>,
+        manifold_pa: f64,
+        cavity_pa: f64,
+        dt_s: f64,
+    ) -> f64 {
+        let atm = self.atmosphere_pa;
+        let pm = manifold_pa.max(-atm * 0.99) + atm;
+        let n = (dt_s / LINE_STEP_S).ceil().clamp(1.0, 400.0);
+        let h = dt_s.min(0.1) / n;
+        let mut p = cavity_pa;
+        for _ in 0..n as usize {
+            let (v, dv) = model
+                .and_then(|m| m.interpolate(p.max(0.0)))
+                .map_or((0.0, 0.0), |i| (i.cavity_volume_m3, i.compliance_m3_per_pa));
+            let cap = (self.volume_m3 + v + (p + atm) * dv.max(0.0)) * self.inv_rt;
+            if cap.is_nan() || cap <= 0.0 {
+                return manifold_pa;
+            }
+            let q = limit(self.orifice.flow(pm, p + atm), pm - (p + atm), h / cap);
+            p += h * q / cap;
+        }
+        p
     }
 }
 
@@ -414,6 +509,14 @@ pub const MAX_BACKOFF: u8 = 2;
 
 /// Largest number of twist angles tried at the plate.
 pub const MAX_CANDIDATES: usize = 64;
+
+/// Most backward crawl cycles ([`Stage::Withdraw`]) before a calibration: enough for an
+/// insertion depth and its margin at the shortest stroke the plan takes.
+pub const MAX_WITHDRAW_CYCLES: u8 = 8;
+
+/// A withdrawal this close to what is needed is enough (m): a tenth of a millimetre, within
+/// the model's reach of the tips.
+const WITHDRAW_SLACK_M: f64 = 1e-4;
 
 /// What the controller reports about itself.
 #[derive(Clone, Debug, PartialEq)]
@@ -499,6 +602,19 @@ pub struct Controller {
     /// (extender plus twister by the model, the front anchor vented): the plate's place
     /// before any push has measured it.
     touch_tip_m: f64,
+    /// How far backward crawl cycles have walked the body back since the touch (m, by the
+    /// model): the insertion's pushes must go that much further.
+    withdrawn_m: f64,
+    /// Backward cycles made since the touch.
+    withdraw_cycles: u8,
+    /// The search failed with the tips possibly left in the holes: walking back before a
+    /// second calibration and search (once per insertion).
+    withdrawing: bool,
+    retried: bool,
+    /// The extender's pressure for the backward cycle under way (Pa).
+    withdraw_pa: f64,
+    /// The backward cycle's extension by the model, taken when it settled (m).
+    withdraw_step_m: f64,
     push_pa: f64,
     tip_ref_m: f64,
     cal_twist_pa: f64,
@@ -558,6 +674,8 @@ impl Controller {
                         gait.line_time_s[r.index()]
                     },
                     line_est_pa: 0.0,
+                    line: gait.supply_lines[r.index()].as_ref().map(LineFlow::new),
+                    cavity_est_pa: 0.0,
                     meas_pa: None,
                     filt_pa: 0.0,
                     last_valid_s: 0.0,
@@ -651,6 +769,12 @@ impl Controller {
             supply_low_readings: 0,
             touch_pa: 0.0,
             touch_tip_m: 0.0,
+            withdrawn_m: 0.0,
+            withdraw_cycles: 0,
+            withdrawing: false,
+            retried: false,
+            withdraw_pa: 0.0,
+            withdraw_step_m: 0.0,
             push_pa: 0.0,
             tip_ref_m: 0.0,
             cal_twist_pa: 0.0,
@@ -962,8 +1086,9 @@ impl Controller {
                 self.begin_goal(Operation::Insert);
                 self.mode = Mode::Running;
                 self.arm_monitors(now_s);
-                self.stage = Stage::CalibrationTwist;
-                self.begin_stage(now_s);
+                if let Err(f) = self.begin_calibration(now_s) {
+                    self.enter_fault(f);
+                }
                 Ok(())
             }
             Request::Cancel => {
@@ -1196,7 +1321,8 @@ impl Controller {
         }
         let tau = self.gait.monitor_filter_s;
         let over_margin_pa = self.gait.over_pressure_margin_pa;
-        for c in &mut self.ch {
+        let chars = &self.chars;
+        for (i, c) in self.ch.iter_mut().enumerate() {
             if c.channel >= MAX_CHANNELS {
                 continue;
             }
@@ -1239,6 +1365,13 @@ impl Controller {
                 Some(t) if line_tau > 0.0 => {
                     let dt = (s.time_s - t).max(0.0);
                     v + (c.line_est_pa - v) * (-dt / line_tau).exp()
+                }
+                _ => v,
+            };
+            c.cavity_est_pa = match (c.line, c.last_time_s) {
+                // The manifold's newest reading, held over the interval it ends.
+                (Some(l), Some(t)) => {
+                    l.step(chars.get(i), v, c.cavity_est_pa, (s.time_s - t).max(0.0))
                 }
                 _ => v,
             };
@@ -1359,6 +1492,12 @@ impl Controller {
             Stage::CalibrationPush | Stage::Push(_) => {
                 (Role::Extender, Goal::Hold(self.push_pa), true)
             }
+            Stage::Withdraw(0) => (Role::FrontAnchor, Goal::Hold(self.anchor_fill_pa(1)), false),
+            Stage::Withdraw(1) => (Role::RearAnchor, Goal::Vent, false),
+            Stage::Withdraw(2) => (Role::Extender, Goal::Hold(self.withdraw_pa), false),
+            Stage::Withdraw(3) => (Role::RearAnchor, Goal::Hold(self.anchor_fill_pa(0)), false),
+            Stage::Withdraw(4) => (Role::FrontAnchor, Goal::Vent, false),
+            Stage::Withdraw(_) => (Role::Extender, Goal::Vent, false),
             Stage::Inserted => {
                 self.action = None;
                 return;
@@ -1417,10 +1556,15 @@ impl Controller {
     /// The timed gait's end of a crawl phase, on the model's state: `Some(true)` done,
     /// `Some(false)` not yet, `None` not a phase it times (the sequential rule applies).
     fn timed_done(&self, a: &Action, meas: f64) -> Option<bool> {
-        let (true, Some(th), Some(plan), Stage::Crawl(k)) =
-            (self.timed(), self.thresholds, self.plan, self.stage)
-        else {
+        let (true, Some(th), Some(plan)) = (self.timed(), self.thresholds, self.plan) else {
             return None;
+        };
+        // A backward cycle's steps end as the crawl's that do the same (its extension on
+        // its own pressure).
+        let (k, extend_pa) = match self.stage {
+            Stage::Crawl(k) => (k, plan.extend_pa),
+            Stage::Withdraw(k) => ([3, 4, 2, 6, 1, 5][k.min(5) as usize], self.withdraw_pa),
+            _ => return None,
         };
         let c = &self.ch[a.role.index()];
         if c.wall_on {
@@ -1449,10 +1593,12 @@ impl Controller {
             // its retraction would drag the front back as it is released.
             0 => on(0, self.anchor_fill_pa(0)) && ext_est <= th.released_pa.max(LAG_SETTLED_PA),
             1 => off(1),
-            2 => est >= plan.extend_pa - LAG_SETTLED_PA && (meas - plan.extend_pa).abs() <= band,
+            2 => est >= extend_pa - LAG_SETTLED_PA && (meas - extend_pa).abs() <= band,
             3 => on(1, self.anchor_fill_pa(1)),
             4 => off(0),
-            _ => est <= th.retracted_pa.max(LAG_SETTLED_PA) && meas <= self.gait.vent_below_pa,
+            5 => est <= th.retracted_pa.max(LAG_SETTLED_PA) && meas <= self.gait.vent_below_pa,
+            // The rear anchor on again with the extender extended (the backward cycle's).
+            _ => on(0, self.anchor_fill_pa(0)),
         })
     }
 
@@ -1472,8 +1618,11 @@ impl Controller {
         if let Stage::CalibrationTwist | Stage::Twist(_) = self.stage {
             let tw = &self.ch[Role::Twister.index()];
             let aim = |t: f64| if tw.wall_on { tw.aim_pa } else { t };
-            let lengthening =
-                matches!(tw.goal, Goal::Hold(t) if aim(t) > tw.meas_pa.unwrap_or(0.0));
+            // The stage's own direction, not the reading's noise about a target nearly
+            // reached: a shortening twister's last creep can lift the tips off the plate
+            // while its reading dips below the target.
+            let band = self.gait.settle_band_pa;
+            let lengthening = matches!(tw.goal, Goal::Hold(t) if aim(t) > a.start_meas_pa + band);
             if self.contact_fell && self.pressed_in_twist && lengthening {
                 // Pressed on the plate, then through it while the twister still lengthened
                 // (a shortening one just leaves the plate): the prongs dropped into the
@@ -1682,7 +1831,30 @@ impl Controller {
                 self.hold(msg, !self.cancel_requested);
                 Ok(())
             }
-            Stage::Backoff => self.next(Stage::CalibrationTwist, now_s),
+            Stage::Backoff => self.begin_calibration(now_s),
+            Stage::Withdraw(2) => {
+                let p = self.model_pa(Role::Extender).clamp(0.0, plan.push_max_pa);
+                self.withdraw_step_m = self.stroke_m(p);
+                self.next(Stage::Withdraw(3), now_s)
+            }
+            Stage::Withdraw(k @ 0..=4) => self.next(Stage::Withdraw(k + 1), now_s),
+            Stage::Withdraw(_) => {
+                // The rear anchor is a step further back: so is the plate, by the model.
+                self.withdrawn_m += self.withdraw_step_m;
+                self.touch_tip_m += self.withdraw_step_m;
+                self.withdraw_step_m = 0.0;
+                if self.cancel_requested {
+                    self.at_plate = true;
+                    let msg = format!(
+                        "cancelled: walked back {:.1} mm from the end plate by the model's \
+                         estimate; holding: rear anchor on, front anchor and extender vented",
+                        self.withdrawn_m * 1e3
+                    );
+                    self.hold(msg, false);
+                    return Ok(());
+                }
+                self.begin_calibration(now_s)
+            }
             Stage::CalibrationTwist => self.next(Stage::CalibrationPush, now_s),
             Stage::CalibrationPush | Stage::Push(_) => Err(Fault::PlateLost {
                 pressure_kpa: self.push_pa / 1e3,
@@ -1757,7 +1929,9 @@ impl Controller {
                 self.rear_grip_ref_m = self.rear_grip_point_m();
             }
             // The front anchor went on; the rear one lets go.
-            Stage::Crawl(4) => self.rear_grip_ref_m = None,
+            Stage::Crawl(4) | Stage::Withdraw(1) => self.rear_grip_ref_m = None,
+            // Backward: the rear anchor went on again; the front one lets go.
+            Stage::Withdraw(4) => self.rear_grip_ref_m = self.rear_grip_point_m(),
             Stage::Crawl(0) if self.backoff_pending => {
                 self.backoff_pending = false;
                 self.backoff = (self.backoff + 1).min(MAX_BACKOFF);
@@ -1859,6 +2033,18 @@ impl Controller {
         if (k as usize) < self.n_candidates {
             self.attempts += 1;
             self.next(Stage::Twist(k), now_s)
+        } else if self.timed() && !self.retried && self.withdraw_needed_m() > WITHDRAW_SLACK_M {
+            // Every candidate met the same face: the tips may never have left the holes
+            // (see `begin_calibration`). Walk back out of them and search once more, the
+            // twister vented.
+            self.retried = true;
+            self.withdrawing = true;
+            self.ref_set = false;
+            self.in_holes = false;
+            let t = &mut self.ch[Role::Twister.index()];
+            t.goal = Goal::Vent;
+            t.held = false;
+            self.begin_calibration(now_s)
         } else {
             Err(Fault::HolesNotFound {
                 tried: self.attempts,
@@ -1904,6 +2090,10 @@ impl Controller {
                     - self.segment_length_m(Role::FrontAnchor, 0.0);
                 self.ref_set = false;
                 self.in_holes = false;
+                self.withdrawn_m = 0.0;
+                self.withdraw_cycles = 0;
+                self.withdrawing = false;
+                self.retried = false;
                 self.plan_insertion()?;
                 self.next(Stage::Backoff, now_s)
             }
@@ -1983,6 +2173,44 @@ impl Controller {
         }
     }
 
+    /// How much further back the tips must go to be an insertion depth and its margin
+    /// behind where they touched (m, by the model, the extender and twister vented).
+    fn withdraw_needed_m(&self) -> f64 {
+        let g = &self.gait;
+        let clear_m = self.touch_tip_m - self.tip_advance_m(0.0, 0.0);
+        g.insert_depth_m + g.insert_margin_m - clear_m
+    }
+
+    /// The calibration twist, unless the timed gait is walking the body back first, a
+    /// crawl cycle at a time ([`Stage::Withdraw`]), until the tips are an insertion depth
+    /// and its margin behind where they touched. It does so once, after a search in which
+    /// every candidate met the same face: the touch was then the twister's face with the
+    /// prongs already in (holes lined up with the untwisted prongs), and a back-off that
+    /// left them in the holes kept them aligned through every twist, the calibration's
+    /// too. Out of the holes, the calibration finds the plate an insertion depth short of
+    /// the touch and the search goes on as usual.
+    fn begin_calibration(&mut self, now_s: f64) -> Result<(), Fault> {
+        let plan = self.plan.expect("running implies planned");
+        let need_m = self.withdraw_needed_m();
+        if !self.withdrawing
+            || need_m <= WITHDRAW_SLACK_M
+            || self.withdraw_cycles >= MAX_WITHDRAW_CYCLES
+        {
+            self.withdrawing = false;
+            if self.withdrawn_m > 0.0 {
+                self.plan_insertion()?;
+            }
+            return self.next(Stage::CalibrationTwist, now_s);
+        }
+        let e = Role::Extender.index();
+        let want = 1.0 + need_m / self.ch[e].length_m;
+        self.withdraw_pa = self.chars[e]
+            .inverse(Target::AxialStretch(want), plan.extend_pa)
+            .map_or(plan.extend_pa, |r| r.pressure_pa.min(plan.extend_pa));
+        self.withdraw_cycles += 1;
+        self.next(Stage::Withdraw(0), now_s)
+    }
+
     /// The prongs are in: hold what is held (a vented segment stays vented).
     fn finish_inserted(&mut self) {
         self.stage = Stage::Inserted;
@@ -2011,7 +2239,7 @@ impl Controller {
         if c.wall_on {
             c.wall_pa / c.modulus_factor
         } else if self.timed() {
-            c.timed_actuator_pa()
+            c.model_cavity_pa()
         } else {
             c.actuator_pa
         }
@@ -2058,8 +2286,8 @@ impl Controller {
         let touch = ec
             .interpolate(self.touch_pa.min(plan.push_max_pa))
             .ok_or_else(|| Fault::Plan("extender pressure reading is not a number".into()))?;
-        let want =
-            touch.axial_stretch + (g.insert_depth_m + g.insert_margin_m) / self.ch[e].length_m;
+        let want = touch.axial_stretch
+            + (g.insert_depth_m + g.insert_margin_m + self.withdrawn_m) / self.ch[e].length_m;
         self.push_pa = match ec.inverse(Target::AxialStretch(want), plan.push_max_pa) {
             Ok(r) => r.pressure_pa,
             Err(_) => plan.push_max_pa,

@@ -58,10 +58,10 @@ pub mod gait;
 pub mod plan;
 pub mod replay;
 
-pub use config::{GaitConfig, GaitMode, Role, SegmentSpec, Setup};
+pub use config::{GaitConfig, GaitMode, Role, SegmentSpec, Setup, SupplyLine};
 pub use fault::Fault;
 pub use gait::{
-    Controller, MAX_BACKOFF, MAX_CANDIDATES, Mode, Operation, Outcome, Refused, Request,
-    SLIP_DETECT_M, Stage, Status,
+    Controller, MAX_BACKOFF, MAX_CANDIDATES, MAX_WITHDRAW_CYCLES, Mode, Operation, Outcome,
+    Refused, Request, SLIP_DETECT_M, STAGE_CODES, Stage, Status,
 };
 pub use plan::{CrawlThresholds, Plan, PlanError, crawl_thresholds, plan};

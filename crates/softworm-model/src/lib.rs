@@ -25,6 +25,7 @@ pub mod characteristic;
 pub mod design;
 pub mod effects;
 pub mod material;
+pub mod orifice;
 pub mod params;
 pub mod solver;
 

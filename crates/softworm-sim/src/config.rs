@@ -90,6 +90,14 @@ struct GaitSection {
     line_time_ms: Option<[f64; 4]>,
     /// The same while venting (ms); absent with `line_time_ms`: as `line_time_ms`.
     vent_time_ms: Option<[f64; 4]>,
+    /// The supply lines' gas volumes by role (mL), with `line_conductance_dm3_per_s_bar`:
+    /// the timed gait reads the model at the cavity's pressure through the lines' flow;
+    /// absent on the simulated worm: its tubing's.
+    line_volume_ml: Option<[f64; 4]>,
+    /// The lines' ISO 6358 sonic conductances by role (dm^3/(s bar)).
+    line_conductance_dm3_per_s_bar: Option<[f64; 4]>,
+    /// Their critical pressure ratio (default 0.3).
+    line_critical_ratio: Option<f64>,
 }
 
 #[derive(Deserialize, Default)]
@@ -425,6 +433,46 @@ pub fn load_scenario_with_warnings(
                     dst[k] = x / 1e3;
                 }
             }
+        }
+    }
+    match (g.line_volume_ml, g.line_conductance_dm3_per_s_bar) {
+        (None, None) => {
+            if g.line_critical_ratio.is_some() {
+                return Err(bad(
+                    "gait.line_critical_ratio",
+                    "goes with gait.line_volume_ml and gait.line_conductance_dm3_per_s_bar"
+                        .to_string(),
+                ));
+            }
+        }
+        (Some(v), Some(c)) => {
+            let b =
+                num("gait.line_critical_ratio", g.line_critical_ratio, 0.0, 0.99)?.unwrap_or(0.3);
+            for k in 0..4 {
+                let v = num("gait.line_volume_ml", Some(v[k]), f64::MIN_POSITIVE, 1e3)?;
+                let c = num(
+                    "gait.line_conductance_dm3_per_s_bar",
+                    Some(c[k]),
+                    f64::MIN_POSITIVE,
+                    1e3,
+                )?;
+                if let (Some(v), Some(c)) = (v, c) {
+                    gc.supply_lines[k] = Some(softworm_control::SupplyLine {
+                        volume_m3: v / 1e6,
+                        conductance_m3_per_s_pa: c * softworm_plant::DM3_PER_S_BAR,
+                        critical_ratio: b,
+                        temperature_k: sc.plant.temperature_k,
+                        atmosphere_pa: sc.plant.atmosphere_pa,
+                    });
+                }
+            }
+        }
+        (Some(_), None) | (None, Some(_)) => {
+            return Err(bad(
+                "gait.line_volume_ml",
+                "give both gait.line_volume_ml and gait.line_conductance_dm3_per_s_bar, or neither"
+                    .to_string(),
+            ));
         }
     }
     // Conversions divide (mm -> m: / 1e3) or use to_radians, so that a value written in the

@@ -22,7 +22,7 @@ pub mod scenario;
 
 pub use characterize::{BENCH_LINE_FRACTION, CharacterizeError, characterize};
 pub use config::{ConfigError, load_scenario, load_scenario_with_warnings, segment_index};
-pub use limit::{CycleTimes, PlantLimit, line_time_constants, plant_limit};
+pub use limit::{CycleTimes, PlantLimit, line_time_constants, plant_limit, supply_lines};
 pub use pull_out::{PullOut, PullOutError, check_pull_out, pull_out, pull_out_pressures};
 pub use run::{
     MAX_SLIP_EVENTS, Outcome, RunReport, SimError, SlipEvent, TraceRow, run, run_logged,

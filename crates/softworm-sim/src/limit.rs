@@ -35,7 +35,7 @@
 use crate::error::SimError;
 use crate::scenario::Scenario;
 use softworm_control::gait::LAG_SETTLED_PA;
-use softworm_control::{CrawlThresholds, Plan, Role, crawl_thresholds, plan};
+use softworm_control::{CrawlThresholds, Plan, Role, SupplyLine, crawl_thresholds, plan};
 use softworm_hal::{Command, MAX_CHANNELS, PressureRig};
 use softworm_plant::Plant;
 
@@ -182,6 +182,25 @@ pub fn plant_limit(sc: &Scenario) -> Result<PlantLimit, SimError> {
         speed_m_per_s: p.stroke_m / cycle_s,
         sequential_cycle_s: times.sequential_s(),
     })
+}
+
+/// The simulated rig's supply lines, by role, as its tubing's datasheet gives them (the
+/// line's volume from its bore and length, its restriction's ISO 6358 constants): through
+/// them the timed gait reads the model at the cavity's pressure ([`SupplyLine`]).
+pub fn supply_lines(sc: &Scenario) -> [Option<SupplyLine>; 4] {
+    let mut out = [None; 4];
+    for s in &sc.segments {
+        if let Some(seg) = sc.plant.segments.get(s.channel) {
+            out[s.role.index()] = Some(SupplyLine {
+                volume_m3: seg.line.volume_m3,
+                conductance_m3_per_s_pa: seg.line.conductance_m3_per_s_pa,
+                critical_ratio: seg.line.critical_ratio,
+                temperature_k: sc.plant.temperature_k,
+                atmosphere_pa: sc.plant.atmosphere_pa,
+            });
+        }
+    }
+    out
 }
 
 /// The supply lines' lags behind the manifolds, by role, as a bench step test on the plant

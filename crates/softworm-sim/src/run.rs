@@ -205,6 +205,9 @@ pub fn run_logged(
     {
         (gait.line_time_s, gait.vent_time_s) = crate::limit::line_time_constants(sc)?;
     }
+    if gait.mode == GaitMode::Timed && gait.supply_lines.iter().all(Option::is_none) {
+        gait.supply_lines = crate::limit::supply_lines(sc);
+    }
     let setup = Setup {
         segments: sc.segments.clone(),
         gait,
@@ -227,7 +230,7 @@ pub fn run_logged(
     let mut finished_at: Option<f64> = None;
     let mut timed_out = false;
     let mut next_progress = 1.0;
-    let mut stage_time = [0.0f64; 14];
+    let mut stage_time = [0.0f64; softworm_control::STAGE_CODES];
     let twister = sc.segments.iter().position(|s| s.role == Role::Twister);
     let mut twist_error_rad: Option<f64> = None;
     let mut prev_stage = ctl.stage();

@@ -94,7 +94,7 @@ fn under_a_wrong_belief_the_timed_gait_inserts_or_vents_and_never_exceeds_a_limi
     }
 }
 
-/// A tube far more slippery than the controller believes (friction 0.25 against 0.6): the
+/// A tube far more slippery than the controller believes (friction 0.23 against 0.6): the
 /// insertion's pushes slide the rear anchor. With the tether encoder the gait sees the first
 /// slip and raises the rear anchor to its limit, and the next push holds; without one it
 /// sees nothing, and slips again. It never faults for it, never exceeds a limit.
@@ -102,8 +102,8 @@ fn under_a_wrong_belief_the_timed_gait_inserts_or_vents_and_never_exceeds_a_limi
 fn a_slip_seen_on_the_tether_encoder_backs_the_gait_off_and_the_next_push_holds() {
     let slippery = |encoder: bool| {
         let mut sc = timed();
-        sc.plant.mechanics.static_friction = 0.25;
-        sc.plant.mechanics.kinetic_friction = 0.19;
+        sc.plant.mechanics.static_friction = 0.23;
+        sc.plant.mechanics.kinetic_friction = 0.18;
         if !encoder {
             sc.plant.sensor.tether_quantum_m = None;
         }
@@ -207,5 +207,41 @@ fn a_calibration_twist_that_drops_the_prongs_in_is_seen_as_in() {
         assert_eq!(r.slips, [0; 4], "an anchor slid while gripping");
         // In during the calibration twist: no candidate angle was needed.
         assert_eq!(r.insertion_attempts, 0);
+    }
+}
+
+/// Holes lined up with the untwisted prongs (0 and -2 deg, within the 6 deg alignment
+/// tolerance) at 7 and 8 mm strokes: the crawl's last extension puts the prongs in, the
+/// touch is the twister's face, and the back-off (2-3 mm against a 4 mm depth) leaves them
+/// in, aligned through every twist. Every candidate then meets the same face; the gait
+/// walks the body back out of the holes (the backward cycles) and searches again. Before,
+/// these ended `holes_not_found` with the prongs in the holes the whole time.
+#[test]
+fn prongs_left_in_the_holes_by_the_back_off_are_walked_out_and_found_again() {
+    for (stroke_mm, hole_deg) in [(7.0f64, 0.0f64), (8.0, 0.0), (8.0, -2.0)] {
+        let mut sc = timed();
+        sc.gait.stroke_m = stroke_mm / 1e3;
+        sc.plant.route.plate.hole_offset_rad = hole_deg.to_radians();
+        let r = run(&sc, &mut |_, _| {}).unwrap().report;
+        let withdraw_s: f64 = r
+            .time_by_stage
+            .iter()
+            .filter(|(name, _)| name.starts_with("withdraw"))
+            .map(|(_, t)| t)
+            .sum();
+        println!(
+            "stroke {stroke_mm} mm, holes {hole_deg} deg: controller {}, plant {}, {} attempts, \
+             {withdraw_s:.2} s walking back, slips {:?}, faults {:?}",
+            r.controller_inserted, r.peg_inserted, r.insertion_attempts, r.slips, r.faults
+        );
+        assert!(r.peg_inserted && r.controller_inserted, "{:?}", r.faults);
+        assert!(r.faults.is_empty(), "{:?}", r.faults);
+        assert_eq!(r.slips, [0; 4], "an anchor slid while gripping");
+        assert!(withdraw_s > 0.0, "found without walking back");
+        // A first search of every candidate, then the second one.
+        assert!(
+            r.insertion_attempts > 7,
+            "the default belief has 7 candidates"
+        );
     }
 }

@@ -197,6 +197,13 @@ fn prepare(path: &Path) -> Result<Prepared> {
             scenario.gait.vent_time_s
         );
     }
+    // ... and the lines themselves, from the simulated rig's tubing: the timed gait reads
+    // the model at the cavity's pressure through their flow (a board's may be given).
+    if cfg.backend.kind == config::BackendKind::Sim
+        && scenario.gait.supply_lines.iter().all(Option::is_none)
+    {
+        scenario.gait.supply_lines = softworm_sim::supply_lines(&scenario);
+    }
     // The controller must be able to plan with this robot before anything is connected.
     // (Planning includes the twister's angles, which `plan_error` alone does not check.)
     let ctl = softworm_control::Controller::new(&scenario.segments, scenario.gait.clone());
