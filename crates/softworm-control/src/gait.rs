@@ -2177,7 +2177,12 @@ impl Controller {
     /// behind where they touched (m, by the model, the extender and twister vented).
     fn withdraw_needed_m(&self) -> f64 {
         let g = &self.gait;
-        let clear_m = self.touch_tip_m - self.tip_advance_m(0.0, 0.0);
+        let mut clear_m = self.touch_tip_m - self.tip_advance_m(0.0, 0.0);
+        if self.tip_contact {
+            // Pressed on whatever they touched: the vented front anchor's lengthening filled
+            // what the back-off left (the model's clearance assumes it was free to).
+            clear_m = clear_m.min(0.0);
+        }
         g.insert_depth_m + g.insert_margin_m - clear_m
     }
 

@@ -64,4 +64,4 @@ pub use gait::{
     Controller, MAX_BACKOFF, MAX_CANDIDATES, MAX_WITHDRAW_CYCLES, Mode, Operation, Outcome,
     Refused, Request, SLIP_DETECT_M, STAGE_CODES, Stage, Status,
 };
-pub use plan::{CrawlThresholds, Plan, PlanError, crawl_thresholds, plan};
+pub use plan::{CrawlThresholds, Plan, PlanError, crawl_thresholds, longest_stroke_m, plan};

@@ -95,6 +95,69 @@ pub enum PlanError {
     },
 }
 
+/// The longest crawl stroke the plan takes for these segments (m): the insertion's push,
+/// the stroke plus the insertion depth and its margin, within the extender's limit, and
+/// that push held by both anchors below theirs (with the friction divided by the safety
+/// factor). Rounded down to 0.01 mm. The planner's choice for `stroke_mm = "auto"`: every
+/// millimetre of stroke is worth about 1 mm/s to the timed gait (the plant's limit goes
+/// from 11.0 to 16.1 mm/s between 4 and 8 mm), and nothing else bounds it.
+pub fn longest_stroke_m(segments: &[SegmentSpec], gait: &GaitConfig) -> Result<f64, PlanError> {
+    let ext = segments
+        .iter()
+        .find(|s| s.role == Role::Extender)
+        .ok_or_else(|| PlanError::Segments("no extender".into()))?;
+    let act =
+        Actuator::new(ext.actuator.clone(), Numerics::default()).map_err(|e| PlanError::Model {
+            segment: ext.name.clone(),
+            source: e,
+        })?;
+    let c = Characteristic::shared(act, ext.max_pressure_pa).map_err(|e| PlanError::Solve {
+        segment: ext.name.clone(),
+        source: e,
+    })?;
+    let top = c
+        .interpolate(ext.max_pressure_pa)
+        .ok_or_else(|| PlanError::Segments(format!("{}: no model at its limit", ext.name)))?;
+    let len = ext.actuator.geometry.length_m;
+    // In steps of 0.01 mm, the largest the plan takes: 0.01 mm more it refuses.
+    let step = 1e-5;
+    let reach =
+        ((top.axial_stretch - 1.0) * len - gait.insert_depth_m - gait.insert_margin_m) / step;
+    let at = |n: u64| {
+        let g = GaitConfig {
+            stroke_m: n as f64 * step,
+            ..gait.clone()
+        };
+        plan(segments, &g).map(|_| ())
+    };
+    // Not even a 0.01 mm stroke: the plan says why.
+    at(1)?;
+    let mut hi = if reach.is_finite() && reach > 1.0 {
+        reach.floor() as u64
+    } else {
+        return Ok(step);
+    };
+    if at(hi).is_ok() {
+        // The extender's reach as the inverse finds it may exceed the table's last row.
+        while at(hi + 1).is_ok() && hi < 3_000 {
+            hi += 1;
+        }
+        return Ok(hi as f64 * step);
+    }
+    // Between a stroke the plan takes and one it refuses (the anchors, or the inverse's
+    // own tolerance at the extender's reach).
+    let mut lo = 1;
+    while hi - lo > 1 {
+        let mid = lo + (hi - lo) / 2;
+        if at(mid).is_ok() {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Ok(lo as f64 * step)
+}
+
 /// Builds each segment's characteristic up to its limit and chooses the gait pressures.
 pub fn plan(
     segments: &[SegmentSpec],

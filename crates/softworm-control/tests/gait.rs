@@ -769,3 +769,55 @@ fn without_a_tether_encoder_nothing_is_judged() {
     assert_eq!(r.ctl.status().slips_detected, 0);
     assert_eq!(r.ctl.mode(), Mode::Running);
 }
+
+/// `stroke_mm = "auto"`: the longest stroke the plan takes is one it takes, and 0.01 mm more
+/// is refused for the reason that bounds it (the extender's reach for the insertion's push
+/// on the default worm); a wider tube, where the anchors need more pressure for the same
+/// push, bounds it by the anchors instead, or refuses the worm outright.
+#[test]
+fn the_longest_stroke_is_planned_and_a_hundredth_of_a_millimetre_more_is_not() {
+    let segs = segments(6.5e-3);
+    let gait = GaitConfig::default();
+    let s = softworm_control::longest_stroke_m(&segs, &gait).unwrap();
+    println!("longest stroke {:.2} mm", s * 1e3);
+    assert!(s > gait.stroke_m, "no longer than the 6 mm default: {s}");
+    let at = |stroke_m: f64| {
+        softworm_control::plan(
+            &segs,
+            &GaitConfig {
+                stroke_m,
+                ..gait.clone()
+            },
+        )
+    };
+    let (p, _) = at(s).unwrap();
+    assert!((p.stroke_m - s).abs() < 1e-6);
+    assert!(p.push_max_pa <= segs[1].max_pressure_pa);
+    match at(s + 1e-5) {
+        Err(softworm_control::PlanError::Stroke { .. }) => {}
+        other => panic!("0.01 mm more: {:?}", other.map(|(p, _)| p)),
+    }
+    // The anchors bound it in a wider tube (16 mm), where the push costs more grip.
+    let wide = segments(8.0e-3);
+    let w = softworm_control::longest_stroke_m(&wide, &gait).unwrap();
+    println!("in a 16 mm tube: {:.2} mm", w * 1e3);
+    assert!(w < s);
+    softworm_control::plan(
+        &wide,
+        &GaitConfig {
+            stroke_m: w,
+            ..gait.clone()
+        },
+    )
+    .unwrap();
+    assert!(matches!(
+        softworm_control::plan(
+            &wide,
+            &GaitConfig {
+                stroke_m: w + 1e-5,
+                ..gait.clone()
+            }
+        ),
+        Err(softworm_control::PlanError::CannotAnchor { .. })
+    ));
+}

@@ -23,6 +23,13 @@ pub const SLIP_COUNT_MIN_M: f64 = 1e-4;
 /// Tolerance for "the tips are at the plate / the face is home" (m).
 pub const CONTACT_TOLERANCE_M: f64 = 1e-7;
 
+/// The contact switch closes with the tips this close to where they stop (m): a real
+/// switch's travel. Tighter, a body that creeps while the tips rest on their stop (a
+/// pre-filling front anchor shrinks by tenths of a micrometre per millisecond, and the
+/// extender refills the gap) kept it open for 25 ms after the tips met the twister's face,
+/// while the extender's pressure rose 10 kPa: the touch read 2 mm past where it was.
+pub const SWITCH_TRAVEL_M: f64 = 2e-6;
+
 /// Speed at which the body slides backward while a tether pull
 /// ([`Plant::set_tether_pull_n`](crate::Plant::set_tether_pull_n)) exceeds everything that
 /// holds it (m/s). The body has no inertia to set a speed, so this is the puller's: the
@@ -133,9 +140,9 @@ impl Body {
         let tip = self.tip_m();
         let end = self.route.end_m();
         if self.aligned {
-            tip >= end + self.route.plate.insert_depth_m - CONTACT_TOLERANCE_M
+            tip >= end + self.route.plate.insert_depth_m - SWITCH_TRAVEL_M
         } else {
-            tip >= end - CONTACT_TOLERANCE_M
+            tip >= end - SWITCH_TRAVEL_M
         }
     }
 

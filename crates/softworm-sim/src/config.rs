@@ -8,7 +8,7 @@
 
 use crate::scenario::Scenario;
 use serde::Deserialize;
-use softworm_control::Role;
+use softworm_control::{Role, longest_stroke_m};
 use softworm_formats::limits::{printable, short_num, shorten_numbers};
 use softworm_plant::{DM3_PER_S_BAR, FaultKind, FaultSpec, ValveConfig};
 
@@ -66,12 +66,21 @@ struct SegmentSection {
     connector_mm: Option<f64>,
 }
 
+/// `gait.stroke_mm`: millimetres, or a word.
+#[derive(Deserialize, Clone)]
+#[serde(untagged)]
+enum Stroke {
+    Mm(f64),
+    Word(String),
+}
+
 #[derive(Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 struct GaitSection {
     friction_coefficient: Option<f64>,
     friction_safety_factor: Option<f64>,
-    stroke_mm: Option<f64>,
+    /// A number (mm), or `"auto"`: the longest the plan takes ([`longest_stroke_m`]).
+    stroke_mm: Option<Stroke>,
     settle_band_kpa: Option<f64>,
     settle_dwell_s: Option<f64>,
     phase_timeout_s: Option<f64>,
@@ -497,11 +506,24 @@ pub fn load_scenario_with_warnings(
         )?,
         Unit::One,
     );
-    set(
-        &mut gc.stroke_m,
-        pos("gait.stroke_mm", g.stroke_mm)?,
-        Unit::Milli,
-    );
+    let stroke_auto = match &g.stroke_mm {
+        Some(Stroke::Word(w)) if w == "auto" => true,
+        Some(Stroke::Word(w)) => {
+            return Err(bad(
+                "gait.stroke_mm",
+                format!("{w:?} is not a stroke: write a number of mm or \"auto\""),
+            ));
+        }
+        Some(Stroke::Mm(mm)) => {
+            set(
+                &mut gc.stroke_m,
+                pos("gait.stroke_mm", Some(*mm))?,
+                Unit::Milli,
+            );
+            false
+        }
+        None => false,
+    };
     set(
         &mut gc.settle_band_pa,
         pos("gait.settle_band_kpa", g.settle_band_kpa)?,
@@ -838,6 +860,10 @@ pub fn load_scenario_with_warnings(
     );
     sc.sync_gait_with_route();
     check_physical(&sc)?;
+    if stroke_auto {
+        sc.gait.stroke_m = longest_stroke_m(&sc.segments, &sc.gait)
+            .map_err(|e| bad("gait.stroke_mm", format!("\"auto\": {e}")))?;
+    }
     // Possible but likely a mistake: the gait's pressure can then not be reached.
     for (i, seg) in sc.segments.iter().enumerate() {
         if seg.max_pressure_pa > sc.plant.supply_pa {

@@ -174,3 +174,49 @@ fn the_tether_encoder_is_on_by_default_and_can_be_taken_off() {
         &["sensor.tether_quantum_mm", "[0, 10]"],
     );
 }
+
+/// `gait.stroke_mm = "auto"` is the planner's longest stroke, computed once the tube and
+/// plate are known; any other word is refused. The supply lines' two arrays go together.
+#[test]
+fn the_stroke_may_be_left_to_the_planner_and_the_lines_come_in_pairs() {
+    let text = shipped();
+    let dir = config_dir();
+    let read =
+        |p: &str| std::fs::read_to_string(dir.join(p)).map_err(|e| format!("cannot read {p}: {e}"));
+    let (sc, _) = load_scenario_with_warnings(
+        &text.replacen("stroke_mm = 6.0", "stroke_mm = \"auto\"", 1),
+        &read,
+    )
+    .unwrap();
+    let longest = softworm_control::longest_stroke_m(&sc.segments, &sc.gait).unwrap();
+    assert_eq!(sc.gait.stroke_m, longest);
+    assert!(sc.gait.stroke_m > 9e-3, "{}", sc.gait.stroke_m);
+    refused(
+        "stroke_mm = 6.0",
+        "stroke_mm = \"fast\"",
+        &["gait.stroke_mm", "auto"],
+    );
+    refused(
+        "stroke_mm = 6.0",
+        "stroke_mm = 6.0\nline_volume_ml = [4.7, 4.7, 4.7, 4.7]",
+        &["gait.line_conductance_dm3_per_s_bar", "both"],
+    );
+    refused(
+        "stroke_mm = 6.0",
+        "stroke_mm = 6.0\nline_volume_ml = [4.7, 4.7, -1, 4.7]\nline_conductance_dm3_per_s_bar = [0.03, 0.03, 0.03, 0.03]",
+        &["gait.line_volume_ml"],
+    );
+    let (sc, _) = load_scenario_with_warnings(
+        &text.replacen(
+            "stroke_mm = 6.0",
+            "stroke_mm = 6.0\nline_volume_ml = [4.7, 4.7, 4.7, 4.7]\nline_conductance_dm3_per_s_bar = [0.03, 0.03, 0.03, 0.03]",
+            1,
+        ),
+        &read,
+    )
+    .unwrap();
+    let l = sc.gait.supply_lines[1].unwrap();
+    assert!((l.volume_m3 - 4.7e-6).abs() < 1e-15);
+    assert!((l.conductance_m3_per_s_pa - 0.03e-8).abs() < 1e-20);
+    assert_eq!(l.critical_ratio, 0.3);
+}

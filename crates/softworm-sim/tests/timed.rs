@@ -245,3 +245,37 @@ fn prongs_left_in_the_holes_by_the_back_off_are_walked_out_and_found_again() {
         );
     }
 }
+
+/// The stroke left to the planner (`stroke_mm = "auto"`, `longest_stroke_m`): 9.82 mm
+/// on the default worm, the insertion's push at the extender's limit. At every hole angle
+/// tried, on several seeds, the prongs go in without a slip, and where the gait believes
+/// them in, they are; the crawl is faster than at the 6 mm default.
+#[test]
+fn the_planner_s_longest_stroke_inserts_without_a_slip_faster() {
+    let six = run(&timed(), &mut |_, _| {})
+        .unwrap()
+        .report
+        .mean_speed_mm_s;
+    let mut sc = timed();
+    sc.gait.stroke_m = softworm_control::longest_stroke_m(&sc.segments, &sc.gait).unwrap();
+    for (seed, hole_deg) in [(1, -30.0f64), (2, -55.0), (3, -5.0), (4, 0.0), (5, 140.0)] {
+        let mut sc = sc.clone();
+        sc.plant.seed = seed;
+        sc.plant.route.plate.hole_offset_rad = hole_deg.to_radians();
+        let r = run(&sc, &mut |_, _| {}).unwrap().report;
+        println!(
+            "stroke {:.2} mm, seed {seed}, holes {hole_deg} deg: {:.2} mm/s (6 mm: {six:.2}), \
+             in {:.1} s, {} attempts, slips {:?}, faults {:?}",
+            sc.gait.stroke_m * 1e3,
+            r.mean_speed_mm_s,
+            r.sim_time_s,
+            r.insertion_attempts,
+            r.slips,
+            r.faults
+        );
+        assert!(r.peg_inserted && r.controller_inserted, "{:?}", r.faults);
+        assert!(r.faults.is_empty(), "{:?}", r.faults);
+        assert_eq!(r.slips, [0; 4], "an anchor slid while gripping");
+        assert!(r.mean_speed_mm_s > six, "{} <= {six}", r.mean_speed_mm_s);
+    }
+}

@@ -55,6 +55,11 @@ pub struct TubeRunArgs {
     /// next anchor pre-fills below its contact onset).
     #[arg(long, value_name = "MODE")]
     gait_mode: Option<String>,
+    /// Extender stroke per crawl cycle (overrides the config's `gait.stroke_mm`): mm, or
+    /// `auto`, the longest the plan takes (the insertion's push within the extender's limit,
+    /// held by the anchors below theirs).
+    #[arg(long, value_name = "MM|auto")]
+    stroke_mm: Option<String>,
     /// Sensor-noise seed (overrides the config).
     #[arg(long)]
     seed: Option<u64>,
@@ -204,6 +209,24 @@ fn scenario(a: &TubeRunArgs) -> Result<(Scenario, Vec<PathBuf>)> {
     sc.sync_gait_with_route();
     softworm_sim::config::check_physical(&sc).map_err(|e| bad_input(e.to_string()))?;
     sc.plant.validate().map_err(|e| bad_input(e.to_string()))?;
+    // Last: the longest stroke depends on the tube (the anchors) and the plate's depth.
+    if let Some(st) = &a.stroke_mm {
+        sc.gait.stroke_m = if st == "auto" {
+            softworm_control::longest_stroke_m(&sc.segments, &sc.gait)
+                .map_err(|e| bad_input(format!("--stroke-mm auto: {e}")))?
+        } else {
+            let mm: f64 = st
+                .parse()
+                .ok()
+                .filter(|x: &f64| x.is_finite() && *x > 0.0 && *x <= 30.0)
+                .ok_or_else(|| {
+                    bad_input(format!(
+                        "--stroke-mm {st:?}: write a number of mm in (0, 30] or auto"
+                    ))
+                })?;
+            mm / 1e3
+        };
+    }
     Ok((sc, inputs))
 }
 
