@@ -100,8 +100,12 @@ pub struct GaitConfig {
     /// The anchors must hold the extender's largest push with the friction coefficient
     /// divided by this factor.
     pub friction_safety_factor: f64,
-    /// Extender stroke per crawl cycle (m).
+    /// Extender stroke per crawl cycle (m); ignored with `stroke_auto`.
     pub stroke_m: f64,
+    /// The planner chooses the stroke: the longest it takes for the segments as believed
+    /// when it plans ([`crate::longest_stroke_m`]), so a calibrated belief gets its own.
+    #[serde(default)]
+    pub stroke_auto: bool,
     /// A phase is settled once the measured pressure stays within this band of its target.
     pub settle_band_pa: f64,
     /// ... for this long (s); also lets the segment (behind its supply line) catch up.
@@ -186,6 +190,7 @@ impl Default for GaitConfig {
             friction_coefficient: 0.6,
             friction_safety_factor: 1.5,
             stroke_m: 6e-3,
+            stroke_auto: false,
             settle_band_pa: 1.5e3,
             settle_dwell_s: 0.25,
             phase_timeout_s: 6.0,

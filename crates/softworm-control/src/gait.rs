@@ -2241,7 +2241,13 @@ impl Controller {
     /// stroke the tips' advance it gave called a miss "in").
     fn model_pa(&self, role: Role) -> f64 {
         let c = &self.ch[role.index()];
-        if c.wall_on {
+        if c.wall_on && self.timed() {
+            // The wall's load is stepped on the actuator's pressure as believed without the
+            // line; the line's lag is taken off it here (exact for a static modulus: a
+            // calibrated softer twister read 89.5 kPa at the manifold for a 61.0 kPa cavity,
+            // 5 mm of tip advance, and called a calibration twist "in").
+            (c.wall_pa - (c.actuator_pa - c.model_cavity_pa())) / c.modulus_factor
+        } else if c.wall_on {
             c.wall_pa / c.modulus_factor
         } else if self.timed() {
             c.model_cavity_pa()

@@ -126,6 +126,7 @@ pub fn longest_stroke_m(segments: &[SegmentSpec], gait: &GaitConfig) -> Result<f
     let at = |n: u64| {
         let g = GaitConfig {
             stroke_m: n as f64 * step,
+            stroke_auto: false,
             ..gait.clone()
         };
         plan(segments, &g).map(|_| ())
@@ -164,6 +165,15 @@ pub fn plan(
     gait: &GaitConfig,
 ) -> Result<(Plan, Vec<Characteristic>), PlanError> {
     gait.validate()?;
+    if gait.stroke_auto {
+        let stroke_m = longest_stroke_m(segments, gait)?;
+        let fixed = GaitConfig {
+            stroke_m,
+            stroke_auto: false,
+            ..gait.clone()
+        };
+        return plan(segments, &fixed);
+    }
     if segments.len() != 4
         || Role::ALL
             .iter()

@@ -732,7 +732,12 @@ impl Tunables {
     /// The tunables of a robot and gait (rate limit: the slowest segment's).
     pub fn of(segments: &[SegmentSpec], gait: &GaitConfig) -> Tunables {
         Tunables {
-            stroke_m: gait.stroke_m,
+            // The planner's choice where it chooses (the configured value if it cannot).
+            stroke_m: if gait.stroke_auto {
+                softworm_control::longest_stroke_m(segments, gait).unwrap_or(gait.stroke_m)
+            } else {
+                gait.stroke_m
+            },
             rate_limit_pa_per_s: segments
                 .iter()
                 .map(|s| s.max_rate_pa_per_s)
@@ -800,7 +805,12 @@ impl Tunables {
 
     /// Writes these values into a robot and gait.
     pub fn apply(&self, segments: &mut [SegmentSpec], gait: &mut GaitConfig) {
+        // A stroke set to other than the planner's choice is the operator's from now on.
+        let planners = gait.stroke_auto
+            && softworm_control::longest_stroke_m(segments, gait)
+                .is_ok_and(|s| s.to_bits() == self.stroke_m.to_bits());
         gait.stroke_m = self.stroke_m;
+        gait.stroke_auto = planners;
         gait.settle_dwell_s = self.settle_dwell_s;
         gait.settle_band_pa = self.settle_band_pa;
         gait.friction_safety_factor = self.friction_safety_factor;

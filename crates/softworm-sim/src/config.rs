@@ -861,7 +861,9 @@ pub fn load_scenario_with_warnings(
     sc.sync_gait_with_route();
     check_physical(&sc)?;
     if stroke_auto {
-        sc.gait.stroke_m = longest_stroke_m(&sc.segments, &sc.gait)
+        // Checked now; chosen again whenever the controller plans, for its belief then.
+        sc.gait.stroke_auto = true;
+        longest_stroke_m(&sc.segments, &sc.gait)
             .map_err(|e| bad("gait.stroke_mm", format!("\"auto\": {e}")))?;
     }
     // Possible but likely a mistake: the gait's pressure can then not be reached.

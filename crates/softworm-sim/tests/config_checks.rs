@@ -188,9 +188,15 @@ fn the_stroke_may_be_left_to_the_planner_and_the_lines_come_in_pairs() {
         &read,
     )
     .unwrap();
+    assert!(sc.gait.stroke_auto);
     let longest = softworm_control::longest_stroke_m(&sc.segments, &sc.gait).unwrap();
-    assert_eq!(sc.gait.stroke_m, longest);
-    assert!(sc.gait.stroke_m > 9e-3, "{}", sc.gait.stroke_m);
+    let (p, _) = softworm_control::plan(&sc.segments, &sc.gait).unwrap();
+    assert!(
+        (p.stroke_m - longest).abs() < 1e-7,
+        "{} against {longest}",
+        p.stroke_m
+    );
+    assert!(longest > 9e-3, "{longest}");
     refused(
         "stroke_mm = 6.0",
         "stroke_mm = \"fast\"",

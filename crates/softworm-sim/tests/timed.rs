@@ -257,7 +257,7 @@ fn the_planner_s_longest_stroke_inserts_without_a_slip_faster() {
         .report
         .mean_speed_mm_s;
     let mut sc = timed();
-    sc.gait.stroke_m = softworm_control::longest_stroke_m(&sc.segments, &sc.gait).unwrap();
+    sc.gait.stroke_auto = true;
     for (seed, hole_deg) in [(1, -30.0f64), (2, -55.0), (3, -5.0), (4, 0.0), (5, 140.0)] {
         let mut sc = sc.clone();
         sc.plant.seed = seed;
@@ -266,7 +266,7 @@ fn the_planner_s_longest_stroke_inserts_without_a_slip_faster() {
         println!(
             "stroke {:.2} mm, seed {seed}, holes {hole_deg} deg: {:.2} mm/s (6 mm: {six:.2}), \
              in {:.1} s, {} attempts, slips {:?}, faults {:?}",
-            sc.gait.stroke_m * 1e3,
+            r.plan.as_ref().map_or(f64::NAN, |p| p.stroke_mm),
             r.mean_speed_mm_s,
             r.sim_time_s,
             r.insertion_attempts,
@@ -277,5 +277,6 @@ fn the_planner_s_longest_stroke_inserts_without_a_slip_faster() {
         assert!(r.faults.is_empty(), "{:?}", r.faults);
         assert_eq!(r.slips, [0; 4], "an anchor slid while gripping");
         assert!(r.mean_speed_mm_s > six, "{} <= {six}", r.mean_speed_mm_s);
+        assert!(r.plan.as_ref().is_some_and(|p| p.stroke_mm > 9.5));
     }
 }

@@ -106,7 +106,10 @@ pub fn run(a: LimitArgs) -> Result<()> {
             jobs.push((
                 "stroke_mm",
                 mm,
-                Box::new(move |sc| sc.gait.stroke_m = mm * 1e-3),
+                Box::new(move |sc| {
+                    sc.gait.stroke_m = mm * 1e-3;
+                    sc.gait.stroke_auto = false;
+                }),
             ));
         }
         for f in SAFETY_FACTORS {

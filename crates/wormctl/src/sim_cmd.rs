@@ -211,9 +211,10 @@ fn scenario(a: &TubeRunArgs) -> Result<(Scenario, Vec<PathBuf>)> {
     sc.plant.validate().map_err(|e| bad_input(e.to_string()))?;
     // Last: the longest stroke depends on the tube (the anchors) and the plate's depth.
     if let Some(st) = &a.stroke_mm {
-        sc.gait.stroke_m = if st == "auto" {
+        sc.gait.stroke_auto = st == "auto";
+        if sc.gait.stroke_auto {
             softworm_control::longest_stroke_m(&sc.segments, &sc.gait)
-                .map_err(|e| bad_input(format!("--stroke-mm auto: {e}")))?
+                .map_err(|e| bad_input(format!("--stroke-mm auto: {e}")))?;
         } else {
             let mm: f64 = st
                 .parse()
@@ -224,8 +225,8 @@ fn scenario(a: &TubeRunArgs) -> Result<(Scenario, Vec<PathBuf>)> {
                         "--stroke-mm {st:?}: write a number of mm in (0, 30] or auto"
                     ))
                 })?;
-            mm / 1e3
-        };
+            sc.gait.stroke_m = mm / 1e3;
+        }
     }
     Ok((sc, inputs))
 }
