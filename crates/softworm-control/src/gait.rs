@@ -1322,6 +1322,8 @@ impl Controller {
         let tau = self.gait.monitor_filter_s;
         let over_margin_pa = self.gait.over_pressure_margin_pa;
         let chars = &self.chars;
+        // Only the timed gait reads the line's flow (a controller keeps its mode).
+        let timed = self.gait.mode == GaitMode::Timed;
         for (i, c) in self.ch.iter_mut().enumerate() {
             if c.channel >= MAX_CHANNELS {
                 continue;
@@ -1368,7 +1370,7 @@ impl Controller {
                 }
                 _ => v,
             };
-            c.cavity_est_pa = match (c.line, c.last_time_s) {
+            c.cavity_est_pa = match (c.line.filter(|_| timed), c.last_time_s) {
                 // The manifold's newest reading, held over the interval it ends.
                 (Some(l), Some(t)) => {
                     l.step(chars.get(i), v, c.cavity_est_pa, (s.time_s - t).max(0.0))

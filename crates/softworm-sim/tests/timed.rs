@@ -280,3 +280,89 @@ fn the_planner_s_longest_stroke_inserts_without_a_slip_faster() {
         assert!(r.plan.as_ref().is_some_and(|p| p.stroke_mm > 9.5));
     }
 }
+
+/// A cancel while the body walks back out of the holes completes the backward cycle (an
+/// anchor always on) and holds on the rear anchor, the extender vented; an insertion asked
+/// for afterwards starts from there and puts the prongs in.
+#[test]
+fn a_cancel_while_walking_back_holds_on_the_rear_anchor_and_the_insertion_resumes() {
+    use softworm_control::{Operation, Request, Stage};
+    use softworm_hal::PressureRig;
+    let mut sc = timed();
+    sc.gait.stroke_m = 8e-3;
+    sc.plant.route.plate.hole_offset_rad = 0.0;
+    let mut gait = sc.gait.clone();
+    (gait.line_time_s, gait.vent_time_s) = softworm_sim::line_time_constants(&sc).unwrap();
+    gait.supply_lines = softworm_sim::supply_lines(&sc);
+    let mut ctl = Controller::new(&sc.segments, gait);
+    let mut plant = softworm_plant::Plant::new(sc.plant.clone()).unwrap();
+    let dt = 1.0 / sc.control_rate_hz;
+    let step = |ctl: &mut Controller, plant: &mut softworm_plant::Plant, k: &mut u64| {
+        let t = *k as f64 * dt;
+        let sample = plant.poll().ok().flatten();
+        let cmd = ctl.step(t, sample.as_ref());
+        plant.send(&cmd).unwrap();
+        plant.advance(dt);
+        *k += 1;
+        (t, plant.truth().clone())
+    };
+    let mut k = 0;
+    ctl.request(Request::Start, 0.0);
+    let mut cancelled_at = None;
+    while k < 120_000 {
+        let (t, _) = step(&mut ctl, &mut plant, &mut k);
+        if cancelled_at.is_none() && matches!(ctl.stage(), Stage::Withdraw(2)) {
+            ctl.request(Request::Cancel, t);
+            cancelled_at = Some(t);
+        }
+        if cancelled_at.is_some() && ctl.mode() != Mode::Running {
+            break;
+        }
+    }
+    let at = cancelled_at.expect("the search walked back");
+    let s = ctl.status();
+    println!(
+        "cancelled at {at:.3} s; {:?} {:?} at {:.3} s",
+        s.mode,
+        s.stage,
+        k as f64 * dt
+    );
+    assert_eq!(s.mode, Mode::Holding);
+    assert_eq!(
+        s.stage,
+        Stage::Withdraw(5),
+        "the backward cycle was completed"
+    );
+    assert!(s.fault.is_none(), "{:?}", s.fault);
+    // Let the hold settle, then ask for the insertion again: it starts where it stands.
+    for _ in 0..500 {
+        step(&mut ctl, &mut plant, &mut k);
+    }
+    let tr = plant.truth().clone();
+    assert!(
+        tr.segments[0].cavity_pa > 100e3,
+        "the rear anchor holds: {tr:?}"
+    );
+    assert!(tr.segments[1].cavity_pa < 3e3, "the extender is vented");
+    let t = k as f64 * dt;
+    ctl.request(
+        Request::Insert {
+            hole_angle_rad: sc.gait.hole_offset_estimate_rad,
+            tolerance_rad: sc.gait.hole_offset_tolerance_rad,
+        },
+        t,
+    );
+    assert_eq!(ctl.status().operation, Some(Operation::Insert));
+    while k < 200_000 && ctl.mode() == Mode::Running {
+        step(&mut ctl, &mut plant, &mut k);
+    }
+    let s = ctl.status();
+    println!(
+        "insert: {:?} {:?}, inserted {}, plant {}",
+        s.mode,
+        s.stage,
+        s.inserted,
+        plant.truth().peg_inserted
+    );
+    assert!(s.inserted && plant.truth().peg_inserted, "{:?}", s.fault);
+}
