@@ -22,7 +22,7 @@ from softworm_interfaces.action import Crawl, Insert
 from softworm_interfaces.msg import WormState
 from std_srvs.srv import Trigger
 
-from peer import NODE, NS, call, finish, percentile, start, wait_until
+from peer import NODE, NS, call, finish, percentile, start, wait_until, warm_up
 
 hole, tol = float(sys.argv[1]), float(sys.argv[2])
 kill_file = sys.argv[sys.argv.index("--kill-file") + 1] if "--kill-file" in sys.argv else None
@@ -78,7 +78,8 @@ def diag_values():
     return vals
 
 
-# Service round trips (get_state), before anything moves.
+# Service round trips (get_state), before anything moves, once the reply path is matched.
+warm_up(node, get_state, GetState.Request())
 rtt = []
 for _ in range(200):
     _, dt = call(node, get_state, GetState.Request())

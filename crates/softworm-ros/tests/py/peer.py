@@ -41,6 +41,20 @@ def call(node, client, request, timeout_s=15.0):
     return fut.result(), time.perf_counter() - t0
 
 
+def warm_up(node, client, request, attempts=5, attempt_s=3.0):
+    """The first call of an idempotent service, sent again until it is answered (at most
+    `attempts` times, `attempt_s` each). DDS discovery matches a client's request writer and
+    its reply reader separately: `wait_for_service` can return before the server has matched
+    the reader, and a reply sent then is lost (seen once in a fresh-clone run: no answer
+    within 15 s). Measure round trips only after this."""
+    for _ in range(attempts - 1):
+        try:
+            return call(node, client, request, timeout_s=attempt_s)
+        except TimeoutError:
+            pass
+    return call(node, client, request, timeout_s=attempt_s)
+
+
 def percentile(xs, q):
     xs = sorted(xs)
     if not xs:
