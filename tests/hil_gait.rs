@@ -4,13 +4,13 @@
 
 mod support;
 
+use softworm_config::Scenario;
 use softworm_control::{Controller, GaitConfig, Mode, Request};
 use softworm_drivers::{
     BoardDriver, ChannelConfig, ConnectionState, DriverConfig, DriverRig, LinkError,
     SerialTransport, SlcanTransport, SocketCanTransport, Transport,
 };
 use softworm_hal::{Command, PressureRig, RigError};
-use softworm_sim::Scenario;
 use std::time::{Duration, Instant};
 use support::{Rig, link_in};
 
@@ -494,7 +494,7 @@ fn the_timed_gait_completes_over_serial() {
     }
     sc.gait.mode = softworm_control::GaitMode::Timed;
     (sc.gait.line_time_s, sc.gait.vent_time_s) =
-        softworm_sim::line_time_constants(&sc).expect("the bench step test");
+        softworm_config::line_time_constants(&sc).expect("the bench step test");
     let rt = runtime();
     let driver =
         BoardDriver::spawn_on(rt.handle(), SerialTransport::new(&link), driver_config(&sc))

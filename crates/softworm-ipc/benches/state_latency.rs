@@ -16,7 +16,7 @@ fn unix_ns() -> u64 {
 }
 
 fn bench(c: &mut Criterion) {
-    let sc = softworm_sim::Scenario::paper_worm();
+    let sc = softworm_config::Scenario::paper_worm();
     let rt = Runtime::spawn(
         RuntimeConfig {
             segments: sc.segments.clone(),

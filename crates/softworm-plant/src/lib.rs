@@ -227,6 +227,7 @@
 //! rest are skipped exactly (no flow, no move), which is what makes holding cheap.
 //! Construction takes 1 to 1.5 ms (four tabulations of the exact model).
 
+pub mod bench;
 mod config;
 mod hidden;
 mod mechanics;

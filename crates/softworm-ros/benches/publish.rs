@@ -3,9 +3,9 @@
 //! diagnostics at 1 Hz), on the simulated worm while it is configured.
 
 use criterion::{Criterion, criterion_main};
+use softworm_config::Scenario;
 use softworm_ros::translate::{self, RecordingInfo};
 use softworm_runtime::*;
-use softworm_sim::Scenario;
 use std::hint::black_box;
 use std::time::Duration;
 

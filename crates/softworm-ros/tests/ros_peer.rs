@@ -3,9 +3,9 @@
 //! only observe and report one JSON line; the judging is here.
 
 use serde_json::Value;
+use softworm_config::Scenario;
 use softworm_ros::{RosNode, RosOptions};
 use softworm_runtime::*;
-use softworm_sim::Scenario;
 use std::io::Read;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
@@ -145,7 +145,7 @@ fn graph_lifecycle_topics_services_and_parameters_from_rclpy() {
     // the timed gait can be chosen by parameter.
     let mut sc = Scenario::paper_worm();
     (sc.gait.line_time_s, sc.gait.vent_time_s) =
-        softworm_sim::line_time_constants(&sc).expect("the lines' step test");
+        softworm_config::line_time_constants(&sc).expect("the lines' step test");
     let rt = runtime_of(sc, 4.0);
     let h = rt.handle();
     let d = domain(0);

@@ -10,9 +10,9 @@
 
 #![allow(unsafe_code, missing_docs)]
 
+use softworm_config::Scenario;
 use softworm_hal::{Command, LinkInfo, PressureRig, RigBackend, RigError, Sample, SimTruth};
 use softworm_runtime::*;
-use softworm_sim::Scenario;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::Arc;

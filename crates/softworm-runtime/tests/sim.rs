@@ -1,7 +1,7 @@
 //! The runtime on the simulated plant, faster than real time: lifecycle, goals, refusals.
 
+use softworm_config::Scenario;
 use softworm_runtime::*;
-use softworm_sim::Scenario;
 use std::time::{Duration, Instant};
 
 fn runtime(speed: f64) -> Runtime {
@@ -407,7 +407,7 @@ fn the_gait_mode_is_a_tunable_and_the_timed_gait_needs_the_lines_lags() {
     // and the crawl that follows is timed: a cycle well under the sequential gait's 3.55 s.
     let mut sc = Scenario::paper_worm();
     (sc.gait.line_time_s, sc.gait.vent_time_s) =
-        softworm_sim::line_time_constants(&sc).expect("the lines' step test");
+        softworm_config::line_time_constants(&sc).expect("the lines' step test");
     let rt = runtime_of(sc, 8.0);
     let h = rt.handle();
     let r = ask(&h, Request::SetTunables(t));

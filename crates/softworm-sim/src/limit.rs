@@ -33,16 +33,10 @@
 //! Pure: no files, no clock; the plant's simulated time is the only time.
 
 use crate::error::SimError;
-use crate::scenario::Scenario;
+use softworm_config::Scenario;
+use softworm_config::sim_rig::crawl_bench;
 use softworm_control::gait::LAG_SETTLED_PA;
-use softworm_control::{CrawlThresholds, Plan, Role, SupplyLine, crawl_thresholds, plan};
-use softworm_hal::{Command, MAX_CHANNELS, PressureRig};
-use softworm_plant::Plant;
-
-/// A transition that has not happened after this long is not one the plant can make (s).
-const TRANSITION_LIMIT_S: f64 = 10.0;
-/// Time step of the measurement (s): the plant's own sub-step.
-const STEP_S: f64 = 0.25e-3;
+use softworm_control::{CrawlThresholds, Role};
 
 /// The six transitions of one cycle, as the plant makes them (s).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
@@ -117,7 +111,7 @@ pub struct PlantLimit {
 /// factor (`sc.gait`). Errors when the gait cannot be planned or a transition does not
 /// happen within 10 s.
 pub fn plant_limit(sc: &Scenario) -> Result<PlantLimit, SimError> {
-    let (p, th, mut b) = prepare(sc)?;
+    let (p, th, mut b) = crawl_bench(sc)?;
     let spec = |r: Role| {
         sc.segments
             .iter()
@@ -182,212 +176,6 @@ pub fn plant_limit(sc: &Scenario) -> Result<PlantLimit, SimError> {
         speed_m_per_s: p.stroke_m / cycle_s,
         sequential_cycle_s: times.sequential_s(),
     })
-}
-
-/// The simulated rig's supply lines, by role, as its tubing's datasheet gives them (the
-/// line's volume from its bore and length, its restriction's ISO 6358 constants): through
-/// them the timed gait reads the model at the cavity's pressure ([`SupplyLine`]).
-pub fn supply_lines(sc: &Scenario) -> [Option<SupplyLine>; 4] {
-    let mut out = [None; 4];
-    for s in &sc.segments {
-        if let Some(seg) = sc.plant.segments.get(s.channel) {
-            out[s.role.index()] = Some(SupplyLine {
-                volume_m3: seg.line.volume_m3,
-                conductance_m3_per_s_pa: seg.line.conductance_m3_per_s_pa,
-                critical_ratio: seg.line.critical_ratio,
-                temperature_k: sc.plant.temperature_k,
-                atmosphere_pa: sc.plant.atmosphere_pa,
-            });
-        }
-    }
-    out
-}
-
-/// The supply lines' lags behind the manifolds, by role, as a bench step test on the plant
-/// measures them (what a lab measures once per rig): `(fill, vent)` time constants (s) of
-/// the first-order lag through which the timed gait reads each actuator, fitted to the very
-/// transitions the crawl makes. A fill is the set-point stepped from vented to the phase's
-/// pressure `T`, timed until the cavity passes the phase's threshold `X`:
-/// `tau = t / ln(T / (T - X))`; a vent from `T` until the cavity is below `X`:
-/// `tau = t / ln(T / X)`. The manifold itself moves less than a step, so the lag read
-/// through these is never ahead of the cavity on these transitions (the line's flow is
-/// choked going down, which no single time constant fits over the whole range).
-pub fn line_time_constants(sc: &Scenario) -> Result<([f64; 4], [f64; 4]), SimError> {
-    let (p, th, mut b) = prepare(sc)?;
-    let band = sc.gait.settle_band_pa;
-    let (mut fill, mut vent) = ([0.0; 4], [0.0; 4]);
-    for (r, target, up, down) in [
-        (
-            Role::RearAnchor,
-            p.rear_anchor_pa,
-            (th.hold_pa[0] + band).min(p.rear_anchor_pa - band),
-            th.onset_pa[0] - band,
-        ),
-        (
-            Role::FrontAnchor,
-            p.front_anchor_pa,
-            (th.hold_pa[1] + band).min(p.front_anchor_pa - band),
-            th.onset_pa[1] - band,
-        ),
-        (
-            Role::Extender,
-            p.extend_pa,
-            p.extend_pa - LAG_SETTLED_PA,
-            th.retracted_pa.max(LAG_SETTLED_PA),
-        ),
-    ] {
-        let Some(s) = sc.segments.iter().find(|s| s.role == r) else {
-            continue;
-        };
-        let name = r.name();
-        let t_up = b.fill(s.channel, target, up, name)?;
-        // Let it settle at the target, as the phase's set-point would.
-        b.cmd.setpoint_pa[s.channel] = target;
-        b.until(
-            s.channel,
-            |c| (c - target).abs() < 0.1e3,
-            name,
-            "settle at",
-            target,
-        )?;
-        let top = b.plant.truth().segments[s.channel].cavity_pa;
-        b.manifold_trace = Some(Vec::new());
-        let t_down = b.release(s.channel, down, name)?;
-        let trace = b.manifold_trace.take().unwrap_or_default();
-        b.release(s.channel, 0.5e3, name)?;
-        fill[r.index()] = t_up / (target / (target - up)).ln();
-        vent[r.index()] = vent_time_constant(&trace, top, down, t_down);
-    }
-    Ok((fill, vent))
-}
-
-/// The vent time constant through which the controller, filtering the manifold's readings
-/// (not the command: a venting manifold stays above atmosphere while the line drains into
-/// it), sees the cavity fall below `down_pa` when the cavity does, `t_cross_s` after the
-/// dump valve opened at `top_pa`. The largest such constant, found by bisection: the
-/// filter is then never earlier than the cavity on this transition. `trace` holds
-/// `(time since the valve opened, manifold pressure)`.
-fn vent_time_constant(trace: &[(f64, f64)], top_pa: f64, down_pa: f64, t_cross_s: f64) -> f64 {
-    let crosses_by = |tau: f64| {
-        let (mut est, mut prev) = (top_pa, 0.0);
-        for &(t, m) in trace {
-            est = m + (est - m) * (-(t - prev) / tau).exp();
-            prev = t;
-            if est < down_pa {
-                return t <= t_cross_s;
-            }
-        }
-        false
-    };
-    // The first-order step from the top (the manifold at atmosphere) is the slowest a
-    // filter of these readings can be and still cross in time: an upper bound.
-    let step = t_cross_s / (top_pa / down_pa).ln();
-    let (mut lo, mut hi) = (1e-5, step);
-    if crosses_by(hi) {
-        return hi;
-    }
-    if !crosses_by(lo) {
-        return step;
-    }
-    for _ in 0..60 {
-        let mid = 0.5 * (lo + hi);
-        if crosses_by(mid) {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    lo
-}
-
-/// The plan, the crawl's thresholds from the model, and a bench of the plant without its
-/// injected faults: what both the limit and the lines' step test start from.
-fn prepare(sc: &Scenario) -> Result<(Plan, CrawlThresholds, Bench), SimError> {
-    let (p, chars) = plan(&sc.segments, &sc.gait)
-        .map_err(|e| SimError::Scenario(format!("the gait cannot be planned: {e}")))?;
-    let th = crawl_thresholds(&p, &chars, &sc.segments, &sc.gait)
-        .map_err(|e| SimError::Scenario(format!("the crawl's thresholds: {e}")))?;
-    let mut cfg = sc.plant.clone();
-    cfg.faults.clear();
-    let bench = Bench {
-        plant: Plant::new(cfg)?,
-        cmd: Command::VENT_ALL,
-        manifold_trace: None,
-    };
-    Ok((p, th, bench))
-}
-
-/// The plant with one command held and changed a channel at a time.
-struct Bench {
-    plant: Plant,
-    cmd: Command,
-    /// While `Some`, [`Bench::until`] records `(time, manifold pressure)` of its channel.
-    manifold_trace: Option<Vec<(f64, f64)>>,
-}
-
-impl Bench {
-    /// Steps the channel's set-point to `setpoint_pa` (its limit: the regulator wide open)
-    /// and returns the time until the cavity reaches `until_pa`; then holds it there.
-    fn fill(
-        &mut self,
-        ch: usize,
-        setpoint_pa: f64,
-        until_pa: f64,
-        name: &str,
-    ) -> Result<f64, SimError> {
-        self.cmd.vent_mask &= !(1u8 << ch);
-        self.cmd.setpoint_pa[ch] = setpoint_pa;
-        let t = self.until(ch, |p| p >= until_pa, name, "fill to", until_pa)?;
-        // Hold what was reached: the next phase starts from here.
-        self.cmd.setpoint_pa[ch] = until_pa;
-        Ok(t)
-    }
-
-    /// Opens the channel's dump valve and returns the time until the cavity is below
-    /// `until_pa`.
-    fn release(&mut self, ch: usize, until_pa: f64, name: &str) -> Result<f64, SimError> {
-        self.cmd.vent_mask |= 1u8 << ch;
-        self.cmd.setpoint_pa[ch] = 0.0;
-        self.until(ch, |p| p < until_pa, name, "vent below", until_pa)
-    }
-
-    fn until(
-        &mut self,
-        ch: usize,
-        done: impl Fn(f64) -> bool,
-        name: &str,
-        what: &str,
-        pa: f64,
-    ) -> Result<f64, SimError> {
-        debug_assert!(ch < MAX_CHANNELS);
-        // The simulated plant accepts every command.
-        let _ = self.plant.send(&self.cmd);
-        let t0 = self.plant.time_s();
-        loop {
-            let cavity = self.plant.truth().segments[ch].cavity_pa;
-            let t = self.plant.time_s() - t0;
-            if done(cavity) {
-                return Ok(t);
-            }
-            if t > TRANSITION_LIMIT_S {
-                return Err(SimError::Scenario(format!(
-                    "{name}: could not {what} {:.1} kPa within {TRANSITION_LIMIT_S} s \
-                     (at {:.1} kPa)",
-                    pa / 1e3,
-                    cavity / 1e3
-                )));
-            }
-            self.plant.advance(STEP_S);
-            if let Some(tr) = &mut self.manifold_trace {
-                tr.push((
-                    self.plant.time_s() - t0,
-                    self.plant.truth().segments[ch].manifold_pa,
-                ));
-            }
-            // Readings are not needed here; drain them so none pile up.
-            while let Ok(Some(_)) = self.plant.poll() {}
-        }
-    }
 }
 
 #[cfg(test)]

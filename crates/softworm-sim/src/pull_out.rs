@@ -24,7 +24,7 @@
 //! Pure: no files, no clock; the plant's simulated time is the only time, and the work is
 //! bounded (the settle within [`SETTLE_LIMIT_S`], the ramp within [`RAMP_LIMIT_S`]).
 
-use crate::scenario::Scenario;
+use softworm_config::Scenario;
 use softworm_control::{Role, SegmentSpec};
 use softworm_hal::{Command, PressureRig};
 use softworm_model::{Actuator, Characteristic, Numerics};

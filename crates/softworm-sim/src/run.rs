@@ -1,7 +1,7 @@
 //! The closed loop: controller and plant stepping together on one simulated clock.
 
-use crate::scenario::Scenario;
 use serde::Serialize;
+use softworm_config::Scenario;
 use softworm_control::replay::{Event, Setup, Step};
 use softworm_control::{Controller, GaitMode, Mode, Plan, Request, Role, Stage};
 use softworm_hal::{MAX_CHANNELS, PressureRig};
@@ -203,10 +203,10 @@ pub fn run_logged(
             .chain(&gait.vent_time_s)
             .all(|t| *t == 0.0)
     {
-        (gait.line_time_s, gait.vent_time_s) = crate::limit::line_time_constants(sc)?;
+        (gait.line_time_s, gait.vent_time_s) = softworm_config::line_time_constants(sc)?;
     }
     if gait.mode == GaitMode::Timed && gait.supply_lines.iter().all(Option::is_none) {
-        gait.supply_lines = crate::limit::supply_lines(sc);
+        gait.supply_lines = softworm_config::supply_lines(sc);
     }
     let setup = Setup {
         segments: sc.segments.clone(),

@@ -7,7 +7,7 @@ use softworm_sim::{Scenario, run};
 
 fn with_lag(believed_s: f64) -> Scenario {
     let mut sc = Scenario::paper_worm();
-    let e = softworm_sim::segment_index(&sc, "extender").expect("the worm has an extender");
+    let e = softworm_config::segment_index(&sc, "extender").expect("the worm has an extender");
     sc.plant.segments[e].actuator.effects.lag_time_s = 0.6;
     sc.segments[e].actuator.effects.lag_time_s = believed_s;
     sc

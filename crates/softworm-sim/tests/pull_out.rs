@@ -100,7 +100,7 @@ fn below_contact_onset_only_the_drag_holds() {
 fn a_hidden_sensor_offset_shows_as_the_gauge_promising_more_grip_than_the_plant_has() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
     let text = std::fs::read_to_string(dir.join("worm-hidden-anchor.toml")).unwrap();
-    let sc = softworm_sim::load_scenario(&text, &|f| {
+    let sc = softworm_config::load_scenario(&text, &|f| {
         std::fs::read_to_string(dir.join(f)).map_err(|e| e.to_string())
     })
     .unwrap();

@@ -71,7 +71,7 @@ fn under_a_wrong_belief_the_timed_gait_inserts_or_vents_and_never_exceeds_a_limi
         "worm-hidden-twister.toml",
     ] {
         let text = std::fs::read_to_string(dir.join(name)).unwrap();
-        let mut sc = softworm_sim::load_scenario(&text, &|f| {
+        let mut sc = softworm_config::load_scenario(&text, &|f| {
             std::fs::read_to_string(dir.join(f)).map_err(|e| e.to_string())
         })
         .unwrap();
@@ -292,8 +292,8 @@ fn a_cancel_while_walking_back_holds_on_the_rear_anchor_and_the_insertion_resume
     sc.gait.stroke_m = 8e-3;
     sc.plant.route.plate.hole_offset_rad = 0.0;
     let mut gait = sc.gait.clone();
-    (gait.line_time_s, gait.vent_time_s) = softworm_sim::line_time_constants(&sc).unwrap();
-    gait.supply_lines = softworm_sim::supply_lines(&sc);
+    (gait.line_time_s, gait.vent_time_s) = softworm_config::line_time_constants(&sc).unwrap();
+    gait.supply_lines = softworm_config::supply_lines(&sc);
     let mut ctl = Controller::new(&sc.segments, gait);
     let mut plant = softworm_plant::Plant::new(sc.plant.clone()).unwrap();
     let dt = 1.0 / sc.control_rate_hz;

@@ -1,15 +1,16 @@
 //! Simulated tube runs of the whole worm: the controller against the simulated plant.
 
 use proptest::prelude::*;
+use softworm_config::load_scenario;
 use softworm_plant::{FaultKind, FaultSpec, ValveConfig};
-use softworm_sim::{Scenario, load_scenario, run};
+use softworm_sim::{Scenario, run};
 use std::path::PathBuf;
 
 fn config_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config")
 }
 
-fn load(text: &str) -> Result<Scenario, softworm_sim::ConfigError> {
+fn load(text: &str) -> Result<Scenario, softworm_config::ConfigError> {
     let dir = config_dir();
     load_scenario(text, &|p| {
         std::fs::read_to_string(dir.join(p)).map_err(|e| format!("cannot read {p}: {e}"))

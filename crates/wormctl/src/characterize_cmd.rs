@@ -60,7 +60,7 @@ pub struct CharacterizeArgs {
 /// Runs the characterisation.
 pub fn run(a: CharacterizeArgs) -> Result<()> {
     let (sc, inputs) = load_scenario_with_inputs(a.config.as_deref())?;
-    let i = softworm_sim::segment_index(&sc, &a.segment)
+    let i = softworm_config::segment_index(&sc, &a.segment)
         .ok_or_else(|| bad_input(format!("--segment: no segment named {:?}", a.segment)))?;
     let spec = &sc.segments[i];
     let max_kpa = a.max_kpa.unwrap_or(0.8 * spec.max_pressure_pa / 1e3);

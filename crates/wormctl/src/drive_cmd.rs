@@ -456,7 +456,7 @@ fn board_backend(
     kind: Link,
     device: String,
     node: NodeId,
-    sc: &softworm_sim::Scenario,
+    sc: &softworm_config::Scenario,
     realtime: softworm_runtime::RealtimePolicy,
 ) -> Result<BoardBackend> {
     let make: TransportFactory = Box::new(move || -> Box<dyn Transport> {
@@ -514,7 +514,7 @@ fn declared_actuators(
 /// `(time s, pressure Pa)`, from the calibration's own protocol (`synth::Protocol`).
 fn stepped_schedule(
     a: &DriveArgs,
-    sc: &softworm_sim::Scenario,
+    sc: &softworm_config::Scenario,
 ) -> Result<(String, Vec<(f64, f64)>)> {
     let names: Vec<&str> = sc.segments.iter().map(|s| s.name.as_str()).collect();
     let Some(name) = &a.segment else {

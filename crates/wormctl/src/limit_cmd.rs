@@ -6,7 +6,8 @@ use crate::plot::{Figure, Panel, Series, categorical_color, ensure_font, render_
 use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use softworm_sim::{PlantLimit, Scenario, line_time_constants, plant_limit};
+use softworm_config::line_time_constants;
+use softworm_sim::{PlantLimit, Scenario, plant_limit};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 

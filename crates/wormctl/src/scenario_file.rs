@@ -4,7 +4,8 @@
 use crate::error::bad_input;
 use crate::output::{MAX_TEXT_INPUT_BYTES, read_input};
 use anyhow::Result;
-use softworm_sim::{Scenario, load_scenario_with_warnings};
+use softworm_config::Scenario;
+use softworm_config::load_scenario_with_warnings;
 use std::path::{Path, PathBuf};
 
 /// Reads a `worm.toml` (relative actuator paths resolve against its folder), or the
@@ -48,7 +49,7 @@ pub(crate) fn apply_beliefs(sc: &mut Scenario, specs: &[String]) -> Result<()> {
         let (seg, file) = spec
             .split_once('=')
             .ok_or_else(|| bad_input(format!("--actuator {spec:?}: write SEGMENT=FILE")))?;
-        let i = softworm_sim::segment_index(sc, seg)
+        let i = softworm_config::segment_index(sc, seg)
             .ok_or_else(|| bad_input(format!("--actuator {spec:?}: no segment named {seg:?}")))?;
         let text = read_input(Path::new(file), MAX_TEXT_INPUT_BYTES, "--actuator")?;
         let parsed = softworm_formats::parse_actuator(&text)

@@ -7,8 +7,10 @@ use crate::scenario_file::{apply_beliefs, belief_files, load_scenario_with_input
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
+use softworm_config::worm_toml::{
+    DEFAULT_LEAK_DM3_PER_S_BAR, FAULT_NAMES, fault_kind, segment_index,
+};
 use softworm_plant::FaultSpec;
-use softworm_sim::config::{DEFAULT_LEAK_DM3_PER_S_BAR, FAULT_NAMES, fault_kind, segment_index};
 use softworm_sim::{Outcome, Scenario};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -207,7 +209,7 @@ fn scenario(a: &TubeRunArgs) -> Result<(Scenario, Vec<PathBuf>)> {
         });
     }
     sc.sync_gait_with_route();
-    softworm_sim::config::check_physical(&sc).map_err(|e| bad_input(e.to_string()))?;
+    softworm_config::worm_toml::check_physical(&sc).map_err(|e| bad_input(e.to_string()))?;
     sc.plant.validate().map_err(|e| bad_input(e.to_string()))?;
     // Last: the longest stroke depends on the tube (the anchors) and the plate's depth.
     if let Some(st) = &a.stroke_mm {

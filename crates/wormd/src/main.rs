@@ -114,7 +114,7 @@ struct Prepared {
     cfg: DaemonConfig,
     /// `use_sim_time`'s start value (`--ros-args`, `[parameters]`).
     use_sim_time: bool,
-    scenario: softworm_sim::Scenario,
+    scenario: softworm_config::Scenario,
     config_text: String,
     robot_text: Option<(String, String)>,
 }
@@ -130,13 +130,13 @@ fn prepare(path: &Path) -> Result<Prepared> {
     let config_text = std::fs::read_to_string(path).unwrap_or_default();
     let robot = config::robot_path(path, &cfg);
     let (scenario, robot_text) = match &robot {
-        None => (softworm_sim::Scenario::paper_worm(), None),
+        None => (softworm_config::Scenario::paper_worm(), None),
         Some(p) => {
             let text =
                 read_capped(p).map_err(|e| bad(format!("{}: robot.worm: {e}", path.display())))?;
             let dir = p.parent().map(Path::to_path_buf).unwrap_or_default();
             let (sc, warnings) =
-                softworm_sim::load_scenario_with_warnings(&text, &|f| read_capped(&dir.join(f)))
+                softworm_config::load_scenario_with_warnings(&text, &|f| read_capped(&dir.join(f)))
                     .map_err(|e| bad(format!("{}: {e}", p.display())))?;
             for w in warnings {
                 tracing::warn!("{}: {w}", p.display());
@@ -185,7 +185,7 @@ fn prepare(path: &Path) -> Result<Prepared> {
             .all(|t| *t == 0.0)
     {
         (scenario.gait.line_time_s, scenario.gait.vent_time_s) =
-            softworm_sim::line_time_constants(&scenario).map_err(|e| {
+            softworm_config::line_time_constants(&scenario).map_err(|e| {
                 bad(format!(
                     "{}: the timed gait: {e}",
                     robot.as_deref().unwrap_or(path).display()
@@ -202,7 +202,7 @@ fn prepare(path: &Path) -> Result<Prepared> {
     if cfg.backend.kind == config::BackendKind::Sim
         && scenario.gait.supply_lines.iter().all(Option::is_none)
     {
-        scenario.gait.supply_lines = softworm_sim::supply_lines(&scenario);
+        scenario.gait.supply_lines = softworm_config::supply_lines(&scenario);
     }
     // The controller must be able to plan with this robot before anything is connected.
     // (Planning includes the twister's angles, which `plan_error` alone does not check.)

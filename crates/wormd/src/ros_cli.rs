@@ -265,7 +265,7 @@ mod tests {
     }
 
     fn base() -> Tunables {
-        let sc = softworm_sim::Scenario::paper_worm();
+        let sc = softworm_config::Scenario::paper_worm();
         Tunables::of(&sc.segments, &sc.gait)
     }
 

@@ -2,7 +2,7 @@
 //! units with rounded numbers; work sized by the file is bounded; actuator-file warnings
 //! reach the shell.
 
-use softworm_sim::load_scenario_with_warnings;
+use softworm_config::load_scenario_with_warnings;
 use std::path::PathBuf;
 
 fn config_dir() -> PathBuf {
