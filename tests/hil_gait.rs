@@ -525,3 +525,53 @@ fn the_timed_gait_completes_over_serial() {
     assert!(rig_proc.child.try_wait().unwrap().is_none());
     rt.block_on(driver.shutdown());
 }
+
+/// `wormctl drive --transport sim` is assembled as `wormd` is (`softworm-assembly`): the
+/// simulated worm's supply lines and their lags come from its rig, so the timed gait plans
+/// and walks. Before the one assembly, drive left them unmeasured and the plan was refused
+/// ("the rear anchor's lag is not known"); and a board's connect timeout is the operator's.
+#[test]
+fn wormctl_drive_on_the_simulated_worm_plans_the_timed_gait_as_wormd_does() {
+    let _one = one_at_a_time();
+    let cfg = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/worm-timed.toml");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_wormctl"))
+        .args([
+            "drive",
+            "--transport",
+            "sim",
+            "--no-realtime",
+            "--cycles",
+            "2",
+            "--config",
+        ])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(out.status.code(), Some(0), "{text}");
+    assert!(text.contains("cycle 2 done"), "{text}");
+    assert!(!text.contains("cannot plan"), "{text}");
+    let refused = std::process::Command::new(env!("CARGO_BIN_EXE_wormctl"))
+        .args([
+            "drive",
+            "--transport",
+            "serial",
+            "--device",
+            "/dev/null",
+            "--no-realtime",
+            "--connect-timeout-s",
+            "0",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("connect timeout must be a positive"),
+        "{}",
+        String::from_utf8_lossy(&refused.stderr)
+    );
+}

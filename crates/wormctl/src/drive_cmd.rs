@@ -7,10 +7,7 @@
 use crate::error::bad_input;
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
-use softworm_drivers::{
-    BoardBackend, ChannelConfig, DriverConfig, SerialTransport, SlcanTransport, SocketCanTransport,
-    Transport, TransportFactory,
-};
+use softworm_assembly::{BoardLink, RigChoice};
 use softworm_firmware_proto::NodeId;
 use std::io::Write;
 use std::path::PathBuf;
@@ -95,13 +92,16 @@ pub struct DriveArgs {
     /// memory, and says so when the system does not permit it).
     #[arg(long)]
     no_realtime: bool,
+    /// How long to wait for the board's hello before saying it does not answer (s); as
+    /// `wormd.toml`'s `backend.connect_timeout_s`.
+    #[arg(long, default_value_t = 5.0, value_name = "S")]
+    connect_timeout_s: f64,
 }
 
 /// Connects, walks, vents, reports: the runtime's loop on the board, driven by goals.
 pub fn run(a: DriveArgs) -> Result<()> {
     use softworm_runtime::{
-        Event, GoalKind, Handle, McapSink, RealtimePolicy, ReportSlot, Request, Runtime,
-        RuntimeConfig, Transition,
+        Event, GoalKind, Handle, McapSink, RealtimePolicy, ReportSlot, Request, Runtime, Transition,
     };
     if !(a.rate_hz.is_finite() && (10.0..=10_000.0).contains(&a.rate_hz)) {
         return Err(bad_input(format!(
@@ -147,16 +147,25 @@ pub fn run(a: DriveArgs) -> Result<()> {
     } else {
         RealtimePolicy::default()
     };
-    let backend: Box<dyn softworm_hal::RigBackend> = match a.transport {
-        Link::Sim => Box::new(softworm_runtime::SimBackend::new(sc.plant.clone())),
-        board => Box::new(board_backend(
-            board,
-            device_name.clone(),
+    let rig = match a.transport {
+        Link::Sim => RigChoice::Sim,
+        board => RigChoice::Board {
+            link: match board {
+                Link::Slcan => BoardLink::Slcan,
+                Link::Socketcan => BoardLink::SocketCan,
+                _ => BoardLink::Serial,
+            },
+            device: device_name.clone(),
             node,
-            &sc,
-            realtime,
-        )?),
+            connect_timeout_s: a.connect_timeout_s,
+        },
     };
+    // The simulated worm's lines and their lags from its rig (a board's must be given), and
+    // the plan checked before anything is connected: as `wormd` does.
+    softworm_assembly::ready_robot(&mut sc, &rig).map_err(|e| bad_input(e.to_string()))?;
+    let supervision = softworm_runtime::Supervision::default();
+    let backend = softworm_assembly::backend(&sc, &rig, realtime, &supervision)
+        .map_err(|e| bad_input(e.to_string()))?;
     let names: Vec<String> = sc.segments.iter().map(|s| s.name.clone()).collect();
     let report_slot = ReportSlot::default();
     let recorder: Option<Box<dyn softworm_runtime::FrameSink>> = match &a.mcap {
@@ -178,24 +187,26 @@ pub fn run(a: DriveArgs) -> Result<()> {
             .collect();
             Some(Box::new(
                 McapSink::new(file, &names, meta, report_slot.clone())
-                    .and_then(|s| s.declare_actuators(declared_actuators(&sc.segments)))
+                    .and_then(|s| {
+                        s.declare_actuators(softworm_assembly::declared_actuators(&sc.segments))
+                    })
                     .map_err(|e| anyhow::anyhow!("cannot start {}: {e}", p.display()))?,
             ))
         }
         None => None,
     };
     let runtime = Runtime::spawn(
-        RuntimeConfig {
-            segments: sc.segments.clone(),
-            gait: sc.gait.clone(),
-            rate_hz: a.rate_hz,
-            speed: 1.0,
-            realtime,
-            recorder,
-            autostart: false,
-            supervision: softworm_runtime::Supervision::default(),
-            test_hooks: softworm_runtime::TestHooks::default(),
-        },
+        softworm_assembly::runtime_config(
+            &sc,
+            softworm_assembly::LoopSettings {
+                rate_hz: a.rate_hz,
+                speed: 1.0,
+                realtime,
+                supervision,
+                test_hooks: softworm_runtime::TestHooks::default(),
+                recorder,
+            },
+        ),
         backend,
     )
     .map_err(|e| bad_input(e.to_string()))?;
@@ -449,65 +460,6 @@ pub fn run(a: DriveArgs) -> Result<()> {
         Some((_, f)) => Err(crate::error::run_failed(format!("the gait faulted: {f}"))),
         None => Ok(()),
     }
-}
-
-/// The driver on a valve board over `kind`'s link.
-fn board_backend(
-    kind: Link,
-    device: String,
-    node: NodeId,
-    sc: &softworm_config::Scenario,
-    realtime: softworm_runtime::RealtimePolicy,
-) -> Result<BoardBackend> {
-    let make: TransportFactory = Box::new(move || -> Box<dyn Transport> {
-        match kind {
-            Link::Serial => Box::new(SerialTransport::new(&device)),
-            Link::Slcan => Box::new(SlcanTransport::new(&device, node)),
-            // `Sim` has no board and never gets here (see `run`).
-            Link::Socketcan | Link::Sim => Box::new(SocketCanTransport::new(&device, node)),
-        }
-    });
-    let cfg = DriverConfig::new(
-        sc.segments
-            .iter()
-            .map(|s| ChannelConfig {
-                board_channel: s.channel as u8,
-                max_pressure_pa: s.max_pressure_pa,
-            })
-            .collect(),
-    );
-    // The driver heartbeats the board only while the control loop polls it (the runtime's
-    // stall threshold).
-    let mut cfg = cfg;
-    cfg.liveness_timeout = Some(Duration::from_secs_f64(
-        softworm_runtime::Supervision::default().stall_timeout_s,
-    ));
-    cfg.validate().map_err(|e| bad_input(e.to_string()))?;
-    let mut backend = BoardBackend::new(make, cfg, Duration::from_secs(5));
-    if realtime.fifo_priority > 0 {
-        // The driver's heartbeat and reader must not starve either (the board vents after
-        // 300 ms of silence): just below the control loop. Refusal is said by the loop.
-        let prio = realtime.fifo_priority.saturating_sub(10).max(1);
-        backend = backend.on_thread_start(Arc::new(move || {
-            let _ = softworm_runtime::promote_current_thread(prio);
-        }));
-    }
-    Ok(backend)
-}
-
-/// Every segment's declared actuator (the controller's, in the tube it works in) as actuator
-/// TOML text, for the recording's `softworm.actuators` record.
-fn declared_actuators(
-    segments: &[softworm_control::SegmentSpec],
-) -> std::collections::BTreeMap<String, String> {
-    segments
-        .iter()
-        .map(|s| {
-            let mut file = softworm_formats::ActuatorFile::from_params(&s.actuator);
-            file.name = Some(s.name.clone());
-            (s.name.clone(), softworm_formats::to_toml(&file))
-        })
-        .collect()
 }
 
 /// The stepped protocol's segment (its configured name) and its command changes

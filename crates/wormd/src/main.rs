@@ -25,19 +25,13 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use config::{BackendKind, DaemonConfig};
 use signals::Signals;
-use softworm_drivers::{
-    BoardBackend, ChannelConfig, DriverConfig, SerialTransport, SlcanTransport, SocketCanTransport,
-    Transport, TransportFactory,
-};
 use softworm_firmware_proto::NodeId;
-use softworm_hal::RigBackend;
 use softworm_ros::ros_args;
 use softworm_runtime::{
-    Handle, Lifecycle, RealtimePolicy, Request, RestartPolicy, Runtime, RuntimeConfig, Supervision,
-    TestHooks, Transition, Tunables,
+    Handle, Lifecycle, RealtimePolicy, Request, RestartPolicy, Runtime, Supervision, TestHooks,
+    Transition, Tunables,
 };
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// Exit code of a run that could not go on (sysexits' EX_SOFTWARE): vented, reported.
@@ -172,46 +166,19 @@ fn prepare(path: &Path) -> Result<Prepared> {
     if let Some(mode) = softworm_control::GaitMode::parse(cfg.robot.gait_mode.trim()) {
         scenario.gait.mode = mode;
     }
-    // The timed gait reads each actuator through its supply line. On the simulated worm the
-    // lines are measured as a lab would, by a step test on the rig (the plant) before the
-    // run, whatever the mode (the `gait_mode` parameter may switch to the timed gait later);
-    // a board's must be given (gait.line_time_ms) or a timed plan is refused.
-    if cfg.backend.kind == config::BackendKind::Sim
-        && scenario
-            .gait
-            .line_time_s
-            .iter()
-            .chain(&scenario.gait.vent_time_s)
-            .all(|t| *t == 0.0)
-    {
-        (scenario.gait.line_time_s, scenario.gait.vent_time_s) =
-            softworm_config::line_time_constants(&scenario).map_err(|e| {
-                bad(format!(
-                    "{}: the timed gait: {e}",
-                    robot.as_deref().unwrap_or(path).display()
-                ))
-            })?;
+    // The simulated worm's lines and their lags from its rig (a board's must be given),
+    // and the plan checked before anything is connected.
+    let readied =
+        softworm_assembly::ready_robot(&mut scenario, &rig_choice(&cfg)?).map_err(|e| {
+            bad(format!(
+                "{}: {e}",
+                robot.as_deref().unwrap_or(path).display()
+            ))
+        })?;
+    if let Some((fill, vent)) = readied.measured_lags_s {
         tracing::info!(
-            "supply-line lags measured on the simulated rig (for the timed gait): fill {:?} s, vent {:?} s",
-            scenario.gait.line_time_s,
-            scenario.gait.vent_time_s
+            "supply-line lags measured on the simulated rig (for the timed gait): fill {fill:?} s, vent {vent:?} s"
         );
-    }
-    // ... and the lines themselves, from the simulated rig's tubing: the timed gait reads
-    // the model at the cavity's pressure through their flow (a board's may be given).
-    if cfg.backend.kind == config::BackendKind::Sim
-        && scenario.gait.supply_lines.iter().all(Option::is_none)
-    {
-        scenario.gait.supply_lines = softworm_config::supply_lines(&scenario);
-    }
-    // The controller must be able to plan with this robot before anything is connected.
-    // (Planning includes the twister's angles, which `plan_error` alone does not check.)
-    let ctl = softworm_control::Controller::new(&scenario.segments, scenario.gait.clone());
-    if let Some(f) = ctl.status().fault {
-        return Err(bad(format!(
-            "{}: the gait cannot be planned: {f}",
-            robot.as_deref().unwrap_or(path).display()
-        )));
     }
     let prep = Prepared {
         cfg,
@@ -239,61 +206,22 @@ fn check_names(p: &Prepared, path: &Path) -> Result<()> {
         .map_err(|e| bad(format!("{}: ros.namespace: {e}", path.display())))
 }
 
-/// Every segment's declared actuator (the controller's, in the tube it works in) as actuator
-/// TOML text, for the recording's `softworm.actuators` record.
-fn declared_actuators(
-    segments: &[softworm_control::SegmentSpec],
-) -> std::collections::BTreeMap<String, String> {
-    segments
-        .iter()
-        .map(|s| {
-            let mut file = softworm_formats::ActuatorFile::from_params(&s.actuator);
-            file.name = Some(s.name.clone());
-            (s.name.clone(), softworm_formats::to_toml(&file))
-        })
-        .collect()
-}
-
-fn backend(p: &Prepared) -> Result<Box<dyn RigBackend>> {
-    let b = &p.cfg.backend;
-    if b.kind == BackendKind::Sim {
-        return Ok(Box::new(softworm_runtime::SimBackend::new(
-            p.scenario.plant.clone(),
-        )));
-    }
-    let node = NodeId::new(b.node_id).ok_or_else(|| bad("backend.node_id must be 0 to 15"))?;
-    let (kind, device) = (b.kind, b.device.clone());
-    let make: TransportFactory = Box::new(move || -> Box<dyn Transport> {
-        match kind {
-            BackendKind::Slcan => Box::new(SlcanTransport::new(&device, node)),
-            BackendKind::Socketcan => Box::new(SocketCanTransport::new(&device, node)),
-            _ => Box::new(SerialTransport::new(&device)),
-        }
-    });
-    let mut cfg = DriverConfig::new(
-        p.scenario
-            .segments
-            .iter()
-            .map(|s| ChannelConfig {
-                board_channel: s.channel as u8,
-                max_pressure_pa: s.max_pressure_pa,
-            })
-            .collect(),
-    );
-    // The driver heartbeats the board only while the control loop polls it.
-    cfg.liveness_timeout = Some(Duration::from_secs_f64(p.cfg.supervision.stall_timeout_s));
-    cfg.validate().map_err(|e| bad(e.to_string()))?;
-    let mut backend = BoardBackend::new(make, cfg, Duration::from_secs_f64(b.connect_timeout_s));
-    let prio = p.cfg.control.realtime_priority;
-    if prio > 0 {
-        // The heartbeat and reader threads must not starve (the board vents after 300 ms
-        // of silence): just below the control loop.
-        let prio = prio.saturating_sub(10).max(1);
-        backend = backend.on_thread_start(Arc::new(move || {
-            let _ = softworm_runtime::promote_current_thread(prio);
-        }));
-    }
-    Ok(Box::new(backend))
+/// The rig `wormd.toml`'s `[backend]` names.
+fn rig_choice(cfg: &DaemonConfig) -> Result<softworm_assembly::RigChoice> {
+    use softworm_assembly::{BoardLink, RigChoice};
+    let b = &cfg.backend;
+    let link = match b.kind {
+        BackendKind::Sim => return Ok(RigChoice::Sim),
+        BackendKind::Slcan => BoardLink::Slcan,
+        BackendKind::Socketcan => BoardLink::SocketCan,
+        _ => BoardLink::Serial,
+    };
+    Ok(RigChoice::Board {
+        link,
+        device: b.device.clone(),
+        node: NodeId::new(b.node_id).ok_or_else(|| bad("backend.node_id must be 0 to 15"))?,
+        connect_timeout_s: b.connect_timeout_s,
+    })
 }
 
 /// What runs, for an orderly end whatever moment the end comes.
@@ -523,24 +451,31 @@ fn start_and_serve(
         max_restarts: sv.surface_restarts,
         ..RestartPolicy::default()
     };
-    let rig = backend(prep)?;
+    let realtime = RealtimePolicy {
+        fifo_priority: prep.cfg.control.realtime_priority,
+        lock_memory: prep.cfg.control.lock_memory,
+        spin_us: prep.cfg.control.spin_us,
+    };
+    let rig = softworm_assembly::backend(
+        &prep.scenario,
+        &rig_choice(&prep.cfg)?,
+        realtime,
+        &supervision,
+    )
+    .map_err(|e| bad(e.to_string()))?;
     let runtime = Runtime::spawn(
-        RuntimeConfig {
-            segments: prep.scenario.segments.clone(),
-            gait: prep.scenario.gait.clone(),
-            rate_hz: prep.cfg.control.rate_hz,
-            speed: prep.cfg.backend.speed,
-            realtime: RealtimePolicy {
-                fifo_priority: prep.cfg.control.realtime_priority,
-                lock_memory: prep.cfg.control.lock_memory,
-                spin_us: prep.cfg.control.spin_us,
+        softworm_assembly::runtime_config(
+            &prep.scenario,
+            softworm_assembly::LoopSettings {
+                rate_hz: prep.cfg.control.rate_hz,
+                speed: prep.cfg.backend.speed,
+                realtime,
+                supervision,
+                test_hooks: hooks,
+                // Attached below, once the names are ours: nothing is recorded before.
+                recorder: None,
             },
-            // Attached below, once the names are ours: nothing is recorded before.
-            recorder: None,
-            autostart: false,
-            supervision,
-            test_hooks: hooks,
-        },
+        ),
         rig,
     )
     .map_err(|e| bad(e.to_string()))?;
@@ -582,7 +517,9 @@ fn start_and_serve(
             h.clone(),
         )?;
         sink.record_scene(prep.scenario.worm_shape())?;
-        sink.declare_actuators(declared_actuators(&prep.scenario.segments))?;
+        sink.declare_actuators(softworm_assembly::declared_actuators(
+            &prep.scenario.segments,
+        ))?;
         tracing::info!("recording into {}", sink.folder.display());
         let r = h
             .attach_recorder(Box::new(sink), Duration::from_secs(10))
