@@ -1,5 +1,5 @@
 //! Hardware-in-the-loop over real pseudo-terminals: the unchanged gait controller drives the
-//! virtual rig (`wormctl rig`, a separate process playing the board) through the real
+//! virtual board (`wormctl rig`, a separate process playing the board) through the real
 //! driver, as it would drive a valve board.
 
 mod support;

@@ -1,4 +1,4 @@
-//! Hardware-in-the-loop: the virtual rig over a real pseudo-terminal, driven by a raw
+//! Hardware-in-the-loop: the virtual board over a real pseudo-terminal, driven by a raw
 //! client written only from `firmware-proto/README.md`: when the host stops heartbeating,
 //! the board vents within the specified watchdog time.
 

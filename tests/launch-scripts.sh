@@ -4,7 +4,7 @@
 # (`systemd-analyze security --offline`), where systemd-analyze exists; wormd.launch.py
 # parses, and evaluates where ROS 2's `launch` package is installed (it is not on the
 # package registry); run-wormd-sim starts wormd on the simulated worm and SIGINT stops it
-# with exit 0 after venting; run-wormd-hil refuses a config the virtual rig cannot serve,
+# with exit 0 after venting; run-wormd-hil refuses a config the virtual board cannot serve,
 # and otherwise starts the rig and wormd, passes SIGTERM on to wormd, and leaves neither
 # process nor link behind.
 #
@@ -153,7 +153,7 @@ else
   fail "run-wormd-sim: not ready within 60 s: $(cat "$tmp/sim.out" "$tmp/sim.err")"
 fi
 
-# 5. run-wormd-hil refuses a config the virtual rig cannot serve, before starting anything.
+# 5. run-wormd-hil refuses a config the virtual board cannot serve, before starting anything.
 sed 's/^kind = "serial"/kind = "sim"/' config/wormd-hil.toml >"$tmp/wormd-sim-kind.toml"
 out="$(WORMD_CONFIG="$tmp/wormd-sim-kind.toml" launch-scripts/run-wormd-hil 2>&1)"
 rc=$?

@@ -1,14 +1,14 @@
 //! The daemon supervises itself (issue 15): each fault a hostile user or a bad day can cause,
 //! against the real `wormd` (the release build that `tests/run-all` makes, `SOFTWORM_WORMD`;
 //! the debug build beside this test otherwise, and it says so), on the simulated worm and
-//! on the virtual rig over a pty. Each must end vented or under control, and be reported.
+//! on the virtual board over a pty. Each must end vented or under control, and be reported.
 //!
 //! - every iceoryx2 slot taken: `wormctl vent` still vents (the safety socket);
 //! - SIGSTOP for 2 s then SIGCONT: the ROS node comes back (rclpy sees it and calls it);
 //! - corrupted iceoryx2 shared memory: the relay dies, the daemon lives, a new relay serves;
 //! - every stopping signal at any moment (start-up and a connect that never answers
 //!   included): vented, recording closed, exit 0;
-//! - a stalled control loop: the virtual rig vents within its 300 ms watchdog, the daemon
+//! - a stalled control loop: the virtual board vents within its 300 ms watchdog, the daemon
 //!   reports the stall and the vent; past `stall_exit_s`, exit 70;
 //! - a panic of the control thread: vented, exit 70; of a surface: restarted, reported;
 //! - a full disk: the recording stops and says so (status, exit code of `drive --mcap`);
@@ -33,7 +33,7 @@ fn root() -> PathBuf {
 }
 
 /// The binaries under test: the daemon is the release build when `tests/run-all` made it
-/// (`SOFTWORM_WORMD`); its clients (`wormctl`, the virtual rig) are the test build's.
+/// (`SOFTWORM_WORMD`); its clients (`wormctl`, the virtual board) are the test build's.
 fn bin(name: &str) -> PathBuf {
     static SAID: std::sync::Once = std::sync::Once::new();
     if name != "wormd" {
@@ -641,7 +641,7 @@ fn a_signal_while_connecting_to_a_board_that_never_answers_exits_zero_at_once() 
     drop(master);
 }
 
-/// A config for the virtual rig at `link` (serial, no ROS).
+/// A config for the virtual board at `link` (serial, no ROS).
 fn on_the_rig(dir: &Path, prefix: &str, link: &Path) -> PathBuf {
     config(dir, prefix, |t| {
         no_ros(t)
@@ -653,7 +653,7 @@ fn on_the_rig(dir: &Path, prefix: &str, link: &Path) -> PathBuf {
     })
 }
 
-/// Starts the virtual rig on a pty at `link`; waits for its device line.
+/// Starts the virtual board on a pty at `link`; waits for its device line.
 fn rig(link: &Path) -> Proc {
     let mut c = Command::new(bin("wormctl"));
     c.args(["rig", "--transport", "serial", "--link"]).arg(link);

@@ -5,7 +5,7 @@ the loop timing the node reports on /diagnostics.
 
 Usage: ros_tube_run.py HOLE_ANGLE_RAD TOLERANCE_RAD [--kill-file PATH]
 With --kill-file, the script writes PATH once the crawl has done one cycle (the Rust test
-then kills the virtual rig and starts it again) and reports what the node said about it.
+then kills the virtual board and starts it again) and reports what the node said about it.
 Prints one JSON line (RESULT {...}); the Rust test decides what passes."""
 
 import math

@@ -10,7 +10,7 @@ use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 
-/// A running virtual rig; killed when dropped.
+/// A running virtual board; killed when dropped.
 pub struct Rig {
     /// The child process.
     pub child: Child,

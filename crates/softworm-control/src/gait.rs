@@ -303,7 +303,7 @@ struct Channel {
     lag_time_s: f64,
     /// The believed gauge (a calibrated `sensor_offset`: it reads `gain p + offset`; 0 and 1
     /// by default): every reading is turned back into the manifold's pressure on arrival,
-    /// so the plant, the virtual rig and a board are all read the same way.
+    /// so the plant, the virtual board and a board are all read the same way.
     sensor_offset_pa: f64,
     sensor_gain: f64,
     /// The believed effects on the wall (a calibrated leak, relaxation or modulus drift;

@@ -7,7 +7,7 @@
 //!
 //! **Must not touch**: I/O, clocks, threads, logging. Time comes in as an argument to
 //! [`Controller::step`], samples come in as [`softworm_hal::Sample`], commands go out as
-//! [`softworm_hal::Command`]: the same code drives the simulated plant, the virtual rig and a
+//! [`softworm_hal::Command`]: the same code drives the simulated plant, the virtual board and a
 //! real valve board.
 //!
 //! Replay ([`replay`]): the steps of a recorded run fed through a controller built from the

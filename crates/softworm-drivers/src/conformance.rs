@@ -1,5 +1,5 @@
 //! The conformance suite: checks every [`PressureRig`] implementation must pass, so that a
-//! controller cannot tell the simulated plant, the virtual rig and a real board apart.
+//! controller cannot tell the simulated plant, the virtual board and a real board apart.
 //!
 //! A [`RigHarness`] gives the suite a rig and a way to let time pass (the plant harness
 //! advances simulated time, a driver harness such as [`DriverHarness`] sleeps real time).

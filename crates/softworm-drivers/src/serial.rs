@@ -58,7 +58,7 @@ pub(crate) fn read_some(
 }
 
 /// A board on a serial port, re-opened by path after every disconnect (so a stable symlink,
-/// e.g. `/dev/serial/by-id/...` or the virtual rig's link, survives the board re-enumerating).
+/// e.g. `/dev/serial/by-id/...` or the virtual board's link, survives the board re-enumerating).
 #[derive(Clone, Debug)]
 pub struct SerialTransport {
     path: PathBuf,

@@ -3,7 +3,7 @@
 //! **Owns**: the command the controller sends each control step ([`Command`]), the sample a
 //! rig reports ([`Sample`]), what a rig's geometry tracker measures ([`TrackedGeometry`], for
 //! recordings that calibrate), and the one trait every rig implements ([`PressureRig`]): the
-//! simulated plant, the virtual rig over a pseudo-terminal, and a real valve board over serial
+//! simulated plant, the virtual board over a pseudo-terminal, and a real valve board over serial
 //! or CAN. The controller is written against these types only, so it cannot tell which rig it
 //! drives.
 //!

@@ -1,9 +1,9 @@
-//! Fault injection: what goes wrong on the virtual rig, and a deterministic random source for
+//! Fault injection: what goes wrong on the virtual board, and a deterministic random source for
 //! the frame-level faults.
 
 use softworm_plant::{FaultKind, FaultSpec};
 
-/// Faults a virtual rig injects.
+/// Faults a virtual board injects.
 ///
 /// The plant-level faults ([`RigFaults::stuck_valve`], [`RigFaults::sensor_dropout`]) go into
 /// the simulated plant as [`FaultSpec`]s (see [`RigFaults::plant_faults`]); the frame-level

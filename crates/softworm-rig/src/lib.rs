@@ -1,4 +1,4 @@
-//! The virtual rig: a simulated valve board that speaks the softworm board protocol, so that
+//! The virtual board: a simulated valve board that speaks the softworm board protocol, so that
 //! the host side (controller, HIL tests, `wormctl`) can be exercised without hardware.
 //!
 //! **Owns**: the board side of `firmware-proto/README.md` section 6, protocol 1.1
