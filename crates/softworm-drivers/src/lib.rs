@@ -5,8 +5,8 @@
 //! Lawicel ASCII on a serial port) and [`SocketCanTransport`] — behind one [`Transport`] /
 //! [`Link`] pair of traits; the [`BoardDriver`] (a tokio task: acks and retries, heartbeat,
 //! per-channel configuration and mapping, sample streaming, statistics, disconnect detection
-//! and automatic reconnection); [`DriverRig`], its [`softworm_hal::PressureRig`] adapter; and
-//! the [`conformance`] suite every `PressureRig` implementation must pass; and protocol 1.1's
+//! and automatic reconnection); [`DriverRig`], its [`softworm_hal::PressureRig`] adapter (the
+//! conformance suite every rig must pass is `softworm-conformance`'s); and protocol 1.1's
 //! host side: version negotiation, [`Capabilities`] and the refusal of a [`DriverConfig`]
 //! beyond them ([`CapabilityError`]), the checked CAN form on CAN links.
 //!
@@ -31,7 +31,6 @@
 mod backend;
 mod can;
 mod capabilities;
-pub mod conformance;
 mod driver;
 mod error;
 mod link;

@@ -1,55 +1,20 @@
-//! Test support: the simulated plant as a conformance harness, and the workspace's
-//! `softworm-rig` VirtualBoard served on a pseudo-terminal (serial frames or SLCAN lines),
-//! behind a stable symlink so that it can be restarted under the same path.
+//! Test support (also `softworm-conformance`'s): the workspace's `softworm-rig` VirtualBoard
+//! served on a pseudo-terminal (serial frames or SLCAN lines), behind a stable symlink so that
+//! it can be restarted under the same path.
 #![allow(dead_code, missing_docs)]
 
 use serialport::{SerialPort, TTYPort};
-use softworm_drivers::conformance::{LimitPolicy, RigHarness};
 use softworm_drivers::slcan;
 use softworm_firmware_proto::{
     Message, NodeId, Pressure, SERIAL_FRAME_CAPACITY, SerialDecoder, StatusFlags, encode_serial,
 };
-use softworm_hal::PressureRig;
-use softworm_plant::{Plant, PlantConfig};
+
 use softworm_rig::{BoardConfig, RigFaults, VirtualBoard};
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-
-/// The simulated plant, in simulated time.
-pub struct PlantHarness {
-    pub plant: Plant,
-}
-
-impl PlantHarness {
-    pub fn paper_worm() -> PlantHarness {
-        PlantHarness {
-            plant: Plant::new(PlantConfig::paper_worm()).expect("paper worm builds"),
-        }
-    }
-}
-
-impl RigHarness for PlantHarness {
-    fn rig(&mut self) -> &mut dyn PressureRig {
-        &mut self.plant
-    }
-    fn wait(&mut self, seconds: f64) {
-        self.plant.advance(seconds);
-    }
-    /// The plant accepts any set-point; the pressure cannot exceed its supply.
-    fn limit_policy(&self) -> LimitPolicy {
-        LimitPolicy::Clamps(self.plant.config().supply_pa)
-    }
-    fn expected_channels(&self) -> Option<usize> {
-        Some(4)
-    }
-    /// Gauge pressure from venting (0) up to the supply.
-    fn pressure_range_pa(&self) -> Option<(f64, f64)> {
-        Some((0.0, self.plant.config().supply_pa))
-    }
-}
 
 /// How the board is reached over the pty.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -2,7 +2,8 @@
 //! controller cannot tell the simulated plant, the virtual board and a real board apart.
 //!
 //! A [`RigHarness`] gives the suite a rig and a way to let time pass (the plant harness
-//! advances simulated time, a driver harness such as [`DriverHarness`] sleeps real time).
+//! advances simulated time, a driver's harness sleeps real time, and [`BackendHarness`] opens
+//! any [`RigBackend`] as the runtime does and feeds it the loop's clock).
 //! [`run`] performs every check in order and returns a [`Report`]; call
 //! [`Report::assert_passed`] in a test. The checks:
 //!
@@ -33,8 +34,7 @@
 //!
 //! Every check ends by venting everything.
 
-use crate::DriverRig;
-use softworm_hal::{Command, MAX_CHANNELS, PressureRig, RigError, Sample};
+use softworm_hal::{Command, MAX_CHANNELS, PressureRig, RigBackend, RigError, Sample};
 use std::fmt;
 use std::time::{Duration, Instant};
 
@@ -501,60 +501,145 @@ fn check_limit(h: &mut dyn RigHarness, cfg: &Config) -> Check {
     }
 }
 
-/// A harness around a [`DriverRig`]: real time, the driver's per-channel limits (rejected).
-///
-/// The driver's runtime must run on other threads than the caller's (e.g. a multi-thread
-/// runtime), since [`RigHarness::wait`] sleeps the calling thread.
-pub struct DriverHarness {
-    rig: DriverRig,
+/// A harness around any [`RigBackend`], driven as the runtime's loop drives the rig it opens:
+/// connected once; every millisecond while time passes, told the loop's clock
+/// ([`PressureRig::set_time`], real seconds since the harness connected) and sent the last
+/// command again (the loop sends one every period, which a rate-limiting decorator relies
+/// on); vented and disconnected when dropped. This is how the rigs a daemon actually drives
+/// (the simulated plant in real time, a board behind its driver, either behind the runtime's
+/// limits) meet the suite.
+pub struct BackendHarness {
+    backend: Box<dyn RigBackend>,
+    rig: LoopRig,
+    start: Instant,
+    policy: LimitPolicy,
+    channels: Option<usize>,
+    range_pa: Option<(f64, f64)>,
 }
 
-impl DriverHarness {
-    /// Wraps `rig`, waiting up to `timeout` for it to connect.
-    pub fn new(rig: DriverRig, timeout: Duration) -> Result<DriverHarness, String> {
-        let start = Instant::now();
-        while !rig.is_connected() {
-            if start.elapsed() > timeout {
-                return Err(format!(
-                    "rig not connected after {timeout:?}: {}",
-                    rig.state()
-                ));
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        Ok(DriverHarness { rig })
+impl BackendHarness {
+    /// Connects `backend`; `policy` is what its rig does above a limit.
+    pub fn connect(
+        mut backend: Box<dyn RigBackend>,
+        policy: LimitPolicy,
+    ) -> Result<Self, RigError> {
+        let mut rig = backend.connect()?;
+        rig.set_time(0.0);
+        Ok(Self {
+            backend,
+            rig: LoopRig {
+                inner: rig,
+                last: None,
+            },
+            start: Instant::now(),
+            policy,
+            channels: None,
+            range_pa: None,
+        })
     }
 
-    /// The rig (for its statistics).
-    pub fn driver_rig(&self) -> &DriverRig {
-        &self.rig
+    /// The channel count the rig must report.
+    pub fn expect_channels(mut self, n: usize) -> Self {
+        self.channels = Some(n);
+        self
+    }
+
+    /// The physical range (Pa) every reading must lie in.
+    pub fn expect_range_pa(mut self, lo: f64, hi: f64) -> Self {
+        self.range_pa = Some((lo, hi));
+        self
+    }
+
+    /// Puts a decorator around the connected rig (e.g. the runtime's limits).
+    pub fn wrap(
+        mut self,
+        f: impl FnOnce(Box<dyn PressureRig + Send>) -> Box<dyn PressureRig + Send>,
+    ) -> Self {
+        let inner = std::mem::replace(&mut self.rig.inner, Box::new(Unplugged));
+        self.rig.inner = f(inner);
+        self
+    }
+
+    /// What the backend says it is.
+    pub fn describe(&self) -> String {
+        self.backend.describe()
     }
 }
 
-impl RigHarness for DriverHarness {
+impl RigHarness for BackendHarness {
     fn rig(&mut self) -> &mut dyn PressureRig {
         &mut self.rig
     }
 
     fn wait(&mut self, seconds: f64) {
-        std::thread::sleep(Duration::from_secs_f64(seconds.max(0.0)));
+        let until = self.start.elapsed().as_secs_f64() + seconds.max(0.0);
+        loop {
+            let now = self.start.elapsed().as_secs_f64();
+            self.rig.inner.set_time(now);
+            if let Some(cmd) = self.rig.last {
+                // What the loop does each period; a refusal was said when it was first sent.
+                let _ = self.rig.inner.send(&cmd);
+            }
+            if now >= until {
+                break;
+            }
+            std::thread::sleep(Duration::from_secs_f64((until - now).min(1e-3)));
+        }
     }
 
     fn limit_policy(&self) -> LimitPolicy {
-        LimitPolicy::Rejects(self.rig.limits_pa())
+        self.policy.clone()
     }
 
     fn expected_channels(&self) -> Option<usize> {
-        Some(self.rig.limits_pa().len())
+        self.channels
     }
 
     fn pressure_range_pa(&self) -> Option<(f64, f64)> {
-        let caps = self.rig.capabilities()?;
-        let hi = caps
-            .channels
-            .iter()
-            .map(|c| c.max_pressure_pa)
-            .fold(f64::NEG_INFINITY, f64::max);
-        Some((caps.vacuum_limit_pa, hi))
+        self.range_pa
+    }
+}
+
+impl Drop for BackendHarness {
+    fn drop(&mut self) {
+        let _ = self.rig.inner.send(&Command::VENT_ALL);
+        self.backend.disconnect();
+    }
+}
+
+/// The rig as the loop holds it: every command sent is kept, to be sent again each period.
+struct LoopRig {
+    inner: Box<dyn PressureRig + Send>,
+    last: Option<Command>,
+}
+
+impl PressureRig for LoopRig {
+    fn channels(&self) -> usize {
+        self.inner.channels()
+    }
+    fn send(&mut self, cmd: &Command) -> Result<(), RigError> {
+        self.last = Some(*cmd);
+        self.inner.send(cmd)
+    }
+    fn poll(&mut self) -> Result<Option<Sample>, RigError> {
+        self.inner.poll()
+    }
+    fn set_time(&mut self, now_s: f64) {
+        self.inner.set_time(now_s);
+    }
+}
+
+/// Stands in for the rig for the instant [`BackendHarness::wrap`] moves it.
+struct Unplugged;
+
+impl PressureRig for Unplugged {
+    fn channels(&self) -> usize {
+        0
+    }
+    fn send(&mut self, _cmd: &Command) -> Result<(), RigError> {
+        Err(RigError::Disconnected("unplugged".into()))
+    }
+    fn poll(&mut self) -> Result<Option<Sample>, RigError> {
+        Err(RigError::Disconnected("unplugged".into()))
     }
 }

@@ -1,17 +1,117 @@
-//! The conformance suite against the simulated plant, the serial driver and the SLCAN
-//! driver (both talking to the workspace's VirtualBoard over a real pty pair), and SocketCAN
-//! where a `vcan0` exists.
+//! The conformance suite (`softworm-conformance`) against every `PressureRig` there is: the
+//! simulated plant in simulated time; the rigs the runtime opens through its backends, as
+//! `wormd` and `wormctl drive` drive them (the simulated plant in real time, a board behind
+//! the driver over serial and SLCAN), each bare and behind the runtime's limits
+//! (`LimitedRig`); the driver's own rig over serial, SLCAN (protocol 1.1 and 1.0) and
+//! SocketCAN where a `vcan0` exists (else "skipped: no vcan"). Every board is the
+//! workspace's VirtualBoard on a real pseudo-terminal.
 
+#[path = "../../softworm-drivers/tests/support/mod.rs"]
 mod support;
 
-use softworm_drivers::conformance::{self, Config, DriverHarness};
+use softworm_conformance::{self as conformance, BackendHarness, Config, LimitPolicy, RigHarness};
 use softworm_drivers::{
-    BoardDriver, DriverConfig, LinkError, SerialTransport, SlcanTransport, SocketCanTransport,
-    Transport,
+    BoardBackend, BoardDriver, ChannelConfig, DriverConfig, DriverRig, LinkError, SerialTransport,
+    SlcanTransport, SocketCanTransport, Transport, TransportFactory,
 };
 use softworm_firmware_proto::NodeId;
-use std::time::Duration;
-use support::{PlantHarness, PtyBoard, Wire, runtime};
+use softworm_hal::{MAX_CHANNELS, PressureRig};
+use softworm_plant::{Plant, PlantConfig};
+use softworm_runtime::{ChannelLimit, LimitedRig, SimBackend};
+use std::time::{Duration, Instant};
+use support::{PtyBoard, Wire, runtime};
+
+/// The simulated plant, in simulated time.
+struct PlantHarness {
+    plant: Plant,
+}
+
+impl PlantHarness {
+    fn paper_worm() -> PlantHarness {
+        PlantHarness {
+            plant: Plant::new(PlantConfig::paper_worm()).expect("paper worm builds"),
+        }
+    }
+}
+
+impl RigHarness for PlantHarness {
+    fn rig(&mut self) -> &mut dyn PressureRig {
+        &mut self.plant
+    }
+    fn wait(&mut self, seconds: f64) {
+        self.plant.advance(seconds);
+    }
+    /// The plant accepts any set-point; the pressure cannot exceed its supply.
+    fn limit_policy(&self) -> LimitPolicy {
+        LimitPolicy::Clamps(self.plant.config().supply_pa)
+    }
+    fn expected_channels(&self) -> Option<usize> {
+        Some(4)
+    }
+    /// Gauge pressure from venting (0) up to the supply.
+    fn pressure_range_pa(&self) -> Option<(f64, f64)> {
+        Some((0.0, self.plant.config().supply_pa))
+    }
+}
+
+/// A harness around a [`DriverRig`]: real time, the driver's per-channel limits (rejected).
+///
+/// The driver's runtime must run on other threads than the caller's (e.g. a multi-thread
+/// runtime), since [`RigHarness::wait`] sleeps the calling thread.
+struct DriverHarness {
+    rig: DriverRig,
+}
+
+impl DriverHarness {
+    /// Wraps `rig`, waiting up to `timeout` for it to connect.
+    fn new(rig: DriverRig, timeout: Duration) -> Result<DriverHarness, String> {
+        let start = Instant::now();
+        while !rig.is_connected() {
+            if start.elapsed() > timeout {
+                return Err(format!(
+                    "rig not connected after {timeout:?}: {}",
+                    rig.state()
+                ));
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        Ok(DriverHarness { rig })
+    }
+
+    /// The rig (for its statistics).
+    #[allow(dead_code)]
+    fn driver_rig(&self) -> &DriverRig {
+        &self.rig
+    }
+}
+
+impl RigHarness for DriverHarness {
+    fn rig(&mut self) -> &mut dyn PressureRig {
+        &mut self.rig
+    }
+
+    fn wait(&mut self, seconds: f64) {
+        std::thread::sleep(Duration::from_secs_f64(seconds.max(0.0)));
+    }
+
+    fn limit_policy(&self) -> LimitPolicy {
+        LimitPolicy::Rejects(self.rig.limits_pa())
+    }
+
+    fn expected_channels(&self) -> Option<usize> {
+        Some(self.rig.limits_pa().len())
+    }
+
+    fn pressure_range_pa(&self) -> Option<(f64, f64)> {
+        let caps = self.rig.capabilities()?;
+        let hi = caps
+            .channels
+            .iter()
+            .map(|c| c.max_pressure_pa)
+            .fold(f64::NEG_INFINITY, f64::max);
+        Some((caps.vacuum_limit_pa, hi))
+    }
+}
 
 #[test]
 fn plant_passes_conformance() {
@@ -28,10 +128,7 @@ fn run_driver(transport: impl Transport, board: &PtyBoard) {
 /// Runs the suite through the driver; `board_1_1`: the 1.1 check `readings_in_range` must
 /// have run (not been skipped).
 fn run_driver_on(transport: impl Transport, board: &PtyBoard, board_1_1: bool) {
-    // One driver run at a time: three real-time pty links at once on two cores can starve a
-    // board past the driver's 250 ms silence limit, which is load, not conformance.
-    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = one_at_a_time();
     let rt = runtime();
     let driver = BoardDriver::spawn_on(
         rt.handle(),
@@ -217,15 +314,15 @@ impl softworm_hal::PressureRig for BrokenRig {
     }
 }
 
-impl conformance::RigHarness for BrokenRig {
+impl RigHarness for BrokenRig {
     fn rig(&mut self) -> &mut dyn softworm_hal::PressureRig {
         self
     }
     fn wait(&mut self, seconds: f64) {
         self.t += seconds;
     }
-    fn limit_policy(&self) -> conformance::LimitPolicy {
-        conformance::LimitPolicy::Rejects(vec![100e3; 4])
+    fn limit_policy(&self) -> LimitPolicy {
+        LimitPolicy::Rejects(vec![100e3; 4])
     }
     /// Claims a range its limits (and readings) exceed.
     fn pressure_range_pa(&self) -> Option<(f64, f64)> {
@@ -253,4 +350,143 @@ fn suite_catches_a_broken_rig() {
     assert!(failed("vent_overrides_setpoint"), "{report}");
     assert!(failed("limit"), "{report}");
     assert!(failed("readings_in_range"), "{report}");
+}
+
+/// The limits the runtime puts around the rig: 150 kPa and 1,000 kPa/s on every channel
+/// the suite uses.
+fn limited(inner: Box<dyn PressureRig + Send>) -> Box<dyn PressureRig + Send> {
+    let mut limits = [None; MAX_CHANNELS];
+    for l in limits.iter_mut().take(4) {
+        *l = Some(ChannelLimit {
+            max_pa: 150e3,
+            max_rate_pa_per_s: 1000e3,
+        });
+    }
+    Box::new(LimitedRig::new(inner, limits))
+}
+
+fn sim_backend() -> BackendHarness {
+    let cfg = PlantConfig::paper_worm();
+    let supply = cfg.supply_pa;
+    BackendHarness::connect(Box::new(SimBackend::new(cfg)), LimitPolicy::Clamps(supply))
+        .expect("the simulated plant connects")
+        .expect_channels(4)
+        .expect_range_pa(0.0, supply)
+}
+
+fn run_backend(name: &str, mut h: BackendHarness) {
+    let report = conformance::run(&mut h, &Config::default());
+    eprintln!("{name} ({}):\n{report}", h.describe());
+    report.assert_passed();
+}
+
+#[test]
+fn the_simulated_plant_in_real_time_passes_as_the_runtime_opens_it() {
+    run_backend("sim backend", sim_backend());
+}
+
+#[test]
+fn the_simulated_plant_behind_the_runtime_s_limits_passes() {
+    // Above the limit the runtime refuses the command and vents the channel instead (the
+    // loop faults on the violation).
+    let h = sim_backend().wrap(limited);
+    let h = BackendHarnessPolicy(h, LimitPolicy::Rejects(vec![150e3; 4]));
+    run_policy("sim backend, limited", h);
+}
+
+/// A board backend on a pty board, as the assembly builds one (`softworm-assembly`).
+fn board_backend(board: &PtyBoard, wire: Wire) -> Box<BoardBackend> {
+    let link = board.link.clone();
+    let make: TransportFactory = Box::new(move || -> Box<dyn Transport> {
+        match wire {
+            Wire::Serial => Box::new(SerialTransport::new(&link)),
+            Wire::Slcan(node) => Box::new(SlcanTransport::new(&link, node)),
+        }
+    });
+    let cfg = DriverConfig::new(
+        (0..4)
+            .map(|c| ChannelConfig {
+                board_channel: c,
+                max_pressure_pa: 150e3,
+            })
+            .collect(),
+    )
+    .with_sample_rate(200);
+    Box::new(BoardBackend::new(make, cfg, Duration::from_secs(10)))
+}
+
+fn run_board_backend(wire: Wire, limits: bool) {
+    let _one = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let board = PtyBoard::start(&dir.path().join("board"), wire);
+    let h = BackendHarness::connect(
+        board_backend(&board, wire),
+        LimitPolicy::Rejects(vec![150e3; 4]),
+    )
+    .expect("the board answers")
+    .expect_channels(4);
+    if limits {
+        // The limits refuse (and vent) before the driver would: nothing above 150 kPa
+        // reaches the board.
+        run_policy(
+            "board backend, limited",
+            BackendHarnessPolicy(h.wrap(limited), LimitPolicy::Rejects(vec![150e3; 4])),
+        );
+    } else {
+        run_backend("board backend", h);
+    }
+    assert_eq!(
+        board.count(|c| &c.watchdog_trips),
+        0,
+        "heartbeats must keep the watchdog from tripping"
+    );
+}
+
+#[test]
+fn a_board_over_serial_passes_as_the_runtime_opens_it() {
+    run_board_backend(Wire::Serial, false);
+}
+
+#[test]
+fn a_board_over_slcan_passes_as_the_runtime_opens_it() {
+    run_board_backend(Wire::Slcan(NodeId::new(3).unwrap()), false);
+}
+
+#[test]
+fn a_board_behind_the_runtime_s_limits_passes() {
+    run_board_backend(Wire::Serial, true);
+}
+
+/// A harness with another limit policy than its rig's own (a decorator's).
+struct BackendHarnessPolicy(BackendHarness, LimitPolicy);
+
+impl RigHarness for BackendHarnessPolicy {
+    fn rig(&mut self) -> &mut dyn PressureRig {
+        self.0.rig()
+    }
+    fn wait(&mut self, seconds: f64) {
+        self.0.wait(seconds);
+    }
+    fn limit_policy(&self) -> LimitPolicy {
+        self.1.clone()
+    }
+    fn expected_channels(&self) -> Option<usize> {
+        self.0.expected_channels()
+    }
+    fn pressure_range_pa(&self) -> Option<(f64, f64)> {
+        self.0.pressure_range_pa()
+    }
+}
+
+fn run_policy(name: &str, mut h: BackendHarnessPolicy) {
+    let report = conformance::run(&mut h, &Config::default());
+    eprintln!("{name} ({}):\n{report}", h.0.describe());
+    report.assert_passed();
+}
+
+/// One real-time board run at a time: several real-time pty links at once on two cores can
+/// starve a board past the driver's 250 ms silence limit, which is load, not conformance.
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static ONE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    ONE.lock().unwrap_or_else(|e| e.into_inner())
 }
