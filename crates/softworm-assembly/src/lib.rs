@@ -1,17 +1,4 @@
-//! The one assembly of a running worm, for every shell that runs one in real time.
-//!
-//! **Owns**: turning a [`Scenario`] (from `softworm-config`) and a [`RigChoice`] into what
-//! [`softworm_runtime::Runtime::spawn`] takes: the robot readied for its rig
-//! ([`ready_robot`]: the simulated rig's lines and lags when none are given, the plan checked
-//! before anything is connected), the rig backend ([`backend`]: the simulated plant, or the
-//! board driver over serial, SLCAN or SocketCAN with its channel limits, liveness and connect
-//! timeout), the [`RuntimeConfig`] ([`runtime_config`]) and the actuators a recording
-//! declares ([`declared_actuators`]). `wormd` and `wormctl drive` both call these, so they
-//! cannot drift apart.
-//!
-//! **Must not touch**: argument parsing, files, printing, the surfaces (ROS, iceoryx2,
-//! Foxglove) and the recording's sink: each binary keeps its own edge. No physics or control
-//! of its own.
+#![doc = include_str!("../README.md")]
 
 use softworm_config::Scenario;
 use softworm_drivers::{

@@ -1,38 +1,4 @@
-//! The conformance suite: checks every [`PressureRig`] implementation must pass, so that a
-//! controller cannot tell the simulated plant, the virtual board and a real board apart.
-//!
-//! A [`RigHarness`] gives the suite a rig and a way to let time pass (the plant harness
-//! advances simulated time, a driver's harness sleeps real time, and [`BackendHarness`] opens
-//! any [`RigBackend`] as the runtime does and feeds it the loop's clock).
-//! [`run`] performs every check in order and returns a [`Report`]; call
-//! [`Report::assert_passed`] in a test. The checks:
-//!
-//! 1. `channels`: `channels()` is 1..=[`MAX_CHANNELS`] (and the harness's expected count);
-//! 2. `starts_vented`: the first samples read every channel near 0 Pa (within
-//!    [`Config::vented_tolerance_pa`]), with a valid reading on every channel;
-//! 3. `sample_order`: over [`Config::stream_s`], several samples arrive, with strictly
-//!    increasing `seq`, non-decreasing finite `time_s`;
-//! 4. `poll_never_blocks`: 1000 back-to-back `poll()` calls return within 1 s in all, and
-//!    most of them return `Ok(None)` (a blocking poll would wait for a fresh sample each time);
-//! 5. `setpoint_channel_<i>` for each channel in [`Config::channels_to_test`]: a set-point of
-//!    [`Config::test_pressure_pa`] on channel `i` (the others vented) raises its reading above
-//!    [`Config::reach_fraction`] of it within [`Config::settle_s`], while every other channel
-//!    stays within the vented tolerance;
-//! 6. `vent_channel_<i>`: venting all brings channel `i` back within the vented tolerance
-//!    within [`Config::settle_s`];
-//! 7. `vent_overrides_setpoint`: a set-point on a channel whose vent bit is set leaves it
-//!    vented;
-//! 8. `limit`: per [`RigHarness::limit_policy`]: [`LimitPolicy::Rejects`]: a set-point 10 kPa
-//!    above channel 0's limit is refused with [`RigError::Rejected`] and changes nothing, a
-//!    set-point at the limit is accepted; [`LimitPolicy::Clamps`]: an absurd set-point is
-//!    accepted and the reading never exceeds the ceiling (plus tolerance);
-//! 9. `readings_in_range` (protocol 1.1): where the rig reports its physical range
-//!    ([`RigHarness::pressure_range_pa`]: a 1.1 board's capabilities, the plant's supply),
-//!    every reading of a filling channel, watched for [`Config::stream_s`], lies within it
-//!    (plus the vented tolerance), and the rig's limits do not exceed it; skipped where the
-//!    rig reports no range (a 1.0 board).
-//!
-//! Every check ends by venting everything.
+#![doc = include_str!("../README.md")]
 
 use softworm_hal::{Command, MAX_CHANNELS, PressureRig, RigBackend, RigError, Sample};
 use std::fmt;

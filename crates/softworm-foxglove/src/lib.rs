@@ -1,19 +1,4 @@
-//! softworm's live view over the Foxglove WebSocket protocol (the official `foxglove` SDK).
-//!
-//! **Owns**: a WebSocket server (off by default in `wormd`, bound to 127.0.0.1 unless
-//! configured) and the thread that samples the runtime's state at a fixed rate and logs it on
-//! the same topics, types and encodings as the MCAP recording (`softworm-record`: ROS 2 CDR
-//! with the `ros2msg` schemas embedded), so Foxglove shows a live robot as it shows a file:
-//!
-//! | topic | type |
-//! |---|---|
-//! | `/softworm/<segment>/pressure` | `sensor_msgs/msg/FluidPressure` (Pa, measured; none while the sensor gives none) |
-//! | `/softworm/<segment>/setpoint` | `sensor_msgs/msg/FluidPressure` (Pa, commanded; 0 when vented) |
-//! | `/softworm/gait/stage` | `std_msgs/msg/String` (on change, and once a second) |
-//! | `/softworm/tip_contact` | `std_msgs/msg/Bool` (on change, and once a second) |
-//!
-//! Stamps are Unix time. **Must not touch**: the control loop (it reads
-//! [`Handle::snapshot`] only; it sends no request), the other surfaces, files.
+#![doc = include_str!("../README.md")]
 
 use foxglove::{
     Context, PartialMetadata, RawChannel, Schema, WebSocketServer, WebSocketServerHandle,

@@ -1,18 +1,4 @@
-//! The boundary between softworm's controller and whatever moves the air.
-//!
-//! **Owns**: the command the controller sends each control step ([`Command`]), the sample a
-//! rig reports ([`Sample`]), what a rig's geometry tracker measures ([`TrackedGeometry`], for
-//! recordings that calibrate), and the one trait every rig implements ([`PressureRig`]): the
-//! simulated plant, the virtual board over a pseudo-terminal, and a real valve board over serial
-//! or CAN. The controller is written against these types only, so it cannot tell which rig it
-//! drives.
-//!
-//! **Must not touch**: I/O, clocks, threads. A rig implementation brings its own transport;
-//! this crate only fixes what crosses it. Pressures are gauge, in Pa.
-//!
-//! Everything a control loop touches each step is allocation-free: commands and samples are
-//! `Copy`, errors and link texts are shared (`Arc<str>`: cloning one does not allocate), link
-//! statistics are plain numbers ([`LinkCounters`]).
+#![doc = include_str!("../README.md")]
 
 use std::sync::Arc;
 

@@ -1,38 +1,4 @@
-//! softworm's local fast path over iceoryx2 (zero-copy shared memory, no daemon of its own),
-//! and the local safety path.
-//!
-//! **Owns**: the translation of the runtime's state, events and commands to three iceoryx2
-//! services and back; their `#[repr(C)]` payloads ([`payload`], layouts documented there and
-//! checked by tests); the relay process that holds iceoryx2's shared memory for the daemon
-//! ([`relay`], over [`pipe`]: a corrupted segment kills the relay, never the daemon); the
-//! safety path for vent and stop that needs no iceoryx2 slot ([`safety`]); teleop's
-//! one-phase stepper ([`stepper`], pure); the runtime folder's permissions ([`security`]).
-//!
-//! **Must not touch**: the control loop (it only calls the runtime's [`Handle`]), the
-//! dead-man guard and the limits (the runtime's: this surface passes each command's session
-//! on), the ROS node, the Foxglove server, terminals.
-//!
-//! Services, under a prefix (`softworm` by default, `[ipc] service_prefix` in `wormd.toml`):
-//!
-//! | name | pattern | payload |
-//! |---|---|---|
-//! | `<prefix>/state` | publish-subscribe, one state per control-loop iteration, history 1 | [`WormState`] (`softworm::WormState`) |
-//! | `<prefix>/events` | publish-subscribe, history 16 | [`EventWire`] (`softworm::Event`) |
-//! | `<prefix>/command` | request-response, one reply per request | [`Command`] -> [`Reply`] (`softworm::Command`, `softworm::Reply`) |
-//!
-//! **Heartbeat**: a command carries a `session` (0 for scripts' one-shot commands). The
-//! surface hands it to the runtime with the request ([`softworm_runtime::Lease`]); the
-//! runtime's guard does the rest: a motion command (set pressure, step, crawl, insert,
-//! resume) accepted from a session is held while the session heartbeats (teleop sends a
-//! `Heartbeat` every 100 ms) and vented when it falls silent for the session timeout (0.5 s);
-//! a one-shot manual set-point is held for the manual hold time (60 s).
-//!
-//! **Slots**: 64 subscribers and 64 clients per service, reclaimed from peers that died
-//! without a goodbye every second; `wormctl vent` and `stop` use none of them ([`safety`]).
-//!
-//! **Security**: every peer runs as one user; see [`security`].
-//!
-//! [`Handle`]: softworm_runtime::Handle
+#![doc = include_str!("../README.md")]
 
 pub mod client;
 pub mod payload;

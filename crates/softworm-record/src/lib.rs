@@ -1,21 +1,4 @@
-//! ROS 2-compatible recordings of softworm runs.
-//!
-//! Owns: the ROS 2 message types softworm publishes and records (serde structs named and
-//! laid out as their ROS interfaces, so the ROS node can publish the same structs), their
-//! `ros2msg` schema text, the CDR payloads, the topic names (data in [`topics`], the
-//! daemon's events in [`events`]), [`Recorder`], which writes an MCAP file with the `ros2`
-//! profile that `ros2 bag`, Foxglove, Python `mcap` + `mcap-ros2-support` and `rosbags` open,
-//! with flushing on the caller's clock, metadata and [`Attachment`]s; [`RotatingRecorder`],
-//! which decides when a recording moves to its next file; and [`recover`], which makes an
-//! unfinished or damaged file (a killed daemon's) valid again; [`read`], which reads
-//! recordings back (scalar series, a segment's calibration samples); and [`scene`], the worm
-//! in its tube as `/tf` frames and markers (the shapes in, the messages out). What it must not touch:
-//! opening files, clocks, threads or ROS itself. The caller hands in any `Write + Seek` sink
-//! (or a [`SinkFactory`] that makes file N) and every time stamp, so a simulated run, a
-//! replay and the live daemon record the same way.
-//!
-//! Times are nanoseconds since the run's epoch: the Unix epoch for live runs, the start of
-//! the simulation for simulated ones (their stamps then read as early 1970).
+#![doc = include_str!("../README.md")]
 
 mod attachment;
 pub mod events;

@@ -1,27 +1,4 @@
-//! softworm's real-time loop and its supervision.
-//!
-//! **Owns**: the control thread that runs the gait controller ([`softworm_control`]) on a
-//! rig ([`softworm_hal::PressureRig`]: the simulated plant in real time, [`SimBackend`], with
-//! a simulated geometry tracker (its truth plus tracking noise), or
-//! a valve board behind its driver) at a fixed rate; the node's lifecycle (unconfigured,
-//! inactive, active, error); a command inbox ([`Handle::request`], every request answered
-//! with a [`Reply`]); a state outbox ([`Handle::snapshot`], [`Handle::subscribe`] for
-//! events); a recorder thread fed through a bounded queue ([`FrameSink`]); timing statistics
-//! (period p50/p99/max, overruns, stalls) and real-time scheduling where permitted.
-//!
-//! And, once for every surface: the pressure limits and rates ([`LimitedRig`], around every
-//! rig), the dead-man guard ([`Guard`]: a teleop session's heartbeat, the manual hold time),
-//! the truth of what is published (the set-point shown is what the rig acknowledged), and the
-//! supervision (`docs/supervision.md`): a supervisor thread that watches the control thread
-//! (stalls, death), logs every event off the real-time thread, and vents through the rig's
-//! emergency path when the loop cannot; the health of the recording and of every surface
-//! ([`Handle::surface`], [`spawn_supervised`]); a process-wide [`emergency_vent_all`] for a
-//! panic hook.
-//!
-//! **Must not touch**: ROS, iceoryx2, tokio, terminals, files. Surfaces (the ROS node, the
-//! CLI) translate to and from [`api`]; the shell decides where recordings go. Nothing the
-//! control thread does waits on a surface: queues are bounded and drops are counted, shared
-//! state is taken with `try_lock`, and in steady state the thread neither allocates nor logs.
+#![doc = include_str!("../README.md")]
 
 pub mod api;
 mod control_loop;

@@ -1,41 +1,4 @@
-//! The Lawicel / SLCAN ASCII protocol spoken by USB-CAN adapters such as the CANable: classic
-//! CAN frames and adapter commands as `\r`-terminated lines.
-//!
-//! **Owns**: the text form of one line ([`Line`], [`encode`]) and a streaming line decoder
-//! with a fixed maximum line length ([`LineDecoder`]) that never panics, counts bad lines and
-//! resynchronises at the next `\r`. Frames convert to and from
-//! [`softworm_firmware_proto::CanFrame`] (11-bit data frames, the only kind the softworm
-//! protocol uses) with [`Frame::to_proto`] / [`Frame::from_proto`].
-//!
-//! **Must not touch**: I/O, clocks, threads, and the meaning of the frames (that is
-//! `softworm-firmware-proto`'s). This crate only turns bytes into lines and back.
-//!
-//! Lines (all hexadecimal is accepted in either case and written in upper case):
-//!
-//! | line | meaning |
-//! |---|---|
-//! | `tIIILDD..` | data frame, 11-bit id (3 hex digits), L = length 0..=8, L data bytes |
-//! | `TIIIIIIIILDD..` | data frame, 29-bit id (8 hex digits) |
-//! | `rIIIL`, `RIIIIIIIIL` | remote frames (no data bytes) |
-//! | any frame + 4 hex digits | the same frame with an adapter timestamp (ms, 0..=0xEA5F) |
-//! | `S0`..`S8` | set the bit rate (10k, 20k, 50k, 100k, 125k, 250k, 500k, 800k, 1M) |
-//! | `O`, `L`, `C` | open the channel, open listen-only, close |
-//! | `V`, `N` | ask the hardware/firmware version, the serial number |
-//! | `Vhhss`, `Nxxxx` | the adapter's answers |
-//! | empty line | OK (the adapter's reply to a command) |
-//! | `z`, `Z` | "frame queued for transmission" (Lawicel auto-poll reply to `t` / `T`) |
-//! | `\x07` (BEL, no `\r`) | error (the adapter's reply to a command it refused) |
-//!
-//! ```
-//! use softworm_slcan::{Frame, Line, LineDecoder, encode_to_vec};
-//!
-//! let frame = Frame::standard(0x053, &[0x02, 0x00, 0x01, 0xC4, 0x09]).unwrap();
-//! let bytes = encode_to_vec(&Line::Frame(frame));
-//! assert_eq!(bytes, b"t0535020001C409\r");
-//! let mut dec = LineDecoder::new();
-//! let lines: Vec<_> = dec.feed(&bytes).into_iter().collect::<Result<_, _>>().unwrap();
-//! assert_eq!(lines, [Line::Frame(frame)]);
-//! ```
+#![doc = include_str!("../README.md")]
 #![forbid(unsafe_code)]
 
 use softworm_firmware_proto::CanFrame;

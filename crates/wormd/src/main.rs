@@ -1,19 +1,4 @@
-//! `wormd`: the softworm daemon.
-//!
-//! Owns the process: argument parsing, the config file, the backend (the simulated worm or a
-//! valve board), the recording folder, signals, the panic hook, the locks that keep one daemon
-//! per name, and exit codes. The control loop and its supervision are `softworm-runtime`'s;
-//! the ROS 2 node is `softworm-ros`'s, the iceoryx2 services (through a relay process) and
-//! the safety socket are `softworm-ipc`'s, the Foxglove live view `softworm-foxglove`'s.
-//! Nothing here decides a pressure. `docs/supervision.md` says who notices what.
-//!
-//! Exit codes: 0 after a stopping signal (SIGINT, SIGTERM, SIGHUP, SIGQUIT, SIGUSR1, SIGUSR2;
-//! at any moment, start-up included) or a `shutdown` transition: everything vented, the
-//! recording flushed; 1 when it could not start (nothing actuated); 2 for a bad config or
-//! argument, or another daemon with the same names (nothing actuated, nothing recorded); 70
-//! when the run could not go on (the control thread died or stalled past
-//! `stall_exit_s`, a surface could not be restarted): vented through the emergency path, the
-//! recording closed; 101 for a panic of the main thread (vented by the panic hook).
+#![doc = include_str!("../README.md")]
 
 mod config;
 mod locks;
