@@ -262,167 +262,250 @@ pub fn load_scenario_with_warnings(
     })?;
     let mut sc = Scenario::paper_worm();
     let _ = &f.name;
-    let num =
-        |field: &str, v: Option<f64>, min: f64, max: f64| -> Result<Option<f64>, ConfigError> {
-            match v {
-                None => Ok(None),
-                Some(x) if x.is_finite() && x >= min && x <= max => Ok(Some(x)),
-                // Open-ended bounds read as words, and numbers rounded, not 300 digits.
-                Some(x) => Err(bad(
-                    field,
-                    if min == f64::MIN_POSITIVE && max == f64::MAX {
-                        format!("must be a number > 0, got {}", short_num(x))
-                    } else if max == f64::MAX {
-                        format!(
-                            "must be a number >= {}, got {}",
-                            short_num(min),
-                            short_num(x)
-                        )
-                    } else if min == f64::MIN_POSITIVE {
-                        format!(
-                            "must be a number in (0, {}], got {}",
-                            short_num(max),
-                            short_num(x)
-                        )
-                    } else {
-                        format!(
-                            "must be a number in [{}, {}], got {}",
-                            short_num(min),
-                            short_num(max),
-                            short_num(x)
-                        )
-                    },
-                )),
-            }
-        };
-    // Positive and at most a million in the file's unit (1 km, 1 GPa, 11 days): nothing
-    // in a worm is larger, and the bound keeps every product finite.
-    let pos = |field: &str, v: Option<f64>| num(field, v, f64::MIN_POSITIVE, 1e6);
-    let upto = |field: &str, v: Option<f64>, max: f64| num(field, v, f64::MIN_POSITIVE, max);
+    // Section by section, in the file's order: the first value that cannot be is the error.
+    control_section(&f.control, &mut sc)?;
+    if let Some(segs) = &f.segments {
+        segments_section(segs, read, &mut sc, &mut warnings)?;
+    }
+    let stroke_auto = gait_section(&f.gait, &mut sc)?;
+    tube_section(&f.tube, &mut sc)?;
+    pneumatics_section(&f.pneumatics, &mut sc)?;
+    sensor_section(&f.sensor, &mut sc)?;
+    mechanics_section(&f.mechanics, &mut sc)?;
+    faults_section(&f.faults, &mut sc)?;
+    plant_truth_section(&f.plant_truth, &mut sc)?;
+    sim_section(&f.sim, &mut sc)?;
+    sc.sync_gait_with_route();
+    check_physical(&sc)?;
+    if stroke_auto {
+        // Checked now; chosen again whenever the controller plans, for its belief then.
+        sc.gait.stroke_auto = true;
+        longest_stroke_m(&sc.segments, &sc.gait)
+            .map_err(|e| bad("gait.stroke_mm", format!("\"auto\": {e}")))?;
+    }
+    // Possible but likely a mistake: the gait's pressure can then not be reached.
+    for (i, seg) in sc.segments.iter().enumerate() {
+        if seg.max_pressure_pa > sc.plant.supply_pa {
+            warnings.push(format!(
+                "segments[{i}].max_pressure_kpa {} kPa is above the supply (pneumatics.supply_kpa = {} kPa), which cannot reach it",
+                short_num(seg.max_pressure_pa / 1e3),
+                short_num(sc.plant.supply_pa / 1e3)
+            ));
+        }
+    }
+    sc.plant
+        .validate()
+        .map_err(|e| ConfigError(e.to_string()))?;
+    sc.gait.validate().map_err(|e| ConfigError(e.to_string()))?;
+    Ok((sc, warnings))
+}
 
-    if let Some(r) = num("control.rate_hz", f.control.rate_hz, 10.0, 100e3)? {
+/// `v` checked to lie in `[min, max]` (in the file's unit) and be finite; the message names
+/// `field` and words open-ended bounds as words, numbers rounded, not 300 digits.
+fn num(field: &str, v: Option<f64>, min: f64, max: f64) -> Result<Option<f64>, ConfigError> {
+    match v {
+        None => Ok(None),
+        Some(x) if x.is_finite() && x >= min && x <= max => Ok(Some(x)),
+        Some(x) => Err(bad(
+            field,
+            if min == f64::MIN_POSITIVE && max == f64::MAX {
+                format!("must be a number > 0, got {}", short_num(x))
+            } else if max == f64::MAX {
+                format!(
+                    "must be a number >= {}, got {}",
+                    short_num(min),
+                    short_num(x)
+                )
+            } else if min == f64::MIN_POSITIVE {
+                format!(
+                    "must be a number in (0, {}], got {}",
+                    short_num(max),
+                    short_num(x)
+                )
+            } else {
+                format!(
+                    "must be a number in [{}, {}], got {}",
+                    short_num(min),
+                    short_num(max),
+                    short_num(x)
+                )
+            },
+        )),
+    }
+}
+
+/// Positive and at most a million in the file's unit (1 km, 1 GPa, 11 days): nothing in a
+/// worm is larger, and the bound keeps every product finite.
+fn pos(field: &str, v: Option<f64>) -> Result<Option<f64>, ConfigError> {
+    num(field, v, f64::MIN_POSITIVE, 1e6)
+}
+
+/// Positive and at most `max`.
+fn upto(field: &str, v: Option<f64>, max: f64) -> Result<Option<f64>, ConfigError> {
+    num(field, v, f64::MIN_POSITIVE, max)
+}
+
+/// Writes a checked value, converted to SI. Conversions divide (mm -> m: / 1e3) or use
+/// to_radians, so that a value written in the file converts to exactly the same double as
+/// the built-in default's literal.
+fn set(dst: &mut f64, v: Option<f64>, unit: Unit) {
+    if let Some(x) = v {
+        *dst = unit.to_si(x);
+    }
+}
+
+/// The lower bound of a number that must be above zero.
+const ABOVE_0: f64 = f64::MIN_POSITIVE;
+
+/// One plain number of a section: its key, its value in the file, its bounds in the file's
+/// unit, its unit, and where it goes (SI).
+type Key<'a> = (&'static str, Option<f64>, f64, f64, Unit, &'a mut f64);
+
+/// A section's plain numbers, in the file's order: each checked ([`num`]) and written
+/// ([`set`]); the first out of its bounds is the error.
+fn apply<'a>(keys: impl IntoIterator<Item = Key<'a>>) -> Result<(), ConfigError> {
+    for (key, v, min, max, unit, dst) in keys {
+        set(dst, num(key, v, min, max)?, unit);
+    }
+    Ok(())
+}
+
+/// `[control]`.
+fn control_section(c: &ControlSection, sc: &mut Scenario) -> Result<(), ConfigError> {
+    if let Some(r) = num("control.rate_hz", c.rate_hz, 10.0, 100e3)? {
         sc.control_rate_hz = r;
     }
-    if let Some(segs) = &f.segments {
-        if segs.len() != 4 {
-            return Err(bad(
-                "segments",
-                format!("the worm has four segments, got {}", segs.len()),
-            ));
-        }
-        let mut specs = Vec::new();
-        let mut plant_segs = Vec::new();
-        for (i, s) in segs.iter().enumerate() {
-            let field = |k: &str| format!("segments[{i}].{k}");
-            let ri = ROLE_NAMES
-                .iter()
-                .position(|r| *r == s.role)
-                .ok_or_else(|| {
-                    bad(
-                        &field("role"),
-                        format!(
-                            "unknown role {:?} (known: {})",
-                            s.role,
-                            ROLE_NAMES.join(", ")
-                        ),
-                    )
-                })?;
-            let role = Role::ALL[ri];
-            if role != Role::ALL[i] {
-                return Err(bad(
+    Ok(())
+}
+
+/// `[[segments]]`: the four segments rear to front, each with its actuator file (read through `read`), its channel and limits; the plant's segments follow them.
+fn segments_section(
+    segs: &[SegmentSection],
+    read: &dyn Fn(&str) -> Result<String, String>,
+    sc: &mut Scenario,
+    warnings: &mut Vec<String>,
+) -> Result<(), ConfigError> {
+    if segs.len() != 4 {
+        return Err(bad(
+            "segments",
+            format!("the worm has four segments, got {}", segs.len()),
+        ));
+    }
+    let mut specs = Vec::new();
+    let mut plant_segs = Vec::new();
+    for (i, s) in segs.iter().enumerate() {
+        let field = |k: &str| format!("segments[{i}].{k}");
+        let ri = ROLE_NAMES
+            .iter()
+            .position(|r| *r == s.role)
+            .ok_or_else(|| {
+                bad(
                     &field("role"),
                     format!(
-                        "segments run rear to front: entry {i} must be {}",
-                        ROLE_NAMES[i]
+                        "unknown role {:?} (known: {})",
+                        s.role,
+                        ROLE_NAMES.join(", ")
                     ),
-                ));
-            }
-            check_name(&field("name"), &s.name)?;
-            // Names are told apart as every command and topic reads them: one ROS name
-            // each (`rear anchor` and `rear_anchor` would record onto the same topics).
-            let same = softworm_record::topics::same_segment;
-            if let Some(j) = segs[..i].iter().position(|o| same(&o.name, &s.name)) {
-                let topic = softworm_record::topics::component(s.name.trim());
-                return Err(bad(
-                    &field("name"),
-                    if segs[j].name == s.name {
-                        format!(
-                            "{:?} is also segments[{j}]'s name; every segment needs its own",
-                            printable(&s.name)
-                        )
-                    } else {
-                        format!(
-                            "{:?} is the same segment as segments[{j}]'s {:?} (one ROS name, \
-                             /softworm/{topic}): names must differ in letters or digits",
-                            printable(&s.name),
-                            printable(&segs[j].name)
-                        )
-                    },
-                ));
-            }
-            let text = read(&s.actuator).map_err(|e| bad(&field("actuator"), e))?;
-            let parsed = softworm_formats::parse_actuator(&text)
-                .map_err(|e| bad(&field("actuator"), format!("{}: {e}", s.actuator)))?;
-            for w in &parsed.warnings {
-                warnings.push(format!(
-                    "{} ({}): {w}",
-                    field("actuator"),
-                    printable(&s.actuator)
-                ));
-            }
-            let max = upto(
-                &field("max_pressure_kpa"),
-                Some(s.max_pressure_kpa),
-                MAX_PRESSURE_KPA,
-            )?
-            .unwrap_or(0.0)
-                * 1e3;
-            let rate = upto(
-                &field("max_rate_kpa_per_s"),
-                Some(s.max_rate_kpa_per_s),
-                1e5,
-            )?
-            .unwrap_or(0.0)
-                * 1e3;
-            if s.channel >= 4 {
-                return Err(bad(
-                    &field("channel"),
-                    format!("must be 0..3, got {}", s.channel),
-                ));
-            }
-            let mut ps = sc.plant.segments[i].clone();
-            ps.name = s.name.clone();
-            ps.actuator = parsed.params.clone();
-            if let Some(c) = num(&field("connector_mm"), s.connector_mm, 0.0, 1e3)? {
-                ps.connector_length_m = c / 1e3;
-            }
-            plant_segs.push(ps);
-            let mut spec = sc.segments[i].clone();
-            spec.name = s.name.clone();
-            spec.channel = s.channel;
-            spec.actuator = parsed.params;
-            spec.max_pressure_pa = max;
-            spec.max_rate_pa_per_s = rate;
-            specs.push(spec);
-        }
-        let mut chans: Vec<usize> = specs.iter().map(|s| s.channel).collect();
-        chans.sort_unstable();
-        chans.dedup();
-        if chans.len() != 4 {
-            return Err(bad("segments", "every segment needs its own channel"));
-        }
-        // The plant drives segment i from channel i; keep the controller's mapping the same.
-        if specs.iter().enumerate().any(|(i, s)| s.channel != i) {
+                )
+            })?;
+        let role = Role::ALL[ri];
+        if role != Role::ALL[i] {
             return Err(bad(
-                "segments",
-                "the simulated board wires channel i to segment i (rear to front)",
+                &field("role"),
+                format!(
+                    "segments run rear to front: entry {i} must be {}",
+                    ROLE_NAMES[i]
+                ),
             ));
         }
-        sc.segments = specs;
-        sc.plant.segments = plant_segs;
+        check_name(&field("name"), &s.name)?;
+        // Names are told apart as every command and topic reads them: one ROS name
+        // each (`rear anchor` and `rear_anchor` would record onto the same topics).
+        let same = softworm_record::topics::same_segment;
+        if let Some(j) = segs[..i].iter().position(|o| same(&o.name, &s.name)) {
+            let topic = softworm_record::topics::component(s.name.trim());
+            return Err(bad(
+                &field("name"),
+                if segs[j].name == s.name {
+                    format!(
+                        "{:?} is also segments[{j}]'s name; every segment needs its own",
+                        printable(&s.name)
+                    )
+                } else {
+                    format!(
+                        "{:?} is the same segment as segments[{j}]'s {:?} (one ROS name, \
+                         /softworm/{topic}): names must differ in letters or digits",
+                        printable(&s.name),
+                        printable(&segs[j].name)
+                    )
+                },
+            ));
+        }
+        let text = read(&s.actuator).map_err(|e| bad(&field("actuator"), e))?;
+        let parsed = softworm_formats::parse_actuator(&text)
+            .map_err(|e| bad(&field("actuator"), format!("{}: {e}", s.actuator)))?;
+        for w in &parsed.warnings {
+            warnings.push(format!(
+                "{} ({}): {w}",
+                field("actuator"),
+                printable(&s.actuator)
+            ));
+        }
+        let max = upto(
+            &field("max_pressure_kpa"),
+            Some(s.max_pressure_kpa),
+            MAX_PRESSURE_KPA,
+        )?
+        .unwrap_or(0.0)
+            * 1e3;
+        let rate = upto(
+            &field("max_rate_kpa_per_s"),
+            Some(s.max_rate_kpa_per_s),
+            1e5,
+        )?
+        .unwrap_or(0.0)
+            * 1e3;
+        if s.channel >= 4 {
+            return Err(bad(
+                &field("channel"),
+                format!("must be 0..3, got {}", s.channel),
+            ));
+        }
+        let mut ps = sc.plant.segments[i].clone();
+        ps.name = s.name.clone();
+        ps.actuator = parsed.params.clone();
+        if let Some(c) = num(&field("connector_mm"), s.connector_mm, 0.0, 1e3)? {
+            ps.connector_length_m = c / 1e3;
+        }
+        plant_segs.push(ps);
+        let mut spec = sc.segments[i].clone();
+        spec.name = s.name.clone();
+        spec.channel = s.channel;
+        spec.actuator = parsed.params;
+        spec.max_pressure_pa = max;
+        spec.max_rate_pa_per_s = rate;
+        specs.push(spec);
     }
+    let mut chans: Vec<usize> = specs.iter().map(|s| s.channel).collect();
+    chans.sort_unstable();
+    chans.dedup();
+    if chans.len() != 4 {
+        return Err(bad("segments", "every segment needs its own channel"));
+    }
+    // The plant drives segment i from channel i; keep the controller's mapping the same.
+    if specs.iter().enumerate().any(|(i, s)| s.channel != i) {
+        return Err(bad(
+            "segments",
+            "the simulated board wires channel i to segment i (rear to front)",
+        ));
+    }
+    sc.segments = specs;
+    sc.plant.segments = plant_segs;
+    Ok(())
+}
 
-    let g = &f.gait;
+/// `[gait]`; returns whether the stroke is left to the planner (`stroke_mm = "auto"`).
+fn gait_section(g: &GaitSection, sc: &mut Scenario) -> Result<bool, ConfigError> {
     let gc = &mut sc.gait;
     if let Some(m) = &g.mode {
         gc.mode = softworm_control::GaitMode::parse(m).ok_or_else(|| {
@@ -484,28 +567,12 @@ pub fn load_scenario_with_warnings(
             ));
         }
     }
-    // Conversions divide (mm -> m: / 1e3) or use to_radians, so that a value written in the
-    // file converts to exactly the same double as the built-in default's literal.
-    let set = |dst: &mut f64, v: Option<f64>, unit: Unit| {
-        if let Some(x) = v {
-            *dst = unit.to_si(x);
-        }
-    };
-    set(
-        &mut gc.friction_coefficient,
-        pos("gait.friction_coefficient", g.friction_coefficient)?,
-        Unit::One,
-    );
-    set(
-        &mut gc.friction_safety_factor,
-        num(
-            "gait.friction_safety_factor",
-            g.friction_safety_factor,
-            1.0,
-            100.0,
-        )?,
-        Unit::One,
-    );
+    #[rustfmt::skip]
+    let keys = [
+        ("gait.friction_coefficient", g.friction_coefficient, ABOVE_0, 1e6, Unit::One, &mut gc.friction_coefficient),
+        ("gait.friction_safety_factor", g.friction_safety_factor, 1.0, 100.0, Unit::One, &mut gc.friction_safety_factor),
+    ];
+    apply(keys)?;
     let stroke_auto = match &g.stroke_mm {
         Some(Stroke::Word(w)) if w == "auto" => true,
         Some(Stroke::Word(w)) => {
@@ -524,115 +591,47 @@ pub fn load_scenario_with_warnings(
         }
         None => false,
     };
-    set(
-        &mut gc.settle_band_pa,
-        pos("gait.settle_band_kpa", g.settle_band_kpa)?,
-        Unit::Kilo,
-    );
-    set(
-        &mut gc.settle_dwell_s,
-        pos("gait.settle_dwell_s", g.settle_dwell_s)?,
-        Unit::One,
-    );
-    set(
-        &mut gc.phase_timeout_s,
-        pos("gait.phase_timeout_s", g.phase_timeout_s)?,
-        Unit::One,
-    );
-    set(
-        &mut gc.vent_below_pa,
-        pos("gait.vent_below_kpa", g.vent_below_kpa)?,
-        Unit::Kilo,
-    );
-    set(
-        &mut gc.sample_timeout_s,
-        pos("gait.sample_timeout_s", g.sample_timeout_s)?,
-        Unit::One,
-    );
-    set(
-        &mut gc.leak_margin_pa,
-        pos("gait.leak_margin_kpa", g.leak_margin_kpa)?,
-        Unit::Kilo,
-    );
-    set(
-        &mut gc.leak_persist_s,
-        pos("gait.leak_persist_s", g.leak_persist_s)?,
-        Unit::One,
-    );
-    set(
-        &mut gc.min_supply_pa,
-        num("gait.min_supply_kpa", g.min_supply_kpa, 0.0, 1e5)?,
-        Unit::Kilo,
-    );
-    set(
-        &mut gc.hole_offset_estimate_rad,
-        num(
-            "gait.hole_offset_estimate_deg",
-            g.hole_offset_estimate_deg,
-            -360.0,
-            360.0,
-        )?,
-        Unit::Degree,
-    );
-    set(
-        &mut gc.hole_offset_tolerance_rad,
-        num(
-            "gait.hole_offset_tolerance_deg",
-            g.hole_offset_tolerance_deg,
-            0.0,
-            90.0,
-        )?,
-        Unit::Degree,
-    );
-    set(
-        &mut gc.insert_margin_m,
-        pos("gait.insert_margin_mm", g.insert_margin_mm)?,
-        Unit::Milli,
-    );
+    #[rustfmt::skip]
+    let keys = [
+        ("gait.settle_band_kpa", g.settle_band_kpa, ABOVE_0, 1e6, Unit::Kilo, &mut gc.settle_band_pa),
+        ("gait.settle_dwell_s", g.settle_dwell_s, ABOVE_0, 1e6, Unit::One, &mut gc.settle_dwell_s),
+        ("gait.phase_timeout_s", g.phase_timeout_s, ABOVE_0, 1e6, Unit::One, &mut gc.phase_timeout_s),
+        ("gait.vent_below_kpa", g.vent_below_kpa, ABOVE_0, 1e6, Unit::Kilo, &mut gc.vent_below_pa),
+        ("gait.sample_timeout_s", g.sample_timeout_s, ABOVE_0, 1e6, Unit::One, &mut gc.sample_timeout_s),
+        ("gait.leak_margin_kpa", g.leak_margin_kpa, ABOVE_0, 1e6, Unit::Kilo, &mut gc.leak_margin_pa),
+        ("gait.leak_persist_s", g.leak_persist_s, ABOVE_0, 1e6, Unit::One, &mut gc.leak_persist_s),
+        ("gait.min_supply_kpa", g.min_supply_kpa, 0.0, 1e5, Unit::Kilo, &mut gc.min_supply_pa),
+        ("gait.hole_offset_estimate_deg", g.hole_offset_estimate_deg, -360.0, 360.0, Unit::Degree, &mut gc.hole_offset_estimate_rad),
+        ("gait.hole_offset_tolerance_deg", g.hole_offset_tolerance_deg, 0.0, 90.0, Unit::Degree, &mut gc.hole_offset_tolerance_rad),
+        ("gait.insert_margin_mm", g.insert_margin_mm, ABOVE_0, 1e6, Unit::Milli, &mut gc.insert_margin_m),
+    ];
+    apply(keys)?;
+    Ok(stroke_auto)
+}
 
-    let t = &f.tube;
+/// `[tube]`: the route and the end plate.
+fn tube_section(t: &TubeSection, sc: &mut Scenario) -> Result<(), ConfigError> {
     let r = &mut sc.plant.route;
     if let Some(d) = upto("tube.inner_diameter_mm", t.inner_diameter_mm, 1e3)? {
         r.inner_radius_m = d / 2e3;
     }
-    set(
-        &mut r.straight_in_m,
-        num("tube.straight_in_mm", t.straight_in_mm, 0.0, 1e5)?,
-        Unit::Milli,
-    );
-    set(
-        &mut r.bend_radius_m,
-        pos("tube.bend_radius_mm", t.bend_radius_mm)?,
-        Unit::Milli,
-    );
-    set(
-        &mut r.bend_angle_rad,
-        num("tube.bend_angle_deg", t.bend_angle_deg, 0.0, 180.0)?,
-        Unit::Degree,
-    );
-    set(
-        &mut r.straight_out_m,
-        num("tube.straight_out_mm", t.straight_out_mm, 0.0, 1e5)?,
-        Unit::Milli,
-    );
-    set(
-        &mut r.plate.hole_offset_rad,
-        num("tube.hole_offset_deg", t.hole_offset_deg, -360.0, 360.0)?,
-        Unit::Degree,
-    );
-    set(
-        &mut r.plate.align_tolerance_rad,
+    #[rustfmt::skip]
+    let keys = [
+        ("tube.straight_in_mm", t.straight_in_mm, 0.0, 1e5, Unit::Milli, &mut r.straight_in_m),
+        ("tube.bend_radius_mm", t.bend_radius_mm, ABOVE_0, 1e6, Unit::Milli, &mut r.bend_radius_m),
+        ("tube.bend_angle_deg", t.bend_angle_deg, 0.0, 180.0, Unit::Degree, &mut r.bend_angle_rad),
+        ("tube.straight_out_mm", t.straight_out_mm, 0.0, 1e5, Unit::Milli, &mut r.straight_out_m),
+        ("tube.hole_offset_deg", t.hole_offset_deg, -360.0, 360.0, Unit::Degree, &mut r.plate.hole_offset_rad),
         // Above 0: the insertion search steps by it (a zero step never ends), and below 90.
-        num("tube.align_tolerance_deg", t.align_tolerance_deg, 0.1, 89.0)?,
-        Unit::Degree,
-    );
-    set(
-        &mut r.plate.insert_depth_m,
-        pos("tube.insert_depth_mm", t.insert_depth_mm)?,
-        Unit::Milli,
-    );
+        ("tube.align_tolerance_deg", t.align_tolerance_deg, 0.1, 89.0, Unit::Degree, &mut r.plate.align_tolerance_rad),
+        ("tube.insert_depth_mm", t.insert_depth_mm, ABOVE_0, 1e6, Unit::Milli, &mut r.plate.insert_depth_m),
+    ];
+    apply(keys)?;
+    Ok(())
+}
 
-    let p = &f.pneumatics;
+/// `[pneumatics]`: supply, valves, lines and manifolds of every channel.
+fn pneumatics_section(p: &PneumaticsSection, sc: &mut Scenario) -> Result<(), ConfigError> {
     set(
         &mut sc.plant.supply_pa,
         upto("pneumatics.supply_kpa", p.supply_kpa, MAX_PRESSURE_KPA)?,
@@ -714,26 +713,21 @@ pub fn load_scenario_with_warnings(
             s.manifold_volume_m3 = x / 1e6;
         }
     }
+    Ok(())
+}
 
-    let s = &f.sensor;
+/// `[sensor]`.
+fn sensor_section(s: &SensorSection, sc: &mut Scenario) -> Result<(), ConfigError> {
     // A gauge coarser or noisier than 10 kPa cannot tell the worm's pressures apart (an
     // anchor's contact onset is 28 kPa below its plan; a 1,000 kPa step reads the supply
     // as 0 and the run ends as "supply lost"), so it is refused here, by its key.
-    set(
-        &mut sc.plant.sensor.noise_pa,
-        num("sensor.noise_kpa", s.noise_kpa, 0.0, 10.0)?,
-        Unit::Kilo,
-    );
-    set(
-        &mut sc.plant.sensor.quantum_pa,
-        num("sensor.quantum_kpa", s.quantum_kpa, 0.0, 10.0)?,
-        Unit::Kilo,
-    );
-    set(
-        &mut sc.plant.sensor.rate_hz,
-        upto("sensor.rate_hz", s.rate_hz, MAX_SENSOR_RATE_HZ)?,
-        Unit::One,
-    );
+    #[rustfmt::skip]
+    let keys = [
+        ("sensor.noise_kpa", s.noise_kpa, 0.0, 10.0, Unit::Kilo, &mut sc.plant.sensor.noise_pa),
+        ("sensor.quantum_kpa", s.quantum_kpa, 0.0, 10.0, Unit::Kilo, &mut sc.plant.sensor.quantum_pa),
+        ("sensor.rate_hz", s.rate_hz, ABOVE_0, MAX_SENSOR_RATE_HZ, Unit::One, &mut sc.plant.sensor.rate_hz),
+    ];
+    apply(keys)?;
     if let Some(b) = s.supply_sensor {
         sc.plant.sensor.supply_sensor = b;
     }
@@ -743,61 +737,30 @@ pub fn load_scenario_with_warnings(
     if s.tether_encoder == Some(false) {
         sc.plant.sensor.tether_quantum_m = None;
     }
+    Ok(())
+}
 
-    let m = &f.mechanics;
+/// `[mechanics]`: friction, drags, prongs, start.
+fn mechanics_section(m: &MechanicsSection, sc: &mut Scenario) -> Result<(), ConfigError> {
     let mc = &mut sc.plant.mechanics;
-    set(
-        &mut mc.static_friction,
-        num("mechanics.static_friction", m.static_friction, 0.0, 10.0)?,
-        Unit::One,
-    );
-    set(
-        &mut mc.kinetic_friction,
-        num("mechanics.kinetic_friction", m.kinetic_friction, 0.0, 10.0)?,
-        Unit::One,
-    );
-    set(
-        &mut mc.segment_drag_n,
-        num("mechanics.segment_drag_n", m.segment_drag_n, 0.0, 1e3)?,
-        Unit::One,
-    );
-    set(
-        &mut mc.bend_drag_n,
-        num("mechanics.bend_drag_n", m.bend_drag_n, 0.0, 1e3)?,
-        Unit::One,
-    );
-    set(
-        &mut mc.tether_drag_n_per_m,
-        num(
-            "mechanics.tether_drag_n_per_m",
-            m.tether_drag_n_per_m,
-            0.0,
-            1e3,
-        )?,
-        Unit::One,
-    );
-    set(
-        &mut mc.tether_capstan_friction,
-        num(
-            "mechanics.tether_capstan_friction",
-            m.tether_capstan_friction,
-            0.0,
-            10.0,
-        )?,
-        Unit::One,
-    );
-    set(
-        &mut mc.prong_length_m,
-        num("mechanics.prong_length_mm", m.prong_length_mm, 0.0, 1e3)?,
-        Unit::Milli,
-    );
-    set(
-        &mut mc.start_rear_m,
-        num("mechanics.start_rear_mm", m.start_rear_mm, 0.0, 1e5)?,
-        Unit::Milli,
-    );
+    #[rustfmt::skip]
+    let keys = [
+        ("mechanics.static_friction", m.static_friction, 0.0, 10.0, Unit::One, &mut mc.static_friction),
+        ("mechanics.kinetic_friction", m.kinetic_friction, 0.0, 10.0, Unit::One, &mut mc.kinetic_friction),
+        ("mechanics.segment_drag_n", m.segment_drag_n, 0.0, 1e3, Unit::One, &mut mc.segment_drag_n),
+        ("mechanics.bend_drag_n", m.bend_drag_n, 0.0, 1e3, Unit::One, &mut mc.bend_drag_n),
+        ("mechanics.tether_drag_n_per_m", m.tether_drag_n_per_m, 0.0, 1e3, Unit::One, &mut mc.tether_drag_n_per_m),
+        ("mechanics.tether_capstan_friction", m.tether_capstan_friction, 0.0, 10.0, Unit::One, &mut mc.tether_capstan_friction),
+        ("mechanics.prong_length_mm", m.prong_length_mm, 0.0, 1e3, Unit::Milli, &mut mc.prong_length_m),
+        ("mechanics.start_rear_mm", m.start_rear_mm, 0.0, 1e5, Unit::Milli, &mut mc.start_rear_m),
+    ];
+    apply(keys)?;
+    Ok(())
+}
 
-    for (i, fs) in f.faults.iter().enumerate() {
+/// `[[faults]]`, in the plant.
+fn faults_section(faults: &[FaultSection], sc: &mut Scenario) -> Result<(), ConfigError> {
+    for (i, fs) in faults.iter().enumerate() {
         let field = |k: &str| format!("faults[{i}].{k}");
         let leak = num(
             &field("conductance_dm3_per_s_bar"),
@@ -818,7 +781,7 @@ pub fn load_scenario_with_warnings(
         })?;
         let channel = match (&fs.segment, kind) {
             (_, FaultKind::SupplyLoss) => 0,
-            (Some(k), _) => segment_index(&sc, k)
+            (Some(k), _) => segment_index(sc, k)
                 .ok_or_else(|| bad(&field("segment"), format!("no segment named {k:?}")))?,
             (None, _) => {
                 return Err(bad(
@@ -834,53 +797,38 @@ pub fn load_scenario_with_warnings(
             kind,
         });
     }
+    Ok(())
+}
 
-    for (key, section) in &f.plant_truth {
+/// `[plant_truth.SEGMENT]`: effects only the plant has.
+fn plant_truth_section(
+    truth: &std::collections::BTreeMap<String, softworm_formats::EffectsSection>,
+    sc: &mut Scenario,
+) -> Result<(), ConfigError> {
+    for (key, section) in truth {
         let field = format!("plant_truth.{key}");
-        let i = segment_index(&sc, key)
+        let i = segment_index(sc, key)
             .ok_or_else(|| bad(&field, format!("no segment named {key:?}")))?;
         let effects = section.to_effects();
         effects.validate().map_err(|e| bad(&field, e))?;
         // Only the plant's copy: the controller's segment specs keep the declared actuator.
         sc.plant.segments[i].actuator.effects = effects;
     }
+    Ok(())
+}
 
-    if let Some(seed) = f.sim.seed {
+/// `[sim]`.
+fn sim_section(s: &SimSection, sc: &mut Scenario) -> Result<(), ConfigError> {
+    if let Some(seed) = s.seed {
         sc.plant.seed = seed;
     }
-    set(
-        &mut sc.max_sim_time_s,
-        upto("sim.max_time_s", f.sim.max_time_s, 86_400.0)?,
-        Unit::One,
-    );
-    set(
-        &mut sc.trace_rate_hz,
-        upto("sim.trace_rate_hz", f.sim.trace_rate_hz, 10e3)?,
-        Unit::One,
-    );
-    sc.sync_gait_with_route();
-    check_physical(&sc)?;
-    if stroke_auto {
-        // Checked now; chosen again whenever the controller plans, for its belief then.
-        sc.gait.stroke_auto = true;
-        longest_stroke_m(&sc.segments, &sc.gait)
-            .map_err(|e| bad("gait.stroke_mm", format!("\"auto\": {e}")))?;
-    }
-    // Possible but likely a mistake: the gait's pressure can then not be reached.
-    for (i, seg) in sc.segments.iter().enumerate() {
-        if seg.max_pressure_pa > sc.plant.supply_pa {
-            warnings.push(format!(
-                "segments[{i}].max_pressure_kpa {} kPa is above the supply (pneumatics.supply_kpa = {} kPa), which cannot reach it",
-                short_num(seg.max_pressure_pa / 1e3),
-                short_num(sc.plant.supply_pa / 1e3)
-            ));
-        }
-    }
-    sc.plant
-        .validate()
-        .map_err(|e| ConfigError(e.to_string()))?;
-    sc.gait.validate().map_err(|e| ConfigError(e.to_string()))?;
-    Ok((sc, warnings))
+    #[rustfmt::skip]
+    let keys = [
+        ("sim.max_time_s", s.max_time_s, ABOVE_0, 86_400.0, Unit::One, &mut sc.max_sim_time_s),
+        ("sim.trace_rate_hz", s.trace_rate_hz, ABOVE_0, 10e3, Unit::One, &mut sc.trace_rate_hz),
+    ];
+    apply(keys)?;
+    Ok(())
 }
 
 /// A segment name: printed in reports and terminals and used as a topic name, so no
