@@ -419,28 +419,7 @@ fn segments_section(
             ));
         }
         check_name(&field("name"), &s.name)?;
-        // Names are told apart as every command and topic reads them: one ROS name
-        // each (`rear anchor` and `rear_anchor` would record onto the same topics).
-        let same = softworm_record::topics::same_segment;
-        if let Some(j) = segs[..i].iter().position(|o| same(&o.name, &s.name)) {
-            let topic = softworm_record::topics::component(s.name.trim());
-            return Err(bad(
-                &field("name"),
-                if segs[j].name == s.name {
-                    format!(
-                        "{:?} is also segments[{j}]'s name; every segment needs its own",
-                        printable(&s.name)
-                    )
-                } else {
-                    format!(
-                        "{:?} is the same segment as segments[{j}]'s {:?} (one ROS name, \
-                         /softworm/{topic}): names must differ in letters or digits",
-                        printable(&s.name),
-                        printable(&segs[j].name)
-                    )
-                },
-            ));
-        }
+        check_unique(segs, i, &field("name"))?;
         let text = read(&s.actuator).map_err(|e| bad(&field("actuator"), e))?;
         let parsed = softworm_formats::parse_actuator(&text)
             .map_err(|e| bad(&field("actuator"), format!("{}: {e}", s.actuator)))?;
@@ -504,6 +483,35 @@ fn segments_section(
     Ok(())
 }
 
+/// Segment `i`'s name is told apart from the ones before it as every command and topic reads
+/// them.
+fn check_unique(segs: &[SegmentSection], i: usize, field: &str) -> Result<(), ConfigError> {
+    let s = &segs[i];
+    // Names are told apart as every command and topic reads them: one ROS name
+    // each (`rear anchor` and `rear_anchor` would record onto the same topics).
+    let same = softworm_record::topics::same_segment;
+    if let Some(j) = segs[..i].iter().position(|o| same(&o.name, &s.name)) {
+        let topic = softworm_record::topics::component(s.name.trim());
+        return Err(bad(
+            field,
+            if segs[j].name == s.name {
+                format!(
+                    "{:?} is also segments[{j}]'s name; every segment needs its own",
+                    printable(&s.name)
+                )
+            } else {
+                format!(
+                    "{:?} is the same segment as segments[{j}]'s {:?} (one ROS name, \
+                     /softworm/{topic}): names must differ in letters or digits",
+                    printable(&s.name),
+                    printable(&segs[j].name)
+                )
+            },
+        ));
+    }
+    Ok(())
+}
+
 /// `[gait]`; returns whether the stroke is left to the planner (`stroke_mm = "auto"`).
 fn gait_section(g: &GaitSection, sc: &mut Scenario) -> Result<bool, ConfigError> {
     let gc = &mut sc.gait;
@@ -527,46 +535,8 @@ fn gait_section(g: &GaitSection, sc: &mut Scenario) -> Result<bool, ConfigError>
             }
         }
     }
-    match (g.line_volume_ml, g.line_conductance_dm3_per_s_bar) {
-        (None, None) => {
-            if g.line_critical_ratio.is_some() {
-                return Err(bad(
-                    "gait.line_critical_ratio",
-                    "goes with gait.line_volume_ml and gait.line_conductance_dm3_per_s_bar"
-                        .to_string(),
-                ));
-            }
-        }
-        (Some(v), Some(c)) => {
-            let b =
-                num("gait.line_critical_ratio", g.line_critical_ratio, 0.0, 0.99)?.unwrap_or(0.3);
-            for k in 0..4 {
-                let v = num("gait.line_volume_ml", Some(v[k]), f64::MIN_POSITIVE, 1e3)?;
-                let c = num(
-                    "gait.line_conductance_dm3_per_s_bar",
-                    Some(c[k]),
-                    f64::MIN_POSITIVE,
-                    1e3,
-                )?;
-                if let (Some(v), Some(c)) = (v, c) {
-                    gc.supply_lines[k] = Some(softworm_control::SupplyLine {
-                        volume_m3: v / 1e6,
-                        conductance_m3_per_s_pa: c * softworm_plant::DM3_PER_S_BAR,
-                        critical_ratio: b,
-                        temperature_k: sc.plant.temperature_k,
-                        atmosphere_pa: sc.plant.atmosphere_pa,
-                    });
-                }
-            }
-        }
-        (Some(_), None) | (None, Some(_)) => {
-            return Err(bad(
-                "gait.line_volume_ml",
-                "give both gait.line_volume_ml and gait.line_conductance_dm3_per_s_bar, or neither"
-                    .to_string(),
-            ));
-        }
-    }
+    gait_lines(g, sc)?;
+    let gc = &mut sc.gait;
     #[rustfmt::skip]
     let keys = [
         ("gait.friction_coefficient", g.friction_coefficient, ABOVE_0, 1e6, Unit::One, &mut gc.friction_coefficient),
@@ -607,6 +577,53 @@ fn gait_section(g: &GaitSection, sc: &mut Scenario) -> Result<bool, ConfigError>
     ];
     apply(keys)?;
     Ok(stroke_auto)
+}
+
+/// `[gait]`'s supply lines of a board (`line_volume_ml`, `line_conductance_dm3_per_s_bar`,
+/// `line_critical_ratio`): both or neither.
+fn gait_lines(g: &GaitSection, sc: &mut Scenario) -> Result<(), ConfigError> {
+    let gc = &mut sc.gait;
+    match (g.line_volume_ml, g.line_conductance_dm3_per_s_bar) {
+        (None, None) => {
+            if g.line_critical_ratio.is_some() {
+                return Err(bad(
+                    "gait.line_critical_ratio",
+                    "goes with gait.line_volume_ml and gait.line_conductance_dm3_per_s_bar"
+                        .to_string(),
+                ));
+            }
+        }
+        (Some(v), Some(c)) => {
+            let b =
+                num("gait.line_critical_ratio", g.line_critical_ratio, 0.0, 0.99)?.unwrap_or(0.3);
+            for k in 0..4 {
+                let v = num("gait.line_volume_ml", Some(v[k]), f64::MIN_POSITIVE, 1e3)?;
+                let c = num(
+                    "gait.line_conductance_dm3_per_s_bar",
+                    Some(c[k]),
+                    f64::MIN_POSITIVE,
+                    1e3,
+                )?;
+                if let (Some(v), Some(c)) = (v, c) {
+                    gc.supply_lines[k] = Some(softworm_control::SupplyLine {
+                        volume_m3: v / 1e6,
+                        conductance_m3_per_s_pa: c * softworm_plant::DM3_PER_S_BAR,
+                        critical_ratio: b,
+                        temperature_k: sc.plant.temperature_k,
+                        atmosphere_pa: sc.plant.atmosphere_pa,
+                    });
+                }
+            }
+        }
+        (Some(_), None) | (None, Some(_)) => {
+            return Err(bad(
+                "gait.line_volume_ml",
+                "give both gait.line_volume_ml and gait.line_conductance_dm3_per_s_bar, or neither"
+                    .to_string(),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// `[tube]`: the route and the end plate.
