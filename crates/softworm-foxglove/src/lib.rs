@@ -214,13 +214,13 @@ fn messages(s: &Snapshot, unix_ns: u64, last: &mut Last, now_s: f64) -> Vec<(Tar
         }
     }
     let refresh = now_s - last.at_s >= 1.0;
-    if refresh || last.stage.as_deref() != Some(s.stage) {
+    if refresh || last.stage.as_deref() != Some(s.stage.name()) {
         if let Ok(b) = msgs::encode(&RosString {
-            data: s.stage.to_string(),
+            data: s.stage.name().to_string(),
         }) {
             out.push((Target::Stage, b));
         }
-        last.stage = Some(s.stage.to_string());
+        last.stage = Some(s.stage.name().to_string());
     }
     if refresh || last.tip != Some(s.tip_contact) {
         if let Ok(b) = msgs::encode(&Bool {
@@ -303,8 +303,8 @@ mod tests {
             time_s: 1.0,
             unix_ns: 0,
             lifecycle: softworm_runtime::Lifecycle::Active,
-            mode: "manual",
-            stage: "extend",
+            mode: softworm_runtime::Mode::Manual,
+            stage: softworm_runtime::Stage::Crawl(2),
             segments: vec![
                 SegmentState {
                     pressure_pa: 40e3,

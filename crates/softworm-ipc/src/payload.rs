@@ -349,8 +349,8 @@ impl WormState {
             w.goal_id = g.id;
             w.goal_distance_m = g.distance_m;
         }
-        put_text(&mut w.mode, s.mode);
-        put_text(&mut w.stage, s.stage);
+        put_text(&mut w.mode, s.mode.name());
+        put_text(&mut w.stage, s.stage.name());
         put_text(&mut w.fault, s.faults.first().map_or("", String::as_str));
         put_text(&mut w.link, &s.link.status);
         let (bits, words) = health_summary(s);

@@ -1009,7 +1009,7 @@ fn build(
                 distance_m: g.distance_m,
                 cycles: g.cycles,
             },
-            feedback: |p, s| translate::crawl_feedback(p, s.stage),
+            feedback: |p, s| translate::crawl_feedback(p, s.stage.name()),
             result: translate::crawl_result,
         },
         handle.clone(),

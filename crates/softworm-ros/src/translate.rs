@@ -198,8 +198,8 @@ pub fn worm_state(s: &Snapshot, names: &[String], node_name: &str) -> WormState 
         header: header(s, node_name),
         lifecycle_id: state_id(s.lifecycle),
         lifecycle_label: s.lifecycle.label().into(),
-        mode: s.mode.into(),
-        stage: s.stage.into(),
+        mode: s.mode.name().into(),
+        stage: s.stage.name().into(),
         segments: s
             .segments
             .iter()
@@ -530,15 +530,15 @@ pub fn diagnostics(
         },
         name: format!("{node_name}: gait"),
         message: if s.faults.is_empty() {
-            format!("{}, {}", s.lifecycle.label(), s.mode)
+            format!("{}, {}", s.lifecycle.label(), s.mode.name())
         } else {
             format!("faulted: {}", s.faults.join("; "))
         },
         hardware_id: String::new(),
         values: vec![
             kv("lifecycle", s.lifecycle.label()),
-            kv("mode", s.mode),
-            kv("stage", s.stage),
+            kv("mode", s.mode.name()),
+            kv("stage", s.stage.name()),
             kv("cycles", s.cycles),
             kv("distance_m", format!("{:.4}", s.distance_m)),
             kv("dropped_events", s.dropped_events),
@@ -832,8 +832,8 @@ mod tests {
             time_s: 1.0,
             unix_ns: 1_500_000_000,
             lifecycle: Lifecycle::Active,
-            mode: "running",
-            stage: "extend",
+            mode: softworm_runtime::Mode::Running,
+            stage: softworm_runtime::Stage::Crawl(2),
             segments: vec![
                 Seg {
                     pressure_pa: 40e3,

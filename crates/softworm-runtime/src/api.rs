@@ -482,10 +482,10 @@ pub struct Snapshot {
     pub unix_ns: u64,
     /// Lifecycle state.
     pub lifecycle: Lifecycle,
-    /// Controller mode (`idle`, `running`, `holding`, `manual`, ...).
-    pub mode: &'static str,
-    /// Gait stage name.
-    pub stage: &'static str,
+    /// Controller mode; each surface words it at its own edge (`Mode::name`).
+    pub mode: softworm_control::Mode,
+    /// Gait stage; each surface words it (`Stage::name`) or codes it (`Stage::code`).
+    pub stage: softworm_control::Stage,
     /// Per segment, in `worm.toml` order.
     pub segments: Vec<SegmentState>,
     /// Segment names (as in `worm.toml`).

@@ -1242,8 +1242,8 @@ impl Loop {
         s.time_s = now_s;
         s.unix_ns = unix_ns;
         s.lifecycle = self.lifecycle;
-        s.mode = self.ctl.mode().name();
-        s.stage = self.ctl.stage().name();
+        s.mode = self.ctl.mode();
+        s.stage = self.ctl.stage();
         for (i, seg) in self.segments.iter().enumerate().take(s.segments.len()) {
             let p = self.last_measured.get(i).copied().unwrap_or(f64::NAN);
             let ch = seg.channel;

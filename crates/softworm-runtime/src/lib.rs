@@ -18,9 +18,9 @@ pub use limits::{ChannelLimit, LimitedRig, Violation};
 pub use realtime::{RealtimePolicy, promote_current_thread};
 pub use record_sink::{McapSink, ReplaySteps, ReportSlot, fresh_geometry};
 pub use sim::SimBackend;
-/// How the crawl cycle is timed (the [`Tunables::gait_mode`] surfaces set).
-pub use softworm_control::GaitMode;
 pub use softworm_control::replay::Event as ReplayEvent;
+/// How the crawl cycle is timed (the [`Tunables::gait_mode`] surfaces set).
+pub use softworm_control::{GaitMode, Mode, Stage};
 pub use supervisor::{
     RestartPolicy, SurfaceReporter, emergency_vent_all, in_supervised_surface, note_control_panic,
     panic_hook_should_vent, panic_message, spawn_supervised,
@@ -804,8 +804,8 @@ impl Snapshot {
             time_s: 0.0,
             unix_ns: 0,
             lifecycle: Lifecycle::Unconfigured,
-            mode: "idle",
-            stage: "rear anchor on",
+            mode: softworm_control::Mode::Idle,
+            stage: softworm_control::Stage::Crawl(0),
             segments: vec![
                 SegmentState {
                     pressure_pa: f64::NAN,

@@ -245,7 +245,9 @@ fn the_control_thread_neither_allocates_nor_waits_for_a_lock_in_steady_state() {
         },
     );
     assert!(r.ok, "{r:?}");
-    wait_for(&h, "crawling", |s| s.mode == "running");
+    wait_for(&h, "crawling", |s| {
+        s.mode == softworm_runtime::Mode::Running
+    });
     check("active, crawling", &h);
     assert!(ask(&h, Request::Stop).ok);
     assert!(ask(&h, Request::Lifecycle(Transition::Deactivate)).ok);
@@ -264,7 +266,9 @@ fn the_control_thread_neither_allocates_nor_waits_for_a_lock_in_steady_state() {
         )
         .ok
     );
-    wait_for(&h, "crawling again", |s| s.mode == "running");
+    wait_for(&h, "crawling again", |s| {
+        s.mode == softworm_runtime::Mode::Running
+    });
     switch.no_samples.store(true, Ordering::Relaxed);
     wait_for(&h, "faulted and closed", |s| {
         !s.faults.is_empty() && s.lifecycle == Lifecycle::Unconfigured

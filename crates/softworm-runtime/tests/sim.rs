@@ -131,7 +131,7 @@ fn lifecycle_goals_and_refusals_on_the_simulated_worm() {
     let s = wait_for(&h, "crawl done", Duration::from_secs(20), |s| {
         s.goal.is_none()
     });
-    assert_eq!(s.mode, "holding", "{s:?}");
+    assert_eq!(s.mode, Mode::Holding, "{s:?}");
     assert_eq!(s.cycles, 2);
     assert!(s.distance_m > 0.005, "{s:?}");
     let seen: Vec<_> = events.try_iter().collect();
@@ -205,7 +205,7 @@ fn lifecycle_goals_and_refusals_on_the_simulated_worm() {
     let s = wait_for(&h, "cancel done", Duration::from_secs(10), |s| {
         s.goal.is_none()
     });
-    assert_eq!(s.mode, "holding");
+    assert_eq!(s.mode, Mode::Holding);
     assert!(ask(&h, Request::Lifecycle(Transition::Deactivate)).ok);
     let s = wait_for(&h, "vented", Duration::from_secs(5), |s| {
         s.segments.iter().all(|x| x.vented)
@@ -253,7 +253,7 @@ fn vent_one_segment_pause_and_resume() {
         s.segments[1].pressure_pa < 3e3
     });
     assert!(
-        (s.segments[0].pressure_pa - 30e3).abs() < 3e3 && s.mode == "manual",
+        (s.segments[0].pressure_pa - 30e3).abs() < 3e3 && s.mode == Mode::Manual,
         "the rear anchor keeps its pressure: {s:?}"
     );
     let r = ask(
@@ -278,7 +278,9 @@ fn vent_one_segment_pause_and_resume() {
     );
     let r = ask(&h, Request::Pause);
     assert!(r.ok, "{r:?}");
-    let s = wait_for(&h, "paused", Duration::from_secs(5), |s| s.mode == "paused");
+    let s = wait_for(&h, "paused", Duration::from_secs(5), |s| {
+        s.mode == Mode::Paused
+    });
     std::thread::sleep(Duration::from_millis(300));
     assert_eq!(
         h.snapshot().stage,
@@ -294,7 +296,7 @@ fn vent_one_segment_pause_and_resume() {
     assert!(!r.ok && r.message.contains("goal is running"), "{r:?}");
     assert!(ask(&h, Request::Resume).ok);
     wait_for(&h, "running again", Duration::from_secs(5), |s| {
-        s.mode == "running"
+        s.mode == Mode::Running
     });
     assert!(ask(&h, Request::Stop).ok);
 }

@@ -327,7 +327,7 @@ pub fn run(a: DriveArgs) -> Result<()> {
     }
     // A goal that ends in a fault reports its result just before the fault's own event:
     // read on for it (a faulted drive must say why and not exit 0).
-    if fault.is_none() && h.snapshot().mode == "faulted" {
+    if fault.is_none() && h.snapshot().mode == softworm_runtime::Mode::Faulted {
         let until = Instant::now() + Duration::from_millis(500);
         while fault.is_none() {
             let left = until.saturating_duration_since(Instant::now());
@@ -346,7 +346,7 @@ pub fn run(a: DriveArgs) -> Result<()> {
     let mode = if fault.is_some() {
         "Faulted".to_string()
     } else {
-        let m = snap.mode;
+        let m = snap.mode.name();
         let mut c = m.chars();
         c.next()
             .map(|f| f.to_uppercase().collect::<String>() + c.as_str())
@@ -357,7 +357,7 @@ pub fn run(a: DriveArgs) -> Result<()> {
         "{mode} after {:.1} s: {} cycles, stage {}",
         t0.elapsed().as_secs_f64(),
         snap.cycles,
-        snap.stage
+        snap.stage.name()
     )?;
     if let Some((kind, message)) = &fault {
         writeln!(out, "  FAULT {kind}: {message}")?;
@@ -398,7 +398,7 @@ pub fn run(a: DriveArgs) -> Result<()> {
     let report = serde_json::json!({
         "mode": mode,
         "cycles": snap.cycles,
-        "stage": snap.stage,
+        "stage": snap.stage.name(),
         "fault": fault.as_ref().map(|f| f.1.clone()),
         "result": last_result.as_ref().map(|r| r.message.clone()).or_else(|| {
             stepped_done.map(|(n, total)| format!("stepped protocol: {n} of {total} steps"))
