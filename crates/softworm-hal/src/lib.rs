@@ -74,6 +74,28 @@ pub enum RigError {
     Vented(Arc<str>),
 }
 
+/// The kind of a [`RigError`], without its message: what a caller decides on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RigErrorKind {
+    /// [`RigError::Disconnected`]: the link is down; it may come back.
+    Disconnected,
+    /// [`RigError::Rejected`]: the rig refused; sending it again will not help.
+    Rejected,
+    /// [`RigError::Vented`]: the rig vented on its own.
+    Vented,
+}
+
+impl RigError {
+    /// What kind of error this is.
+    pub fn kind(&self) -> RigErrorKind {
+        match self {
+            RigError::Disconnected(_) => RigErrorKind::Disconnected,
+            RigError::Rejected(_) => RigErrorKind::Rejected,
+            RigError::Vented(_) => RigErrorKind::Vented,
+        }
+    }
+}
+
 /// A source of pressure samples and a sink for pressure commands.
 ///
 /// Calls never block: `send` queues or applies the command; `poll` returns the newest

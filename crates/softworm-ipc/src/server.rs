@@ -582,6 +582,7 @@ fn answer_ready(pending: &mut Vec<Pending>, stepper: &mut Stepper, to_relay: &Sy
                 ok: false,
                 message: "the control loop is not running".into(),
                 goal_id: None,
+                refusal: Some(softworm_runtime::Refusal::Internal),
             }),
         };
         let Some(r) = done else {

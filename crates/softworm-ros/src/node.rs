@@ -438,6 +438,7 @@ async fn ask_within(h: &Handle, r: Request, limit: Duration) -> Reply {
         ok: false,
         message,
         goal_id: None,
+        refusal: Some(softworm_runtime::Refusal::Internal),
     };
     match h.request(r) {
         Ok(rx) => match tokio::time::timeout(limit, rx).await {

@@ -176,6 +176,27 @@ pub struct Reply {
     pub message: String,
     /// For an accepted goal: its id (results and feedback carry it).
     pub goal_id: Option<u64>,
+    /// Why it was refused, for a caller to decide on (`None` when accepted); the message
+    /// says it in words.
+    pub refusal: Option<Refusal>,
+}
+
+/// Why the loop refused a [`Request`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Refusal {
+    /// Not possible in the lifecycle state (a transition from the wrong state, motion while
+    /// not active).
+    State,
+    /// Something else is under way (a goal, a recording).
+    Busy,
+    /// A value the loop cannot use (an unknown segment, unplanned tunables).
+    Value,
+    /// The controller refused it (its reason in the message).
+    Controller,
+    /// The rig could not be connected or configured.
+    Rig(softworm_hal::RigErrorKind),
+    /// The loop could not do it (a thread that did not start).
+    Internal,
 }
 
 /// The gait's tunables exposed to users (ROS 2 parameters).

@@ -528,7 +528,10 @@ impl Loop {
             }
             Err(e) => {
                 if let Some(r) = reply {
-                    let _ = r.send(Self::refuse(format!("cannot start connecting: {e}")));
+                    let _ = r.send(Self::refuse(
+                        Refusal::Internal,
+                        format!("cannot start connecting: {e}"),
+                    ));
                 }
             }
         }
@@ -566,24 +569,17 @@ impl Loop {
                 self.set_lifecycle(Lifecycle::Inactive, "configure");
                 self.refresh_link();
                 let describe = self.describe_backend();
-                Reply {
-                    ok: true,
-                    message: format!("configured: {describe}, every channel vented"),
-                    goal_id: None,
-                }
+                Self::accept(format!("configured: {describe}, every channel vented"))
             }
             Err(e) => {
+                let kind = e.kind();
                 let message = format!("configure failed: {e}");
                 self.link.status = Arc::from(message.as_str());
                 self.emit(Event::Info {
                     warning: true,
                     message: message.clone(),
                 });
-                Reply {
-                    ok: false,
-                    message,
-                    goal_id: None,
-                }
+                Self::refuse(Refusal::Rig(kind), message)
             }
         };
         // autostart (drive): configured means activate as well.
@@ -643,11 +639,12 @@ impl Loop {
         }
     }
 
-    fn refuse(message: impl Into<String>) -> Reply {
+    fn refuse(why: Refusal, message: impl Into<String>) -> Reply {
         Reply {
             ok: false,
             message: message.into(),
             goal_id: None,
+            refusal: Some(why),
         }
     }
 
@@ -656,6 +653,7 @@ impl Loop {
             ok: true,
             message: message.into(),
             goal_id: None,
+            refusal: None,
         }
     }
 
@@ -663,10 +661,13 @@ impl Loop {
         if self.lifecycle == Lifecycle::Active {
             Ok(())
         } else {
-            Err(Self::refuse(format!(
-                "the node is {}: it must be active (configure, then activate) to move the worm",
-                self.lifecycle.label()
-            )))
+            Err(Self::refuse(
+                Refusal::State,
+                format!(
+                    "the node is {}: it must be active (configure, then activate) to move the worm",
+                    self.lifecycle.label()
+                ),
+            ))
         }
     }
 
@@ -719,10 +720,13 @@ impl Loop {
         match request {
             Request::Heartbeat => Self::accept("alive"),
             Request::Lifecycle(t) => match (t, self.lifecycle) {
-                (Transition::Configure, _) => Self::refuse(format!(
-                    "configure is only possible from unconfigured (the node is {})",
-                    self.lifecycle.label()
-                )),
+                (Transition::Configure, _) => Self::refuse(
+                    Refusal::State,
+                    format!(
+                        "configure is only possible from unconfigured (the node is {})",
+                        self.lifecycle.label()
+                    ),
+                ),
                 (Transition::Activate, L::Inactive) => {
                     self.set_lifecycle(L::Active, "activate");
                     Self::accept("active: the worm may be pressurised")
@@ -743,7 +747,10 @@ impl Loop {
                     self.set_lifecycle(L::Finalized, "shutdown");
                     Self::accept("finalized: everything vented, link closed")
                 }
-                (t, s) => Self::refuse(format!("{} is not possible from {}", t.label(), s.label())),
+                (t, s) => Self::refuse(
+                    Refusal::State,
+                    format!("{} is not possible from {}", t.label(), s.label()),
+                ),
             },
             Request::Vent | Request::Stop => {
                 let what = if request == Request::Vent {
@@ -764,7 +771,7 @@ impl Loop {
                 match self.ctl_try(Ctl::ClearFaults, now_s) {
                     Ok(()) => Self::accept("fault cleared; everything vented"),
                     Err(_) if had => Self::accept("fault cleared"),
-                    Err(e) => Self::refuse(e.0),
+                    Err(e) => Self::refuse(Refusal::Controller, e.0),
                 }
             }
             Request::SetSegmentPressure {
@@ -775,11 +782,14 @@ impl Loop {
                     return r;
                 }
                 let Some(i) = find_segment(&self.names, &segment) else {
-                    return Self::refuse(format!(
-                        "unknown segment {:?}; the worm has: {}",
-                        sanitize(&segment),
-                        self.names.join(", ")
-                    ));
+                    return Self::refuse(
+                        Refusal::Value,
+                        format!(
+                            "unknown segment {:?}; the worm has: {}",
+                            sanitize(&segment),
+                            self.names.join(", ")
+                        ),
+                    );
                 };
                 match self.ctl_try(
                     Ctl::SetPressure {
@@ -793,7 +803,7 @@ impl Loop {
                         self.names[i],
                         pressure_pa / 1e3
                     )),
-                    Err(e) => Self::refuse(e.0),
+                    Err(e) => Self::refuse(Refusal::Controller, e.0),
                 }
             }
             Request::Crawl { distance_m, cycles } => {
@@ -831,29 +841,32 @@ impl Loop {
                 };
                 match self.ctl_try(ctl, now_s) {
                     Ok(()) => Self::accept(done),
-                    Err(e) => Self::refuse(e.0),
+                    Err(e) => Self::refuse(Refusal::Controller, e.0),
                 }
             }
             Request::VentSegment { segment } => {
                 let Some(i) = find_segment(&self.names, &segment) else {
-                    return Self::refuse(format!(
-                        "unknown segment {:?}; the worm has: {}",
-                        sanitize(&segment),
-                        self.names.join(", ")
-                    ));
+                    return Self::refuse(
+                        Refusal::Value,
+                        format!(
+                            "unknown segment {:?}; the worm has: {}",
+                            sanitize(&segment),
+                            self.names.join(", ")
+                        ),
+                    );
                 };
                 match self.ctl_try(Ctl::VentSegment(self.roles[i]), now_s) {
                     Ok(()) => Self::accept(format!("{} vented", self.names[i])),
-                    Err(e) => Self::refuse(e.0),
+                    Err(e) => Self::refuse(Refusal::Controller, e.0),
                 }
             }
             Request::CancelGoal => match self.ctl_try(Ctl::Cancel, now_s) {
                 Ok(()) => Self::accept("cancelling: ending at a safe state"),
-                Err(e) => Self::refuse(e.0),
+                Err(e) => Self::refuse(Refusal::Controller, e.0),
             },
             Request::SetTunables(t) => {
                 let Some(p) = prepared else {
-                    return Self::refuse("tunables were not planned");
+                    return Self::refuse(Refusal::Value, "tunables were not planned");
                 };
                 self.note(|| ReplayEvent::Adopt(p.built_from().clone()));
                 match self.ctl.adopt_plan(&p) {
@@ -871,7 +884,7 @@ impl Loop {
                         self.pending_config = Some(self.segments.clone());
                         Self::accept("gait tunables changed")
                     }
-                    Err(e) => Self::refuse(e.0),
+                    Err(e) => Self::refuse(Refusal::Controller, e.0),
                 }
             }
         }
@@ -880,7 +893,7 @@ impl Loop {
     /// Starts the recorder thread on `sink` (at most one).
     fn attach_recorder(&mut self, sink: Box<dyn FrameSink>) -> Reply {
         if self.recorder.is_some() {
-            return Self::refuse("already recording");
+            return Self::refuse(Refusal::Busy, "already recording");
         }
         let (tx, h) = spawn_recorder(sink, self.shared.clone(), self.hooks);
         if let Ok(mut slot) = self.shared.recorder_tx.lock() {
@@ -911,7 +924,7 @@ impl Loop {
 
     fn start_goal(&mut self, kind: GoalKind, r: Ctl, now_s: f64) -> Reply {
         if self.goal.is_some() {
-            return Self::refuse("a goal is already running: cancel it first");
+            return Self::refuse(Refusal::Busy, "a goal is already running: cancel it first");
         }
         match self.ctl_try(r, now_s) {
             Ok(()) => {
@@ -928,9 +941,10 @@ impl Loop {
                     ok: true,
                     message: format!("goal {id} accepted"),
                     goal_id: Some(id),
+                    refusal: None,
                 }
             }
-            Err(e) => Self::refuse(e.0),
+            Err(e) => Self::refuse(Refusal::Controller, e.0),
         }
     }
 

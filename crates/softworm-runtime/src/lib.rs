@@ -535,6 +535,7 @@ impl Handle {
                         ok: false,
                         message,
                         goal_id: None,
+                        refusal: Some(Refusal::Value),
                     });
                     return Ok(rx);
                 }

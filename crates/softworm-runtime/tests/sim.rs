@@ -59,8 +59,12 @@ fn lifecycle_goals_and_refusals_on_the_simulated_worm() {
         },
     );
     assert!(!r.ok && r.message.contains("unconfigured"), "{r:?}");
+    assert_eq!(r.refusal, Some(Refusal::State));
     let r = ask(&h, Request::Lifecycle(Transition::Configure));
     assert!(r.ok, "{r:?}");
+    assert_eq!(r.refusal, None);
+    let again = ask(&h, Request::Lifecycle(Transition::Configure));
+    assert_eq!(again.refusal, Some(Refusal::State), "{again:?}");
     assert_eq!(h.snapshot().lifecycle, Lifecycle::Inactive);
     let r = ask(
         &h,
@@ -80,6 +84,7 @@ fn lifecycle_goals_and_refusals_on_the_simulated_worm() {
         },
     );
     assert!(!r.ok && r.message.contains("120.0 kPa"), "{r:?}");
+    assert_eq!(r.refusal, Some(Refusal::Controller));
     let r = ask(
         &h,
         Request::SetSegmentPressure {
@@ -96,6 +101,7 @@ fn lifecycle_goals_and_refusals_on_the_simulated_worm() {
         },
     );
     assert!(!r.ok && r.message.contains("unknown segment"), "{r:?}");
+    assert_eq!(r.refusal, Some(Refusal::Value));
     assert!(h.snapshot().segments.iter().all(|s| s.vented));
     // Manual pressure, then vent.
     let r = ask(
@@ -128,6 +134,7 @@ fn lifecycle_goals_and_refusals_on_the_simulated_worm() {
         },
     );
     assert!(!r2.ok, "a second goal is refused: {r2:?}");
+    assert_eq!(r2.refusal, Some(Refusal::Busy));
     let s = wait_for(&h, "crawl done", Duration::from_secs(20), |s| {
         s.goal.is_none()
     });

@@ -219,7 +219,8 @@ pub fn run(a: DriveArgs) -> Result<()> {
     let r = ask(&h, Request::Lifecycle(Transition::Configure))?;
     if !r.ok {
         // A transport this machine cannot have (e.g. no SocketCAN) is refused at once.
-        if r.message.contains("rejected") || r.message.contains("driver stopped") {
+        let rejected = softworm_runtime::Refusal::Rig(softworm_hal::RigErrorKind::Rejected);
+        if r.refusal == Some(rejected) {
             return Err(bad_input(format!("{device_name}: {}", r.message)));
         }
         anyhow::bail!("{}", r.message);

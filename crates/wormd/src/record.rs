@@ -483,6 +483,7 @@ mod tests {
                 ok,
                 message: message.into(),
                 goal_id,
+                refusal: (!ok).then_some(softworm_runtime::Refusal::Controller),
             },
         }
     }
