@@ -578,12 +578,10 @@ fn answer_ready(pending: &mut Vec<Pending>, stepper: &mut Stepper, to_relay: &Sy
         let done = match pending[i].answer.try_recv() {
             Ok(Some(r)) => Some(r),
             Ok(None) => None,
-            Err(_) => Some(softworm_runtime::Reply {
-                ok: false,
-                message: "the control loop is not running".into(),
-                goal_id: None,
-                refusal: Some(softworm_runtime::Refusal::Internal),
-            }),
+            Err(_) => Some(softworm_runtime::Reply::refused(
+                softworm_runtime::Refusal::Internal,
+                "the control loop is not running",
+            )),
         };
         let Some(r) = done else {
             i += 1;

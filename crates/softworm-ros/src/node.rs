@@ -434,12 +434,7 @@ async fn ask(h: &Handle, r: Request) -> Reply {
 }
 
 async fn ask_within(h: &Handle, r: Request, limit: Duration) -> Reply {
-    let refuse = |message: String| Reply {
-        ok: false,
-        message,
-        goal_id: None,
-        refusal: Some(softworm_runtime::Refusal::Internal),
-    };
+    let refuse = |message: String| Reply::refused(softworm_runtime::Refusal::Internal, message);
     match h.request(r) {
         Ok(rx) => match tokio::time::timeout(limit, rx).await {
             Ok(Ok(reply)) => reply,

@@ -181,6 +181,28 @@ pub struct Reply {
     pub refusal: Option<Refusal>,
 }
 
+impl Reply {
+    /// An accepted request's reply.
+    pub fn accepted(message: impl Into<String>) -> Reply {
+        Reply {
+            ok: true,
+            message: message.into(),
+            goal_id: None,
+            refusal: None,
+        }
+    }
+
+    /// A refused request's reply: why, and the message saying it.
+    pub fn refused(why: Refusal, message: impl Into<String>) -> Reply {
+        Reply {
+            ok: false,
+            message: message.into(),
+            goal_id: None,
+            refusal: Some(why),
+        }
+    }
+}
+
 /// Why the loop refused a [`Request`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Refusal {

@@ -528,7 +528,7 @@ impl Loop {
             }
             Err(e) => {
                 if let Some(r) = reply {
-                    let _ = r.send(Self::refuse(
+                    let _ = r.send(Reply::refused(
                         Refusal::Internal,
                         format!("cannot start connecting: {e}"),
                     ));
@@ -569,7 +569,7 @@ impl Loop {
                 self.set_lifecycle(Lifecycle::Inactive, "configure");
                 self.refresh_link();
                 let describe = self.describe_backend();
-                Self::accept(format!("configured: {describe}, every channel vented"))
+                Reply::accepted(format!("configured: {describe}, every channel vented"))
             }
             Err(e) => {
                 let kind = e.kind();
@@ -579,7 +579,7 @@ impl Loop {
                     warning: true,
                     message: message.clone(),
                 });
-                Self::refuse(Refusal::Rig(kind), message)
+                Reply::refused(Refusal::Rig(kind), message)
             }
         };
         // autostart (drive): configured means activate as well.
@@ -639,29 +639,20 @@ impl Loop {
         }
     }
 
-    fn refuse(why: Refusal, message: impl Into<String>) -> Reply {
-        Reply {
-            ok: false,
-            message: message.into(),
-            goal_id: None,
-            refusal: Some(why),
-        }
-    }
-
-    fn accept(message: impl Into<String>) -> Reply {
-        Reply {
-            ok: true,
-            message: message.into(),
-            goal_id: None,
-            refusal: None,
-        }
+    fn unknown_segment(&self, segment: &str) -> Reply {
+        let names = self.names.join(", ");
+        let msg = format!(
+            "unknown segment {:?}; the worm has: {names}",
+            sanitize(segment)
+        );
+        Reply::refused(Refusal::Value, msg)
     }
 
     fn need_active(&self) -> Result<(), Reply> {
         if self.lifecycle == Lifecycle::Active {
             Ok(())
         } else {
-            Err(Self::refuse(
+            Err(Reply::refused(
                 Refusal::State,
                 format!(
                     "the node is {}: it must be active (configure, then activate) to move the worm",
@@ -686,7 +677,7 @@ impl Loop {
         let wall = self.wall_s();
         self.guard.heard(lease, wall);
         if request == Request::Heartbeat {
-            let _ = reply.send(Self::accept("alive"));
+            let _ = reply.send(Reply::accepted("alive"));
             return;
         }
         let words = describe_request(&request);
@@ -696,7 +687,7 @@ impl Loop {
         {
             self.emit(Event::Handled {
                 request: words,
-                reply: Self::accept("configuring"),
+                reply: Reply::accepted("configuring"),
                 goal,
             });
             self.start_connect(Some(reply));
@@ -715,43 +706,49 @@ impl Loop {
         let _ = reply.send(r);
     }
 
-    fn answer(&mut self, request: Request, prepared: Option<Box<Controller>>, now_s: f64) -> Reply {
+    /// A lifecycle transition: possible only from its state (configure is answered once the
+    /// rig is connected, by [`Loop::poll_connect`]).
+    fn transition(&mut self, t: Transition, now_s: f64) -> Reply {
         use Lifecycle as L;
+        match (t, self.lifecycle) {
+            (Transition::Configure, _) => Reply::refused(
+                Refusal::State,
+                format!(
+                    "configure is only possible from unconfigured (the node is {})",
+                    self.lifecycle.label()
+                ),
+            ),
+            (Transition::Activate, L::Inactive) => {
+                self.set_lifecycle(L::Active, "activate");
+                Reply::accepted("active: the worm may be pressurised")
+            }
+            (Transition::Deactivate, L::Active) => {
+                self.end_goal_by_stop(now_s, "deactivated");
+                self.set_lifecycle(L::Inactive, "deactivate");
+                Reply::accepted("inactive: everything vented, link kept")
+            }
+            (Transition::Cleanup, L::Inactive) => {
+                self.close_link();
+                self.set_lifecycle(L::Unconfigured, "cleanup");
+                Reply::accepted("unconfigured: link closed")
+            }
+            (Transition::Shutdown, L::Unconfigured | L::Inactive | L::Active) => {
+                self.end_goal_by_stop(now_s, "shut down");
+                self.close_link();
+                self.set_lifecycle(L::Finalized, "shutdown");
+                Reply::accepted("finalized: everything vented, link closed")
+            }
+            (t, s) => Reply::refused(
+                Refusal::State,
+                format!("{} is not possible from {}", t.label(), s.label()),
+            ),
+        }
+    }
+
+    fn answer(&mut self, request: Request, prepared: Option<Box<Controller>>, now_s: f64) -> Reply {
         match request {
-            Request::Heartbeat => Self::accept("alive"),
-            Request::Lifecycle(t) => match (t, self.lifecycle) {
-                (Transition::Configure, _) => Self::refuse(
-                    Refusal::State,
-                    format!(
-                        "configure is only possible from unconfigured (the node is {})",
-                        self.lifecycle.label()
-                    ),
-                ),
-                (Transition::Activate, L::Inactive) => {
-                    self.set_lifecycle(L::Active, "activate");
-                    Self::accept("active: the worm may be pressurised")
-                }
-                (Transition::Deactivate, L::Active) => {
-                    self.end_goal_by_stop(now_s, "deactivated");
-                    self.set_lifecycle(L::Inactive, "deactivate");
-                    Self::accept("inactive: everything vented, link kept")
-                }
-                (Transition::Cleanup, L::Inactive) => {
-                    self.close_link();
-                    self.set_lifecycle(L::Unconfigured, "cleanup");
-                    Self::accept("unconfigured: link closed")
-                }
-                (Transition::Shutdown, L::Unconfigured | L::Inactive | L::Active) => {
-                    self.end_goal_by_stop(now_s, "shut down");
-                    self.close_link();
-                    self.set_lifecycle(L::Finalized, "shutdown");
-                    Self::accept("finalized: everything vented, link closed")
-                }
-                (t, s) => Self::refuse(
-                    Refusal::State,
-                    format!("{} is not possible from {}", t.label(), s.label()),
-                ),
-            },
+            Request::Heartbeat => Reply::accepted("alive"),
+            Request::Lifecycle(t) => self.transition(t, now_s),
             Request::Vent | Request::Stop => {
                 let what = if request == Request::Vent {
                     "vented"
@@ -759,19 +756,21 @@ impl Loop {
                     "stopped"
                 };
                 let Some(rig) = &mut self.rig else {
-                    return Self::accept(format!("{what}: no rig is connected, nothing to vent"));
+                    return Reply::accepted(format!(
+                        "{what}: no rig is connected, nothing to vent"
+                    ));
                 };
                 let _ = rig.vent_all();
                 self.end_goal_by_stop(now_s, what);
-                Self::accept(format!("{what}: every segment vented"))
+                Reply::accepted(format!("{what}: every segment vented"))
             }
             Request::ClearFaults => {
                 let had = !self.latched.is_empty();
                 self.latched.clear();
                 match self.ctl_try(Ctl::ClearFaults, now_s) {
-                    Ok(()) => Self::accept("fault cleared; everything vented"),
-                    Err(_) if had => Self::accept("fault cleared"),
-                    Err(e) => Self::refuse(Refusal::Controller, e.0),
+                    Ok(()) => Reply::accepted("fault cleared; everything vented"),
+                    Err(_) if had => Reply::accepted("fault cleared"),
+                    Err(e) => Reply::refused(Refusal::Controller, e.0),
                 }
             }
             Request::SetSegmentPressure {
@@ -782,14 +781,7 @@ impl Loop {
                     return r;
                 }
                 let Some(i) = find_segment(&self.names, &segment) else {
-                    return Self::refuse(
-                        Refusal::Value,
-                        format!(
-                            "unknown segment {:?}; the worm has: {}",
-                            sanitize(&segment),
-                            self.names.join(", ")
-                        ),
-                    );
+                    return self.unknown_segment(&segment);
                 };
                 match self.ctl_try(
                     Ctl::SetPressure {
@@ -798,12 +790,12 @@ impl Loop {
                     },
                     now_s,
                 ) {
-                    Ok(()) => Self::accept(format!(
+                    Ok(()) => Reply::accepted(format!(
                         "{} held at {:.1} kPa",
                         self.names[i],
                         pressure_pa / 1e3
                     )),
-                    Err(e) => Self::refuse(Refusal::Controller, e.0),
+                    Err(e) => Reply::refused(Refusal::Controller, e.0),
                 }
             }
             Request::Crawl { distance_m, cycles } => {
@@ -840,33 +832,26 @@ impl Loop {
                     (Ctl::Resume, "resumed")
                 };
                 match self.ctl_try(ctl, now_s) {
-                    Ok(()) => Self::accept(done),
-                    Err(e) => Self::refuse(Refusal::Controller, e.0),
+                    Ok(()) => Reply::accepted(done),
+                    Err(e) => Reply::refused(Refusal::Controller, e.0),
                 }
             }
             Request::VentSegment { segment } => {
                 let Some(i) = find_segment(&self.names, &segment) else {
-                    return Self::refuse(
-                        Refusal::Value,
-                        format!(
-                            "unknown segment {:?}; the worm has: {}",
-                            sanitize(&segment),
-                            self.names.join(", ")
-                        ),
-                    );
+                    return self.unknown_segment(&segment);
                 };
                 match self.ctl_try(Ctl::VentSegment(self.roles[i]), now_s) {
-                    Ok(()) => Self::accept(format!("{} vented", self.names[i])),
-                    Err(e) => Self::refuse(Refusal::Controller, e.0),
+                    Ok(()) => Reply::accepted(format!("{} vented", self.names[i])),
+                    Err(e) => Reply::refused(Refusal::Controller, e.0),
                 }
             }
             Request::CancelGoal => match self.ctl_try(Ctl::Cancel, now_s) {
-                Ok(()) => Self::accept("cancelling: ending at a safe state"),
-                Err(e) => Self::refuse(Refusal::Controller, e.0),
+                Ok(()) => Reply::accepted("cancelling: ending at a safe state"),
+                Err(e) => Reply::refused(Refusal::Controller, e.0),
             },
             Request::SetTunables(t) => {
                 let Some(p) = prepared else {
-                    return Self::refuse(Refusal::Value, "tunables were not planned");
+                    return Reply::refused(Refusal::Value, "tunables were not planned");
                 };
                 self.note(|| ReplayEvent::Adopt(p.built_from().clone()));
                 match self.ctl.adopt_plan(&p) {
@@ -882,9 +867,9 @@ impl Loop {
                         // The shared copy (for planning the next change) is written when its
                         // lock is free: never waited for here.
                         self.pending_config = Some(self.segments.clone());
-                        Self::accept("gait tunables changed")
+                        Reply::accepted("gait tunables changed")
                     }
-                    Err(e) => Self::refuse(Refusal::Controller, e.0),
+                    Err(e) => Reply::refused(Refusal::Controller, e.0),
                 }
             }
         }
@@ -893,7 +878,7 @@ impl Loop {
     /// Starts the recorder thread on `sink` (at most one).
     fn attach_recorder(&mut self, sink: Box<dyn FrameSink>) -> Reply {
         if self.recorder.is_some() {
-            return Self::refuse(Refusal::Busy, "already recording");
+            return Reply::refused(Refusal::Busy, "already recording");
         }
         let (tx, h) = spawn_recorder(sink, self.shared.clone(), self.hooks);
         if let Ok(mut slot) = self.shared.recorder_tx.lock() {
@@ -906,7 +891,7 @@ impl Loop {
             hl.recording.state = RecordingState::Ok;
         }
         self.recorder = Some(tx);
-        Self::accept("recording")
+        Reply::accepted("recording")
     }
 
     /// Writes adopted tunables to the shared config once its lock is free.
@@ -924,7 +909,7 @@ impl Loop {
 
     fn start_goal(&mut self, kind: GoalKind, r: Ctl, now_s: f64) -> Reply {
         if self.goal.is_some() {
-            return Self::refuse(Refusal::Busy, "a goal is already running: cancel it first");
+            return Reply::refused(Refusal::Busy, "a goal is already running: cancel it first");
         }
         match self.ctl_try(r, now_s) {
             Ok(()) => {
@@ -944,7 +929,7 @@ impl Loop {
                     refusal: None,
                 }
             }
-            Err(e) => Self::refuse(Refusal::Controller, e.0),
+            Err(e) => Reply::refused(Refusal::Controller, e.0),
         }
     }
 

@@ -101,7 +101,8 @@ pub struct DriveArgs {
 /// Connects, walks, vents, reports: the runtime's loop on the board, driven by goals.
 pub fn run(a: DriveArgs) -> Result<()> {
     use softworm_runtime::{
-        Event, GoalKind, Handle, McapSink, RealtimePolicy, ReportSlot, Request, Runtime, Transition,
+        Event, GoalKind, Handle, McapSink, Mode, RealtimePolicy, ReportSlot, Request, Runtime,
+        Transition,
     };
     if !(a.rate_hz.is_finite() && (10.0..=10_000.0).contains(&a.rate_hz)) {
         return Err(bad_input(format!(
@@ -216,15 +217,10 @@ pub fn run(a: DriveArgs) -> Result<()> {
         h.request_blocking(r, Duration::from_secs(15))
             .map_err(|e| anyhow::anyhow!("{e}"))
     };
-    let r = ask(&h, Request::Lifecycle(Transition::Configure))?;
-    if !r.ok {
-        // A transport this machine cannot have (e.g. no SocketCAN) is refused at once.
-        let rejected = softworm_runtime::Refusal::Rig(softworm_hal::RigErrorKind::Rejected);
-        if r.refusal == Some(rejected) {
-            return Err(bad_input(format!("{device_name}: {}", r.message)));
-        }
-        anyhow::bail!("{}", r.message);
-    }
+    configured(
+        ask(&h, Request::Lifecycle(Transition::Configure))?,
+        &device_name,
+    )?;
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = stop.clone();
@@ -328,7 +324,7 @@ pub fn run(a: DriveArgs) -> Result<()> {
     }
     // A goal that ends in a fault reports its result just before the fault's own event:
     // read on for it (a faulted drive must say why and not exit 0).
-    if fault.is_none() && h.snapshot().mode == softworm_runtime::Mode::Faulted {
+    if fault.is_none() && h.snapshot().mode == Mode::Faulted {
         let until = Instant::now() + Duration::from_millis(500);
         while fault.is_none() {
             let left = until.saturating_duration_since(Instant::now());
@@ -460,6 +456,20 @@ pub fn run(a: DriveArgs) -> Result<()> {
     match &fault {
         Some((_, f)) => Err(crate::error::run_failed(format!("the gait faulted: {f}"))),
         None => Ok(()),
+    }
+}
+
+/// The configure step's reply as the command's outcome: a rig that refused (a transport
+/// this machine cannot have, e.g. no SocketCAN) is bad input, anything else a failure.
+fn configured(r: softworm_runtime::Reply, device_name: &str) -> Result<()> {
+    use softworm_runtime::Refusal;
+    let rejected = Some(Refusal::Rig(softworm_hal::RigErrorKind::Rejected));
+    if r.ok {
+        Ok(())
+    } else if r.refusal == rejected {
+        Err(bad_input(format!("{device_name}: {}", r.message)))
+    } else {
+        anyhow::bail!("{}", r.message)
     }
 }
 
