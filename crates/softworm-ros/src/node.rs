@@ -479,7 +479,7 @@ fn apply_parameter(h: &Handle, name: &str, value: &ParameterValue) -> Result<(),
         return Ok(());
     }
     let t = translate::with_tunable(&now, name, &v)?;
-    t.validate()?;
+    t.validate().map_err(|e| e.to_string())?;
     match h.request_blocking(Request::SetTunables(t), REPLY_TIMEOUT) {
         Ok(r) if r.ok => Ok(()),
         Ok(r) => Err(format!("{name} = {} refused: {}", shown(&v), r.message)),

@@ -221,6 +221,31 @@ pub enum Refusal {
     Internal,
 }
 
+/// Why a set of [`Tunables`] cannot be used; the message says what would do.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum TunableError {
+    /// A value outside the range a user may set (in the unit the user sets it in).
+    #[error("{name} must be {min} to {max} {unit}, got {got}")]
+    OutOfRange {
+        /// The tunable.
+        name: &'static str,
+        /// Lowest allowed.
+        min: f64,
+        /// Highest allowed.
+        max: f64,
+        /// Its unit.
+        unit: &'static str,
+        /// What was asked.
+        got: f64,
+    },
+    /// The gait refuses the values together.
+    #[error("{0}")]
+    Gait(String),
+    /// The model cannot plan with them.
+    #[error("the model cannot honour these values: {0}")]
+    Unplannable(String),
+}
+
 /// The gait's tunables exposed to users (ROS 2 parameters).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Tunables {

@@ -529,14 +529,9 @@ impl Handle {
         let prepared = match &request {
             Request::SetTunables(t) => match self.prepare(t) {
                 Ok(c) => Some(Box::new(c)),
-                Err(message) => {
+                Err(e) => {
                     let (tx, rx) = futures_channel::oneshot::channel();
-                    let _ = tx.send(Reply {
-                        ok: false,
-                        message,
-                        goal_id: None,
-                        refusal: Some(Refusal::Value),
-                    });
+                    let _ = tx.send(Reply::refused(Refusal::Value, e.to_string()));
                     return Ok(rx);
                 }
             },
@@ -664,7 +659,7 @@ impl Handle {
 
     /// Plans with changed tunables, outside the control thread; the loop only adopts the
     /// result.
-    fn prepare(&self, t: &Tunables) -> Result<Controller, String> {
+    fn prepare(&self, t: &Tunables) -> Result<Controller, TunableError> {
         let (segments, gait) = {
             let c = self.shared.config.lock().unwrap_or_else(|p| p.into_inner());
             (c.0.clone(), c.1.clone())
@@ -728,19 +723,21 @@ impl Tunables {
     }
 
     /// Ranges a user may set (the model may still refuse a value inside them).
-    pub fn validate(&self) -> Result<(), String> {
-        let check = |name: &str, v: f64, lo: f64, hi: f64, unit: &str, scale: f64| {
-            if v.is_finite() && v >= lo && v <= hi {
-                Ok(())
-            } else {
-                Err(format!(
-                    "{name} must be {} to {} {unit}, got {}",
-                    lo * scale,
-                    hi * scale,
-                    v * scale
-                ))
-            }
-        };
+    pub fn validate(&self) -> Result<(), TunableError> {
+        let check =
+            |name: &'static str, v: f64, lo: f64, hi: f64, unit: &'static str, scale: f64| {
+                if v.is_finite() && v >= lo && v <= hi {
+                    Ok(())
+                } else {
+                    Err(TunableError::OutOfRange {
+                        name,
+                        min: lo * scale,
+                        max: hi * scale,
+                        unit,
+                        got: v * scale,
+                    })
+                }
+            };
         check("stroke", self.stroke_m, 0.5e-3, 30e-3, "mm", 1e3)?;
         check(
             "rate limit",
@@ -769,14 +766,15 @@ impl Tunables {
         &self,
         segments: &[SegmentSpec],
         gait: &GaitConfig,
-    ) -> Result<(Vec<SegmentSpec>, GaitConfig, Controller), String> {
+    ) -> Result<(Vec<SegmentSpec>, GaitConfig, Controller), TunableError> {
         self.validate()?;
         let (mut segments, mut gait) = (segments.to_vec(), gait.clone());
         self.apply(&mut segments, &mut gait);
-        gait.validate().map_err(|e| e.to_string())?;
+        gait.validate()
+            .map_err(|e| TunableError::Gait(e.to_string()))?;
         let ctl = Controller::new(&segments, gait.clone());
         if let Some(f) = &ctl.status().fault {
-            return Err(format!("the model cannot honour these values: {f}"));
+            return Err(TunableError::Unplannable(f.to_string()));
         }
         Ok((segments, gait, ctl))
     }

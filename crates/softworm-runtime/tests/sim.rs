@@ -440,3 +440,33 @@ fn the_gait_mode_is_a_tunable_and_the_timed_gait_needs_the_lines_lags() {
     println!("timed cycle on the runtime: {per_cycle_s:.3} s (simulated)");
     assert!(per_cycle_s < 2.0, "{per_cycle_s} s per cycle");
 }
+
+#[test]
+fn tunables_are_refused_by_kind_with_the_message_a_user_reads() {
+    let sc = Scenario::paper_worm();
+    let base = Tunables::of(&sc.segments, &sc.gait);
+    let short = Tunables {
+        stroke_m: 0.1e-3,
+        ..base
+    };
+    let e = short.validate().unwrap_err();
+    assert!(
+        matches!(e, TunableError::OutOfRange { name: "stroke", .. }),
+        "{e:?}"
+    );
+    assert_eq!(e.to_string(), "stroke must be 0.5 to 30 mm, got 0.1");
+    // In range, but more than the extender gives below its limit.
+    let long = Tunables {
+        stroke_m: 29e-3,
+        ..base
+    };
+    assert!(long.validate().is_ok());
+    let e = long.planned(&sc.segments, &sc.gait).unwrap_err();
+    assert!(matches!(e, TunableError::Unplannable(_)), "{e:?}");
+    assert!(
+        e.to_string()
+            .starts_with("the model cannot honour these values: "),
+        "{e}"
+    );
+    assert!(base.planned(&sc.segments, &sc.gait).is_ok());
+}
