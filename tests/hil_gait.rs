@@ -7,8 +7,8 @@ mod support;
 use softworm_config::Scenario;
 use softworm_control::{Controller, GaitConfig, Mode, Request};
 use softworm_drivers::{
-    BoardDriver, ChannelConfig, ConnectionState, DriverConfig, DriverRig, LinkError,
-    SerialTransport, SlcanTransport, SocketCanTransport, Transport,
+    BoardDriver, ConnectionState, DriverConfig, DriverRig, LinkError, SerialTransport,
+    SlcanTransport, SocketCanTransport, Transport,
 };
 use softworm_hal::{Command, PressureRig, RigError};
 use std::time::{Duration, Instant};
@@ -30,16 +30,9 @@ fn runtime() -> tokio::runtime::Runtime {
         .unwrap()
 }
 
+/// The driver's channels as `wormd` and `wormctl drive` configure them.
 fn driver_config(sc: &Scenario) -> DriverConfig {
-    DriverConfig::new(
-        sc.segments
-            .iter()
-            .map(|s| ChannelConfig {
-                board_channel: s.channel as u8,
-                max_pressure_pa: s.max_pressure_pa,
-            })
-            .collect(),
-    )
+    softworm_assembly::driver_config(&sc.segments)
 }
 
 fn eventually(limit: Duration, mut f: impl FnMut() -> bool) -> bool {

@@ -167,15 +167,7 @@ pub fn backend(
             BoardLink::SocketCan => Box::new(SocketCanTransport::new(&device, node)),
         }
     });
-    let mut cfg = DriverConfig::new(
-        sc.segments
-            .iter()
-            .map(|s| ChannelConfig {
-                board_channel: s.channel as u8,
-                max_pressure_pa: s.max_pressure_pa,
-            })
-            .collect(),
-    );
+    let mut cfg = driver_config(&sc.segments);
     // The driver heartbeats the board only while the control loop polls it.
     cfg.liveness_timeout = Some(Duration::from_secs_f64(supervision.stall_timeout_s));
     cfg.validate()
@@ -190,6 +182,20 @@ pub fn backend(
         }));
     }
     Ok(Box::new(backend))
+}
+
+/// The board driver's channels: one per segment, on the segment's board channel, at its
+/// pressure limit (the driver refuses anything above it).
+pub fn driver_config(segments: &[softworm_control::SegmentSpec]) -> DriverConfig {
+    DriverConfig::new(
+        segments
+            .iter()
+            .map(|s| ChannelConfig {
+                board_channel: s.channel as u8,
+                max_pressure_pa: s.max_pressure_pa,
+            })
+            .collect(),
+    )
 }
 
 /// Every segment's declared actuator (the controller's, in the tube it works in) as actuator

@@ -516,6 +516,12 @@ impl BackendHarness {
         self
     }
 
+    /// What the rig does above a limit, when a decorator changed it.
+    pub fn with_limit_policy(mut self, policy: LimitPolicy) -> Self {
+        self.policy = policy;
+        self
+    }
+
     /// Puts a decorator around the connected rig (e.g. the runtime's limits).
     pub fn wrap(
         mut self,

@@ -389,9 +389,10 @@ fn the_simulated_plant_in_real_time_passes_as_the_runtime_opens_it() {
 fn the_simulated_plant_behind_the_runtime_s_limits_passes() {
     // Above the limit the runtime refuses the command and vents the channel instead (the
     // loop faults on the violation).
-    let h = sim_backend().wrap(limited);
-    let h = BackendHarnessPolicy(h, LimitPolicy::Rejects(vec![150e3; 4]));
-    run_policy("sim backend, limited", h);
+    let h = sim_backend()
+        .wrap(limited)
+        .with_limit_policy(LimitPolicy::Rejects(vec![150e3; 4]));
+    run_backend("sim backend, limited", h);
 }
 
 /// A board backend on a pty board, as the assembly builds one (`softworm-assembly`).
@@ -428,10 +429,10 @@ fn run_board_backend(wire: Wire, limits: bool) {
     if limits {
         // The limits refuse (and vent) before the driver would: nothing above 150 kPa
         // reaches the board.
-        run_policy(
-            "board backend, limited",
-            BackendHarnessPolicy(h.wrap(limited), LimitPolicy::Rejects(vec![150e3; 4])),
-        );
+        let h = h
+            .wrap(limited)
+            .with_limit_policy(LimitPolicy::Rejects(vec![150e3; 4]));
+        run_backend("board backend, limited", h);
     } else {
         run_backend("board backend", h);
     }
@@ -455,33 +456,6 @@ fn a_board_over_slcan_passes_as_the_runtime_opens_it() {
 #[test]
 fn a_board_behind_the_runtime_s_limits_passes() {
     run_board_backend(Wire::Serial, true);
-}
-
-/// A harness with another limit policy than its rig's own (a decorator's).
-struct BackendHarnessPolicy(BackendHarness, LimitPolicy);
-
-impl RigHarness for BackendHarnessPolicy {
-    fn rig(&mut self) -> &mut dyn PressureRig {
-        self.0.rig()
-    }
-    fn wait(&mut self, seconds: f64) {
-        self.0.wait(seconds);
-    }
-    fn limit_policy(&self) -> LimitPolicy {
-        self.1.clone()
-    }
-    fn expected_channels(&self) -> Option<usize> {
-        self.0.expected_channels()
-    }
-    fn pressure_range_pa(&self) -> Option<(f64, f64)> {
-        self.0.pressure_range_pa()
-    }
-}
-
-fn run_policy(name: &str, mut h: BackendHarnessPolicy) {
-    let report = conformance::run(&mut h, &Config::default());
-    eprintln!("{name} ({}):\n{report}", h.0.describe());
-    report.assert_passed();
 }
 
 /// One real-time board run at a time: several real-time pty links at once on two cores can
